@@ -1,0 +1,1 @@
+//! hemifarm.v1 gRPC types (placeholder until the farm lands).

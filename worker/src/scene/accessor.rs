@@ -1,0 +1,152 @@
+//! Bounds-checked reads of glTF accessors.
+//!
+//! The `gltf` crate's own readers trust the file; a render farm cannot. Every read here checks
+//! the buffer view and buffer ranges and names the accessor at fault.
+
+use super::SceneError;
+use gltf::accessor::{DataType, Dimensions};
+
+/// The byte range and layout of one accessor, resolved and checked against its buffer.
+struct Layout<'b> {
+    bytes: &'b [u8],
+    offset: usize,
+    stride: usize,
+    count: usize,
+}
+
+fn layout<'b>(
+    acc: &gltf::Accessor,
+    buffers: &'b [Vec<u8>],
+    elem_size: usize,
+) -> Result<Layout<'b>, SceneError> {
+    let bad = |msg: String| SceneError::Accessor {
+        accessor: acc.index(),
+        msg,
+    };
+    if acc.sparse().is_some() {
+        return Err(bad("sparse accessors are not supported".into()));
+    }
+    let view = acc
+        .view()
+        .ok_or_else(|| bad("has no bufferView (all-zero accessors are not supported)".into()))?;
+    let buffer = buffers.get(view.buffer().index()).ok_or_else(|| {
+        bad(format!(
+            "refers to missing buffer {}",
+            view.buffer().index()
+        ))
+    })?;
+    let stride = view.stride().unwrap_or(elem_size);
+    if stride < elem_size {
+        return Err(bad(format!(
+            "byteStride {stride} is smaller than its element size {elem_size}"
+        )));
+    }
+    let count = acc.count();
+    let view_end = view.offset().checked_add(view.length());
+    if view_end.is_none_or(|e| e > buffer.len()) {
+        return Err(bad(format!(
+            "bufferView {} (offset {}, length {}) runs past the end of buffer {} ({} bytes)",
+            view.index(),
+            view.offset(),
+            view.length(),
+            view.buffer().index(),
+            buffer.len()
+        )));
+    }
+    if count == 0 {
+        return Ok(Layout {
+            bytes: &[],
+            offset: 0,
+            stride,
+            count,
+        });
+    }
+    let need = (count - 1)
+        .checked_mul(stride)
+        .and_then(|v| v.checked_add(elem_size))
+        .and_then(|v| v.checked_add(acc.offset()));
+    match need {
+        Some(n) if n <= view.length() => {}
+        _ => {
+            return Err(bad(format!(
+                "{count} elements of {elem_size} bytes (stride {stride}, offset {}) do not fit in bufferView {} of {} bytes",
+                acc.offset(),
+                view.index(),
+                view.length()
+            )));
+        }
+    }
+    let start = view.offset() + acc.offset();
+    Ok(Layout {
+        bytes: &buffer[start..view.offset() + view.length()],
+        offset: 0,
+        stride,
+        count,
+    })
+}
+
+/// Reads a VEC3 float accessor (POSITION), refusing NaN and infinite values.
+pub fn read_vec3(acc: &gltf::Accessor, buffers: &[Vec<u8>]) -> Result<Vec<[f32; 3]>, SceneError> {
+    let bad = |msg: String| SceneError::Accessor {
+        accessor: acc.index(),
+        msg,
+    };
+    if acc.dimensions() != Dimensions::Vec3 || acc.data_type() != DataType::F32 {
+        return Err(bad(format!(
+            "is {:?} of {:?}; a POSITION must be VEC3 of FLOAT",
+            acc.dimensions(),
+            acc.data_type()
+        )));
+    }
+    let l = layout(acc, buffers, 12)?;
+    let mut out = Vec::with_capacity(l.count);
+    for i in 0..l.count {
+        let o = l.offset + i * l.stride;
+        let mut v = [0f32; 3];
+        for (k, c) in v.iter_mut().enumerate() {
+            let b = &l.bytes[o + 4 * k..o + 4 * k + 4];
+            *c = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+        }
+        if !v.iter().all(|c| c.is_finite()) {
+            return Err(bad(format!("element {i} is not finite: {v:?}")));
+        }
+        out.push(v);
+    }
+    Ok(out)
+}
+
+/// Reads a SCALAR unsigned-integer accessor (indices).
+pub fn read_indices(acc: &gltf::Accessor, buffers: &[Vec<u8>]) -> Result<Vec<u32>, SceneError> {
+    let bad = |msg: String| SceneError::Accessor {
+        accessor: acc.index(),
+        msg,
+    };
+    if acc.dimensions() != Dimensions::Scalar {
+        return Err(bad(format!(
+            "is {:?}; indices must be SCALAR",
+            acc.dimensions()
+        )));
+    }
+    let size = match acc.data_type() {
+        DataType::U8 => 1,
+        DataType::U16 => 2,
+        DataType::U32 => 4,
+        other => {
+            return Err(bad(format!(
+                "has component type {other:?}; indices must be unsigned integers"
+            )));
+        }
+    };
+    let l = layout(acc, buffers, size)?;
+    let mut out = Vec::with_capacity(l.count);
+    for i in 0..l.count {
+        let o = l.offset + i * l.stride;
+        let b = &l.bytes[o..o + size];
+        out.push(match size {
+            1 => b[0] as u32,
+            2 => u16::from_le_bytes([b[0], b[1]]) as u32,
+            _ => u32::from_le_bytes([b[0], b[1], b[2], b[3]]),
+        });
+    }
+    Ok(out)
+}

@@ -1,0 +1,271 @@
+//! Render settings: one struct for the CLI, the HTTP API's `settings` JSON and the gRPC
+//! assignment, so a job means the same thing wherever it runs. Unknown fields are refused.
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Path tracing with next-event estimation (the baseline and reference).
+    #[default]
+    Path,
+    /// The paper's hemisphere cache.
+    Hemicache,
+}
+
+impl Method {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Method::Path => "path",
+            Method::Hemicache => "hemicache",
+        }
+    }
+}
+
+/// How light sources are kept out of the hemisphere, since direct light is computed explicitly.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum LightRemoval {
+    /// Cells exclude emitted radiance at their hit point (next-event estimation counts it).
+    #[default]
+    Exact,
+    /// The paper: clip each cell's radiance to 1 per channel (biased; for comparison).
+    Clip,
+}
+
+/// The order pixels of a tile are visited in, which decides what the cache holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Walk {
+    /// Rows alternating left-to-right and right-to-left.
+    #[default]
+    Serpentine,
+    /// A Hilbert curve over the tile.
+    Hilbert,
+}
+
+/// When a cache point may be reused at a new hemisphere (HEMICACHE.md "What a cache point
+/// holds and when it may be reused").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ReuseGuard {
+    /// The paper: closest point per cell, only facing and horizon tests.
+    None,
+    /// Also refuse points whose surface lies on the other side of the new point's tangent
+    /// plane by more than their distance allows (cheap, catches most thin-wall leaks).
+    #[default]
+    Plane,
+    /// Also cast an occlusion ray from the new point to each kept point (exact, costs rays).
+    Occlusion,
+}
+
+/// How a cache point is mapped to its cell (the paper's future work: table lookup etc.).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Projection {
+    /// z = ω·n, φ = atan2 — the paper's two square roots and an arctangent.
+    Atan2,
+    /// A polynomial atan2 and one reciprocal square root.
+    #[default]
+    Fast,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RenderSettings {
+    /// Image size; `None` takes `extras.resolution`, else 512 wide at the camera's aspect.
+    pub width: Option<u32>,
+    pub height: Option<u32>,
+    pub method: Method,
+    /// Samples (camera rays) per pixel; `None`: 64 for path, 1 for hemicache.
+    pub spp: Option<u32>,
+    pub seed: u64,
+    /// Maximum path length in segments (Mitsuba's max_depth); 64 matches the reference.
+    pub max_depth: u32,
+    /// Which camera node to render (default the first perspective one).
+    pub camera: Option<u32>,
+
+    // --- hemicache ---------------------------------------------------------------------------
+    /// Hemisphere cells along z = cos θ and along azimuth.
+    pub cells_z: u32,
+    pub cells_phi: u32,
+    /// Path segments after a cell ray's hit (generations traced per cell); `None`: max_depth − 1.
+    pub hemi_depth: Option<u32>,
+    /// Cache points kept per tile; `None`: 2 × cells (the paper).
+    pub cache_capacity: Option<u32>,
+    /// Super-cell edge in cells (2 → 2×2 super-cells, the paper; 1 disables them).
+    pub supercell: u32,
+    /// Shadow rays per area light for the explicit direct term (the paper: 10).
+    pub shadow_rays: u32,
+    pub light_removal: LightRemoval,
+    pub walk: Walk,
+    pub reuse_guard: ReuseGuard,
+    pub projection: Projection,
+    /// Re-trace a hemisphere's cache-filled super-cells when fewer than this fraction of its
+    /// super-cells hold a fresh or reusable value (0 disables the fallback).
+    pub refine_threshold: f32,
+}
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        Self {
+            width: None,
+            height: None,
+            method: Method::Path,
+            spp: None,
+            seed: 0,
+            max_depth: 64,
+            camera: None,
+            cells_z: 32,
+            cells_phi: 64,
+            hemi_depth: None,
+            cache_capacity: None,
+            supercell: 2,
+            shadow_rays: 10,
+            light_removal: LightRemoval::Exact,
+            walk: Walk::Serpentine,
+            reuse_guard: ReuseGuard::Plane,
+            projection: Projection::Fast,
+            refine_threshold: 0.0,
+        }
+    }
+}
+
+/// Hard limits that keep a single request from exhausting a machine; the coordinator may set
+/// tighter ones.
+pub const MAX_DIMENSION: u32 = 16_384;
+pub const MAX_SPP: u32 = 65_536;
+pub const MAX_DEPTH: u32 = 1024;
+
+impl RenderSettings {
+    pub fn spp(&self) -> u32 {
+        self.spp.unwrap_or(match self.method {
+            Method::Path => 64,
+            Method::Hemicache => 1,
+        })
+    }
+
+    pub fn hemi_depth(&self) -> u32 {
+        self.hemi_depth
+            .unwrap_or(self.max_depth.saturating_sub(1).max(1))
+    }
+
+    pub fn cells(&self) -> u32 {
+        self.cells_z * self.cells_phi
+    }
+
+    pub fn cache_capacity(&self) -> u32 {
+        self.cache_capacity.unwrap_or(2 * self.cells())
+    }
+
+    /// Checks every field's range; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v) in [("width", self.width), ("height", self.height)] {
+            if let Some(v) = v {
+                if v == 0 || v > MAX_DIMENSION {
+                    return Err(format!("{name} {v} must be within 1..={MAX_DIMENSION}"));
+                }
+            }
+        }
+        let spp = self.spp();
+        if spp == 0 || spp > MAX_SPP {
+            return Err(format!("spp {spp} must be within 1..={MAX_SPP}"));
+        }
+        if self.max_depth == 0 || self.max_depth > MAX_DEPTH {
+            return Err(format!(
+                "max_depth {} must be within 1..={MAX_DEPTH}",
+                self.max_depth
+            ));
+        }
+        if let Some(d) = self.hemi_depth {
+            if d == 0 || d > MAX_DEPTH {
+                return Err(format!("hemi_depth {d} must be within 1..={MAX_DEPTH}"));
+            }
+        }
+        if !(1..=1024).contains(&self.cells_z) || !(1..=4096).contains(&self.cells_phi) {
+            return Err(format!(
+                "cells_z {} must be within 1..=1024 and cells_phi {} within 1..=4096",
+                self.cells_z, self.cells_phi
+            ));
+        }
+        if self.cells() > 1 << 20 {
+            return Err(format!(
+                "cells_z × cells_phi = {} exceeds 1048576",
+                self.cells()
+            ));
+        }
+        if self.supercell == 0
+            || self.cells_z % self.supercell != 0
+            || self.cells_phi % self.supercell != 0
+        {
+            return Err(format!(
+                "supercell {} must be at least 1 and divide cells_z {} and cells_phi {}",
+                self.supercell, self.cells_z, self.cells_phi
+            ));
+        }
+        if let Some(c) = self.cache_capacity {
+            if c > 1 << 22 {
+                return Err(format!("cache_capacity {c} exceeds 4194304"));
+            }
+        }
+        if self.shadow_rays == 0 || self.shadow_rays > 4096 {
+            return Err(format!(
+                "shadow_rays {} must be within 1..=4096",
+                self.shadow_rays
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.refine_threshold) {
+            return Err(format!(
+                "refine_threshold {} must be within 0..=1",
+                self.refine_threshold
+            ));
+        }
+        Ok(())
+    }
+
+    /// The image size for `scene`: explicit width/height, else the scene's extras, else 512
+    /// wide at the camera's aspect ratio.
+    pub fn resolve_size(&self, scene: &crate::scene::Scene) -> (u32, u32) {
+        match (self.width, self.height, scene.resolution) {
+            (None, None, Some(r)) => r,
+            (w, h, _) => scene.camera.default_resolution(w, h),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unknown_fields_are_refused_and_defaults_fill_in() {
+        let s: RenderSettings = serde_json::from_str(r#"{"method":"hemicache","spp":2}"#).unwrap();
+        assert_eq!(s.method, Method::Hemicache);
+        assert_eq!(s.spp(), 2);
+        assert_eq!(s.max_depth, 64);
+        let e = serde_json::from_str::<RenderSettings>(r#"{"sppp":2}"#)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("sppp"), "{e}");
+    }
+
+    #[test]
+    fn validation_names_the_field() {
+        let s = RenderSettings {
+            spp: Some(0),
+            ..Default::default()
+        };
+        assert!(s.validate().unwrap_err().contains("spp"));
+        let s = RenderSettings {
+            cells_z: 31,
+            ..Default::default()
+        };
+        assert!(s.validate().unwrap_err().contains("supercell"));
+        let s = RenderSettings {
+            width: Some(100_000),
+            ..Default::default()
+        };
+        assert!(s.validate().unwrap_err().contains("width"));
+        assert!(RenderSettings::default().validate().is_ok());
+    }
+}
