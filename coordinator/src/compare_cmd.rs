@@ -17,10 +17,8 @@ pub struct CompareCmd {
 }
 
 pub fn run(cmd: CompareCmd) -> Result<()> {
-    let c = Film::read_exr(&cmd.candidate)
-        .with_context(|| format!("cannot read {}", cmd.candidate.display()))?;
-    let r = Film::read_exr(&cmd.reference)
-        .with_context(|| format!("cannot read {}", cmd.reference.display()))?;
+    let c = Film::read_exr(&cmd.candidate).with_context(|| format!("cannot read {}", cmd.candidate.display()))?;
+    let r = Film::read_exr(&cmd.reference).with_context(|| format!("cannot read {}", cmd.reference.display()))?;
     let m = worker::metrics::compare(&c, &r)?;
     if cmd.json {
         let mut j = serde_json::to_value(m)?;

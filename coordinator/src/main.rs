@@ -14,11 +14,7 @@ mod render_cmd;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser, Debug)]
-#[command(
-    name = "hemifarm",
-    version,
-    about = "A distributed render farm for the hemisphere-cache renderer"
-)]
+#[command(name = "hemifarm", version, about = "A distributed render farm for the hemisphere-cache renderer")]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -88,6 +88,9 @@ pub struct RenderArgs {
     /// Hemicache: cache-point projection (atan2 = the paper's).
     #[arg(long, value_enum, default_value = "fast")]
     pub projection: ProjectionArg,
+    /// Hemicache: paths traced from each new cell ray's hit, averaged (the paper: 1).
+    #[arg(long, default_value_t = 1)]
+    pub cell_paths: u32,
     /// Hemicache: refine a hemisphere when fewer than this fraction of its super-cells are
     /// usable (0 = off).
     #[arg(long, default_value_t = 0.0)]
@@ -130,6 +133,7 @@ impl RenderArgs {
                 ProjectionArg::Atan2 => Projection::Atan2,
                 ProjectionArg::Fast => Projection::Fast,
             },
+            cell_paths: self.cell_paths,
             refine_threshold: self.refine_threshold,
         }
     }

@@ -37,19 +37,13 @@ pub struct RenderCmd {
 
 pub fn run(cmd: RenderCmd) -> Result<()> {
     let settings = cmd.render.settings();
-    settings
-        .validate()
-        .map_err(|e| anyhow::anyhow!("invalid settings: {e}"))?;
+    settings.validate().map_err(|e| anyhow::anyhow!("invalid settings: {e}"))?;
     if cmd.tile == 0 || cmd.tile > 4096 {
         bail!("--tile {} must be within 1..=4096", cmd.tile);
     }
     let load_start = Instant::now();
-    let opts = LoadOptions {
-        camera: settings.camera.map(|c| c as usize),
-        ..Default::default()
-    };
-    let scene = Scene::load(&cmd.scene, &opts)
-        .with_context(|| format!("cannot render {}", cmd.scene.display()))?;
+    let opts = LoadOptions { camera: settings.camera.map(|c| c as usize), ..Default::default() };
+    let scene = Scene::load(&cmd.scene, &opts).with_context(|| format!("cannot render {}", cmd.scene.display()))?;
     for w in &scene.warnings {
         eprintln!("warning: {}: {w}", cmd.scene.display());
     }
@@ -57,11 +51,9 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
 
     let bar = ProgressBar::with_draw_target(None, ProgressDrawTarget::hidden());
     bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} rendering [{bar:40}] {pos}/{len} tiles, {elapsed} elapsed, eta {eta}",
-        )
-        .unwrap()
-        .progress_chars("=> "),
+        ProgressStyle::with_template("{spinner} rendering [{bar:40}] {pos}/{len} tiles, {elapsed} elapsed, eta {eta}")
+            .unwrap()
+            .progress_chars("=> "),
     );
     let started = Instant::now();
     let quiet = cmd.quiet;
@@ -73,41 +65,23 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
             bar.set_draw_target(ProgressDrawTarget::stderr());
         }
     };
-    let frame_opts = FrameOptions {
-        threads: cmd.threads,
-        tile_size: cmd.tile,
-        reverse_order: false,
-    };
+    let frame_opts = FrameOptions { threads: cmd.threads, tile_size: cmd.tile, reverse_order: false };
     let frame = render_frame(&scene, &settings, &frame_opts, &progress)?;
     bar.finish_and_clear();
 
-    frame
-        .film
-        .write_exr(&cmd.output)
-        .with_context(|| format!("cannot write {}", cmd.output.display()))?;
+    frame.film.write_exr(&cmd.output).with_context(|| format!("cannot write {}", cmd.output.display()))?;
     if let Some(p) = &cmd.preview {
-        frame
-            .film
-            .write_preview_png(p)
-            .with_context(|| format!("cannot write {}", p.display()))?;
+        frame.film.write_preview_png(p).with_context(|| format!("cannot write {}", p.display()))?;
     }
     let (w, h) = (frame.film.rect.w, frame.film.rect.h);
     if let Some(p) = &cmd.stats {
-        let mut j =
-            frame
-                .stats
-                .to_json(frame.seconds, w, h, settings.spp(), settings.method.name());
+        let mut j = frame.stats.to_json(frame.seconds, w, h, settings.spp(), settings.method.name());
         j["load_seconds"] = serde_json::json!(load_seconds);
         j["triangles"] = serde_json::json!(scene.triangle_count);
-        j["threads"] = serde_json::json!(if cmd.threads == 0 {
-            rayon::current_num_threads()
-        } else {
-            cmd.threads
-        });
+        j["threads"] = serde_json::json!(if cmd.threads == 0 { rayon::current_num_threads() } else { cmd.threads });
         j["tile"] = serde_json::json!(cmd.tile);
         j["settings"] = serde_json::to_value(&settings)?;
-        std::fs::write(p, serde_json::to_string_pretty(&j)?)
-            .with_context(|| format!("cannot write {}", p.display()))?;
+        std::fs::write(p, serde_json::to_string_pretty(&j)?).with_context(|| format!("cannot write {}", p.display()))?;
     }
     if !cmd.quiet {
         eprintln!(

@@ -20,12 +20,7 @@ pub struct Bvh {
 
 impl std::fmt::Debug for Bvh {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "Bvh({} triangles, {} nodes)",
-            self.tris.len(),
-            self.cwbvh.nodes.len()
-        )
+        write!(f, "Bvh({} triangles, {} nodes)", self.tris.len(), self.cwbvh.nodes.len())
     }
 }
 
@@ -44,24 +39,10 @@ const OFFSET_SCALE: f32 = 2e-5;
 impl Bvh {
     /// Builds the BVH; returns it with `order[i]` = input index of the triangle now at i.
     pub fn build(verts: &[[Vec3A; 3]]) -> (Bvh, Vec<u32>) {
-        let tris: Vec<Triangle> = verts
-            .iter()
-            .map(|v| Triangle {
-                v0: v[0],
-                v1: v[1],
-                v2: v[2],
-            })
-            .collect();
-        let cwbvh = obvhs::cwbvh::builder::build_cwbvh_from_tris(
-            &tris,
-            obvhs::BvhBuildParams::medium_build(),
-            &mut Duration::default(),
-        );
+        let tris: Vec<Triangle> = verts.iter().map(|v| Triangle { v0: v[0], v1: v[1], v2: v[2] }).collect();
+        let cwbvh = obvhs::cwbvh::builder::build_cwbvh_from_tris(&tris, obvhs::BvhBuildParams::medium_build(), &mut Duration::default());
         let order = cwbvh.primitive_indices.clone();
-        let rt = order
-            .iter()
-            .map(|&i| RtTriangle::from(&tris[i as usize]))
-            .collect();
+        let rt = order.iter().map(|&i| RtTriangle::from(&tris[i as usize])).collect();
         (Bvh { cwbvh, tris: rt }, order)
     }
 
@@ -70,14 +51,8 @@ impl Bvh {
     pub fn intersect(&self, origin: Vec3A, dir: Vec3A, tmax: f32) -> Option<Hit> {
         let ray = Ray::new(origin, dir, 0.0, tmax);
         let mut hit = RayHit::none();
-        if self
-            .cwbvh
-            .ray_traverse(ray, &mut hit, |r, id| self.tris[id].intersect(r))
-        {
-            Some(Hit {
-                t: hit.t,
-                prim: hit.primitive_id,
-            })
+        if self.cwbvh.ray_traverse(ray, &mut hit, |r, id| self.tris[id].intersect(r)) {
+            Some(Hit { t: hit.t, prim: hit.primitive_id })
         } else {
             None
         }
@@ -87,9 +62,7 @@ impl Bvh {
     #[inline]
     pub fn occluded(&self, origin: Vec3A, dir: Vec3A, tmax: f32) -> bool {
         let ray = Ray::new(origin, dir, 0.0, tmax);
-        !self
-            .cwbvh
-            .ray_traverse_miss(ray, |r, id| self.tris[id].intersect(r))
+        !self.cwbvh.ray_traverse_miss(ray, |r, id| self.tris[id].intersect(r))
     }
 
     /// The hit point, interpolated from the triangle's vertices rather than origin + t·dir, so
@@ -109,11 +82,7 @@ impl Bvh {
 #[inline]
 pub fn offset_origin(p: Vec3A, n: Vec3A, toward: Vec3A) -> Vec3A {
     let eps = OFFSET_SCALE * (1.0 + p.abs().max_element());
-    if n.dot(toward) >= 0.0 {
-        p + n * eps
-    } else {
-        p - n * eps
-    }
+    if n.dot(toward) >= 0.0 { p + n * eps } else { p - n * eps }
 }
 
 #[cfg(test)]
@@ -121,12 +90,7 @@ mod tests {
     use super::*;
 
     fn quad(z: f32) -> [[Vec3A; 3]; 2] {
-        let (a, b, c, d) = (
-            Vec3A::new(-1.0, -1.0, z),
-            Vec3A::new(1.0, -1.0, z),
-            Vec3A::new(1.0, 1.0, z),
-            Vec3A::new(-1.0, 1.0, z),
-        );
+        let (a, b, c, d) = (Vec3A::new(-1.0, -1.0, z), Vec3A::new(1.0, -1.0, z), Vec3A::new(1.0, 1.0, z), Vec3A::new(-1.0, 1.0, z));
         [[a, b, c], [a, c, d]]
     }
 
@@ -137,24 +101,15 @@ mod tests {
         v.extend(quad(-3.0));
         let (bvh, order) = Bvh::build(&v);
         assert_eq!(order.len(), 4);
-        let h = bvh
-            .intersect(Vec3A::ZERO, Vec3A::NEG_Z, f32::INFINITY)
-            .unwrap();
+        let h = bvh.intersect(Vec3A::ZERO, Vec3A::NEG_Z, f32::INFINITY).unwrap();
         assert!((h.t - 1.0).abs() < 1e-5);
         // the hit triangle is one of the first quad's, in BVH order
         assert!(order[h.prim as usize] < 2);
         assert!(bvh.occluded(Vec3A::ZERO, Vec3A::NEG_Z, 2.0));
         assert!(!bvh.occluded(Vec3A::ZERO, Vec3A::NEG_Z, 0.5));
-        assert!(
-            bvh.intersect(Vec3A::ZERO, Vec3A::Z, f32::INFINITY)
-                .is_none()
-        );
-        let p = bvh.hit_point(
-            Vec3A::new(0.3, 0.2, 0.0),
-            Vec3A::NEG_Z,
-            &bvh.intersect(Vec3A::new(0.3, 0.2, 0.0), Vec3A::NEG_Z, 10.0)
-                .unwrap(),
-        );
+        assert!(bvh.intersect(Vec3A::ZERO, Vec3A::Z, f32::INFINITY).is_none());
+        let p =
+            bvh.hit_point(Vec3A::new(0.3, 0.2, 0.0), Vec3A::NEG_Z, &bvh.intersect(Vec3A::new(0.3, 0.2, 0.0), Vec3A::NEG_Z, 10.0).unwrap());
         assert!((p - Vec3A::new(0.3, 0.2, -1.0)).length() < 1e-5, "{p}");
     }
 

@@ -23,14 +23,7 @@ impl Camera {
         // Gram–Schmidt, so a sheared transform still gives an orthonormal frame.
         let right = forward.cross(up0).try_normalize()?;
         let up = right.cross(forward);
-        origin.is_finite().then_some(Camera {
-            origin,
-            forward,
-            right,
-            up,
-            tan_half_fov: (yfov * 0.5).tan(),
-            aspect,
-        })
+        origin.is_finite().then_some(Camera { origin, forward, right, up, tan_half_fov: (yfov * 0.5).tan(), aspect })
     }
 
     /// The primary ray through film position (px, py) in pixels, (0, 0) the top-left corner
@@ -40,10 +33,7 @@ impl Camera {
         let aspect = width as f32 / height as f32;
         let x = (2.0 * px / width as f32 - 1.0) * self.tan_half_fov * aspect;
         let y = (1.0 - 2.0 * py / height as f32) * self.tan_half_fov;
-        (
-            self.origin,
-            (self.forward + self.right * x + self.up * y).normalize(),
-        )
+        (self.origin, (self.forward + self.right * x + self.up * y).normalize())
     }
 
     /// The default resolution: 512 wide at the camera's aspect ratio (1 when it has none).

@@ -30,12 +30,7 @@ pub struct LightSample {
 #[inline]
 pub fn sample_light(scene: &Scene, light: &Light, p: Vec3A, u: Vec2) -> Option<LightSample> {
     match light {
-        Light::Area {
-            triangles,
-            cdf,
-            area,
-            radiance,
-        } => {
+        Light::Area { triangles, cdf, area, radiance } => {
             // Choose a triangle by area with u.x, then reuse the remainder of u.x inside it so
             // stratification of u carries over onto the emitter.
             let target = u.x * area;
@@ -59,37 +54,15 @@ pub fn sample_light(scene: &Scene, light: &Light, p: Vec3A, u: Vec2) -> Option<L
             if cos_y <= 0.0 {
                 return None; // emitters shine from their front face only
             }
-            Some(LightSample {
-                wi,
-                dist,
-                li: *radiance,
-                pdf: dist2 / (cos_y * area),
-                delta: false,
-                target: y,
-            })
+            Some(LightSample { wi, dist, li: *radiance, pdf: dist2 / (cos_y * area), delta: false, target: y })
         }
-        Light::Point {
-            position,
-            intensity,
-        } => {
+        Light::Point { position, intensity } => {
             let d = *position - p;
             let dist2 = d.length_squared();
             let dist = dist2.sqrt();
-            (dist > 0.0).then(|| LightSample {
-                wi: d / dist,
-                dist,
-                li: *intensity / dist2,
-                pdf: 1.0,
-                delta: true,
-                target: *position,
-            })
+            (dist > 0.0).then(|| LightSample { wi: d / dist, dist, li: *intensity / dist2, pdf: 1.0, delta: true, target: *position })
         }
-        Light::Spot {
-            position,
-            direction,
-            cos_outer,
-            intensity,
-        } => {
+        Light::Spot { position, direction, cos_outer, intensity } => {
             let d = *position - p;
             let dist2 = d.length_squared();
             let dist = dist2.sqrt();
@@ -140,21 +113,10 @@ pub fn visible(bvh: &Bvh, p: Vec3A, n: Vec3A, s: &LightSample, rays: &mut RayCou
 /// The stratified explicit estimate of direct light at a diffuse point: the sum over lights of
 /// ∫ Le V cos θ_x dω (irradiance-like; multiply by ρ/π for radiance), with `per_light` shadow
 /// rays per area light on a jittered grid over its area and one per punctual light.
-pub fn direct_stratified(
-    scene: &Scene,
-    p: Vec3A,
-    n: Vec3A,
-    per_light: u32,
-    sampler: &mut Sampler,
-    rays: &mut RayCounts,
-) -> Vec3A {
+pub fn direct_stratified(scene: &Scene, p: Vec3A, n: Vec3A, per_light: u32, sampler: &mut Sampler, rays: &mut RayCounts) -> Vec3A {
     let mut sum = Vec3A::ZERO;
     for light in &scene.lights {
-        let n_samples = if light.is_delta() {
-            1
-        } else {
-            per_light.max(1)
-        };
+        let n_samples = if light.is_delta() { 1 } else { per_light.max(1) };
         let mut acc = Vec3A::ZERO;
         for k in 0..n_samples {
             let u = stratum_2d(k, n_samples, sampler.next_2d());

@@ -27,10 +27,7 @@ pub enum FilmError {
     #[error("EXR: {0}")]
     Exr(#[from] exr::error::Error),
     #[error("{path}: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
+    Io { path: String, source: std::io::Error },
     #[error("PNG: {0}")]
     Png(#[from] png::EncodingError),
     #[error("EXR has no R, G, B channels")]
@@ -40,30 +37,15 @@ pub enum FilmError {
 impl Film {
     pub fn new(rect: Rect, names: &[&str]) -> Film {
         let n = rect.area();
-        Film {
-            rect,
-            channels: names
-                .iter()
-                .map(|s| Channel {
-                    name: s.to_string(),
-                    data: vec![0.0; n],
-                })
-                .collect(),
-        }
+        Film { rect, channels: names.iter().map(|s| Channel { name: s.to_string(), data: vec![0.0; n] }).collect() }
     }
 
     pub fn channel(&self, name: &str) -> Option<&[f32]> {
-        self.channels
-            .iter()
-            .find(|c| c.name == name)
-            .map(|c| c.data.as_slice())
+        self.channels.iter().find(|c| c.name == name).map(|c| c.data.as_slice())
     }
 
     pub fn channel_mut(&mut self, name: &str) -> Option<&mut Vec<f32>> {
-        self.channels
-            .iter_mut()
-            .find(|c| c.name == name)
-            .map(|c| &mut c.data)
+        self.channels.iter_mut().find(|c| c.name == name).map(|c| &mut c.data)
     }
 
     /// Writes pixel (x, y) (frame coordinates) of channel `c`.
@@ -90,45 +72,24 @@ impl Film {
 
     /// Linear float32 EXR, ZIP-compressed scanlines, channels R, G, B and the extras.
     pub fn write_exr(&self, path: &Path) -> std::result::Result<(), FilmError> {
-        let list: SmallVec<[AnyChannel<FlatSamples>; 4]> = self
-            .channels
-            .iter()
-            .map(|c| AnyChannel::new(c.name.as_str(), FlatSamples::F32(c.data.clone())))
-            .collect();
-        let encoding = Encoding {
-            compression: Compression::ZIP16,
-            blocks: Blocks::ScanLines,
-            line_order: LineOrder::Increasing,
-        };
-        let layer = Layer::new(
-            (self.rect.w as usize, self.rect.h as usize),
-            LayerAttributes::default(),
-            encoding,
-            AnyChannels::sort(list),
-        );
+        let list: SmallVec<[AnyChannel<FlatSamples>; 4]> =
+            self.channels.iter().map(|c| AnyChannel::new(c.name.as_str(), FlatSamples::F32(c.data.clone()))).collect();
+        let encoding = Encoding { compression: Compression::ZIP16, blocks: Blocks::ScanLines, line_order: LineOrder::Increasing };
+        let layer = Layer::new((self.rect.w as usize, self.rect.h as usize), LayerAttributes::default(), encoding, AnyChannels::sort(list));
         Image::from_layer(layer).write().to_file(path)?;
         Ok(())
     }
 
     /// Reads every float channel of an EXR's first layer (R, G, B required).
     pub fn read_exr(path: &Path) -> std::result::Result<Film, FilmError> {
-        let image = read()
-            .no_deep_data()
-            .largest_resolution_level()
-            .all_channels()
-            .first_valid_layer()
-            .all_attributes()
-            .from_file(path)?;
+        let image = read().no_deep_data().largest_resolution_level().all_channels().first_valid_layer().all_attributes().from_file(path)?;
         let size = image.layer_data.size;
         let mut channels: Vec<Channel> = image
             .layer_data
             .channel_data
             .list
             .iter()
-            .map(|c| Channel {
-                name: c.name.to_string(),
-                data: c.sample_data.values_as_f32().collect(),
-            })
+            .map(|c| Channel { name: c.name.to_string(), data: c.sample_data.values_as_f32().collect() })
             .collect();
         // R, G, B first, the rest in file order.
         let pos = |n: &str| ["R", "G", "B"].iter().position(|&k| k == n).unwrap_or(3);
@@ -136,56 +97,33 @@ impl Film {
         if channels.len() < 3 || channels[2].name != "B" {
             return Err(FilmError::NoRgb);
         }
-        Ok(Film {
-            rect: Rect {
-                x: 0,
-                y: 0,
-                w: size.0 as u32,
-                h: size.1 as u32,
-            },
-            channels,
-        })
+        Ok(Film { rect: Rect { x: 0, y: 0, w: size.0 as u32, h: size.1 as u32 }, channels })
     }
 
     /// (R, G, B) of pixel index i.
     #[inline]
     pub fn rgb(&self, i: usize) -> [f32; 3] {
-        [
-            self.channels[0].data[i],
-            self.channels[1].data[i],
-            self.channels[2].data[i],
-        ]
+        [self.channels[0].data[i], self.channels[1].data[i], self.channels[2].data[i]]
     }
 
     /// Mean over all pixels and the three colour channels.
     pub fn mean_radiance(&self) -> f64 {
         let n = self.rect.area();
-        (0..3)
-            .map(|c| self.channels[c].data.iter().map(|&v| v as f64).sum::<f64>())
-            .sum::<f64>()
-            / (3 * n) as f64
+        (0..3).map(|c| self.channels[c].data.iter().map(|&v| v as f64).sum::<f64>()).sum::<f64>() / (3 * n) as f64
     }
 
     /// An sRGB PNG for people: exposure 0.18 / mean luminance, Reinhard x/(1+x), sRGB OETF —
     /// the fixed tone map the eval kit uses for FLIP.
     pub fn preview_png(&self) -> std::result::Result<Vec<u8>, FilmError> {
         let n = self.rect.area();
-        let lum: f64 = (0..n)
-            .map(|i| luminance(self.rgb(i)) as f64)
-            .filter(|v| v.is_finite())
-            .sum::<f64>()
-            / n.max(1) as f64;
+        let lum: f64 = (0..n).map(|i| luminance(self.rgb(i)) as f64).filter(|v| v.is_finite()).sum::<f64>() / n.max(1) as f64;
         let k = if lum > 0.0 { (0.18 / lum) as f32 } else { 1.0 };
         let mut bytes = Vec::with_capacity(n * 3);
         for i in 0..n {
             for v in self.rgb(i) {
                 let x = if v.is_finite() { (v * k).max(0.0) } else { 0.0 };
                 let x = x / (1.0 + x);
-                let s = if x <= 0.003_130_8 {
-                    12.92 * x
-                } else {
-                    1.055 * x.powf(1.0 / 2.4) - 0.055
-                };
+                let s = if x <= 0.003_130_8 { 12.92 * x } else { 1.055 * x.powf(1.0 / 2.4) - 0.055 };
                 bytes.push((s.clamp(0.0, 1.0) * 255.0 + 0.5) as u8);
             }
         }
@@ -201,10 +139,7 @@ impl Film {
 
     pub fn write_preview_png(&self, path: &Path) -> std::result::Result<(), FilmError> {
         let png = self.preview_png()?;
-        std::fs::write(path, png).map_err(|e| FilmError::Io {
-            path: path.display().to_string(),
-            source: e,
-        })
+        std::fs::write(path, png).map_err(|e| FilmError::Io { path: path.display().to_string(), source: e })
     }
 }
 
@@ -219,12 +154,7 @@ mod tests {
 
     #[test]
     fn exr_round_trip_keeps_every_channel_bit_for_bit() {
-        let rect = Rect {
-            x: 0,
-            y: 0,
-            w: 7,
-            h: 5,
-        };
+        let rect = Rect { x: 0, y: 0, w: 7, h: 5 };
         let mut f = Film::new(rect, &["R", "G", "B", "samples"]);
         for (c, ch) in f.channels.iter_mut().enumerate() {
             for (i, v) in ch.data.iter_mut().enumerate() {
@@ -246,31 +176,10 @@ mod tests {
 
     #[test]
     fn blit_places_tiles() {
-        let mut frame = Film::new(
-            Rect {
-                x: 0,
-                y: 0,
-                w: 4,
-                h: 4,
-            },
-            &["R", "G", "B"],
-        );
-        let mut tile = Film::new(
-            Rect {
-                x: 2,
-                y: 1,
-                w: 2,
-                h: 2,
-            },
-            &["R", "G", "B"],
-        );
+        let mut frame = Film::new(Rect { x: 0, y: 0, w: 4, h: 4 }, &["R", "G", "B"]);
+        let mut tile = Film::new(Rect { x: 2, y: 1, w: 2, h: 2 }, &["R", "G", "B"]);
         tile.channels[1].data = vec![1.0, 2.0, 3.0, 4.0];
         frame.blit(&tile);
-        assert_eq!(
-            frame.channels[1].data,
-            vec![
-                0., 0., 0., 0., 0., 0., 1., 2., 0., 0., 3., 4., 0., 0., 0., 0.
-            ]
-        );
+        assert_eq!(frame.channels[1].data, vec![0., 0., 0., 0., 0., 0., 1., 2., 0., 0., 3., 4., 0., 0., 0., 0.]);
     }
 }

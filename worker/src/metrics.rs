@@ -41,12 +41,7 @@ fn rgb_planes(f: &Film) -> (Vec<[f64; 3]>, u64) {
 }
 
 pub fn compare(candidate: &Film, reference: &Film) -> Result<Metrics, SizeMismatch> {
-    let (cw, ch, rw, rh) = (
-        candidate.rect.w,
-        candidate.rect.h,
-        reference.rect.w,
-        reference.rect.h,
-    );
+    let (cw, ch, rw, rh) = (candidate.rect.w, candidate.rect.h, reference.rect.w, reference.rect.h);
     let mismatch = SizeMismatch { cw, ch, rw, rh };
     if cw % rw != 0 || ch % rh != 0 || cw / rw != ch / rh {
         return Err(mismatch);
@@ -75,12 +70,7 @@ pub fn compare(candidate: &Film, reference: &Film) -> Result<Metrics, SizeMismat
         lx += luminance([a[0] as f32, a[1] as f32, a[2] as f32]) as f64;
         lr += luminance([b[0] as f32, b[1] as f32, b[2] as f32]) as f64;
     }
-    Ok(Metrics {
-        rmse: (se / n).sqrt(),
-        relmse: rel / n,
-        mean_lum_ratio: lx / lr.max(1e-30),
-        nonfinite_pixels: bad,
-    })
+    Ok(Metrics { rmse: (se / n).sqrt(), relmse: rel / n, mean_lum_ratio: lx / lr.max(1e-30), nonfinite_pixels: bad })
 }
 
 #[cfg(test)]
@@ -90,29 +80,13 @@ mod tests {
 
     #[test]
     fn identical_images_score_zero_and_downsampling_is_exact() {
-        let mut r = Film::new(
-            Rect {
-                x: 0,
-                y: 0,
-                w: 2,
-                h: 2,
-            },
-            &["R", "G", "B"],
-        );
+        let mut r = Film::new(Rect { x: 0, y: 0, w: 2, h: 2 }, &["R", "G", "B"]);
         for c in &mut r.channels {
             c.data = vec![1.0, 2.0, 3.0, 4.0];
         }
         let m = compare(&r, &r).unwrap();
         assert_eq!((m.rmse, m.relmse, m.mean_lum_ratio), (0.0, 0.0, 1.0));
-        let mut big = Film::new(
-            Rect {
-                x: 0,
-                y: 0,
-                w: 4,
-                h: 4,
-            },
-            &["R", "G", "B"],
-        );
+        let mut big = Film::new(Rect { x: 0, y: 0, w: 4, h: 4 }, &["R", "G", "B"]);
         for c in &mut big.channels {
             for y in 0..4 {
                 for x in 0..4 {
@@ -125,20 +99,6 @@ mod tests {
         off.channels[0].data[0] = 2.0;
         let m = compare(&off, &r).unwrap();
         assert!((m.relmse - (1.0 / 1.01) / 12.0).abs() < 1e-12);
-        assert!(
-            compare(
-                &Film::new(
-                    Rect {
-                        x: 0,
-                        y: 0,
-                        w: 3,
-                        h: 2
-                    },
-                    &["R", "G", "B"]
-                ),
-                &r
-            )
-            .is_err()
-        );
+        assert!(compare(&Film::new(Rect { x: 0, y: 0, w: 3, h: 2 }, &["R", "G", "B"]), &r).is_err());
     }
 }

@@ -22,11 +22,7 @@ pub struct FrameOptions {
 
 impl Default for FrameOptions {
     fn default() -> Self {
-        Self {
-            threads: 0,
-            tile_size: 32,
-            reverse_order: false,
-        }
+        Self { threads: 0, tile_size: 32, reverse_order: false }
     }
 }
 
@@ -58,10 +54,7 @@ pub fn render_frame(
     if opts.reverse_order {
         tiles.reverse();
     }
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(opts.threads)
-        .build()
-        .map_err(|e| RenderError::Pool(e.to_string()))?;
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(opts.threads).build().map_err(|e| RenderError::Pool(e.to_string()))?;
     let done = AtomicUsize::new(0);
     let total = tiles.len();
     let outputs: Vec<TileOutput> = pool.install(|| {
@@ -74,23 +67,11 @@ pub fn render_frame(
             })
             .collect()
     });
-    let mut film = Film::new(
-        Rect {
-            x: 0,
-            y: 0,
-            w: width,
-            h: height,
-        },
-        &channel_names(settings.method),
-    );
+    let mut film = Film::new(Rect { x: 0, y: 0, w: width, h: height }, &channel_names(settings.method));
     let mut stats = RenderStats::default();
     for out in &outputs {
         film.blit(&out.film);
         stats.add(&out.stats);
     }
-    Ok(Frame {
-        film,
-        stats,
-        seconds: start.elapsed().as_secs_f64(),
-    })
+    Ok(Frame { film, stats, seconds: start.elapsed().as_secs_f64() })
 }

@@ -49,19 +49,13 @@ impl Sampler {
 
     /// A sub-stream, e.g. for one hemisphere cell: independent of the parent's later draws.
     pub fn fork(&self, salt: u64) -> Self {
-        Self {
-            key: mix64(self.key ^ mix64(salt.wrapping_add(0x632b_e59b_d9b4_e019))),
-            counter: 0,
-        }
+        Self { key: mix64(self.key ^ mix64(salt.wrapping_add(0x632b_e59b_d9b4_e019))), counter: 0 }
     }
 
     #[inline(always)]
     pub fn next_u64(&mut self) -> u64 {
         self.counter = self.counter.wrapping_add(1);
-        mix64(
-            self.key
-                .wrapping_add(self.counter.wrapping_mul(0x9e37_79b9_7f4a_7c15)),
-        )
+        mix64(self.key.wrapping_add(self.counter.wrapping_mul(0x9e37_79b9_7f4a_7c15)))
     }
 
     /// Uniform in [0, 1): the top 24 bits, so the result is exactly representable and never 1.
@@ -122,11 +116,7 @@ pub fn concentric_disk(u: Vec2) -> Vec2 {
     if o.x == 0.0 && o.y == 0.0 {
         return Vec2::ZERO;
     }
-    let (r, theta) = if o.x.abs() > o.y.abs() {
-        (o.x, (PI / 4.0) * (o.y / o.x))
-    } else {
-        (o.y, PI / 2.0 - (PI / 4.0) * (o.x / o.y))
-    };
+    let (r, theta) = if o.x.abs() > o.y.abs() { (o.x, (PI / 4.0) * (o.y / o.x)) } else { (o.y, PI / 2.0 - (PI / 4.0) * (o.x / o.y)) };
     Vec2::new(r * theta.cos(), r * theta.sin())
 }
 
@@ -145,10 +135,7 @@ pub fn stratum_2d(i: u32, n: u32, jitter: Vec2) -> Vec2 {
     let (nx, ny) = grid_for(n);
     let ix = i % nx;
     let iy = (i / nx) % ny;
-    Vec2::new(
-        (ix as f32 + jitter.x) / nx as f32,
-        (iy as f32 + jitter.y) / ny as f32,
-    )
+    Vec2::new((ix as f32 + jitter.x) / nx as f32, (iy as f32 + jitter.y) / ny as f32)
 }
 
 /// Factor n = nx · ny with nx ≥ ny as close as possible.
@@ -167,24 +154,9 @@ mod tests {
 
     #[test]
     fn streams_are_deterministic_and_distinct() {
-        let a: Vec<f32> = (0..8)
-            .map(|_| 0.0)
-            .scan(Sampler::new(7, 3, 4, 5, Stream::Pixel), |s, _| {
-                Some(s.next_f32())
-            })
-            .collect();
-        let b: Vec<f32> = (0..8)
-            .map(|_| 0.0)
-            .scan(Sampler::new(7, 3, 4, 5, Stream::Pixel), |s, _| {
-                Some(s.next_f32())
-            })
-            .collect();
-        let c: Vec<f32> = (0..8)
-            .map(|_| 0.0)
-            .scan(Sampler::new(7, 4, 3, 5, Stream::Pixel), |s, _| {
-                Some(s.next_f32())
-            })
-            .collect();
+        let a: Vec<f32> = (0..8).map(|_| 0.0).scan(Sampler::new(7, 3, 4, 5, Stream::Pixel), |s, _| Some(s.next_f32())).collect();
+        let b: Vec<f32> = (0..8).map(|_| 0.0).scan(Sampler::new(7, 3, 4, 5, Stream::Pixel), |s, _| Some(s.next_f32())).collect();
+        let c: Vec<f32> = (0..8).map(|_| 0.0).scan(Sampler::new(7, 4, 3, 5, Stream::Pixel), |s, _| Some(s.next_f32())).collect();
         assert_eq!(a, b);
         assert_ne!(a, c);
         assert!(a.iter().all(|v| (0.0..1.0).contains(v)));
@@ -203,24 +175,17 @@ mod tests {
         m /= n as f64;
         m2 /= n as f64;
         assert!((m - 0.5).abs() < 0.005, "mean {m}");
-        assert!(
-            (m2 - m * m - 1.0 / 12.0).abs() < 0.002,
-            "var {}",
-            m2 - m * m
-        );
+        assert!((m2 - m * m - 1.0 / 12.0).abs() < 0.002, "var {}", m2 - m * m);
     }
 
     #[test]
     fn frame_is_orthonormal() {
         let mut s = Sampler::new(2, 0, 0, 0, Stream::Pixel);
         for _ in 0..1000 {
-            let n =
-                Vec3A::new(s.next_f32() - 0.5, s.next_f32() - 0.5, s.next_f32() - 0.5).normalize();
+            let n = Vec3A::new(s.next_f32() - 0.5, s.next_f32() - 0.5, s.next_f32() - 0.5).normalize();
             let f = Frame::new(n);
             assert!((f.t.length() - 1.0).abs() < 1e-4 && (f.b.length() - 1.0).abs() < 1e-4);
-            assert!(
-                f.t.dot(f.b).abs() < 1e-4 && f.t.dot(n).abs() < 1e-4 && f.b.dot(n).abs() < 1e-4
-            );
+            assert!(f.t.dot(f.b).abs() < 1e-4 && f.t.dot(n).abs() < 1e-4 && f.b.dot(n).abs() < 1e-4);
             assert!((f.t.cross(f.b) - n).length() < 1e-3, "right-handed");
         }
     }
@@ -230,10 +195,7 @@ mod tests {
         // E[cos θ] under pdf cos θ/π is 2/3.
         let mut s = Sampler::new(3, 0, 0, 0, Stream::Pixel);
         let n = 100_000;
-        let mean: f64 = (0..n)
-            .map(|_| cosine_hemisphere(s.next_2d()).z as f64)
-            .sum::<f64>()
-            / n as f64;
+        let mean: f64 = (0..n).map(|_| cosine_hemisphere(s.next_2d()).z as f64).sum::<f64>() / n as f64;
         assert!((mean - 2.0 / 3.0).abs() < 0.005, "{mean}");
     }
 

@@ -101,6 +101,9 @@ pub struct RenderSettings {
     pub walk: Walk,
     pub reuse_guard: ReuseGuard,
     pub projection: Projection,
+    /// Paths traced from each new cell ray's hit, averaged (the paper: 1). A traced cell is
+    /// reused by many pixels, so refining its value is cheap per pixel.
+    pub cell_paths: u32,
     /// Re-trace a hemisphere's cache-filled super-cells when fewer than this fraction of its
     /// super-cells hold a fresh or reusable value (0 disables the fallback).
     pub refine_threshold: f32,
@@ -126,6 +129,7 @@ impl Default for RenderSettings {
             walk: Walk::Serpentine,
             reuse_guard: ReuseGuard::Plane,
             projection: Projection::Fast,
+            cell_paths: 1,
             refine_threshold: 0.0,
         }
     }
@@ -146,8 +150,7 @@ impl RenderSettings {
     }
 
     pub fn hemi_depth(&self) -> u32 {
-        self.hemi_depth
-            .unwrap_or(self.max_depth.saturating_sub(1).max(1))
+        self.hemi_depth.unwrap_or(self.max_depth.saturating_sub(1).max(1))
     }
 
     pub fn cells(&self) -> u32 {
@@ -172,10 +175,7 @@ impl RenderSettings {
             return Err(format!("spp {spp} must be within 1..={MAX_SPP}"));
         }
         if self.max_depth == 0 || self.max_depth > MAX_DEPTH {
-            return Err(format!(
-                "max_depth {} must be within 1..={MAX_DEPTH}",
-                self.max_depth
-            ));
+            return Err(format!("max_depth {} must be within 1..={MAX_DEPTH}", self.max_depth));
         }
         if let Some(d) = self.hemi_depth {
             if d == 0 || d > MAX_DEPTH {
@@ -183,21 +183,12 @@ impl RenderSettings {
             }
         }
         if !(1..=1024).contains(&self.cells_z) || !(1..=4096).contains(&self.cells_phi) {
-            return Err(format!(
-                "cells_z {} must be within 1..=1024 and cells_phi {} within 1..=4096",
-                self.cells_z, self.cells_phi
-            ));
+            return Err(format!("cells_z {} must be within 1..=1024 and cells_phi {} within 1..=4096", self.cells_z, self.cells_phi));
         }
         if self.cells() > 1 << 20 {
-            return Err(format!(
-                "cells_z × cells_phi = {} exceeds 1048576",
-                self.cells()
-            ));
+            return Err(format!("cells_z × cells_phi = {} exceeds 1048576", self.cells()));
         }
-        if self.supercell == 0
-            || self.cells_z % self.supercell != 0
-            || self.cells_phi % self.supercell != 0
-        {
+        if self.supercell == 0 || self.cells_z % self.supercell != 0 || self.cells_phi % self.supercell != 0 {
             return Err(format!(
                 "supercell {} must be at least 1 and divide cells_z {} and cells_phi {}",
                 self.supercell, self.cells_z, self.cells_phi
@@ -209,16 +200,13 @@ impl RenderSettings {
             }
         }
         if self.shadow_rays == 0 || self.shadow_rays > 4096 {
-            return Err(format!(
-                "shadow_rays {} must be within 1..=4096",
-                self.shadow_rays
-            ));
+            return Err(format!("shadow_rays {} must be within 1..=4096", self.shadow_rays));
+        }
+        if self.cell_paths == 0 || self.cell_paths > 1024 {
+            return Err(format!("cell_paths {} must be within 1..=1024", self.cell_paths));
         }
         if !(0.0..=1.0).contains(&self.refine_threshold) {
-            return Err(format!(
-                "refine_threshold {} must be within 0..=1",
-                self.refine_threshold
-            ));
+            return Err(format!("refine_threshold {} must be within 0..=1", self.refine_threshold));
         }
         Ok(())
     }
@@ -243,28 +231,17 @@ mod tests {
         assert_eq!(s.method, Method::Hemicache);
         assert_eq!(s.spp(), 2);
         assert_eq!(s.max_depth, 64);
-        let e = serde_json::from_str::<RenderSettings>(r#"{"sppp":2}"#)
-            .unwrap_err()
-            .to_string();
+        let e = serde_json::from_str::<RenderSettings>(r#"{"sppp":2}"#).unwrap_err().to_string();
         assert!(e.contains("sppp"), "{e}");
     }
 
     #[test]
     fn validation_names_the_field() {
-        let s = RenderSettings {
-            spp: Some(0),
-            ..Default::default()
-        };
+        let s = RenderSettings { spp: Some(0), ..Default::default() };
         assert!(s.validate().unwrap_err().contains("spp"));
-        let s = RenderSettings {
-            cells_z: 31,
-            ..Default::default()
-        };
+        let s = RenderSettings { cells_z: 31, ..Default::default() };
         assert!(s.validate().unwrap_err().contains("supercell"));
-        let s = RenderSettings {
-            width: Some(100_000),
-            ..Default::default()
-        };
+        let s = RenderSettings { width: Some(100_000), ..Default::default() };
         assert!(s.validate().unwrap_err().contains("width"));
         assert!(RenderSettings::default().validate().is_ok());
     }

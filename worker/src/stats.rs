@@ -85,14 +85,7 @@ impl RenderStats {
     }
 
     /// The JSON written by `--stats` and carried in job status.
-    pub fn to_json(
-        &self,
-        seconds: f64,
-        width: u32,
-        height: u32,
-        spp: u32,
-        method: &str,
-    ) -> serde_json::Value {
+    pub fn to_json(&self, seconds: f64, width: u32, height: u32, spp: u32, method: &str) -> serde_json::Value {
         let thread_seconds = self.projection_seconds + self.tracing_seconds + self.other_seconds;
         serde_json::json!({
             "method": method,

@@ -33,12 +33,7 @@ impl Rect {
         let y0 = self.y.max(o.y);
         let x1 = (self.x + self.w).min(o.x + o.w);
         let y1 = (self.y + self.h).min(o.y + o.h);
-        Rect {
-            x: x0,
-            y: y0,
-            w: x1.saturating_sub(x0),
-            h: y1.saturating_sub(y0),
-        }
+        Rect { x: x0, y: y0, w: x1.saturating_sub(x0), h: y1.saturating_sub(y0) }
     }
 }
 
@@ -48,12 +43,7 @@ pub fn plan_tiles(width: u32, height: u32, tile: u32) -> Vec<Rect> {
     let mut out = Vec::new();
     for y in (0..height).step_by(tile as usize) {
         for x in (0..width).step_by(tile as usize) {
-            out.push(Rect {
-                x,
-                y,
-                w: tile.min(width - x),
-                h: tile.min(height - y),
-            });
+            out.push(Rect { x, y, w: tile.min(width - x), h: tile.min(height - y) });
         }
     }
     out
@@ -91,10 +81,7 @@ fn render_path_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Til
     let start = Instant::now();
     let (width, height) = settings.resolve_size(scene);
     let spp = settings.spp();
-    let tracer = PathTracer {
-        scene,
-        max_depth: settings.max_depth,
-    };
+    let tracer = PathTracer { scene, max_depth: settings.max_depth };
     let mut film = Film::new(rect, &channel_names(Method::Path));
     let mut stats = RenderStats::default();
     for y in rect.y..rect.y + rect.h {
@@ -103,12 +90,8 @@ fn render_path_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Til
             for s in 0..spp {
                 let mut sampler = Sampler::new(settings.seed, x, y, s, Stream::Pixel);
                 let j = sampler.next_2d();
-                let (o, d) = scene
-                    .camera
-                    .ray(width, height, x as f32 + j.x, y as f32 + j.y);
-                let l = tracer
-                    .trace(o, d, FirstSegment::Camera, &mut sampler, &mut stats.rays)
-                    .radiance;
+                let (o, d) = scene.camera.ray(width, height, x as f32 + j.x, y as f32 + j.y);
+                let l = tracer.trace(o, d, FirstSegment::Camera, &mut sampler, &mut stats.rays).radiance;
                 // A non-finite sample (it should not happen) must not poison the pixel.
                 if l.is_finite() {
                     sum += glam::DVec3::new(l.x as f64, l.y as f64, l.z as f64);

@@ -6,20 +6,12 @@ use worker::{Method, RenderSettings};
 
 fn check(name: &str, method: Method, spp: u32, tol: f64) {
     let scene = load(name);
-    let s = RenderSettings {
-        method,
-        spp: Some(spp),
-        ..Default::default()
-    };
+    let s = RenderSettings { method, spp: Some(spp), ..Default::default() };
     let film = render(&scene, &s, 0, 16);
     let got = film.mean_radiance();
     let exp = expected_mean(name);
     let err = got / exp - 1.0;
-    assert!(
-        err.abs() < tol,
-        "{name} {method:?}: mean {got:.5}, expected {exp:.5} ({:+.3}%)",
-        err * 100.0
-    );
+    assert!(err.abs() < tol, "{name} {method:?}: mean {got:.5}, expected {exp:.5} ({:+.3}%)", err * 100.0);
 }
 
 #[test]
@@ -56,25 +48,10 @@ fn spot_light_hemicache() {
 #[test]
 fn max_depth_counts_segments() {
     let scene = load("test_furnace");
-    let mean = |d| {
-        render(
-            &scene,
-            &RenderSettings {
-                spp: Some(64),
-                max_depth: d,
-                ..Default::default()
-            },
-            0,
-            16,
-        )
-        .mean_radiance()
-    };
+    let mean = |d| render(&scene, &RenderSettings { spp: Some(64), max_depth: d, ..Default::default() }, 0, 16).mean_radiance();
     // Furnace: L = Le Σ_{k<d} a^k with a = 0.8, Le = 1.
     for (d, exp) in [(1u32, 1.0f64), (2, 1.8), (3, 2.44)] {
         let got = mean(d);
-        assert!(
-            (got / exp - 1.0).abs() < 0.01,
-            "max_depth {d}: {got} vs {exp}"
-        );
+        assert!((got / exp - 1.0).abs() < 0.01, "max_depth {d}: {got} vs {exp}");
     }
 }

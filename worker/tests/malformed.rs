@@ -13,16 +13,12 @@ fn room() -> Value {
 
 fn buffer(g: &Value) -> Vec<u8> {
     let uri = g["buffers"][0]["uri"].as_str().unwrap();
-    base64::engine::general_purpose::STANDARD
-        .decode(uri.split_once(',').unwrap().1)
-        .unwrap()
+    base64::engine::general_purpose::STANDARD.decode(uri.split_once(',').unwrap().1).unwrap()
 }
 
 fn set_buffer(g: &mut Value, bytes: &[u8]) {
-    g["buffers"][0]["uri"] = json!(format!(
-        "data:application/octet-stream;base64,{}",
-        base64::engine::general_purpose::STANDARD.encode(bytes)
-    ));
+    g["buffers"][0]["uri"] =
+        json!(format!("data:application/octet-stream;base64,{}", base64::engine::general_purpose::STANDARD.encode(bytes)));
     g["buffers"][0]["byteLength"] = json!(bytes.len());
 }
 
@@ -31,12 +27,7 @@ fn load_bytes(bytes: &[u8], opts: &LoadOptions) -> Result<Scene, String> {
 }
 
 fn refuse(name: &str, g: &Value, expect: &[&str]) {
-    refuse_bytes(
-        name,
-        &serde_json::to_vec(g).unwrap(),
-        expect,
-        &LoadOptions::default(),
-    );
+    refuse_bytes(name, &serde_json::to_vec(g).unwrap(), expect, &LoadOptions::default());
 }
 
 fn refuse_bytes(name: &str, bytes: &[u8], expect: &[&str], opts: &LoadOptions) {
@@ -44,10 +35,7 @@ fn refuse_bytes(name: &str, bytes: &[u8], expect: &[&str], opts: &LoadOptions) {
         Ok(_) => panic!("{name}: a malformed scene was accepted"),
         Err(msg) => {
             for e in expect {
-                assert!(
-                    msg.contains(e),
-                    "{name}: error {msg:?} does not mention {e:?}"
-                );
+                assert!(msg.contains(e), "{name}: error {msg:?} does not mention {e:?}");
             }
         }
     }
@@ -60,33 +48,19 @@ fn byte_offset(g: &Value, accessor: usize) -> usize {
 
 #[test]
 fn the_unbroken_room_loads() {
-    let s = load_bytes(
-        &serde_json::to_vec(&room()).unwrap(),
-        &LoadOptions::default(),
-    )
-    .unwrap();
+    let s = load_bytes(&serde_json::to_vec(&room()).unwrap(), &LoadOptions::default()).unwrap();
     assert_eq!(s.triangle_count, 36);
     assert!(s.warnings.is_empty(), "{:?}", s.warnings);
 }
 
 #[test]
 fn not_gltf_at_all() {
-    refuse_bytes(
-        "garbage",
-        b"\x00\x01hello",
-        &["glTF"],
-        &LoadOptions::default(),
-    );
+    refuse_bytes("garbage", b"\x00\x01hello", &["glTF"], &LoadOptions::default());
     refuse_bytes("empty", b"", &["glTF"], &LoadOptions::default());
     let mut truncated = serde_json::to_vec(&room()).unwrap();
     truncated.truncate(truncated.len() / 2);
     refuse_bytes("truncated", &truncated, &["glTF"], &LoadOptions::default());
-    refuse_bytes(
-        "bad glb",
-        b"glTF\x02\x00\x00\x00\xff\xff\xff\xff",
-        &["glTF"],
-        &LoadOptions::default(),
-    );
+    refuse_bytes("bad glb", b"glTF\x02\x00\x00\x00\xff\xff\xff\xff", &["glTF"], &LoadOptions::default());
 }
 
 #[test]
@@ -104,10 +78,7 @@ fn camera_index_out_of_range() {
         "camera 5",
         &serde_json::to_vec(&room()).unwrap(),
         &["--camera 5", "1 camera"],
-        &LoadOptions {
-            camera: Some(5),
-            ..Default::default()
-        },
+        &LoadOptions { camera: Some(5), ..Default::default() },
     );
 }
 
@@ -161,11 +132,7 @@ fn index_out_of_range() {
     let o = byte_offset(&g, 2);
     b[o..o + 4].copy_from_slice(&99u32.to_le_bytes());
     set_buffer(&mut g, &b);
-    refuse(
-        "index",
-        &g,
-        &["mesh 0", "primitive 0", "index 99 is out of range"],
-    );
+    refuse("index", &g, &["mesh 0", "primitive 0", "index 99 is out of range"]);
 }
 
 #[test]
@@ -185,10 +152,7 @@ fn buffer_view_past_its_buffer() {
 #[test]
 fn missing_position() {
     let mut g = room();
-    g["meshes"][1]["primitives"][0]["attributes"]
-        .as_object_mut()
-        .unwrap()
-        .remove("POSITION");
+    g["meshes"][1]["primitives"][0]["attributes"].as_object_mut().unwrap().remove("POSITION");
     refuse("no POSITION", &g, &["meshes[1]", "POSITION"]);
 }
 
@@ -225,13 +189,7 @@ fn external_buffer_outside_scene_folder() {
     let mut g = room();
     g["buffers"][0]["uri"] = json!("../../etc/passwd");
     let dir = std::env::temp_dir();
-    let e = Scene::from_gltf_slice(
-        &serde_json::to_vec(&g).unwrap(),
-        Some(&dir),
-        &LoadOptions::default(),
-    )
-    .unwrap_err()
-    .to_string();
+    let e = Scene::from_gltf_slice(&serde_json::to_vec(&g).unwrap(), Some(&dir), &LoadOptions::default()).unwrap_err().to_string();
     assert!(e.contains("outside the scene's folder"), "{e}");
 }
 
@@ -287,15 +245,9 @@ fn bad_spot_cone() {
     let mut g = room();
     g["extensionsUsed"] = json!(["KHR_lights_punctual"]);
     g["extensions"] = json!({"KHR_lights_punctual": {"lights": [{"type": "spot", "intensity": 100.0, "spot": {"outerConeAngle": 2.5, "innerConeAngle": 0.1}}]}});
-    g["nodes"]
-        .as_array_mut()
-        .unwrap()
-        .push(json!({"name": "spot", "extensions": {"KHR_lights_punctual": {"light": 0}}}));
+    g["nodes"].as_array_mut().unwrap().push(json!({"name": "spot", "extensions": {"KHR_lights_punctual": {"light": 0}}}));
     let n = g["nodes"].as_array().unwrap().len() - 1;
-    g["scenes"][0]["nodes"]
-        .as_array_mut()
-        .unwrap()
-        .push(json!(n));
+    g["scenes"][0]["nodes"].as_array_mut().unwrap().push(json!(n));
     refuse("spot", &g, &["light 0", "outerConeAngle"]);
 }
 
@@ -305,17 +257,11 @@ fn unsupported_features_are_warnings_not_errors() {
     g["meshes"][0]["primitives"][0]["mode"] = json!(0); // POINTS
     g["materials"][1]["pbrMetallicRoughness"]["metallicFactor"] = json!(0.5);
     g["extensionsUsed"] = json!(["KHR_lights_punctual", "KHR_materials_clearcoat"]);
-    g["extensions"] =
-        json!({"KHR_lights_punctual": {"lights": [{"type": "directional", "intensity": 1.0}]}});
+    g["extensions"] = json!({"KHR_lights_punctual": {"lights": [{"type": "directional", "intensity": 1.0}]}});
     g["nodes"][0]["extensions"] = json!({"KHR_lights_punctual": {"light": 0}});
     let s = load_bytes(&serde_json::to_vec(&g).unwrap(), &LoadOptions::default()).unwrap();
     let all = s.warnings.join("\n");
-    for w in [
-        "mode",
-        "Lambertian",
-        "KHR_materials_clearcoat",
-        "directional",
-    ] {
+    for w in ["mode", "Lambertian", "KHR_materials_clearcoat", "directional"] {
         assert!(all.contains(w), "no warning about {w}: {all}");
     }
     assert_eq!(s.triangle_count, 34, "the POINTS primitive was skipped");
@@ -356,12 +302,7 @@ fn external_bin_and_glb_load_the_same_scene() {
     glb.extend(&b);
     let c = load_bytes(&glb, &LoadOptions::default()).unwrap();
     let d = load("room");
-    let settings = worker::RenderSettings {
-        width: Some(24),
-        height: Some(24),
-        spp: Some(2),
-        ..Default::default()
-    };
+    let settings = worker::RenderSettings { width: Some(24), height: Some(24), spp: Some(2), ..Default::default() };
     let fa = render(&a, &settings, 1, 8);
     assert_eq!(fa, render(&c, &settings, 1, 8));
     assert_eq!(fa, render(&d, &settings, 1, 8));

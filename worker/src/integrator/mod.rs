@@ -54,11 +54,7 @@ impl Interaction {
     /// Radiance emitted toward the ray's origin (front face only).
     #[inline]
     pub fn emitted(&self, scene: &Scene) -> Vec3A {
-        if self.front {
-            self.material(scene).emission
-        } else {
-            Vec3A::ZERO
-        }
+        if self.front { self.material(scene).emission } else { Vec3A::ZERO }
     }
 
     #[inline]

@@ -44,10 +44,18 @@ pub struct Traced {
 impl<'a> PathTracer<'a> {
     /// Radiance arriving at `origin` from direction `dir`, estimated by one path of at most
     /// `self.max_depth` segments.
-    pub fn trace(
+    pub fn trace(&self, origin: Vec3A, dir: Vec3A, first: FirstSegment, sampler: &mut Sampler, rays: &mut RayCounts) -> Traced {
+        self.trace_with(origin, dir, None, first, sampler, rays)
+    }
+
+    /// [`PathTracer::trace`] with the first segment's hit already known (`Some(None)`: it
+    /// escaped), so several paths can continue from one cell ray's hit point without casting
+    /// that ray again.
+    pub fn trace_with(
         &self,
         origin: Vec3A,
         dir: Vec3A,
+        known_first: Option<Option<crate::bvh::Hit>>,
         first: FirstSegment,
         sampler: &mut Sampler,
         rays: &mut RayCounts,
@@ -62,15 +70,18 @@ impl<'a> PathTracer<'a> {
         let mut prev_p = origin;
         let mut first_hit = None;
         for depth in 0..self.max_depth {
-            if depth == 0 {
-                match first {
-                    FirstSegment::Camera => rays.camera += 1,
-                    _ => rays.hemisphere += 1,
+            let hit = match (depth, known_first) {
+                (0, Some(h)) => h,
+                _ => {
+                    match (depth, first) {
+                        (0, FirstSegment::Camera) => rays.camera += 1,
+                        (0, _) => rays.hemisphere += 1,
+                        _ => rays.path += 1,
+                    }
+                    scene.bvh.intersect(o, d, f32::INFINITY)
                 }
-            } else {
-                rays.path += 1;
-            }
-            let Some(hit) = scene.bvh.intersect(o, d, f32::INFINITY) else {
+            };
+            let Some(hit) = hit else {
                 l += beta * scene.background;
                 break;
             };
@@ -80,9 +91,7 @@ impl<'a> PathTracer<'a> {
             }
             let mat = si.material(scene);
             let le = si.emitted(scene);
-            if le.max_element() > 0.0
-                && !(depth == 0 && first == FirstSegment::CellExcludingEmission)
-            {
+            if le.max_element() > 0.0 && !(depth == 0 && first == FirstSegment::CellExcludingEmission) {
                 let w = match bsdf_pdf {
                     Some(pdf) if scene.triangles[si.prim as usize].light != NO_LIGHT => {
                         power_heuristic(pdf, area_light_pdf(scene, si.prim, prev_p, si.p))
@@ -113,11 +122,7 @@ impl<'a> PathTracer<'a> {
                             let cos = si.n.dot(s.wi);
                             if cos > 0.0 && visible(&scene.bvh, si.p, si.n, &s, rays) {
                                 let light_pdf = pmf * s.pdf;
-                                let w = if s.delta {
-                                    1.0
-                                } else {
-                                    power_heuristic(light_pdf, cos * FRAC_1_PI)
-                                };
+                                let w = if s.delta { 1.0 } else { power_heuristic(light_pdf, cos * FRAC_1_PI) };
                                 l += beta * f * s.li * (cos * w / light_pdf);
                             }
                         }
@@ -140,9 +145,6 @@ impl<'a> PathTracer<'a> {
                 beta /= q;
             }
         }
-        Traced {
-            radiance: l,
-            first_hit,
-        }
+        Traced { radiance: l, first_hit }
     }
 }

@@ -14,32 +14,16 @@ struct Layout<'b> {
     count: usize,
 }
 
-fn layout<'b>(
-    acc: &gltf::Accessor,
-    buffers: &'b [Vec<u8>],
-    elem_size: usize,
-) -> Result<Layout<'b>, SceneError> {
-    let bad = |msg: String| SceneError::Accessor {
-        accessor: acc.index(),
-        msg,
-    };
+fn layout<'b>(acc: &gltf::Accessor, buffers: &'b [Vec<u8>], elem_size: usize) -> Result<Layout<'b>, SceneError> {
+    let bad = |msg: String| SceneError::Accessor { accessor: acc.index(), msg };
     if acc.sparse().is_some() {
         return Err(bad("sparse accessors are not supported".into()));
     }
-    let view = acc
-        .view()
-        .ok_or_else(|| bad("has no bufferView (all-zero accessors are not supported)".into()))?;
-    let buffer = buffers.get(view.buffer().index()).ok_or_else(|| {
-        bad(format!(
-            "refers to missing buffer {}",
-            view.buffer().index()
-        ))
-    })?;
+    let view = acc.view().ok_or_else(|| bad("has no bufferView (all-zero accessors are not supported)".into()))?;
+    let buffer = buffers.get(view.buffer().index()).ok_or_else(|| bad(format!("refers to missing buffer {}", view.buffer().index())))?;
     let stride = view.stride().unwrap_or(elem_size);
     if stride < elem_size {
-        return Err(bad(format!(
-            "byteStride {stride} is smaller than its element size {elem_size}"
-        )));
+        return Err(bad(format!("byteStride {stride} is smaller than its element size {elem_size}")));
     }
     let count = acc.count();
     let view_end = view.offset().checked_add(view.length());
@@ -54,17 +38,9 @@ fn layout<'b>(
         )));
     }
     if count == 0 {
-        return Ok(Layout {
-            bytes: &[],
-            offset: 0,
-            stride,
-            count,
-        });
+        return Ok(Layout { bytes: &[], offset: 0, stride, count });
     }
-    let need = (count - 1)
-        .checked_mul(stride)
-        .and_then(|v| v.checked_add(elem_size))
-        .and_then(|v| v.checked_add(acc.offset()));
+    let need = (count - 1).checked_mul(stride).and_then(|v| v.checked_add(elem_size)).and_then(|v| v.checked_add(acc.offset()));
     match need {
         Some(n) if n <= view.length() => {}
         _ => {
@@ -77,26 +53,14 @@ fn layout<'b>(
         }
     }
     let start = view.offset() + acc.offset();
-    Ok(Layout {
-        bytes: &buffer[start..view.offset() + view.length()],
-        offset: 0,
-        stride,
-        count,
-    })
+    Ok(Layout { bytes: &buffer[start..view.offset() + view.length()], offset: 0, stride, count })
 }
 
 /// Reads a VEC3 float accessor (POSITION), refusing NaN and infinite values.
 pub fn read_vec3(acc: &gltf::Accessor, buffers: &[Vec<u8>]) -> Result<Vec<[f32; 3]>, SceneError> {
-    let bad = |msg: String| SceneError::Accessor {
-        accessor: acc.index(),
-        msg,
-    };
+    let bad = |msg: String| SceneError::Accessor { accessor: acc.index(), msg };
     if acc.dimensions() != Dimensions::Vec3 || acc.data_type() != DataType::F32 {
-        return Err(bad(format!(
-            "is {:?} of {:?}; a POSITION must be VEC3 of FLOAT",
-            acc.dimensions(),
-            acc.data_type()
-        )));
+        return Err(bad(format!("is {:?} of {:?}; a POSITION must be VEC3 of FLOAT", acc.dimensions(), acc.data_type())));
     }
     let l = layout(acc, buffers, 12)?;
     let mut out = Vec::with_capacity(l.count);
@@ -117,24 +81,16 @@ pub fn read_vec3(acc: &gltf::Accessor, buffers: &[Vec<u8>]) -> Result<Vec<[f32; 
 
 /// Reads a SCALAR unsigned-integer accessor (indices).
 pub fn read_indices(acc: &gltf::Accessor, buffers: &[Vec<u8>]) -> Result<Vec<u32>, SceneError> {
-    let bad = |msg: String| SceneError::Accessor {
-        accessor: acc.index(),
-        msg,
-    };
+    let bad = |msg: String| SceneError::Accessor { accessor: acc.index(), msg };
     if acc.dimensions() != Dimensions::Scalar {
-        return Err(bad(format!(
-            "is {:?}; indices must be SCALAR",
-            acc.dimensions()
-        )));
+        return Err(bad(format!("is {:?}; indices must be SCALAR", acc.dimensions())));
     }
     let size = match acc.data_type() {
         DataType::U8 => 1,
         DataType::U16 => 2,
         DataType::U32 => 4,
         other => {
-            return Err(bad(format!(
-                "has component type {other:?}; indices must be unsigned integers"
-            )));
+            return Err(bad(format!("has component type {other:?}; indices must be unsigned integers")));
         }
     };
     let l = layout(acc, buffers, size)?;

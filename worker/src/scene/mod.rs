@@ -67,12 +67,7 @@ pub enum Light {
     /// Radiant intensity in W/sr (glTF candela / 683).
     Point { position: Vec3A, intensity: Vec3A },
     /// A point light restricted to a hard-edged cone around `direction`.
-    Spot {
-        position: Vec3A,
-        direction: Vec3A,
-        cos_outer: f32,
-        intensity: Vec3A,
-    },
+    Spot { position: Vec3A, direction: Vec3A, cos_outer: f32, intensity: Vec3A },
 }
 
 impl Light {
@@ -82,11 +77,7 @@ impl Light {
         match self {
             Light::Area { area, radiance, .. } => luminance(*radiance) * area * PI,
             Light::Point { intensity, .. } => luminance(*intensity) * 4.0 * PI,
-            Light::Spot {
-                intensity,
-                cos_outer,
-                ..
-            } => luminance(*intensity) * 2.0 * PI * (1.0 - cos_outer),
+            Light::Spot { intensity, cos_outer, .. } => luminance(*intensity) * 2.0 * PI * (1.0 - cos_outer),
         }
     }
 
@@ -133,24 +124,11 @@ pub enum SceneError {
     #[error("accessor {accessor}: {msg}")]
     Accessor { accessor: usize, msg: String },
     #[error("mesh {mesh} ({name}) primitive {primitive}: {msg}")]
-    Primitive {
-        mesh: usize,
-        name: String,
-        primitive: usize,
-        msg: String,
-    },
+    Primitive { mesh: usize, name: String, primitive: usize, msg: String },
     #[error("node {node} ({name}): {msg}")]
-    Node {
-        node: usize,
-        name: String,
-        msg: String,
-    },
+    Node { node: usize, name: String, msg: String },
     #[error("material {material} ({name}): {msg}")]
-    Material {
-        material: usize,
-        name: String,
-        msg: String,
-    },
+    Material { material: usize, name: String, msg: String },
     #[error("light {light}: {msg}")]
     Light { light: usize, msg: String },
     #[error("camera: {0}")]
@@ -162,36 +140,24 @@ pub enum SceneError {
     #[error("the scene is too large: {0}")]
     TooLarge(String),
     #[error("{path}: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
+    Io { path: String, source: std::io::Error },
 }
 
 impl Scene {
     /// Loads a `.gltf` or `.glb` file; external buffers resolve relative to its folder.
     pub fn load(path: &Path, opts: &LoadOptions) -> Result<Scene, SceneError> {
-        let bytes = std::fs::read(path).map_err(|e| SceneError::Io {
-            path: path.display().to_string(),
-            source: e,
-        })?;
+        let bytes = std::fs::read(path).map_err(|e| SceneError::Io { path: path.display().to_string(), source: e })?;
         Self::from_gltf_slice(&bytes, path.parent(), opts)
     }
 
     /// Loads a scene from the bytes of a `.gltf` or `.glb`. With `base_dir` `None`, buffers must
     /// be embedded (data URIs or the GLB binary chunk), as for scenes submitted over HTTP.
-    pub fn from_gltf_slice(
-        bytes: &[u8],
-        base_dir: Option<&Path>,
-        opts: &LoadOptions,
-    ) -> Result<Scene, SceneError> {
+    pub fn from_gltf_slice(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) -> Result<Scene, SceneError> {
         // The gltf crate is trusted not to panic on validated input; if it ever does on hostile
         // input, that must still be a clean refusal rather than a crashed worker.
         match std::panic::catch_unwind(|| gltf_load::load(bytes, base_dir, opts)) {
             Ok(r) => r,
-            Err(_) => Err(SceneError::Parse(
-                "the glTF parser failed on this file".into(),
-            )),
+            Err(_) => Err(SceneError::Parse("the glTF parser failed on this file".into())),
         }
     }
 

@@ -14,35 +14,16 @@ pub fn ref_dir() -> PathBuf {
 }
 
 pub fn load(name: &str) -> Scene {
-    Scene::load(
-        &scenes_dir().join(format!("{name}.gltf")),
-        &LoadOptions::default(),
-    )
-    .unwrap_or_else(|e| panic!("{name}: {e}"))
+    Scene::load(&scenes_dir().join(format!("{name}.gltf")), &LoadOptions::default()).unwrap_or_else(|e| panic!("{name}: {e}"))
 }
 
 pub fn render(scene: &Scene, settings: &RenderSettings, threads: usize, tile: u32) -> Film {
-    render_frame(
-        scene,
-        settings,
-        &FrameOptions {
-            threads,
-            tile_size: tile,
-            reverse_order: false,
-        },
-        &|_, _| {},
-    )
-    .unwrap()
-    .film
+    render_frame(scene, settings, &FrameOptions { threads, tile_size: tile, reverse_order: false }, &|_, _| {}).unwrap().film
 }
 
 pub fn expected_mean(name: &str) -> f64 {
-    let j: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(scenes_dir().join(format!("{name}.gltf"))).unwrap())
-            .unwrap();
-    j["scenes"][0]["extras"]["expected_mean_radiance"]
-        .as_f64()
-        .unwrap()
+    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(scenes_dir().join(format!("{name}.gltf"))).unwrap()).unwrap();
+    j["scenes"][0]["extras"]["expected_mean_radiance"].as_f64().unwrap()
 }
 
 /// Mitsuba's relMSE on `scene` at `spp` from the shipped peer curve.

@@ -22,7 +22,9 @@ pub struct Cache {
     pub nz: Vec<f32>,
     pub radiance: Vec<Vec3A>,
     /// The hemisphere centre that traced it (for the parallax reuse guard).
-    pub origin: Vec<Vec3A>,
+    pub ox: Vec<f32>,
+    pub oy: Vec<f32>,
+    pub oz: Vec<f32>,
 }
 
 impl Cache {
@@ -39,7 +41,9 @@ impl Cache {
             ny: v(),
             nz: v(),
             radiance: vec![Vec3A::ZERO; capacity],
-            origin: vec![Vec3A::ZERO; capacity],
+            ox: v(),
+            oy: v(),
+            oz: v(),
         }
     }
 
@@ -69,7 +73,9 @@ impl Cache {
         self.ny[i] = n.y;
         self.nz[i] = n.z;
         self.radiance[i] = radiance;
-        self.origin[i] = origin;
+        self.ox[i] = origin.x;
+        self.oy[i] = origin.y;
+        self.oz[i] = origin.z;
         self.head = (self.head + 1) % self.capacity;
         self.len = (self.len + 1).min(self.capacity);
     }

@@ -70,25 +70,15 @@ pub fn azimuth_exact(y: f32, x: f32) -> f32 {
 /// the exact version except for points within 1e-5 rad of a cell edge.
 #[inline(always)]
 pub fn azimuth_fast(y: f32, x: f32) -> f32 {
+    // Branch-free (selects only), so the projection's first pass vectorises.
     let (ax, ay) = (x.abs(), y.abs());
-    let mx = ax.max(ay);
-    if mx == 0.0 {
-        return 0.0;
-    }
-    let a = ax.min(ay) / mx;
+    let a = ax.min(ay) / ax.max(ay).max(f32::MIN_POSITIVE);
     let s = a * a;
-    let mut r = a
-        * (0.999_977_26
-            + s * (-0.332_623_47
-                + s * (0.193_543_46
-                    + s * (-0.116_432_87 + s * (0.052_653_32 + s * -0.011_721_20)))));
-    if ay > ax {
-        r = std::f32::consts::FRAC_PI_2 - r;
-    }
-    if x < 0.0 {
-        r = std::f32::consts::PI - r;
-    }
-    if y < 0.0 { TAU - r } else { r }
+    let r = a * (0.999_977_26 + s * (-0.332_623_47 + s * (0.193_543_46 + s * (-0.116_432_87 + s * (0.052_653_32 + s * -0.011_721_20)))));
+    let r = if ay > ax { std::f32::consts::FRAC_PI_2 - r } else { r };
+    let r = if x < 0.0 { std::f32::consts::PI - r } else { r };
+    let r = if y < 0.0 { TAU - r } else { r };
+    if r >= TAU { 0.0 } else { r }
 }
 
 /// The shading frame of a hemisphere.
@@ -116,26 +106,14 @@ mod tests {
 
     #[test]
     fn supercell_samples_land_in_their_supercell() {
-        let g = CellGrid {
-            nz: 8,
-            nphi: 16,
-            s: 2,
-        };
+        let g = CellGrid { nz: 8, nphi: 16, s: 2 };
         for sc in 0..g.supercells() {
-            for u in [
-                Vec2::new(0.0, 0.0),
-                Vec2::new(0.999, 0.999),
-                Vec2::new(0.3, 0.7),
-            ] {
+            for u in [Vec2::new(0.0, 0.0), Vec2::new(0.999, 0.999), Vec2::new(0.3, 0.7)] {
                 let (d, k, j) = g.sample_supercell(sc, u);
                 assert_eq!(g.supercell_of(k, j), sc);
                 assert!((d.length() - 1.0).abs() < 1e-5 && d.z >= 0.0);
                 let (k2, j2) = g.cell_of(d.z, azimuth_exact(d.y, d.x));
-                assert_eq!(
-                    g.supercell_of(k2, j2),
-                    sc,
-                    "direction re-projects into its super-cell"
-                );
+                assert_eq!(g.supercell_of(k2, j2), sc, "direction re-projects into its super-cell");
             }
         }
     }

@@ -24,7 +24,7 @@ pub mod projection;
 pub mod walk;
 
 use super::Interaction;
-use super::path::{FirstSegment, PathTracer};
+use super::path::{FirstSegment, PathTracer, Traced};
 use crate::bvh::offset_origin;
 use crate::direct::direct_stratified;
 use crate::film::Film;
@@ -58,6 +58,8 @@ struct TileState<'a> {
     sc_count: Vec<u32>,
     tracer: PathTracer<'a>,
     stats: RenderStats,
+    /// Distance at which escaped cell rays are cached (far beyond the scene).
+    far: f32,
 }
 
 /// What one camera sample produced.
@@ -71,24 +73,18 @@ struct SampleResult {
 pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> TileOutput {
     let start = Instant::now();
     let (width, height) = settings.resolve_size(scene);
-    let grid = CellGrid {
-        nz: settings.cells_z,
-        nphi: settings.cells_phi,
-        s: settings.supercell,
-    };
+    let grid = CellGrid { nz: settings.cells_z, nphi: settings.cells_phi, s: settings.supercell };
     let mut st = TileState {
         scene,
         settings,
         grid,
         cache: Cache::new(settings.cache_capacity() as usize),
-        buf: CellBuffer::new(grid.cells()),
+        buf: CellBuffer::new(grid.cells(), settings.cache_capacity() as usize),
         sc_sum: vec![Vec3A::ZERO; grid.supercells()],
         sc_count: vec![0; grid.supercells()],
-        tracer: PathTracer {
-            scene,
-            max_depth: settings.hemi_depth(),
-        },
+        tracer: PathTracer { scene, max_depth: settings.hemi_depth() },
         stats: RenderStats::default(),
+        far: 1e4 * scene.bvh.cwbvh.total_aabb.diagonal().length().max(1.0),
     };
     let spp = settings.spp();
     let mut film = Film::new(rect, &channel_names(Method::Hemicache));
@@ -98,16 +94,10 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
         for s in 0..spp {
             let mut sampler = Sampler::new(settings.seed, x, y, s, Stream::Pixel);
             let j = sampler.next_2d();
-            let (o, d) = scene
-                .camera
-                .ray(width, height, x as f32 + j.x, y as f32 + j.y);
+            let (o, d) = scene.camera.ray(width, height, x as f32 + j.x, y as f32 + j.y);
             let r = st.sample(o, d, &mut sampler, (x, y, s));
             if r.radiance.is_finite() {
-                sum += DVec3::new(
-                    r.radiance.x as f64,
-                    r.radiance.y as f64,
-                    r.radiance.z as f64,
-                );
+                sum += DVec3::new(r.radiance.x as f64, r.radiance.y as f64, r.radiance.z as f64);
             }
             traced += r.cells_traced as u64;
             hit += r.hit_fraction as f64;
@@ -132,21 +122,11 @@ impl TileState<'_> {
     /// emission + explicit direct light + the hemisphere's indirect term (paper §1: "a perfect
     /// mirror ... would require us to perform the ambient calculations for the second-generation
     /// rays after having reflected off the mirror").
-    fn sample(
-        &mut self,
-        mut o: Vec3A,
-        mut d: Vec3A,
-        sampler: &mut Sampler,
-        key: (u32, u32, u32),
-    ) -> SampleResult {
+    fn sample(&mut self, mut o: Vec3A, mut d: Vec3A, sampler: &mut Sampler, key: (u32, u32, u32)) -> SampleResult {
         let scene = self.scene;
         let mut beta = Vec3A::ONE;
         let mut l = Vec3A::ZERO;
-        let none = |radiance| SampleResult {
-            radiance,
-            cells_traced: 0,
-            hit_fraction: 0.0,
-        };
+        let none = |radiance| SampleResult { radiance, cells_traced: 0, hit_fraction: 0.0 };
         for _ in 0..self.settings.max_depth {
             self.stats.rays.camera += 1;
             let Some(hit) = scene.bvh.intersect(o, d, f32::INFINITY) else {
@@ -169,26 +149,13 @@ impl TileState<'_> {
                         return none(l);
                     }
                     let t0 = Instant::now();
-                    let mut ds =
-                        Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Direct);
-                    let direct = direct_stratified(
-                        scene,
-                        si.p,
-                        si.n,
-                        self.settings.shadow_rays,
-                        &mut ds,
-                        &mut self.stats.rays,
-                    );
+                    let mut ds = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Direct);
+                    let direct = direct_stratified(scene, si.p, si.n, self.settings.shadow_rays, &mut ds, &mut self.stats.rays);
                     self.stats.tracing_seconds += t0.elapsed().as_secs_f64();
-                    let hs =
-                        Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Hemisphere);
+                    let hs = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Hemisphere);
                     let (indirect, traced, hit_fraction) = self.hemisphere(&si, hs);
                     l += beta * mat.albedo * (direct * FRAC_1_PI + indirect);
-                    return SampleResult {
-                        radiance: l,
-                        cells_traced: traced,
-                        hit_fraction,
-                    };
+                    return SampleResult { radiance: l, cells_traced: traced, hit_fraction };
                 }
             }
         }
@@ -206,15 +173,8 @@ impl TileState<'_> {
         // 1. Project the cache (paper §2).
         let t0 = Instant::now();
         self.buf.reset();
-        self.stats.points_projected += projection::project(
-            &self.cache,
-            x,
-            &frame,
-            &g,
-            self.settings.reuse_guard,
-            self.settings.projection,
-            &mut self.buf,
-        );
+        self.stats.points_projected +=
+            projection::project(&self.cache, x, &frame, &g, self.settings.reuse_guard, self.settings.projection, &mut self.buf);
         self.stats.projection_seconds += t0.elapsed().as_secs_f64();
 
         let t1 = Instant::now();
@@ -249,10 +209,21 @@ impl TileState<'_> {
             let (local, _, _) = g.sample_supercell(sc, cs.next_2d());
             let dir = frame.to_world(local);
             let origin = offset_origin(x, si.n, dir);
-            let t = self
-                .tracer
-                .trace(origin, dir, first, &mut cs, &mut self.stats.rays);
-            let mut lc = t.radiance;
+            // One cell ray, then `cell_paths` independent continuations from its hit, averaged:
+            // a traced cell is reused by many later pixels, so its value is worth refining.
+            self.stats.rays.hemisphere += 1;
+            let hit = self.scene.bvh.intersect(origin, dir, f32::INFINITY);
+            let k = self.settings.cell_paths.max(1);
+            let mut lc = Vec3A::ZERO;
+            let mut first_hit = None;
+            for i in 0..k {
+                let mut ps = if i == 0 { cs.clone() } else { cs.fork(i as u64) };
+                let t = self.tracer.trace_with(origin, dir, Some(hit), first, &mut ps, &mut self.stats.rays);
+                lc += t.radiance;
+                first_hit = t.first_hit;
+            }
+            lc /= k as f32;
+            let t = Traced { radiance: lc, first_hit };
             if removal == LightRemoval::Clip {
                 lc = lc.min(Vec3A::ONE); // the paper: clip each cell's intensity to 1
             }
@@ -262,11 +233,15 @@ impl TileState<'_> {
             self.sc_sum[sc] = lc * local.z;
             self.sc_count[sc] = 1;
             traced += 1;
-            if let Some(h) = t.first_hit {
+            match t.first_hit {
                 // Only Lambertian points are view-independent, so only they are reusable.
-                if h.material(self.scene).kind == MaterialKind::Diffuse {
-                    self.cache.insert(h.p, h.n, lc, x);
-                }
+                Some(h) if h.material(self.scene).kind == MaterialKind::Diffuse => self.cache.insert(h.p, h.n, lc, x),
+                Some(_) => {}
+                // An escaped ray is cached as a point far along its direction, facing back: the
+                // background is the same from everywhere, and a far point loses every cell to
+                // a nearer one. Without it, super-cells straddling an opening are averaged
+                // over their cached (lit) cells only and come out too bright.
+                None => self.cache.insert(x + dir * self.far, -dir, lc, x),
             }
         }
         let mut sum = Vec3A::ZERO;
@@ -279,11 +254,7 @@ impl TileState<'_> {
         self.stats.cells_traced += traced as u64;
         self.stats.supercells_total += n_sc as u64;
         self.stats.supercells_from_cache += from_cache as u64;
-        (
-            sum * (2.0 / n_sc as f32),
-            traced,
-            from_cache as f32 / n_sc as f32,
-        )
+        (sum * (2.0 / n_sc as f32), traced, from_cache as f32 / n_sc as f32)
     }
 
     /// The exact reuse guard: a kept point must be visible from x (one shadow ray each).

@@ -29,15 +29,22 @@ pub struct CellBuffer {
     pub source: Vec<u32>,
     /// Filled cells, so resetting costs what was used, not the whole grid.
     pub touched: Vec<u32>,
+    /// Per cache point scratch of the vectorised pass: squared distance (∞ if rejected), z, φ.
+    key: Vec<f32>,
+    z: Vec<f32>,
+    phi: Vec<f32>,
 }
 
 impl CellBuffer {
-    pub fn new(cells: usize) -> CellBuffer {
+    pub fn new(cells: usize, cache_capacity: usize) -> CellBuffer {
         CellBuffer {
             best_r2: vec![f32::INFINITY; cells],
             value: vec![Vec3A::ZERO; cells],
             source: vec![0; cells],
             touched: Vec::with_capacity(cells),
+            key: vec![0.0; cache_capacity],
+            z: vec![0.0; cache_capacity],
+            phi: vec![0.0; cache_capacity],
         }
     }
 
@@ -71,49 +78,78 @@ pub fn project(
     buf: &mut CellBuffer,
 ) -> u64 {
     match projection {
-        Projection::Atan2 => project_with(cache, x, f, grid, guard, buf, azimuth_exact),
-        Projection::Fast => project_with(cache, x, f, grid, guard, buf, azimuth_fast),
+        Projection::Atan2 => project_scalar(cache, x, f, grid, guard, buf),
+        Projection::Fast => project_vectorised(cache, x, f, grid, guard, buf),
     }
 }
 
-#[inline(always)]
-fn project_with(
-    cache: &Cache,
-    x: Vec3A,
-    f: &Frame,
-    grid: &CellGrid,
-    guard: ReuseGuard,
-    buf: &mut CellBuffer,
-    azimuth: impl Fn(f32, f32) -> f32,
-) -> u64 {
+/// Two passes: a branch-free pass over all points (tests, distance, z and φ, written so the
+/// compiler vectorises it), then a scalar pass that bins the survivors.
+fn project_vectorised(cache: &Cache, x: Vec3A, f: &Frame, grid: &CellGrid, guard: ReuseGuard, buf: &mut CellBuffer) -> u64 {
+    let n = cache.len();
+    let (t, b, nn) = (f.t, f.b, f.n);
+    let lim2 = if guard == ReuseGuard::None { f32::INFINITY } else { PARALLAX_LIMIT * PARALLAX_LIMIT };
+    let (key, zs, phis) = (&mut buf.key[..n], &mut buf.z[..n], &mut buf.phi[..n]);
+    let (px, py, pz) = (&cache.px[..n], &cache.py[..n], &cache.pz[..n]);
+    let (qx, qy, qz) = (&cache.nx[..n], &cache.ny[..n], &cache.nz[..n]);
+    let (ox, oy, oz) = (&cache.ox[..n], &cache.oy[..n], &cache.oz[..n]);
+    for i in 0..n {
+        let dx = px[i] - x.x;
+        let dy = py[i] - x.y;
+        let dz = pz[i] - x.z;
+        let lz = dx * nn.x + dy * nn.y + dz * nn.z;
+        let facing = dx * qx[i] + dy * qy[i] + dz * qz[i];
+        let r2 = dx * dx + dy * dy + dz * dz;
+        let (ex, ey, ez) = (ox[i] - x.x, oy[i] - x.y, oz[i] - x.z);
+        let parallax = ex * ex + ey * ey + ez * ez;
+        let ok = (lz > 0.0) & (facing < 0.0) & (parallax <= lim2 * r2);
+        key[i] = if ok { r2 } else { f32::INFINITY };
+        zs[i] = lz / r2.sqrt();
+        let lx = dx * t.x + dy * t.y + dz * t.z;
+        let ly = dx * b.x + dy * b.y + dz * b.z;
+        phis[i] = azimuth_fast(ly, lx);
+    }
+    for i in 0..n {
+        let r2 = buf.key[i];
+        if r2 == f32::INFINITY {
+            continue;
+        }
+        let (k, j) = grid.cell_of(buf.z[i], buf.phi[i]);
+        let c = grid.cell_index(k, j);
+        if r2 < buf.best_r2[c] {
+            let v = cache.radiance[i] * buf.z[i];
+            buf.fill(c, r2, v, i as u32);
+        }
+    }
+    n as u64
+}
+
+/// The paper's loop, point by point with the exact arctangent (two square roots and an
+/// arctangent per point, as the paper describes its implementation).
+fn project_scalar(cache: &Cache, x: Vec3A, f: &Frame, grid: &CellGrid, guard: ReuseGuard, buf: &mut CellBuffer) -> u64 {
     let n = cache.len();
     let (t, b, nn) = (f.t, f.b, f.n);
     let parallax2 = PARALLAX_LIMIT * PARALLAX_LIMIT;
     for i in 0..n {
-        let dx = cache.px[i] - x.x;
-        let dy = cache.py[i] - x.y;
-        let dz = cache.pz[i] - x.z;
-        let lz = dx * nn.x + dy * nn.y + dz * nn.z;
-        if lz <= 0.0 {
+        let d = cache.point(i) - x;
+        let r = d.length();
+        let w = d / r;
+        let z = w.dot(nn);
+        if z <= 0.0 {
             continue; // below the horizon
         }
-        if dx * cache.nx[i] + dy * cache.ny[i] + dz * cache.nz[i] >= 0.0 {
+        if w.dot(Vec3A::new(cache.nx[i], cache.ny[i], cache.nz[i])) >= 0.0 {
             continue; // we would see the point's back
         }
-        let r2 = dx * dx + dy * dy + dz * dz;
         if guard != ReuseGuard::None {
-            // Parallax guard (and the first stage of the occlusion guard): the point must have
-            // been traced from nearby.
-            let o = cache.origin[i] - x;
-            if o.length_squared() > parallax2 * r2 {
+            let o = Vec3A::new(cache.ox[i], cache.oy[i], cache.oz[i]) - x;
+            if o.length_squared() > parallax2 * r * r {
                 continue;
             }
         }
-        let z = lz / r2.sqrt();
-        let lx = dx * t.x + dy * t.y + dz * t.z;
-        let ly = dx * b.x + dy * b.y + dz * b.z;
-        let (k, j) = grid.cell_of(z, azimuth(ly, lx));
+        let (k, j) = grid.cell_of(z, azimuth_exact(w.dot(b), w.dot(t)));
         let c = grid.cell_index(k, j);
+        let r2 = r * r;
         if r2 < buf.best_r2[c] {
             buf.fill(c, r2, cache.radiance[i] * z, i as u32);
         }

@@ -64,12 +64,7 @@ mod tests {
 
     #[test]
     fn walks_visit_every_pixel_once_and_step_to_neighbours() {
-        let r = Rect {
-            x: 3,
-            y: 5,
-            w: 7,
-            h: 6,
-        };
+        let r = Rect { x: 3, y: 5, w: 7, h: 6 };
         for w in [Walk::Serpentine, Walk::Hilbert] {
             let o = order(r, w);
             assert_eq!(o.len(), r.area());
@@ -79,22 +74,13 @@ mod tests {
             assert_eq!(s.len(), r.area());
             if w == Walk::Serpentine {
                 for p in o.windows(2) {
-                    let d = (p[0].0 as i32 - p[1].0 as i32).abs()
-                        + (p[0].1 as i32 - p[1].1 as i32).abs();
+                    let d = (p[0].0 as i32 - p[1].0 as i32).abs() + (p[0].1 as i32 - p[1].1 as i32).abs();
                     assert_eq!(d, 1);
                 }
             }
         }
         // On a power-of-two square the Hilbert walk also moves one pixel at a time.
-        let o = order(
-            Rect {
-                x: 0,
-                y: 0,
-                w: 8,
-                h: 8,
-            },
-            Walk::Hilbert,
-        );
+        let o = order(Rect { x: 0, y: 0, w: 8, h: 8 }, Walk::Hilbert);
         for p in o.windows(2) {
             let d = (p[0].0 as i32 - p[1].0 as i32).abs() + (p[0].1 as i32 - p[1].1 as i32).abs();
             assert_eq!(d, 1);
