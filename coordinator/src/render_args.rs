@@ -49,56 +49,54 @@ pub struct RenderArgs {
     /// Samples (camera rays) per pixel (default: 64 for path, 1 for hemicache).
     #[arg(long)]
     pub spp: Option<u32>,
-    /// Maximum path length in segments (Mitsuba's max_depth; the paper's baseline is 5).
-    #[arg(long, default_value_t = 64)]
-    pub max_depth: u32,
-    /// Seed of every random stream.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    /// Maximum path length in segments (default 64, Mitsuba's max_depth; the paper's baseline is 5).
+    #[arg(long)]
+    pub max_depth: Option<u32>,
+    /// Seed of every random stream (default 0).
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// Camera node to render (depth-first order; default the first perspective camera).
     #[arg(long)]
     pub camera: Option<u32>,
-    /// Hemicache: cells along z = cos θ.
-    #[arg(long, default_value_t = 32)]
-    pub cells_z: u32,
-    /// Hemicache: cells along azimuth.
-    #[arg(long, default_value_t = 64)]
-    pub cells_phi: u32,
+    /// Hemicache: cells along z = cos θ (default 16).
+    #[arg(long)]
+    pub cells_z: Option<u32>,
+    /// Hemicache: cells along azimuth (default 32).
+    #[arg(long)]
+    pub cells_phi: Option<u32>,
     /// Hemicache: path segments traced from each cell ray's hit (default max-depth − 1).
     #[arg(long)]
     pub hemi_depth: Option<u32>,
     /// Hemicache: cache points per tile (default 2 × cells, the paper).
     #[arg(long)]
     pub cache_capacity: Option<u32>,
-    /// Hemicache: super-cell edge in cells (2 = the paper's 2×2; 1 disables).
-    #[arg(long, default_value_t = 2)]
-    pub supercell: u32,
-    /// Hemicache: shadow rays per area light for direct light (the paper: 10).
-    #[arg(long, default_value_t = 10)]
-    pub shadow_rays: u32,
-    /// Hemicache: how emitters are kept out of the hemisphere.
-    #[arg(long, value_enum, default_value = "exact")]
-    pub light_removal: LightRemovalArg,
-    /// Hemicache: pixel walk inside a tile.
-    #[arg(long, value_enum, default_value = "serpentine")]
-    pub walk: WalkArg,
-    /// Hemicache: when a cache point may be reused (none = the paper).
-    #[arg(long, value_enum, default_value = "plane")]
-    pub reuse_guard: ReuseGuardArg,
-    /// Hemicache: cache-point projection (atan2 = the paper's).
-    #[arg(long, value_enum, default_value = "fast")]
-    pub projection: ProjectionArg,
+    /// Hemicache: super-cell edge in cells (default 2 = the paper's 2×2; 1 disables).
+    #[arg(long)]
+    pub supercell: Option<u32>,
+    /// Hemicache: shadow rays per area light for direct light (default and the paper: 10).
+    #[arg(long)]
+    pub shadow_rays: Option<u32>,
+    /// Hemicache: how emitters are kept out of the hemisphere (default exact; clip = the paper).
+    #[arg(long, value_enum)]
+    pub light_removal: Option<LightRemovalArg>,
+    /// Hemicache: pixel walk inside a tile (default serpentine).
+    #[arg(long, value_enum)]
+    pub walk: Option<WalkArg>,
+    /// Hemicache: when a cache point may be reused (default plane = parallax guard; none = the paper).
+    #[arg(long, value_enum)]
+    pub reuse_guard: Option<ReuseGuardArg>,
+    /// Hemicache: cache-point projection (default fast; atan2 = the paper's).
+    #[arg(long, value_enum)]
+    pub projection: Option<ProjectionArg>,
     /// Hemicache: paths traced from each new cell ray's hit, averaged (the paper: 1).
-    #[arg(long, default_value_t = 1)]
-    pub cell_paths: u32,
-    /// Hemicache: refine a hemisphere when fewer than this fraction of its super-cells are
-    /// usable (0 = off).
-    #[arg(long, default_value_t = 0.0)]
-    pub refine_threshold: f32,
+    #[arg(long)]
+    pub cell_paths: Option<u32>,
 }
 
 impl RenderArgs {
+    /// The settings these flags describe; flags not given keep `RenderSettings::default()`.
     pub fn settings(&self) -> RenderSettings {
+        let d = RenderSettings::default();
         RenderSettings {
             width: self.width,
             height: self.height,
@@ -107,34 +105,37 @@ impl RenderArgs {
                 MethodArg::Hemicache => Method::Hemicache,
             },
             spp: self.spp,
-            seed: self.seed,
-            max_depth: self.max_depth,
+            seed: self.seed.unwrap_or(d.seed),
+            max_depth: self.max_depth.unwrap_or(d.max_depth),
             camera: self.camera,
-            cells_z: self.cells_z,
-            cells_phi: self.cells_phi,
+            cells_z: self.cells_z.unwrap_or(d.cells_z),
+            cells_phi: self.cells_phi.unwrap_or(d.cells_phi),
             hemi_depth: self.hemi_depth,
             cache_capacity: self.cache_capacity,
-            supercell: self.supercell,
-            shadow_rays: self.shadow_rays,
+            supercell: self.supercell.unwrap_or(d.supercell),
+            shadow_rays: self.shadow_rays.unwrap_or(d.shadow_rays),
             light_removal: match self.light_removal {
-                LightRemovalArg::Exact => LightRemoval::Exact,
-                LightRemovalArg::Clip => LightRemoval::Clip,
+                None => d.light_removal,
+                Some(LightRemovalArg::Exact) => LightRemoval::Exact,
+                Some(LightRemovalArg::Clip) => LightRemoval::Clip,
             },
             walk: match self.walk {
-                WalkArg::Serpentine => Walk::Serpentine,
-                WalkArg::Hilbert => Walk::Hilbert,
+                None => d.walk,
+                Some(WalkArg::Serpentine) => Walk::Serpentine,
+                Some(WalkArg::Hilbert) => Walk::Hilbert,
             },
             reuse_guard: match self.reuse_guard {
-                ReuseGuardArg::None => ReuseGuard::None,
-                ReuseGuardArg::Plane => ReuseGuard::Plane,
-                ReuseGuardArg::Occlusion => ReuseGuard::Occlusion,
+                None => d.reuse_guard,
+                Some(ReuseGuardArg::None) => ReuseGuard::None,
+                Some(ReuseGuardArg::Plane) => ReuseGuard::Plane,
+                Some(ReuseGuardArg::Occlusion) => ReuseGuard::Occlusion,
             },
             projection: match self.projection {
-                ProjectionArg::Atan2 => Projection::Atan2,
-                ProjectionArg::Fast => Projection::Fast,
+                None => d.projection,
+                Some(ProjectionArg::Atan2) => Projection::Atan2,
+                Some(ProjectionArg::Fast) => Projection::Fast,
             },
-            cell_paths: self.cell_paths,
-            refine_threshold: self.refine_threshold,
+            cell_paths: self.cell_paths.unwrap_or(d.cell_paths),
         }
     }
 }

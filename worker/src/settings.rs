@@ -51,8 +51,9 @@ pub enum Walk {
 pub enum ReuseGuard {
     /// The paper: closest point per cell, only facing and horizon tests.
     None,
-    /// Also refuse points whose surface lies on the other side of the new point's tangent
-    /// plane by more than their distance allows (cheap, catches most thin-wall leaks).
+    /// Also refuse points traced from a hemisphere centre farther from the new point than
+    /// a quarter of the point's distance (a parallax bound: what was visible from there is
+    /// visible from here unless an occluder sits within about 14° of the line of sight).
     #[default]
     Plane,
     /// Also cast an occlusion ray from the new point to each kept point (exact, costs rays).
@@ -104,9 +105,6 @@ pub struct RenderSettings {
     /// Paths traced from each new cell ray's hit, averaged (the paper: 1). A traced cell is
     /// reused by many pixels, so refining its value is cheap per pixel.
     pub cell_paths: u32,
-    /// Re-trace a hemisphere's cache-filled super-cells when fewer than this fraction of its
-    /// super-cells hold a fresh or reusable value (0 disables the fallback).
-    pub refine_threshold: f32,
 }
 
 impl Default for RenderSettings {
@@ -119,8 +117,8 @@ impl Default for RenderSettings {
             seed: 0,
             max_depth: 64,
             camera: None,
-            cells_z: 32,
-            cells_phi: 64,
+            cells_z: 16,
+            cells_phi: 32,
             hemi_depth: None,
             cache_capacity: None,
             supercell: 2,
@@ -130,7 +128,6 @@ impl Default for RenderSettings {
             reuse_guard: ReuseGuard::Plane,
             projection: Projection::Fast,
             cell_paths: 1,
-            refine_threshold: 0.0,
         }
     }
 }
@@ -204,9 +201,6 @@ impl RenderSettings {
         }
         if self.cell_paths == 0 || self.cell_paths > 1024 {
             return Err(format!("cell_paths {} must be within 1..=1024", self.cell_paths));
-        }
-        if !(0.0..=1.0).contains(&self.refine_threshold) {
-            return Err(format!("refine_threshold {} must be within 0..=1", self.refine_threshold));
         }
         Ok(())
     }

@@ -45,8 +45,6 @@ pub struct RenderStats {
     pub supercells_from_cache: u64,
     /// Cache points projected onto hemispheres.
     pub points_projected: u64,
-    /// Hemispheres that fell back to denser tracing (adaptive refinement).
-    pub refined: u64,
     /// Seconds spent projecting cache points, tracing rays for cells and direct light, and the rest.
     pub projection_seconds: f64,
     pub tracing_seconds: f64,
@@ -64,7 +62,6 @@ impl RenderStats {
         self.supercells_total += o.supercells_total;
         self.supercells_from_cache += o.supercells_from_cache;
         self.points_projected += o.points_projected;
-        self.refined += o.refined;
         self.projection_seconds += o.projection_seconds;
         self.tracing_seconds += o.tracing_seconds;
         self.other_seconds += o.other_seconds;
@@ -109,7 +106,6 @@ impl RenderStats {
             "cells_traced_per_pixel": ratio(self.cells_traced, self.pixels),
             "cache_hit_ratio": self.cache_hit_ratio(),
             "points_projected_per_pixel": self.points_projected_per_pixel(),
-            "refined_hemispheres": self.refined,
             "time": {
                 "projection_seconds": self.projection_seconds,
                 "tracing_seconds": self.tracing_seconds,
