@@ -416,6 +416,28 @@ def scene_thin_wall():
     return s
 
 
+
+def scene_thin_wall_top():
+    """The thin-wall leak seen from above: two open-topped rooms side by side, separated by one zero-thickness
+    partition (x=0, 2.5 m high). Room A (x<0) is lit by a downward emitter at 2 m; room B (x>0) gets no direct
+    light and almost no indirect light (only what bounces over the partition). The camera looks down on both
+    rooms, so screen tiles straddle the partition: a cache that reuses room-A points on room-B hemispheres
+    (closest point per cell, no visibility test) brightens room B's floor along the wall."""
+    s = Scene("thin_wall_top")
+    white = s.diffuse("white", WHITE)
+    H = 2.5
+    s.node("floor", [rect((0, 0, 0), Y, Z, 2.0, 3.0)], white)
+    s.node("wall_left", [rect((-3, H / 2, 0), X, Z, 2.0, H / 2)], white)
+    s.node("wall_right", [rect((3, H / 2, 0), -X, Z, 2.0, H / 2)], white)
+    s.node("wall_back", [rect((0, H / 2, -2), Z, X, 3.0, H / 2)], white)
+    s.node("wall_front", [rect((0, H / 2, 2), -Z, X, 3.0, H / 2)], white)
+    s.node("partition", [rect((0, H / 2, 0), X, Z, 2.0, H / 2)], white)
+    s.node("light", [rect((-1.5, 2.0, 0), -Y, X, 0.5, 0.5)], s.emitter("light_emitter", (10, 10, 10)))
+    s.node("cube_b", box((-0.3, 0, -0.3), (0.3, 0.6, 0.3), skip=["-y"]), s.diffuse("green", (0.2, 0.6, 0.3)),
+           translation=(1.5, 0, 0.6), rotation=quat_y(-10))
+    s.camera((0.37, 6.5, 0.6), (0.37, 0.0, -0.1), yfov_deg=40)  # the wall falls inside screen tiles
+    return s
+
 def scene_corners():
     """Room with tight gaps: box 2 cm from two walls, a low shelf 4 cm off the floor, a slot of 3 cm between two
     boxes, a box hovering 1 cm above the floor; ceiling area light."""
@@ -463,7 +485,7 @@ def scene_tiny():
     return s
 
 
-SCENES = {"hall": scene_hall, "mirror": scene_mirror, "tiny_light": scene_tiny_light, "thin_wall": scene_thin_wall,
+SCENES = {"hall": scene_hall, "mirror": scene_mirror, "tiny_light": scene_tiny_light, "thin_wall": scene_thin_wall, "thin_wall_top": scene_thin_wall_top,
           "corners": scene_corners, "point_light": scene_point_light, "tiny": scene_tiny}
 
 # ------------------------------------------------------------------------------------------ preview
