@@ -25,6 +25,7 @@ pub enum WalkArg {
 pub enum ReuseGuardArg {
     None,
     Plane,
+    Visibility,
     Occlusion,
 }
 
@@ -82,7 +83,7 @@ pub struct RenderArgs {
     /// Hemicache: pixel walk inside a tile (default serpentine).
     #[arg(long, value_enum)]
     pub walk: Option<WalkArg>,
-    /// Hemicache: when a cache point may be reused (default plane = parallax guard; none = the paper).
+    /// Hemicache: when a cache point may be reused (default visibility; none = the paper).
     #[arg(long, value_enum)]
     pub reuse_guard: Option<ReuseGuardArg>,
     /// Hemicache: cache-point projection (default fast; atan2 = the paper's).
@@ -128,6 +129,7 @@ impl RenderArgs {
                 None => d.reuse_guard,
                 Some(ReuseGuardArg::None) => ReuseGuard::None,
                 Some(ReuseGuardArg::Plane) => ReuseGuard::Plane,
+                Some(ReuseGuardArg::Visibility) => ReuseGuard::Visibility,
                 Some(ReuseGuardArg::Occlusion) => ReuseGuard::Occlusion,
             },
             projection: match self.projection {

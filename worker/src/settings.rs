@@ -54,8 +54,13 @@ pub enum ReuseGuard {
     /// Also refuse points traced from a hemisphere centre farther from the new point than
     /// a quarter of the point's distance (a parallax bound: what was visible from there is
     /// visible from here unless an occluder sits within about 14° of the line of sight).
-    #[default]
     Plane,
+    /// Parallax, and reuse only points traced from the same visibility cluster: consecutive
+    /// hemisphere centres that see each other (one shadow ray per hemisphere, a few when the
+    /// walk crosses a wall). Stops light leaking through thin walls at a fraction of the
+    /// occlusion guard's cost.
+    #[default]
+    Visibility,
     /// Also cast an occlusion ray from the new point to each kept point (exact, costs rays).
     Occlusion,
 }
@@ -125,7 +130,7 @@ impl Default for RenderSettings {
             shadow_rays: 10,
             light_removal: LightRemoval::Exact,
             walk: Walk::Serpentine,
-            reuse_guard: ReuseGuard::Plane,
+            reuse_guard: ReuseGuard::Visibility,
             projection: Projection::Fast,
             cell_paths: 1,
         }

@@ -25,6 +25,8 @@ pub struct Cache {
     pub ox: Vec<f32>,
     pub oy: Vec<f32>,
     pub oz: Vec<f32>,
+    /// The visibility cluster of that hemisphere centre (the visibility reuse guard).
+    pub cluster: Vec<u32>,
 }
 
 impl Cache {
@@ -44,6 +46,7 @@ impl Cache {
             ox: v(),
             oy: v(),
             oz: v(),
+            cluster: vec![0; capacity],
         }
     }
 
@@ -61,7 +64,7 @@ impl Cache {
     }
 
     #[inline]
-    pub fn insert(&mut self, p: Vec3A, n: Vec3A, radiance: Vec3A, origin: Vec3A) {
+    pub fn insert(&mut self, p: Vec3A, n: Vec3A, radiance: Vec3A, origin: Vec3A, cluster: u32) {
         if self.capacity == 0 {
             return;
         }
@@ -76,6 +79,7 @@ impl Cache {
         self.ox[i] = origin.x;
         self.oy[i] = origin.y;
         self.oz[i] = origin.z;
+        self.cluster[i] = cluster;
         self.head = (self.head + 1) % self.capacity;
         self.len = (self.len + 1).min(self.capacity);
     }
@@ -89,14 +93,14 @@ mod tests {
     fn ring_buffer_evicts_oldest() {
         let mut c = Cache::new(3);
         for i in 0..5 {
-            c.insert(Vec3A::splat(i as f32), Vec3A::Z, Vec3A::ONE, Vec3A::ZERO);
+            c.insert(Vec3A::splat(i as f32), Vec3A::Z, Vec3A::ONE, Vec3A::ZERO, 0);
         }
         assert_eq!(c.len(), 3);
         let mut xs: Vec<f32> = (0..3).map(|i| c.point(i).x).collect();
         xs.sort_by(f32::total_cmp);
         assert_eq!(xs, vec![2.0, 3.0, 4.0]);
         let mut z = Cache::new(0);
-        z.insert(Vec3A::ONE, Vec3A::Z, Vec3A::ONE, Vec3A::ZERO);
+        z.insert(Vec3A::ONE, Vec3A::Z, Vec3A::ONE, Vec3A::ZERO, 0);
         assert!(z.is_empty());
     }
 }

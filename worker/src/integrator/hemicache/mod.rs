@@ -60,7 +60,14 @@ struct TileState<'a> {
     stats: RenderStats,
     /// Distance at which escaped cell rays are cached (far beyond the scene).
     far: f32,
+    /// Visibility clusters (the visibility guard): the latest hemisphere centre and normal of
+    /// each recent cluster, most recent first, and the next fresh id.
+    clusters: Vec<(Vec3A, Vec3A, u32)>,
+    next_cluster: u32,
 }
+
+/// Recent visibility clusters a new hemisphere may join (one shadow ray each, at most).
+const RECENT_CLUSTERS: usize = 4;
 
 /// What one camera sample produced.
 struct SampleResult {
@@ -85,6 +92,8 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
         tracer: PathTracer { scene, max_depth: settings.hemi_depth() },
         stats: RenderStats::default(),
         far: 1e4 * scene.bvh.cwbvh.total_aabb.diagonal().length().max(1.0),
+        clusters: Vec::with_capacity(RECENT_CLUSTERS + 1),
+        next_cluster: 0,
     };
     let spp = settings.spp();
     let mut film = Film::new(rect, &channel_names(Method::Hemicache));
@@ -170,11 +179,13 @@ impl TileState<'_> {
         let frame = Frame::new(si.n);
         let x = si.p;
 
+        let cluster = if self.settings.reuse_guard == ReuseGuard::Visibility { self.join_cluster(si) } else { 0 };
+
         // 1. Project the cache (paper §2).
         let t0 = Instant::now();
         self.buf.reset();
         self.stats.points_projected +=
-            projection::project(&self.cache, x, &frame, &g, self.settings.reuse_guard, self.settings.projection, &mut self.buf);
+            projection::project(&self.cache, x, &frame, &g, self.settings.reuse_guard, cluster, self.settings.projection, &mut self.buf);
         self.stats.projection_seconds += t0.elapsed().as_secs_f64();
 
         let t1 = Instant::now();
@@ -235,13 +246,13 @@ impl TileState<'_> {
             traced += 1;
             match t.first_hit {
                 // Only Lambertian points are view-independent, so only they are reusable.
-                Some(h) if h.material(self.scene).kind == MaterialKind::Diffuse => self.cache.insert(h.p, h.n, lc, x),
+                Some(h) if h.material(self.scene).kind == MaterialKind::Diffuse => self.cache.insert(h.p, h.n, lc, x, cluster),
                 Some(_) => {}
                 // An escaped ray is cached as a point far along its direction, facing back: the
                 // background is the same from everywhere, and a far point loses every cell to
                 // a nearer one. Without it, super-cells straddling an opening are averaged
                 // over their cached (lit) cells only and come out too bright.
-                None => self.cache.insert(x + dir * self.far, -dir, lc, x),
+                None => self.cache.insert(x + dir * self.far, -dir, lc, x, cluster),
             }
         }
         let mut sum = Vec3A::ZERO;
@@ -255,6 +266,49 @@ impl TileState<'_> {
         self.stats.supercells_total += n_sc as u64;
         self.stats.supercells_from_cache += from_cache as u64;
         (sum * (2.0 / n_sc as f32), traced, from_cache as f32 / n_sc as f32)
+    }
+
+    /// The visibility cluster of the hemisphere at `si`: the most recent cluster whose latest
+    /// centre it can see, else a new one. Chained visibility is not transitive, but crossing a
+    /// wall always breaks the chain, which is what matters for leaks.
+    fn join_cluster(&mut self, si: &Interaction) -> u32 {
+        let t = Instant::now();
+        let mut joined = None;
+        for (k, &(c, cn, id)) in self.clusters.iter().enumerate() {
+            let d = c - si.p;
+            let dist2 = d.length_squared();
+            if dist2 == 0.0 {
+                joined = Some((k, id));
+                break;
+            }
+            // Lift both ends off their surfaces by a tenth of their distance: two points on one
+            // floor would otherwise test visibility along a grazing line that slips under a
+            // wall standing on that floor (T-junctions are never watertight).
+            let lift = 0.1 * dist2.sqrt();
+            let o = si.p + si.n * lift;
+            let target = c + cn * lift;
+            let seg = target - o;
+            let len = seg.length();
+            self.stats.rays.shadow += 1;
+            if len <= 0.0 || !self.scene.bvh.occluded(o, seg / len, len) {
+                joined = Some((k, id));
+                break;
+            }
+        }
+        let id = match joined {
+            Some((k, id)) => {
+                self.clusters.remove(k);
+                id
+            }
+            None => {
+                self.next_cluster += 1;
+                self.next_cluster
+            }
+        };
+        self.clusters.insert(0, (si.p, si.n, id));
+        self.clusters.truncate(RECENT_CLUSTERS);
+        self.stats.tracing_seconds += t.elapsed().as_secs_f64();
+        id
     }
 
     /// The exact reuse guard: a kept point must be visible from x (one shadow ray each).

@@ -74,18 +74,19 @@ pub fn project(
     f: &Frame,
     grid: &CellGrid,
     guard: ReuseGuard,
+    cluster: u32,
     projection: Projection,
     buf: &mut CellBuffer,
 ) -> u64 {
     match projection {
-        Projection::Atan2 => project_scalar(cache, x, f, grid, guard, buf),
-        Projection::Fast => project_vectorised(cache, x, f, grid, guard, buf),
+        Projection::Atan2 => project_scalar(cache, x, f, grid, guard, cluster, buf),
+        Projection::Fast => project_vectorised(cache, x, f, grid, guard, cluster, buf),
     }
 }
 
 /// Two passes: a branch-free pass over all points (tests, distance, z and φ, written so the
 /// compiler vectorises it), then a scalar pass that bins the survivors.
-fn project_vectorised(cache: &Cache, x: Vec3A, f: &Frame, grid: &CellGrid, guard: ReuseGuard, buf: &mut CellBuffer) -> u64 {
+fn project_vectorised(cache: &Cache, x: Vec3A, f: &Frame, grid: &CellGrid, guard: ReuseGuard, cluster: u32, buf: &mut CellBuffer) -> u64 {
     let n = cache.len();
     let (t, b, nn) = (f.t, f.b, f.n);
     let lim2 = if guard == ReuseGuard::None { f32::INFINITY } else { PARALLAX_LIMIT * PARALLAX_LIMIT };
@@ -93,6 +94,8 @@ fn project_vectorised(cache: &Cache, x: Vec3A, f: &Frame, grid: &CellGrid, guard
     let (px, py, pz) = (&cache.px[..n], &cache.py[..n], &cache.pz[..n]);
     let (qx, qy, qz) = (&cache.nx[..n], &cache.ny[..n], &cache.nz[..n]);
     let (ox, oy, oz) = (&cache.ox[..n], &cache.oy[..n], &cache.oz[..n]);
+    let clusters = &cache.cluster[..n];
+    let any_cluster = guard != ReuseGuard::Visibility;
     for i in 0..n {
         let dx = px[i] - x.x;
         let dy = py[i] - x.y;
@@ -102,7 +105,7 @@ fn project_vectorised(cache: &Cache, x: Vec3A, f: &Frame, grid: &CellGrid, guard
         let r2 = dx * dx + dy * dy + dz * dz;
         let (ex, ey, ez) = (ox[i] - x.x, oy[i] - x.y, oz[i] - x.z);
         let parallax = ex * ex + ey * ey + ez * ez;
-        let ok = (lz > 0.0) & (facing < 0.0) & (parallax <= lim2 * r2);
+        let ok = (lz > 0.0) & (facing < 0.0) & (parallax <= lim2 * r2) & (any_cluster | (clusters[i] == cluster));
         key[i] = if ok { r2 } else { f32::INFINITY };
         zs[i] = lz / r2.sqrt();
         let lx = dx * t.x + dy * t.y + dz * t.z;
@@ -126,7 +129,7 @@ fn project_vectorised(cache: &Cache, x: Vec3A, f: &Frame, grid: &CellGrid, guard
 
 /// The paper's loop, point by point with the exact arctangent (two square roots and an
 /// arctangent per point, as the paper describes its implementation).
-fn project_scalar(cache: &Cache, x: Vec3A, f: &Frame, grid: &CellGrid, guard: ReuseGuard, buf: &mut CellBuffer) -> u64 {
+fn project_scalar(cache: &Cache, x: Vec3A, f: &Frame, grid: &CellGrid, guard: ReuseGuard, cluster: u32, buf: &mut CellBuffer) -> u64 {
     let n = cache.len();
     let (t, b, nn) = (f.t, f.b, f.n);
     let parallax2 = PARALLAX_LIMIT * PARALLAX_LIMIT;
@@ -140,6 +143,9 @@ fn project_scalar(cache: &Cache, x: Vec3A, f: &Frame, grid: &CellGrid, guard: Re
         }
         if w.dot(Vec3A::new(cache.nx[i], cache.ny[i], cache.nz[i])) >= 0.0 {
             continue; // we would see the point's back
+        }
+        if guard == ReuseGuard::Visibility && cache.cluster[i] != cluster {
+            continue;
         }
         if guard != ReuseGuard::None {
             let o = Vec3A::new(cache.ox[i], cache.oy[i], cache.oz[i]) - x;
