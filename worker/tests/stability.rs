@@ -1,6 +1,6 @@
 //! Where a hemisphere cache is known to struggle (issue 3 "Stability where the method fails"):
 //! a perfect mirror, a tiny very bright light, a large hall with spots and windows, tight
-//! corners, a point light. Each is scored against its Mitsuba reference (tests/ref): the
+//! corners, thin walls, a point light. Each is scored against its Mitsuba reference (tests/ref): the
 //! hemicache must stay unbiased (mean luminance within 2%) and, at one sample per pixel, beat
 //! 16-spp path tracing on relMSE (it costs about the same or less on these scenes; the timed
 //! comparison is `hemifarm bench`, not a test).
@@ -49,6 +49,16 @@ fn hall_with_spots_and_windows() {
 #[test]
 fn tight_corners() {
     hemicache_holds_up("corners");
+}
+
+#[test]
+fn thin_wall_dark_room_lit_through_a_doorway() {
+    hemicache_holds_up("thin_wall");
+}
+
+#[test]
+fn thin_wall_seen_from_above() {
+    hemicache_holds_up("thin_wall_top");
 }
 
 #[test]
