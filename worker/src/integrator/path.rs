@@ -114,8 +114,18 @@ impl<'a> PathTracer<'a> {
                     if mat.albedo.max_element() <= 0.0 {
                         break;
                     }
-                    // Next-event estimation: one light chosen by power, one point on it.
+                    // Next-event estimation: every punctual light (a few), then one emitter
+                    // chosen by power and one point on it.
                     let f = mat.albedo * FRAC_1_PI;
+                    for &li in &scene.selection.always {
+                        let u = sampler.next_2d();
+                        if let Some(s) = sample_light(scene, &scene.lights[li as usize], si.p, u) {
+                            let cos = si.n.dot(s.wi);
+                            if cos > 0.0 && visible(&scene.bvh, si.p, si.n, &s, rays) {
+                                l += beta * f * s.li * cos;
+                            }
+                        }
+                    }
                     if let Some((li, pmf)) = scene.pick_light(sampler.next_f32()) {
                         let u = sampler.next_2d();
                         if let Some(s) = sample_light(scene, &scene.lights[li], si.p, u) {

@@ -1,7 +1,7 @@
 //! glTF 2.0 → [`Scene`], per the conventions in `tests/scenes/README.md`.
 
 use super::accessor::{read_indices, read_vec3};
-use super::{Light, Material, MaterialKind, NO_LIGHT, Scene, SceneError, TriangleInfo};
+use super::{Light, LightSelection, Material, MaterialKind, NO_LIGHT, Scene, SceneError, TriangleInfo};
 use crate::bvh::Bvh;
 use crate::camera::Camera;
 use base64::Engine;
@@ -203,18 +203,8 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) ->
         lights.push(Light::Area { triangles: members, cdf, area: sum, radiance: emitter_groups[g] });
     }
 
-    let total_power: f32 = lights.iter().map(|l| l.power()).sum();
-    let mut light_cdf = Vec::with_capacity(lights.len());
-    if total_power > 0.0 {
-        let mut acc = 0.0;
-        for l in &lights {
-            acc += l.power() / total_power;
-            light_cdf.push(acc);
-        }
-        if let Some(last) = light_cdf.last_mut() {
-            *last = 1.0;
-        }
-    } else if lights.is_empty() && extras.background.max_element() <= 0.0 {
+    let selection = LightSelection::new(&lights);
+    if lights.is_empty() && extras.background.max_element() <= 0.0 {
         warnings.push("the scene has no lights, no emissive surfaces and a black background: it renders black".into());
     }
     let triangle_count = triangles.len();
@@ -223,7 +213,7 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) ->
         triangles,
         materials,
         lights,
-        light_cdf,
+        selection,
         camera,
         background: extras.background,
         resolution: extras.resolution,

@@ -26,9 +26,9 @@ pub fn expected_mean(name: &str) -> f64 {
     j["scenes"][0]["extras"]["expected_mean_radiance"].as_f64().unwrap()
 }
 
-/// Mitsuba's relMSE on `scene` at `spp` from the shipped peer curve.
-pub fn mitsuba_relmse(scene: &str, spp: u32) -> f64 {
-    let csv = std::fs::read_to_string(ref_dir().join("peers/peer_curve_mitsuba.csv")).unwrap();
+/// Mitsuba's relMSE on `scene` at `spp` from a shipped peer curve (`tests/ref/peers/FILE`).
+pub fn mitsuba_relmse(file: &str, scene: &str, spp: u32) -> f64 {
+    let csv = std::fs::read_to_string(ref_dir().join("peers").join(file)).unwrap();
     let mut lines = csv.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     let col = |n: &str| header.iter().position(|h| *h == n).unwrap();
