@@ -20,16 +20,24 @@ pub fn run(cmd: CompareCmd) -> Result<()> {
     let c = Film::read_exr(&cmd.candidate).with_context(|| format!("cannot read {}", cmd.candidate.display()))?;
     let r = Film::read_exr(&cmd.reference).with_context(|| format!("cannot read {}", cmd.reference.display()))?;
     let m = worker::metrics::compare(&c, &r)?;
-    if cmd.json {
+    // Written with `writeln!` so a closed pipe (`| head`) ends the command quietly instead of
+    // panicking in `println!`.
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    let _ = if cmd.json {
         let mut j = serde_json::to_value(m)?;
         j["mean_radiance"] = serde_json::json!(c.mean_radiance());
-        println!("{j}");
+        writeln!(out, "{j}")
     } else {
-        println!("relmse          {:.6}", m.relmse);
-        println!("rmse            {:.6}", m.rmse);
-        println!("mean_lum_ratio  {:.6}", m.mean_lum_ratio);
-        println!("mean_radiance   {:.6}", c.mean_radiance());
-        println!("nonfinite       {}", m.nonfinite_pixels);
-    }
+        writeln!(
+            out,
+            "relmse          {:.6}\nrmse            {:.6}\nmean_lum_ratio  {:.6}\nmean_radiance   {:.6}\nnonfinite       {}",
+            m.relmse,
+            m.rmse,
+            m.mean_lum_ratio,
+            c.mean_radiance(),
+            m.nonfinite_pixels
+        )
+    };
     Ok(())
 }
