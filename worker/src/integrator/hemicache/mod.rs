@@ -56,6 +56,9 @@ struct TileState<'a> {
     /// Per super-cell: Σ (L_c z_c) and the number of filled cells.
     sc_sum: Vec<Vec3A>,
     sc_count: Vec<u32>,
+    /// The super-cell of every cell (a table: integer division per filled cell per pixel was
+    /// 16% of the render time).
+    cell_supercell: Vec<u32>,
     tracer: PathTracer<'a>,
     stats: RenderStats,
     /// Distance at which escaped cell rays are cached (far beyond the scene).
@@ -89,6 +92,7 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
         buf: CellBuffer::new(grid.cells(), settings.cache_capacity() as usize),
         sc_sum: vec![Vec3A::ZERO; grid.supercells()],
         sc_count: vec![0; grid.supercells()],
+        cell_supercell: (0..grid.cells() as u32).map(|c| grid.supercell_of(c / grid.nphi, c % grid.nphi) as u32).collect(),
         tracer: PathTracer { scene, max_depth: settings.hemi_depth() },
         stats: RenderStats::default(),
         far: 1e4 * scene.bvh.cwbvh.total_aabb.diagonal().length().max(1.0),
@@ -195,10 +199,8 @@ impl TileState<'_> {
         // 2. Sum filled cells per super-cell.
         self.sc_sum.iter_mut().for_each(|v| *v = Vec3A::ZERO);
         self.sc_count.iter_mut().for_each(|v| *v = 0);
-        let per_row = g.nphi / g.s;
         for &c in &self.buf.touched {
-            let (k, j) = (c / g.nphi, c % g.nphi);
-            let sc = ((k / g.s) * per_row + j / g.s) as usize;
+            let sc = self.cell_supercell[c as usize] as usize;
             self.sc_sum[sc] += self.buf.value[c as usize];
             self.sc_count[sc] += 1;
         }
