@@ -92,6 +92,10 @@ pub struct RenderArgs {
     /// Hemicache: paths traced from each new cell ray's hit, averaged (the paper: 1).
     #[arg(long)]
     pub cell_paths: Option<u32>,
+    /// Hemicache: give every camera sample its own hemisphere, even where samples of a pixel hit
+    /// the same surface (by default they share one).
+    #[arg(long)]
+    pub no_shared_hemispheres: bool,
 }
 
 impl RenderArgs {
@@ -138,6 +142,7 @@ impl RenderArgs {
                 Some(ProjectionArg::Fast) => Projection::Fast,
             },
             cell_paths: self.cell_paths.unwrap_or(d.cell_paths),
+            share_hemispheres: !self.no_shared_hemispheres && d.share_hemispheres,
         }
     }
 }

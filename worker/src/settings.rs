@@ -110,6 +110,10 @@ pub struct RenderSettings {
     /// Paths traced from each new cell ray's hit, averaged (the paper: 1). A traced cell is
     /// reused by many pixels, so refining its value is cheap per pixel.
     pub cell_paths: u32,
+    /// Camera samples of one pixel that hit the same surface share one hemisphere (each still
+    /// gets its own direct light), so spp > 1 anti-aliases edges and direct light at a fraction
+    /// of the cost of a hemisphere per sample.
+    pub share_hemispheres: bool,
 }
 
 impl Default for RenderSettings {
@@ -133,6 +137,7 @@ impl Default for RenderSettings {
             reuse_guard: ReuseGuard::Visibility,
             projection: Projection::Fast,
             cell_paths: 1,
+            share_hemispheres: true,
         }
     }
 }

@@ -67,7 +67,14 @@ struct TileState<'a> {
     /// each recent cluster, most recent first, and the next fresh id.
     clusters: Vec<(Vec3A, Vec3A, u32)>,
     next_cluster: u32,
+    /// Hemispheres already evaluated for the current pixel: (point, normal, material, indirect).
+    pixel_hemispheres: Vec<(Vec3A, Vec3A, u32, Vec3A)>,
 }
+
+/// Two camera samples of one pixel share a hemisphere when their hits are on the same
+/// material, face the same way and lie within this fraction of their distance from the camera
+/// (a few pixel footprints): the indirect term is smooth at that scale.
+const SHARE_DISTANCE: f32 = 0.01;
 
 /// Recent visibility clusters a new hemisphere may join (one shadow ray each, at most).
 const RECENT_CLUSTERS: usize = 4;
@@ -98,12 +105,14 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
         far: 1e4 * scene.bvh.cwbvh.total_aabb.diagonal().length().max(1.0),
         clusters: Vec::with_capacity(RECENT_CLUSTERS + 1),
         next_cluster: 0,
+        pixel_hemispheres: Vec::new(),
     };
     let spp = settings.spp();
     let mut film = Film::new(rect, &channel_names(Method::Hemicache));
     for (x, y) in walk::order(rect, settings.walk) {
         let mut sum = DVec3::ZERO;
         let (mut traced, mut hit) = (0u64, 0.0f64);
+        st.pixel_hemispheres.clear();
         for s in 0..spp {
             let mut sampler = Sampler::new(settings.seed, x, y, s, Stream::Pixel);
             let j = sampler.next_2d();
@@ -139,6 +148,7 @@ impl TileState<'_> {
         let scene = self.scene;
         let mut beta = Vec3A::ONE;
         let mut l = Vec3A::ZERO;
+        let mut travelled = 0.0f32;
         let none = |radiance| SampleResult { radiance, cells_traced: 0, hit_fraction: 0.0 };
         for _ in 0..self.settings.max_depth {
             self.stats.rays.camera += 1;
@@ -146,6 +156,7 @@ impl TileState<'_> {
                 return none(l + beta * scene.background);
             };
             let si = Interaction::new(scene, o, d, &hit);
+            travelled += hit.t;
             let mat = si.material(scene);
             l += beta * si.emitted(scene);
             match mat.kind {
@@ -165,8 +176,20 @@ impl TileState<'_> {
                     let mut ds = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Direct);
                     let direct = direct_stratified(scene, si.p, si.n, self.settings.shadow_rays, &mut ds, &mut self.stats.rays);
                     self.stats.tracing_seconds += t0.elapsed().as_secs_f64();
-                    let hs = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Hemisphere);
-                    let (indirect, traced, hit_fraction) = self.hemisphere(&si, hs);
+                    let shared = self.settings.share_hemispheres.then(|| {
+                        self.pixel_hemispheres.iter().find(|(p, n, m, _)| {
+                            *m == si.material && n.dot(si.n) > 0.999 && (*p - si.p).length() < SHARE_DISTANCE * travelled
+                        })
+                    });
+                    let (indirect, traced, hit_fraction) = match shared.flatten() {
+                        Some(&(_, _, _, indirect)) => (indirect, 0, 1.0),
+                        None => {
+                            let hs = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Hemisphere);
+                            let r = self.hemisphere(&si, hs);
+                            self.pixel_hemispheres.push((si.p, si.n, si.material, r.0));
+                            r
+                        }
+                    };
                     l += beta * mat.albedo * (direct * FRAC_1_PI + indirect);
                     return SampleResult { radiance: l, cells_traced: traced, hit_fraction };
                 }

@@ -27,6 +27,9 @@ pub struct CellBuffer {
     pub value: Vec<Vec3A>,
     /// Which cache entry filled the cell (for the occlusion guard).
     pub source: Vec<u32>,
+    /// The cell's closest point failed a reuse guard: it still hides farther points (which it
+    /// would occlude), and the cell counts as empty.
+    blocked: Vec<bool>,
     /// Filled cells, so resetting costs what was used, not the whole grid.
     pub touched: Vec<u32>,
     /// Per cache point scratch of the vectorised pass: squared distance (∞ if rejected), z, φ.
@@ -41,6 +44,7 @@ impl CellBuffer {
             best_r2: vec![f32::INFINITY; cells],
             value: vec![Vec3A::ZERO; cells],
             source: vec![0; cells],
+            blocked: vec![false; cells],
             touched: Vec::with_capacity(cells),
             key: vec![0.0; cache_capacity],
             z: vec![0.0; cache_capacity],
@@ -57,12 +61,30 @@ impl CellBuffer {
 
     #[inline(always)]
     pub fn fill(&mut self, c: usize, r2: f32, value: Vec3A, source: u32) {
+        self.fill_or_block(c, r2, value, source, false);
+    }
+
+    #[inline(always)]
+    fn fill_or_block(&mut self, c: usize, r2: f32, value: Vec3A, source: u32, blocked: bool) {
         if self.best_r2[c] == f32::INFINITY {
             self.touched.push(c as u32);
         }
         self.best_r2[c] = r2;
         self.value[c] = value;
         self.source[c] = source;
+        self.blocked[c] = blocked;
+    }
+
+    /// Drops the cells whose closest point was a blocker.
+    fn drop_blocked(&mut self) {
+        let (best, blocked) = (&mut self.best_r2, &self.blocked);
+        self.touched.retain(|&c| {
+            let keep = !blocked[c as usize];
+            if !keep {
+                best[c as usize] = f32::INFINITY;
+            }
+            keep
+        });
     }
 }
 
@@ -89,7 +111,7 @@ pub fn project(
 fn project_vectorised(cache: &Cache, x: Vec3A, f: &Frame, grid: &CellGrid, guard: ReuseGuard, cluster: u32, buf: &mut CellBuffer) -> u64 {
     let n = cache.len();
     let (t, b, nn) = (f.t, f.b, f.n);
-    let lim2 = if guard == ReuseGuard::None { f32::INFINITY } else { PARALLAX_LIMIT * PARALLAX_LIMIT };
+    let lim2 = if guard == ReuseGuard::Plane { PARALLAX_LIMIT * PARALLAX_LIMIT } else { f32::INFINITY };
     let (key, zs, phis) = (&mut buf.key[..n], &mut buf.z[..n], &mut buf.phi[..n]);
     let (px, py, pz) = (&cache.px[..n], &cache.py[..n], &cache.pz[..n]);
     let (qx, qy, qz) = (&cache.nx[..n], &cache.ny[..n], &cache.nz[..n]);
@@ -105,25 +127,38 @@ fn project_vectorised(cache: &Cache, x: Vec3A, f: &Frame, grid: &CellGrid, guard
         let r2 = dx * dx + dy * dy + dz * dz;
         let (ex, ey, ez) = (ox[i] - x.x, oy[i] - x.y, oz[i] - x.z);
         let parallax = ex * ex + ey * ey + ez * ez;
-        let ok = (lz > 0.0) & (facing < 0.0) & (parallax <= lim2 * r2) & (any_cluster | (clusters[i] == cluster));
-        key[i] = if ok { r2 } else { f32::INFINITY };
+        // Above the horizon and facing us: the point takes part in the closest-per-cell choice.
+        // If it also passes the guards it is usable (key r²), else it only blocks (key −r²):
+        // a near point that fails the parallax test must not let a farther point it hides —
+        // such as an escaped ray's far point — fill the cell.
+        let valid = (lz > 0.0) & (facing < 0.0);
+        let usable = (parallax <= lim2 * r2) & (any_cluster | (clusters[i] == cluster));
+        key[i] = if !valid {
+            f32::INFINITY
+        } else if usable {
+            r2
+        } else {
+            -r2
+        };
         zs[i] = lz / r2.sqrt();
         let lx = dx * t.x + dy * t.y + dz * t.z;
         let ly = dx * b.x + dy * b.y + dz * b.z;
         phis[i] = azimuth_fast(ly, lx);
     }
     for i in 0..n {
-        let r2 = buf.key[i];
-        if r2 == f32::INFINITY {
+        let key = buf.key[i];
+        if key == f32::INFINITY {
             continue;
         }
+        let r2 = key.abs();
         let (k, j) = grid.cell_of(buf.z[i], buf.phi[i]);
         let c = grid.cell_index(k, j);
         if r2 < buf.best_r2[c] {
             let v = cache.radiance[i] * buf.z[i];
-            buf.fill(c, r2, v, i as u32);
+            buf.fill_or_block(c, r2, v, i as u32, key < 0.0);
         }
     }
+    buf.drop_blocked();
     n as u64
 }
 
@@ -144,21 +179,18 @@ fn project_scalar(cache: &Cache, x: Vec3A, f: &Frame, grid: &CellGrid, guard: Re
         if w.dot(Vec3A::new(cache.nx[i], cache.ny[i], cache.nz[i])) >= 0.0 {
             continue; // we would see the point's back
         }
-        if guard == ReuseGuard::Visibility && cache.cluster[i] != cluster {
-            continue;
-        }
-        if guard != ReuseGuard::None {
+        let mut usable = !(guard == ReuseGuard::Visibility && cache.cluster[i] != cluster);
+        if guard == ReuseGuard::Plane {
             let o = Vec3A::new(cache.ox[i], cache.oy[i], cache.oz[i]) - x;
-            if o.length_squared() > parallax2 * r * r {
-                continue;
-            }
+            usable &= o.length_squared() <= parallax2 * r * r;
         }
         let (k, j) = grid.cell_of(z, azimuth_exact(w.dot(b), w.dot(t)));
         let c = grid.cell_index(k, j);
         let r2 = r * r;
         if r2 < buf.best_r2[c] {
-            buf.fill(c, r2, cache.radiance[i] * z, i as u32);
+            buf.fill_or_block(c, r2, cache.radiance[i] * z, i as u32, !usable);
         }
     }
+    buf.drop_blocked();
     n as u64
 }
