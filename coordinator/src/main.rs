@@ -7,6 +7,7 @@
 //!
 //! The renderer itself lives in the `worker` crate; this binary schedules, stores and serves.
 
+mod bench;
 mod compare_cmd;
 mod render_args;
 mod render_cmd;
@@ -26,6 +27,8 @@ enum Command {
     Render(render_cmd::RenderCmd),
     /// Score an EXR against a reference: relMSE, RMSE, mean-luminance ratio.
     Compare(compare_cmd::CompareCmd),
+    /// Speed against accuracy: render, time and score every method and peer; CSV, charts, report.
+    Bench(bench::BenchCmd),
 }
 
 fn main() -> std::process::ExitCode {
@@ -33,6 +36,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Render(c) => render_cmd::run(c),
         Command::Compare(c) => compare_cmd::run(c),
+        Command::Bench(c) => bench::run(c),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

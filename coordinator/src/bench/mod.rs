@@ -1,0 +1,210 @@
+//! `hemifarm bench`: speed against accuracy, every method and its peers on the same scenes.
+//!
+//! One invocation plans a list of renders (scene × method × setting × budget), renders each
+//! in this process, times it, scores it against a reference, and writes a CSV row per run.
+//! Peers (Mitsuba, same run via our script; or a peer CSV) and the traversal benchmark run in
+//! the same process, so every speed claim is a ratio measured side by side.
+//!
+//! # Layout
+//! - [`plan`]: which runs, with which settings (default set and `--quick`).
+//! - [`runner`]: renders one planned run and scores it; finds or renders references.
+//! - [`score`]: metrics glue — relMSE/RMSE/luminance (the worker's), FLIP, seam bands, CSV rows.
+//! - [`peers`]: peer CSVs and the same-run Mitsuba script.
+//! - [`traversal`]: the renderer's BVH queries against bare obvhs on the same rays.
+//! - [`charts`]: plotters SVG and PNG charts.
+//! - [`report`]: `BENCHMARKS.md`, every number from this run's rows.
+//!
+//! Not here: correctness tests (those live in `worker` and `tests`), and the farm's own
+//! scaling benchmark (the farm branch writes it; the report links it when present).
+
+pub mod charts;
+pub mod peers;
+pub mod plan;
+pub mod report;
+pub mod runner;
+pub mod score;
+pub mod traversal;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use serde::Serialize;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Args, Debug)]
+pub struct BenchCmd {
+    /// A small set that finishes in under a minute (CI): tiny images, two points per sweep.
+    #[arg(long)]
+    pub quick: bool,
+    /// Output folder: runs.csv, peers.csv, traversal.csv, charts (SVG and PNG), stages.json.
+    #[arg(long, default_value = "bench-out")]
+    pub out: PathBuf,
+    /// Where to write the Markdown report (default: OUT/BENCHMARKS.md). Chart links are relative to it.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Scenes for the speed/accuracy curves (names in --scene-dir, comma separated).
+    #[arg(long, value_delimiter = ',')]
+    pub scenes: Option<Vec<String>>,
+    /// Folder of the scenes.
+    #[arg(long, default_value = "tests/scenes")]
+    pub scene_dir: PathBuf,
+    /// Folder of reference EXRs (<scene>.exr); scenes without one are scored against our own
+    /// high-spp path render, cached in OUT/refs.
+    #[arg(long, default_value = "tests/ref")]
+    pub ref_dir: PathBuf,
+    /// Samples per pixel of our own reference where no EXR is given.
+    #[arg(long)]
+    pub own_ref_spp: Option<u32>,
+    /// Peer curves in the eval kit's format (repeatable).
+    #[arg(long = "peer-csv")]
+    pub peer_csv: Vec<PathBuf>,
+    /// A Python with Mitsuba 3 (e.g. /opt/evalenv/bin/python): time Mitsuba in this same run
+    /// with tools/eval/peer_mitsuba.py.
+    #[arg(long)]
+    pub mitsuba_python: Option<PathBuf>,
+    /// A farm benchmark CSV (workers, seconds) to chart wall time and efficiency against workers.
+    #[arg(long)]
+    pub farm_csv: Option<PathBuf>,
+    /// Render threads (0: all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+}
+
+/// What each stage did; written to OUT/stages.json so CI can check every stage ran.
+#[derive(Debug, Serialize, Clone)]
+pub struct StageRecord {
+    pub name: String,
+    /// "ok", "skipped" or "failed".
+    pub status: String,
+    pub note: String,
+    pub seconds: f64,
+}
+
+pub struct Stages(pub Vec<StageRecord>);
+
+impl Stages {
+    fn record<T>(&mut self, name: &str, f: impl FnOnce() -> Result<(T, String)>) -> Option<T> {
+        let start = Instant::now();
+        eprintln!("bench: stage {name} …");
+        let (status, note, v) = match f() {
+            Ok((v, note)) => ("ok", note, Some(v)),
+            Err(e) => ("failed", format!("{e:#}"), None),
+        };
+        let seconds = start.elapsed().as_secs_f64();
+        eprintln!("bench: stage {name} {status} in {seconds:.1} s {note}");
+        self.0.push(StageRecord { name: name.into(), status: status.into(), note, seconds });
+        v
+    }
+
+    fn skip(&mut self, name: &str, note: &str) {
+        eprintln!("bench: stage {name} skipped: {note}");
+        self.0.push(StageRecord { name: name.into(), status: "skipped".into(), note: note.into(), seconds: 0.0 });
+    }
+}
+
+pub fn run(cmd: BenchCmd) -> Result<()> {
+    let started = Instant::now();
+    std::fs::create_dir_all(&cmd.out).with_context(|| format!("cannot create {}", cmd.out.display()))?;
+    if !cmd.scene_dir.is_dir() {
+        bail!("--scene-dir {} is not a folder (run from the repository root, or pass --scene-dir)", cmd.scene_dir.display());
+    }
+    let machine_before = report::Machine::probe();
+    let mut stages = Stages(Vec::new());
+
+    let plan = plan::Plan::new(&cmd);
+    let mut ctx = runner::Context::new(&cmd, &plan);
+
+    // 1. Renders: curves, the paper's comparison, the hemicache sweeps.
+    let rows = stages
+        .record("renders", || {
+            let rows = ctx.run_all(&plan.runs)?;
+            let n = rows.len();
+            score::write_csv(&cmd.out.join("runs.csv"), &rows)?;
+            Ok((rows, format!("{n} runs → runs.csv")))
+        })
+        .unwrap_or_default();
+
+    // 2. Peers: the CSV curves, and Mitsuba timed now when a Python with it is given.
+    let mut peer_rows = Vec::new();
+    if let Some(v) = stages.record("peers-csv", || {
+        let v = peers::read_csvs(&plan.peer_csvs, &plan.curve_scenes)?;
+        let n = v.len();
+        Ok((v, format!("{n} points from {} file(s)", plan.peer_csvs.len())))
+    }) {
+        peer_rows.extend(v);
+    }
+    match &cmd.mitsuba_python {
+        Some(py) => {
+            if let Some(v) = stages.record("peers-mitsuba", || {
+                let v = peers::run_mitsuba(py, &plan, &mut ctx)?;
+                let n = v.len();
+                Ok((v, format!("{n} Mitsuba renders timed in this run")))
+            }) {
+                peer_rows.extend(v);
+            }
+        }
+        None => stages.skip("peers-mitsuba", "no --mitsuba-python given; peer curves come from the CSVs only"),
+    }
+    peers::write_csv(&cmd.out.join("peers.csv"), &peer_rows)?;
+
+    // 3. Traversal: the renderer's BVH wrapper against bare obvhs, single-threaded.
+    let trav = stages
+        .record("traversal", || {
+            let t = traversal::run(&plan, &cmd.scene_dir)?;
+            traversal::write_csv(&cmd.out.join("traversal.csv"), &t)?;
+            let n = t.len();
+            Ok((t, format!("{n} measurements → traversal.csv")))
+        })
+        .unwrap_or_default();
+
+    // 4. Charts.
+    let farm = match &cmd.farm_csv {
+        Some(p) => stages.record("farm", || {
+            let f = charts::read_farm_csv(p)?;
+            Ok((f, format!("{}", p.display())))
+        }),
+        None => {
+            stages.skip("farm", "no --farm-csv given (the farm branch's scaling benchmark is not in this tree yet)");
+            None
+        }
+    };
+    let chart_list = stages
+        .record("charts", || {
+            let c = charts::draw_all(&cmd.out, &rows, &peer_rows, farm.as_deref())?;
+            let n = c.len();
+            Ok((c, format!("{n} charts (SVG + PNG)")))
+        })
+        .unwrap_or_default();
+
+    // 5. The report.
+    let report_path = cmd.report.clone().unwrap_or_else(|| cmd.out.join("BENCHMARKS.md"));
+    let machine_after = report::Machine::probe();
+    let total = started.elapsed().as_secs_f64();
+    let stage_snapshot = stages.0.clone();
+    stages.record("report", || {
+        let input = report::Input {
+            cmd: &cmd,
+            plan: &plan,
+            rows: &rows,
+            peers: &peer_rows,
+            traversal: &trav,
+            charts: &chart_list,
+            stages: &stage_snapshot,
+            machine_before: &machine_before,
+            machine_after: &machine_after,
+            total_seconds: total,
+            report_path: &report_path,
+            farm: farm.as_deref(),
+        };
+        report::write(&input)?;
+        Ok(((), format!("{}", report_path.display())))
+    });
+
+    let json = serde_json::to_string_pretty(&stages.0)?;
+    std::fs::write(cmd.out.join("stages.json"), json)?;
+    eprintln!("bench: done in {total:.1} s; results in {}", cmd.out.display());
+    if let Some(f) = stages.0.iter().find(|s| s.status == "failed") {
+        bail!("stage {} failed: {}", f.name, f.note);
+    }
+    Ok(())
+}

@@ -1,0 +1,199 @@
+//! Peers: curves from the eval kit's CSVs (measured on another day: context, not ratios), and
+//! Mitsuba timed in this same run by `tools/eval/peer_mitsuba.py`, its images scored by our
+//! own metric code so both renderers are judged alike.
+
+use super::plan::Plan;
+use super::runner::Context;
+use super::score::csv_field;
+use anyhow::{Context as _, Result, bail};
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use worker::film::Film;
+
+#[derive(Clone, Debug)]
+pub struct PeerRow {
+    pub renderer: String,
+    pub variant: String,
+    pub scene: String,
+    pub width: u32,
+    pub height: u32,
+    pub spp: u32,
+    pub seconds: f64,
+    pub rmse: f64,
+    pub relmse: f64,
+    pub flip: f64,
+    pub mean_lum_ratio: f64,
+    /// `same-run` or `csv:<file>`.
+    pub source: String,
+}
+
+impl PeerRow {
+    pub fn same_run(&self) -> bool {
+        self.source == "same-run"
+    }
+
+    /// Series label in charts and tables.
+    pub fn series(&self) -> String {
+        if self.same_run() { format!("{} (this run)", self.renderer) } else { format!("{} (csv)", self.renderer) }
+    }
+}
+
+/// Splits one CSV line (fields may be double-quoted).
+pub fn split_csv(line: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut cur = String::new();
+    let mut quoted = false;
+    let mut chars = line.chars().peekable();
+    while let Some(c) = chars.next() {
+        match (c, quoted) {
+            ('"', true) if chars.peek() == Some(&'"') => {
+                cur.push('"');
+                chars.next();
+            }
+            ('"', _) => quoted = !quoted,
+            (',', false) => out.push(std::mem::take(&mut cur)),
+            _ => cur.push(c),
+        }
+    }
+    out.push(cur);
+    out
+}
+
+/// Reads a CSV into header-keyed records.
+pub fn read_records(path: &Path) -> Result<Vec<HashMap<String, String>>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut lines = text.lines().filter(|l| !l.trim().is_empty());
+    let header = split_csv(lines.next().with_context(|| format!("{} is empty", path.display()))?);
+    let mut out = Vec::new();
+    for (n, l) in lines.enumerate() {
+        let f = split_csv(l);
+        if f.len() != header.len() {
+            bail!("{} line {}: {} fields, header has {}", path.display(), n + 2, f.len(), header.len());
+        }
+        out.push(header.iter().cloned().zip(f).collect());
+    }
+    Ok(out)
+}
+
+fn num<T: std::str::FromStr>(r: &HashMap<String, String>, k: &str, path: &Path) -> Result<T> {
+    let v = r.get(k).with_context(|| format!("{}: no column {k}", path.display()))?;
+    v.trim().parse().map_err(|_| anyhow::anyhow!("{}: column {k}: cannot parse {v:?}", path.display()))
+}
+
+/// Peer curves in the eval kit's format, for the scenes the bench charts.
+pub fn read_csvs(paths: &[PathBuf], scenes: &[String]) -> Result<Vec<PeerRow>> {
+    let mut out = Vec::new();
+    for p in paths {
+        for r in read_records(p)? {
+            let scene = r.get("scene").cloned().unwrap_or_default();
+            if !scenes.contains(&scene) {
+                continue;
+            }
+            out.push(PeerRow {
+                renderer: r.get("renderer").cloned().unwrap_or_default(),
+                variant: r.get("variant").cloned().unwrap_or_default(),
+                scene,
+                width: num(&r, "width", p)?,
+                height: num(&r, "height", p)?,
+                spp: num(&r, "spp", p)?,
+                seconds: num(&r, "seconds", p)?,
+                rmse: num(&r, "rmse", p)?,
+                relmse: num(&r, "relmse", p)?,
+                flip: num(&r, "flip_ldr", p).unwrap_or(f64::NAN),
+                mean_lum_ratio: num(&r, "mean_lum_ratio", p)?,
+                source: format!("csv:{}", p.file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_default()),
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// Where our Mitsuba driver lives: beside the working directory's tools/, else the source tree's.
+fn script_path() -> Result<PathBuf> {
+    let here = PathBuf::from("tools/eval/peer_mitsuba.py");
+    if here.exists() {
+        return Ok(here);
+    }
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tools/eval/peer_mitsuba.py");
+    if src.exists() {
+        return Ok(src);
+    }
+    bail!("tools/eval/peer_mitsuba.py not found: run the bench from the repository root")
+}
+
+/// Times Mitsuba on every curve scene now, and scores its images with our metric code.
+pub fn run_mitsuba(python: &Path, plan: &Plan, ctx: &mut Context) -> Result<Vec<PeerRow>> {
+    let script = script_path()?;
+    let spp = plan.mitsuba_spp.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(",");
+    let mut out = Vec::new();
+    for scene in &plan.curve_scenes {
+        let dir = std::env::temp_dir().join(format!("hemifarm-bench-mitsuba-{}", std::process::id()));
+        let res = if plan.quick { vec!["--res".to_string(), "64".to_string()] } else { vec![] };
+        let o = Command::new(python)
+            .arg(&script)
+            .arg(ctx.scene_path(scene))
+            .args(["--spp", &spp, "--out"])
+            .arg(&dir)
+            .args(res)
+            .output()
+            .with_context(|| format!("cannot run {} {}", python.display(), script.display()))?;
+        if !o.status.success() {
+            bail!("{} failed on {scene}: {}", script.display(), String::from_utf8_lossy(&o.stderr).lines().last().unwrap_or(""));
+        }
+        let text = String::from_utf8_lossy(&o.stdout);
+        let mut lines = text.lines().skip_while(|l| !l.starts_with("renderer,"));
+        let header = split_csv(lines.next().context("peer_mitsuba.py printed no CSV header")?);
+        ctx.reference(scene)?;
+        for l in lines {
+            let r: HashMap<String, String> = header.iter().cloned().zip(split_csv(l)).collect();
+            let exr = PathBuf::from(r.get("exr").context("no exr column")?);
+            let film = Film::read_exr(&exr).with_context(|| format!("Mitsuba image {}", exr.display()))?;
+            let reference = &ctx.refs()[scene];
+            let s = ctx.score(&film, reference, plan.tile)?;
+            let p = Path::new("peer_mitsuba.py output");
+            out.push(PeerRow {
+                renderer: "mitsuba".into(),
+                variant: r.get("variant").cloned().unwrap_or_default(),
+                scene: scene.clone(),
+                width: num(&r, "width", p)?,
+                height: num(&r, "height", p)?,
+                spp: num(&r, "spp", p)?,
+                seconds: num(&r, "seconds", p)?,
+                rmse: s.rmse,
+                relmse: s.relmse,
+                flip: s.flip,
+                mean_lum_ratio: s.mean_lum_ratio,
+                source: "same-run".into(),
+            });
+            let _ = std::fs::remove_file(&exr);
+        }
+        let _ = std::fs::remove_dir(&dir);
+    }
+    Ok(out)
+}
+
+pub fn write_csv(path: &Path, rows: &[PeerRow]) -> Result<()> {
+    let mut f = std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?;
+    writeln!(f, "renderer,variant,scene,width,height,spp,seconds,rmse,relmse,flip_ldr,mean_lum_ratio,source")?;
+    for r in rows {
+        writeln!(
+            f,
+            "{},{},{},{},{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{}",
+            csv_field(&r.renderer),
+            csv_field(&r.variant),
+            csv_field(&r.scene),
+            r.width,
+            r.height,
+            r.spp,
+            r.seconds,
+            r.rmse,
+            r.relmse,
+            r.flip,
+            r.mean_lum_ratio,
+            csv_field(&r.source)
+        )?;
+    }
+    Ok(())
+}

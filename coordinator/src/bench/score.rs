@@ -1,0 +1,274 @@
+//! Metrics glue: one CSV row per run. relMSE, RMSE and the mean-luminance ratio are the
+//! worker's ([`worker::metrics::compare`], the eval kit's definitions); FLIP is NVIDIA's LDR-FLIP
+//! (`nv-flip`) after the eval kit's fixed tone map; the seam split is ours: relMSE in 4-pixel
+//! bands along interior tile edges (2 pixels each side) against the rest of the image.
+
+use anyhow::{Context, Result, bail};
+use std::io::Write;
+use std::path::Path;
+use worker::film::{Film, luminance};
+use worker::tile::Rect;
+
+/// Everything the bench records about one render. Field order is the CSV's column order.
+#[derive(Clone, Debug, Default)]
+pub struct Row {
+    pub stage: String,
+    pub scene: String,
+    pub method: String,
+    pub setting: String,
+    pub width: u32,
+    pub height: u32,
+    pub spp: u32,
+    pub max_depth: u32,
+    pub cells_z: u32,
+    pub cells_phi: u32,
+    pub cache_capacity: u32,
+    pub seconds: f64,
+    pub relmse: f64,
+    pub rmse: f64,
+    pub mean_lum_ratio: f64,
+    pub flip: f64,
+    pub seam_relmse: f64,
+    pub interior_relmse: f64,
+    pub rays_camera: u64,
+    pub rays_hemisphere: u64,
+    pub rays_path: u64,
+    pub rays_shadow: u64,
+    pub rays_total: u64,
+    pub rays_per_pixel: f64,
+    pub cells_traced_per_pixel: f64,
+    pub cells_traced_fraction: f64,
+    pub cache_hit_ratio: f64,
+    pub points_projected_per_pixel: f64,
+    pub projection_share: f64,
+    pub tracing_share: f64,
+    pub threads: usize,
+    pub tile: u32,
+    /// `mitsuba:<file>` or `own-path:<spp>spp`.
+    pub reference: String,
+}
+
+pub const COLUMNS: &[&str] = &[
+    "stage",
+    "scene",
+    "method",
+    "setting",
+    "width",
+    "height",
+    "spp",
+    "max_depth",
+    "cells_z",
+    "cells_phi",
+    "cache_capacity",
+    "seconds",
+    "relmse",
+    "rmse",
+    "mean_lum_ratio",
+    "flip",
+    "seam_relmse",
+    "interior_relmse",
+    "rays_camera",
+    "rays_hemisphere",
+    "rays_path",
+    "rays_shadow",
+    "rays_total",
+    "rays_per_pixel",
+    "cells_traced_per_pixel",
+    "cells_traced_fraction",
+    "cache_hit_ratio",
+    "points_projected_per_pixel",
+    "projection_share",
+    "tracing_share",
+    "threads",
+    "tile",
+    "reference",
+];
+
+impl Row {
+    fn fields(&self) -> Vec<String> {
+        let f = |x: f64| format!("{x:.6e}");
+        vec![
+            self.stage.clone(),
+            self.scene.clone(),
+            self.method.clone(),
+            self.setting.clone(),
+            self.width.to_string(),
+            self.height.to_string(),
+            self.spp.to_string(),
+            self.max_depth.to_string(),
+            self.cells_z.to_string(),
+            self.cells_phi.to_string(),
+            self.cache_capacity.to_string(),
+            f(self.seconds),
+            f(self.relmse),
+            f(self.rmse),
+            f(self.mean_lum_ratio),
+            f(self.flip),
+            f(self.seam_relmse),
+            f(self.interior_relmse),
+            self.rays_camera.to_string(),
+            self.rays_hemisphere.to_string(),
+            self.rays_path.to_string(),
+            self.rays_shadow.to_string(),
+            self.rays_total.to_string(),
+            f(self.rays_per_pixel),
+            f(self.cells_traced_per_pixel),
+            f(self.cells_traced_fraction),
+            f(self.cache_hit_ratio),
+            f(self.points_projected_per_pixel),
+            f(self.projection_share),
+            f(self.tracing_share),
+            self.threads.to_string(),
+            self.tile.to_string(),
+            self.reference.clone(),
+        ]
+    }
+
+    /// The series a run belongs to in charts: method and setting.
+    pub fn series(&self) -> String {
+        if self.setting == self.method { self.method.clone() } else { self.setting.clone() }
+    }
+}
+
+pub fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?);
+    writeln!(f, "{}", COLUMNS.join(","))?;
+    for r in rows {
+        let fields = r.fields();
+        debug_assert_eq!(fields.len(), COLUMNS.len());
+        writeln!(f, "{}", fields.iter().map(|s| csv_field(s)).collect::<Vec<_>>().join(","))?;
+    }
+    Ok(())
+}
+
+pub fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s.to_string() }
+}
+
+/// The reference at the candidate's size: box-downsampled when the candidate is an integer
+/// fraction of it (exact for box-filtered pixels), unchanged otherwise.
+pub fn reference_for(candidate: &Film, reference: &Film) -> Result<Film> {
+    let (cw, ch, rw, rh) = (candidate.rect.w, candidate.rect.h, reference.rect.w, reference.rect.h);
+    if cw >= rw {
+        return Ok(reference.clone());
+    }
+    if rw % cw != 0 || rh % ch != 0 || rw / cw != rh / ch {
+        bail!("candidate {cw}x{ch} and reference {rw}x{rh} are not integer multiples");
+    }
+    Ok(downsample(reference, rw / cw))
+}
+
+/// Box-downsamples R, G, B by an integer factor.
+pub fn downsample(f: &Film, k: u32) -> Film {
+    let (w, h) = (f.rect.w / k, f.rect.h / k);
+    let mut out = Film::new(Rect { x: 0, y: 0, w, h }, &["R", "G", "B"]);
+    let norm = 1.0 / (k * k) as f32;
+    for c in 0..3 {
+        let src = &f.channels[c].data;
+        let dst = &mut out.channels[c].data;
+        for y in 0..f.rect.h {
+            for x in 0..f.rect.w {
+                dst[((y / k) * w + x / k) as usize] += src[(y * f.rect.w + x) as usize] * norm;
+            }
+        }
+    }
+    out
+}
+
+/// relMSE in the bands along interior tile edges and in the tile interiors, at the reference's
+/// resolution (a candidate k× larger is downsampled and its tile edge scaled by 1/k).
+pub fn seam_split(candidate: &Film, reference: &Film, tile: u32) -> (f64, f64) {
+    let k = (candidate.rect.w / reference.rect.w).max(1);
+    let c = if k > 1 { downsample(candidate, k) } else { candidate.clone() };
+    let (w, h) = (reference.rect.w, reference.rect.h);
+    if c.rect.w != w || c.rect.h != h || tile % k != 0 {
+        return (f64::NAN, f64::NAN);
+    }
+    let t = tile / k;
+    // A pixel is in a seam band if an interior tile edge lies within 2 pixels of it.
+    let near = |p: u32, n: u32| {
+        let m = p % t;
+        (m < 2 && p >= t) || (t - 1 - m < 2 && p + (t - m) < n)
+    };
+    let (mut s, mut ns, mut i, mut ni) = (0.0, 0u64, 0.0, 0u64);
+    for y in 0..h {
+        for x in 0..w {
+            let idx = (y * w + x) as usize;
+            let (a, b) = (c.rgb(idx), reference.rgb(idx));
+            let mut e = 0.0;
+            for ch in 0..3 {
+                let (a, b) = (a[ch] as f64, b[ch] as f64);
+                let d = if a.is_finite() { a - b } else { b };
+                e += d * d / (b * b + 0.01);
+            }
+            if near(x, w) || near(y, h) {
+                s += e;
+                ns += 3;
+            } else {
+                i += e;
+                ni += 3;
+            }
+        }
+    }
+    (if ns > 0 { s / ns as f64 } else { f64::NAN }, if ni > 0 { i / ni as f64 } else { f64::NAN })
+}
+
+/// The eval kit's fixed tone map (`evalcommon.tonemap`): exposure 0.18 / mean luminance of
+/// the reference, Reinhard x/(1+x), sRGB OETF, 8 bits.
+fn tonemap(f: &Film, k: f32) -> Vec<u8> {
+    let mut out = Vec::with_capacity(f.rect.area() * 3);
+    for i in 0..f.rect.area() {
+        for v in f.rgb(i) {
+            let x = if v.is_finite() { (v * k).max(0.0) } else { 0.0 };
+            let x = x / (1.0 + x);
+            let s = if x <= 0.0031308 { 12.92 * x } else { 1.055 * x.powf(1.0 / 2.4) - 0.055 };
+            out.push((s.clamp(0.0, 1.0) * 255.0 + 0.5) as u8);
+        }
+    }
+    out
+}
+
+/// Mean LDR-FLIP of the candidate (downsampled to the reference's size) against the reference.
+pub fn flip(candidate: &Film, reference: &Film) -> f64 {
+    let k = (candidate.rect.w / reference.rect.w).max(1);
+    let c = if k > 1 { downsample(candidate, k) } else { candidate.clone() };
+    if c.rect.w != reference.rect.w || c.rect.h != reference.rect.h {
+        return f64::NAN;
+    }
+    let n = reference.rect.area().max(1);
+    let mean_lum: f64 = (0..reference.rect.area()).map(|i| luminance(reference.rgb(i)) as f64).sum::<f64>() / n as f64;
+    let k = (0.18 / mean_lum.max(1e-12)) as f32;
+    let (w, h) = (reference.rect.w, reference.rect.h);
+    let r = nv_flip::FlipImageRgb8::with_data(w, h, &tonemap(reference, k));
+    let t = nv_flip::FlipImageRgb8::with_data(w, h, &tonemap(&c, k));
+    let err = nv_flip::flip(r, t, nv_flip::DEFAULT_PIXELS_PER_DEGREE);
+    nv_flip::FlipPool::from_image(&err).mean() as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seam_bands_cover_two_pixels_each_side_of_interior_edges() {
+        let mut r = Film::new(Rect { x: 0, y: 0, w: 16, h: 16 }, &["R", "G", "B"]);
+        for c in &mut r.channels {
+            c.data.fill(1.0);
+        }
+        let mut c = r.clone();
+        // error only at column 8 (an interior edge of 8-pixel tiles)
+        for y in 0..16 {
+            c.channels[0].data[y * 16 + 8] = 2.0;
+        }
+        let (s, i) = seam_split(&c, &r, 8);
+        assert!(s > 0.0 && i == 0.0, "{s} {i}");
+        // the same error at column 4 is interior
+        let mut c = r.clone();
+        for y in 0..16 {
+            c.channels[0].data[y * 16 + 4] = 2.0;
+        }
+        let (s, i) = seam_split(&c, &r, 8);
+        assert!(s == 0.0 && i > 0.0, "{s} {i}");
+        assert!(flip(&r, &r) < 1e-6);
+    }
+}
