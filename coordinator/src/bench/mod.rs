@@ -112,38 +112,80 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
     let mut stages = Stages(Vec::new());
 
     let plan = plan::Plan::new(&cmd);
+    let planned: Vec<serde_json::Value> = plan
+        .runs
+        .iter()
+        .map(|r| serde_json::json!({"stage": r.stage, "scene": r.scene, "setting": r.label, "spp": r.settings.spp(), "tile": r.tile}))
+        .collect();
+    std::fs::write(cmd.out.join("plan.json"), serde_json::to_string_pretty(&planned)?)?;
     let mut ctx = runner::Context::new(&cmd, &plan);
 
-    // 1. Renders: curves, the paper's comparison, the hemicache sweeps.
-    let rows = stages
-        .record("renders", || {
-            let rows = ctx.run_all(&plan.runs)?;
-            let n = rows.len();
-            score::write_csv(&cmd.out.join("runs.csv"), &rows)?;
-            Ok((rows, format!("{n} runs → runs.csv")))
-        })
-        .unwrap_or_default();
-
-    // 2. Peers: the CSV curves, and Mitsuba timed now when a Python with it is given.
+    // 1. Renders, and the peers beside them: each scene's curve runs are followed at once by
+    // Mitsuba on the same scene (when a Python with it is given), so the two are timed minutes
+    // apart under the same load; then the paper's comparison and the hemicache sweeps.
+    let mut rows = Vec::new();
     let mut peer_rows = Vec::new();
+    let mut render_seconds = 0.0;
+    let mut mitsuba = match &cmd.mitsuba_python {
+        Some(_) => Some((0.0f64, 0usize, None::<String>)),
+        None => None,
+    };
+    let mut render_error = None;
+    for scene in &plan.curve_scenes {
+        let runs: Vec<plan::Run> = plan.runs.iter().filter(|r| r.stage == "curve" && &r.scene == scene).cloned().collect();
+        let t = Instant::now();
+        match ctx.run_all(&runs) {
+            Ok(v) => rows.extend(v),
+            Err(e) => render_error = Some(format!("{e:#}")),
+        }
+        render_seconds += t.elapsed().as_secs_f64();
+        if let (Some(py), Some((secs, n, err))) = (&cmd.mitsuba_python, mitsuba.as_mut()) {
+            if err.is_none() {
+                let t = Instant::now();
+                match peers::run_mitsuba(py, &plan, scene, &mut ctx) {
+                    Ok(v) => {
+                        *n += v.len();
+                        peer_rows.extend(v);
+                    }
+                    Err(e) => *err = Some(format!("{e:#}")),
+                }
+                *secs += t.elapsed().as_secs_f64();
+            }
+        }
+    }
+    if render_error.is_none() {
+        let rest: Vec<plan::Run> = plan.runs.iter().filter(|r| r.stage != "curve").cloned().collect();
+        let t = Instant::now();
+        match ctx.run_all(&rest) {
+            Ok(v) => rows.extend(v),
+            Err(e) => render_error = Some(format!("{e:#}")),
+        }
+        render_seconds += t.elapsed().as_secs_f64();
+    }
+    score::write_csv(&cmd.out.join("runs.csv"), &rows)?;
+    stages.0.push(StageRecord {
+        name: "renders".into(),
+        status: if render_error.is_some() { "failed" } else { "ok" }.into(),
+        note: render_error.unwrap_or_else(|| format!("{} runs → runs.csv", rows.len())),
+        seconds: render_seconds,
+    });
+    match mitsuba {
+        Some((secs, n, err)) => stages.0.push(StageRecord {
+            name: "peers-mitsuba".into(),
+            status: if err.is_some() { "failed" } else { "ok" }.into(),
+            note: err.unwrap_or_else(|| format!("{n} Mitsuba renders timed in this run, each scene right after our curve runs on it")),
+            seconds: secs,
+        }),
+        None => stages.skip("peers-mitsuba", "no --mitsuba-python given; peer curves come from the CSVs only"),
+    }
+
+    // 2. Peer curves from CSVs (another day's timings: context, not ratios).
     if let Some(v) = stages.record("peers-csv", || {
         let v = peers::read_csvs(&plan.peer_csvs, &plan.curve_scenes)?;
         let n = v.len();
         Ok((v, format!("{n} points from {} file(s)", plan.peer_csvs.len())))
     }) {
         peer_rows.extend(v);
-    }
-    match &cmd.mitsuba_python {
-        Some(py) => {
-            if let Some(v) = stages.record("peers-mitsuba", || {
-                let v = peers::run_mitsuba(py, &plan, &mut ctx)?;
-                let n = v.len();
-                Ok((v, format!("{n} Mitsuba renders timed in this run")))
-            }) {
-                peer_rows.extend(v);
-            }
-        }
-        None => stages.skip("peers-mitsuba", "no --mitsuba-python given; peer curves come from the CSVs only"),
     }
     peers::write_csv(&cmd.out.join("peers.csv"), &peer_rows)?;
 

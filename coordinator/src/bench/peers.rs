@@ -123,12 +123,12 @@ fn script_path() -> Result<PathBuf> {
     bail!("tools/eval/peer_mitsuba.py not found: run the bench from the repository root")
 }
 
-/// Times Mitsuba on every curve scene now, and scores its images with our metric code.
-pub fn run_mitsuba(python: &Path, plan: &Plan, ctx: &mut Context) -> Result<Vec<PeerRow>> {
+/// Times Mitsuba on `scene` now, and scores its images with our metric code.
+pub fn run_mitsuba(python: &Path, plan: &Plan, scene: &String, ctx: &mut Context) -> Result<Vec<PeerRow>> {
     let script = script_path()?;
     let spp = plan.mitsuba_spp.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(",");
     let mut out = Vec::new();
-    for scene in &plan.curve_scenes {
+    {
         let dir = std::env::temp_dir().join(format!("hemifarm-bench-mitsuba-{}", std::process::id()));
         let res = if plan.quick { vec!["--res".to_string(), "64".to_string()] } else { vec![] };
         let o = Command::new(python)

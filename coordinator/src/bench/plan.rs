@@ -14,7 +14,7 @@ pub struct Run {
     /// `guard`, `resolution`.
     pub stage: &'static str,
     pub scene: String,
-    /// Human label of the setting, e.g. `default`, `cap 4x`, `tile 64`, `16x64`.
+    /// Human label of the setting, e.g. `hemicache default`, `cap 4x`, `tile 64`, `16x64`.
     pub label: String,
     pub settings: RenderSettings,
     pub tile: u32,
@@ -86,9 +86,12 @@ impl Plan {
                 add("curve", scene, "hemicache default".into(), small(RenderSettings { spp: Some(spp), ..hemi(res) }), tile);
             }
             if !quick {
-                for spp in [1, 4] {
-                    let s = RenderSettings { spp: Some(spp), cells_z: 16, cells_phi: 32, ..hemi(res) };
-                    add("curve", scene, "hemicache 16x32".into(), s, tile);
+                // A coarser and a finer hemisphere than the default, as their own curves.
+                for (z, p, spps) in [(8, 16, &[1u32, 4][..]), (32, 64, &[1u32][..])] {
+                    for &spp in spps {
+                        let s = RenderSettings { spp: Some(spp), cells_z: z, cells_phi: p, ..hemi(res) };
+                        add("curve", scene, format!("hemicache {z}x{p}"), s, tile);
+                    }
                 }
             }
         }
@@ -121,9 +124,14 @@ impl Plan {
         for (label, p) in [("atan2", Projection::Atan2), ("fast", Projection::Fast)] {
             add("projection", "room", label.into(), RenderSettings { projection: p, ..base.clone() }, tile);
         }
-        let guard_scenes: &[&str] = if quick { &["room"] } else { &["room", "thin_wall"] };
+        let guard_scenes: &[&str] = if quick { &["room"] } else { &["room", "thin_wall", "thin_wall_top"] };
         for scene in guard_scenes {
-            for (label, g) in [("none", ReuseGuard::None), ("plane", ReuseGuard::Plane), ("occlusion", ReuseGuard::Occlusion)] {
+            for (label, g) in [
+                ("none", ReuseGuard::None),
+                ("plane", ReuseGuard::Plane),
+                ("visibility", ReuseGuard::Visibility),
+                ("occlusion", ReuseGuard::Occlusion),
+            ] {
                 add("guard", scene, label.into(), RenderSettings { reuse_guard: g, ..base.clone() }, tile);
             }
         }
@@ -148,7 +156,7 @@ impl Plan {
             mitsuba_spp: if quick { vec![1, 4] } else { vec![4, 16, 64] },
             peer_csvs,
             own_ref_spp: cmd.own_ref_spp.unwrap_or(if quick { 16 } else { 512 }),
-            traversal_size: if quick { 32 } else { 256 },
+            traversal_size: if quick { 32 } else { 512 },
             traversal_tris: if quick { 20_000 } else { 131_072 },
             threads: cmd.threads,
             tile,

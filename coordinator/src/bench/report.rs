@@ -172,26 +172,35 @@ fn rel(report: &Path, target: &Path) -> String {
 
 /// The sweep point with the best efficiency 1/(relMSE·s) among runs within 2% luminance.
 fn best<'a>(rows: &[&'a Row]) -> Option<&'a Row> {
-    let eff = |r: &Row| 1.0 / (r.relmse * r.seconds).max(1e-30);
+    let eff = |r: &Row| 1.0 / (r.relmse * cost(r)).max(1e-30);
     let ok: Vec<&Row> = rows.iter().copied().filter(|r| (r.mean_lum_ratio - 1.0).abs() <= 0.02).collect();
     let pool = if ok.is_empty() { rows.to_vec() } else { ok };
     pool.into_iter().max_by(|a, b| eff(a).total_cmp(&eff(b)))
 }
 
+/// CPU seconds where measured, else wall seconds.
+fn cost(r: &Row) -> f64 {
+    if r.cpu_seconds > 0.0 { r.cpu_seconds } else { r.seconds }
+}
+
 fn sweep_table(s: &mut String, rows: &[&Row]) {
-    let eff = |r: &Row| 1.0 / (r.relmse * r.seconds).max(1e-30);
+    let eff = |r: &Row| 1.0 / (r.relmse * cost(r)).max(1e-30);
     let top = rows.iter().map(|r| eff(r)).fold(0.0, f64::max);
-    s.push_str("| setting | scene | seconds | relMSE | lum ratio | cache-hit | cells traced/px | projection share | rays/px | efficiency (best = 1) |\n");
-    s.push_str("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    s.push_str(
+        "| setting | scene | wall s | CPU s | relMSE | lum ratio | seam / interior | cache-hit | cells traced/px | projection share | rays/px | efficiency (best = 1) |\n",
+    );
+    s.push_str("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for r in rows {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             r.setting,
             r.scene,
             sig(r.seconds, 3),
+            sig(r.cpu_seconds, 3),
             sig(r.relmse, 3),
             sig(r.mean_lum_ratio, 4),
+            sig(r.seam_relmse / r.interior_relmse, 3),
             sig(r.cache_hit_ratio, 3),
             sig(r.cells_traced_per_pixel, 3),
             sig(r.projection_share, 2),
@@ -490,18 +499,31 @@ pub fn write(i: &Input) -> Result<()> {
 
     // --- sweeps -------------------------------------------------------------------------------
     s.push_str("\n## Hemicache sweeps (issue 3) and the defaults they support\n\n");
-    s.push_str(
-        "Each sweep varies one setting from the worker defaults (cells 32×64, capacity 2× cells, 2×2 super-cells, tile 32,\n\
-         projection fast, reuse guard plane) on `room` at 1 spp. Efficiency = 1/(relMSE × seconds), the Monte Carlo figure\n\
-         of merit; the recommended value is the most efficient one whose luminance is within 2%. Runs are sequential in one\n\
-         process, so a load change between two runs shows up as a time difference: treat differences under ~15% as noise.\n\n",
+    let d = worker::RenderSettings::default();
+    let _ = writeln!(
+        s,
+        "Each sweep varies one setting from the worker defaults (cells {}×{}, capacity {}× cells, {}×{} super-cells, tile {},\n\
+         projection {:?}, reuse guard {:?}, {} shadow rays) on `room` at 1 spp, unless the table names another scene.\n\
+         Efficiency = 1/(relMSE × CPU seconds), the Monte Carlo figure of merit, on CPU rather than wall time because other\n\
+         processes' load moves wall time by tens of percent between sequential runs; the recommended value is the most\n\
+         efficient one whose luminance is within 2%. A run with exactly the default settings is rendered once and shared by\n\
+         every sweep that contains it (`shared` = 1 in runs.csv). Treat efficiency differences under ~15% as noise.\n",
+        d.cells_z,
+        d.cells_phi,
+        d.cache_capacity() / d.cells(),
+        d.supercell,
+        d.supercell,
+        plan.tile,
+        d.projection,
+        d.reuse_guard,
+        d.shadow_rays
     );
     let sweeps = [
         ("capacity", "Cache capacity (0.5×–8× cells)"),
         ("tile", "Tile size"),
         ("cells", "Cells per hemisphere (z × azimuth; 64x64 is the paper's, 16x64 its \"square cells\")"),
         ("projection", "Projection: the paper's atan2 against the fast polynomial"),
-        ("guard", "Reuse guard (thin_wall is the light-leak scene)"),
+        ("guard", "Reuse guard (thin_wall and thin_wall_top are the light-leak scenes: a bias shows in their luminance ratio)"),
         ("resolution", "Resolution (the paper: the hit ratio grows with image size)"),
     ];
     let mut recs = Vec::new();

@@ -25,6 +25,9 @@ pub struct Context {
     threads: usize,
     scenes: HashMap<String, Scene>,
     refs: HashMap<String, Reference>,
+    /// Rows by (scene, settings, tile): renders are deterministic, so a sweep point equal to the
+    /// defaults reuses the default run's render (and its one timing) instead of repeating it.
+    done: HashMap<String, Row>,
 }
 
 /// Seed of our own references: distinct from the runs' seed 0, so a reference never shares
@@ -41,6 +44,7 @@ impl Context {
             threads: plan.threads,
             scenes: HashMap::new(),
             refs: HashMap::new(),
+            done: HashMap::new(),
         }
     }
 
@@ -117,12 +121,24 @@ impl Context {
     }
 
     pub fn run_one(&mut self, run: &Run) -> Result<Row> {
+        let key = format!("{}|{}|{}", run.scene, serde_json::to_string(&run.settings)?, run.tile);
+        if let Some(r) = self.done.get(&key) {
+            return Ok(Row { stage: run.stage.into(), setting: run.label.clone(), shared: 1, ..r.clone() });
+        }
+        let row = self.render_and_score(run)?;
+        self.done.insert(key, row.clone());
+        Ok(row)
+    }
+
+    fn render_and_score(&mut self, run: &Run) -> Result<Row> {
         let threads = self.threads;
         self.scene(&run.scene)?;
         self.reference(&run.scene)?;
         let scene = &self.scenes[&run.scene];
         let opts = FrameOptions { threads, tile_size: run.tile, reverse_order: false };
+        let cpu0 = process_cpu_seconds();
         let frame = render_frame(scene, &run.settings, &opts, &|_, _| {})?;
+        let cpu = process_cpu_seconds() - cpu0;
         let reference = &self.refs[&run.scene];
         let s = &run.settings;
         let (w, h) = (frame.film.rect.w, frame.film.rect.h);
@@ -142,6 +158,7 @@ impl Context {
         row.cells_phi = s.cells_phi;
         row.cache_capacity = s.cache_capacity();
         row.seconds = frame.seconds;
+        row.cpu_seconds = cpu;
         row.rays_camera = st.rays.camera;
         row.rays_hemisphere = st.rays.hemisphere;
         row.rays_path = st.rays.path;
@@ -179,4 +196,15 @@ impl Context {
     pub fn refs(&self) -> &HashMap<String, Reference> {
         &self.refs
     }
+}
+
+/// User + system CPU seconds of this process so far (`/proc/self/stat`, clock ticks of 1/100 s);
+/// 0 where /proc is not available.
+pub fn process_cpu_seconds() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else { return 0.0 };
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let tick = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (tick(11) + tick(12)) / 100.0
 }

@@ -24,6 +24,9 @@ pub struct Row {
     pub cells_phi: u32,
     pub cache_capacity: u32,
     pub seconds: f64,
+    /// CPU seconds of this process during the render (all threads; less sensitive to other
+    /// processes' load than wall time, so sweeps compare on it).
+    pub cpu_seconds: f64,
     pub relmse: f64,
     pub rmse: f64,
     pub mean_lum_ratio: f64,
@@ -44,6 +47,8 @@ pub struct Row {
     pub tracing_share: f64,
     pub threads: usize,
     pub tile: u32,
+    /// 1 when this row reuses an identical earlier render (same scene, settings and tile).
+    pub shared: u32,
     /// `mitsuba:<file>` or `own-path:<spp>spp`.
     pub reference: String,
 }
@@ -61,6 +66,7 @@ pub const COLUMNS: &[&str] = &[
     "cells_phi",
     "cache_capacity",
     "seconds",
+    "cpu_seconds",
     "relmse",
     "rmse",
     "mean_lum_ratio",
@@ -81,6 +87,7 @@ pub const COLUMNS: &[&str] = &[
     "tracing_share",
     "threads",
     "tile",
+    "shared",
     "reference",
 ];
 
@@ -100,6 +107,7 @@ impl Row {
             self.cells_phi.to_string(),
             self.cache_capacity.to_string(),
             f(self.seconds),
+            f(self.cpu_seconds),
             f(self.relmse),
             f(self.rmse),
             f(self.mean_lum_ratio),
@@ -120,6 +128,7 @@ impl Row {
             f(self.tracing_share),
             self.threads.to_string(),
             self.tile.to_string(),
+            self.shared.to_string(),
             self.reference.clone(),
         ]
     }
@@ -262,9 +271,9 @@ mod tests {
         }
         let (s, i) = seam_split(&c, &r, 8);
         assert!(s > 0.0 && i == 0.0, "{s} {i}");
-        // the same error at column 4 is interior
+        // the same error at column 4, rows 0..4, is interior (rows 6..10 would be a horizontal seam)
         let mut c = r.clone();
-        for y in 0..16 {
+        for y in 0..4 {
             c.channels[0].data[y * 16 + 4] = 2.0;
         }
         let (s, i) = seam_split(&c, &r, 8);

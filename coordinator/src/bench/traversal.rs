@@ -3,7 +3,8 @@
 //! (`CwBvh::ray_traverse` / `ray_traverse_miss` with `RtTriangle::intersect` on pre-built
 //! `Ray`s) on the same tree and the same rays, single-threaded, alternating A/B so load drifts
 //! hit both alike. Rays: one camera ray per pixel and one cosine-weighted bounce from each hit,
-//! generated deterministically. Scenes: `room`, and a displaced sphere of ≥ 100k triangles
+//! generated deterministically; occlusion queries end just short of each ray's closest hit
+//! (unoccluded shadow segments, which must traverse the whole way). Scenes: `room`, and a displaced sphere of ≥ 100k triangles
 //! inside a box (made here, so it needs no file).
 
 use super::plan::Plan;
@@ -40,6 +41,9 @@ pub struct TraversalRow {
 struct TestRay {
     origin: Vec3A,
     dir: Vec3A,
+    /// For the occlusion query: just short of the closest hit (an unoccluded shadow segment,
+    /// the worst case: the whole segment is traversed), or infinity for rays that escape.
+    tmax_occ: f32,
 }
 
 /// Camera rays through pixel centres and one cosine bounce off each hit's front side.
@@ -49,7 +53,7 @@ fn make_rays(bvh: &Bvh, cam: &Camera, size: u32) -> Vec<TestRay> {
     for y in 0..size {
         for x in 0..size {
             let (o, d) = cam.ray(size, size, x as f32 + 0.5, y as f32 + 0.5);
-            rays.push(TestRay { origin: o, dir: d });
+            rays.push(TestRay { origin: o, dir: d, tmax_occ: f32::INFINITY });
             if let Some(h) = bvh.intersect(o, d, f32::INFINITY) {
                 let p = bvh.hit_point(o, d, &h);
                 let ng = bvh.tris[h.prim as usize].ng;
@@ -60,11 +64,14 @@ fn make_rays(bvh: &Bvh, cam: &Camera, size: u32) -> Vec<TestRay> {
                 let r = mix64(((y as u64) << 32) | x as u64);
                 let u = glam::Vec2::new((r >> 40) as f32 / (1u64 << 24) as f32, ((r >> 16) & 0xff_ffff) as f32 / (1u64 << 24) as f32);
                 let dir = Frame::new(n).to_world(cosine_hemisphere(u)).normalize();
-                bounces.push(TestRay { origin: worker::bvh::offset_origin(p, n, dir), dir });
+                bounces.push(TestRay { origin: worker::bvh::offset_origin(p, n, dir), dir, tmax_occ: f32::INFINITY });
             }
         }
     }
     rays.extend(bounces);
+    for r in &mut rays {
+        r.tmax_occ = bvh.intersect(r.origin, r.dir, f32::INFINITY).map(|h| h.t * 0.999).unwrap_or(f32::INFINITY);
+    }
     rays
 }
 
@@ -110,6 +117,7 @@ fn time_it(f: &mut dyn FnMut() -> f32) -> f64 {
 
 fn measure(scene: &str, bvh: &Bvh, rays: &[TestRay], repeats: usize) -> Vec<TraversalRow> {
     let pre: Vec<Ray> = rays.iter().map(|r| Ray::new(r.origin, r.dir, 0.0, f32::INFINITY)).collect();
+    let pre_occ: Vec<Ray> = rays.iter().map(|r| Ray::new(r.origin, r.dir, 0.0, r.tmax_occ)).collect();
     let mut out = Vec::new();
     for query in ["closest", "occluded"] {
         let mut ours = Vec::new();
@@ -122,7 +130,7 @@ fn measure(scene: &str, bvh: &Bvh, rays: &[TestRay], repeats: usize) -> Vec<Trav
                         if let Some(h) = bvh.intersect(black_box(r.origin), black_box(r.dir), f32::INFINITY) {
                             acc += h.t;
                         }
-                    } else if bvh.occluded(black_box(r.origin), black_box(r.dir), f32::INFINITY) {
+                    } else if bvh.occluded(black_box(r.origin), black_box(r.dir), r.tmax_occ) {
                         acc += 1.0;
                     }
                 }
@@ -131,7 +139,7 @@ fn measure(scene: &str, bvh: &Bvh, rays: &[TestRay], repeats: usize) -> Vec<Trav
             bare.push(time_it(&mut || {
                 let mut acc = 0.0f32;
                 let tris = &bvh.tris;
-                for r in &pre {
+                for r in if query == "closest" { &pre } else { &pre_occ } {
                     let r = *black_box(r);
                     if query == "closest" {
                         let mut hit = RayHit::none();
