@@ -62,6 +62,8 @@ pub struct Input<'a> {
 pub struct Read {
     pub value: f64,
     pub extrapolated: bool,
+    /// The curve's cheapest point already reaches the target: the time is an upper bound.
+    pub at_most: bool,
 }
 
 impl Read {
@@ -70,7 +72,13 @@ impl Read {
             return "–".into();
         }
         let s = sig(self.value, digits);
-        if self.extrapolated { format!("~{s}") } else { s }
+        if self.at_most {
+            format!("≤{s}")
+        } else if self.extrapolated {
+            format!("~{s}")
+        } else {
+            s
+        }
     }
 }
 
@@ -91,25 +99,25 @@ fn sig(v: f64, digits: usize) -> String {
 pub fn error_at(points: &[(f64, f64)], t: f64) -> Read {
     let mut p: Vec<(f64, f64)> = points.iter().copied().filter(|q| q.0 > 0.0 && q.1 > 0.0).collect();
     p.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let Some(first) = p.first().copied() else { return Read { value: f64::NAN, extrapolated: true } };
+    let Some(first) = p.first().copied() else { return Read { value: f64::NAN, extrapolated: true, at_most: false } };
     let last = *p.last().unwrap();
     if t < first.0 {
-        return Read { value: first.1 * first.0 / t, extrapolated: true };
+        return Read { value: first.1 * first.0 / t, extrapolated: true, at_most: false };
     }
     if t > last.0 {
-        return Read { value: last.1 * last.0 / t, extrapolated: true };
+        return Read { value: last.1 * last.0 / t, extrapolated: true, at_most: false };
     }
     for w in p.windows(2) {
         let (a, b) = (w[0], w[1]);
         if t >= a.0 && t <= b.0 {
             if b.0 == a.0 {
-                return Read { value: a.1.min(b.1), extrapolated: false };
+                return Read { value: a.1.min(b.1), extrapolated: false, at_most: false };
             }
             let f = (t.ln() - a.0.ln()) / (b.0.ln() - a.0.ln());
-            return Read { value: (a.1.ln() + f * (b.1.ln() - a.1.ln())).exp(), extrapolated: false };
+            return Read { value: (a.1.ln() + f * (b.1.ln() - a.1.ln())).exp(), extrapolated: false, at_most: false };
         }
     }
-    Read { value: first.1, extrapolated: false }
+    Read { value: first.1, extrapolated: false, at_most: false }
 }
 
 /// Time at which a curve reaches `target` relMSE (first crossing, log-log interpolation;
@@ -117,19 +125,19 @@ pub fn error_at(points: &[(f64, f64)], t: f64) -> Read {
 pub fn time_to(points: &[(f64, f64)], target: f64) -> Read {
     let mut p: Vec<(f64, f64)> = points.iter().copied().filter(|q| q.0 > 0.0 && q.1 > 0.0).collect();
     p.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let Some(first) = p.first().copied() else { return Read { value: f64::NAN, extrapolated: true } };
+    let Some(first) = p.first().copied() else { return Read { value: f64::NAN, extrapolated: true, at_most: false } };
     if first.1 <= target {
-        return Read { value: first.0 * first.1 / target, extrapolated: true };
+        return Read { value: first.0, extrapolated: false, at_most: true };
     }
     for w in p.windows(2) {
         let (a, b) = (w[0], w[1]);
         if a.1 > target && b.1 <= target {
             let f = (target.ln() - a.1.ln()) / (b.1.ln() - a.1.ln());
-            return Read { value: (a.0.ln() + f * (b.0.ln() - a.0.ln())).exp(), extrapolated: false };
+            return Read { value: (a.0.ln() + f * (b.0.ln() - a.0.ln())).exp(), extrapolated: false, at_most: false };
         }
     }
     let last = *p.last().unwrap();
-    Read { value: last.0 * last.1 / target, extrapolated: true }
+    Read { value: last.0 * last.1 / target, extrapolated: true, at_most: false }
 }
 
 fn met(ok: bool) -> &'static str {
@@ -253,7 +261,8 @@ pub fn write(i: &Input) -> Result<()> {
     s.push_str("## Headline\n\n");
     s.push_str(
         "Equal time T = the wall time of the default hemicache render (1 spp) of each scene. Other methods' relMSE at T\n\
-         is read off their measured curves in log-log (a `~` marks extrapolation with slope −1 beyond the measured points).\n\n",
+         is read off their measured curves in log-log (a `~` marks extrapolation with slope −1 beyond the measured points;
+`≤` means the curve's cheapest run already reached the target).\n\n",
     );
     s.push_str(
         "| scene | T (s) | relMSE hemicache | relMSE path | relMSE Mitsuba | hemicache / Mitsuba | lum ratio hemicache | Mitsuba curve |\n",
@@ -284,15 +293,28 @@ pub fn write(i: &Input) -> Result<()> {
     }
     let target = plan.target_relmse;
     let _ = writeln!(s, "\nTime to reach relMSE {target} (seconds; log-log interpolation of each curve):\n");
-    s.push_str("| scene | hemicache default | hemicache 16x32 | path | Mitsuba | path / Mitsuba |\n|---|---:|---:|---:|---:|---:|\n");
+    // Curves with one point cannot be read at another time or error: only multi-point series.
+    let mut hseries: Vec<String> = rows.iter().filter(|r| r.stage == "curve" && r.method == "hemicache").map(|r| r.series()).collect();
+    hseries.sort();
+    hseries.dedup();
+    hseries.retain(|h| plan.curve_scenes.iter().any(|sc| curve(rows, sc, h).len() > 1));
+    let _ = writeln!(s, "| scene | {} | path | Mitsuba | path / Mitsuba | best hemicache / Mitsuba |", hseries.join(" | "));
+    let _ = writeln!(s, "|---|{}---:|---:|---:|---:|", "---:|".repeat(hseries.len() + 1));
     for scene in &plan.curve_scenes {
         let width = rows.iter().find(|r| r.stage == "curve" && &r.scene == scene).map(|r| r.width).unwrap_or(256);
-        let h = time_to(&curve(rows, scene, "hemicache default"), target);
-        let h16 = time_to(&curve(rows, scene, "hemicache 16x32"), target);
+        let hs: Vec<Read> = hseries.iter().map(|h| time_to(&curve(rows, scene, h), target)).collect();
         let p = time_to(&curve(rows, scene, "path"), target);
         let m = time_to(&mitsuba_curve(i.peers, scene, width).0, target);
-        let _ =
-            writeln!(s, "| {scene} | {} | {} | {} | {} | {} |", h.show(3), h16.show(3), p.show(3), m.show(3), sig(p.value / m.value, 2));
+        let best = hs.iter().map(|h| h.value).filter(|v| v.is_finite()).fold(f64::INFINITY, f64::min);
+        let _ = writeln!(
+            s,
+            "| {scene} | {} | {} | {} | {} | {} |",
+            hs.iter().map(|h| h.show(3)).collect::<Vec<_>>().join(" | "),
+            p.show(3),
+            m.show(3),
+            sig(p.value / m.value, 2),
+            sig(best / m.value, 2)
+        );
     }
     s.push_str("\nCost per pixel and where the time went (default hemicache, 1 spp; path at its largest spp):\n\n");
     s.push_str("| scene | hemicache rays/px | path rays/px (spp) | cells traced/px | cells traced fraction | cache-hit | projection / tracing / other of thread time |\n");
@@ -369,11 +391,12 @@ pub fn write(i: &Input) -> Result<()> {
             .map(|p| p.seam_relmse / p.interior_relmse);
         let _ = writeln!(
             s,
-            "| seams ≤ 1.1× interior error ({}, tile {}) | {}× (path control, no tile dependence: {}×) | {} |",
+            "| seams ≤ 1.1× interior error ({}, tile {}) | {}× (path control, same bands, no tile dependence: {}×; hemicache/control {}×) | {} |",
             r.scene,
             r.tile,
             sig(ratio, 3),
             control.map(|c| sig(c, 3)).unwrap_or("–".into()),
+            control.map(|c| sig(ratio / c, 3)).unwrap_or("–".into()),
             met(ratio <= 1.1)
         );
     }
@@ -401,7 +424,7 @@ pub fn write(i: &Input) -> Result<()> {
             if let Some(p80) = p80 {
                 let _ = writeln!(
                     s,
-                    "| at about equal time hemicache beats path spp80 depth5 ({scene}) | relMSE {} vs {} in {} s vs {} s | {} |",
+                    "| hemicache (1 spp, no slower than path spp80 depth5) has lower relMSE than path spp80 depth5 ({scene}) | relMSE {} vs {} in {} s vs {} s | {} |",
                     sig(h.relmse, 3),
                     sig(p80.relmse, 3),
                     sig(h.seconds, 3),
@@ -534,6 +557,18 @@ pub fn write(i: &Input) -> Result<()> {
         }
         let _ = writeln!(s, "### {title}\n");
         sweep_table(&mut s, &v);
+        if stage == "cells" {
+            s.push_str(
+                "\nAt 1 spp efficiency favours coarse hemispheres, but a coarse hemisphere is biased as well as noisy: the\n\
+                 \"time to reach relMSE\" table in the headline reads the 8x16 and default curves to a fixed error instead.\n",
+            );
+        }
+        if stage == "tile" {
+            s.push_str(
+                "\nSeam bands sit at fixed image positions, so they also sample image content (the 128-pixel tile's only seam\n\
+                 is the image's centre cross); compare a seam ratio with the path tracer's on the same bands in the goals table.\n",
+            );
+        }
         if stage == "resolution" {
             s.push_str("\n(Resolution is not a default to choose; relMSE here is after box-downsampling to the reference's 256².)\n\n");
             continue;
@@ -545,6 +580,14 @@ pub fn write(i: &Input) -> Result<()> {
             if let Some(b) = best(&on) {
                 let _ = writeln!(s, "\nMost efficient on {sc}: **{}**.", b.setting);
                 recs.push((stage, sc.to_string(), b.setting.clone()));
+            }
+            // A guard exists to remove a bias (light through walls), which efficiency does not
+            // weigh: on the leak scenes the lowest error is the figure that matters.
+            if stage == "guard" && sc != "room" {
+                if let Some(low) = on.iter().min_by(|a, b| a.relmse.total_cmp(&b.relmse)) {
+                    let _ = writeln!(s, "Lowest relMSE on {sc} (the leak the guard exists for): **{}**.", low.setting);
+                    recs.push((stage, format!("{sc} (lowest relMSE)"), low.setting.clone()));
+                }
             }
         }
         s.push('\n');
@@ -607,6 +650,8 @@ mod tests {
         assert!((r.value - 0.05).abs() < 1e-9 && !r.extrapolated);
         let r = error_at(&c, 8.0);
         assert!((r.value - 0.0125).abs() < 1e-9 && r.extrapolated);
+        let t = time_to(&c, 0.2);
+        assert!(t.at_most && t.value == 1.0);
         let t = time_to(&c, 0.05);
         assert!((t.value - 2.0).abs() < 1e-9 && !t.extrapolated);
         let t = time_to(&c, 0.01);
