@@ -1,1 +1,16 @@
-//! hemifarm.v1 gRPC types (placeholder until the farm lands).
+//! hemifarm.v1 gRPC types: the coordinator <-> worker protocol, compiled from
+//! `proto/hemifarm.proto` by `build.rs` (protox + tonic-prost-build, no system protoc).
+//!
+//! # Layout
+//! - [`v1`]: the messages and the `Coordinator` service's client and server.
+//! - [`MAX_MESSAGE_BYTES`]: the message size limit both sides set.
+//!
+//! Not here: what the messages mean to the scheduler (coordinator) or the renderer (worker).
+
+pub mod v1 {
+    tonic::include_proto!("hemifarm.v1");
+}
+
+/// Both ends raise tonic's 4 MiB default to this: a scene travels in one `GetSceneResponse`
+/// and a 512×512 tile of 8 channels is 8 MiB. It matches the HTTP upload limit's default.
+pub const MAX_MESSAGE_BYTES: usize = 256 * 1024 * 1024;

@@ -16,6 +16,7 @@
 //! - [`render`]: a whole frame on a local thread pool.
 //! - [`film`]: float channels, EXR and PNG output.
 //! - [`settings`], [`stats`]: what to render, and what rendering it took.
+//! - [`service`]: the gRPC worker side (sessions, scene cache, tile execution).
 //!
 //! Not here: job scheduling, storage and HTTP — that is the coordinator's.
 
@@ -28,6 +29,7 @@ pub mod metrics;
 pub mod render;
 pub mod sampling;
 pub mod scene;
+pub mod service;
 pub mod settings;
 pub mod stats;
 pub mod tile;

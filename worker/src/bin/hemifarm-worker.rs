@@ -1,0 +1,61 @@
+//! `hemifarm-worker`: a render node. It dials the coordinator, renders the tiles it is
+//! assigned and streams them back; start as many as you have machines.
+//!
+//! # Layout
+//! - this file: flags, logging, the runtime;
+//! - [`worker::service`]: the session, reconnects, scene cache and tile execution.
+//!
+//! Not for: one-off local renders (`hemifarm render`) or running the farm itself
+//! (`hemifarm serve`).
+
+use anyhow::{Result, bail};
+use clap::Parser;
+use worker::service::{WorkerConfig, run};
+
+#[derive(Parser, Debug)]
+#[command(name = "hemifarm-worker", version, about = "A hemifarm render node")]
+struct Args {
+    /// The coordinator's gRPC address (`hemifarm serve --grpc-listen`).
+    #[arg(long, env = "HEMIFARM_COORDINATOR")]
+    coordinator: String,
+    /// Tiles rendered at once (default: one per core).
+    #[arg(long)]
+    slots: Option<u32>,
+    /// The farm's shared token, if the coordinator was started with one.
+    #[arg(long, env = "HEMIFARM_TOKEN", hide_env_values = true)]
+    token: Option<String>,
+    /// Worker id shown in `GET /v1/workers` (default: hostname plus a random suffix).
+    #[arg(long)]
+    id: Option<String>,
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let mut cfg = WorkerConfig::new(args.coordinator);
+    if let Some(s) = args.slots {
+        if s == 0 || s > 1024 {
+            bail!("--slots {s} must be within 1..=1024");
+        }
+        cfg.slots = s;
+    }
+    cfg.token = args.token.filter(|t| !t.is_empty());
+    if let Some(id) = args.id {
+        cfg.worker_id = id;
+    }
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    rt.block_on(async move {
+        tokio::select! {
+            r = run(cfg) => r.map_err(anyhow::Error::from),
+            _ = tokio::signal::ctrl_c() => Ok(()),
+        }
+    })
+}
