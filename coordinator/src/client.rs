@@ -1,0 +1,135 @@
+//! The HTTP client behind `hemifarm submit` and `hemifarm status` (plain HTTP: put a TLS
+//! proxy in front of the coordinator when the network is not trusted).
+
+use anyhow::{Context, Result, bail};
+use futures::StreamExt;
+use serde_json::Value;
+use std::path::Path;
+
+pub struct Client {
+    http: reqwest::Client,
+    base: String,
+    token: Option<String>,
+}
+
+impl Client {
+    pub fn new(server: &str, token: Option<String>) -> Result<Client> {
+        let base = server.trim_end_matches('/').to_string();
+        if !base.starts_with("http://") {
+            bail!("--server {server:?} must be an http:// URL");
+        }
+        Ok(Client {
+            http: reqwest::Client::builder().build()?,
+            base,
+            token: token.filter(|t| !t.is_empty()),
+        })
+    }
+
+    fn req(&self, method: reqwest::Method, path: &str) -> reqwest::RequestBuilder {
+        let r = self.http.request(method, format!("{}{path}", self.base));
+        match &self.token {
+            Some(t) => r.bearer_auth(t),
+            None => r,
+        }
+    }
+
+    async fn send(&self, r: reqwest::RequestBuilder) -> Result<reqwest::Response> {
+        let resp = r
+            .send()
+            .await
+            .with_context(|| format!("cannot reach the farm at {}", self.base))?;
+        if resp.status().is_success() {
+            return Ok(resp);
+        }
+        let status = resp.status();
+        let body: Value = resp.json().await.unwrap_or(Value::Null);
+        let e = &body["error"];
+        bail!(
+            "the farm answered {status}: {} ({})",
+            e["message"].as_str().unwrap_or("no message"),
+            e["code"].as_str().unwrap_or("?")
+        )
+    }
+
+    pub async fn submit(
+        &self,
+        scene: Vec<u8>,
+        file_name: String,
+        settings: &Value,
+    ) -> Result<Value> {
+        let form = reqwest::multipart::Form::new()
+            .part(
+                "scene",
+                reqwest::multipart::Part::bytes(scene).file_name(file_name),
+            )
+            .text("settings", settings.to_string());
+        let r = self.req(reqwest::Method::POST, "/v1/jobs").multipart(form);
+        Ok(self.send(r).await?.json().await?)
+    }
+
+    pub async fn get(&self, path: &str) -> Result<Value> {
+        Ok(self
+            .send(self.req(reqwest::Method::GET, path))
+            .await?
+            .json()
+            .await?)
+    }
+
+    /// Streams the result EXR into `out` (via a temporary name, then a rename).
+    pub async fn download(&self, id: &str, out: &Path) -> Result<u64> {
+        let resp = self
+            .send(self.req(reqwest::Method::GET, &format!("/v1/jobs/{id}/result")))
+            .await?;
+        let tmp = out.with_extension("partial");
+        let mut f = tokio::fs::File::create(&tmp)
+            .await
+            .with_context(|| format!("cannot write {}", tmp.display()))?;
+        let mut n = 0u64;
+        let mut body = resp.bytes_stream();
+        while let Some(chunk) = body.next().await {
+            let chunk = chunk?;
+            n += chunk.len() as u64;
+            tokio::io::AsyncWriteExt::write_all(&mut f, &chunk).await?;
+        }
+        tokio::io::AsyncWriteExt::flush(&mut f).await?;
+        drop(f);
+        tokio::fs::rename(&tmp, out)
+            .await
+            .with_context(|| format!("cannot write {}", out.display()))?;
+        Ok(n)
+    }
+
+    /// Follows `/v1/jobs/{id}/events`, calling `on` for each (event, status); returns the
+    /// last status when the stream ends.
+    pub async fn follow(&self, id: &str, mut on: impl FnMut(&str, &Value)) -> Result<Value> {
+        let resp = self
+            .send(self.req(reqwest::Method::GET, &format!("/v1/jobs/{id}/events")))
+            .await?;
+        let mut body = resp.bytes_stream();
+        let mut buf = String::new();
+        let mut last = Value::Null;
+        while let Some(chunk) = body.next().await {
+            buf.push_str(&String::from_utf8_lossy(&chunk?));
+            while let Some(end) = buf.find("\n\n") {
+                let block: String = buf.drain(..end + 2).collect();
+                let mut event = "message".to_string();
+                let mut data = String::new();
+                for line in block.lines() {
+                    if let Some(v) = line.strip_prefix("event:") {
+                        event = v.trim().to_string();
+                    } else if let Some(v) = line.strip_prefix("data:") {
+                        data.push_str(v.trim_start());
+                    }
+                }
+                if data.is_empty() {
+                    continue; // keep-alive comment
+                }
+                if let Ok(v) = serde_json::from_str::<Value>(&data) {
+                    on(&event, &v);
+                    last = v;
+                }
+            }
+        }
+        Ok(last)
+    }
+}

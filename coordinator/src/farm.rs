@@ -1,0 +1,100 @@
+//! The farm as one value: store, scheduler and limits, opened from a data dir. `hemifarm
+//! serve` puts it behind HTTP and gRPC; the scheduler benchmark drives it directly.
+
+use crate::job::JobRt;
+use crate::scheduler::Scheduler;
+use crate::stitch;
+use crate::store::{Store, StoreError};
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// What one request may ask for.
+#[derive(Clone, Debug)]
+pub struct Limits {
+    pub max_upload_bytes: usize,
+    pub max_pixels: u64,
+    pub max_spp: u32,
+    pub max_triangles: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_upload_bytes: 256 * 1024 * 1024,
+            max_pixels: 8192 * 8192,
+            max_spp: 65_536,
+            max_triangles: 20_000_000,
+        }
+    }
+}
+
+pub struct Farm {
+    pub sched: Arc<Scheduler>,
+    pub store: Arc<Store>,
+    pub limits: Limits,
+    pub token: Option<String>,
+}
+
+impl Farm {
+    /// Opens the data dir; every unfinished job resumes with its durable tiles kept.
+    pub fn open(
+        data_dir: &Path,
+        lease_timeout: Duration,
+        limits: Limits,
+        token: Option<String>,
+    ) -> Result<Arc<Farm>, StoreError> {
+        let (store, loaded, durable) = Store::open(data_dir)?;
+        let store = Arc::new(store);
+        let mut jobs = Vec::new();
+        for (rec, tiles) in &loaded.jobs {
+            match JobRt::from_record(rec, tiles) {
+                Ok(j) => {
+                    if !j.state.is_terminal() {
+                        tracing::info!(job = %j.id, done = j.done, total = j.total(), "resuming job");
+                    }
+                    jobs.push(j)
+                }
+                Err(e) => tracing::error!("skipping a stored job: {e}"),
+            }
+        }
+        let st = store.clone();
+        let stitcher = Box::new(move |sched: Arc<Scheduler>, id: String| {
+            let store = st.clone();
+            std::thread::spawn(move || {
+                let result = match sched.stitch_input(&id) {
+                    Some(input) => stitch::write_result(&input, &store.result_path(&id)),
+                    None => return,
+                };
+                if let Err(e) = &result {
+                    tracing::error!(job = %id, "stitching failed: {e}");
+                }
+                sched.on_stitched(&id, result);
+            });
+        });
+        let sched = Scheduler::new(
+            store.clone(),
+            jobs,
+            loaded.epoch,
+            durable,
+            lease_timeout,
+            stitcher,
+        );
+        Ok(Arc::new(Farm {
+            sched,
+            store,
+            limits,
+            token,
+        }))
+    }
+}
+
+/// Compares without an early exit, so response timing does not reveal a token's prefix.
+pub fn token_matches(expected: &str, given: &str) -> bool {
+    let (a, b) = (expected.as_bytes(), given.as_bytes());
+    let mut diff = a.len() ^ b.len();
+    for i in 0..a.len().max(b.len()) {
+        diff |= (*a.get(i).unwrap_or(&0) ^ *b.get(i).unwrap_or(&1)) as usize;
+    }
+    diff == 0
+}

@@ -1,0 +1,266 @@
+//! A job as the scheduler holds it: its tiles' states, counters and statistics, and the JSON
+//! the API reports for it (`GET /v1/jobs/{id}`).
+
+use crate::store::JobRecord;
+use serde_json::{Value, json};
+use std::collections::{HashMap, VecDeque};
+use std::sync::Arc;
+use std::time::Instant;
+use worker::settings::RenderSettings;
+use worker::stats::RenderStats;
+use worker::tile::Rect;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum JobState {
+    Queued,
+    Running,
+    Done,
+    Failed,
+    Canceled,
+}
+
+impl JobState {
+    pub fn name(self) -> &'static str {
+        match self {
+            JobState::Queued => "queued",
+            JobState::Running => "running",
+            JobState::Done => "done",
+            JobState::Failed => "failed",
+            JobState::Canceled => "canceled",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<JobState> {
+        Some(match s {
+            "queued" => JobState::Queued,
+            "running" => JobState::Running,
+            "done" => JobState::Done,
+            "failed" => JobState::Failed,
+            "canceled" => JobState::Canceled,
+            _ => return None,
+        })
+    }
+
+    pub fn is_terminal(self) -> bool {
+        matches!(self, JobState::Done | JobState::Failed | JobState::Canceled)
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TileState {
+    Queued,
+    Leased,
+    /// Result accepted, waiting for the store to make it durable.
+    Persisting,
+    Done,
+}
+
+#[derive(Clone, Debug)]
+pub struct TileRt {
+    pub state: TileState,
+    /// The latest attempt: the only one whose result is accepted (fencing).
+    pub attempt: u64,
+    /// Where the finished tile's pixels are in `tiles.bin`.
+    pub offset: u64,
+    pub len: u32,
+    pub failures: u32,
+    /// Distinct workers that failed this tile (3 fail the job).
+    pub failed_on: Vec<String>,
+    pub last_error: Option<String>,
+}
+
+impl TileRt {
+    pub fn new() -> Self {
+        TileRt {
+            state: TileState::Queued,
+            attempt: 0,
+            offset: 0,
+            len: 0,
+            failures: 0,
+            failed_on: Vec::new(),
+            last_error: None,
+        }
+    }
+}
+
+#[derive(Debug)]
+pub struct JobRt {
+    pub id: String,
+    pub seq: i64,
+    pub priority: i64,
+    pub state: JobState,
+    pub scene_hash: String,
+    pub settings: RenderSettings,
+    /// Sent verbatim in every assignment.
+    pub settings_json: Arc<str>,
+    pub width: u32,
+    pub height: u32,
+    pub tile_size: u32,
+    pub rects: Arc<Vec<Rect>>,
+    pub tiles: Vec<TileRt>,
+    /// Tiles waiting for a worker (may hold stale entries; popping skips non-queued tiles).
+    pub queue: VecDeque<u32>,
+    pub done: usize,
+    pub running: usize,
+    pub stats: RenderStats,
+    pub created_at: f64,
+    pub started_at: Option<f64>,
+    pub finished_at: Option<f64>,
+    pub error: Option<String>,
+    pub triangles: u64,
+    pub warnings: Vec<String>,
+    /// Tiles found finished when this coordinator started (not rendered again).
+    pub resumed: usize,
+    pub leases_expired: u64,
+    pub leases_lost: u64,
+    pub results_fenced: u64,
+    pub retries: u64,
+    /// Failures per worker id, and workers kept off this job until an instant.
+    pub worker_failures: HashMap<String, u32>,
+    pub barred: HashMap<String, Instant>,
+    pub stitching: bool,
+}
+
+impl JobRt {
+    /// A job from its stored record; `done` lists the tiles already durable.
+    pub fn from_record(
+        rec: &JobRecord,
+        done: &[crate::store::TileRecord],
+    ) -> Result<JobRt, String> {
+        let settings: RenderSettings = serde_json::from_str(&rec.settings_json)
+            .map_err(|e| format!("job {}: stored settings: {e}", rec.id))?;
+        let state = JobState::parse(&rec.state)
+            .ok_or_else(|| format!("job {}: unknown state {:?}", rec.id, rec.state))?;
+        let rects = worker::tile::plan_tiles(rec.width, rec.height, rec.tile_size);
+        let mut tiles = vec![TileRt::new(); rects.len()];
+        let mut stats = RenderStats::default();
+        let mut n_done = 0;
+        for t in done {
+            if let Some(tile) = tiles.get_mut(t.idx as usize) {
+                if tile.state != TileState::Done {
+                    tile.state = TileState::Done;
+                    tile.offset = t.offset;
+                    tile.len = t.len;
+                    stats.add(&t.stats);
+                    n_done += 1;
+                }
+            }
+        }
+        let queue = if state.is_terminal() {
+            VecDeque::new()
+        } else {
+            (0..tiles.len() as u32)
+                .filter(|&i| tiles[i as usize].state == TileState::Queued)
+                .collect()
+        };
+        Ok(JobRt {
+            id: rec.id.clone(),
+            seq: rec.seq,
+            priority: rec.priority,
+            state,
+            scene_hash: rec.scene_hash.clone(),
+            settings,
+            settings_json: Arc::from(rec.settings_json.as_str()),
+            width: rec.width,
+            height: rec.height,
+            tile_size: rec.tile_size,
+            rects: Arc::new(rects),
+            tiles,
+            queue,
+            done: n_done,
+            running: 0,
+            stats,
+            created_at: rec.created_at,
+            started_at: rec.started_at,
+            finished_at: rec.finished_at,
+            error: rec.error.clone(),
+            triangles: rec.triangles,
+            warnings: serde_json::from_str(&rec.warnings_json).unwrap_or_default(),
+            resumed: n_done,
+            leases_expired: 0,
+            leases_lost: 0,
+            results_fenced: 0,
+            retries: 0,
+            worker_failures: HashMap::new(),
+            barred: HashMap::new(),
+            stitching: false,
+        })
+    }
+
+    pub fn total(&self) -> usize {
+        self.tiles.len()
+    }
+
+    pub fn progress(&self) -> f64 {
+        if self.total() == 0 {
+            1.0
+        } else {
+            self.done as f64 / self.total() as f64
+        }
+    }
+
+    /// The status document of `GET /v1/jobs/{id}` (and of each SSE event).
+    pub fn status_json(&self, now: f64) -> Value {
+        let elapsed = self
+            .started_at
+            .map(|s| (self.finished_at.unwrap_or(now) - s).max(0.0));
+        let p = self.progress();
+        let eta = match (self.state, elapsed) {
+            (JobState::Done, _) => Some(0.0),
+            (JobState::Running, Some(e)) if p > 0.0 && self.done > self.resumed => {
+                // Rate over the tiles this coordinator rendered, so resumed ones don't flatter it.
+                let fresh = (self.done - self.resumed) as f64 / self.total() as f64;
+                Some(e * (1.0 - p) / fresh)
+            }
+            _ => None,
+        };
+        let failed_tiles = self.tiles.iter().filter(|t| t.failures > 0).count();
+        json!({
+            "id": self.id,
+            "state": self.state.name(),
+            "priority": self.priority,
+            "progress": p,
+            "tiles": {
+                "total": self.total(),
+                "done": self.done,
+                "running": self.running,
+                "queued": self.total().saturating_sub(self.done + self.running),
+                "failed": failed_tiles,
+                "resumed": self.resumed,
+            },
+            "rays": self.stats.rays.total(),
+            "cache_hit_ratio": self.stats.cache_hit_ratio(),
+            "elapsed": elapsed,
+            "eta": eta,
+            "error": self.error,
+            "created_at": self.created_at,
+            "started_at": self.started_at,
+            "finished_at": self.finished_at,
+            "width": self.width,
+            "height": self.height,
+            "tile_size": self.tile_size,
+            "method": self.settings.method.name(),
+            "spp": self.settings.spp(),
+            "settings": self.settings,
+            "scene": {
+                "hash": self.scene_hash,
+                "triangles": self.triangles,
+                "warnings": self.warnings,
+            },
+            "attempts": {
+                "retries": self.retries,
+                "leases_expired": self.leases_expired,
+                "leases_lost": self.leases_lost,
+                "results_fenced": self.results_fenced,
+            },
+        })
+    }
+}
+
+/// Seconds since the Unix epoch.
+pub fn now_unix() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
+}

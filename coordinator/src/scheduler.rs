@@ -1,0 +1,841 @@
+//! The tile scheduler: which worker renders which tile, and what happens when things fail.
+//!
+//! - Jobs are served by priority (higher first), FIFO within a priority.
+//! - Each tile goes out as a [`Lease`] under a fresh attempt id (epoch << 32 | counter, so ids
+//!   are never reused across restarts). Only the tile's latest attempt may deliver it.
+//! - A broken stream requeues its worker's tiles at once; a lease without progress for the
+//!   lease timeout is requeued by [`Scheduler::expire_leases`]. Neither counts as a failure.
+//! - A tile that fails on 3 distinct workers (or 6 times in all) fails the job with that
+//!   error; a worker that fails a job twice is kept off it for [`BAR_DURATION`].
+//! - Accepted results go to the [`Store`]; only once durable are they acknowledged, counted
+//!   done and, when the last one lands, stitched.
+//!
+//! All state sits behind one mutex: every operation is a few hash lookups, so one lock is
+//! simpler than finer ones and fast enough (see docs/FARM_BENCHMARKS.md).
+
+use crate::job::{JobRt, JobState, TileRt, TileState, now_unix};
+use crate::lease::Lease;
+use crate::store::{AttemptRecord, Durable, Store, TileWrite};
+use proto::v1::{
+    Ack, Assignment, Cancel, CoordinatorMessage, TileResult, Welcome, coordinator_message,
+};
+use serde_json::{Value, json};
+use std::cmp::Reverse;
+use std::collections::{BTreeSet, HashMap, HashSet, VecDeque};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+use tokio::sync::mpsc::UnboundedSender;
+use worker::stats::RenderStats;
+use worker::tile::channel_names;
+
+/// Distinct workers a tile may fail on before its job fails.
+pub const MAX_DISTINCT_FAILURES: usize = 3;
+/// Failures of one tile in all (also from the same worker) before its job fails.
+pub const MAX_TILE_FAILURES: u32 = 6;
+/// Failures of one job on one worker before that worker is kept off the job.
+pub const BAR_AFTER: u32 = 2;
+pub const BAR_DURATION: Duration = Duration::from_secs(30);
+
+/// What a worker says about itself when its session opens.
+#[derive(Clone, Debug)]
+pub struct WorkerInfo {
+    pub worker_id: String,
+    pub hostname: String,
+    pub version: String,
+    pub slots: u32,
+    pub peer: String,
+}
+
+struct WorkerRt {
+    info: WorkerInfo,
+    tx: UnboundedSender<CoordinatorMessage>,
+    busy: HashSet<u64>,
+    in_free: bool,
+    connected_at: f64,
+    tiles_done: u64,
+    tiles_failed: u64,
+    results_fenced: u64,
+    leases_expired: u64,
+}
+
+impl WorkerRt {
+    fn has_free_slot(&self) -> bool {
+        (self.busy.len() as u32) < self.info.slots
+    }
+}
+
+type ReadyKey = (Reverse<i64>, i64, String);
+
+#[derive(Default)]
+struct State {
+    jobs: HashMap<String, JobRt>,
+    /// Jobs with queued tiles, in service order.
+    ready: BTreeSet<ReadyKey>,
+    workers: HashMap<u64, WorkerRt>,
+    /// Sessions with a free slot (each at most once, see `WorkerRt::in_free`).
+    free: VecDeque<u64>,
+    leases: HashMap<u64, Lease>,
+    next_job_seq: i64,
+}
+
+pub struct Scheduler {
+    state: Mutex<State>,
+    store: Arc<Store>,
+    pub lease_timeout: Duration,
+    epoch: u64,
+    next_attempt: AtomicU64,
+    next_session: AtomicU64,
+    /// Called (on a fresh thread) to stitch a job whose last tile is durable.
+    stitcher: Box<dyn Fn(Arc<Scheduler>, String) + Send + Sync>,
+    me: std::sync::Weak<Scheduler>,
+}
+
+fn msg(m: coordinator_message::Msg) -> CoordinatorMessage {
+    CoordinatorMessage { msg: Some(m) }
+}
+
+fn ready_key(j: &JobRt) -> ReadyKey {
+    (Reverse(j.priority), j.seq, j.id.clone())
+}
+
+impl Scheduler {
+    /// The scheduler over the store's jobs; `durable` is the store's report channel.
+    pub fn new(
+        store: Arc<Store>,
+        jobs: Vec<JobRt>,
+        epoch: u64,
+        durable: std::sync::mpsc::Receiver<Vec<Durable>>,
+        lease_timeout: Duration,
+        stitcher: Box<dyn Fn(Arc<Scheduler>, String) + Send + Sync>,
+    ) -> Arc<Scheduler> {
+        let mut st = State::default();
+        for j in jobs {
+            st.next_job_seq = st.next_job_seq.max(j.seq + 1);
+            if !j.state.is_terminal() && !j.queue.is_empty() {
+                st.ready.insert(ready_key(&j));
+            }
+            st.jobs.insert(j.id.clone(), j);
+        }
+        let sched = Arc::new_cyclic(|me| Scheduler {
+            state: Mutex::new(st),
+            store,
+            lease_timeout,
+            epoch,
+            next_attempt: AtomicU64::new(1),
+            next_session: AtomicU64::new(1),
+            stitcher,
+            me: me.clone(),
+        });
+        let s = sched.clone();
+        std::thread::Builder::new()
+            .name("durable-acks".into())
+            .spawn(move || {
+                while let Ok(batch) = durable.recv() {
+                    s.on_durable(batch);
+                }
+            })
+            .expect("cannot start the durable-acks thread");
+        // Jobs whose tiles were all durable when the last coordinator stopped.
+        let finished: Vec<String> = {
+            let st = sched.lock();
+            st.jobs
+                .values()
+                .filter(|j| !j.state.is_terminal() && j.done == j.total())
+                .map(|j| j.id.clone())
+                .collect()
+        };
+        for id in finished {
+            sched.start_stitch(&id);
+        }
+        sched
+    }
+
+    fn lock(&self) -> MutexGuard<'_, State> {
+        // A panic while holding the lock must not take the whole farm down with poisoning:
+        // the state is updated in small steps that stay consistent.
+        self.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    pub fn store(&self) -> &Arc<Store> {
+        &self.store
+    }
+
+    fn new_attempt(&self) -> u64 {
+        (self.epoch << 32) | self.next_attempt.fetch_add(1, Ordering::Relaxed)
+    }
+
+    pub fn next_job_seq(&self) -> i64 {
+        let mut st = self.lock();
+        let s = st.next_job_seq;
+        st.next_job_seq += 1;
+        s
+    }
+
+    /// Adds a (stored) job and starts handing out its tiles.
+    pub fn add_job(&self, job: JobRt) {
+        let mut st = self.lock();
+        if !job.queue.is_empty() {
+            st.ready.insert(ready_key(&job));
+        }
+        st.jobs.insert(job.id.clone(), job);
+        self.dispatch(&mut st);
+    }
+
+    // --- workers -------------------------------------------------------------------------
+
+    /// Opens a worker session; `tx` carries everything the coordinator sends it.
+    pub fn connect(&self, info: WorkerInfo, tx: UnboundedSender<CoordinatorMessage>) -> u64 {
+        let session = self.next_session.fetch_add(1, Ordering::Relaxed);
+        let _ = tx.send(msg(coordinator_message::Msg::Welcome(Welcome {
+            heartbeat_ms: crate::lease::heartbeat_period(self.lease_timeout).as_millis() as u32,
+        })));
+        tracing::info!(worker = %info.worker_id, session, slots = info.slots, peer = %info.peer, "worker connected");
+        let mut st = self.lock();
+        st.workers.insert(
+            session,
+            WorkerRt {
+                info,
+                tx,
+                busy: HashSet::new(),
+                in_free: true,
+                connected_at: now_unix(),
+                tiles_done: 0,
+                tiles_failed: 0,
+                results_fenced: 0,
+                leases_expired: 0,
+            },
+        );
+        st.free.push_back(session);
+        self.dispatch(&mut st);
+        session
+    }
+
+    /// The session's stream ended: its live leases are requeued now (not a failure).
+    pub fn disconnect(&self, session: u64) {
+        let mut st = self.lock();
+        let Some(w) = st.workers.remove(&session) else {
+            return;
+        };
+        tracing::info!(worker = %w.info.worker_id, session, busy = w.busy.len(), "worker disconnected");
+        let now = now_unix();
+        for attempt in w.busy {
+            let Some(lease) = st.leases.get_mut(&attempt) else {
+                continue;
+            };
+            if !lease.is_live() {
+                st.leases.remove(&attempt);
+                continue;
+            }
+            lease.lost = true;
+            let lease = lease.clone();
+            let st = &mut *st;
+            if let Some(job) = st.jobs.get_mut(&lease.job_id) {
+                let tile = &mut job.tiles[lease.tile as usize];
+                if tile.attempt == attempt && tile.state == TileState::Leased {
+                    tile.state = TileState::Queued;
+                    job.running -= 1;
+                    job.leases_lost += 1;
+                    job.queue.push_front(lease.tile);
+                    if !job.state.is_terminal() {
+                        st.ready.insert(ready_key(job));
+                    }
+                }
+            }
+            self.record(&lease, attempt, now, "lost", None);
+        }
+        self.dispatch(&mut st);
+    }
+
+    pub fn on_progress(&self, session: u64, attempt: u64) {
+        let mut st = self.lock();
+        if let Some(l) = st.leases.get_mut(&attempt) {
+            if l.session == session {
+                l.last_progress = Instant::now();
+            }
+        }
+    }
+
+    fn free_slot(&self, st: &mut State, session: u64, attempt: u64) {
+        if let Some(w) = st.workers.get_mut(&session) {
+            if w.busy.remove(&attempt) && !w.in_free && w.has_free_slot() {
+                w.in_free = true;
+                st.free.push_back(session);
+            }
+        }
+    }
+
+    fn send(&self, st: &State, session: u64, m: CoordinatorMessage) {
+        if let Some(w) = st.workers.get(&session) {
+            let _ = w.tx.send(m);
+        }
+    }
+
+    fn fence(&self, st: &mut State, session: u64, attempt: u64, job_id: &str, reason: &str) {
+        if let Some(job) = st.jobs.get_mut(job_id) {
+            job.results_fenced += 1;
+        }
+        if let Some(w) = st.workers.get_mut(&session) {
+            w.results_fenced += 1;
+        }
+        tracing::info!(attempt, job = %job_id, session, "result rejected: {reason}");
+        self.send(
+            st,
+            session,
+            msg(coordinator_message::Msg::Ack(Ack {
+                attempt_id: attempt,
+                accepted: false,
+                reason: reason.to_string(),
+            })),
+        );
+    }
+
+    /// A worker delivered a tile. Accepted only under the tile's latest attempt (fencing).
+    pub fn on_result(&self, session: u64, r: TileResult) {
+        let attempt = r.attempt_id;
+        let mut st = self.lock();
+        let lease = st.leases.remove(&attempt);
+        if let Some(l) = &lease {
+            self.free_slot(&mut st, l.session, attempt);
+        }
+        let Some(lease) = lease else {
+            return self.fence(
+                &mut st,
+                session,
+                attempt,
+                &r.job_id,
+                "unknown or finished attempt",
+            );
+        };
+        let now = now_unix();
+        if lease.expired {
+            self.record(&lease, attempt, now, "fenced", Some("lease expired".into()));
+            return self.fence(&mut st, session, attempt, &lease.job_id, "lease expired");
+        }
+        if lease.canceled {
+            return self.fence(&mut st, session, attempt, &lease.job_id, "job canceled");
+        }
+        let Some(job) = st.jobs.get_mut(&lease.job_id) else {
+            return self.fence(&mut st, session, attempt, &lease.job_id, "job deleted");
+        };
+        let idx = lease.tile as usize;
+        let tile = &job.tiles[idx];
+        let current = tile.attempt == attempt
+            && matches!(tile.state, TileState::Leased | TileState::Queued)
+            && !job.state.is_terminal();
+        if !current {
+            self.record(&lease, attempt, now, "fenced", Some("superseded".into()));
+            return self.fence(
+                &mut st,
+                session,
+                attempt,
+                &lease.job_id,
+                "superseded attempt",
+            );
+        }
+        // The result must be the tile it claims to be, in the job's channels.
+        let rect = job.rects[idx];
+        let want = channel_names(job.settings.method);
+        let shape_ok = r.job_id == lease.job_id
+            && r.tile_index == lease.tile
+            && r.rect
+                .is_some_and(|q| (q.x, q.y, q.w, q.h) == (rect.x, rect.y, rect.w, rect.h))
+            && r.channels.len() == want.len()
+            && r.channels.iter().zip(&want).all(|(a, b)| a == b)
+            && r.pixels.len() == want.len() * rect.area() * 4;
+        let stats: Option<RenderStats> = serde_json::from_str(&r.stats_json).ok();
+        let (true, Some(stats)) = (shape_ok, stats) else {
+            drop(st);
+            return self.on_error(
+                session,
+                attempt,
+                "the worker returned a tile of the wrong shape".into(),
+                Some(lease),
+            );
+        };
+        let was_lost = tile.state == TileState::Queued;
+        job.tiles[idx].state = TileState::Persisting;
+        if was_lost {
+            // A result resent after a reconnect, and nobody else took the tile meanwhile.
+            job.running += 1;
+        }
+        self.record(&lease, attempt, now, "done", None);
+        self.store.persist_tile(TileWrite {
+            job_id: lease.job_id.clone(),
+            idx: lease.tile,
+            attempt,
+            session,
+            worker_id: lease.worker_id.clone(),
+            pixels: r.pixels,
+            stats,
+        });
+        self.dispatch(&mut st);
+    }
+
+    /// The store made tiles durable: count them, acknowledge them, stitch finished jobs.
+    fn on_durable(&self, batch: Vec<Durable>) {
+        let mut st = self.lock();
+        let mut to_stitch = Vec::new();
+        for d in batch {
+            let st = &mut *st;
+            let Some(job) = st.jobs.get_mut(&d.job_id) else {
+                continue;
+            };
+            let tile = &mut job.tiles[d.idx as usize];
+            if tile.state != TileState::Persisting || tile.attempt != d.attempt {
+                continue;
+            }
+            job.running -= 1;
+            if let Some(e) = d.error {
+                tracing::error!(job = %d.job_id, tile = d.idx, "cannot store tile: {e}");
+                tile.state = TileState::Queued;
+                job.queue.push_back(d.idx);
+                if !job.state.is_terminal() {
+                    st.ready.insert(ready_key(job));
+                }
+                if let Some(w) = st.workers.get(&d.session) {
+                    let _ = w.tx.send(msg(coordinator_message::Msg::Ack(Ack {
+                        attempt_id: d.attempt,
+                        accepted: false,
+                        reason: "the coordinator could not store the tile".into(),
+                    })));
+                }
+                continue;
+            }
+            tile.state = TileState::Done;
+            tile.offset = d.offset;
+            tile.len = d.len;
+            job.done += 1;
+            job.stats.add(&d.stats);
+            if job.done == job.total() && job.state == JobState::Running && !job.stitching {
+                job.stitching = true;
+                to_stitch.push(job.id.clone());
+            }
+            if let Some(w) = st.workers.get_mut(&d.session) {
+                w.tiles_done += 1;
+                let _ = w.tx.send(msg(coordinator_message::Msg::Ack(Ack {
+                    attempt_id: d.attempt,
+                    accepted: true,
+                    reason: String::new(),
+                })));
+            }
+        }
+        self.dispatch(&mut st);
+        drop(st);
+        for id in to_stitch {
+            self.start_stitch(&id);
+        }
+    }
+
+    fn start_stitch(&self, id: &str) {
+        if let Some(me) = self.me.upgrade() {
+            {
+                let mut st = self.lock();
+                if let Some(j) = st.jobs.get_mut(id) {
+                    j.stitching = true;
+                }
+            }
+            (self.stitcher)(me, id.to_string());
+        }
+    }
+
+    /// The stitcher's answer: the job is done, or failed with `error`.
+    pub fn on_stitched(&self, id: &str, result: Result<(), String>) {
+        let mut st = self.lock();
+        let Some(job) = st.jobs.get_mut(id) else {
+            return;
+        };
+        job.stitching = false;
+        if job.state.is_terminal() {
+            return;
+        }
+        let now = now_unix();
+        job.finished_at = Some(now);
+        match result {
+            Ok(()) => {
+                job.state = JobState::Done;
+                tracing::info!(job = %id, "done");
+                self.store.set_job_state(id, "done", None, Some(now), None);
+            }
+            Err(e) => {
+                job.state = JobState::Failed;
+                job.error = Some(format!("stitching: {e}"));
+                self.store
+                    .set_job_state(id, "failed", None, Some(now), job.error.clone());
+            }
+        }
+    }
+
+    /// A worker could not render a tile. `known` is the lease when the caller already took it.
+    pub fn on_error(&self, session: u64, attempt: u64, message: String, known: Option<Lease>) {
+        let mut st = self.lock();
+        let lease = match known {
+            Some(l) => Some(l),
+            None => {
+                let l = st.leases.remove(&attempt);
+                if let Some(l) = &l {
+                    self.free_slot(&mut st, l.session, attempt);
+                }
+                l
+            }
+        };
+        let Some(lease) = lease else {
+            return;
+        };
+        if !lease.is_live() {
+            // A canceled tile reporting that it stopped, or a stale attempt: nothing to count.
+            return self.dispatch(&mut st);
+        }
+        let now = now_unix();
+        self.record(&lease, attempt, now, "failed", Some(message.clone()));
+        if let Some(w) = st.workers.get_mut(&session) {
+            w.tiles_failed += 1;
+        }
+        let st_ref = &mut *st;
+        let Some(job) = st_ref.jobs.get_mut(&lease.job_id) else {
+            return;
+        };
+        let tile: &mut TileRt = &mut job.tiles[lease.tile as usize];
+        if tile.attempt != attempt || tile.state != TileState::Leased {
+            return self.dispatch(&mut st);
+        }
+        tracing::warn!(job = %lease.job_id, tile = lease.tile, worker = %lease.worker_id, "tile failed: {message}");
+        tile.state = TileState::Queued;
+        tile.failures += 1;
+        if !tile.failed_on.contains(&lease.worker_id) {
+            tile.failed_on.push(lease.worker_id.clone());
+        }
+        tile.last_error = Some(message.clone());
+        job.running -= 1;
+        job.retries += 1;
+        if tile.failed_on.len() >= MAX_DISTINCT_FAILURES || tile.failures >= MAX_TILE_FAILURES {
+            let e = format!(
+                "tile {} failed {} times on {} workers: {message}",
+                lease.tile,
+                tile.failures,
+                tile.failed_on.len()
+            );
+            let id = job.id.clone();
+            self.finish(&mut st, &id, JobState::Failed, Some(e));
+            return self.dispatch(&mut st);
+        }
+        let n = job
+            .worker_failures
+            .entry(lease.worker_id.clone())
+            .or_insert(0);
+        *n += 1;
+        if *n >= BAR_AFTER {
+            *n = 0;
+            job.barred
+                .insert(lease.worker_id.clone(), Instant::now() + BAR_DURATION);
+        }
+        job.queue.push_back(lease.tile);
+        st_ref.ready.insert(ready_key(job));
+        self.dispatch(&mut st);
+    }
+
+    /// Requeues every lease with no progress for the lease timeout. Returns how many.
+    pub fn expire_leases(&self) -> usize {
+        let mut st = self.lock();
+        let now = Instant::now();
+        let overdue: Vec<u64> = st
+            .leases
+            .iter()
+            .filter(|(_, l)| l.is_overdue(now, self.lease_timeout))
+            .map(|(&a, _)| a)
+            .collect();
+        let unix = now_unix();
+        for &attempt in &overdue {
+            let st = &mut *st;
+            let lease = st.leases.get_mut(&attempt).unwrap();
+            // The slot stays taken: the worker is presumably still (slowly) on it.
+            lease.expired = true;
+            let lease = lease.clone();
+            tracing::warn!(job = %lease.job_id, tile = lease.tile, worker = %lease.worker_id, attempt, "lease expired");
+            if let Some(w) = st.workers.get_mut(&lease.session) {
+                w.leases_expired += 1;
+            }
+            if let Some(job) = st.jobs.get_mut(&lease.job_id) {
+                job.leases_expired += 1;
+                let tile = &mut job.tiles[lease.tile as usize];
+                if tile.attempt == attempt && tile.state == TileState::Leased {
+                    tile.state = TileState::Queued;
+                    job.running -= 1;
+                    job.queue.push_front(lease.tile);
+                    if !job.state.is_terminal() {
+                        st.ready.insert(ready_key(job));
+                    }
+                }
+            }
+            self.record(&lease, attempt, unix, "expired", None);
+        }
+        // Also the moment to retry workers whose bar on a job has run out.
+        self.dispatch(&mut st);
+        overdue.len()
+    }
+
+    fn record(&self, l: &Lease, attempt: u64, now: f64, outcome: &'static str, e: Option<String>) {
+        self.store.record_attempt(AttemptRecord {
+            id: attempt,
+            job_id: l.job_id.clone(),
+            idx: l.tile,
+            worker_id: l.worker_id.clone(),
+            started_at: l.started_unix,
+            ended_at: now,
+            outcome,
+            error: e,
+        });
+    }
+
+    /// Hands queued tiles to sessions with free slots until one or the other runs out.
+    fn dispatch(&self, st: &mut State) {
+        let mut stuck = Vec::new();
+        let now = Instant::now();
+        while !st.ready.is_empty() {
+            let Some(session) = st.free.pop_front() else {
+                break;
+            };
+            let Some(w) = st.workers.get_mut(&session) else {
+                continue;
+            };
+            w.in_free = false;
+            if !w.has_free_slot() {
+                continue;
+            }
+            let worker_id = w.info.worker_id.clone();
+            // The first job in service order this worker is not barred from.
+            let mut chosen = None;
+            let mut exhausted = Vec::new();
+            for key in st.ready.iter() {
+                let job = &st.jobs[&key.2];
+                if job.barred.get(&worker_id).is_some_and(|&t| now < t) {
+                    continue;
+                }
+                chosen = Some(key.clone());
+                break;
+            }
+            let Some(key) = chosen else {
+                stuck.push(session);
+                continue;
+            };
+            let job = st.jobs.get_mut(&key.2).unwrap();
+            let mut picked = None;
+            while let Some(i) = job.queue.pop_front() {
+                if job.tiles[i as usize].state == TileState::Queued {
+                    picked = Some(i);
+                    break;
+                }
+            }
+            if job.queue.is_empty() {
+                exhausted.push(key.clone());
+            }
+            for k in exhausted {
+                st.ready.remove(&k);
+            }
+            let job = st.jobs.get_mut(&key.2).unwrap();
+            let Some(idx) = picked else {
+                // Only stale entries were left; the worker tries the next job.
+                st.free.push_front(session);
+                st.workers.get_mut(&session).unwrap().in_free = true;
+                continue;
+            };
+            let attempt = self.new_attempt();
+            let tile = &mut job.tiles[idx as usize];
+            if tile.attempt != 0 {
+                // The previous (lost) lease can no longer deliver: this one supersedes it.
+                st.leases.remove(&tile.attempt);
+            }
+            tile.state = TileState::Leased;
+            tile.attempt = attempt;
+            job.running += 1;
+            if job.state == JobState::Queued {
+                job.state = JobState::Running;
+                let t = now_unix();
+                job.started_at = Some(t);
+                self.store
+                    .set_job_state(&job.id, "running", Some(t), None, None);
+            }
+            let rect = job.rects[idx as usize];
+            let a = Assignment {
+                attempt_id: attempt,
+                job_id: job.id.clone(),
+                tile_index: idx,
+                scene_hash: job.scene_hash.clone(),
+                settings_json: job.settings_json.to_string(),
+                rect: Some(proto::v1::Rect {
+                    x: rect.x,
+                    y: rect.y,
+                    w: rect.w,
+                    h: rect.h,
+                }),
+            };
+            st.leases.insert(
+                attempt,
+                Lease {
+                    job_id: job.id.clone(),
+                    tile: idx,
+                    session,
+                    worker_id: worker_id.clone(),
+                    started: now,
+                    started_unix: now_unix(),
+                    last_progress: now,
+                    expired: false,
+                    lost: false,
+                    canceled: false,
+                },
+            );
+            let w = st.workers.get_mut(&session).unwrap();
+            w.busy.insert(attempt);
+            let _ = w.tx.send(msg(coordinator_message::Msg::Assignment(a)));
+            if w.has_free_slot() {
+                w.in_free = true;
+                st.free.push_back(session);
+            }
+        }
+        for s in stuck {
+            if let Some(w) = st.workers.get_mut(&s) {
+                w.in_free = true;
+                st.free.push_back(s);
+            }
+        }
+    }
+
+    /// Ends a job (failed or canceled): its live leases are canceled on their workers.
+    fn finish(&self, st: &mut State, id: &str, state: JobState, error: Option<String>) {
+        let Some(job) = st.jobs.get_mut(id) else {
+            return;
+        };
+        job.state = state;
+        job.error = error.clone();
+        let now = now_unix();
+        job.finished_at = Some(now);
+        let key = ready_key(job);
+        st.ready.remove(&key);
+        self.store
+            .set_job_state(id, state.name(), None, Some(now), error);
+        let mut cancels = Vec::new();
+        for (&attempt, l) in st.leases.iter_mut() {
+            if l.job_id == id && l.is_live() {
+                l.canceled = true;
+                cancels.push((l.session, attempt));
+            }
+        }
+        if let Some(job) = st.jobs.get_mut(id) {
+            for t in job.tiles.iter_mut() {
+                if t.state == TileState::Leased {
+                    t.state = TileState::Queued;
+                }
+            }
+            job.running = job
+                .tiles
+                .iter()
+                .filter(|t| t.state == TileState::Persisting)
+                .count();
+        }
+        for (session, attempt) in cancels {
+            self.send(
+                st,
+                session,
+                msg(coordinator_message::Msg::Cancel(Cancel {
+                    attempt_id: attempt,
+                })),
+            );
+        }
+    }
+
+    // --- the API's view ---------------------------------------------------------------------
+
+    pub fn job_status(&self, id: &str) -> Option<Value> {
+        let st = self.lock();
+        st.jobs.get(id).map(|j| j.status_json(now_unix()))
+    }
+
+    pub fn job_state(&self, id: &str) -> Option<JobState> {
+        self.lock().jobs.get(id).map(|j| j.state)
+    }
+
+    /// Every job, newest first.
+    pub fn list_jobs(&self) -> Vec<Value> {
+        let st = self.lock();
+        let now = now_unix();
+        let mut v: Vec<&JobRt> = st.jobs.values().collect();
+        v.sort_by_key(|j| Reverse(j.seq));
+        v.into_iter().map(|j| j.status_json(now)).collect()
+    }
+
+    pub fn workers(&self) -> Vec<Value> {
+        let st = self.lock();
+        let mut v: Vec<(&u64, &WorkerRt)> = st.workers.iter().collect();
+        v.sort_by_key(|(s, _)| **s);
+        v.into_iter()
+            .map(|(s, w)| {
+                json!({
+                    "id": w.info.worker_id,
+                    "session": s,
+                    "hostname": w.info.hostname,
+                    "version": w.info.version,
+                    "peer": w.info.peer,
+                    "slots": w.info.slots,
+                    "busy": w.busy.len(),
+                    "connected_at": w.connected_at,
+                    "tiles_done": w.tiles_done,
+                    "tiles_failed": w.tiles_failed,
+                    "results_fenced": w.results_fenced,
+                    "leases_expired": w.leases_expired,
+                })
+            })
+            .collect()
+    }
+
+    /// Cancels a job that is not finished. `Err` carries the state it is already in.
+    pub fn cancel(&self, id: &str) -> Option<Result<Value, JobState>> {
+        let mut st = self.lock();
+        let state = st.jobs.get(id)?.state;
+        if state.is_terminal() {
+            return Some(Err(state));
+        }
+        self.finish(&mut st, id, JobState::Canceled, None);
+        self.dispatch(&mut st);
+        Some(Ok(st.jobs[id].status_json(now_unix())))
+    }
+
+    /// Cancels (if needed) and forgets a job, its tiles and its files.
+    pub fn delete(&self, id: &str) -> bool {
+        let mut st = self.lock();
+        let Some(state) = st.jobs.get(id).map(|j| j.state) else {
+            return false;
+        };
+        if !state.is_terminal() {
+            self.finish(&mut st, id, JobState::Canceled, None);
+        }
+        st.jobs.remove(id);
+        self.store.delete_job(id);
+        self.dispatch(&mut st);
+        true
+    }
+
+    /// What stitching needs: (rects, done tiles' (index, offset, len), method) of a job.
+    pub fn stitch_input(&self, id: &str) -> Option<crate::stitch::StitchInput> {
+        let st = self.lock();
+        let j = st.jobs.get(id)?;
+        Some(crate::stitch::StitchInput {
+            width: j.width,
+            height: j.height,
+            method: j.settings.method,
+            rects: j.rects.clone(),
+            tiles: j
+                .tiles
+                .iter()
+                .enumerate()
+                .filter(|(_, t)| t.state == TileState::Done)
+                .map(|(i, t)| (i as u32, t.offset, t.len))
+                .collect(),
+            tiles_path: self.store.tiles_path(id),
+        })
+    }
+
+    /// Tiles handed out and not yet durable, over all jobs (for tests and the benchmark).
+    pub fn leases_outstanding(&self) -> usize {
+        self.lock().leases.len()
+    }
+}
