@@ -1,0 +1,158 @@
+//! Re-projection of the cache onto a new hemisphere (paper §2; HEMICACHE.md "Re-projection"):
+//!
+//!   d = p − x', ω = d/|d|, z = ω·n'         skip if z ≤ 0 (below the horizon)
+//!   skip if ω·n_p ≥ 0                       (p's back faces x')
+//!   φ = atan2(ω·b', ω·t') mod 2π; cell = (⌊z Nz⌋, ⌊φ Nφ/2π⌋); keep the smallest |d| per cell
+//!
+//! This loop is the method's hot spot (the paper: "probably took up the majority of the
+//! time"), so it is allocation-free, reads the cache as structure-of-arrays and does the cheap
+//! rejections before the square root and the arctangent.
+
+use super::cache::Cache;
+use super::hemisphere::{CellGrid, azimuth_exact, azimuth_fast};
+use crate::sampling::Frame;
+use crate::settings::{Projection, ReuseGuard};
+use glam::Vec3A;
+
+/// The parallax guard accepts a point only if the hemisphere centre that traced it lies within
+/// this fraction of the point's distance: visibility seen from there then holds from here except
+/// for occluders inside a cone of about this many radians.
+pub const PARALLAX_LIMIT: f32 = 0.25;
+
+/// Per-hemisphere scratch: the closest cache point per cell.
+#[derive(Debug)]
+pub struct CellBuffer {
+    pub best_r2: Vec<f32>,
+    /// L_c · z_c of the kept point (or the traced ray).
+    pub value: Vec<Vec3A>,
+    /// Which cache entry filled the cell (for the occlusion guard).
+    pub source: Vec<u32>,
+    /// Filled cells, so resetting costs what was used, not the whole grid.
+    pub touched: Vec<u32>,
+    /// Per cache point scratch of the vectorised pass: squared distance (∞ if rejected), z, φ.
+    key: Vec<f32>,
+    z: Vec<f32>,
+    phi: Vec<f32>,
+}
+
+impl CellBuffer {
+    pub fn new(cells: usize, cache_capacity: usize) -> CellBuffer {
+        CellBuffer {
+            best_r2: vec![f32::INFINITY; cells],
+            value: vec![Vec3A::ZERO; cells],
+            source: vec![0; cells],
+            touched: Vec::with_capacity(cells),
+            key: vec![0.0; cache_capacity],
+            z: vec![0.0; cache_capacity],
+            phi: vec![0.0; cache_capacity],
+        }
+    }
+
+    pub fn reset(&mut self) {
+        for &c in &self.touched {
+            self.best_r2[c as usize] = f32::INFINITY;
+        }
+        self.touched.clear();
+    }
+
+    #[inline(always)]
+    pub fn fill(&mut self, c: usize, r2: f32, value: Vec3A, source: u32) {
+        if self.best_r2[c] == f32::INFINITY {
+            self.touched.push(c as u32);
+        }
+        self.best_r2[c] = r2;
+        self.value[c] = value;
+        self.source[c] = source;
+    }
+}
+
+/// Projects every cache point onto the hemisphere at `x` with frame `f`; returns how many
+/// points were looked at.
+pub fn project(
+    cache: &Cache,
+    x: Vec3A,
+    f: &Frame,
+    grid: &CellGrid,
+    guard: ReuseGuard,
+    projection: Projection,
+    buf: &mut CellBuffer,
+) -> u64 {
+    match projection {
+        Projection::Atan2 => project_scalar(cache, x, f, grid, guard, buf),
+        Projection::Fast => project_vectorised(cache, x, f, grid, guard, buf),
+    }
+}
+
+/// Two passes: a branch-free pass over all points (tests, distance, z and φ, written so the
+/// compiler vectorises it), then a scalar pass that bins the survivors.
+fn project_vectorised(cache: &Cache, x: Vec3A, f: &Frame, grid: &CellGrid, guard: ReuseGuard, buf: &mut CellBuffer) -> u64 {
+    let n = cache.len();
+    let (t, b, nn) = (f.t, f.b, f.n);
+    let lim2 = if guard == ReuseGuard::None { f32::INFINITY } else { PARALLAX_LIMIT * PARALLAX_LIMIT };
+    let (key, zs, phis) = (&mut buf.key[..n], &mut buf.z[..n], &mut buf.phi[..n]);
+    let (px, py, pz) = (&cache.px[..n], &cache.py[..n], &cache.pz[..n]);
+    let (qx, qy, qz) = (&cache.nx[..n], &cache.ny[..n], &cache.nz[..n]);
+    let (ox, oy, oz) = (&cache.ox[..n], &cache.oy[..n], &cache.oz[..n]);
+    for i in 0..n {
+        let dx = px[i] - x.x;
+        let dy = py[i] - x.y;
+        let dz = pz[i] - x.z;
+        let lz = dx * nn.x + dy * nn.y + dz * nn.z;
+        let facing = dx * qx[i] + dy * qy[i] + dz * qz[i];
+        let r2 = dx * dx + dy * dy + dz * dz;
+        let (ex, ey, ez) = (ox[i] - x.x, oy[i] - x.y, oz[i] - x.z);
+        let parallax = ex * ex + ey * ey + ez * ez;
+        let ok = (lz > 0.0) & (facing < 0.0) & (parallax <= lim2 * r2);
+        key[i] = if ok { r2 } else { f32::INFINITY };
+        zs[i] = lz / r2.sqrt();
+        let lx = dx * t.x + dy * t.y + dz * t.z;
+        let ly = dx * b.x + dy * b.y + dz * b.z;
+        phis[i] = azimuth_fast(ly, lx);
+    }
+    for i in 0..n {
+        let r2 = buf.key[i];
+        if r2 == f32::INFINITY {
+            continue;
+        }
+        let (k, j) = grid.cell_of(buf.z[i], buf.phi[i]);
+        let c = grid.cell_index(k, j);
+        if r2 < buf.best_r2[c] {
+            let v = cache.radiance[i] * buf.z[i];
+            buf.fill(c, r2, v, i as u32);
+        }
+    }
+    n as u64
+}
+
+/// The paper's loop, point by point with the exact arctangent (two square roots and an
+/// arctangent per point, as the paper describes its implementation).
+fn project_scalar(cache: &Cache, x: Vec3A, f: &Frame, grid: &CellGrid, guard: ReuseGuard, buf: &mut CellBuffer) -> u64 {
+    let n = cache.len();
+    let (t, b, nn) = (f.t, f.b, f.n);
+    let parallax2 = PARALLAX_LIMIT * PARALLAX_LIMIT;
+    for i in 0..n {
+        let d = cache.point(i) - x;
+        let r = d.length();
+        let w = d / r;
+        let z = w.dot(nn);
+        if z <= 0.0 {
+            continue; // below the horizon
+        }
+        if w.dot(Vec3A::new(cache.nx[i], cache.ny[i], cache.nz[i])) >= 0.0 {
+            continue; // we would see the point's back
+        }
+        if guard != ReuseGuard::None {
+            let o = Vec3A::new(cache.ox[i], cache.oy[i], cache.oz[i]) - x;
+            if o.length_squared() > parallax2 * r * r {
+                continue;
+            }
+        }
+        let (k, j) = grid.cell_of(z, azimuth_exact(w.dot(b), w.dot(t)));
+        let c = grid.cell_index(k, j);
+        let r2 = r * r;
+        if r2 < buf.best_r2[c] {
+            buf.fill(c, r2, cache.radiance[i] * z, i as u32);
+        }
+    }
+    n as u64
+}
