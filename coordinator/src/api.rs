@@ -3,9 +3,8 @@
 //! Every error is `{"error": {"code", "message"}}` with a 4xx/5xx status. Bad input is
 //! refused here, at submission, so no worker ever sees it (DESIGN.md rule 4).
 
-use crate::farm::{Farm, token_matches};
-use crate::job::{JobRt, JobState, now_unix};
-use crate::store::JobRecord;
+use crate::farm::{Farm, NewJob, token_matches};
+use crate::job::JobState;
 use axum::body::Body;
 use axum::extract::{DefaultBodyLimit, Multipart, Path, Request, State};
 use axum::http::{StatusCode, header};
@@ -15,7 +14,6 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
 use serde_json::{Value, json};
-use sha2::{Digest, Sha256};
 use std::convert::Infallible;
 use std::sync::Arc;
 use std::time::Duration;
@@ -30,11 +28,7 @@ pub struct ApiError {
 
 impl ApiError {
     pub fn new(status: StatusCode, code: &'static str, message: impl Into<String>) -> Self {
-        ApiError {
-            status,
-            code,
-            message: message.into(),
-        }
+        ApiError { status, code, message: message.into() }
     }
 
     fn bad_request(message: impl Into<String>) -> Self {
@@ -42,11 +36,7 @@ impl ApiError {
     }
 
     fn invalid_settings(message: impl Into<String>) -> Self {
-        Self::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "invalid_settings",
-            message,
-        )
+        Self::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_settings", message)
     }
 
     fn not_found(id: &str) -> Self {
@@ -86,24 +76,15 @@ pub fn router(farm: Arc<Farm>) -> Router {
 /// With a farm token, every route but `/healthz` needs `Authorization: Bearer <token>`.
 async fn require_token(State(farm): State<Arc<Farm>>, req: Request, next: Next) -> Response {
     if let Some(t) = &farm.token {
-        let given = req
-            .headers()
-            .get(header::AUTHORIZATION)
-            .and_then(|v| v.to_str().ok())
-            .and_then(|v| v.strip_prefix("Bearer "));
+        let given = req.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer "));
         match given {
             Some(g) if token_matches(t, g) => {}
             Some(_) => {
-                return ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", "wrong token")
-                    .into_response();
+                return ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", "wrong token").into_response();
             }
             None => {
-                return ApiError::new(
-                    StatusCode::UNAUTHORIZED,
-                    "unauthorized",
-                    "this farm needs 'Authorization: Bearer <token>'",
-                )
-                .into_response();
+                return ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", "this farm needs 'Authorization: Bearer <token>'")
+                    .into_response();
             }
         }
     }
@@ -131,8 +112,7 @@ pub fn parse_settings(bytes: Option<&[u8]>) -> ApiResult<(RenderSettings, u32, i
     let mut v: Value = match bytes {
         None => json!({}),
         Some(b) if b.iter().all(|c| c.is_ascii_whitespace()) => json!({}),
-        Some(b) => serde_json::from_slice(b)
-            .map_err(|e| ApiError::invalid_settings(format!("settings is not valid JSON: {e}")))?,
+        Some(b) => serde_json::from_slice(b).map_err(|e| ApiError::invalid_settings(format!("settings is not valid JSON: {e}")))?,
     };
     let Some(obj) = v.as_object_mut() else {
         return Err(ApiError::invalid_settings("settings must be a JSON object"));
@@ -142,41 +122,25 @@ pub fn parse_settings(bytes: Option<&[u8]>) -> ApiResult<(RenderSettings, u32, i
         Some(t) => t
             .as_u64()
             .filter(|t| (1..=4096).contains(t))
-            .ok_or_else(|| {
-                ApiError::invalid_settings(format!("tile_size {t} must be an integer in 1..=4096"))
-            })? as u32,
+            .ok_or_else(|| ApiError::invalid_settings(format!("tile_size {t} must be an integer in 1..=4096")))? as u32,
     };
     let priority = match obj.remove("priority") {
         None | Some(Value::Null) => 0,
         Some(p) => p
             .as_i64()
             .filter(|p| (-1000..=1000).contains(p))
-            .ok_or_else(|| {
-                ApiError::invalid_settings(format!(
-                    "priority {p} must be an integer in -1000..=1000"
-                ))
-            })?,
+            .ok_or_else(|| ApiError::invalid_settings(format!("priority {p} must be an integer in -1000..=1000")))?,
     };
-    let settings: RenderSettings = serde_json::from_value(v)
-        .map_err(|e| ApiError::invalid_settings(format!("settings: {e}")))?;
-    settings
-        .validate()
-        .map_err(|e| ApiError::invalid_settings(format!("settings: {e}")))?;
+    let settings: RenderSettings = serde_json::from_value(v).map_err(|e| ApiError::invalid_settings(format!("settings: {e}")))?;
+    settings.validate().map_err(|e| ApiError::invalid_settings(format!("settings: {e}")))?;
     Ok((settings, tile_size, priority))
 }
 
-async fn submit(
-    State(farm): State<Arc<Farm>>,
-    mut form: Multipart,
-) -> ApiResult<(StatusCode, Json<Value>)> {
+async fn submit(State(farm): State<Arc<Farm>>, mut form: Multipart) -> ApiResult<(StatusCode, Json<Value>)> {
     let limit = farm.limits.max_upload_bytes;
     let mut scene: Option<Vec<u8>> = None;
     let mut settings: Option<Vec<u8>> = None;
-    while let Some(field) = form
-        .next_field()
-        .await
-        .map_err(|e| multipart_error(e, limit))?
-    {
+    while let Some(field) = form.next_field().await.map_err(|e| multipart_error(e, limit))? {
         let name = field.name().unwrap_or("").to_string();
         let bytes = field.bytes().await.map_err(|e| multipart_error(e, limit))?;
         match name.as_str() {
@@ -190,18 +154,13 @@ async fn submit(
         }
     }
     let Some(scene_bytes) = scene else {
-        return Err(ApiError::bad_request(
-            "the 'scene' part (a .gltf or .glb file) is missing",
-        ));
+        return Err(ApiError::bad_request("the 'scene' part (a .gltf or .glb file) is missing"));
     };
     if scene_bytes.len() > limit {
         return Err(ApiError::new(
             StatusCode::PAYLOAD_TOO_LARGE,
             "too_large",
-            format!(
-                "the scene is {} bytes; this farm's limit is {limit} (--max-upload-mb)",
-                scene_bytes.len()
-            ),
+            format!("the scene is {} bytes; this farm's limit is {limit} (--max-upload-mb)", scene_bytes.len()),
         ));
     }
     let (settings, tile_size, priority) = parse_settings(settings.as_deref())?;
@@ -215,30 +174,16 @@ async fn submit(
 
     // Validate the scene the way a worker will load it: no base dir, so buffers must be
     // embedded; then store it by content hash.
-    let opts = LoadOptions {
-        camera: settings.camera.map(|c| c as usize),
-        max_triangles: farm.limits.max_triangles,
-    };
+    let opts = LoadOptions { camera: settings.camera.map(|c| c as usize), max_triangles: farm.limits.max_triangles };
     let store = farm.store.clone();
     let checked = tokio::task::spawn_blocking(move || {
         let scene = Scene::from_gltf_slice(&scene_bytes, None, &opts)?;
         Ok::<_, worker::SceneError>((scene, scene_bytes))
     })
     .await
-    .map_err(|_| {
-        ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "invalid_scene",
-            "the scene loader failed on this file",
-        )
-    })?;
-    let (scene, scene_bytes) = checked.map_err(|e| {
-        ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "invalid_scene",
-            format!("scene: {e}"),
-        )
-    })?;
+    .map_err(|_| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_scene", "the scene loader failed on this file"))?;
+    let (scene, scene_bytes) =
+        checked.map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_scene", format!("scene: {e}")))?;
     let (width, height) = settings.resolve_size(&scene);
     let pixels = width as u64 * height as u64;
     if pixels > farm.limits.max_pixels {
@@ -249,60 +194,22 @@ async fn submit(
     }
     let hash = tokio::task::spawn_blocking(move || store.put_scene(&scene_bytes))
         .await
-        .map_err(|_| {
-            ApiError::new(
-                StatusCode::INTERNAL_SERVER_ERROR,
-                "internal",
-                "scene store panicked",
-            )
-        })?
-        .map_err(|e| {
-            ApiError::new(
-                StatusCode::INTERNAL_SERVER_ERROR,
-                "storage",
-                format!("cannot store the scene: {e}"),
-            )
-        })?;
+        .map_err(|_| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", "scene store panicked"))?
+        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "storage", format!("cannot store the scene: {e}")))?;
 
-    let seq = farm.sched.next_job_seq();
-    let now = now_unix();
-    let digest = Sha256::digest(format!("{seq}/{now}/{}/{hash}", std::process::id()));
-    let id = hex::encode(&digest[..8]);
-    let rec = JobRecord {
-        id: id.clone(),
-        seq,
-        state: "queued".into(),
-        priority,
-        scene_hash: hash,
-        settings_json: serde_json::to_string(&settings).unwrap_or_default(),
-        tile_size,
-        width,
-        height,
-        created_at: now,
-        started_at: None,
-        finished_at: None,
-        error: None,
-        triangles: scene.triangle_count as u64,
-        warnings_json: serde_json::to_string(&scene.warnings).unwrap_or_default(),
-    };
-    let job = JobRt::from_record(&rec, &[])
-        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", e))?;
-    match farm.store.insert_job(rec).await {
-        Ok(Ok(())) => {}
-        other => {
-            let e = match other {
-                Ok(Err(e)) => e,
-                _ => "the store's writer has stopped".to_string(),
-            };
-            return Err(ApiError::new(
-                StatusCode::INTERNAL_SERVER_ERROR,
-                "storage",
-                format!("cannot store the job: {e}"),
-            ));
-        }
-    }
-    tracing::info!(job = %id, width, height, tiles = job.total(), priority, "job submitted");
-    farm.sched.add_job(job);
+    let id = farm
+        .create_job(NewJob {
+            scene_hash: hash,
+            triangles: scene.triangle_count as u64,
+            warnings: scene.warnings.clone(),
+            settings,
+            tile_size,
+            priority,
+            width,
+            height,
+        })
+        .await
+        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "storage", e))?;
     let status = farm.sched.job_status(&id).unwrap_or(json!({"id": id}));
     Ok((StatusCode::CREATED, Json(status)))
 }
@@ -312,10 +219,7 @@ async fn list_jobs(State(farm): State<Arc<Farm>>) -> Json<Value> {
 }
 
 async fn job(State(farm): State<Arc<Farm>>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
-    farm.sched
-        .job_status(&id)
-        .map(Json)
-        .ok_or_else(|| ApiError::not_found(&id))
+    farm.sched.job_status(&id).map(Json).ok_or_else(|| ApiError::not_found(&id))
 }
 
 /// Server-Sent Events: the job's status whenever it changes (`progress`), then one final
@@ -327,39 +231,31 @@ async fn events(
     if farm.sched.job_status(&id).is_none() {
         return Err(ApiError::not_found(&id));
     }
-    let stream = futures::stream::unfold(
-        (farm, id, None::<String>, false),
-        |(farm, id, last, finished)| async move {
-            if finished {
-                return None;
+    let stream = futures::stream::unfold((farm, id, None::<String>, false), |(farm, id, last, finished)| async move {
+        if finished {
+            return None;
+        }
+        loop {
+            let Some(status) = farm.sched.job_status(&id) else {
+                let ev = Event::default().event("deleted").data(json!({"id": id}).to_string());
+                return Some((Ok(ev), (farm, id, last, true)));
+            };
+            let state = status["state"].as_str().unwrap_or("").to_string();
+            let terminal = JobState::parse(&state).is_some_and(|s| s.is_terminal());
+            let text = status.to_string();
+            if last.as_deref() != Some(text.as_str()) {
+                let name = if terminal { state } else { "progress".into() };
+                let ev = Event::default().event(name).data(text.clone());
+                return Some((Ok(ev), (farm, id, Some(text), terminal)));
             }
-            loop {
-                let Some(status) = farm.sched.job_status(&id) else {
-                    let ev = Event::default()
-                        .event("deleted")
-                        .data(json!({"id": id}).to_string());
-                    return Some((Ok(ev), (farm, id, last, true)));
-                };
-                let state = status["state"].as_str().unwrap_or("").to_string();
-                let terminal = JobState::parse(&state).is_some_and(|s| s.is_terminal());
-                let text = status.to_string();
-                if last.as_deref() != Some(text.as_str()) {
-                    let name = if terminal { state } else { "progress".into() };
-                    let ev = Event::default().event(name).data(text.clone());
-                    return Some((Ok(ev), (farm, id, Some(text), terminal)));
-                }
-                tokio::time::sleep(Duration::from_millis(200)).await;
-            }
-        },
-    );
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    });
     Ok(Sse::new(stream).keep_alive(KeepAlive::default()))
 }
 
 async fn result(State(farm): State<Arc<Farm>>, Path(id): Path<String>) -> ApiResult<Response> {
-    let status = farm
-        .sched
-        .job_status(&id)
-        .ok_or_else(|| ApiError::not_found(&id))?;
+    let status = farm.sched.job_status(&id).ok_or_else(|| ApiError::not_found(&id))?;
     if status["state"] != "done" {
         return Err(ApiError::new(
             StatusCode::CONFLICT,
@@ -372,23 +268,16 @@ async fn result(State(farm): State<Arc<Farm>>, Path(id): Path<String>) -> ApiRes
         ));
     }
     let path = farm.store.result_path(&id);
-    let file = tokio::fs::File::open(&path).await.map_err(|e| {
-        ApiError::new(
-            StatusCode::INTERNAL_SERVER_ERROR,
-            "storage",
-            format!("cannot read the result: {e}"),
-        )
-    })?;
+    let file = tokio::fs::File::open(&path)
+        .await
+        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "storage", format!("cannot read the result: {e}")))?;
     let len = file.metadata().await.map(|m| m.len()).unwrap_or(0);
     let body = Body::from_stream(tokio_util_stream(file));
     Ok((
         [
             (header::CONTENT_TYPE, "image/x-exr".to_string()),
             (header::CONTENT_LENGTH, len.to_string()),
-            (
-                header::CONTENT_DISPOSITION,
-                format!("attachment; filename=\"{id}.exr\""),
-            ),
+            (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{id}.exr\"")),
         ],
         body,
     )
@@ -396,9 +285,7 @@ async fn result(State(farm): State<Arc<Farm>>, Path(id): Path<String>) -> ApiRes
 }
 
 /// A file as a stream of chunks, so a large EXR is not read into memory at once.
-fn tokio_util_stream(
-    file: tokio::fs::File,
-) -> impl futures::Stream<Item = std::io::Result<Vec<u8>>> {
+fn tokio_util_stream(file: tokio::fs::File) -> impl futures::Stream<Item = std::io::Result<Vec<u8>>> {
     use tokio::io::AsyncReadExt;
     futures::stream::unfold(Some(file), |file| async move {
         let mut file = file?;
@@ -416,22 +303,11 @@ fn tokio_util_stream(
 
 /// The frame so far, tone-mapped: finished tiles in place, the rest black.
 async fn preview(State(farm): State<Arc<Farm>>, Path(id): Path<String>) -> ApiResult<Response> {
-    let input = farm
-        .sched
-        .stitch_input(&id)
-        .ok_or_else(|| ApiError::not_found(&id))?;
-    let png = tokio::task::spawn_blocking(move || {
-        crate::stitch::assemble(&input).and_then(|f| f.preview_png().map_err(|e| e.to_string()))
-    })
-    .await
-    .map_err(|_| {
-        ApiError::new(
-            StatusCode::INTERNAL_SERVER_ERROR,
-            "internal",
-            "preview panicked",
-        )
-    })?
-    .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "preview", e))?;
+    let input = farm.sched.stitch_input(&id).ok_or_else(|| ApiError::not_found(&id))?;
+    let png = tokio::task::spawn_blocking(move || crate::stitch::assemble(&input).and_then(|f| f.preview_png().map_err(|e| e.to_string())))
+        .await
+        .map_err(|_| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", "preview panicked"))?
+        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "preview", e))?;
     Ok(([(header::CONTENT_TYPE, "image/png")], png).into_response())
 }
 
@@ -439,23 +315,12 @@ async fn cancel(State(farm): State<Arc<Farm>>, Path(id): Path<String>) -> ApiRes
     match farm.sched.cancel(&id) {
         None => Err(ApiError::not_found(&id)),
         Some(Ok(status)) => Ok(Json(status)),
-        Some(Err(state)) => Err(ApiError::new(
-            StatusCode::CONFLICT,
-            "already_finished",
-            format!("job {id} is already {}", state.name()),
-        )),
+        Some(Err(state)) => Err(ApiError::new(StatusCode::CONFLICT, "already_finished", format!("job {id} is already {}", state.name()))),
     }
 }
 
-async fn delete_job(
-    State(farm): State<Arc<Farm>>,
-    Path(id): Path<String>,
-) -> ApiResult<StatusCode> {
-    if farm.sched.delete(&id) {
-        Ok(StatusCode::NO_CONTENT)
-    } else {
-        Err(ApiError::not_found(&id))
-    }
+async fn delete_job(State(farm): State<Arc<Farm>>, Path(id): Path<String>) -> ApiResult<StatusCode> {
+    if farm.sched.delete(&id) { Ok(StatusCode::NO_CONTENT) } else { Err(ApiError::not_found(&id)) }
 }
 
 async fn workers(State(farm): State<Arc<Farm>>) -> Json<Value> {
@@ -468,8 +333,7 @@ mod tests {
 
     #[test]
     fn settings_take_job_fields_and_refuse_unknown_ones() {
-        let (s, t, p) =
-            parse_settings(Some(br#"{"width":64,"spp":2,"tile_size":16,"priority":5}"#)).unwrap();
+        let (s, t, p) = parse_settings(Some(br#"{"width":64,"spp":2,"tile_size":16,"priority":5}"#)).unwrap();
         assert_eq!((s.width, s.spp(), t, p), (Some(64), 2, 16, 5));
         let e = parse_settings(Some(br#"{"sppp":2}"#)).unwrap_err();
         assert_eq!(e.status, StatusCode::UNPROCESSABLE_ENTITY);

@@ -18,11 +18,7 @@ impl Client {
         if !base.starts_with("http://") {
             bail!("--server {server:?} must be an http:// URL");
         }
-        Ok(Client {
-            http: reqwest::Client::builder().build()?,
-            base,
-            token: token.filter(|t| !t.is_empty()),
-        })
+        Ok(Client { http: reqwest::Client::builder().build()?, base, token: token.filter(|t| !t.is_empty()) })
     }
 
     fn req(&self, method: reqwest::Method, path: &str) -> reqwest::RequestBuilder {
@@ -34,56 +30,33 @@ impl Client {
     }
 
     async fn send(&self, r: reqwest::RequestBuilder) -> Result<reqwest::Response> {
-        let resp = r
-            .send()
-            .await
-            .with_context(|| format!("cannot reach the farm at {}", self.base))?;
+        let resp = r.send().await.with_context(|| format!("cannot reach the farm at {}", self.base))?;
         if resp.status().is_success() {
             return Ok(resp);
         }
         let status = resp.status();
         let body: Value = resp.json().await.unwrap_or(Value::Null);
         let e = &body["error"];
-        bail!(
-            "the farm answered {status}: {} ({})",
-            e["message"].as_str().unwrap_or("no message"),
-            e["code"].as_str().unwrap_or("?")
-        )
+        bail!("the farm answered {status}: {} ({})", e["message"].as_str().unwrap_or("no message"), e["code"].as_str().unwrap_or("?"))
     }
 
-    pub async fn submit(
-        &self,
-        scene: Vec<u8>,
-        file_name: String,
-        settings: &Value,
-    ) -> Result<Value> {
+    pub async fn submit(&self, scene: Vec<u8>, file_name: String, settings: &Value) -> Result<Value> {
         let form = reqwest::multipart::Form::new()
-            .part(
-                "scene",
-                reqwest::multipart::Part::bytes(scene).file_name(file_name),
-            )
+            .part("scene", reqwest::multipart::Part::bytes(scene).file_name(file_name))
             .text("settings", settings.to_string());
         let r = self.req(reqwest::Method::POST, "/v1/jobs").multipart(form);
         Ok(self.send(r).await?.json().await?)
     }
 
     pub async fn get(&self, path: &str) -> Result<Value> {
-        Ok(self
-            .send(self.req(reqwest::Method::GET, path))
-            .await?
-            .json()
-            .await?)
+        Ok(self.send(self.req(reqwest::Method::GET, path)).await?.json().await?)
     }
 
     /// Streams the result EXR into `out` (via a temporary name, then a rename).
     pub async fn download(&self, id: &str, out: &Path) -> Result<u64> {
-        let resp = self
-            .send(self.req(reqwest::Method::GET, &format!("/v1/jobs/{id}/result")))
-            .await?;
+        let resp = self.send(self.req(reqwest::Method::GET, &format!("/v1/jobs/{id}/result"))).await?;
         let tmp = out.with_extension("partial");
-        let mut f = tokio::fs::File::create(&tmp)
-            .await
-            .with_context(|| format!("cannot write {}", tmp.display()))?;
+        let mut f = tokio::fs::File::create(&tmp).await.with_context(|| format!("cannot write {}", tmp.display()))?;
         let mut n = 0u64;
         let mut body = resp.bytes_stream();
         while let Some(chunk) = body.next().await {
@@ -93,18 +66,14 @@ impl Client {
         }
         tokio::io::AsyncWriteExt::flush(&mut f).await?;
         drop(f);
-        tokio::fs::rename(&tmp, out)
-            .await
-            .with_context(|| format!("cannot write {}", out.display()))?;
+        tokio::fs::rename(&tmp, out).await.with_context(|| format!("cannot write {}", out.display()))?;
         Ok(n)
     }
 
     /// Follows `/v1/jobs/{id}/events`, calling `on` for each (event, status); returns the
     /// last status when the stream ends.
     pub async fn follow(&self, id: &str, mut on: impl FnMut(&str, &Value)) -> Result<Value> {
-        let resp = self
-            .send(self.req(reqwest::Method::GET, &format!("/v1/jobs/{id}/events")))
-            .await?;
+        let resp = self.send(self.req(reqwest::Method::GET, &format!("/v1/jobs/{id}/events"))).await?;
         let mut body = resp.bytes_stream();
         let mut buf = String::new();
         let mut last = Value::Null;

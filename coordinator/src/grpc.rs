@@ -5,9 +5,7 @@ use crate::farm::{Farm, token_matches};
 use crate::scheduler::WorkerInfo;
 use futures::{Stream, StreamExt};
 use proto::v1::coordinator_server::{Coordinator, CoordinatorServer};
-use proto::v1::{
-    CoordinatorMessage, GetSceneRequest, GetSceneResponse, WorkerMessage, worker_message,
-};
+use proto::v1::{CoordinatorMessage, GetSceneRequest, GetSceneResponse, WorkerMessage, worker_message};
 use std::pin::Pin;
 use std::sync::Arc;
 use std::time::Duration;
@@ -24,33 +22,19 @@ type WorkStream = Pin<Box<dyn Stream<Item = Result<CoordinatorMessage, Status>> 
 impl Coordinator for WorkerLink {
     type WorkStream = WorkStream;
 
-    async fn work(
-        &self,
-        req: Request<Streaming<WorkerMessage>>,
-    ) -> Result<Response<WorkStream>, Status> {
+    async fn work(&self, req: Request<Streaming<WorkerMessage>>) -> Result<Response<WorkStream>, Status> {
         let peer = req.remote_addr().map(|a| a.to_string()).unwrap_or_default();
         let mut inbound = req.into_inner();
         let first = tokio::time::timeout(Duration::from_secs(10), inbound.message())
             .await
             .map_err(|_| Status::deadline_exceeded("no hello within 10 s"))??;
         let Some(worker_message::Msg::Hello(hello)) = first.and_then(|m| m.msg) else {
-            return Err(Status::invalid_argument(
-                "the first message must be a hello",
-            ));
+            return Err(Status::invalid_argument("the first message must be a hello"));
         };
         if hello.slots == 0 || hello.slots > 1024 {
-            return Err(Status::invalid_argument(format!(
-                "slots {} must be within 1..=1024",
-                hello.slots
-            )));
+            return Err(Status::invalid_argument(format!("slots {} must be within 1..=1024", hello.slots)));
         }
-        let info = WorkerInfo {
-            worker_id: hello.worker_id,
-            hostname: hello.hostname,
-            version: hello.version,
-            slots: hello.slots,
-            peer,
-        };
+        let info = WorkerInfo { worker_id: hello.worker_id, hostname: hello.hostname, version: hello.version, slots: hello.slots, peer };
         let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
         let sched = self.farm.sched.clone();
         let session = sched.connect(info, tx);
@@ -59,12 +43,8 @@ impl Coordinator for WorkerLink {
             while let Ok(Some(m)) = inbound.message().await {
                 match m.msg {
                     Some(worker_message::Msg::Result(r)) => sched.on_result(session, r),
-                    Some(worker_message::Msg::Progress(p)) => {
-                        sched.on_progress(session, p.attempt_id)
-                    }
-                    Some(worker_message::Msg::Error(e)) => {
-                        sched.on_error(session, e.attempt_id, e.message, None)
-                    }
+                    Some(worker_message::Msg::Progress(p)) => sched.on_progress(session, p.attempt_id),
+                    Some(worker_message::Msg::Error(e)) => sched.on_error(session, e.attempt_id, e.message, None),
                     Some(worker_message::Msg::Hello(_)) | None => {}
                 }
             }
@@ -74,10 +54,7 @@ impl Coordinator for WorkerLink {
         Ok(Response::new(Box::pin(out)))
     }
 
-    async fn get_scene(
-        &self,
-        req: Request<GetSceneRequest>,
-    ) -> Result<Response<GetSceneResponse>, Status> {
+    async fn get_scene(&self, req: Request<GetSceneRequest>) -> Result<Response<GetSceneResponse>, Status> {
         let hash = req.into_inner().hash;
         let store = self.farm.store.clone();
         let data = tokio::task::spawn_blocking(move || store.read_scene(&hash))
@@ -91,10 +68,7 @@ impl Coordinator for WorkerLink {
 /// The service with message limits and, when the farm has a token, the token check.
 pub fn service(
     farm: Arc<Farm>,
-) -> tonic::service::interceptor::InterceptedService<
-    CoordinatorServer<WorkerLink>,
-    impl tonic::service::Interceptor + Clone,
-> {
+) -> tonic::service::interceptor::InterceptedService<CoordinatorServer<WorkerLink>, impl tonic::service::Interceptor + Clone> {
     let token = farm.token.clone();
     let server = CoordinatorServer::new(WorkerLink { farm })
         .max_decoding_message_size(proto::MAX_MESSAGE_BYTES)
@@ -103,17 +77,8 @@ pub fn service(
         let Some(t) = &token else {
             return Ok(req);
         };
-        let given = req
-            .metadata()
-            .get("authorization")
-            .and_then(|v| v.to_str().ok())
-            .and_then(|v| v.strip_prefix("Bearer "))
-            .unwrap_or("");
-        if token_matches(t, given) {
-            Ok(req)
-        } else {
-            Err(Status::unauthenticated("a valid farm token is required"))
-        }
+        let given = req.metadata().get("authorization").and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer ")).unwrap_or("");
+        if token_matches(t, given) { Ok(req) } else { Err(Status::unauthenticated("a valid farm token is required")) }
     };
     tonic::service::interceptor::InterceptedService::new(server, check)
 }

@@ -71,15 +71,7 @@ pub struct TileRt {
 
 impl TileRt {
     pub fn new() -> Self {
-        TileRt {
-            state: TileState::Queued,
-            attempt: 0,
-            offset: 0,
-            len: 0,
-            failures: 0,
-            failed_on: Vec::new(),
-            last_error: None,
-        }
+        TileRt { state: TileState::Queued, attempt: 0, offset: 0, len: 0, failures: 0, failed_on: Vec::new(), last_error: None }
     }
 }
 
@@ -123,14 +115,10 @@ pub struct JobRt {
 
 impl JobRt {
     /// A job from its stored record; `done` lists the tiles already durable.
-    pub fn from_record(
-        rec: &JobRecord,
-        done: &[crate::store::TileRecord],
-    ) -> Result<JobRt, String> {
-        let settings: RenderSettings = serde_json::from_str(&rec.settings_json)
-            .map_err(|e| format!("job {}: stored settings: {e}", rec.id))?;
-        let state = JobState::parse(&rec.state)
-            .ok_or_else(|| format!("job {}: unknown state {:?}", rec.id, rec.state))?;
+    pub fn from_record(rec: &JobRecord, done: &[crate::store::TileRecord]) -> Result<JobRt, String> {
+        let settings: RenderSettings =
+            serde_json::from_str(&rec.settings_json).map_err(|e| format!("job {}: stored settings: {e}", rec.id))?;
+        let state = JobState::parse(&rec.state).ok_or_else(|| format!("job {}: unknown state {:?}", rec.id, rec.state))?;
         let rects = worker::tile::plan_tiles(rec.width, rec.height, rec.tile_size);
         let mut tiles = vec![TileRt::new(); rects.len()];
         let mut stats = RenderStats::default();
@@ -149,9 +137,7 @@ impl JobRt {
         let queue = if state.is_terminal() {
             VecDeque::new()
         } else {
-            (0..tiles.len() as u32)
-                .filter(|&i| tiles[i as usize].state == TileState::Queued)
-                .collect()
+            (0..tiles.len() as u32).filter(|&i| tiles[i as usize].state == TileState::Queued).collect()
         };
         Ok(JobRt {
             id: rec.id.clone(),
@@ -192,18 +178,12 @@ impl JobRt {
     }
 
     pub fn progress(&self) -> f64 {
-        if self.total() == 0 {
-            1.0
-        } else {
-            self.done as f64 / self.total() as f64
-        }
+        if self.total() == 0 { 1.0 } else { self.done as f64 / self.total() as f64 }
     }
 
     /// The status document of `GET /v1/jobs/{id}` (and of each SSE event).
     pub fn status_json(&self, now: f64) -> Value {
-        let elapsed = self
-            .started_at
-            .map(|s| (self.finished_at.unwrap_or(now) - s).max(0.0));
+        let elapsed = self.started_at.map(|s| (self.finished_at.unwrap_or(now) - s).max(0.0));
         let p = self.progress();
         let eta = match (self.state, elapsed) {
             (JobState::Done, _) => Some(0.0),
@@ -259,8 +239,5 @@ impl JobRt {
 
 /// Seconds since the Unix epoch.
 pub fn now_unix() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0)
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
 }

@@ -16,9 +16,7 @@
 use crate::job::{JobRt, JobState, TileRt, TileState, now_unix};
 use crate::lease::Lease;
 use crate::store::{AttemptRecord, Durable, Store, TileWrite};
-use proto::v1::{
-    Ack, Assignment, Cancel, CoordinatorMessage, TileResult, Welcome, coordinator_message,
-};
+use proto::v1::{Ack, Assignment, Cancel, CoordinatorMessage, TileResult, Welcome, coordinator_message};
 use serde_json::{Value, json};
 use std::cmp::Reverse;
 use std::collections::{BTreeSet, HashMap, HashSet, VecDeque};
@@ -139,11 +137,7 @@ impl Scheduler {
         // Jobs whose tiles were all durable when the last coordinator stopped.
         let finished: Vec<String> = {
             let st = sched.lock();
-            st.jobs
-                .values()
-                .filter(|j| !j.state.is_terminal() && j.done == j.total())
-                .map(|j| j.id.clone())
-                .collect()
+            st.jobs.values().filter(|j| !j.state.is_terminal() && j.done == j.total()).map(|j| j.id.clone()).collect()
         };
         for id in finished {
             sched.start_stitch(&id);
@@ -282,11 +276,7 @@ impl Scheduler {
         self.send(
             st,
             session,
-            msg(coordinator_message::Msg::Ack(Ack {
-                attempt_id: attempt,
-                accepted: false,
-                reason: reason.to_string(),
-            })),
+            msg(coordinator_message::Msg::Ack(Ack { attempt_id: attempt, accepted: false, reason: reason.to_string() })),
         );
     }
 
@@ -299,13 +289,7 @@ impl Scheduler {
             self.free_slot(&mut st, l.session, attempt);
         }
         let Some(lease) = lease else {
-            return self.fence(
-                &mut st,
-                session,
-                attempt,
-                &r.job_id,
-                "unknown or finished attempt",
-            );
+            return self.fence(&mut st, session, attempt, &r.job_id, "unknown or finished attempt");
         };
         let now = now_unix();
         if lease.expired {
@@ -320,38 +304,24 @@ impl Scheduler {
         };
         let idx = lease.tile as usize;
         let tile = &job.tiles[idx];
-        let current = tile.attempt == attempt
-            && matches!(tile.state, TileState::Leased | TileState::Queued)
-            && !job.state.is_terminal();
+        let current = tile.attempt == attempt && matches!(tile.state, TileState::Leased | TileState::Queued) && !job.state.is_terminal();
         if !current {
             self.record(&lease, attempt, now, "fenced", Some("superseded".into()));
-            return self.fence(
-                &mut st,
-                session,
-                attempt,
-                &lease.job_id,
-                "superseded attempt",
-            );
+            return self.fence(&mut st, session, attempt, &lease.job_id, "superseded attempt");
         }
         // The result must be the tile it claims to be, in the job's channels.
         let rect = job.rects[idx];
         let want = channel_names(job.settings.method);
         let shape_ok = r.job_id == lease.job_id
             && r.tile_index == lease.tile
-            && r.rect
-                .is_some_and(|q| (q.x, q.y, q.w, q.h) == (rect.x, rect.y, rect.w, rect.h))
+            && r.rect.is_some_and(|q| (q.x, q.y, q.w, q.h) == (rect.x, rect.y, rect.w, rect.h))
             && r.channels.len() == want.len()
             && r.channels.iter().zip(&want).all(|(a, b)| a == b)
             && r.pixels.len() == want.len() * rect.area() * 4;
         let stats: Option<RenderStats> = serde_json::from_str(&r.stats_json).ok();
         let (true, Some(stats)) = (shape_ok, stats) else {
             drop(st);
-            return self.on_error(
-                session,
-                attempt,
-                "the worker returned a tile of the wrong shape".into(),
-                Some(lease),
-            );
+            return self.on_error(session, attempt, "the worker returned a tile of the wrong shape".into(), Some(lease));
         };
         let was_lost = tile.state == TileState::Queued;
         job.tiles[idx].state = TileState::Persisting;
@@ -413,11 +383,7 @@ impl Scheduler {
             }
             if let Some(w) = st.workers.get_mut(&d.session) {
                 w.tiles_done += 1;
-                let _ = w.tx.send(msg(coordinator_message::Msg::Ack(Ack {
-                    attempt_id: d.attempt,
-                    accepted: true,
-                    reason: String::new(),
-                })));
+                let _ = w.tx.send(msg(coordinator_message::Msg::Ack(Ack { attempt_id: d.attempt, accepted: true, reason: String::new() })));
             }
         }
         self.dispatch(&mut st);
@@ -460,8 +426,7 @@ impl Scheduler {
             Err(e) => {
                 job.state = JobState::Failed;
                 job.error = Some(format!("stitching: {e}"));
-                self.store
-                    .set_job_state(id, "failed", None, Some(now), job.error.clone());
+                self.store.set_job_state(id, "failed", None, Some(now), job.error.clone());
             }
         }
     }
@@ -509,25 +474,16 @@ impl Scheduler {
         job.running -= 1;
         job.retries += 1;
         if tile.failed_on.len() >= MAX_DISTINCT_FAILURES || tile.failures >= MAX_TILE_FAILURES {
-            let e = format!(
-                "tile {} failed {} times on {} workers: {message}",
-                lease.tile,
-                tile.failures,
-                tile.failed_on.len()
-            );
+            let e = format!("tile {} failed {} times on {} workers: {message}", lease.tile, tile.failures, tile.failed_on.len());
             let id = job.id.clone();
             self.finish(&mut st, &id, JobState::Failed, Some(e));
             return self.dispatch(&mut st);
         }
-        let n = job
-            .worker_failures
-            .entry(lease.worker_id.clone())
-            .or_insert(0);
+        let n = job.worker_failures.entry(lease.worker_id.clone()).or_insert(0);
         *n += 1;
         if *n >= BAR_AFTER {
             *n = 0;
-            job.barred
-                .insert(lease.worker_id.clone(), Instant::now() + BAR_DURATION);
+            job.barred.insert(lease.worker_id.clone(), Instant::now() + BAR_DURATION);
         }
         job.queue.push_back(lease.tile);
         st_ref.ready.insert(ready_key(job));
@@ -538,12 +494,7 @@ impl Scheduler {
     pub fn expire_leases(&self) -> usize {
         let mut st = self.lock();
         let now = Instant::now();
-        let overdue: Vec<u64> = st
-            .leases
-            .iter()
-            .filter(|(_, l)| l.is_overdue(now, self.lease_timeout))
-            .map(|(&a, _)| a)
-            .collect();
+        let overdue: Vec<u64> = st.leases.iter().filter(|(_, l)| l.is_overdue(now, self.lease_timeout)).map(|(&a, _)| a).collect();
         let unix = now_unix();
         for &attempt in &overdue {
             let st = &mut *st;
@@ -652,8 +603,7 @@ impl Scheduler {
                 job.state = JobState::Running;
                 let t = now_unix();
                 job.started_at = Some(t);
-                self.store
-                    .set_job_state(&job.id, "running", Some(t), None, None);
+                self.store.set_job_state(&job.id, "running", Some(t), None, None);
             }
             let rect = job.rects[idx as usize];
             let a = Assignment {
@@ -662,12 +612,7 @@ impl Scheduler {
                 tile_index: idx,
                 scene_hash: job.scene_hash.clone(),
                 settings_json: job.settings_json.to_string(),
-                rect: Some(proto::v1::Rect {
-                    x: rect.x,
-                    y: rect.y,
-                    w: rect.w,
-                    h: rect.h,
-                }),
+                rect: Some(proto::v1::Rect { x: rect.x, y: rect.y, w: rect.w, h: rect.h }),
             };
             st.leases.insert(
                 attempt,
@@ -711,8 +656,7 @@ impl Scheduler {
         job.finished_at = Some(now);
         let key = ready_key(job);
         st.ready.remove(&key);
-        self.store
-            .set_job_state(id, state.name(), None, Some(now), error);
+        self.store.set_job_state(id, state.name(), None, Some(now), error);
         let mut cancels = Vec::new();
         for (&attempt, l) in st.leases.iter_mut() {
             if l.job_id == id && l.is_live() {
@@ -726,20 +670,10 @@ impl Scheduler {
                     t.state = TileState::Queued;
                 }
             }
-            job.running = job
-                .tiles
-                .iter()
-                .filter(|t| t.state == TileState::Persisting)
-                .count();
+            job.running = job.tiles.iter().filter(|t| t.state == TileState::Persisting).count();
         }
         for (session, attempt) in cancels {
-            self.send(
-                st,
-                session,
-                msg(coordinator_message::Msg::Cancel(Cancel {
-                    attempt_id: attempt,
-                })),
-            );
+            self.send(st, session, msg(coordinator_message::Msg::Cancel(Cancel { attempt_id: attempt })));
         }
     }
 

@@ -43,14 +43,9 @@ pub struct ServeCmd {
 pub fn run(cmd: ServeCmd) -> Result<()> {
     crate::init_logging();
     if !(cmd.lease_timeout > 0.0 && cmd.lease_timeout <= 86_400.0) {
-        bail!(
-            "--lease-timeout {} must be within (0, 86400] seconds",
-            cmd.lease_timeout
-        );
+        bail!("--lease-timeout {} must be within (0, 86400] seconds", cmd.lease_timeout);
     }
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()?;
+    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     rt.block_on(serve(cmd))
 }
 
@@ -64,18 +59,15 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
     let token = cmd.token.clone().filter(|t| !t.is_empty());
     let lease_timeout = Duration::from_secs_f64(cmd.lease_timeout);
     let data_dir = cmd.data_dir.clone();
-    let farm =
-        tokio::task::spawn_blocking(move || Farm::open(&data_dir, lease_timeout, limits, token))
-            .await?
-            .with_context(|| format!("cannot open the data dir {}", cmd.data_dir.display()))?;
+    let farm = tokio::task::spawn_blocking(move || Farm::open(&data_dir, lease_timeout, limits, token))
+        .await?
+        .with_context(|| format!("cannot open the data dir {}", cmd.data_dir.display()))?;
 
     let grpc = tokio::net::TcpListener::bind(cmd.grpc_listen)
         .await
         .with_context(|| format!("cannot listen for workers on {}", cmd.grpc_listen))?;
     let grpc_addr = grpc.local_addr()?;
-    let http = tokio::net::TcpListener::bind(cmd.listen)
-        .await
-        .with_context(|| format!("cannot listen for HTTP on {}", cmd.listen))?;
+    let http = tokio::net::TcpListener::bind(cmd.listen).await.with_context(|| format!("cannot listen for HTTP on {}", cmd.listen))?;
     let http_addr = http.local_addr()?;
 
     let service = crate::grpc::service(farm.clone());
@@ -104,26 +96,15 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
         }
     });
 
-    let slots = cmd.local_workers.unwrap_or_else(|| {
-        std::thread::available_parallelism()
-            .map(|n| n.get() as u32)
-            .unwrap_or(1)
-    });
+    let slots = cmd.local_workers.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get() as u32).unwrap_or(1));
     if slots > 0 {
         // The embedded worker speaks the same protocol as a remote one, over loopback, so
         // there is one tile path.
         let mut ip = grpc_addr.ip();
         if ip.is_unspecified() {
-            ip = if ip.is_ipv4() {
-                std::net::Ipv4Addr::LOCALHOST.into()
-            } else {
-                std::net::Ipv6Addr::LOCALHOST.into()
-            };
+            ip = if ip.is_ipv4() { std::net::Ipv4Addr::LOCALHOST.into() } else { std::net::Ipv6Addr::LOCALHOST.into() };
         }
-        let mut cfg = worker::service::WorkerConfig::new(format!(
-            "http://{}",
-            SocketAddr::new(ip, grpc_addr.port())
-        ));
+        let mut cfg = worker::service::WorkerConfig::new(format!("http://{}", SocketAddr::new(ip, grpc_addr.port())));
         cfg.slots = slots.min(1024);
         cfg.token = farm.token.clone();
         cfg.worker_id = format!("local-{}", cfg.hostname);
@@ -136,11 +117,7 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
     eprintln!(
         "hemifarm: API on http://{http_addr}, workers dial http://{grpc_addr}, data in {}, {slots} local worker slot(s){}",
         cmd.data_dir.display(),
-        if farm.token.is_some() {
-            ", token required"
-        } else {
-            ""
-        }
+        if farm.token.is_some() { ", token required" } else { "" }
     );
     shutdown_signal().await;
     // Whatever was acknowledged is already durable; this only lets queued history land.
@@ -154,14 +131,13 @@ async fn shutdown_signal() {
     let ctrl_c = tokio::signal::ctrl_c();
     #[cfg(unix)]
     {
-        let mut term =
-            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-                Ok(s) => s,
-                Err(_) => {
-                    let _ = ctrl_c.await;
-                    return;
-                }
-            };
+        let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(s) => s,
+            Err(_) => {
+                let _ = ctrl_c.await;
+                return;
+            }
+        };
         tokio::select! {
             _ = ctrl_c => {}
             _ = term.recv() => {}

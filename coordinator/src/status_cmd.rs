@@ -18,9 +18,7 @@ pub struct StatusCmd {
 }
 
 pub fn run(cmd: StatusCmd) -> Result<()> {
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()?;
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     rt.block_on(async move {
         let client = Client::new(&cmd.server, cmd.token.clone())?;
         if let Some(id) = &cmd.id {
@@ -33,10 +31,7 @@ pub fn run(cmd: StatusCmd) -> Result<()> {
             println!("{}", serde_json::to_string_pretty(&jobs)?);
             return Ok(());
         }
-        println!(
-            "{:<16}  {:<8}  {:>6}  {:>13}  {:>4}  {:>9}  error",
-            "id", "state", "done", "tiles", "prio", "elapsed"
-        );
+        println!("{:<16}  {:<8}  {:>6}  {:>13}  {:>4}  {:>9}  error", "id", "state", "done", "tiles", "prio", "elapsed");
         for j in jobs["jobs"].as_array().into_iter().flatten() {
             println!(
                 "{:<16}  {:<8}  {:>5.1}%  {:>6}/{:<6}  {:>4}  {:>8.1}s  {}",

@@ -24,28 +24,15 @@ pub struct StitchInput {
 /// The frame with every listed tile in place (missing tiles stay zero).
 pub fn assemble(input: &StitchInput) -> Result<Film, String> {
     let names = channel_names(input.method);
-    let mut film = Film::new(
-        Rect {
-            x: 0,
-            y: 0,
-            w: input.width,
-            h: input.height,
-        },
-        &names,
-    );
+    let mut film = Film::new(Rect { x: 0, y: 0, w: input.width, h: input.height }, &names);
     if input.tiles.is_empty() {
         return Ok(film);
     }
     let names: Vec<String> = names.iter().map(|s| s.to_string()).collect();
-    let file = std::fs::File::open(&input.tiles_path)
-        .map_err(|e| format!("{}: {e}", input.tiles_path.display()))?;
+    let file = std::fs::File::open(&input.tiles_path).map_err(|e| format!("{}: {e}", input.tiles_path.display()))?;
     for &(idx, offset, len) in &input.tiles {
-        let rect = *input
-            .rects
-            .get(idx as usize)
-            .ok_or_else(|| format!("tile {idx} is outside the job"))?;
-        let bytes = read_tile(&file, offset, len)
-            .map_err(|e| format!("{} tile {idx}: {e}", input.tiles_path.display()))?;
+        let rect = *input.rects.get(idx as usize).ok_or_else(|| format!("tile {idx} is outside the job"))?;
+        let bytes = read_tile(&file, offset, len).map_err(|e| format!("{} tile {idx}: {e}", input.tiles_path.display()))?;
         let tile = decode_film(rect, &names, &bytes).map_err(|e| format!("tile {idx}: {e}"))?;
         film.blit(&tile);
     }
@@ -56,19 +43,12 @@ pub fn assemble(input: &StitchInput) -> Result<Film, String> {
 /// reader (or a crash) never sees half an EXR.
 pub fn write_result(input: &StitchInput, out: &Path) -> Result<(), String> {
     if input.tiles.len() != input.rects.len() {
-        return Err(format!(
-            "{} of {} tiles are finished",
-            input.tiles.len(),
-            input.rects.len()
-        ));
+        return Err(format!("{} of {} tiles are finished", input.tiles.len(), input.rects.len()));
     }
     let film = assemble(input)?;
     let tmp = out.with_file_name("result.partial.exr");
-    film.write_exr(&tmp)
-        .map_err(|e| format!("{}: {e}", tmp.display()))?;
-    std::fs::File::open(&tmp)
-        .and_then(|f| f.sync_all())
-        .map_err(|e| format!("{}: {e}", tmp.display()))?;
+    film.write_exr(&tmp).map_err(|e| format!("{}: {e}", tmp.display()))?;
+    std::fs::File::open(&tmp).and_then(|f| f.sync_all()).map_err(|e| format!("{}: {e}", tmp.display()))?;
     std::fs::rename(&tmp, out).map_err(|e| format!("{}: {e}", out.display()))?;
     Ok(())
 }

@@ -26,10 +26,7 @@ use worker::stats::RenderStats;
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
     #[error("{path}: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
+    Io { path: String, source: std::io::Error },
     #[error("database: {0}")]
     Db(#[from] rusqlite::Error),
     #[error("the store's writer has stopped")]
@@ -39,10 +36,7 @@ pub enum StoreError {
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
-    move |source| StoreError::Io {
-        path: path.display().to_string(),
-        source,
-    }
+    move |source| StoreError::Io { path: path.display().to_string(), source }
 }
 
 /// A job as stored.
@@ -120,13 +114,7 @@ enum Cmd {
     Tile(TileWrite),
     Attempt(AttemptRecord),
     InsertJob(Box<JobRecord>, Reply),
-    JobState {
-        id: String,
-        state: &'static str,
-        started_at: Option<f64>,
-        finished_at: Option<f64>,
-        error: Option<String>,
-    },
+    JobState { id: String, state: &'static str, started_at: Option<f64>, finished_at: Option<f64>, error: Option<String> },
     DeleteJob(String),
     Barrier(Reply),
 }
@@ -177,9 +165,7 @@ impl Store {
         conn.pragma_update(None, "busy_timeout", 5000)?;
         conn.execute_batch(SCHEMA)?;
         let epoch: u64 = conn
-            .query_row("SELECT value FROM meta WHERE key = 'epoch'", [], |r| {
-                r.get::<_, String>(0)
-            })
+            .query_row("SELECT value FROM meta WHERE key = 'epoch'", [], |r| r.get::<_, String>(0))
             .optional()?
             .and_then(|s| s.parse().ok())
             .unwrap_or(0)
@@ -192,24 +178,9 @@ impl Store {
         let jobs = load_jobs(&mut conn)?;
         let (tx, rx) = mpsc::channel();
         let (durable_tx, durable_rx) = mpsc::channel();
-        let writer = Writer {
-            dir: dir.to_path_buf(),
-            conn,
-            files: HashMap::new(),
-            durable: durable_tx,
-        };
-        std::thread::Builder::new()
-            .name("store-writer".into())
-            .spawn(move || writer.run(rx))
-            .map_err(io_err(dir))?;
-        Ok((
-            Store {
-                dir: dir.to_path_buf(),
-                tx,
-            },
-            Loaded { jobs, epoch },
-            durable_rx,
-        ))
+        let writer = Writer { dir: dir.to_path_buf(), conn, files: HashMap::new(), durable: durable_tx };
+        std::thread::Builder::new().name("store-writer".into()).spawn(move || writer.run(rx)).map_err(io_err(dir))?;
+        Ok((Store { dir: dir.to_path_buf(), tx }, Loaded { jobs, epoch }, durable_rx))
     }
 
     pub fn dir(&self) -> &Path {
@@ -259,9 +230,7 @@ impl Store {
     /// Inserts a job; the receiver resolves once it is committed.
     pub fn insert_job(&self, job: JobRecord) -> tokio::sync::oneshot::Receiver<Result<(), String>> {
         let (tx, rx) = tokio::sync::oneshot::channel();
-        if let Err(mpsc::SendError(Cmd::InsertJob(_, reply))) =
-            self.tx.send(Cmd::InsertJob(Box::new(job), tx))
-        {
+        if let Err(mpsc::SendError(Cmd::InsertJob(_, reply))) = self.tx.send(Cmd::InsertJob(Box::new(job), tx)) {
             let _ = reply.send(Err("the store's writer has stopped".into()));
         }
         rx
@@ -275,21 +244,8 @@ impl Store {
         let _ = self.tx.send(Cmd::Attempt(a));
     }
 
-    pub fn set_job_state(
-        &self,
-        id: &str,
-        state: &'static str,
-        started_at: Option<f64>,
-        finished_at: Option<f64>,
-        error: Option<String>,
-    ) {
-        let _ = self.tx.send(Cmd::JobState {
-            id: id.to_string(),
-            state,
-            started_at,
-            finished_at,
-            error,
-        });
+    pub fn set_job_state(&self, id: &str, state: &'static str, started_at: Option<f64>, finished_at: Option<f64>, error: Option<String>) {
+        let _ = self.tx.send(Cmd::JobState { id: id.to_string(), state, started_at, finished_at, error });
     }
 
     pub fn delete_job(&self, id: &str) {
@@ -331,8 +287,7 @@ fn load_jobs(conn: &mut Connection) -> Result<Vec<(JobRecord, Vec<TileRecord>)>,
             })
         })?
         .collect::<Result<_, _>>()?;
-    let mut tiles_stmt =
-        conn.prepare("SELECT idx, offset, len, stats FROM tiles WHERE job_id = ?1")?;
+    let mut tiles_stmt = conn.prepare("SELECT idx, offset, len, stats FROM tiles WHERE job_id = ?1")?;
     let mut out = Vec::with_capacity(jobs.len());
     for job in jobs {
         let tiles: Vec<TileRecord> = tiles_stmt
@@ -381,11 +336,7 @@ impl Writer {
             let dir = self.dir.join("jobs").join(job);
             std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
             let path = dir.join("tiles.bin");
-            let f = OpenOptions::new()
-                .create(true)
-                .append(true)
-                .open(&path)
-                .map_err(io_err(&path))?;
+            let f = OpenOptions::new().create(true).append(true).open(&path).map_err(io_err(&path))?;
             // Bytes past the last committed tile (a crash between append and commit) are
             // never referenced; appending after them is safe.
             let len = f.metadata().map_err(io_err(&path))?.len();
@@ -401,10 +352,7 @@ impl Writer {
         for cmd in &group {
             if let Cmd::Tile(t) = cmd {
                 let r = self.tile_file(&t.job_id).and_then(|(f, len)| {
-                    f.write_all(&t.pixels).map_err(|e| StoreError::Io {
-                        path: format!("jobs/{}/tiles.bin", t.job_id),
-                        source: e,
-                    })?;
+                    f.write_all(&t.pixels).map_err(|e| StoreError::Io { path: format!("jobs/{}/tiles.bin", t.job_id), source: e })?;
                     let at = *len;
                     *len += t.pixels.len() as u64;
                     Ok((at, t.pixels.len() as u32))
@@ -493,13 +441,7 @@ impl Writer {
                                 ],
                             )?;
                         }
-                        Cmd::JobState {
-                            id,
-                            state,
-                            started_at,
-                            finished_at,
-                            error,
-                        } => {
+                        Cmd::JobState { id, state, started_at, finished_at, error } => {
                             tx.execute(
                                 "UPDATE jobs SET state = ?2,
                                    started_at = COALESCE(?3, started_at),

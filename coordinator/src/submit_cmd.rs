@@ -37,51 +37,30 @@ pub struct SubmitCmd {
 }
 
 pub fn run(cmd: SubmitCmd) -> Result<()> {
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()?;
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     rt.block_on(submit(cmd))
 }
 
 async fn submit(cmd: SubmitCmd) -> Result<()> {
-    let bytes = std::fs::read(&cmd.scene)
-        .with_context(|| format!("cannot read {}", cmd.scene.display()))?;
+    let bytes = std::fs::read(&cmd.scene).with_context(|| format!("cannot read {}", cmd.scene.display()))?;
     let mut settings = serde_json::to_value(cmd.render.settings())?;
     settings["tile_size"] = cmd.tile.into();
     settings["priority"] = cmd.priority.into();
     let client = Client::new(&cmd.server, cmd.token.clone())?;
-    let name = cmd
-        .scene
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "scene.gltf".into());
+    let name = cmd.scene.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "scene.gltf".into());
     let job = client.submit(bytes, name, &settings).await?;
-    let id = job["id"]
-        .as_str()
-        .context("the farm returned no job id")?
-        .to_string();
+    let id = job["id"].as_str().context("the farm returned no job id")?.to_string();
     for w in job["scene"]["warnings"].as_array().into_iter().flatten() {
-        eprintln!(
-            "warning: {}: {}",
-            cmd.scene.display(),
-            w.as_str().unwrap_or("")
-        );
+        eprintln!("warning: {}: {}", cmd.scene.display(), w.as_str().unwrap_or(""));
     }
     if !(cmd.wait || cmd.output.is_some()) {
         println!("{id}");
         return Ok(());
     }
     eprintln!("submitted {id} ({} tiles)", job["tiles"]["total"]);
-    let bar = if cmd.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(job["tiles"]["total"].as_u64().unwrap_or(0))
-    };
+    let bar = if cmd.quiet { ProgressBar::hidden() } else { ProgressBar::new(job["tiles"]["total"].as_u64().unwrap_or(0)) };
     bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} {msg} [{bar:40}] {pos}/{len} tiles, {elapsed} elapsed, eta {eta}",
-        )?
-        .progress_chars("=> "),
+        ProgressStyle::with_template("{spinner} {msg} [{bar:40}] {pos}/{len} tiles, {elapsed} elapsed, eta {eta}")?.progress_chars("=> "),
     );
     bar.set_message(id.clone());
     let last = client
@@ -96,10 +75,7 @@ async fn submit(cmd: SubmitCmd) -> Result<()> {
     loop {
         match status["state"].as_str() {
             Some("done") => break,
-            Some("failed") => bail!(
-                "job {id} failed: {}",
-                status["error"].as_str().unwrap_or("no error recorded")
-            ),
+            Some("failed") => bail!("job {id} failed: {}", status["error"].as_str().unwrap_or("no error recorded")),
             Some("canceled") => bail!("job {id} was canceled"),
             _ => {
                 tokio::time::sleep(std::time::Duration::from_millis(500)).await;
@@ -107,16 +83,9 @@ async fn submit(cmd: SubmitCmd) -> Result<()> {
             }
         }
     }
-    let out = cmd
-        .output
-        .unwrap_or_else(|| PathBuf::from(format!("{id}.exr")));
+    let out = cmd.output.unwrap_or_else(|| PathBuf::from(format!("{id}.exr")));
     let n = client.download(&id, &out).await?;
-    eprintln!(
-        "{id}: done in {:.2}s, {} rays, {n} bytes -> {}",
-        status["elapsed"].as_f64().unwrap_or(0.0),
-        status["rays"],
-        out.display()
-    );
+    eprintln!("{id}: done in {:.2}s, {} rays, {n} bytes -> {}", status["elapsed"].as_f64().unwrap_or(0.0), status["rays"], out.display());
     println!("{id}");
     Ok(())
 }
