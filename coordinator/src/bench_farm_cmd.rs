@@ -312,11 +312,13 @@ fn scheduler(a: SchedulerArgs) -> Result<()> {
             .await
             .map_err(anyhow::Error::msg)?;
         let mut t_tiles = None;
+        let mut rss_tiles = 0;
         let total;
         loop {
             let s = farm.sched.job_status(&id).context("job vanished")?;
             if t_tiles.is_none() && s["tiles"]["done"] == s["tiles"]["total"] {
                 t_tiles = Some(t0.elapsed().as_secs_f64());
+                rss_tiles = peak_rss();
             }
             match s["state"].as_str() {
                 Some("done") => {
@@ -357,6 +359,7 @@ fn scheduler(a: SchedulerArgs) -> Result<()> {
             "exr_bytes": exr_bytes,
             "sqlite_bytes": db_bytes,
             "peak_rss_bytes_before_job": rss_before,
+            "peak_rss_bytes_until_last_tile": rss_tiles,
             "peak_rss_bytes": peak_rss(),
             "cores": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
         }))

@@ -107,6 +107,8 @@ pub struct JobRt {
     pub leases_lost: u64,
     pub results_fenced: u64,
     pub retries: u64,
+    /// Tiles that failed at least once (kept as a count: status must not scan every tile).
+    pub failed_tiles: usize,
     /// Failures per worker id, and workers kept off this job until an instant.
     pub worker_failures: HashMap<String, u32>,
     pub barred: HashMap<String, Instant>,
@@ -167,6 +169,7 @@ impl JobRt {
             leases_lost: 0,
             results_fenced: 0,
             retries: 0,
+            failed_tiles: 0,
             worker_failures: HashMap::new(),
             barred: HashMap::new(),
             stitching: false,
@@ -194,7 +197,6 @@ impl JobRt {
             }
             _ => None,
         };
-        let failed_tiles = self.tiles.iter().filter(|t| t.failures > 0).count();
         json!({
             "id": self.id,
             "state": self.state.name(),
@@ -205,7 +207,7 @@ impl JobRt {
                 "done": self.done,
                 "running": self.running,
                 "queued": self.total().saturating_sub(self.done + self.running),
-                "failed": failed_tiles,
+                "failed": self.failed_tiles,
                 "resumed": self.resumed,
             },
             "rays": self.stats.rays.total(),

@@ -466,6 +466,9 @@ impl Scheduler {
         }
         tracing::warn!(job = %lease.job_id, tile = lease.tile, worker = %lease.worker_id, "tile failed: {message}");
         tile.state = TileState::Queued;
+        if tile.failures == 0 {
+            job.failed_tiles += 1;
+        }
         tile.failures += 1;
         if !tile.failed_on.contains(&lease.worker_id) {
             tile.failed_on.push(lease.worker_id.clone());
