@@ -101,6 +101,26 @@ impl Drop for Killed {
     }
 }
 
+/// CPU seconds (user + system) from a /proc stat line's fields `a` and `a + 1` (1-based).
+fn stat_cpu(stat: &str, a: usize) -> f64 {
+    // The command name (field 2) may hold spaces; count fields after its closing parenthesis.
+    let rest = stat.rsplit_once(')').map_or("", |(_, r)| r);
+    let f: Vec<f64> = rest.split_whitespace().map(|x| x.parse().unwrap_or(0.0)).collect();
+    // rest starts at field 3.
+    let get = |n: usize| f.get(n - 3).copied().unwrap_or(0.0);
+    (get(a) + get(a + 1)) / 100.0 // USER_HZ is 100 on Linux
+}
+
+/// CPU seconds a running process has used.
+fn process_cpu(pid: u32) -> f64 {
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).map_or(0.0, |s| stat_cpu(&s, 14))
+}
+
+/// CPU seconds of this process's waited-for children.
+fn children_cpu() -> f64 {
+    std::fs::read_to_string("/proc/self/stat").map_or(0.0, |s| stat_cpu(&s, 16))
+}
+
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     v[v.len() / 2]
@@ -119,7 +139,7 @@ fn loopback(a: LoopbackArgs) -> Result<()> {
 
     let http_port = free_port()?;
     let grpc_port = free_port()?;
-    let _coord = Killed(
+    let coord = Killed(
         Command::new(&me)
             .args(["serve", "--local-workers", "0"])
             .arg("--listen")
@@ -150,10 +170,12 @@ fn loopback(a: LoopbackArgs) -> Result<()> {
     });
 
     let (mut local_t, mut farm_t) = (Vec::new(), Vec::new());
+    let (mut local_cpu, mut farm_cpu) = (Vec::new(), Vec::new());
     let mut identical = true;
     for run in 0..a.runs {
         // Local: the whole `hemifarm render` process, scene loading included.
         let t = Instant::now();
+        let cpu0 = children_cpu();
         let st = Command::new(&me)
             .arg("render")
             .arg(&a.scene)
@@ -168,6 +190,8 @@ fn loopback(a: LoopbackArgs) -> Result<()> {
             bail!("hemifarm render failed");
         }
         local_t.push(t.elapsed().as_secs_f64());
+        local_cpu.push(children_cpu() - cpu0);
+        let coord_cpu0 = process_cpu(coord.0.id());
 
         // Farm: fresh worker processes (no scene cached), connected before the clock starts;
         // then upload, validation, scene fetch, tiles, stitching and download.
@@ -207,12 +231,16 @@ fn loopback(a: LoopbackArgs) -> Result<()> {
             client.download(&id, &farm_out).await?;
             Ok::<_, anyhow::Error>(t.elapsed().as_secs_f64())
         })?;
+        let cpu = workers.iter().map(|w| process_cpu(w.0.id())).sum::<f64>() + process_cpu(coord.0.id()) - coord_cpu0;
         drop(workers);
         farm_t.push(secs);
+        farm_cpu.push(cpu);
         identical &= std::fs::read(&farm_out)? == std::fs::read(&local_out)?;
-        eprintln!("run {run}: local {:.3}s, farm {:.3}s", local_t[run as usize], secs);
+        let r = run as usize;
+        eprintln!("run {run}: local {:.3}s ({:.2} CPU s), farm {secs:.3}s ({:.2} CPU s)", local_t[r], local_cpu[r], farm_cpu[r]);
     }
     let (l, f) = (median(&mut local_t), median(&mut farm_t));
+    let (lc, fc) = (median(&mut local_cpu), median(&mut farm_cpu));
     let report = serde_json::json!({
         "bench": "loopback",
         "scene": a.scene.display().to_string(),
@@ -221,6 +249,10 @@ fn loopback(a: LoopbackArgs) -> Result<()> {
         "local_seconds_median": l,
         "farm_seconds_median": f,
         "ratio": f / l,
+        "local_cpu_seconds_median": lc,
+        "farm_cpu_seconds_median": fc,
+        "cpu_ratio": fc / lc,
+        "load_average_at_end": std::fs::read_to_string("/proc/loadavg").unwrap_or_default().trim(),
         "identical_exr": identical,
     });
     println!("{}", serde_json::to_string_pretty(&report)?);
