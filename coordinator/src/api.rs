@@ -70,12 +70,15 @@ pub fn router(farm: Arc<Farm>) -> Router {
         .route("/v1/jobs/{id}/preview.png", get(preview))
         .route("/v1/jobs/{id}/cancel", post(cancel))
         .route("/v1/workers", get(workers))
+        .merge(crate::ops_routes::api_routes())
         .layer(DefaultBodyLimit::max(body_limit))
         .route_layer(middleware::from_fn_with_state(farm.clone(), require_token));
     Router::new()
         .route("/healthz", get(healthz))
+        .merge(crate::ops_routes::public_routes())
         .merge(api)
         .fallback(|| async { ApiError::new(StatusCode::NOT_FOUND, "not_found", "no such route") })
+        .layer(middleware::from_fn(crate::metrics::track))
         .with_state(farm)
 }
 

@@ -37,8 +37,9 @@ impl Coordinator for WorkerLink {
         let info = WorkerInfo { worker_id: hello.worker_id, hostname: hello.hostname, version: hello.version, slots: hello.slots, peer };
         let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
         let sched = self.farm.sched.clone();
-        let session = sched.connect(info, tx);
-        tokio::spawn(async move {
+        let span = tracing::info_span!("session", worker = %info.worker_id, peer = %info.peer);
+        let session = span.in_scope(|| sched.connect(info, tx));
+        let task = async move {
             // The open stream is the heartbeat: when it ends, so does the session.
             while let Ok(Some(m)) = inbound.message().await {
                 match m.msg {
@@ -49,7 +50,8 @@ impl Coordinator for WorkerLink {
                 }
             }
             sched.disconnect(session);
-        });
+        };
+        tokio::spawn(tracing::Instrument::instrument(task, span));
         let out = UnboundedReceiverStream::new(rx).map(Ok);
         Ok(Response::new(Box::pin(out)))
     }

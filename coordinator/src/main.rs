@@ -15,10 +15,16 @@ mod api;
 mod bench_farm_cmd;
 mod client;
 mod compare_cmd;
+mod dashboard;
 mod farm;
 mod grpc;
 mod job;
 mod lease;
+mod metrics;
+mod openapi;
+mod ops_routes;
+#[cfg(test)]
+mod ops_tests;
 mod render_args;
 mod render_cmd;
 mod scheduler;

@@ -27,6 +27,10 @@ use tokio::sync::mpsc::UnboundedSender;
 use worker::stats::RenderStats;
 use worker::tile::channel_names;
 
+mod gauges;
+mod priority;
+pub use gauges::Gauges;
+
 /// Distinct workers a tile may fail on before its job fails.
 pub const MAX_DISTINCT_FAILURES: usize = 3;
 /// Failures of one tile in all (also from the same worker) before its job fails.
@@ -230,6 +234,7 @@ impl Scheduler {
                     tile.state = TileState::Queued;
                     job.running -= 1;
                     job.leases_lost += 1;
+                    crate::metrics::Counters::bump(&crate::metrics::COUNTERS.leases_lost);
                     job.queue.push_front(lease.tile);
                     if !job.state.is_terminal() {
                         st.ready.insert(ready_key(job));
@@ -269,6 +274,7 @@ impl Scheduler {
         if let Some(job) = st.jobs.get_mut(job_id) {
             job.results_fenced += 1;
         }
+        crate::metrics::Counters::bump(&crate::metrics::COUNTERS.results_fenced);
         if let Some(w) = st.workers.get_mut(&session) {
             w.results_fenced += 1;
         }
@@ -377,6 +383,8 @@ impl Scheduler {
             tile.len = d.len;
             job.done += 1;
             job.stats.add(&d.stats);
+            crate::metrics::COUNTERS.tile_completed(d.stats.rays.total());
+            tracing::debug!(job = %d.job_id, tile = d.idx, attempt = d.attempt, worker = %d.worker_id, "tile stored");
             if job.done == job.total() && job.state == JobState::Running && !job.stitching {
                 job.stitching = true;
                 to_stitch.push(job.id.clone());
@@ -464,7 +472,7 @@ impl Scheduler {
         if tile.attempt != attempt || tile.state != TileState::Leased {
             return self.dispatch(&mut st);
         }
-        tracing::warn!(job = %lease.job_id, tile = lease.tile, worker = %lease.worker_id, "tile failed: {message}");
+        tracing::warn!(job = %lease.job_id, tile = lease.tile, attempt, worker = %lease.worker_id, "tile failed: {message}");
         tile.state = TileState::Queued;
         if tile.failures == 0 {
             job.failed_tiles += 1;
@@ -476,6 +484,7 @@ impl Scheduler {
         tile.last_error = Some(message.clone());
         job.running -= 1;
         job.retries += 1;
+        crate::metrics::Counters::bump(&crate::metrics::COUNTERS.tile_retries);
         if tile.failed_on.len() >= MAX_DISTINCT_FAILURES || tile.failures >= MAX_TILE_FAILURES {
             let e = format!("tile {} failed {} times on {} workers: {message}", lease.tile, tile.failures, tile.failed_on.len());
             let id = job.id.clone();
@@ -511,6 +520,7 @@ impl Scheduler {
             }
             if let Some(job) = st.jobs.get_mut(&lease.job_id) {
                 job.leases_expired += 1;
+                crate::metrics::Counters::bump(&crate::metrics::COUNTERS.lease_expiries);
                 let tile = &mut job.tiles[lease.tile as usize];
                 if tile.attempt == attempt && tile.state == TileState::Leased {
                     tile.state = TileState::Queued;

@@ -38,10 +38,13 @@ pub struct ServeCmd {
     /// Largest accepted samples per pixel (422 above it).
     #[arg(long, default_value_t = 65_536)]
     pub max_spp: u32,
+    /// Log lines as text or as JSON objects (with job, tile, attempt and worker fields).
+    #[arg(long, value_enum, default_value_t = worker::logging::LogFormat::Text)]
+    pub log_format: worker::logging::LogFormat,
 }
 
 pub fn run(cmd: ServeCmd) -> Result<()> {
-    crate::init_logging();
+    worker::logging::init(cmd.log_format);
     if !(cmd.lease_timeout > 0.0 && cmd.lease_timeout <= 86_400.0) {
         bail!("--lease-timeout {} must be within (0, 86400] seconds", cmd.lease_timeout);
     }

@@ -23,6 +23,8 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use worker::stats::RenderStats;
 
+mod priority;
+
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
     #[error("{path}: {source}")]

@@ -17,6 +17,7 @@
 //! - [`film`]: float channels, EXR and PNG output.
 //! - [`settings`], [`stats`]: what to render, and what rendering it took.
 //! - [`service`]: the gRPC worker side (sessions, scene cache, tile execution).
+//! - [`logging`], [`health`]: `--log-format`, and the worker's `/healthz` `/readyz` endpoint.
 //!
 //! Not here: job scheduling, storage and HTTP — that is the coordinator's.
 
@@ -24,7 +25,9 @@ pub mod bvh;
 pub mod camera;
 pub mod direct;
 pub mod film;
+pub mod health;
 pub mod integrator;
+pub mod logging;
 pub mod metrics;
 pub mod render;
 pub mod sampling;

@@ -256,7 +256,10 @@ async fn session(
                     Duration::from_millis(u64::from(w.heartbeat_ms.max(50)));
             }
             Some(coordinator_message::Msg::Assignment(a)) => {
-                tokio::spawn(handle_assignment(shared.clone(), client.clone(), a));
+                // Every event of this tile (here and in the renderer) carries its ids.
+                let span = tracing::info_span!("tile", job = %a.job_id, tile = a.tile_index, attempt = a.attempt_id, worker = %shared.cfg.worker_id);
+                let task = handle_assignment(shared.clone(), client.clone(), a);
+                tokio::spawn(tracing::Instrument::instrument(task, span));
             }
             Some(coordinator_message::Msg::Cancel(c)) => {
                 shared.canceled.lock().unwrap().insert(c.attempt_id);
@@ -289,6 +292,7 @@ async fn handle_assignment(shared: Arc<Shared>, mut client: Client, a: Assignmen
     }
     match outcome {
         Ok(result) => {
+            tracing::debug!(attempt, job = %a.job_id, tile = a.tile_index, "tile rendered");
             shared
                 .unacked
                 .lock()

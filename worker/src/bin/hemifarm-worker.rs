@@ -10,6 +10,7 @@
 
 use anyhow::{Result, bail};
 use clap::Parser;
+use worker::logging::LogFormat;
 use worker::service::{WorkerConfig, run};
 
 #[derive(Parser, Debug)]
@@ -19,7 +20,7 @@ struct Args {
     #[arg(long, env = "HEMIFARM_COORDINATOR")]
     coordinator: String,
     /// Tiles rendered at once (default: one per core).
-    #[arg(long)]
+    #[arg(long, env = "HEMIFARM_SLOTS")]
     slots: Option<u32>,
     /// The farm's shared token, if the coordinator was started with one.
     #[arg(long, env = "HEMIFARM_TOKEN", hide_env_values = true)]
@@ -27,17 +28,17 @@ struct Args {
     /// Worker id shown in `GET /v1/workers` (default: hostname plus a random suffix).
     #[arg(long)]
     id: Option<String>,
+    /// Log lines as text or as JSON objects (with job, tile, attempt and worker fields).
+    #[arg(long, value_enum, default_value_t = LogFormat::Text)]
+    log_format: LogFormat,
+    /// Serve `/healthz` and `/readyz` (coordinator reachable) here, for probes.
+    #[arg(long)]
+    health_listen: Option<std::net::SocketAddr>,
 }
 
 fn main() -> Result<()> {
     let args = Args::parse();
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    worker::logging::init(args.log_format);
     let mut cfg = WorkerConfig::new(args.coordinator);
     if let Some(s) = args.slots {
         if s == 0 || s > 1024 {
@@ -52,7 +53,12 @@ fn main() -> Result<()> {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;
+    let (health_listen, coordinator) = (args.health_listen, cfg.coordinator.clone());
     rt.block_on(async move {
+        if let Some(addr) = health_listen {
+            let l = tokio::net::TcpListener::bind(addr).await.map_err(|e| anyhow::anyhow!("cannot listen for probes on {addr}: {e}"))?;
+            tokio::spawn(worker::health::serve(l, coordinator));
+        }
         tokio::select! {
             r = run(cfg) => r.map_err(anyhow::Error::from),
             _ = tokio::signal::ctrl_c() => Ok(()),

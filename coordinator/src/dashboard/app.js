@@ -1,0 +1,408 @@
+// hemifarm dashboard: plain JavaScript, no build step. Everything comes from the HTTP API;
+// live state from the farm-wide Server-Sent Events stream GET /v1/events (read with fetch so
+// that the farm's bearer token can be sent, which EventSource cannot do).
+"use strict";
+
+const $ = (id) => document.getElementById(id);
+const state = {
+  token: localStorage.getItem("hemifarm.token") || "",
+  jobs: [],
+  workers: [],
+  selected: null,
+  // Per worker: [time, tiles_done] samples for the throughput column.
+  samples: new Map(),
+  failures: new Map(),
+  preview: { id: null, done: -1, busy: false, again: false, url: null },
+};
+
+// --- HTTP --------------------------------------------------------------------------------
+function headers(extra) {
+  const h = Object.assign({}, extra || {});
+  if (state.token) h["Authorization"] = "Bearer " + state.token;
+  return h;
+}
+
+async function api(method, path, body, contentType) {
+  const opts = { method, headers: headers(contentType ? { "Content-Type": contentType } : {}) };
+  if (body !== undefined) opts.body = body;
+  const resp = await fetch(path, opts);
+  if (resp.status === 401) needToken("the farm refused the token");
+  let data = null;
+  const text = await resp.text();
+  try { data = text ? JSON.parse(text) : null; } catch (_) { data = null; }
+  if (!resp.ok) {
+    const msg = data && data.error ? data.error.message : resp.status + " " + resp.statusText;
+    throw new Error(msg);
+  }
+  return data;
+}
+
+function needToken(msg) {
+  $("token-box").hidden = false;
+  $("token-msg").textContent = state.token ? msg : "";
+}
+
+$("token-form").addEventListener("submit", (e) => {
+  e.preventDefault();
+  state.token = $("token").value.trim();
+  localStorage.setItem("hemifarm.token", state.token);
+  $("token-box").hidden = true;
+  restartStream();
+});
+
+// --- the event stream ----------------------------------------------------------------------
+let streamAbort = null;
+
+function restartStream() {
+  if (streamAbort) streamAbort.abort();
+  follow();
+}
+
+function setConnected(on) {
+  $("conn").textContent = on ? "live" : "offline";
+  $("conn").className = "pill " + (on ? "on" : "off");
+}
+
+// Reads an SSE stream: blocks separated by a blank line, `event:` and `data:` fields.
+async function follow() {
+  const ctl = new AbortController();
+  streamAbort = ctl;
+  let backoff = 250;
+  while (!ctl.signal.aborted) {
+    try {
+      const resp = await fetch("/v1/events", { headers: headers(), signal: ctl.signal });
+      if (resp.status === 401) {
+        needToken("the farm refused the token");
+        setConnected(false);
+        return; // resumes when a token is entered
+      }
+      if (!resp.ok || !resp.body) throw new Error("status " + resp.status);
+      setConnected(true);
+      backoff = 250;
+      const reader = resp.body.getReader();
+      const dec = new TextDecoder();
+      let buf = "";
+      for (;;) {
+        const { value, done } = await reader.read();
+        if (done) break;
+        buf += dec.decode(value, { stream: true }).replace(/\r\n?/g, "\n");
+        let i;
+        while ((i = buf.indexOf("\n\n")) >= 0) {
+          const block = buf.slice(0, i);
+          buf = buf.slice(i + 2);
+          let event = "message";
+          const data = [];
+          for (const line of block.split("\n")) {
+            if (line.startsWith(":")) continue; // keep-alive comment
+            const c = line.indexOf(":");
+            const field = c < 0 ? line : line.slice(0, c);
+            let val = c < 0 ? "" : line.slice(c + 1);
+            if (val.startsWith(" ")) val = val.slice(1);
+            if (field === "event") event = val;
+            else if (field === "data") data.push(val);
+          }
+          if (data.length) onEvent(event, data.join("\n"));
+        }
+      }
+    } catch (e) {
+      if (ctl.signal.aborted) return;
+    }
+    setConnected(false);
+    await new Promise((r) => setTimeout(r, backoff));
+    backoff = Math.min(backoff * 2, 5000);
+  }
+}
+
+function onEvent(name, data) {
+  let doc;
+  try { doc = JSON.parse(data); } catch (_) { return; }
+  if (name === "jobs") {
+    state.jobs = doc.jobs || [];
+    if (!state.selected) {
+      const running = state.jobs.find((j) => j.state === "running") || state.jobs[0];
+      if (running) state.selected = running.id;
+    }
+    renderJobs();
+    renderDetail();
+  } else if (name === "workers") {
+    state.workers = doc.workers || [];
+    renderWorkers();
+  }
+  renderSummary();
+}
+
+// --- formatting ------------------------------------------------------------------------------
+function fmtCount(n) {
+  if (n == null) return "—";
+  const units = ["", "k", "M", "G", "T"];
+  let i = 0;
+  while (Math.abs(n) >= 1000 && i < units.length - 1) { n /= 1000; i++; }
+  return (i ? n.toFixed(n < 10 ? 2 : 1) : String(Math.round(n))) + units[i];
+}
+
+function fmtSecs(s) {
+  if (s == null || !isFinite(s)) return "—";
+  s = Math.max(0, s);
+  if (s < 60) return s.toFixed(s < 10 ? 1 : 0) + " s";
+  const m = Math.floor(s / 60), r = Math.round(s % 60);
+  if (m < 60) return m + " m " + r + " s";
+  return Math.floor(m / 60) + " h " + (m % 60) + " m";
+}
+
+function el(tag, attrs, ...children) {
+  const e = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs || {})) {
+    if (k === "class") e.className = v;
+    else if (k === "style") e.style.cssText = v;
+    else e.setAttribute(k, v);
+  }
+  for (const c of children) e.append(c instanceof Node ? c : document.createTextNode(String(c)));
+  return e;
+}
+
+function bar(progress, st) {
+  const pct = Math.floor(progress * 1000) / 10;
+  const fill = el("div", { class: "fill", style: "width:" + pct + "%" });
+  return el("div", { class: "bar progress-bar" + (st === "done" ? " done" : ""), "data-progress": String(progress) },
+    fill, el("span", {}, pct.toFixed(pct < 100 ? 1 : 0) + "%"));
+}
+
+// --- rendering -------------------------------------------------------------------------------
+function renderSummary() {
+  const by = {};
+  for (const j of state.jobs) by[j.state] = (by[j.state] || 0) + 1;
+  const slots = state.workers.reduce((a, w) => a + w.slots, 0);
+  const busy = state.workers.reduce((a, w) => a + w.busy, 0);
+  const queued = state.jobs.filter((j) => j.state === "queued" || j.state === "running")
+    .reduce((a, j) => a + j.tiles.queued, 0);
+  $("farm-summary").textContent =
+    `${state.workers.length} worker(s), ${busy}/${slots} slots busy · ${queued} tiles waiting · ` +
+    ["running", "queued", "done", "failed", "canceled"].filter((s) => by[s]).map((s) => `${by[s]} ${s}`).join(", ");
+}
+
+function renderJobs() {
+  const body = $("jobs-body");
+  body.replaceChildren();
+  if (!state.jobs.length) {
+    body.append(el("tr", { class: "empty" }, el("td", { colspan: "6" }, "No jobs yet.")));
+    return;
+  }
+  for (const j of state.jobs) {
+    const tr = el("tr", { class: "job" + (j.id === state.selected ? " selected" : ""), "data-id": j.id, "data-state": j.state },
+      el("td", { class: "mono" }, j.id.slice(0, 8)),
+      el("td", {}, el("span", { class: "state " + j.state }, j.state)),
+      el("td", {}, bar(j.progress, j.state)),
+      el("td", {}, `${j.width}×${j.height} ${j.method} ${j.spp}spp`),
+      el("td", {}, j.priority),
+      el("td", {}, j.state === "running" ? fmtSecs(j.eta) : j.state === "done" ? "done" : "—"));
+    tr.addEventListener("click", () => { state.selected = j.id; renderJobs(); renderDetail(); });
+    body.append(tr);
+  }
+}
+
+function selectedJob() {
+  return state.jobs.find((j) => j.id === state.selected) || null;
+}
+
+function renderDetail() {
+  const j = selectedJob();
+  $("detail").hidden = !j;
+  $("detail-none").hidden = !!j;
+  $("detail-id").textContent = j ? j.id : "—";
+  const stEl = $("detail-state");
+  stEl.textContent = j ? j.state : "";
+  stEl.className = "state " + (j ? j.state : "");
+  if (!j) return;
+  const pct = Math.floor(j.progress * 1000) / 10;
+  $("detail-bar").style.width = pct + "%";
+  $("detail-pct").textContent = pct.toFixed(pct < 100 ? 1 : 0) + "%";
+  $("detail").dataset.progress = String(j.progress);
+  const t = j.tiles;
+  $("st-tiles").textContent = `${t.done}/${t.total} done, ${t.running} running, ${t.queued} queued` +
+    (t.failed ? `, ${t.failed} failed once` : "") + (t.resumed ? `, ${t.resumed} resumed` : "");
+  $("st-rays").textContent = fmtCount(j.rays) +
+    (j.elapsed > 0 && j.rays ? ` (${fmtCount(j.rays / j.elapsed)}/s)` : "");
+  $("st-cache").textContent = j.method === "hemicache" ? (j.cache_hit_ratio * 100).toFixed(1) + "%" : "— (path)";
+  $("st-elapsed").textContent = fmtSecs(j.elapsed);
+  $("st-eta").textContent = j.state === "done" ? "done" : fmtSecs(j.eta);
+  $("st-render").textContent = `${j.width}×${j.height}, ${j.method}, ${j.spp} spp, tiles of ${j.tile_size}, ` +
+    `${fmtCount(j.scene.triangles)} triangles`;
+  const a = j.attempts;
+  $("st-retries").textContent = `${a.retries} retries, ${a.leases_expired} leases expired, ${a.leases_lost} lost, ${a.results_fenced} fenced`;
+  const w = $("st-warnings");
+  w.hidden = !j.scene.warnings.length;
+  w.textContent = j.scene.warnings.length ? "Scene warnings: " + j.scene.warnings.join("; ") : "";
+  const er = $("st-error");
+  er.hidden = !j.error;
+  er.textContent = j.error ? "Error: " + j.error : "";
+  const terminal = ["done", "failed", "canceled"].includes(j.state);
+  $("cancel-btn").disabled = terminal;
+  $("prio-btn").disabled = terminal;
+  if (document.activeElement !== $("prio-input")) $("prio-input").value = j.priority;
+  const dl = $("download");
+  dl.hidden = j.state !== "done";
+  dl.href = "/v1/jobs/" + j.id + "/result";
+  dl.setAttribute("download", j.id + ".exr");
+  refreshPreview(j);
+}
+
+// The preview is fetched (so the token can be sent) whenever the job has new tiles; at most
+// one request in flight, and one more queued behind it.
+async function refreshPreview(j) {
+  const p = state.preview;
+  if (p.id === j.id && p.done === j.tiles.done && p.state === j.state) return;
+  if (p.busy) { p.again = true; return; }
+  p.busy = true;
+  const want = { id: j.id, done: j.tiles.done, state: j.state };
+  try {
+    const resp = await fetch("/v1/jobs/" + j.id + "/preview.png", { headers: headers() });
+    if (resp.ok) {
+      const blob = await resp.blob();
+      const url = URL.createObjectURL(blob);
+      const img = $("preview");
+      await new Promise((res) => { img.onload = res; img.onerror = res; img.src = url; });
+      if (p.url) URL.revokeObjectURL(p.url);
+      p.url = url;
+      Object.assign(p, want);
+      img.dataset.job = want.id;
+      img.dataset.tiles = String(want.done);
+    }
+  } catch (_) { /* the next event retries */ }
+  p.busy = false;
+  if (p.again) {
+    p.again = false;
+    const cur = selectedJob();
+    if (cur) refreshPreview(cur);
+  }
+}
+
+function renderWorkers() {
+  const body = $("workers-body");
+  body.replaceChildren();
+  const now = Date.now() / 1000;
+  if (!state.workers.length) {
+    body.append(el("tr", { class: "empty" }, el("td", { colspan: "7" }, "No workers connected.")));
+  }
+  for (const w of state.workers) {
+    const key = w.id + "/" + w.session;
+    // Throughput over the last ~10 s of samples.
+    const s = state.samples.get(key) || [];
+    s.push([now, w.tiles_done]);
+    while (s.length > 2 && now - s[0][0] > 10) s.shift();
+    state.samples.set(key, s);
+    const dt = s[s.length - 1][0] - s[0][0];
+    const rate = dt > 0.5 ? (s[s.length - 1][1] - s[0][1]) / dt : null;
+    // Health: failing if it failed a tile within the last minute.
+    const f = state.failures.get(key) || { n: w.tiles_failed, at: 0 };
+    if (w.tiles_failed > f.n) { f.at = now; }
+    f.n = w.tiles_failed;
+    state.failures.set(key, f);
+    const failing = now - f.at < 60;
+    const health = failing ? "failing" : w.busy > 0 ? "busy" : "idle";
+    body.append(el("tr", { class: "worker", "data-id": w.id },
+      el("td", { class: "mono" }, w.id),
+      el("td", {}, el("span", { class: "state " + (failing ? "failed" : w.busy ? "running" : "done") }, health)),
+      el("td", {}, `${w.busy}/${w.slots}`),
+      el("td", {}, w.tiles_done),
+      el("td", {}, rate == null ? "—" : rate.toFixed(1) + " tiles/s"),
+      el("td", {}, w.tiles_failed + (w.results_fenced ? ` (+${w.results_fenced} fenced)` : "")),
+      el("td", { class: "mono muted" }, w.peer || w.hostname)));
+  }
+}
+
+// --- actions ---------------------------------------------------------------------------------
+async function act(label, fn) {
+  const msg = $("action-msg");
+  msg.className = "muted";
+  msg.textContent = label + "…";
+  try {
+    await fn();
+    msg.textContent = label + ": ok";
+  } catch (e) {
+    msg.className = "error";
+    msg.textContent = label + ": " + e.message;
+  }
+}
+
+$("cancel-btn").addEventListener("click", () => {
+  const j = selectedJob();
+  if (j) act("cancel", () => api("POST", "/v1/jobs/" + j.id + "/cancel"));
+});
+
+$("prio-btn").addEventListener("click", () => {
+  const j = selectedJob();
+  const p = Number($("prio-input").value);
+  if (j) act("priority " + p, () => api("POST", "/v1/jobs/" + j.id + "/priority", JSON.stringify({ priority: p }), "application/json"));
+});
+
+$("delete-btn").addEventListener("click", () => {
+  const j = selectedJob();
+  if (j && confirm("Delete job " + j.id + " and its files?")) {
+    act("delete", async () => {
+      await api("DELETE", "/v1/jobs/" + j.id);
+      state.selected = null;
+    });
+  }
+});
+
+// With a token, a plain link cannot authenticate: fetch the EXR and hand the browser a blob.
+$("download").addEventListener("click", async (e) => {
+  if (!state.token) return;
+  e.preventDefault();
+  const j = selectedJob();
+  if (!j) return;
+  act("download", async () => {
+    const resp = await fetch("/v1/jobs/" + j.id + "/result", { headers: headers() });
+    if (!resp.ok) throw new Error("status " + resp.status);
+    const url = URL.createObjectURL(await resp.blob());
+    const a = el("a", { href: url, download: j.id + ".exr" });
+    document.body.append(a);
+    a.click();
+    a.remove();
+    setTimeout(() => URL.revokeObjectURL(url), 10000);
+  });
+});
+
+$("submit-form").addEventListener("submit", async (e) => {
+  e.preventDefault();
+  const msg = $("submit-msg");
+  const file = $("scene-file").files[0];
+  if (!file) { msg.className = "error"; msg.textContent = "choose a scene file"; return; }
+  const settings = {};
+  const num = (id, key) => { const v = $(id).value.trim(); if (v !== "") settings[key] = Number(v); };
+  num("width", "width");
+  num("height", "height");
+  num("spp", "spp");
+  num("tile-size", "tile_size");
+  num("priority", "priority");
+  num("seed", "seed");
+  settings.method = $("method").value;
+  const extra = $("extra").value.trim();
+  if (extra) {
+    try { Object.assign(settings, JSON.parse(extra)); } catch (err) {
+      msg.className = "error"; msg.textContent = "more settings: not JSON (" + err.message + ")"; return;
+    }
+  }
+  const form = new FormData();
+  form.append("scene", file, file.name);
+  form.append("settings", new Blob([JSON.stringify(settings)], { type: "application/json" }));
+  msg.className = "muted";
+  msg.textContent = "uploading…";
+  $("submit-btn").disabled = true;
+  try {
+    const job = await api("POST", "/v1/jobs", form);
+    msg.className = "ok";
+    msg.textContent = "submitted " + job.id;
+    msg.dataset.job = job.id;
+    state.selected = job.id;
+    renderJobs();
+    renderDetail();
+  } catch (err) {
+    msg.className = "error";
+    msg.textContent = err.message;
+  } finally {
+    $("submit-btn").disabled = false;
+  }
+});
+
+follow();
