@@ -13,6 +13,8 @@ const state = {
   samples: new Map(),
   failures: new Map(),
   preview: { id: null, done: -1, busy: false, again: false, url: null },
+  // The priority field is being edited: events must not overwrite it.
+  prioDirty: false,
 };
 
 // --- HTTP --------------------------------------------------------------------------------
@@ -195,7 +197,7 @@ function renderJobs() {
       el("td", {}, `${j.width}×${j.height} ${j.method} ${j.spp}spp`),
       el("td", {}, j.priority),
       el("td", {}, j.state === "running" ? fmtSecs(j.eta) : j.state === "done" ? "done" : "—"));
-    tr.addEventListener("click", () => { state.selected = j.id; renderJobs(); renderDetail(); });
+    tr.addEventListener("click", () => { state.selected = j.id; state.prioDirty = false; renderJobs(); renderDetail(); });
     body.append(tr);
   }
 }
@@ -215,6 +217,7 @@ function renderDetail() {
   if (!j) return;
   const pct = Math.floor(j.progress * 1000) / 10;
   $("detail-bar").style.width = pct + "%";
+  $("detail-bar").parentElement.classList.toggle("done", j.state === "done");
   $("detail-pct").textContent = pct.toFixed(pct < 100 ? 1 : 0) + "%";
   $("detail").dataset.progress = String(j.progress);
   const t = j.tiles;
@@ -238,7 +241,7 @@ function renderDetail() {
   const terminal = ["done", "failed", "canceled"].includes(j.state);
   $("cancel-btn").disabled = terminal;
   $("prio-btn").disabled = terminal;
-  if (document.activeElement !== $("prio-input")) $("prio-input").value = j.priority;
+  if (!state.prioDirty) $("prio-input").value = j.priority;
   const dl = $("download");
   dl.hidden = j.state !== "done";
   dl.href = "/v1/jobs/" + j.id + "/result";
@@ -329,9 +332,12 @@ $("cancel-btn").addEventListener("click", () => {
   if (j) act("cancel", () => api("POST", "/v1/jobs/" + j.id + "/cancel"));
 });
 
+$("prio-input").addEventListener("input", () => { state.prioDirty = true; });
+
 $("prio-btn").addEventListener("click", () => {
   const j = selectedJob();
   const p = Number($("prio-input").value);
+  state.prioDirty = false;
   if (j) act("priority " + p, () => api("POST", "/v1/jobs/" + j.id + "/priority", JSON.stringify({ priority: p }), "application/json"));
 });
 

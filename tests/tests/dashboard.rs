@@ -1,0 +1,328 @@
+//! The dashboard in a real browser: the real `hemifarm serve` on random loopback ports,
+//! headless Chromium driven by chromedriver over the WebDriver HTTP protocol (plain JSON
+//! calls). The test submits `tests/scenes/room.gltf` from the page's form, watches the job's
+//! progress bar reach 100% from the event stream, checks the preview image and the EXR
+//! download link, re-prioritises and cancels a second job with the page's buttons, and saves a
+//! screenshot.
+//!
+//! Needs Debian's `chromium` and `chromium-driver` (or `HEMIFARM_CHROMIUM` /
+//! `HEMIFARM_CHROMEDRIVER`); without them the test says so and skips.
+
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use tests::{Coordinator, TempDir, free_port, scene};
+
+const ELEMENT: &str = "element-6066-11e4-a52e-4f735466cecf";
+
+fn find_tool(env: &str, default: &str) -> Option<PathBuf> {
+    let p = std::env::var_os(env).map(PathBuf::from).unwrap_or_else(|| PathBuf::from(default));
+    p.exists().then_some(p)
+}
+
+/// A chromedriver process and one browser session on it.
+struct Browser {
+    driver: Child,
+    base: String,
+    session: String,
+    http: reqwest::blocking::Client,
+}
+
+impl Browser {
+    fn start(chromium: &Path, chromedriver: &Path, profile: &Path, log: &Path) -> Browser {
+        let port = free_port();
+        let log_file = std::fs::File::create(log).unwrap();
+        let driver = Command::new(chromedriver)
+            .arg(format!("--port={port}"))
+            .stdin(Stdio::null())
+            .stdout(log_file.try_clone().unwrap())
+            .stderr(log_file)
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {}: {e}", chromedriver.display()));
+        let http = reqwest::blocking::Client::builder().timeout(Duration::from_secs(90)).build().unwrap();
+        let base = format!("http://127.0.0.1:{port}");
+        let mut b = Browser { driver, base, session: String::new(), http };
+        let t = Instant::now();
+        loop {
+            if let Ok(r) = b.http.get(format!("{}/status", b.base)).send() {
+                if r.json::<Value>().is_ok_and(|v| v["value"]["ready"] == true) {
+                    break;
+                }
+            }
+            assert!(t.elapsed() < Duration::from_secs(20), "chromedriver did not start; log:\n{}", read(log));
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        let caps = json!({"capabilities": {"alwaysMatch": {
+            "browserName": "chrome",
+            "goog:chromeOptions": {
+                "binary": chromium.display().to_string(),
+                "args": [
+                    "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                    "--disable-component-update", "--no-first-run", "--disable-quic", "--disable-sync",
+                    "--disable-dev-shm-usage", "--window-size=1400,1100",
+                    format!("--user-data-dir={}", profile.display()),
+                ],
+            },
+        }}});
+        let v = b.call("POST", "/session", caps);
+        b.session = v["sessionId"].as_str().unwrap_or_else(|| panic!("no session: {v}")).to_string();
+        b
+    }
+
+    /// One WebDriver command; returns its `value`, panics on a WebDriver error.
+    fn call(&self, method: &str, path: &str, body: Value) -> Value {
+        let url = if path == "/session" { format!("{}{path}", self.base) } else { format!("{}/session/{}{path}", self.base, self.session) };
+        let req = match method {
+            "GET" => self.http.get(&url),
+            "DELETE" => self.http.delete(&url),
+            _ => self.http.post(&url).json(&body),
+        };
+        let resp = req.send().unwrap_or_else(|e| panic!("WebDriver {method} {path}: {e}"));
+        let status = resp.status();
+        let v: Value = resp.json().unwrap_or(Value::Null);
+        assert!(status.is_success(), "WebDriver {method} {path} → {status}: {v}");
+        v["value"].clone()
+    }
+
+    fn goto(&self, url: &str) {
+        self.call("POST", "/url", json!({"url": url}));
+    }
+
+    fn find(&self, css: &str) -> String {
+        let v = self.call("POST", "/element", json!({"using": "css selector", "value": css}));
+        v[ELEMENT].as_str().unwrap_or_else(|| panic!("no element {css}: {v}")).to_string()
+    }
+
+    fn type_into(&self, css: &str, text: &str) {
+        let e = self.find(css);
+        if !css.contains("file") {
+            self.call("POST", &format!("/element/{e}/clear"), json!({}));
+        }
+        self.call("POST", &format!("/element/{e}/value"), json!({"text": text}));
+    }
+
+    fn click(&self, css: &str) {
+        let e = self.find(css);
+        self.call("POST", &format!("/element/{e}/click"), json!({}));
+    }
+
+    fn js(&self, script: &str) -> Value {
+        self.call("POST", "/execute/sync", json!({"script": script, "args": []}))
+    }
+
+    fn js_async(&self, script: &str) -> Value {
+        self.call("POST", "/execute/async", json!({"script": script, "args": []}))
+    }
+
+    /// Polls `script` until it returns something other than null/false.
+    fn wait_js(&self, what: &str, timeout: Duration, script: &str) -> Value {
+        let t = Instant::now();
+        loop {
+            let v = self.js(script);
+            if !(v.is_null() || v == false) {
+                return v;
+            }
+            assert!(t.elapsed() < timeout, "timed out waiting for {what}; page says: {}", self.js("return document.body.innerText"));
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    fn screenshot(&self, path: &Path) -> usize {
+        let v = self.call("GET", "/screenshot", Value::Null);
+        let png = base64_decode(v.as_str().unwrap());
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "the screenshot is not a PNG");
+        std::fs::write(path, &png).unwrap();
+        png.len()
+    }
+}
+
+impl Drop for Browser {
+    fn drop(&mut self) {
+        if !self.session.is_empty() {
+            let _ = self.http.delete(format!("{}/session/{}", self.base, self.session)).send();
+        }
+        let _ = self.driver.kill();
+        let _ = self.driver.wait();
+    }
+}
+
+/// Standard base64 (WebDriver screenshots), padding and whitespace ignored.
+fn base64_decode(s: &str) -> Vec<u8> {
+    let val = |c: u8| match c {
+        b'A'..=b'Z' => Some(c - b'A'),
+        b'a'..=b'z' => Some(c - b'a' + 26),
+        b'0'..=b'9' => Some(c - b'0' + 52),
+        b'+' => Some(62),
+        b'/' => Some(63),
+        _ => None,
+    };
+    let (mut out, mut acc, mut bits) = (Vec::with_capacity(s.len() * 3 / 4), 0u32, 0);
+    for v in s.bytes().filter_map(val) {
+        acc = (acc << 6) | v as u32;
+        bits += 6;
+        if bits >= 8 {
+            bits -= 8;
+            out.push((acc >> bits) as u8);
+        }
+    }
+    out
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_default()
+}
+
+#[test]
+fn dashboard_submits_watches_previews_downloads_reprioritises_and_cancels() {
+    let (Some(chromium), Some(chromedriver)) =
+        (find_tool("HEMIFARM_CHROMIUM", "/usr/bin/chromium"), find_tool("HEMIFARM_CHROMEDRIVER", "/usr/bin/chromedriver"))
+    else {
+        eprintln!(
+            "SKIPPED dashboard browser test: chromium and/or chromedriver not found \
+             (apt-get install -y chromium chromium-driver, or set HEMIFARM_CHROMIUM / HEMIFARM_CHROMEDRIVER)"
+        );
+        return;
+    };
+    let dir = TempDir::new("dashboard");
+    let c = Coordinator::start(dir.path(), &["--local-workers", "2"]);
+    let profile = dir.path().join("chromium-profile");
+    std::fs::create_dir_all(&profile).unwrap();
+    let b = Browser::start(&chromium, &chromedriver, &profile, &dir.path().join("chromedriver.log"));
+    let page = format!("http://127.0.0.1:{}/", c.http_port);
+    b.goto(&page);
+    assert_eq!(b.js("return document.title"), "hemifarm");
+    b.wait_js("the event stream", Duration::from_secs(20), "return document.getElementById('conn').textContent === 'live'");
+    // The worker list fills from the stream: the embedded worker with 2 slots.
+    b.wait_js(
+        "the worker row",
+        Duration::from_secs(20),
+        "const r = document.querySelector('#workers-body tr.worker'); return r && r.innerText.includes('/2')",
+    );
+
+    // Submit room.gltf from the form at a small size.
+    let room = scene("room.gltf");
+    b.type_into("#scene-file", &room.canonicalize().unwrap().display().to_string());
+    b.type_into("#width", "128");
+    b.type_into("#height", "96");
+    b.type_into("#spp", "64");
+    b.type_into("#tile-size", "16");
+    b.click("#submit-btn");
+    let id = b.wait_js("the submission", Duration::from_secs(30), "const m = document.getElementById('submit-msg'); return m.dataset.job || (m.className === 'error' ? 'ERROR: ' + m.textContent : null)");
+    let id = id.as_str().unwrap().to_string();
+    assert!(!id.starts_with("ERROR"), "the page could not submit: {id}");
+    let api = c.http.job(&id);
+    assert_eq!(
+        (api["width"].as_u64(), api["height"].as_u64(), api["spp"].as_u64(), api["tile_size"].as_u64()),
+        (Some(128), Some(96), Some(64), Some(16)),
+        "{api}"
+    );
+
+    // Watch the row's progress bar until it says 100%, noting what it showed on the way.
+    let row = format!("document.querySelector('tr.job[data-id=\"{id}\"]')");
+    let mut seen = Vec::new();
+    let t = Instant::now();
+    loop {
+        let v = b.js(&format!(
+            "const r = {row}; if (!r) return null; const bar = r.querySelector('.progress-bar'); \
+             return [r.dataset.state, Number(bar.dataset.progress), bar.innerText, document.getElementById('detail-pct').innerText]"
+        ));
+        if let Some(a) = v.as_array() {
+            let p = a[1].as_f64().unwrap();
+            if seen.last() != Some(&p) {
+                seen.push(p);
+            }
+            if a[0] == "done" {
+                assert_eq!(p, 1.0, "{v}");
+                assert_eq!(a[2], "100%", "{v}");
+                assert_eq!(a[3], "100%", "{v}");
+                break;
+            }
+            assert!(a[0] != "failed", "the job failed: {}", c.http.job(&id));
+        }
+        assert!(t.elapsed() < Duration::from_secs(180), "progress never reached 100%: {seen:?}; {}", c.http.job(&id));
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    eprintln!("progress seen by the page: {seen:?}");
+    assert!(seen.windows(2).all(|w| w[0] <= w[1]), "progress went backwards: {seen:?}");
+
+    // The preview shows the finished frame: all 48 tiles, at the job's size.
+    let total = api["tiles"]["total"].as_u64().unwrap();
+    let img = b.wait_js(
+        "the final preview",
+        Duration::from_secs(20),
+        &format!(
+            "const i = document.getElementById('preview'); \
+             return i.complete && i.dataset.job === '{id}' && i.dataset.tiles === '{total}' ? [i.naturalWidth, i.naturalHeight] : null"
+        ),
+    );
+    assert_eq!(img, json!([128, 96]));
+    // …and it is not black: sample the image's pixels in a canvas.
+    let mean = b.js("const i = document.getElementById('preview'); const c = document.createElement('canvas'); \
+         c.width = i.naturalWidth; c.height = i.naturalHeight; const g = c.getContext('2d'); g.drawImage(i, 0, 0); \
+         const d = g.getImageData(0, 0, c.width, c.height).data; let s = 0; \
+         for (let k = 0; k < d.length; k += 4) s += d[k] + d[k + 1] + d[k + 2]; return s / (d.length / 4) / 3");
+    assert!(mean.as_f64().unwrap() > 10.0, "the preview is (nearly) black: mean {mean}");
+    // Stats are shown.
+    let rays = b.js("return document.getElementById('st-rays').innerText");
+    assert!(rays.as_str().is_some_and(|s| s != "—" && !s.is_empty()), "{rays}");
+
+    // The download link is shown and serves the EXR the API serves.
+    let href = b.wait_js(
+        "the download link",
+        Duration::from_secs(10),
+        "const a = document.getElementById('download'); return a.hidden ? null : a.href",
+    );
+    assert_eq!(href, json!(format!("{page}v1/jobs/{id}/result")));
+    let got = b.js_async(
+        "const done = arguments[arguments.length - 1]; const a = document.getElementById('download'); \
+         fetch(a.href).then(r => r.arrayBuffer().then(buf => { const u = new Uint8Array(buf); \
+         done([r.status, r.headers.get('content-type'), buf.byteLength, Array.from(u.slice(0, 4))]); })).catch(e => done(String(e)))",
+    );
+    let exr = c.http.raw_get(&format!("/v1/jobs/{id}/result")).unwrap().bytes().unwrap();
+    assert_eq!(got[0], 200, "{got}");
+    assert_eq!(got[1], "image/x-exr", "{got}");
+    assert_eq!(got[2].as_u64(), Some(exr.len() as u64), "{got}");
+    assert_eq!(got[3], json!([0x76, 0x2f, 0x31, 0x01]), "not an OpenEXR file: {got}");
+
+    let shot = dir.path().join("dashboard.png");
+    let size = b.screenshot(&shot);
+    let keep = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("dashboard.png");
+    std::fs::copy(&shot, &keep).unwrap();
+    eprintln!("screenshot ({size} bytes): {}", keep.display());
+    assert!(size > 20_000, "the screenshot is suspiciously small ({size} bytes)");
+
+    // A long job: re-prioritise and cancel it with the page's buttons.
+    let long = c.http.submit_ok(&scene("room.gltf"), r#"{"width":512,"height":512,"spp":4096,"tile_size":16}"#);
+    b.wait_js("the long job's row", Duration::from_secs(10), &format!("return !!document.querySelector('tr.job[data-id=\"{long}\"]')"));
+    b.click(&format!("tr.job[data-id=\"{long}\"]"));
+    b.wait_js(
+        "the long job's detail",
+        Duration::from_secs(10),
+        &format!("return document.getElementById('detail-id').textContent === '{long}'"),
+    );
+    b.type_into("#prio-input", "9");
+    b.click("#prio-btn");
+    let t = Instant::now();
+    while c.http.job(&long)["priority"] != 9 {
+        assert!(
+            t.elapsed() < Duration::from_secs(10),
+            "the priority button did nothing: {}",
+            b.js("return document.getElementById('action-msg').innerText")
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    b.wait_js(
+        "the new priority in the row",
+        Duration::from_secs(10),
+        &format!("const r = document.querySelector('tr.job[data-id=\"{long}\"]'); return r && r.children[4].innerText === '9'"),
+    );
+    b.click("#cancel-btn");
+    b.wait_js(
+        "the canceled state",
+        Duration::from_secs(10),
+        &format!("const r = document.querySelector('tr.job[data-id=\"{long}\"]'); return r && r.dataset.state === 'canceled'"),
+    );
+    assert_eq!(c.http.job(&long)["state"], "canceled");
+    b.screenshot(&PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("dashboard-canceled.png"));
+}
