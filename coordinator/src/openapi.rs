@@ -67,7 +67,8 @@ fn settings_example() -> Value {
         "width": 256, "height": 256, "method": "path", "spp": 16, "seed": 0, "max_depth": 64,
         "camera": null, "cells_z": 16, "cells_phi": 32, "hemi_depth": null,
         "cache_capacity": null, "supercell": 2, "shadow_rays": 10, "light_removal": "exact",
-        "walk": "serpentine", "reuse_guard": "plane", "projection": "fast", "cell_paths": 1,
+        "walk": "serpentine", "reuse_guard": "visibility", "projection": "fast", "cell_paths": 1,
+        "share_hemispheres": true,
     })
 }
 
@@ -105,9 +106,10 @@ fn render_settings_schema() -> Value {
             "shadow_rays": u("Shadow rays per area light for the direct term."),
             "light_removal": e(&["exact", "clip"], "hemicache: how light is kept out of the hemisphere."),
             "walk": e(&["serpentine", "hilbert"], "Pixel order within a tile."),
-            "reuse_guard": e(&["none", "plane", "occlusion"], "hemicache: when a cache point may be reused."),
+            "reuse_guard": e(&["none", "plane", "visibility", "occlusion"], "hemicache: when a cache point may be reused."),
             "projection": e(&["atan2", "fast"], "hemicache: how a cache point is mapped to its cell."),
             "cell_paths": u("hemicache: paths traced per new cell."),
+            "share_hemispheres": {"type": "boolean", "description": "hemicache: camera samples of a pixel on the same surface share one hemisphere."},
         },
     })
 }
