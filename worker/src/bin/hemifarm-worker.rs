@@ -50,9 +50,7 @@ fn main() -> Result<()> {
     if let Some(id) = args.id {
         cfg.worker_id = id;
     }
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()?;
+    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     let (health_listen, coordinator) = (args.health_listen, cfg.coordinator.clone());
     rt.block_on(async move {
         if let Some(addr) = health_listen {

@@ -102,12 +102,42 @@ pub fn project(
 ) -> u64 {
     match projection {
         Projection::Atan2 => project_scalar(cache, x, f, grid, guard, cluster, buf),
-        Projection::Fast => project_vectorised(cache, x, f, grid, guard, cluster, buf),
+        Projection::Fast => project_fast(cache, x, f, grid, guard, cluster, buf),
     }
+}
+
+/// The vectorised projection, compiled a second time for AVX2 + FMA (8 lanes instead of SSE's 4)
+/// and chosen at run time, so one binary runs everywhere and uses the wider units where present.
+fn project_fast(cache: &Cache, x: Vec3A, f: &Frame, grid: &CellGrid, guard: ReuseGuard, cluster: u32, buf: &mut CellBuffer) -> u64 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU supports AVX2 and FMA (checked just above), the only requirement
+            // of calling a `#[target_feature(enable = "avx2,fma")]` function.
+            #[allow(unsafe_code)]
+            return unsafe { project_vectorised_avx2(cache, x, f, grid, guard, cluster, buf) };
+        }
+    }
+    project_vectorised(cache, x, f, grid, guard, cluster, buf)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn project_vectorised_avx2(
+    cache: &Cache,
+    x: Vec3A,
+    f: &Frame,
+    grid: &CellGrid,
+    guard: ReuseGuard,
+    cluster: u32,
+    buf: &mut CellBuffer,
+) -> u64 {
+    project_vectorised(cache, x, f, grid, guard, cluster, buf)
 }
 
 /// Two passes: a branch-free pass over all points (tests, distance, z and φ, written so the
 /// compiler vectorises it), then a scalar pass that bins the survivors.
+#[inline(always)]
 fn project_vectorised(cache: &Cache, x: Vec3A, f: &Frame, grid: &CellGrid, guard: ReuseGuard, cluster: u32, buf: &mut CellBuffer) -> u64 {
     let n = cache.len();
     let (t, b, nn) = (f.t, f.b, f.n);
