@@ -3,8 +3,9 @@
 Usage: python peer_mitsuba.py SCENE.gltf --spp 4,16,64 --out DIR [--seed S] [--res N]
 
 Converts the scene with evalcommon (the same conversion as the references), then for each spp
-renders once untimed (Dr.Jit compiles its kernels for that size) and once timed, writes the
-timed image to DIR/<scene>_mitsuba_<spp>spp.exr and prints one CSV row per spp on stdout:
+renders once untimed (Dr.Jit compiles its kernels for that size) and twice timed with the same
+seed (the same image; the faster time is kept, as the bench does for its own curves), writes the
+image to DIR/<scene>_mitsuba_<spp>spp.exr and prints one CSV row per spp on stdout:
 renderer,variant,scene,width,height,spp,seconds,load_s,warmup_s,exr
 Scoring is left to the bench, so Mitsuba and hemifarm images go through the same metric code.
 """
@@ -38,9 +39,11 @@ def main():
         t = time.perf_counter()
         ec.render(scene, spp, a.seed + 1000 + i)
         warm = time.perf_counter() - t
-        t = time.perf_counter()
-        img = ec.render(scene, spp, a.seed + i)
-        dt = time.perf_counter() - t
+        dt = float("inf")
+        for _ in range(2):
+            t = time.perf_counter()
+            img = ec.render(scene, spp, a.seed + i)
+            dt = min(dt, time.perf_counter() - t)
         path = os.path.abspath(os.path.join(a.out, "%s_mitsuba_%dspp.exr" % (name, spp)))
         ec.write_exr(path, img)
         h, w = img.shape[:2]

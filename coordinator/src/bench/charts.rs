@@ -144,18 +144,23 @@ pub fn render(out: &Path, c: &Chart) -> Result<()> {
     Ok(())
 }
 
-/// Groups rows into series by label, points sorted by x.
-fn series_by<'a>(rows: impl Iterator<Item = &'a Row>, label: impl Fn(&Row) -> String, xy: impl Fn(&Row) -> (f64, f64)) -> Vec<Series> {
-    let mut m: BTreeMap<String, Vec<(f64, f64)>> = BTreeMap::new();
+/// (order key, x, y) points sorted by the key, as (x, y).
+fn by_budget(mut v: Vec<(f64, f64, f64)>) -> Vec<(f64, f64)> {
+    v.sort_by(|a, b| a.0.total_cmp(&b.0));
+    v.into_iter().map(|p| (p.1, p.2)).collect()
+}
+
+/// Groups rows into series by label; `kxy` gives (order key, x, y), points joined in key order.
+fn series_by<'a>(
+    rows: impl Iterator<Item = &'a Row>,
+    label: impl Fn(&Row) -> String,
+    kxy: impl Fn(&Row) -> (f64, f64, f64),
+) -> Vec<Series> {
+    let mut m: BTreeMap<String, Vec<(f64, f64, f64)>> = BTreeMap::new();
     for r in rows {
-        m.entry(label(r)).or_default().push(xy(r));
+        m.entry(label(r)).or_default().push(kxy(r));
     }
-    m.into_iter()
-        .map(|(label, mut points)| {
-            points.sort_by(|a, b| a.0.total_cmp(&b.0));
-            Series { label, points, dashed: false }
-        })
-        .collect()
+    m.into_iter().map(|(label, points)| Series { label, points: by_budget(points), dashed: false }).collect()
 }
 
 /// Every chart the bench draws, from this run's rows.
@@ -166,14 +171,15 @@ pub fn plan_charts(rows: &[Row], peers: &[PeerRow], farm: Option<&[(u32, f64)]>)
     for scene in scenes {
         let mine: Vec<&Row> = rows.iter().filter(|r| r.stage == "curve" && r.scene == scene).collect();
         let width = mine.first().map(|r| r.width).unwrap_or(256);
-        let mut series = series_by(mine.iter().copied(), |r| r.series(), |r| (r.seconds, r.relmse));
-        let mut pm: BTreeMap<String, Vec<(f64, f64)>> = BTreeMap::new();
+        // Curve points join in order of budget (spp), not of measured time, so a noisy timing
+        // shows as a kink instead of reordering the curve.
+        let mut series = series_by(mine.iter().copied(), |r| r.series(), |r| (r.spp as f64, r.seconds, r.relmse));
+        let mut pm: BTreeMap<String, Vec<(f64, f64, f64)>> = BTreeMap::new();
         for p in peers.iter().filter(|p| p.scene == scene && p.width == width) {
-            pm.entry(p.series()).or_default().push((p.seconds, p.relmse));
+            pm.entry(p.series()).or_default().push((p.spp as f64, p.seconds, p.relmse));
         }
-        for (label, mut points) in pm {
-            points.sort_by(|a, b| a.0.total_cmp(&b.0));
-            series.push(Series { label, points, dashed: true });
+        for (label, points) in pm {
+            series.push(Series { label, points: by_budget(points), dashed: true });
         }
         charts.push(Chart {
             name: format!("curve_{scene}"),
@@ -194,10 +200,10 @@ pub fn plan_charts(rows: &[Row], peers: &[PeerRow], farm: Option<&[(u32, f64)]>)
             ylabel: "super-cells filled from the cache".into(),
             logx: true,
             logy: false,
-            series: series_by(stage("tile"), |_| "cache-hit ratio".into(), |r| (r.tile as f64, r.cache_hit_ratio)),
+            series: series_by(stage("tile"), |_| "cache-hit ratio".into(), |r| (r.tile as f64, r.tile as f64, r.cache_hit_ratio)),
         });
-        let mut seam = series_by(stage("tile"), |_| "relMSE in 4-px seam bands".into(), |r| (r.tile as f64, r.seam_relmse));
-        seam.extend(series_by(stage("tile"), |_| "relMSE in tile interiors".into(), |r| (r.tile as f64, r.interior_relmse)));
+        let mut seam = series_by(stage("tile"), |_| "relMSE in 4-px seam bands".into(), |r| (r.tile as f64, r.tile as f64, r.seam_relmse));
+        seam.extend(series_by(stage("tile"), |_| "relMSE in tile interiors".into(), |r| (r.tile as f64, r.tile as f64, r.interior_relmse)));
         charts.push(Chart {
             name: "seams".into(),
             title: "hemicache: error along tile seams against tile interiors (room)".into(),
@@ -216,13 +222,17 @@ pub fn plan_charts(rows: &[Row], peers: &[PeerRow], farm: Option<&[(u32, f64)]>)
             ylabel: "cells traced per pixel".into(),
             logx: true,
             logy: false,
-            series: series_by(stage("resolution"), |_| "cells traced per pixel".into(), |r| (r.width as f64, r.cells_traced_per_pixel)),
+            series: series_by(
+                stage("resolution"),
+                |_| "cells traced per pixel".into(),
+                |r| (r.width as f64, r.width as f64, r.cells_traced_per_pixel),
+            ),
         });
     }
     if stage("capacity").next().is_some() {
         let cap = |r: &Row| r.cache_capacity as f64 / (r.cells_z * r.cells_phi) as f64;
-        let mut s = series_by(stage("capacity"), |_| "projection share of thread time".into(), |r| (cap(r), r.projection_share));
-        s.extend(series_by(stage("capacity"), |_| "cache-hit ratio".into(), |r| (cap(r), r.cache_hit_ratio)));
+        let mut s = series_by(stage("capacity"), |_| "projection share of thread time".into(), |r| (cap(r), cap(r), r.projection_share));
+        s.extend(series_by(stage("capacity"), |_| "cache-hit ratio".into(), |r| (cap(r), cap(r), r.cache_hit_ratio)));
         charts.push(Chart {
             name: "projection_vs_capacity".into(),
             title: "hemicache: projection share against cache capacity (room)".into(),

@@ -18,6 +18,8 @@ pub struct Run {
     pub label: String,
     pub settings: RenderSettings,
     pub tile: u32,
+    /// Times rendered; the fastest counts (the image is the same every time).
+    pub repeats: u32,
 }
 
 #[derive(Debug)]
@@ -61,7 +63,10 @@ impl Plan {
         let tile = 32;
         let mut runs = Vec::new();
         let mut add = |stage: &'static str, scene: &str, label: String, settings: RenderSettings, tile: u32| {
-            runs.push(Run { stage, scene: scene.to_string(), label, settings, tile });
+            // The speed/accuracy curves and the paper's comparison carry the headline ratios:
+            // best of two against load spikes. Sweeps are compared on CPU time instead.
+            let repeats = if !quick && (stage == "curve" || stage == "paper") { 2 } else { 1 };
+            runs.push(Run { stage, scene: scene.to_string(), label, settings, tile, repeats });
         };
 
         // Quick images are 64² (a 4× box-downsampled reference); cells shrink with them so each

@@ -260,7 +260,8 @@ pub fn write(i: &Input) -> Result<()> {
     // --- headline -----------------------------------------------------------------------------
     s.push_str("## Headline\n\n");
     s.push_str(
-        "Equal time T = the wall time of the default hemicache render (1 spp) of each scene. Other methods' relMSE at T\n\
+        "Equal time T = the wall time of the default hemicache render (1 spp) of each scene. Curve and paper-comparison
+renders (ours and Mitsuba's) are each timed twice and the faster time kept. Other methods' relMSE at T\n\
          is read off their measured curves in log-log (a `~` marks extrapolation with slope −1 beyond the measured points;
 `≤` means the curve's cheapest run already reached the target).\n\n",
     );
@@ -299,7 +300,7 @@ pub fn write(i: &Input) -> Result<()> {
     hseries.dedup();
     hseries.retain(|h| plan.curve_scenes.iter().any(|sc| curve(rows, sc, h).len() > 1));
     let _ = writeln!(s, "| scene | {} | path | Mitsuba | path / Mitsuba | best hemicache / Mitsuba |", hseries.join(" | "));
-    let _ = writeln!(s, "|---|{}---:|---:|---:|---:|", "---:|".repeat(hseries.len() + 1));
+    let _ = writeln!(s, "|---|{}", "---:|".repeat(hseries.len() + 4));
     for scene in &plan.curve_scenes {
         let width = rows.iter().find(|r| r.stage == "curve" && &r.scene == scene).map(|r| r.width).unwrap_or(256);
         let hs: Vec<Read> = hseries.iter().map(|h| time_to(&curve(rows, scene, h), target)).collect();

@@ -136,9 +136,18 @@ impl Context {
         self.reference(&run.scene)?;
         let scene = &self.scenes[&run.scene];
         let opts = FrameOptions { threads, tile_size: run.tile, reverse_order: false };
-        let cpu0 = process_cpu_seconds();
-        let frame = render_frame(scene, &run.settings, &opts, &|_, _| {})?;
-        let cpu = process_cpu_seconds() - cpu0;
+        // Renders are deterministic, so a repeat changes only the timing: keep the fastest,
+        // the one least disturbed by other processes.
+        let mut best: Option<(worker::Frame, f64)> = None;
+        for _ in 0..run.repeats.max(1) {
+            let cpu0 = process_cpu_seconds();
+            let frame = render_frame(scene, &run.settings, &opts, &|_, _| {})?;
+            let cpu = process_cpu_seconds() - cpu0;
+            if best.as_ref().is_none_or(|b| frame.seconds < b.0.seconds) {
+                best = Some((frame, cpu));
+            }
+        }
+        let (frame, cpu) = best.expect("at least one render");
         let reference = &self.refs[&run.scene];
         let s = &run.settings;
         let (w, h) = (frame.film.rect.w, frame.film.rect.h);

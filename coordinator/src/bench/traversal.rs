@@ -178,7 +178,7 @@ fn measure(scene: &str, bvh: &Bvh, rays: &[TestRay], repeats: usize) -> Vec<Trav
 }
 
 pub fn run(plan: &Plan, scene_dir: &Path) -> Result<Vec<TraversalRow>> {
-    let repeats = if plan.quick { 2 } else { 7 };
+    let repeats = if plan.quick { 2 } else { 9 };
     let size = plan.traversal_size;
     let mut out = Vec::new();
 
