@@ -125,7 +125,9 @@ where
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .label_font(("sans-serif", 13))
-        .position(SeriesLabelPosition::UpperRight)
+        // Log-log error curves fall to the lower right; the fractions and counts of the other
+        // charts sit high, so their legend goes where the plot is empty.
+        .position(if c.logy { SeriesLabelPosition::UpperRight } else { SeriesLabelPosition::MiddleRight })
         .draw()?;
     root.present()?;
     Ok(())

@@ -348,7 +348,7 @@ renders (ours and Mitsuba's) are each timed twice and the faster time kept. Othe
         let _ = writeln!(
             s,
             "| hemicache relMSE at equal time ≤ 0.5× Mitsuba, lum within 2% ({scene}) | {}× Mitsuba{}, lum {} | {} |",
-            sig(*ratio, 2),
+            sig(*ratio, 3),
             if *extra { " (Mitsuba extrapolated)" } else { "" },
             sig(*lum, 4),
             met(*ratio <= 0.5 && (lum - 1.0).abs() <= 0.02)
