@@ -94,7 +94,7 @@ fn render_settings_schema() -> Value {
             "width": ou("Image width; null: the scene's extras.resolution, else 512."),
             "height": ou("Image height; null: from the width at the camera's aspect."),
             "method": e(&["path", "hemicache"], "path: path tracing with NEE (reference); hemicache: the paper's hemisphere cache."),
-            "spp": ou("Samples per pixel; null: 64 for path, 1 for hemicache."),
+            "spp": ou("Samples per pixel; null: 64 for path, 8 for hemicache (samples on one surface share a hemisphere)."),
             "seed": u("Seed of every pixel's random streams."),
             "max_depth": u("Maximum path length in segments."),
             "camera": ou("Camera node index; null: the first perspective camera."),

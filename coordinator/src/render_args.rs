@@ -47,7 +47,8 @@ pub struct RenderArgs {
     /// Integrator.
     #[arg(long, value_enum, default_value = "path")]
     pub method: MethodArg,
-    /// Samples (camera rays) per pixel (default: 64 for path, 1 for hemicache).
+    /// Samples (camera rays) per pixel (default: 64 for path, 8 for hemicache, whose samples on one
+    /// surface share a hemisphere).
     #[arg(long)]
     pub spp: Option<u32>,
     /// Maximum path length in segments (default 64, Mitsuba's max_depth; the paper's baseline is 5).
@@ -74,7 +75,7 @@ pub struct RenderArgs {
     /// Hemicache: super-cell edge in cells (default 2 = the paper's 2×2; 1 disables).
     #[arg(long)]
     pub supercell: Option<u32>,
-    /// Hemicache: shadow rays per area light for direct light (default and the paper: 10).
+    /// Hemicache: shadow rays per area light and pixel, split over its samples (default and the paper: 10).
     #[arg(long)]
     pub shadow_rays: Option<u32>,
     /// Hemicache: how emitters are kept out of the hemisphere (default exact; clip = the paper).

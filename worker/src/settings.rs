@@ -83,7 +83,8 @@ pub struct RenderSettings {
     pub width: Option<u32>,
     pub height: Option<u32>,
     pub method: Method,
-    /// Samples (camera rays) per pixel; `None`: 64 for path, 1 for hemicache.
+    /// Samples (camera rays) per pixel; `None`: 64 for path, 8 for hemicache (whose samples on
+    /// one surface share a hemisphere).
     pub spp: Option<u32>,
     pub seed: u64,
     /// Maximum path length in segments (Mitsuba's max_depth); 64 matches the reference.
@@ -101,7 +102,8 @@ pub struct RenderSettings {
     pub cache_capacity: Option<u32>,
     /// Super-cell edge in cells (2 → 2×2 super-cells, the paper; 1 disables them).
     pub supercell: u32,
-    /// Shadow rays per area light for the explicit direct term (the paper: 10).
+    /// Shadow rays per area light and pixel for the hemicache's explicit direct term (the paper:
+    /// 10), shared among the pixel's camera samples (at least one each).
     pub shadow_rays: u32,
     pub light_removal: LightRemoval,
     pub walk: Walk,
@@ -152,8 +154,13 @@ impl RenderSettings {
     pub fn spp(&self) -> u32 {
         self.spp.unwrap_or(match self.method {
             Method::Path => 64,
-            Method::Hemicache => 1,
+            Method::Hemicache => 8,
         })
+    }
+
+    /// Shadow rays per area light for each camera sample: `shadow_rays` split over the samples.
+    pub fn shadow_rays_per_sample(&self) -> u32 {
+        self.shadow_rays.div_ceil(self.spp()).max(1)
     }
 
     pub fn hemi_depth(&self) -> u32 {

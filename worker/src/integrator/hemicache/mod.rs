@@ -174,7 +174,8 @@ impl TileState<'_> {
                     }
                     let t0 = Instant::now();
                     let mut ds = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Direct);
-                    let direct = direct_stratified(scene, si.p, si.n, self.settings.shadow_rays, &mut ds, &mut self.stats.rays);
+                    let direct =
+                        direct_stratified(scene, si.p, si.n, self.settings.shadow_rays_per_sample(), &mut ds, &mut self.stats.rays);
                     self.stats.tracing_seconds += t0.elapsed().as_secs_f64();
                     let shared = self.settings.share_hemispheres.then(|| {
                         self.pixel_hemispheres.iter().find(|(p, n, m, _)| {
