@@ -289,6 +289,7 @@ impl Scheduler {
             self.free_slot(&mut st, l.session, attempt);
         }
         let Some(lease) = lease else {
+            self.free_slot(&mut st, session, attempt);
             return self.fence(&mut st, session, attempt, &r.job_id, "unknown or finished attempt");
         };
         let now = now_unix();
@@ -445,7 +446,8 @@ impl Scheduler {
             }
         };
         let Some(lease) = lease else {
-            return;
+            self.free_slot(&mut st, session, attempt);
+            return self.dispatch(&mut st);
         };
         if !lease.is_live() {
             // A canceled tile reporting that it stopped, or a stale attempt: nothing to count.
@@ -595,8 +597,9 @@ impl Scheduler {
             };
             let attempt = self.new_attempt();
             let tile = &mut job.tiles[idx as usize];
-            if tile.attempt != 0 {
-                // The previous (lost) lease can no longer deliver: this one supersedes it.
+            if st.leases.get(&tile.attempt).is_some_and(|l| l.lost) {
+                // The previous lease's stream is gone and this one supersedes it. (An expired
+                // lease stays: it still holds its worker's slot until that worker answers.)
                 st.leases.remove(&tile.attempt);
             }
             tile.state = TileState::Leased;
@@ -774,5 +777,214 @@ impl Scheduler {
     /// Tiles handed out and not yet durable, over all jobs (for tests and the benchmark).
     pub fn leases_outstanding(&self) -> usize {
         self.lock().leases.len()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::farm::{Farm, Limits, NewJob};
+    use proto::v1::CoordinatorMessage;
+    use tokio::sync::mpsc::UnboundedReceiver;
+
+    struct Fixture {
+        farm: Arc<Farm>,
+        dir: std::path::PathBuf,
+        rt: tokio::runtime::Runtime,
+        hash: String,
+    }
+
+    impl Drop for Fixture {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
+
+    fn fixture(tag: &str, lease_timeout: Duration) -> Fixture {
+        let dir = std::env::temp_dir().join(format!("hemifarm-sched-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let farm = Farm::open(&dir, lease_timeout, Limits::default(), None).unwrap();
+        let scene = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/scenes/tiny.gltf")).unwrap();
+        let hash = farm.store.put_scene(&scene).unwrap();
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+        Fixture { farm, dir, rt, hash }
+    }
+
+    impl Fixture {
+        /// A job of `size`×`size` pixels in 8×8 tiles.
+        fn job(&self, priority: i64, size: u32) -> String {
+            let settings = RenderSettings { width: Some(size), height: Some(size), spp: Some(1), ..Default::default() };
+            self.rt
+                .block_on(self.farm.create_job(NewJob {
+                    scene_hash: self.hash.clone(),
+                    triangles: 1,
+                    warnings: vec![],
+                    settings,
+                    tile_size: 8,
+                    priority,
+                    width: size,
+                    height: size,
+                }))
+                .unwrap()
+        }
+
+        fn worker(&self, name: &str) -> (u64, UnboundedReceiver<CoordinatorMessage>) {
+            let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+            let info =
+                WorkerInfo { worker_id: name.into(), hostname: "test".into(), version: "test".into(), slots: 1, peer: "test".into() };
+            (self.farm.sched.connect(info, tx), rx)
+        }
+
+        fn status(&self, id: &str) -> Value {
+            self.farm.sched.job_status(id).unwrap()
+        }
+    }
+
+    use worker::RenderSettings;
+
+    /// The next message matching `f`, waiting up to 5 s (acks come from the store's thread).
+    fn next<T>(rx: &mut UnboundedReceiver<CoordinatorMessage>, mut f: impl FnMut(coordinator_message::Msg) -> Option<T>) -> T {
+        let t = Instant::now();
+        while t.elapsed() < Duration::from_secs(5) {
+            match rx.try_recv() {
+                Ok(CoordinatorMessage { msg: Some(m) }) => {
+                    if let Some(v) = f(m) {
+                        return v;
+                    }
+                }
+                Ok(_) => {}
+                Err(_) => std::thread::sleep(Duration::from_millis(2)),
+            }
+        }
+        panic!("no such message within 5 s");
+    }
+
+    fn assignment(rx: &mut UnboundedReceiver<CoordinatorMessage>) -> Assignment {
+        next(rx, |m| match m {
+            coordinator_message::Msg::Assignment(a) => Some(a),
+            _ => None,
+        })
+    }
+
+    fn any_assignment(ws: &mut [(u64, UnboundedReceiver<CoordinatorMessage>)]) -> (usize, Assignment) {
+        let t = Instant::now();
+        loop {
+            for (i, w) in ws.iter_mut().enumerate() {
+                while let Ok(m) = w.1.try_recv() {
+                    if let Some(coordinator_message::Msg::Assignment(a)) = m.msg {
+                        return (i, a);
+                    }
+                }
+            }
+            assert!(t.elapsed() < Duration::from_secs(5), "nobody got the tile");
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    fn ack(rx: &mut UnboundedReceiver<CoordinatorMessage>) -> Ack {
+        next(rx, |m| match m {
+            coordinator_message::Msg::Ack(a) => Some(a),
+            _ => None,
+        })
+    }
+
+    fn result_for(a: &Assignment) -> TileResult {
+        let r = a.rect.unwrap();
+        let names: Vec<String> = channel_names(worker::settings::Method::Path).iter().map(|s| s.to_string()).collect();
+        TileResult {
+            attempt_id: a.attempt_id,
+            job_id: a.job_id.clone(),
+            tile_index: a.tile_index,
+            rect: Some(r),
+            pixels: vec![0; (r.w * r.h) as usize * names.len() * 4],
+            channels: names,
+            stats_json: serde_json::to_string(&RenderStats::default()).unwrap(),
+            seconds: 0.0,
+        }
+    }
+
+    #[test]
+    fn higher_priority_first_then_fifo() {
+        let f = fixture("prio", Duration::from_secs(60));
+        let low = f.job(0, 8);
+        let high1 = f.job(5, 8);
+        let high2 = f.job(5, 8);
+        let (w, mut rx) = f.worker("w");
+        let mut order = Vec::new();
+        for _ in 0..3 {
+            let a = assignment(&mut rx);
+            order.push(a.job_id.clone());
+            f.farm.sched.on_result(w, result_for(&a));
+        }
+        assert_eq!(order, vec![high1, high2, low]);
+    }
+
+    #[test]
+    fn a_stale_attempt_is_fenced_after_its_lease_expires() {
+        let f = fixture("fence", Duration::from_millis(20));
+        let id = f.job(0, 8);
+        let (w1, mut rx1) = f.worker("w1");
+        let a1 = assignment(&mut rx1);
+        std::thread::sleep(Duration::from_millis(40));
+        assert_eq!(f.farm.sched.expire_leases(), 1);
+        let (w2, mut rx2) = f.worker("w2");
+        let a2 = assignment(&mut rx2);
+        assert_eq!((a2.job_id.as_str(), a2.tile_index), (id.as_str(), a1.tile_index));
+        assert_ne!(a2.attempt_id, a1.attempt_id);
+        // The first worker wakes up and delivers: refused.
+        f.farm.sched.on_result(w1, result_for(&a1));
+        let k = ack(&mut rx1);
+        assert!(!k.accepted && k.attempt_id == a1.attempt_id, "{k:?}");
+        // The current attempt is accepted once durable, and the job finishes.
+        f.farm.sched.on_result(w2, result_for(&a2));
+        assert!(ack(&mut rx2).accepted);
+        let t = Instant::now();
+        while f.status(&id)["state"] != "done" {
+            assert!(t.elapsed() < Duration::from_secs(10), "{}", f.status(&id));
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let s = f.status(&id);
+        assert_eq!(s["attempts"]["leases_expired"], 1);
+        assert_eq!(s["attempts"]["results_fenced"], 1);
+        assert_eq!(s["attempts"]["retries"], 0, "an expiry is not a failure");
+        assert!(f.farm.store.result_path(&id).exists());
+    }
+
+    #[test]
+    fn a_broken_stream_requeues_without_using_up_retries() {
+        let f = fixture("lost", Duration::from_secs(60));
+        let id = f.job(0, 8);
+        let (w1, mut rx1) = f.worker("w1");
+        let a1 = assignment(&mut rx1);
+        f.farm.sched.disconnect(w1);
+        let s = f.status(&id);
+        assert_eq!((s["attempts"]["leases_lost"].as_u64(), s["attempts"]["retries"].as_u64()), (Some(1), Some(0)));
+        assert_eq!(s["tiles"]["running"], 0);
+        let (_w2, mut rx2) = f.worker("w2");
+        let a2 = assignment(&mut rx2);
+        assert_eq!(a2.tile_index, a1.tile_index);
+    }
+
+    #[test]
+    fn a_tile_failing_on_three_workers_fails_the_job_with_its_error() {
+        let f = fixture("fail", Duration::from_secs(60));
+        let id = f.job(0, 8);
+        let mut workers: Vec<_> = ["w1", "w2", "w3"].iter().map(|n| f.worker(n)).collect();
+        let mut seen = Vec::new();
+        for _ in 0..3 {
+            // Whoever holds the tile fails it.
+            let (i, a) = any_assignment(&mut workers);
+            seen.push(i);
+            let session = workers[i].0;
+            f.farm.sched.on_error(session, a.attempt_id, "material 3: boom".into(), None);
+        }
+        seen.sort();
+        assert_eq!(seen, vec![0, 1, 2], "the retries went to distinct workers");
+        let s = f.status(&id);
+        assert_eq!(s["state"], "failed", "{s}");
+        let e = s["error"].as_str().unwrap();
+        assert!(e.contains("3 workers") && e.contains("material 3: boom"), "{e}");
+        assert_eq!(s["tiles"]["failed"], 1);
+        workers.clear();
     }
 }

@@ -121,6 +121,12 @@ fn stalled_worker_is_released_after_lease_timeout_and_its_late_result_fenced() {
     let wa = workers["workers"].as_array().unwrap().iter().find(|w| w["id"] == "worker-a").cloned().unwrap();
     assert!(wa["results_fenced"].as_u64().unwrap() >= 1, "{workers}");
     assert!(wa["leases_expired"].as_u64().unwrap() >= 1, "{workers}");
+    // Its slot is free again once its stale tile was answered.
+    c.http.wait_for(Duration::from_secs(10), "worker-a's slot to free up", || {
+        let w = c.http.get("/v1/workers");
+        let wa = w["workers"].as_array().unwrap().iter().find(|w| w["id"] == "worker-a").cloned().unwrap();
+        (wa["busy"] == 0).then_some(())
+    });
     drop(b);
 
     let farm = dir.path().join("farm.exr");

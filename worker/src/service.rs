@@ -16,8 +16,7 @@ use crate::settings::RenderSettings;
 use crate::tile::{Rect, TileOutput, render_tile};
 use proto::v1::coordinator_client::CoordinatorClient;
 use proto::v1::{
-    Assignment, GetSceneRequest, Hello, TileError, TileProgress, TileResult, WorkerMessage,
-    coordinator_message, worker_message,
+    Assignment, GetSceneRequest, Hello, TileError, TileProgress, TileResult, WorkerMessage, coordinator_message, worker_message,
 };
 use sha2::{Digest, Sha256};
 use std::collections::{HashMap, HashSet, VecDeque};
@@ -53,22 +52,13 @@ impl WorkerConfig {
     pub fn new(coordinator: impl Into<String>) -> Self {
         let hostname = std::env::var("HOSTNAME")
             .ok()
-            .or_else(|| {
-                std::fs::read_to_string("/etc/hostname")
-                    .ok()
-                    .map(|s| s.trim().to_string())
-            })
+            .or_else(|| std::fs::read_to_string("/etc/hostname").ok().map(|s| s.trim().to_string()))
             .unwrap_or_else(|| "unknown".into());
-        let nanos = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_nanos())
-            .unwrap_or(0);
+        let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or(0);
         let digest = Sha256::digest(format!("{hostname}/{}/{nanos}", std::process::id()));
         Self {
             coordinator: coordinator.into(),
-            slots: std::thread::available_parallelism()
-                .map(|n| n.get() as u32)
-                .unwrap_or(1),
+            slots: std::thread::available_parallelism().map(|n| n.get() as u32).unwrap_or(1),
             token: None,
             worker_id: format!("{hostname}-{}", &hex::encode(digest)[..8]),
             hostname,
@@ -96,10 +86,7 @@ impl Auth {
     pub fn new(token: Option<&str>) -> Result<Self, ServiceError> {
         match token {
             None => Ok(Auth(None)),
-            Some(t) => format!("Bearer {t}")
-                .parse()
-                .map(|v| Auth(Some(v)))
-                .map_err(|_| ServiceError::Token),
+            Some(t) => format!("Bearer {t}").parse().map(|v| Auth(Some(v))).map_err(|_| ServiceError::Token),
         }
     }
 }
@@ -164,12 +151,7 @@ impl Shared {
 
     fn cached_hashes(&self) -> Vec<String> {
         let cache = self.scenes.lock().unwrap();
-        let mut v: Vec<String> = cache
-            .cells
-            .iter()
-            .filter(|(_, c)| c.initialized())
-            .map(|((h, _), _)| h.clone())
-            .collect();
+        let mut v: Vec<String> = cache.cells.iter().filter(|(_, c)| c.initialized()).map(|((h, _), _)| h.clone()).collect();
         v.sort();
         v.dedup();
         v
@@ -211,11 +193,7 @@ pub async fn run(cfg: WorkerConfig) -> Result<(), ServiceError> {
     }
 }
 
-async fn session(
-    shared: &Arc<Shared>,
-    endpoint: &Endpoint,
-    auth: Auth,
-) -> Result<(), ServiceError> {
+async fn session(shared: &Arc<Shared>, endpoint: &Endpoint, auth: Auth) -> Result<(), ServiceError> {
     let channel = endpoint.connect().await?;
     let mut client: Client = CoordinatorClient::with_interceptor(channel, auth)
         .max_decoding_message_size(proto::MAX_MESSAGE_BYTES)
@@ -228,11 +206,7 @@ async fn session(
         scene_hashes: shared.cached_hashes(),
         hostname: shared.cfg.hostname.clone(),
     };
-    let _ = tx
-        .send(WorkerMessage {
-            msg: Some(worker_message::Msg::Hello(hello)),
-        })
-        .await;
+    let _ = tx.send(WorkerMessage { msg: Some(worker_message::Msg::Hello(hello)) }).await;
     let mut inbound = client.work(ReceiverStream::new(rx)).await?.into_inner();
     tracing::info!(
         coordinator = %shared.cfg.coordinator,
@@ -243,17 +217,12 @@ async fn session(
     // Tiles finished while disconnected (or never acknowledged) go out again.
     let unacked: Vec<TileResult> = shared.unacked.lock().unwrap().values().cloned().collect();
     for r in unacked {
-        let _ = tx
-            .send(WorkerMessage {
-                msg: Some(worker_message::Msg::Result(r)),
-            })
-            .await;
+        let _ = tx.send(WorkerMessage { msg: Some(worker_message::Msg::Result(r)) }).await;
     }
     while let Some(msg) = inbound.message().await? {
         match msg.msg {
             Some(coordinator_message::Msg::Welcome(w)) => {
-                *shared.heartbeat.lock().unwrap() =
-                    Duration::from_millis(u64::from(w.heartbeat_ms.max(50)));
+                *shared.heartbeat.lock().unwrap() = Duration::from_millis(u64::from(w.heartbeat_ms.max(50)));
             }
             Some(coordinator_message::Msg::Assignment(a)) => {
                 tokio::spawn(handle_assignment(shared.clone(), client.clone(), a));
@@ -279,56 +248,28 @@ async fn handle_assignment(shared: Arc<Shared>, mut client: Client, a: Assignmen
     let outcome = execute(&shared, &mut client, &a).await;
     if shared.canceled.lock().unwrap().remove(&attempt) {
         // The coordinator frees the slot when it hears the canceled tile is over.
-        shared.send(WorkerMessage {
-            msg: Some(worker_message::Msg::Error(TileError {
-                attempt_id: attempt,
-                message: "canceled".into(),
-            })),
-        });
+        shared.send(WorkerMessage { msg: Some(worker_message::Msg::Error(TileError { attempt_id: attempt, message: "canceled".into() })) });
         return;
     }
     match outcome {
         Ok(result) => {
-            shared
-                .unacked
-                .lock()
-                .unwrap()
-                .insert(attempt, result.clone());
-            shared.send(WorkerMessage {
-                msg: Some(worker_message::Msg::Result(result)),
-            });
+            shared.unacked.lock().unwrap().insert(attempt, result.clone());
+            shared.send(WorkerMessage { msg: Some(worker_message::Msg::Result(result)) });
         }
         Err(message) => {
             tracing::warn!(attempt, job = %a.job_id, tile = a.tile_index, "{message}");
-            shared.send(WorkerMessage {
-                msg: Some(worker_message::Msg::Error(TileError {
-                    attempt_id: attempt,
-                    message,
-                })),
-            });
+            shared.send(WorkerMessage { msg: Some(worker_message::Msg::Error(TileError { attempt_id: attempt, message })) });
         }
     }
 }
 
 /// Renders one assignment; the error is the message the coordinator records.
-async fn execute(
-    shared: &Arc<Shared>,
-    client: &mut Client,
-    a: &Assignment,
-) -> Result<TileResult, String> {
+async fn execute(shared: &Arc<Shared>, client: &mut Client, a: &Assignment) -> Result<TileResult, String> {
     let started = Instant::now();
-    let settings: RenderSettings =
-        serde_json::from_str(&a.settings_json).map_err(|e| format!("settings: {e}"))?;
+    let settings: RenderSettings = serde_json::from_str(&a.settings_json).map_err(|e| format!("settings: {e}"))?;
     let rect = a.rect.ok_or("assignment without a rectangle")?;
-    let rect = Rect {
-        x: rect.x,
-        y: rect.y,
-        w: rect.w,
-        h: rect.h,
-    };
-    let scene = scene(shared, client, &a.scene_hash, settings.camera).await?;
-
-    // The heartbeat: the lease stays alive while the tile renders.
+    let rect = Rect { x: rect.x, y: rect.y, w: rect.w, h: rect.h };
+    // The heartbeat: the lease stays alive while the scene loads and the tile renders.
     let hb_shared = shared.clone();
     let attempt = a.attempt_id;
     let heartbeat = tokio::spawn(async move {
@@ -343,10 +284,15 @@ async fn execute(
             });
         }
     });
+    let scene = match scene(shared, client, &a.scene_hash, settings.camera).await {
+        Ok(s) => s,
+        Err(e) => {
+            heartbeat.abort();
+            return Err(e);
+        }
+    };
     let rendered = tokio::task::spawn_blocking(move || {
-        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            render_tile(&scene, &settings, rect)
-        }))
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| render_tile(&scene, &settings, rect)))
     })
     .await;
     heartbeat.abort();
@@ -354,22 +300,11 @@ async fn execute(
         Ok(Ok(out)) => out,
         Ok(Err(_)) | Err(_) => return Err("the renderer panicked on this tile".into()),
     };
-    Ok(tile_result(
-        a.attempt_id,
-        &a.job_id,
-        a.tile_index,
-        &out,
-        started.elapsed().as_secs_f64(),
-    ))
+    Ok(tile_result(a.attempt_id, &a.job_id, a.tile_index, &out, started.elapsed().as_secs_f64()))
 }
 
 /// The scene for `hash` (loaded once per worker, shared by every slot).
-async fn scene(
-    shared: &Arc<Shared>,
-    client: &mut Client,
-    hash: &str,
-    camera: Option<u32>,
-) -> Result<Arc<Scene>, String> {
+async fn scene(shared: &Arc<Shared>, client: &mut Client, hash: &str, camera: Option<u32>) -> Result<Arc<Scene>, String> {
     let cell = shared.scene_cell(&(hash.to_string(), camera));
     let scene = cell
         .get_or_try_init(|| async {
@@ -383,16 +318,11 @@ async fn scene(
             if got != hash {
                 return Err(format!("scene {hash} arrived with hash {got}"));
             }
-            let opts = LoadOptions {
-                camera: camera.map(|c| c as usize),
-                ..Default::default()
-            };
-            let scene = tokio::task::spawn_blocking(move || {
-                Scene::from_gltf_slice(&bytes, None, &opts).map(Arc::new)
-            })
-            .await
-            .map_err(|_| "the scene loader panicked".to_string())?
-            .map_err(|e| format!("scene {hash}: {e}"))?;
+            let opts = LoadOptions { camera: camera.map(|c| c as usize), ..Default::default() };
+            let scene = tokio::task::spawn_blocking(move || Scene::from_gltf_slice(&bytes, None, &opts).map(Arc::new))
+                .await
+                .map_err(|_| "the scene loader panicked".to_string())?
+                .map_err(|e| format!("scene {hash}: {e}"))?;
             Ok::<_, String>(scene)
         })
         .await?;
@@ -400,25 +330,14 @@ async fn scene(
 }
 
 /// The wire form of a rendered tile.
-pub fn tile_result(
-    attempt_id: u64,
-    job_id: &str,
-    tile_index: u32,
-    out: &TileOutput,
-    seconds: f64,
-) -> TileResult {
+pub fn tile_result(attempt_id: u64, job_id: &str, tile_index: u32, out: &TileOutput, seconds: f64) -> TileResult {
     let (channels, pixels) = encode_film(&out.film);
     let r = out.film.rect;
     TileResult {
         attempt_id,
         job_id: job_id.to_string(),
         tile_index,
-        rect: Some(proto::v1::Rect {
-            x: r.x,
-            y: r.y,
-            w: r.w,
-            h: r.h,
-        }),
+        rect: Some(proto::v1::Rect { x: r.x, y: r.y, w: r.w, h: r.h }),
         channels,
         pixels,
         stats_json: serde_json::to_string(&out.stats).unwrap_or_default(),
@@ -456,10 +375,7 @@ pub fn decode_film(rect: Rect, names: &[String], bytes: &[u8]) -> Result<Film, S
         .zip(bytes.chunks_exact(n * 4).chain(std::iter::repeat(&[][..])))
         .map(|(name, chunk)| Channel {
             name: name.clone(),
-            data: chunk
-                .chunks_exact(4)
-                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .collect(),
+            data: chunk.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect(),
         })
         .collect();
     Ok(Film { rect, channels })
@@ -471,12 +387,7 @@ mod tests {
 
     #[test]
     fn film_wire_form_round_trips_bit_for_bit() {
-        let rect = Rect {
-            x: 3,
-            y: 5,
-            w: 4,
-            h: 2,
-        };
+        let rect = Rect { x: 3, y: 5, w: 4, h: 2 };
         let mut f = Film::new(rect, &["R", "G", "B", "samples"]);
         for (c, ch) in f.channels.iter_mut().enumerate() {
             for (i, v) in ch.data.iter_mut().enumerate() {
