@@ -35,6 +35,10 @@ pub const MAX_TILE_FAILURES: u32 = 6;
 pub const BAR_AFTER: u32 = 2;
 pub const BAR_DURATION: Duration = Duration::from_secs(30);
 
+/// Results per slot that may wait for the store before the session gets no new tiles: deep
+/// enough that commits group many tiles (one fsync each), shallow enough to bound memory.
+pub const PERSIST_DEPTH: u32 = 4;
+
 /// What a worker says about itself when its session opens.
 #[derive(Clone, Debug)]
 pub struct WorkerInfo {
@@ -49,6 +53,8 @@ struct WorkerRt {
     info: WorkerInfo,
     tx: UnboundedSender<CoordinatorMessage>,
     busy: HashSet<u64>,
+    /// Results accepted from this session and not yet durable.
+    persisting: u32,
     in_free: bool,
     connected_at: f64,
     tiles_done: u64,
@@ -58,8 +64,11 @@ struct WorkerRt {
 }
 
 impl WorkerRt {
+    /// A slot is free when the session renders fewer tiles than it has slots and has at most
+    /// [`PERSIST_DEPTH`] results per slot waiting for the store: the store's pace is the farm's pace, and
+    /// a fast worker cannot pile up unpersisted tiles in memory.
     fn has_free_slot(&self) -> bool {
-        (self.busy.len() as u32) < self.info.slots
+        (self.busy.len() as u32) < self.info.slots && self.persisting < self.info.slots * PERSIST_DEPTH
     }
 }
 
@@ -192,6 +201,7 @@ impl Scheduler {
                 info,
                 tx,
                 busy: HashSet::new(),
+                persisting: 0,
                 in_free: true,
                 connected_at: now_unix(),
                 tiles_done: 0,
@@ -330,7 +340,12 @@ impl Scheduler {
             // A result resent after a reconnect, and nobody else took the tile meanwhile.
             job.running += 1;
         }
-        self.record(&lease, attempt, now, "done", None);
+        // A successful attempt is recorded in its tile's row (attempt, worker), not in
+        // `attempts`, which keeps the history of the ones that did not deliver.
+        let _ = now;
+        if let Some(w) = st.workers.get_mut(&session) {
+            w.persisting += 1;
+        }
         self.store.persist_tile(TileWrite {
             job_id: lease.job_id.clone(),
             idx: lease.tile,
@@ -349,6 +364,13 @@ impl Scheduler {
         let mut to_stitch = Vec::new();
         for d in batch {
             let st = &mut *st;
+            if let Some(w) = st.workers.get_mut(&d.session) {
+                w.persisting = w.persisting.saturating_sub(1);
+                if !w.in_free && w.has_free_slot() {
+                    w.in_free = true;
+                    st.free.push_back(d.session);
+                }
+            }
             let Some(job) = st.jobs.get_mut(&d.job_id) else {
                 continue;
             };

@@ -347,30 +347,55 @@ impl Writer {
 
     fn commit(&mut self, group: Vec<Cmd>) {
         // 1. Pixels first, synced, so a committed row never points at bytes that are not there.
+        //    Tiles go back to back, with one writev per job and 1024 tiles (no copying).
         let mut placed: Vec<Result<(u64, u32), String>> = Vec::new();
-        let mut touched: Vec<String> = Vec::new();
+        let mut pending: Vec<(String, Vec<&[u8]>, u64)> = Vec::new();
         for cmd in &group {
             if let Cmd::Tile(t) = cmd {
-                let r = self.tile_file(&t.job_id).and_then(|(f, len)| {
-                    f.write_all(&t.pixels).map_err(|e| StoreError::Io { path: format!("jobs/{}/tiles.bin", t.job_id), source: e })?;
-                    let at = *len;
-                    *len += t.pixels.len() as u64;
-                    Ok((at, t.pixels.len() as u32))
-                });
-                if !touched.contains(&t.job_id) {
-                    touched.push(t.job_id.clone());
-                }
-                placed.push(r.map_err(|e| e.to_string()));
+                let file_len = match self.tile_file(&t.job_id) {
+                    Ok((_, len)) => *len,
+                    Err(e) => {
+                        placed.push(Err(e.to_string()));
+                        continue;
+                    }
+                };
+                let k = match pending.iter().position(|(j, _, _)| *j == t.job_id) {
+                    Some(k) => k,
+                    None => {
+                        pending.push((t.job_id.clone(), Vec::new(), 0));
+                        pending.len() - 1
+                    }
+                };
+                let (_, slices, size) = &mut pending[k];
+                placed.push(Ok((file_len + *size, t.pixels.len() as u32)));
+                slices.push(&t.pixels);
+                *size += t.pixels.len() as u64;
             }
         }
-        let mut sync_error = None;
-        for job in &touched {
-            if let Some((f, _)) = self.files.get(job) {
-                if let Err(e) = f.sync_data() {
-                    sync_error = Some(format!("jobs/{job}/tiles.bin: {e}"));
+        let mut buffers: Vec<(String, Vec<&[u8]>, u64)> = pending;
+        let mut job_errors: HashMap<String, String> = HashMap::new();
+        for (job, slices, size) in buffers.iter_mut() {
+            let (f, len) = self.files.get_mut(job.as_str()).expect("opened above");
+            let r = write_all_vectored(f, slices).and_then(|_| f.sync_data());
+            match r {
+                Ok(()) => *len += *size,
+                Err(e) => {
+                    // The file may hold part of the buffer now; find its real end again.
+                    *len = f.metadata().map(|m| m.len()).unwrap_or(*len);
+                    job_errors.insert(job.clone(), format!("jobs/{job}/tiles.bin: {e}"));
                 }
             }
         }
+        let mut k = 0;
+        for cmd in &group {
+            if let Cmd::Tile(t) = cmd {
+                if let (Ok(_), Some(e)) = (&placed[k], job_errors.get(&t.job_id)) {
+                    placed[k] = Err(e.clone());
+                }
+                k += 1;
+            }
+        }
+        let sync_error: Option<String> = None;
         // 2. Rows, in one transaction.
         let mut deleted = Vec::new();
         let db_result = (|| -> Result<(), rusqlite::Error> {
@@ -507,6 +532,24 @@ impl Writer {
             let _ = self.durable.send(durable);
         }
     }
+}
+
+/// `write_all` over many buffers with `writev`, at most 1024 (IOV_MAX) per call.
+fn write_all_vectored(f: &mut File, bufs: &[&[u8]]) -> std::io::Result<()> {
+    use std::io::IoSlice;
+    for chunk in bufs.chunks(1024) {
+        let mut slices: Vec<IoSlice> = chunk.iter().map(|b| IoSlice::new(b)).collect();
+        let mut rest = &mut slices[..];
+        while !rest.is_empty() {
+            match f.write_vectored(rest) {
+                Ok(0) => return Err(std::io::ErrorKind::WriteZero.into()),
+                Ok(n) => IoSlice::advance_slices(&mut rest, n),
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => return Err(e),
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Reads one stored tile's pixels.

@@ -198,7 +198,7 @@ impl Drop for Worker {
     fn drop(&mut self) {
         // A stopped process ignores SIGKILL until... it does not: SIGKILL works on stopped
         // processes, but continue it anyway so nothing lingers.
-        let _ = Command::new("kill").arg("-CONT").arg(self.child.id().to_string()).status();
+        let _ = Command::new("kill").arg("-CONT").arg(self.child.id().to_string()).stderr(Stdio::null()).status();
         let _ = self.child.kill();
         let _ = self.child.wait();
         if std::thread::panicking() {
