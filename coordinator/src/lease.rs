@@ -15,7 +15,6 @@ pub struct Lease {
     pub tile: u32,
     pub session: u64,
     pub worker_id: String,
-    pub started: Instant,
     pub started_unix: f64,
     pub last_progress: Instant,
     pub expired: bool,

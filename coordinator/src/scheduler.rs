@@ -160,10 +160,6 @@ impl Scheduler {
         self.state.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    pub fn store(&self) -> &Arc<Store> {
-        &self.store
-    }
-
     fn new_attempt(&self) -> u64 {
         (self.epoch << 32) | self.next_attempt.fetch_add(1, Ordering::Relaxed)
     }
@@ -380,7 +376,7 @@ impl Scheduler {
             }
             job.running -= 1;
             if let Some(e) = d.error {
-                tracing::error!(job = %d.job_id, tile = d.idx, "cannot store tile: {e}");
+                tracing::error!(job = %d.job_id, tile = d.idx, worker = %d.worker_id, "cannot store tile: {e}");
                 tile.state = TileState::Queued;
                 job.queue.push_back(d.idx);
                 if !job.state.is_terminal() {
@@ -649,7 +645,6 @@ impl Scheduler {
                     tile: idx,
                     session,
                     worker_id: worker_id.clone(),
-                    started: now,
                     started_unix: now_unix(),
                     last_progress: now,
                     expired: false,
@@ -710,10 +705,6 @@ impl Scheduler {
     pub fn job_status(&self, id: &str) -> Option<Value> {
         let st = self.lock();
         st.jobs.get(id).map(|j| j.status_json(now_unix()))
-    }
-
-    pub fn job_state(&self, id: &str) -> Option<JobState> {
-        self.lock().jobs.get(id).map(|j| j.state)
     }
 
     /// Every job, newest first.
@@ -794,11 +785,6 @@ impl Scheduler {
                 .collect(),
             tiles_path: self.store.tiles_path(id),
         })
-    }
-
-    /// Tiles handed out and not yet durable, over all jobs (for tests and the benchmark).
-    pub fn leases_outstanding(&self) -> usize {
-        self.lock().leases.len()
     }
 }
 

@@ -29,8 +29,6 @@ pub enum StoreError {
     Io { path: String, source: std::io::Error },
     #[error("database: {0}")]
     Db(#[from] rusqlite::Error),
-    #[error("the store's writer has stopped")]
-    Stopped,
     #[error("{0}")]
     Corrupt(String),
 }
@@ -181,10 +179,6 @@ impl Store {
         let writer = Writer { dir: dir.to_path_buf(), conn, files: HashMap::new(), durable: durable_tx };
         std::thread::Builder::new().name("store-writer".into()).spawn(move || writer.run(rx)).map_err(io_err(dir))?;
         Ok((Store { dir: dir.to_path_buf(), tx }, Loaded { jobs, epoch }, durable_rx))
-    }
-
-    pub fn dir(&self) -> &Path {
-        &self.dir
     }
 
     pub fn scene_path(&self, hash: &str) -> PathBuf {
