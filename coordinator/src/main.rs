@@ -7,11 +7,13 @@
 //!   [`stitch`] (tiles → EXR), [`job`] (a job's state and status JSON), [`farm`] (all of it
 //!   opened from a data dir).
 //! - `submit` ([`submit_cmd`]), `status` ([`status_cmd`]): the client ([`client`]).
+//! - `bench` ([`bench`]): speed against accuracy of the methods.
 //! - `bench-farm` ([`bench_farm_cmd`]): the farm's overhead and the scheduler's throughput.
 //!
 //! The renderer itself lives in the `worker` crate; this binary schedules, stores and serves.
 
 mod api;
+mod bench;
 mod bench_farm_cmd;
 mod client;
 mod compare_cmd;
@@ -43,6 +45,8 @@ enum Command {
     Render(render_cmd::RenderCmd),
     /// Score an EXR against a reference: relMSE, RMSE, mean-luminance ratio.
     Compare(compare_cmd::CompareCmd),
+    /// Speed against accuracy: render, time and score every method and peer; CSV, charts, report.
+    Bench(bench::BenchCmd),
     /// Run the coordinator (HTTP API, worker endpoint, job store) with in-process workers.
     Serve(serve_cmd::ServeCmd),
     /// Submit a scene to a farm; optionally wait for it and download the EXR.
@@ -68,6 +72,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Render(c) => render_cmd::run(c),
         Command::Compare(c) => compare_cmd::run(c),
+        Command::Bench(c) => bench::run(c),
         Command::Serve(c) => serve_cmd::run(c),
         Command::Submit(c) => submit_cmd::run(c),
         Command::Status(c) => status_cmd::run(c),

@@ -25,6 +25,7 @@ pub enum WalkArg {
 pub enum ReuseGuardArg {
     None,
     Plane,
+    Visibility,
     Occlusion,
 }
 
@@ -82,7 +83,7 @@ pub struct RenderArgs {
     /// Hemicache: pixel walk inside a tile (default serpentine).
     #[arg(long, value_enum)]
     pub walk: Option<WalkArg>,
-    /// Hemicache: when a cache point may be reused (default plane = parallax guard; none = the paper).
+    /// Hemicache: when a cache point may be reused (default visibility; none = the paper).
     #[arg(long, value_enum)]
     pub reuse_guard: Option<ReuseGuardArg>,
     /// Hemicache: cache-point projection (default fast; atan2 = the paper's).
@@ -91,6 +92,10 @@ pub struct RenderArgs {
     /// Hemicache: paths traced from each new cell ray's hit, averaged (the paper: 1).
     #[arg(long)]
     pub cell_paths: Option<u32>,
+    /// Hemicache: give every camera sample its own hemisphere, even where samples of a pixel hit
+    /// the same surface (by default they share one).
+    #[arg(long)]
+    pub no_shared_hemispheres: bool,
 }
 
 impl RenderArgs {
@@ -128,6 +133,7 @@ impl RenderArgs {
                 None => d.reuse_guard,
                 Some(ReuseGuardArg::None) => ReuseGuard::None,
                 Some(ReuseGuardArg::Plane) => ReuseGuard::Plane,
+                Some(ReuseGuardArg::Visibility) => ReuseGuard::Visibility,
                 Some(ReuseGuardArg::Occlusion) => ReuseGuard::Occlusion,
             },
             projection: match self.projection {
@@ -136,6 +142,7 @@ impl RenderArgs {
                 Some(ProjectionArg::Fast) => Projection::Fast,
             },
             cell_paths: self.cell_paths.unwrap_or(d.cell_paths),
+            share_hemispheres: !self.no_shared_hemispheres && d.share_hemispheres,
         }
     }
 }
