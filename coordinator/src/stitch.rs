@@ -50,5 +50,8 @@ pub fn write_result(input: &StitchInput, out: &Path) -> Result<(), String> {
     film.write_exr(&tmp).map_err(|e| format!("{}: {e}", tmp.display()))?;
     std::fs::File::open(&tmp).and_then(|f| f.sync_all()).map_err(|e| format!("{}: {e}", tmp.display()))?;
     std::fs::rename(&tmp, out).map_err(|e| format!("{}: {e}", out.display()))?;
+    if let Some(dir) = out.parent() {
+        crate::store::sync_dir(dir).map_err(|e| e.to_string())?;
+    }
     Ok(())
 }

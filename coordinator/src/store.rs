@@ -210,6 +210,7 @@ impl Store {
         f.write_all(bytes).map_err(io_err(&tmp))?;
         f.sync_all().map_err(io_err(&tmp))?;
         std::fs::rename(&tmp, &path).map_err(io_err(&path))?;
+        sync_dir(&self.dir.join("scenes"))?;
         Ok(hash)
     }
 
@@ -334,6 +335,12 @@ impl Writer {
             // Bytes past the last committed tile (a crash between append and commit) are
             // never referenced; appending after them is safe.
             let len = f.metadata().map_err(io_err(&path))?.len();
+            if len == 0 {
+                // A new file's directory entries must be durable too, or a crash could lose
+                // the file under rows that point into it.
+                sync_dir(&dir)?;
+                sync_dir(&self.dir.join("jobs"))?;
+            }
             self.files.insert(job.to_string(), (f, len));
         }
         Ok(self.files.get_mut(job).unwrap())
@@ -526,6 +533,11 @@ impl Writer {
             let _ = self.durable.send(durable);
         }
     }
+}
+
+/// Makes a directory's entries (files created or renamed in it) durable.
+pub fn sync_dir(dir: &Path) -> Result<(), StoreError> {
+    File::open(dir).and_then(|d| d.sync_all()).map_err(io_err(dir))
 }
 
 /// `write_all` over many buffers with `writev`, at most 1024 (IOV_MAX) per call.
