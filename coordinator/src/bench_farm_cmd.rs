@@ -297,7 +297,7 @@ fn scheduler(a: SchedulerArgs) -> Result<()> {
                 slots: 1,
                 peer: "in-process".into(),
             };
-            let session = sched.connect(info, tx);
+            let session = sched.connect(info, tx, &[]);
             let sched = sched.clone();
             let names = names.clone();
             let stats_json = stats_json.clone();

@@ -37,7 +37,7 @@ impl Coordinator for WorkerLink {
         let info = WorkerInfo { worker_id: hello.worker_id, hostname: hello.hostname, version: hello.version, slots: hello.slots, peer };
         let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
         let sched = self.farm.sched.clone();
-        let session = sched.connect(info, tx);
+        let session = sched.connect(info, tx, &hello.unacked_attempts);
         tokio::spawn(async move {
             // The open stream is the heartbeat: when it ends, so does the session.
             while let Ok(Some(m)) = inbound.message().await {

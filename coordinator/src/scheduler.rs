@@ -183,8 +183,10 @@ impl Scheduler {
 
     // --- workers -------------------------------------------------------------------------
 
-    /// Opens a worker session; `tx` carries everything the coordinator sends it.
-    pub fn connect(&self, info: WorkerInfo, tx: UnboundedSender<CoordinatorMessage>) -> u64 {
+    /// Opens a worker session; `tx` carries everything the coordinator sends it. `unacked`
+    /// are attempts whose finished tiles the worker is about to resend (it reconnected): those
+    /// lost leases move to the new session, so the tiles are not leased to anyone else.
+    pub fn connect(&self, info: WorkerInfo, tx: UnboundedSender<CoordinatorMessage>, unacked: &[u64]) -> u64 {
         let session = self.next_session.fetch_add(1, Ordering::Relaxed);
         let _ = tx.send(msg(coordinator_message::Msg::Welcome(Welcome {
             heartbeat_ms: crate::lease::heartbeat_period(self.lease_timeout).as_millis() as u32,
@@ -206,7 +208,33 @@ impl Scheduler {
                 leases_expired: 0,
             },
         );
-        st.free.push_back(session);
+        let st_ref = &mut *st;
+        for &attempt in unacked.iter().take(1024) {
+            let Some(lease) = st_ref.leases.get_mut(&attempt) else {
+                continue;
+            };
+            let Some(job) = st_ref.jobs.get_mut(&lease.job_id) else {
+                continue;
+            };
+            let tile = &mut job.tiles[lease.tile as usize];
+            let same_worker = st_ref.workers.get(&session).is_some_and(|w| w.info.worker_id == lease.worker_id);
+            if lease.lost && same_worker && tile.attempt == attempt && tile.state == TileState::Queued && !job.state.is_terminal() {
+                lease.lost = false;
+                lease.session = session;
+                lease.last_progress = Instant::now();
+                tile.state = TileState::Leased;
+                job.running += 1;
+                if let Some(w) = st_ref.workers.get_mut(&session) {
+                    w.busy.insert(attempt);
+                }
+            }
+        }
+        if let Some(w) = st.workers.get_mut(&session) {
+            w.in_free = w.has_free_slot();
+            if w.in_free {
+                st.free.push_back(session);
+            }
+        }
         self.dispatch(&mut st);
         session
     }
@@ -840,7 +868,7 @@ mod tests {
             let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
             let info =
                 WorkerInfo { worker_id: name.into(), hostname: "test".into(), version: "test".into(), slots: 1, peer: "test".into() };
-            (self.farm.sched.connect(info, tx), rx)
+            (self.farm.sched.connect(info, tx, &[]), rx)
         }
 
         fn status(&self, id: &str) -> Value {
@@ -994,5 +1022,75 @@ mod tests {
         assert!(e.contains("3 workers") && e.contains("material 3: boom"), "{e}");
         assert_eq!(s["tiles"]["failed"], 1);
         workers.clear();
+    }
+
+    #[test]
+    fn a_result_resent_after_a_reconnect_is_used_not_rendered_again() {
+        let f = fixture("resend", Duration::from_secs(60));
+        let id = f.job(0, 8);
+        let (w1, mut rx1) = f.worker("w1");
+        let a1 = assignment(&mut rx1);
+        // The stream breaks while w1 holds its finished tile; it reconnects (a new session),
+        // says in its hello which result it is about to resend, and resends it.
+        f.farm.sched.disconnect(w1);
+        let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+        let info = WorkerInfo { worker_id: "w1".into(), hostname: "t".into(), version: "t".into(), slots: 1, peer: "t".into() };
+        let w1b = f.farm.sched.connect(info, tx, &[a1.attempt_id]);
+        f.farm.sched.on_result(w1b, result_for(&a1));
+        let k = ack(&mut rx);
+        assert!(k.accepted && k.attempt_id == a1.attempt_id, "{k:?}");
+        let t = Instant::now();
+        while f.status(&id)["state"] != "done" {
+            assert!(t.elapsed() < Duration::from_secs(10), "{}", f.status(&id));
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        // The tile was never leased again.
+        assert!(!std::iter::from_fn(|| rx.try_recv().ok()).any(|m| matches!(m.msg, Some(coordinator_message::Msg::Assignment(_)))));
+    }
+
+    #[test]
+    fn a_superseded_attempt_is_refused_even_from_the_same_worker() {
+        let f = fixture("supersede", Duration::from_secs(60));
+        let _id = f.job(0, 8);
+        let (w1, mut rx1) = f.worker("w1");
+        let a1 = assignment(&mut rx1);
+        f.farm.sched.disconnect(w1);
+        // Another worker takes the tile before w1 is back.
+        let (_w2, mut rx2) = f.worker("w2");
+        let a2 = assignment(&mut rx2);
+        assert_ne!(a2.attempt_id, a1.attempt_id);
+        let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+        let info = WorkerInfo { worker_id: "w1".into(), hostname: "t".into(), version: "t".into(), slots: 1, peer: "t".into() };
+        let w1b = f.farm.sched.connect(info, tx, &[a1.attempt_id]);
+        f.farm.sched.on_result(w1b, result_for(&a1));
+        assert!(!ack(&mut rx).accepted);
+    }
+
+    #[test]
+    fn a_worker_that_keeps_failing_a_job_is_kept_off_it() {
+        let f = fixture("bar", Duration::from_secs(60));
+        let id = f.job(0, 16); // 4 tiles
+        let (w1, mut rx1) = f.worker("w1");
+        for _ in 0..BAR_AFTER {
+            let a = assignment(&mut rx1);
+            f.farm.sched.on_error(w1, a.attempt_id, "out of memory".into(), None);
+        }
+        // Barred: w1 is idle although tiles are queued; a healthy worker takes them.
+        std::thread::sleep(Duration::from_millis(20));
+        assert!(
+            !std::iter::from_fn(|| rx1.try_recv().ok()).any(|m| matches!(m.msg, Some(coordinator_message::Msg::Assignment(_)))),
+            "w1 got work on a job it keeps failing"
+        );
+        let (w2, mut rx2) = f.worker("w2");
+        for _ in 0..4 {
+            let a = assignment(&mut rx2);
+            f.farm.sched.on_result(w2, result_for(&a));
+        }
+        let t = Instant::now();
+        while f.status(&id)["state"] != "done" {
+            assert!(t.elapsed() < Duration::from_secs(10), "{}", f.status(&id));
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert_eq!(f.status(&id)["attempts"]["retries"], BAR_AFTER as u64);
     }
 }

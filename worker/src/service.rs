@@ -205,6 +205,7 @@ async fn session(shared: &Arc<Shared>, endpoint: &Endpoint, auth: Auth) -> Resul
         version: env!("CARGO_PKG_VERSION").to_string(),
         scene_hashes: shared.cached_hashes(),
         hostname: shared.cfg.hostname.clone(),
+        unacked_attempts: shared.unacked.lock().unwrap().keys().copied().collect(),
     };
     let _ = tx.send(WorkerMessage { msg: Some(worker_message::Msg::Hello(hello)) }).await;
     let mut inbound = client.work(ReceiverStream::new(rx)).await?.into_inner();
