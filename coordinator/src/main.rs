@@ -9,6 +9,7 @@
 //! - `submit` ([`submit_cmd`]), `status` ([`status_cmd`]): the client ([`client`]).
 //! - `bench` ([`bench`]): speed against accuracy of the methods.
 //! - `bench-farm` ([`bench_farm_cmd`]): the farm's overhead and the scheduler's throughput.
+//! - `bench` ([`bench`]): speed against accuracy, every method and peer on the same scenes.
 //!
 //! The renderer itself lives in the `worker` crate; this binary schedules, stores and serves.
 
@@ -17,10 +18,16 @@ mod bench;
 mod bench_farm_cmd;
 mod client;
 mod compare_cmd;
+mod dashboard;
 mod farm;
 mod grpc;
 mod job;
 mod lease;
+mod metrics;
+mod openapi;
+mod ops_routes;
+#[cfg(test)]
+mod ops_tests;
 mod render_args;
 mod render_cmd;
 mod scheduler;

@@ -23,6 +23,8 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use worker::stats::RenderStats;
 
+mod priority;
+
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
     #[error("{path}: {source}")]
@@ -179,6 +181,10 @@ impl Store {
         let writer = Writer { dir: dir.to_path_buf(), conn, files: HashMap::new(), durable: durable_tx };
         std::thread::Builder::new().name("store-writer".into()).spawn(move || writer.run(rx)).map_err(io_err(dir))?;
         Ok((Store { dir: dir.to_path_buf(), tx }, Loaded { jobs, epoch }, durable_rx))
+    }
+
+    pub fn dir(&self) -> &Path {
+        &self.dir
     }
 
     pub fn scene_path(&self, hash: &str) -> PathBuf {
