@@ -7,6 +7,7 @@
 //!   [`stitch`] (tiles → EXR), [`job`] (a job's state and status JSON), [`farm`] (all of it
 //!   opened from a data dir).
 //! - `submit` ([`submit_cmd`]), `status` ([`status_cmd`]): the client ([`client`]).
+//! - `bench` ([`bench`]): speed against accuracy of the methods.
 //! - `bench-farm` ([`bench_farm_cmd`]): the farm's overhead and the scheduler's throughput.
 //! - `bench` ([`bench`]): speed against accuracy, every method and peer on the same scenes.
 //!

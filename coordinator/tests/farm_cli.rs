@@ -1,5 +1,6 @@
-//! The `hemifarm` binary's command line. (Also: being an integration test of this package
-//! makes `cargo test --workspace` build the binary the end-to-end tests in `tests/` start.)
+//! The farm commands of the `hemifarm` binary (serve, submit, bench-farm) on the command line.
+//! (Being an integration test of this package also makes `cargo test --workspace` build the
+//! binary the end-to-end tests in `tests/` start.)
 
 use std::process::Command;
 

@@ -205,6 +205,7 @@ async fn session(shared: &Arc<Shared>, endpoint: &Endpoint, auth: Auth) -> Resul
         version: env!("CARGO_PKG_VERSION").to_string(),
         scene_hashes: shared.cached_hashes(),
         hostname: shared.cfg.hostname.clone(),
+        unacked_attempts: shared.unacked.lock().unwrap().keys().copied().collect(),
     };
     let _ = tx.send(WorkerMessage { msg: Some(worker_message::Msg::Hello(hello)) }).await;
     let mut inbound = client.work(ReceiverStream::new(rx)).await?.into_inner();
@@ -273,9 +274,7 @@ async fn execute(shared: &Arc<Shared>, client: &mut Client, a: &Assignment) -> R
     let settings: RenderSettings = serde_json::from_str(&a.settings_json).map_err(|e| format!("settings: {e}"))?;
     let rect = a.rect.ok_or("assignment without a rectangle")?;
     let rect = Rect { x: rect.x, y: rect.y, w: rect.w, h: rect.h };
-    let scene = scene(shared, client, &a.scene_hash, settings.camera).await?;
-
-    // The heartbeat: the lease stays alive while the tile renders.
+    // The heartbeat: the lease stays alive while the scene loads and the tile renders.
     let hb_shared = shared.clone();
     let attempt = a.attempt_id;
     let heartbeat = tokio::spawn(async move {
@@ -290,6 +289,13 @@ async fn execute(shared: &Arc<Shared>, client: &mut Client, a: &Assignment) -> R
             });
         }
     });
+    let scene = match scene(shared, client, &a.scene_hash, settings.camera).await {
+        Ok(s) => s,
+        Err(e) => {
+            heartbeat.abort();
+            return Err(e);
+        }
+    };
     let rendered = tokio::task::spawn_blocking(move || {
         std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| render_tile(&scene, &settings, rect)))
     })
