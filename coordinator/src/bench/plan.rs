@@ -82,7 +82,7 @@ impl Plan {
 
         // --- speed/accuracy curves ------------------------------------------------------------
         let path_spp: &[u32] = if quick { &[1, 4] } else { &[4, 16, 64] };
-        let hemi_spp: &[u32] = if quick { &[1] } else { &[1, 2, 4] };
+        let hemi_spp: &[u32] = if quick { &[1, 8] } else { &[1, 4, 8, 16] };
         for scene in &curve_scenes {
             for &spp in path_spp {
                 add("curve", scene, "path".into(), path(res, spp, 64), tile);

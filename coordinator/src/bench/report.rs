@@ -260,7 +260,7 @@ pub fn write(i: &Input) -> Result<()> {
     // --- headline -----------------------------------------------------------------------------
     s.push_str("## Headline\n\n");
     s.push_str(
-        "Equal time T = the wall time of the default hemicache render (1 spp) of each scene. Curve and paper-comparison
+        "Equal time T = the wall time of the default hemicache render (its default spp, with hemispheres shared by a pixel's samples) of each scene. Curve and paper-comparison
 renders (ours and Mitsuba's) are each timed twice and the faster time kept. Other methods' relMSE at T\n\
          is read off their measured curves in log-log (a `~` marks extrapolation with slope −1 beyond the measured points;
 `≤` means the curve's cheapest run already reached the target).\n\n",
@@ -271,7 +271,7 @@ renders (ours and Mitsuba's) are each timed twice and the faster time kept. Othe
     s.push_str("|---|---:|---:|---:|---:|---:|---:|---|\n");
     let mut goal_equal_time = Vec::new();
     for scene in &plan.curve_scenes {
-        let Some(h) = rows.iter().find(|r| r.stage == "curve" && &r.scene == scene && r.setting == "hemicache default" && r.spp == 1)
+        let Some(h) = rows.iter().find(|r| r.stage == "curve" && &r.scene == scene && r.setting == "hemicache default" && r.spp == default_spp())
         else {
             continue;
         };
@@ -317,11 +317,11 @@ renders (ours and Mitsuba's) are each timed twice and the faster time kept. Othe
             sig(best / m.value, 2)
         );
     }
-    s.push_str("\nCost per pixel and where the time went (default hemicache, 1 spp; path at its largest spp):\n\n");
+    s.push_str("\nCost per pixel and where the time went (default hemicache at its default spp; path at its largest spp):\n\n");
     s.push_str("| scene | hemicache rays/px | path rays/px (spp) | cells traced/px | cells traced fraction | cache-hit | projection / tracing / other of thread time |\n");
     s.push_str("|---|---:|---:|---:|---:|---:|---|\n");
     for scene in &plan.curve_scenes {
-        let Some(h) = rows.iter().find(|r| r.stage == "curve" && &r.scene == scene && r.setting == "hemicache default" && r.spp == 1)
+        let Some(h) = rows.iter().find(|r| r.stage == "curve" && &r.scene == scene && r.setting == "hemicache default" && r.spp == default_spp())
         else {
             continue;
         };
@@ -374,7 +374,7 @@ renders (ours and Mitsuba's) are each timed twice and the faster time kept. Othe
             met(r <= 1.5)
         );
     }
-    for r in rows.iter().filter(|r| r.stage == "curve" && r.setting == "hemicache default" && r.spp == 1) {
+    for r in rows.iter().filter(|r| r.stage == "curve" && r.setting == "hemicache default" && r.spp == default_spp()) {
         let _ = writeln!(
             s,
             "| projection ≤ 25% of hemicache time ({}) | {:.1}% | {} |",
@@ -383,7 +383,7 @@ renders (ours and Mitsuba's) are each timed twice and the faster time kept. Othe
             met(r.projection_share <= 0.25)
         );
     }
-    for r in rows.iter().filter(|r| r.stage == "curve" && r.setting == "hemicache default" && r.spp == 1) {
+    for r in rows.iter().filter(|r| r.stage == "curve" && r.setting == "hemicache default" && r.spp == default_spp()) {
         let ratio = r.seam_relmse / r.interior_relmse;
         let control = rows
             .iter()
@@ -658,4 +658,9 @@ mod tests {
         let t = time_to(&c, 0.01);
         assert!((t.value - 10.0).abs() < 1e-9 && t.extrapolated);
     }
+}
+
+/// The hemicache's default samples per pixel: the headline compares the method as shipped.
+fn default_spp() -> u32 {
+    worker::RenderSettings { method: worker::Method::Hemicache, ..Default::default() }.spp()
 }
