@@ -68,7 +68,7 @@ pub fn parse_priority(body: &[u8]) -> Result<i64, ApiError> {
 async fn set_priority(State(farm): State<Arc<Farm>>, Path(id): Path<String>, body: Bytes) -> Result<Json<Value>, ApiError> {
     let priority = parse_priority(&body)?;
     let not_found = || ApiError::new(StatusCode::NOT_FOUND, "not_found", format!("no job {id:?}"));
-    let Some(state) = farm.sched.job_state(&id) else {
+    let Some(state) = farm.sched.state_of(&id) else {
         return Err(not_found());
     };
     if state.is_terminal() {

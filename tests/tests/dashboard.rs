@@ -169,19 +169,27 @@ fn base64_decode(s: &str) -> Vec<u8> {
     out
 }
 
+/// chromium and chromedriver, or `None` after saying why the test is skipped.
+fn browser_tools() -> Option<(PathBuf, PathBuf)> {
+    match (find_tool("HEMIFARM_CHROMIUM", "/usr/bin/chromium"), find_tool("HEMIFARM_CHROMEDRIVER", "/usr/bin/chromedriver")) {
+        (Some(a), Some(b)) => Some((a, b)),
+        _ => {
+            eprintln!(
+                "SKIPPED dashboard browser test: chromium and/or chromedriver not found \
+                 (apt-get install -y chromium chromium-driver, or set HEMIFARM_CHROMIUM / HEMIFARM_CHROMEDRIVER)"
+            );
+            None
+        }
+    }
+}
+
 fn read(p: &Path) -> String {
     std::fs::read_to_string(p).unwrap_or_default()
 }
 
 #[test]
 fn dashboard_submits_watches_previews_downloads_reprioritises_and_cancels() {
-    let (Some(chromium), Some(chromedriver)) =
-        (find_tool("HEMIFARM_CHROMIUM", "/usr/bin/chromium"), find_tool("HEMIFARM_CHROMEDRIVER", "/usr/bin/chromedriver"))
-    else {
-        eprintln!(
-            "SKIPPED dashboard browser test: chromium and/or chromedriver not found \
-             (apt-get install -y chromium chromium-driver, or set HEMIFARM_CHROMIUM / HEMIFARM_CHROMEDRIVER)"
-        );
+    let Some((chromium, chromedriver)) = browser_tools() else {
         return;
     };
     let dir = TempDir::new("dashboard");
@@ -325,4 +333,43 @@ fn dashboard_submits_watches_previews_downloads_reprioritises_and_cancels() {
     );
     assert_eq!(c.http.job(&long)["state"], "canceled");
     b.screenshot(&PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("dashboard-canceled.png"));
+}
+
+#[test]
+fn dashboard_asks_for_the_token_and_then_works_through_it() {
+    let Some((chromium, chromedriver)) = browser_tools() else {
+        return;
+    };
+    let dir = TempDir::new("dashboard-token");
+    let c = Coordinator::start(dir.path(), &["--local-workers", "1", "--token", "s3cret-token"]);
+    let profile = dir.path().join("chromium-profile");
+    std::fs::create_dir_all(&profile).unwrap();
+    let b = Browser::start(&chromium, &chromedriver, &profile, &dir.path().join("chromedriver.log"));
+    b.goto(&format!("http://127.0.0.1:{}/", c.http_port));
+    // The event stream is refused, so the page asks for the token and shows nothing else.
+    b.wait_js("the token prompt", Duration::from_secs(20), "return !document.getElementById('token-box').hidden");
+    assert_eq!(b.js("return document.getElementById('conn').textContent"), "offline");
+    assert_eq!(b.js("return document.querySelectorAll('#jobs-body tr.job').length"), 0);
+    let id = c.http.submit_ok(&scene("room.gltf"), r#"{"width":64,"height":48,"spp":4,"tile_size":16}"#);
+
+    b.type_into("#token", "s3cret-token");
+    b.click("#token-form button");
+    b.wait_js("the event stream", Duration::from_secs(20), "return document.getElementById('conn').textContent === 'live'");
+    assert_eq!(b.js("return document.getElementById('token-box').hidden"), true);
+    let row = format!("document.querySelector('tr.job[data-id=\"{id}\"]')");
+    b.wait_js("the job to show as done", Duration::from_secs(60), &format!("const r = {row}; return r && r.dataset.state === 'done'"));
+    b.click(&format!("tr.job[data-id=\"{id}\"]"));
+    // The preview needs the token too: it loaded, at the job's size.
+    let total = c.http.job(&id)["tiles"]["total"].as_u64().unwrap();
+    let img = b.wait_js(
+        "the preview",
+        Duration::from_secs(20),
+        &format!(
+            "const i = document.getElementById('preview'); \
+             return i.complete && i.dataset.job === '{id}' && i.dataset.tiles === '{total}' ? [i.naturalWidth, i.naturalHeight] : null"
+        ),
+    );
+    assert_eq!(img, json!([64, 48]));
+    // The token is kept for the next visit.
+    assert_eq!(b.js("return localStorage.getItem('hemifarm.token')"), "s3cret-token");
 }

@@ -6,6 +6,11 @@ use crate::job::{JobState, now_unix};
 use serde_json::Value;
 
 impl Scheduler {
+    /// A job's state, if the job exists.
+    pub fn state_of(&self, id: &str) -> Option<JobState> {
+        self.lock().jobs.get(id).map(|j| j.state)
+    }
+
     /// Sets an unfinished job's priority and returns its status; `Err` carries the terminal
     /// state a finished job is already in. The caller persists the priority first.
     pub fn set_priority(&self, id: &str, priority: i64) -> Option<Result<Value, JobState>> {

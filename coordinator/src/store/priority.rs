@@ -9,7 +9,7 @@ impl Store {
     /// Writes `priority` for job `id` now (blocking: call from a blocking thread). Returns
     /// whether the job was in the store.
     pub fn set_priority_now(&self, id: &str, priority: i64) -> Result<bool, StoreError> {
-        let conn = Connection::open(self.dir().join("hemifarm.sqlite"))?;
+        let conn = Connection::open(self.dir.join("hemifarm.sqlite"))?;
         conn.pragma_update(None, "busy_timeout", 5000)?;
         let n = conn.execute("UPDATE jobs SET priority = ?1 WHERE id = ?2", params![priority, id])?;
         Ok(n > 0)
