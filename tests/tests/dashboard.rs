@@ -211,8 +211,8 @@ fn dashboard_submits_watches_previews_downloads_reprioritises_and_cancels() {
     // Submit room.gltf from the form at a small size.
     let room = scene("room.gltf");
     b.type_into("#scene-file", &room.canonicalize().unwrap().display().to_string());
-    b.type_into("#width", "128");
-    b.type_into("#height", "96");
+    b.type_into("#width", "160");
+    b.type_into("#height", "120");
     b.type_into("#spp", "64");
     b.type_into("#tile-size", "16");
     b.click("#submit-btn");
@@ -222,20 +222,32 @@ fn dashboard_submits_watches_previews_downloads_reprioritises_and_cancels() {
     let api = c.http.job(&id);
     assert_eq!(
         (api["width"].as_u64(), api["height"].as_u64(), api["spp"].as_u64(), api["tile_size"].as_u64()),
-        (Some(128), Some(96), Some(64), Some(16)),
+        (Some(160), Some(120), Some(64), Some(16)),
         "{api}"
     );
 
     // Watch the row's progress bar until it says 100%, noting what it showed on the way.
     let row = format!("document.querySelector('tr.job[data-id=\"{id}\"]')");
     let mut seen = Vec::new();
+    // Tile counts of the previews the page showed while the job ran (it refreshes on events).
+    let mut previews = std::collections::BTreeSet::new();
+    let mut running_shot = false;
     let t = Instant::now();
     loop {
         let v = b.js(&format!(
             "const r = {row}; if (!r) return null; const bar = r.querySelector('.progress-bar'); \
-             return [r.dataset.state, Number(bar.dataset.progress), bar.innerText, document.getElementById('detail-pct').innerText]"
+             const i = document.getElementById('preview'); \
+             return [r.dataset.state, Number(bar.dataset.progress), bar.innerText, document.getElementById('detail-pct').innerText, \
+                     i.dataset.job === '{id}' && i.complete ? Number(i.dataset.tiles) : -1]"
         ));
         if let Some(a) = v.as_array() {
+            if let Some(n) = a[4].as_i64().filter(|&n| n > 0) {
+                previews.insert(n);
+                if !running_shot && a[0] == "running" && n > 10 {
+                    running_shot = true;
+                    b.screenshot(&PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("dashboard-running.png"));
+                }
+            }
             let p = a[1].as_f64().unwrap();
             if seen.last() != Some(&p) {
                 seen.push(p);
@@ -251,10 +263,10 @@ fn dashboard_submits_watches_previews_downloads_reprioritises_and_cancels() {
         assert!(t.elapsed() < Duration::from_secs(180), "progress never reached 100%: {seen:?}; {}", c.http.job(&id));
         std::thread::sleep(Duration::from_millis(50));
     }
-    eprintln!("progress seen by the page: {seen:?}");
+    eprintln!("progress seen by the page: {seen:?}; previews shown with tiles {previews:?}");
     assert!(seen.windows(2).all(|w| w[0] <= w[1]), "progress went backwards: {seen:?}");
 
-    // The preview shows the finished frame: all 48 tiles, at the job's size.
+    // The preview shows the finished frame: all 80 tiles, at the job's size.
     let total = api["tiles"]["total"].as_u64().unwrap();
     let img = b.wait_js(
         "the final preview",
@@ -264,7 +276,9 @@ fn dashboard_submits_watches_previews_downloads_reprioritises_and_cancels() {
              return i.complete && i.dataset.job === '{id}' && i.dataset.tiles === '{total}' ? [i.naturalWidth, i.naturalHeight] : null"
         ),
     );
-    assert_eq!(img, json!([128, 96]));
+    assert_eq!(img, json!([160, 120]));
+    // The preview filled in while the job ran: at least one partial frame was shown.
+    assert!(previews.iter().any(|&n| (n as u64) < total), "the page only ever showed the finished preview: {previews:?}");
     // …and it is not black: sample the image's pixels in a canvas.
     let mean = b.js("const i = document.getElementById('preview'); const c = document.createElement('canvas'); \
          c.width = i.naturalWidth; c.height = i.naturalHeight; const g = c.getContext('2d'); g.drawImage(i, 0, 0); \
