@@ -99,7 +99,9 @@ impl Browser {
         if !css.contains("file") {
             self.call("POST", &format!("/element/{e}/clear"), json!({}));
         }
-        self.call("POST", &format!("/element/{e}/value"), json!({"text": text}));
+        if !text.is_empty() {
+            self.call("POST", &format!("/element/{e}/value"), json!({"text": text}));
+        }
     }
 
     fn click(&self, css: &str) {
@@ -313,6 +315,26 @@ fn dashboard_submits_watches_previews_downloads_reprioritises_and_cancels() {
     std::fs::copy(&shot, &keep).unwrap();
     eprintln!("screenshot ({size} bytes): {}", keep.display());
     assert!(size > 20_000, "the screenshot is suspiciously small ({size} bytes)");
+
+    // Bad settings from the form: the page shows the farm's error, which names the field.
+    b.type_into("#extra", r#"{"sppp": 1}"#);
+    b.click("#submit-btn");
+    let err = b.wait_js(
+        "the refusal",
+        Duration::from_secs(20),
+        "const m = document.getElementById('submit-msg'); return m.className === 'error' ? m.textContent : null",
+    );
+    assert!(err.as_str().unwrap().contains("sppp"), "{err}");
+    b.type_into("#extra", "{oops");
+    b.click("#submit-btn");
+    let err = b.wait_js(
+        "the local refusal",
+        Duration::from_secs(5),
+        "const m = document.getElementById('submit-msg'); return m.textContent.startsWith('more settings') ? m.textContent : null",
+    );
+    assert!(err.as_str().unwrap().contains("not JSON"), "{err}");
+    b.type_into("#extra", "");
+    assert_eq!(c.http.get("/v1/jobs")["jobs"].as_array().unwrap().len(), 1, "a refused submission left a job behind");
 
     // A long job: re-prioritise and cancel it with the page's buttons.
     let long = c.http.submit_ok(&scene("room.gltf"), r#"{"width":512,"height":512,"spp":4096,"tile_size":16}"#);
