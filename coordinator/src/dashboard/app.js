@@ -250,12 +250,25 @@ function renderDetail() {
 }
 
 // The preview is fetched (so the token can be sent) whenever the job has new tiles; at most
-// one request in flight, and one more queued behind it.
+// one request in flight, and one more queued behind it. A big frame costs the coordinator a
+// stitch per preview, so requests are spaced by 4× the last one's duration (at least 0.5 s),
+// except the one that shows the finished frame.
 async function refreshPreview(j) {
   const p = state.preview;
   if (p.id === j.id && p.done === j.tiles.done && p.state === j.state) return;
   if (p.busy) { p.again = true; return; }
+  const now = performance.now();
+  const gap = Math.max(500, 4 * (p.lastMs || 0));
+  const final = j.state === "done" || j.tiles.done === j.tiles.total;
+  if (p.id === j.id && !final && p.startedAt && now - p.startedAt < gap) {
+    if (!p.timer) {
+      p.timer = setTimeout(() => { p.timer = null; const cur = selectedJob(); if (cur) refreshPreview(cur); },
+        gap - (now - p.startedAt));
+    }
+    return;
+  }
   p.busy = true;
+  p.startedAt = now;
   const want = { id: j.id, done: j.tiles.done, state: j.state };
   try {
     const resp = await fetch("/v1/jobs/" + j.id + "/preview.png", { headers: headers() });
@@ -271,6 +284,7 @@ async function refreshPreview(j) {
       img.dataset.tiles = String(want.done);
     }
   } catch (_) { /* the next event retries */ }
+  p.lastMs = performance.now() - p.startedAt;
   p.busy = false;
   if (p.again) {
     p.again = false;
