@@ -38,7 +38,7 @@ impl Coordinator for WorkerLink {
         let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
         let sched = self.farm.sched.clone();
         let span = tracing::info_span!("session", worker = %info.worker_id, peer = %info.peer);
-        let session = span.in_scope(|| sched.connect(info, tx));
+        let session = span.in_scope(|| sched.connect(info, tx, &hello.unacked_attempts));
         let task = async move {
             // The open stream is the heartbeat: when it ends, so does the session.
             while let Ok(Some(m)) = inbound.message().await {

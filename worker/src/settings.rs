@@ -54,8 +54,13 @@ pub enum ReuseGuard {
     /// Also refuse points traced from a hemisphere centre farther from the new point than
     /// a quarter of the point's distance (a parallax bound: what was visible from there is
     /// visible from here unless an occluder sits within about 14° of the line of sight).
-    #[default]
     Plane,
+    /// Parallax, and reuse only points traced from the same visibility cluster: consecutive
+    /// hemisphere centres that see each other (one shadow ray per hemisphere, a few when the
+    /// walk crosses a wall). Stops light leaking through thin walls at a fraction of the
+    /// occlusion guard's cost.
+    #[default]
+    Visibility,
     /// Also cast an occlusion ray from the new point to each kept point (exact, costs rays).
     Occlusion,
 }
@@ -105,6 +110,10 @@ pub struct RenderSettings {
     /// Paths traced from each new cell ray's hit, averaged (the paper: 1). A traced cell is
     /// reused by many pixels, so refining its value is cheap per pixel.
     pub cell_paths: u32,
+    /// Camera samples of one pixel that hit the same surface share one hemisphere (each still
+    /// gets its own direct light), so spp > 1 anti-aliases edges and direct light at a fraction
+    /// of the cost of a hemisphere per sample.
+    pub share_hemispheres: bool,
 }
 
 impl Default for RenderSettings {
@@ -125,9 +134,10 @@ impl Default for RenderSettings {
             shadow_rays: 10,
             light_removal: LightRemoval::Exact,
             walk: Walk::Serpentine,
-            reuse_guard: ReuseGuard::Plane,
+            reuse_guard: ReuseGuard::Visibility,
             projection: Projection::Fast,
             cell_paths: 1,
+            share_hemispheres: true,
         }
     }
 }

@@ -56,11 +56,28 @@ struct TileState<'a> {
     /// Per super-cell: Σ (L_c z_c) and the number of filled cells.
     sc_sum: Vec<Vec3A>,
     sc_count: Vec<u32>,
+    /// The super-cell of every cell (a table: integer division per filled cell per pixel was
+    /// 16% of the render time).
+    cell_supercell: Vec<u32>,
     tracer: PathTracer<'a>,
     stats: RenderStats,
     /// Distance at which escaped cell rays are cached (far beyond the scene).
     far: f32,
+    /// Visibility clusters (the visibility guard): the latest hemisphere centre and normal of
+    /// each recent cluster, most recent first, and the next fresh id.
+    clusters: Vec<(Vec3A, Vec3A, u32)>,
+    next_cluster: u32,
+    /// Hemispheres already evaluated for the current pixel: (point, normal, material, indirect).
+    pixel_hemispheres: Vec<(Vec3A, Vec3A, u32, Vec3A)>,
 }
+
+/// Two camera samples of one pixel share a hemisphere when their hits are on the same
+/// material, face the same way and lie within this fraction of their distance from the camera
+/// (a few pixel footprints): the indirect term is smooth at that scale.
+const SHARE_DISTANCE: f32 = 0.01;
+
+/// Recent visibility clusters a new hemisphere may join (one shadow ray each, at most).
+const RECENT_CLUSTERS: usize = 4;
 
 /// What one camera sample produced.
 struct SampleResult {
@@ -82,15 +99,20 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
         buf: CellBuffer::new(grid.cells(), settings.cache_capacity() as usize),
         sc_sum: vec![Vec3A::ZERO; grid.supercells()],
         sc_count: vec![0; grid.supercells()],
+        cell_supercell: (0..grid.cells() as u32).map(|c| grid.supercell_of(c / grid.nphi, c % grid.nphi) as u32).collect(),
         tracer: PathTracer { scene, max_depth: settings.hemi_depth() },
         stats: RenderStats::default(),
         far: 1e4 * scene.bvh.cwbvh.total_aabb.diagonal().length().max(1.0),
+        clusters: Vec::with_capacity(RECENT_CLUSTERS + 1),
+        next_cluster: 0,
+        pixel_hemispheres: Vec::new(),
     };
     let spp = settings.spp();
     let mut film = Film::new(rect, &channel_names(Method::Hemicache));
     for (x, y) in walk::order(rect, settings.walk) {
         let mut sum = DVec3::ZERO;
         let (mut traced, mut hit) = (0u64, 0.0f64);
+        st.pixel_hemispheres.clear();
         for s in 0..spp {
             let mut sampler = Sampler::new(settings.seed, x, y, s, Stream::Pixel);
             let j = sampler.next_2d();
@@ -126,6 +148,7 @@ impl TileState<'_> {
         let scene = self.scene;
         let mut beta = Vec3A::ONE;
         let mut l = Vec3A::ZERO;
+        let mut travelled = 0.0f32;
         let none = |radiance| SampleResult { radiance, cells_traced: 0, hit_fraction: 0.0 };
         for _ in 0..self.settings.max_depth {
             self.stats.rays.camera += 1;
@@ -133,6 +156,7 @@ impl TileState<'_> {
                 return none(l + beta * scene.background);
             };
             let si = Interaction::new(scene, o, d, &hit);
+            travelled += hit.t;
             let mat = si.material(scene);
             l += beta * si.emitted(scene);
             match mat.kind {
@@ -152,8 +176,20 @@ impl TileState<'_> {
                     let mut ds = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Direct);
                     let direct = direct_stratified(scene, si.p, si.n, self.settings.shadow_rays, &mut ds, &mut self.stats.rays);
                     self.stats.tracing_seconds += t0.elapsed().as_secs_f64();
-                    let hs = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Hemisphere);
-                    let (indirect, traced, hit_fraction) = self.hemisphere(&si, hs);
+                    let shared = self.settings.share_hemispheres.then(|| {
+                        self.pixel_hemispheres.iter().find(|(p, n, m, _)| {
+                            *m == si.material && n.dot(si.n) > 0.999 && (*p - si.p).length() < SHARE_DISTANCE * travelled
+                        })
+                    });
+                    let (indirect, traced, hit_fraction) = match shared.flatten() {
+                        Some(&(_, _, _, indirect)) => (indirect, 0, 1.0),
+                        None => {
+                            let hs = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Hemisphere);
+                            let r = self.hemisphere(&si, hs);
+                            self.pixel_hemispheres.push((si.p, si.n, si.material, r.0));
+                            r
+                        }
+                    };
                     l += beta * mat.albedo * (direct * FRAC_1_PI + indirect);
                     return SampleResult { radiance: l, cells_traced: traced, hit_fraction };
                 }
@@ -170,11 +206,13 @@ impl TileState<'_> {
         let frame = Frame::new(si.n);
         let x = si.p;
 
+        let cluster = if self.settings.reuse_guard == ReuseGuard::Visibility { self.join_cluster(si) } else { 0 };
+
         // 1. Project the cache (paper §2).
         let t0 = Instant::now();
         self.buf.reset();
         self.stats.points_projected +=
-            projection::project(&self.cache, x, &frame, &g, self.settings.reuse_guard, self.settings.projection, &mut self.buf);
+            projection::project(&self.cache, x, &frame, &g, self.settings.reuse_guard, cluster, self.settings.projection, &mut self.buf);
         self.stats.projection_seconds += t0.elapsed().as_secs_f64();
 
         let t1 = Instant::now();
@@ -184,10 +222,8 @@ impl TileState<'_> {
         // 2. Sum filled cells per super-cell.
         self.sc_sum.iter_mut().for_each(|v| *v = Vec3A::ZERO);
         self.sc_count.iter_mut().for_each(|v| *v = 0);
-        let per_row = g.nphi / g.s;
         for &c in &self.buf.touched {
-            let (k, j) = (c / g.nphi, c % g.nphi);
-            let sc = ((k / g.s) * per_row + j / g.s) as usize;
+            let sc = self.cell_supercell[c as usize] as usize;
             self.sc_sum[sc] += self.buf.value[c as usize];
             self.sc_count[sc] += 1;
         }
@@ -235,13 +271,13 @@ impl TileState<'_> {
             traced += 1;
             match t.first_hit {
                 // Only Lambertian points are view-independent, so only they are reusable.
-                Some(h) if h.material(self.scene).kind == MaterialKind::Diffuse => self.cache.insert(h.p, h.n, lc, x),
+                Some(h) if h.material(self.scene).kind == MaterialKind::Diffuse => self.cache.insert(h.p, h.n, lc, x, cluster),
                 Some(_) => {}
                 // An escaped ray is cached as a point far along its direction, facing back: the
                 // background is the same from everywhere, and a far point loses every cell to
                 // a nearer one. Without it, super-cells straddling an opening are averaged
                 // over their cached (lit) cells only and come out too bright.
-                None => self.cache.insert(x + dir * self.far, -dir, lc, x),
+                None => self.cache.insert(x + dir * self.far, -dir, lc, x, cluster),
             }
         }
         let mut sum = Vec3A::ZERO;
@@ -255,6 +291,49 @@ impl TileState<'_> {
         self.stats.supercells_total += n_sc as u64;
         self.stats.supercells_from_cache += from_cache as u64;
         (sum * (2.0 / n_sc as f32), traced, from_cache as f32 / n_sc as f32)
+    }
+
+    /// The visibility cluster of the hemisphere at `si`: the most recent cluster whose latest
+    /// centre it can see, else a new one. Chained visibility is not transitive, but crossing a
+    /// wall always breaks the chain, which is what matters for leaks.
+    fn join_cluster(&mut self, si: &Interaction) -> u32 {
+        let t = Instant::now();
+        let mut joined = None;
+        for (k, &(c, cn, id)) in self.clusters.iter().enumerate() {
+            let d = c - si.p;
+            let dist2 = d.length_squared();
+            if dist2 == 0.0 {
+                joined = Some((k, id));
+                break;
+            }
+            // Lift both ends off their surfaces by a tenth of their distance: two points on one
+            // floor would otherwise test visibility along a grazing line that slips under a
+            // wall standing on that floor (T-junctions are never watertight).
+            let lift = 0.1 * dist2.sqrt();
+            let o = si.p + si.n * lift;
+            let target = c + cn * lift;
+            let seg = target - o;
+            let len = seg.length();
+            self.stats.rays.shadow += 1;
+            if len <= 0.0 || !self.scene.bvh.occluded(o, seg / len, len) {
+                joined = Some((k, id));
+                break;
+            }
+        }
+        let id = match joined {
+            Some((k, id)) => {
+                self.clusters.remove(k);
+                id
+            }
+            None => {
+                self.next_cluster += 1;
+                self.next_cluster
+            }
+        };
+        self.clusters.insert(0, (si.p, si.n, id));
+        self.clusters.truncate(RECENT_CLUSTERS);
+        self.stats.tracing_seconds += t.elapsed().as_secs_f64();
+        id
     }
 
     /// The exact reuse guard: a kept point must be visible from x (one shadow ray each).
