@@ -349,7 +349,7 @@ fn paths() -> Value {
         }},
         "/v1/events": {"get": {
             "operationId": "farmEvents",
-            "summary": "Server-Sent Events for the whole farm: `jobs` (a JobList) whenever any job changes and `workers` (a WorkerList) whenever the workers change; both once on connect. The dashboard's feed.",
+            "summary": "Server-Sent Events for the whole farm, the dashboard's feed: on connect `jobs` (a JobList) and `workers` (a WorkerList); then, at most every 250 ms, `job` (a JobStatus) for each job that changed, `deleted` ({\"id\"}) for each job that is gone, and `workers` when the workers changed.",
             "responses": {"200": {"description": "An event stream.", "content": {"text/event-stream": {"schema": {"type": "string"}}}}, "401": unauthorized.clone()},
         }},
         "/metrics": {"get": {

@@ -16,6 +16,7 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
+use std::collections::{HashMap, HashSet, VecDeque};
 use std::convert::Infallible;
 use std::sync::Arc;
 use std::time::Duration;
@@ -91,48 +92,97 @@ async fn set_priority(State(farm): State<Arc<Farm>>, Path(id): Path<String>, bod
     }
 }
 
-/// The whole farm as Server-Sent Events, for the dashboard: a `jobs` event (`{"jobs": […]}`,
-/// as `GET /v1/jobs`) whenever any job's status changes and a `workers` event (as
-/// `GET /v1/workers`) whenever the workers change; both are sent once on connect.
+/// The whole farm as Server-Sent Events, for the dashboard. On connect: `jobs` (`{"jobs":
+/// […]}`, as `GET /v1/jobs`) and `workers` (as `GET /v1/workers`). Then, at most every 250 ms:
+/// `job` (one job's status, as `GET /v1/jobs/{id}`) for each job that changed, `deleted`
+/// (`{"id"}`) for each job that is gone, and `workers` when the workers changed. Only changes
+/// travel, so a farm with a long history costs a dashboard little.
 async fn farm_events(State(farm): State<Arc<Farm>>) -> Sse<impl futures::Stream<Item = Result<Event, Infallible>>> {
-    // At most one snapshot per tick: a running job's status changes at every look (its
-    // elapsed time), so this is also the stream's rate while anything runs.
     struct Feed {
         farm: Arc<Farm>,
-        last_jobs: Option<String>,
-        last_workers: Option<String>,
-        pending: Vec<Event>,
+        diff: FeedDiff,
+        pending: VecDeque<(&'static str, String)>,
         first: bool,
     }
-    let feed = Feed { farm, last_jobs: None, last_workers: None, pending: Vec::new(), first: true };
+    let feed = Feed { farm, diff: FeedDiff::default(), pending: VecDeque::new(), first: true };
     let stream = futures::stream::unfold(feed, |mut f| async move {
         loop {
-            if let Some(ev) = f.pending.pop() {
-                return Some((Ok(ev), f));
+            if let Some((name, data)) = f.pending.pop_front() {
+                return Some((Ok(Event::default().event(name).data(data)), f));
             }
             if !f.first {
                 tokio::time::sleep(Duration::from_millis(250)).await;
             }
             f.first = false;
-            let jobs = json!({"jobs": f.farm.sched.list_jobs()}).to_string();
-            let workers = json!({"workers": f.farm.sched.workers()}).to_string();
-            // `pending` is a stack: push workers first so jobs go out first.
-            if f.last_workers.as_deref() != Some(workers.as_str()) {
-                f.pending.push(Event::default().event("workers").data(workers.clone()));
-                f.last_workers = Some(workers);
-            }
-            if f.last_jobs.as_deref() != Some(jobs.as_str()) {
-                f.pending.push(Event::default().event("jobs").data(jobs.clone()));
-                f.last_jobs = Some(jobs);
-            }
+            let (jobs, workers) = (f.farm.sched.list_jobs(), f.farm.sched.workers());
+            f.pending.extend(f.diff.next(jobs, workers));
         }
     });
     Sse::new(stream).keep_alive(KeepAlive::default())
 }
 
+/// What a feed has sent, to send only what changed.
+#[derive(Default)]
+struct FeedDiff {
+    started: bool,
+    jobs: HashMap<String, String>,
+    workers: String,
+}
+
+impl FeedDiff {
+    /// The events that bring a client from the last look to this one, in sending order.
+    fn next(&mut self, jobs: Vec<Value>, workers: Vec<Value>) -> Vec<(&'static str, String)> {
+        let mut out = Vec::new();
+        let texts: Vec<(String, String)> = jobs.iter().map(|j| (j["id"].as_str().unwrap_or("").to_string(), j.to_string())).collect();
+        let workers = json!({ "workers": workers }).to_string();
+        if !self.started {
+            self.started = true;
+            out.push(("jobs", json!({ "jobs": jobs }).to_string()));
+            out.push(("workers", workers.clone()));
+        } else {
+            for (id, text) in &texts {
+                if self.jobs.get(id) != Some(text) {
+                    out.push(("job", text.clone()));
+                }
+            }
+            let now: HashSet<&String> = texts.iter().map(|(id, _)| id).collect();
+            let mut gone: Vec<&String> = self.jobs.keys().filter(|id| !now.contains(id)).collect();
+            gone.sort();
+            for id in gone {
+                out.push(("deleted", json!({ "id": id }).to_string()));
+            }
+            if workers != self.workers {
+                out.push(("workers", workers.clone()));
+            }
+        }
+        self.jobs = texts.into_iter().collect();
+        self.workers = workers;
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_feed_sends_a_snapshot_then_only_changes() {
+        let job = |id: &str, done: u64| json!({"id": id, "tiles": {"done": done}});
+        let w = |busy: u64| vec![json!({"id": "w", "busy": busy})];
+        let mut d = FeedDiff::default();
+        let first = d.next(vec![job("a", 0), job("b", 0)], w(0));
+        assert_eq!(first.iter().map(|e| e.0).collect::<Vec<_>>(), ["jobs", "workers"]);
+        assert!(first[0].1.contains("\"a\"") && first[0].1.contains("\"b\""));
+        // Nothing changed: nothing sent.
+        assert!(d.next(vec![job("a", 0), job("b", 0)], w(0)).is_empty());
+        // b progressed, a was deleted, c is new, a worker got busy.
+        let ev = d.next(vec![job("b", 3), job("c", 0)], w(1));
+        let names: Vec<&str> = ev.iter().map(|e| e.0).collect();
+        assert_eq!(names, ["job", "job", "deleted", "workers"]);
+        assert!(ev[0].1.contains("\"b\"") && ev[0].1.contains('3'));
+        assert!(ev[1].1.contains("\"c\""));
+        assert_eq!(ev[2].1, r#"{"id":"a"}"#);
+    }
 
     #[test]
     fn priority_bodies_are_checked() {

@@ -115,11 +115,24 @@ async function follow() {
   }
 }
 
+// Newest first, as GET /v1/jobs lists them.
+function sortJobs() {
+  state.jobs.sort((a, b) => b.created_at - a.created_at || (a.id < b.id ? -1 : 1));
+}
+
 function onEvent(name, data) {
   let doc;
   try { doc = JSON.parse(data); } catch (_) { return; }
-  if (name === "jobs") {
-    state.jobs = doc.jobs || [];
+  if (name === "jobs" || name === "job" || name === "deleted") {
+    if (name === "jobs") {
+      state.jobs = doc.jobs || [];
+    } else if (name === "job") {
+      const i = state.jobs.findIndex((j) => j.id === doc.id);
+      if (i >= 0) state.jobs[i] = doc; else { state.jobs.push(doc); sortJobs(); }
+    } else {
+      state.jobs = state.jobs.filter((j) => j.id !== doc.id);
+      if (state.selected === doc.id) state.selected = null;
+    }
     if (!state.selected) {
       const running = state.jobs.find((j) => j.state === "running") || state.jobs[0];
       if (running) state.selected = running.id;
