@@ -322,13 +322,16 @@ function renderWorkers() {
     state.samples.set(key, s);
     const dt = s[s.length - 1][0] - s[0][0];
     const rate = dt > 0.5 ? (s[s.length - 1][1] - s[0][1]) / dt : null;
-    // Health: failing if it failed a tile within the last minute.
-    const f = state.failures.get(key) || { n: w.tiles_failed, at: 0 };
+    // Health: failing if it failed a tile, stalled if a lease of its expired, within the
+    // last minute; otherwise busy or idle.
+    const f = state.failures.get(key) || { n: w.tiles_failed, e: w.leases_expired, at: 0, stallAt: 0 };
     if (w.tiles_failed > f.n) { f.at = now; }
+    if (w.leases_expired > f.e) { f.stallAt = now; }
     f.n = w.tiles_failed;
+    f.e = w.leases_expired;
     state.failures.set(key, f);
-    const failing = now - f.at < 60;
-    const health = failing ? "failing" : w.busy > 0 ? "busy" : "idle";
+    const failing = now - f.at < 60 || now - f.stallAt < 60;
+    const health = now - f.at < 60 ? "failing" : now - f.stallAt < 60 ? "stalled" : w.busy > 0 ? "busy" : "idle";
     body.append(el("tr", { class: "worker", "data-id": w.id },
       el("td", { class: "mono" }, w.id),
       el("td", {}, el("span", { class: "state " + (failing ? "failed" : w.busy ? "running" : "done") }, health)),
