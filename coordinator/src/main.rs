@@ -9,6 +9,7 @@
 //! - `submit` ([`submit_cmd`]), `status` ([`status_cmd`]): the client ([`client`]).
 //! - `bench` ([`bench`]): speed against accuracy of the methods.
 //! - `bench-farm` ([`bench_farm_cmd`]): the farm's overhead and the scheduler's throughput.
+//! - `bench` ([`bench`]): speed against accuracy, every method and peer on the same scenes.
 //!
 //! The renderer itself lives in the `worker` crate; this binary schedules, stores and serves.
 

@@ -745,6 +745,10 @@ impl Scheduler {
         st.jobs.get(id).map(|j| j.status_json(now_unix()))
     }
 
+    pub fn job_state(&self, id: &str) -> Option<JobState> {
+        self.lock().jobs.get(id).map(|j| j.state)
+    }
+
     /// Every job, newest first.
     pub fn list_jobs(&self) -> Vec<Value> {
         let st = self.lock();

@@ -183,6 +183,10 @@ impl Store {
         Ok((Store { dir: dir.to_path_buf(), tx }, Loaded { jobs, epoch }, durable_rx))
     }
 
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
     pub fn scene_path(&self, hash: &str) -> PathBuf {
         self.dir.join("scenes").join(hash)
     }
