@@ -109,7 +109,7 @@ fn render_settings_schema() -> Value {
             "reuse_guard": e(&["none", "plane", "visibility", "occlusion"], "hemicache: when a cache point may be reused."),
             "projection": e(&["atan2", "fast"], "hemicache: how a cache point is mapped to its cell."),
             "cell_paths": u("hemicache: paths traced per new cell."),
-            "share_hemispheres": {"type": "boolean", "description": "hemicache: camera samples of a pixel on the same surface share one hemisphere."},
+            "share_hemispheres": {"type": "boolean", "description": "hemicache: camera samples of a pixel that hit the same surface share one hemisphere."},
         },
     })
 }
@@ -349,7 +349,7 @@ fn paths() -> Value {
         }},
         "/v1/events": {"get": {
             "operationId": "farmEvents",
-            "summary": "Server-Sent Events for the whole farm: `jobs` (a JobList) whenever any job changes and `workers` (a WorkerList) whenever the workers change; both once on connect. The dashboard's feed.",
+            "summary": "Server-Sent Events for the whole farm, the dashboard's feed: on connect `jobs` (a JobList) and `workers` (a WorkerList); then, at most every 250 ms, `job` (a JobStatus) for each job that changed, `deleted` ({\"id\"}) for each job that is gone, and `workers` when the workers changed.",
             "responses": {"200": {"description": "An event stream.", "content": {"text/event-stream": {"schema": {"type": "string"}}}}, "401": unauthorized.clone()},
         }},
         "/metrics": {"get": {
@@ -524,6 +524,16 @@ mod tests {
         let documented: BTreeSet<&String> =
             spec["components"]["schemas"]["RenderSettings"]["properties"].as_object().unwrap().keys().collect();
         assert_eq!(fields, documented, "RenderSettings and its schema differ");
+        // Every documented enum value is accepted by the real type.
+        for (field, schema) in spec["components"]["schemas"]["RenderSettings"]["properties"].as_object().unwrap() {
+            for v in schema.get("enum").and_then(Value::as_array).into_iter().flatten() {
+                let doc = json!({ field.as_str(): v });
+                assert!(
+                    serde_json::from_value::<worker::RenderSettings>(doc.clone()).is_ok(),
+                    "documented {field} = {v} is refused by RenderSettings"
+                );
+            }
+        }
         // And the serialized defaults are valid under it.
         let mut errors = Vec::new();
         validate(&spec, &r("RenderSettings"), &default, "$", &mut errors);

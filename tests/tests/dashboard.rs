@@ -99,7 +99,9 @@ impl Browser {
         if !css.contains("file") {
             self.call("POST", &format!("/element/{e}/clear"), json!({}));
         }
-        self.call("POST", &format!("/element/{e}/value"), json!({"text": text}));
+        if !text.is_empty() {
+            self.call("POST", &format!("/element/{e}/value"), json!({"text": text}));
+        }
     }
 
     fn click(&self, css: &str) {
@@ -169,19 +171,27 @@ fn base64_decode(s: &str) -> Vec<u8> {
     out
 }
 
+/// chromium and chromedriver, or `None` after saying why the test is skipped.
+fn browser_tools() -> Option<(PathBuf, PathBuf)> {
+    match (find_tool("HEMIFARM_CHROMIUM", "/usr/bin/chromium"), find_tool("HEMIFARM_CHROMEDRIVER", "/usr/bin/chromedriver")) {
+        (Some(a), Some(b)) => Some((a, b)),
+        _ => {
+            eprintln!(
+                "SKIPPED dashboard browser test: chromium and/or chromedriver not found \
+                 (apt-get install -y chromium chromium-driver, or set HEMIFARM_CHROMIUM / HEMIFARM_CHROMEDRIVER)"
+            );
+            None
+        }
+    }
+}
+
 fn read(p: &Path) -> String {
     std::fs::read_to_string(p).unwrap_or_default()
 }
 
 #[test]
 fn dashboard_submits_watches_previews_downloads_reprioritises_and_cancels() {
-    let (Some(chromium), Some(chromedriver)) =
-        (find_tool("HEMIFARM_CHROMIUM", "/usr/bin/chromium"), find_tool("HEMIFARM_CHROMEDRIVER", "/usr/bin/chromedriver"))
-    else {
-        eprintln!(
-            "SKIPPED dashboard browser test: chromium and/or chromedriver not found \
-             (apt-get install -y chromium chromium-driver, or set HEMIFARM_CHROMIUM / HEMIFARM_CHROMEDRIVER)"
-        );
+    let Some((chromium, chromedriver)) = browser_tools() else {
         return;
     };
     let dir = TempDir::new("dashboard");
@@ -203,8 +213,8 @@ fn dashboard_submits_watches_previews_downloads_reprioritises_and_cancels() {
     // Submit room.gltf from the form at a small size.
     let room = scene("room.gltf");
     b.type_into("#scene-file", &room.canonicalize().unwrap().display().to_string());
-    b.type_into("#width", "128");
-    b.type_into("#height", "96");
+    b.type_into("#width", "160");
+    b.type_into("#height", "120");
     b.type_into("#spp", "64");
     b.type_into("#tile-size", "16");
     b.click("#submit-btn");
@@ -214,20 +224,32 @@ fn dashboard_submits_watches_previews_downloads_reprioritises_and_cancels() {
     let api = c.http.job(&id);
     assert_eq!(
         (api["width"].as_u64(), api["height"].as_u64(), api["spp"].as_u64(), api["tile_size"].as_u64()),
-        (Some(128), Some(96), Some(64), Some(16)),
+        (Some(160), Some(120), Some(64), Some(16)),
         "{api}"
     );
 
     // Watch the row's progress bar until it says 100%, noting what it showed on the way.
     let row = format!("document.querySelector('tr.job[data-id=\"{id}\"]')");
     let mut seen = Vec::new();
+    // Tile counts of the previews the page showed while the job ran (it refreshes on events).
+    let mut previews = std::collections::BTreeSet::new();
+    let mut running_shot = false;
     let t = Instant::now();
     loop {
         let v = b.js(&format!(
             "const r = {row}; if (!r) return null; const bar = r.querySelector('.progress-bar'); \
-             return [r.dataset.state, Number(bar.dataset.progress), bar.innerText, document.getElementById('detail-pct').innerText]"
+             const i = document.getElementById('preview'); \
+             return [r.dataset.state, Number(bar.dataset.progress), bar.innerText, document.getElementById('detail-pct').innerText, \
+                     i.dataset.job === '{id}' && i.complete ? Number(i.dataset.tiles) : -1]"
         ));
         if let Some(a) = v.as_array() {
+            if let Some(n) = a[4].as_i64().filter(|&n| n > 0) {
+                previews.insert(n);
+                if !running_shot && a[0] == "running" && n > 10 {
+                    running_shot = true;
+                    b.screenshot(&PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("dashboard-running.png"));
+                }
+            }
             let p = a[1].as_f64().unwrap();
             if seen.last() != Some(&p) {
                 seen.push(p);
@@ -243,10 +265,10 @@ fn dashboard_submits_watches_previews_downloads_reprioritises_and_cancels() {
         assert!(t.elapsed() < Duration::from_secs(180), "progress never reached 100%: {seen:?}; {}", c.http.job(&id));
         std::thread::sleep(Duration::from_millis(50));
     }
-    eprintln!("progress seen by the page: {seen:?}");
+    eprintln!("progress seen by the page: {seen:?}; previews shown with tiles {previews:?}");
     assert!(seen.windows(2).all(|w| w[0] <= w[1]), "progress went backwards: {seen:?}");
 
-    // The preview shows the finished frame: all 48 tiles, at the job's size.
+    // The preview shows the finished frame: all 80 tiles, at the job's size.
     let total = api["tiles"]["total"].as_u64().unwrap();
     let img = b.wait_js(
         "the final preview",
@@ -256,7 +278,9 @@ fn dashboard_submits_watches_previews_downloads_reprioritises_and_cancels() {
              return i.complete && i.dataset.job === '{id}' && i.dataset.tiles === '{total}' ? [i.naturalWidth, i.naturalHeight] : null"
         ),
     );
-    assert_eq!(img, json!([128, 96]));
+    assert_eq!(img, json!([160, 120]));
+    // The preview filled in while the job ran: at least one partial frame was shown.
+    assert!(previews.iter().any(|&n| (n as u64) < total), "the page only ever showed the finished preview: {previews:?}");
     // …and it is not black: sample the image's pixels in a canvas.
     let mean = b.js("const i = document.getElementById('preview'); const c = document.createElement('canvas'); \
          c.width = i.naturalWidth; c.height = i.naturalHeight; const g = c.getContext('2d'); g.drawImage(i, 0, 0); \
@@ -292,6 +316,26 @@ fn dashboard_submits_watches_previews_downloads_reprioritises_and_cancels() {
     eprintln!("screenshot ({size} bytes): {}", keep.display());
     assert!(size > 20_000, "the screenshot is suspiciously small ({size} bytes)");
 
+    // Bad settings from the form: the page shows the farm's error, which names the field.
+    b.type_into("#extra", r#"{"sppp": 1}"#);
+    b.click("#submit-btn");
+    let err = b.wait_js(
+        "the refusal",
+        Duration::from_secs(20),
+        "const m = document.getElementById('submit-msg'); return m.className === 'error' ? m.textContent : null",
+    );
+    assert!(err.as_str().unwrap().contains("sppp"), "{err}");
+    b.type_into("#extra", "{oops");
+    b.click("#submit-btn");
+    let err = b.wait_js(
+        "the local refusal",
+        Duration::from_secs(5),
+        "const m = document.getElementById('submit-msg'); return m.textContent.startsWith('more settings') ? m.textContent : null",
+    );
+    assert!(err.as_str().unwrap().contains("not JSON"), "{err}");
+    b.type_into("#extra", "");
+    assert_eq!(c.http.get("/v1/jobs")["jobs"].as_array().unwrap().len(), 1, "a refused submission left a job behind");
+
     // A long job: re-prioritise and cancel it with the page's buttons.
     let long = c.http.submit_ok(&scene("room.gltf"), r#"{"width":512,"height":512,"spp":4096,"tile_size":16}"#);
     b.wait_js("the long job's row", Duration::from_secs(10), &format!("return !!document.querySelector('tr.job[data-id=\"{long}\"]')"));
@@ -325,4 +369,43 @@ fn dashboard_submits_watches_previews_downloads_reprioritises_and_cancels() {
     );
     assert_eq!(c.http.job(&long)["state"], "canceled");
     b.screenshot(&PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("dashboard-canceled.png"));
+}
+
+#[test]
+fn dashboard_asks_for_the_token_and_then_works_through_it() {
+    let Some((chromium, chromedriver)) = browser_tools() else {
+        return;
+    };
+    let dir = TempDir::new("dashboard-token");
+    let c = Coordinator::start(dir.path(), &["--local-workers", "1", "--token", "s3cret-token"]);
+    let profile = dir.path().join("chromium-profile");
+    std::fs::create_dir_all(&profile).unwrap();
+    let b = Browser::start(&chromium, &chromedriver, &profile, &dir.path().join("chromedriver.log"));
+    b.goto(&format!("http://127.0.0.1:{}/", c.http_port));
+    // The event stream is refused, so the page asks for the token and shows nothing else.
+    b.wait_js("the token prompt", Duration::from_secs(20), "return !document.getElementById('token-box').hidden");
+    assert_eq!(b.js("return document.getElementById('conn').textContent"), "offline");
+    assert_eq!(b.js("return document.querySelectorAll('#jobs-body tr.job').length"), 0);
+    let id = c.http.submit_ok(&scene("room.gltf"), r#"{"width":64,"height":48,"spp":4,"tile_size":16}"#);
+
+    b.type_into("#token", "s3cret-token");
+    b.click("#token-form button");
+    b.wait_js("the event stream", Duration::from_secs(20), "return document.getElementById('conn').textContent === 'live'");
+    assert_eq!(b.js("return document.getElementById('token-box').hidden"), true);
+    let row = format!("document.querySelector('tr.job[data-id=\"{id}\"]')");
+    b.wait_js("the job to show as done", Duration::from_secs(60), &format!("const r = {row}; return r && r.dataset.state === 'done'"));
+    b.click(&format!("tr.job[data-id=\"{id}\"]"));
+    // The preview needs the token too: it loaded, at the job's size.
+    let total = c.http.job(&id)["tiles"]["total"].as_u64().unwrap();
+    let img = b.wait_js(
+        "the preview",
+        Duration::from_secs(20),
+        &format!(
+            "const i = document.getElementById('preview'); \
+             return i.complete && i.dataset.job === '{id}' && i.dataset.tiles === '{total}' ? [i.naturalWidth, i.naturalHeight] : null"
+        ),
+    );
+    assert_eq!(img, json!([64, 48]));
+    // The token is kept for the next visit.
+    assert_eq!(b.js("return localStorage.getItem('hemifarm.token')"), "s3cret-token");
 }

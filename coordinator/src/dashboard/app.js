@@ -115,11 +115,24 @@ async function follow() {
   }
 }
 
+// Newest first, as GET /v1/jobs lists them.
+function sortJobs() {
+  state.jobs.sort((a, b) => b.created_at - a.created_at || (a.id < b.id ? -1 : 1));
+}
+
 function onEvent(name, data) {
   let doc;
   try { doc = JSON.parse(data); } catch (_) { return; }
-  if (name === "jobs") {
-    state.jobs = doc.jobs || [];
+  if (name === "jobs" || name === "job" || name === "deleted") {
+    if (name === "jobs") {
+      state.jobs = doc.jobs || [];
+    } else if (name === "job") {
+      const i = state.jobs.findIndex((j) => j.id === doc.id);
+      if (i >= 0) state.jobs[i] = doc; else { state.jobs.push(doc); sortJobs(); }
+    } else {
+      state.jobs = state.jobs.filter((j) => j.id !== doc.id);
+      if (state.selected === doc.id) state.selected = null;
+    }
     if (!state.selected) {
       const running = state.jobs.find((j) => j.state === "running") || state.jobs[0];
       if (running) state.selected = running.id;
@@ -250,12 +263,25 @@ function renderDetail() {
 }
 
 // The preview is fetched (so the token can be sent) whenever the job has new tiles; at most
-// one request in flight, and one more queued behind it.
+// one request in flight, and one more queued behind it. A big frame costs the coordinator a
+// stitch per preview, so requests are spaced by 4× the last one's duration (at least 0.5 s),
+// except the one that shows the finished frame.
 async function refreshPreview(j) {
   const p = state.preview;
   if (p.id === j.id && p.done === j.tiles.done && p.state === j.state) return;
   if (p.busy) { p.again = true; return; }
+  const now = performance.now();
+  const gap = Math.max(500, 4 * (p.lastMs || 0));
+  const final = j.state === "done" || j.tiles.done === j.tiles.total;
+  if (p.id === j.id && !final && p.startedAt && now - p.startedAt < gap) {
+    if (!p.timer) {
+      p.timer = setTimeout(() => { p.timer = null; const cur = selectedJob(); if (cur) refreshPreview(cur); },
+        gap - (now - p.startedAt));
+    }
+    return;
+  }
   p.busy = true;
+  p.startedAt = now;
   const want = { id: j.id, done: j.tiles.done, state: j.state };
   try {
     const resp = await fetch("/v1/jobs/" + j.id + "/preview.png", { headers: headers() });
@@ -271,6 +297,7 @@ async function refreshPreview(j) {
       img.dataset.tiles = String(want.done);
     }
   } catch (_) { /* the next event retries */ }
+  p.lastMs = performance.now() - p.startedAt;
   p.busy = false;
   if (p.again) {
     p.again = false;
@@ -295,13 +322,16 @@ function renderWorkers() {
     state.samples.set(key, s);
     const dt = s[s.length - 1][0] - s[0][0];
     const rate = dt > 0.5 ? (s[s.length - 1][1] - s[0][1]) / dt : null;
-    // Health: failing if it failed a tile within the last minute.
-    const f = state.failures.get(key) || { n: w.tiles_failed, at: 0 };
+    // Health: failing if it failed a tile, stalled if a lease of its expired, within the
+    // last minute; otherwise busy or idle.
+    const f = state.failures.get(key) || { n: w.tiles_failed, e: w.leases_expired, at: 0, stallAt: 0 };
     if (w.tiles_failed > f.n) { f.at = now; }
+    if (w.leases_expired > f.e) { f.stallAt = now; }
     f.n = w.tiles_failed;
+    f.e = w.leases_expired;
     state.failures.set(key, f);
-    const failing = now - f.at < 60;
-    const health = failing ? "failing" : w.busy > 0 ? "busy" : "idle";
+    const failing = now - f.at < 60 || now - f.stallAt < 60;
+    const health = now - f.at < 60 ? "failing" : now - f.stallAt < 60 ? "stalled" : w.busy > 0 ? "busy" : "idle";
     body.append(el("tr", { class: "worker", "data-id": w.id },
       el("td", { class: "mono" }, w.id),
       el("td", {}, el("span", { class: "state " + (failing ? "failed" : w.busy ? "running" : "done") }, health)),
