@@ -446,7 +446,12 @@ renders (ours and Mitsuba's) are each timed twice and the faster time kept. Othe
             met(t.overhead <= 1.30)
         );
     }
-    s.push_str("\nWhere Mitsuba's curve comes from the peer CSV rather than this run, its ratio compares two different days and is context only.\n");
+    s.push_str(
+        "\nWhere Mitsuba's curve comes from the peer CSV rather than this run, its ratio compares two different days and is context only.\n\
+         Timing goals are ratios of wall times measured minutes apart on a shared machine: at a load well above the core\n\
+         count a verdict within ~30% of its threshold can flip from one run of this command to the next. Ray counts,\n\
+         cells traced, relMSE and luminance are deterministic and do not.\n",
+    );
 
     // --- charts -------------------------------------------------------------------------------
     s.push_str("\n## Charts\n\n");
@@ -602,8 +607,9 @@ renders (ours and Mitsuba's) are each timed twice and the faster time kept. Othe
     // --- traversal ----------------------------------------------------------------------------
     s.push_str("\n## Traversal (issue 2): the renderer's BVH queries against bare obvhs\n\n");
     s.push_str(
-        "Same CWBVH, same rays (one camera ray per pixel and one cosine bounce per hit), one thread, A/B alternated;\n\
-         best of the repeats. `renderer` = `worker::bvh::Bvh::intersect`/`occluded` (ray construction and hit wrapping\n\
+        "Same CWBVH, same rays (one camera ray per pixel and one cosine bounce per hit), one thread, A/B alternated per\n\
+         block of 2048 rays; `best s` sums each block's fastest repeat (robust to preemption), `median s` is the median\n\
+         whole pass. `renderer` = `worker::bvh::Bvh::intersect`/`occluded` (ray construction and hit wrapping\n\
          included); `bare-obvhs` = `CwBvh::ray_traverse`/`ray_traverse_miss` + `RtTriangle::intersect` on pre-built rays.\n\n",
     );
     s.push_str("| scene | triangles | rays | query | implementation | best s | median s | Mrays/s/thread | overhead |\n|---|---:|---:|---|---|---:|---:|---:|---:|\n");

@@ -4,7 +4,9 @@
 //! `Ray`s) on the same tree and the same rays, single-threaded, alternating A/B so load drifts
 //! hit both alike. Rays: one camera ray per pixel and one cosine-weighted bounce from each hit,
 //! generated deterministically; occlusion queries end just short of each ray's closest hit
-//! (unoccluded shadow segments, which must traverse the whole way). Scenes: `room`, and a displaced sphere of ≥ 100k triangles
+//! (unoccluded shadow segments, which must traverse the whole way). Timing is per block of
+//! rays, A and B back to back, and the best time counts is the sum over blocks of each block's
+//! fastest repeat, which filters out preemption by other processes on a loaded machine. Scenes: `room`, and a displaced sphere of ≥ 100k triangles
 //! inside a box (made here, so it needs no file).
 
 use super::plan::Plan;
@@ -115,50 +117,72 @@ fn time_it(f: &mut dyn FnMut() -> f32) -> f64 {
     t.elapsed().as_secs_f64()
 }
 
+/// Rays per timed block: a block takes about a millisecond, shorter than a scheduler slice, so
+/// the fastest of the repeats of each block is one that no other process interrupted.
+const BLOCK: usize = 2048;
+
+fn ours(bvh: &Bvh, rays: &[TestRay], closest: bool) -> f32 {
+    let mut acc = 0.0f32;
+    for r in rays {
+        if closest {
+            if let Some(h) = bvh.intersect(black_box(r.origin), black_box(r.dir), f32::INFINITY) {
+                acc += h.t;
+            }
+        } else if bvh.occluded(black_box(r.origin), black_box(r.dir), r.tmax_occ) {
+            acc += 1.0;
+        }
+    }
+    acc
+}
+
+fn bare(bvh: &Bvh, rays: &[Ray], closest: bool) -> f32 {
+    let mut acc = 0.0f32;
+    let tris = &bvh.tris;
+    for r in rays {
+        let r = *black_box(r);
+        if closest {
+            let mut hit = RayHit::none();
+            if bvh.cwbvh.ray_traverse(r, &mut hit, |ray, id| tris[id].intersect(ray)) {
+                acc += hit.t;
+            }
+        } else if !bvh.cwbvh.ray_traverse_miss(r, |ray, id| tris[id].intersect(ray)) {
+            acc += 1.0;
+        }
+    }
+    acc
+}
+
 fn measure(scene: &str, bvh: &Bvh, rays: &[TestRay], repeats: usize) -> Vec<TraversalRow> {
     let pre: Vec<Ray> = rays.iter().map(|r| Ray::new(r.origin, r.dir, 0.0, f32::INFINITY)).collect();
     let pre_occ: Vec<Ray> = rays.iter().map(|r| Ray::new(r.origin, r.dir, 0.0, r.tmax_occ)).collect();
+    let blocks = rays.len().div_ceil(BLOCK);
     let mut out = Vec::new();
     for query in ["closest", "occluded"] {
-        let mut ours = Vec::new();
-        let mut bare = Vec::new();
+        let closest = query == "closest";
+        let pre = if closest { &pre } else { &pre_occ };
+        // Per block, the fastest repeat; per repeat, the whole pass (for the median).
+        let (mut ob, mut bb) = (vec![f64::INFINITY; blocks], vec![f64::INFINITY; blocks]);
+        let (mut ours_pass, mut bare_pass) = (Vec::new(), Vec::new());
         for _ in 0..repeats {
-            ours.push(time_it(&mut || {
-                let mut acc = 0.0f32;
-                for r in rays {
-                    if query == "closest" {
-                        if let Some(h) = bvh.intersect(black_box(r.origin), black_box(r.dir), f32::INFINITY) {
-                            acc += h.t;
-                        }
-                    } else if bvh.occluded(black_box(r.origin), black_box(r.dir), r.tmax_occ) {
-                        acc += 1.0;
-                    }
-                }
-                acc
-            }));
-            bare.push(time_it(&mut || {
-                let mut acc = 0.0f32;
-                let tris = &bvh.tris;
-                for r in if query == "closest" { &pre } else { &pre_occ } {
-                    let r = *black_box(r);
-                    if query == "closest" {
-                        let mut hit = RayHit::none();
-                        if bvh.cwbvh.ray_traverse(r, &mut hit, |ray, id| tris[id].intersect(ray)) {
-                            acc += hit.t;
-                        }
-                    } else if !bvh.cwbvh.ray_traverse_miss(r, |ray, id| tris[id].intersect(ray)) {
-                        acc += 1.0;
-                    }
-                }
-                acc
-            }));
+            let (mut to, mut tb) = (0.0, 0.0);
+            for k in 0..blocks {
+                let range = k * BLOCK..((k + 1) * BLOCK).min(rays.len());
+                let a = time_it(&mut || ours(bvh, &rays[range.clone()], closest));
+                let b = time_it(&mut || bare(bvh, &pre[range.clone()], closest));
+                ob[k] = ob[k].min(a);
+                bb[k] = bb[k].min(b);
+                to += a;
+                tb += b;
+            }
+            ours_pass.push(to);
+            bare_pass.push(tb);
         }
-        let stats = |v: &mut Vec<f64>| {
+        let median = |v: &mut Vec<f64>| {
             v.sort_by(|a, b| a.total_cmp(b));
-            (v[0], v[v.len() / 2])
+            v[v.len() / 2]
         };
-        let (ob, om) = stats(&mut ours);
-        let (bb, bm) = stats(&mut bare);
+        let (ob, om) = (ob.iter().sum::<f64>(), median(&mut ours_pass));
+        let (bb, bm) = (bb.iter().sum::<f64>(), median(&mut bare_pass));
         for (imp, best, med, overhead) in [("renderer", ob, om, ob / bb), ("bare-obvhs", bb, bm, 1.0)] {
             out.push(TraversalRow {
                 scene: scene.into(),
