@@ -16,6 +16,8 @@
 //! - [`render`]: a whole frame on a local thread pool.
 //! - [`film`]: float channels, EXR and PNG output.
 //! - [`settings`], [`stats`]: what to render, and what rendering it took.
+//! - [`service`]: the gRPC worker side (sessions, scene cache, tile execution).
+//! - [`logging`], [`health`]: `--log-format`, and the worker's `/healthz` `/readyz` endpoint.
 //!
 //! Not here: job scheduling, storage and HTTP — that is the coordinator's.
 
@@ -23,11 +25,14 @@ pub mod bvh;
 pub mod camera;
 pub mod direct;
 pub mod film;
+pub mod health;
 pub mod integrator;
+pub mod logging;
 pub mod metrics;
 pub mod render;
 pub mod sampling;
 pub mod scene;
+pub mod service;
 pub mod settings;
 pub mod stats;
 pub mod tile;
