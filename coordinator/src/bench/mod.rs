@@ -206,7 +206,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
             Ok((f, format!("{}", p.display())))
         }),
         None => {
-            stages.skip("farm", "no --farm-csv given (the farm branch's scaling benchmark is not in this tree yet)");
+            stages.skip("farm", "no --farm-csv given; the farm's own scaling benchmark is docs/FARM_BENCHMARKS.md");
             None
         }
     };

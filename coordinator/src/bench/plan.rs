@@ -82,17 +82,26 @@ impl Plan {
 
         // --- speed/accuracy curves ------------------------------------------------------------
         let path_spp: &[u32] = if quick { &[1, 4] } else { &[4, 16, 64] };
-        let hemi_spp: &[u32] = if quick { &[1] } else { &[1, 2, 4] };
+        // The hemicache curve runs up to the worker's default spp (samples share hemispheres,
+        // so spp is cheap); the default itself is the point the headline compares at.
+        let dspp = hemi(res).spp();
+        let hemi_spp: Vec<u32> = if quick {
+            vec![dspp]
+        } else {
+            [1, 2, 4, dspp].into_iter().filter(|&s| s <= dspp).collect::<std::collections::BTreeSet<_>>().into_iter().collect()
+        };
         for scene in &curve_scenes {
             for &spp in path_spp {
                 add("curve", scene, "path".into(), path(res, spp, 64), tile);
             }
-            for &spp in hemi_spp {
-                add("curve", scene, "hemicache default".into(), small(RenderSettings { spp: Some(spp), ..hemi(res) }), tile);
+            for &spp in &hemi_spp {
+                // spp None at the default, so the sweeps' default runs share this render.
+                let spp = if spp == dspp { None } else { Some(spp) };
+                add("curve", scene, "hemicache default".into(), small(RenderSettings { spp, ..hemi(res) }), tile);
             }
             if !quick {
                 // A coarser and a finer hemisphere than the default, as their own curves.
-                for (z, p, spps) in [(8, 16, &[1u32, 4][..]), (32, 64, &[1u32][..])] {
+                for (z, p, spps) in [(8, 16, &[1u32, dspp][..]), (32, 64, &[dspp][..])] {
                     for &spp in spps {
                         let s = RenderSettings { spp: Some(spp), cells_z: z, cells_phi: p, ..hemi(res) };
                         add("curve", scene, format!("hemicache {z}x{p}"), s, tile);

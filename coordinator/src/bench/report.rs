@@ -140,6 +140,11 @@ pub fn time_to(points: &[(f64, f64)], target: f64) -> Read {
     Read { value: last.0 * last.1 / target, extrapolated: true, at_most: false }
 }
 
+/// The worker's default samples per pixel for hemicache.
+fn default_spp() -> u32 {
+    worker::RenderSettings { method: worker::settings::Method::Hemicache, ..Default::default() }.spp()
+}
+
 fn met(ok: bool) -> &'static str {
     if ok { "**met**" } else { "**not met**" }
 }
@@ -260,7 +265,7 @@ pub fn write(i: &Input) -> Result<()> {
     // --- headline -----------------------------------------------------------------------------
     s.push_str("## Headline\n\n");
     s.push_str(
-        "Equal time T = the wall time of the default hemicache render (1 spp) of each scene. Curve and paper-comparison
+        "Equal time T = the wall time of the default hemicache render (default spp, settings and tile) of each scene. Curve and paper-comparison
 renders (ours and Mitsuba's) are each timed twice and the faster time kept. Other methods' relMSE at T\n\
          is read off their measured curves in log-log (a `~` marks extrapolation with slope −1 beyond the measured points;
 `≤` means the curve's cheapest run already reached the target).\n\n",
@@ -271,7 +276,8 @@ renders (ours and Mitsuba's) are each timed twice and the faster time kept. Othe
     s.push_str("|---|---:|---:|---:|---:|---:|---:|---|\n");
     let mut goal_equal_time = Vec::new();
     for scene in &plan.curve_scenes {
-        let Some(h) = rows.iter().find(|r| r.stage == "curve" && &r.scene == scene && r.setting == "hemicache default" && r.spp == 1)
+        let Some(h) =
+            rows.iter().find(|r| r.stage == "curve" && &r.scene == scene && r.setting == "hemicache default" && r.spp == default_spp())
         else {
             continue;
         };
@@ -317,11 +323,12 @@ renders (ours and Mitsuba's) are each timed twice and the faster time kept. Othe
             sig(best / m.value, 2)
         );
     }
-    s.push_str("\nCost per pixel and where the time went (default hemicache, 1 spp; path at its largest spp):\n\n");
+    s.push_str("\nCost per pixel and where the time went (default hemicache; path at its largest spp):\n\n");
     s.push_str("| scene | hemicache rays/px | path rays/px (spp) | cells traced/px | cells traced fraction | cache-hit | projection / tracing / other of thread time |\n");
     s.push_str("|---|---:|---:|---:|---:|---:|---|\n");
     for scene in &plan.curve_scenes {
-        let Some(h) = rows.iter().find(|r| r.stage == "curve" && &r.scene == scene && r.setting == "hemicache default" && r.spp == 1)
+        let Some(h) =
+            rows.iter().find(|r| r.stage == "curve" && &r.scene == scene && r.setting == "hemicache default" && r.spp == default_spp())
         else {
             continue;
         };
@@ -374,7 +381,7 @@ renders (ours and Mitsuba's) are each timed twice and the faster time kept. Othe
             met(r <= 1.5)
         );
     }
-    for r in rows.iter().filter(|r| r.stage == "curve" && r.setting == "hemicache default" && r.spp == 1) {
+    for r in rows.iter().filter(|r| r.stage == "curve" && r.setting == "hemicache default" && r.spp == default_spp()) {
         let _ = writeln!(
             s,
             "| projection ≤ 25% of hemicache time ({}) | {:.1}% | {} |",
@@ -383,7 +390,7 @@ renders (ours and Mitsuba's) are each timed twice and the faster time kept. Othe
             met(r.projection_share <= 0.25)
         );
     }
-    for r in rows.iter().filter(|r| r.stage == "curve" && r.setting == "hemicache default" && r.spp == 1) {
+    for r in rows.iter().filter(|r| r.stage == "curve" && r.setting == "hemicache default" && r.spp == default_spp()) {
         let ratio = r.seam_relmse / r.interior_relmse;
         let control = rows
             .iter()
@@ -425,7 +432,7 @@ renders (ours and Mitsuba's) are each timed twice and the faster time kept. Othe
             if let Some(p80) = p80 {
                 let _ = writeln!(
                     s,
-                    "| hemicache (1 spp, no slower than path spp80 depth5) has lower relMSE than path spp80 depth5 ({scene}) | relMSE {} vs {} in {} s vs {} s | {} |",
+                    "| hemicache (default, no slower than path spp80 depth5) has lower relMSE than path spp80 depth5 ({scene}) | relMSE {} vs {} in {} s vs {} s | {} |",
                     sig(h.relmse, 3),
                     sig(p80.relmse, 3),
                     sig(h.seconds, 3),
@@ -461,7 +468,7 @@ renders (ours and Mitsuba's) are each timed twice and the faster time kept. Othe
         let _ = writeln!(s, "### {}\n\n![{}]({png})\n", c.title, c.title);
     }
     if i.farm.is_none() {
-        s.push_str("### Farm wall time against workers\n\nNot drawn: no farm benchmark CSV was given (`--farm-csv`). The farm branch measures its own scaling (docs/FARM_BENCHMARKS.md once it lands).\n\n");
+        s.push_str("### Farm wall time against workers\n\nNot drawn: no farm benchmark CSV was given (`--farm-csv`). The farm measures its own scaling in [FARM_BENCHMARKS.md](FARM_BENCHMARKS.md) (a CSV of workers, seconds passed as `--farm-csv` would be charted here).\n\n");
     }
 
     // --- curves table -------------------------------------------------------------------------
@@ -532,7 +539,7 @@ renders (ours and Mitsuba's) are each timed twice and the faster time kept. Othe
     let _ = writeln!(
         s,
         "Each sweep varies one setting from the worker defaults (cells {}×{}, capacity {}× cells, {}×{} super-cells, tile {},\n\
-         projection {:?}, reuse guard {:?}, {} shadow rays) on `room` at 1 spp, unless the table names another scene.\n\
+         projection {:?}, reuse guard {:?}, {} shadow rays) on `room` at the default spp, unless the table names another scene.\n\
          Efficiency = 1/(relMSE × CPU seconds), the Monte Carlo figure of merit, on CPU rather than wall time because other\n\
          processes' load moves wall time by tens of percent between sequential runs; the recommended value is the most\n\
          efficient one whose luminance is within 2%. A run with exactly the default settings is rendered once and shared by\n\
@@ -565,7 +572,7 @@ renders (ours and Mitsuba's) are each timed twice and the faster time kept. Othe
         sweep_table(&mut s, &v);
         if stage == "cells" {
             s.push_str(
-                "\nAt 1 spp efficiency favours coarse hemispheres, but a coarse hemisphere is biased as well as noisy: the\n\
+                "\nPer render, efficiency favours coarse hemispheres, but a coarse hemisphere is biased as well as noisy: the\n\
                  \"time to reach relMSE\" table in the headline reads the 8x16 and default curves to a fixed error instead.\n",
             );
         }
