@@ -17,6 +17,15 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
 const SETTINGS: &str = r#"{"width":128,"height":128,"spp":96,"tile_size":16}"#;
 const ARGS: &[&str] = &["--width", "128", "--height", "128", "--spp", "96", "--tile", "16"];
 
+/// Rule 1: the farm's EXR for job `id` equals `hemifarm render` of room.gltf with `args`, byte for byte.
+fn assert_job_matches_local_render(c: &Coordinator, id: &str, dir: &TempDir, args: &[&str]) {
+    let farm = dir.path().join("farm.exr");
+    c.http.download(id, &farm);
+    let local = dir.path().join("local.exr");
+    local_render(&scene("room.gltf"), &local, args);
+    assert_identical(&farm, &local);
+}
+
 fn done(job: &serde_json::Value) -> u64 {
     job["tiles"]["done"].as_u64().unwrap()
 }
@@ -44,11 +53,7 @@ fn worker_sigkill_mid_job_loses_no_tile() {
     let workers = c.http.get("/v1/workers");
     assert_eq!(workers["workers"].as_array().unwrap().len(), 1, "{workers}");
 
-    let farm = dir.path().join("farm.exr");
-    c.http.download(&id, &farm);
-    let local = dir.path().join("local.exr");
-    local_render(&scene("room.gltf"), &local, ARGS);
-    assert_identical(&farm, &local);
+    assert_job_matches_local_render(&c, &id, &dir, ARGS);
 }
 
 #[test]
@@ -82,11 +87,7 @@ fn coordinator_sigkill_and_restart_resumes_with_finished_tiles_kept() {
     let rendered: u64 = workers["workers"].as_array().unwrap().iter().map(|w| w["tiles_done"].as_u64().unwrap()).sum();
     assert_eq!(rendered, total - resumed, "{workers}");
 
-    let farm = dir.path().join("farm.exr");
-    c.http.download(&id, &farm);
-    let local = dir.path().join("local.exr");
-    local_render(&scene("room.gltf"), &local, ARGS);
-    assert_identical(&farm, &local);
+    assert_job_matches_local_render(&c, &id, &dir, ARGS);
 }
 
 #[test]
@@ -129,9 +130,5 @@ fn stalled_worker_is_released_after_lease_timeout_and_its_late_result_fenced() {
     });
     drop(b);
 
-    let farm = dir.path().join("farm.exr");
-    c.http.download(&id, &farm);
-    let local = dir.path().join("local.exr");
-    local_render(&scene("room.gltf"), &local, &["--width", "64", "--height", "64", "--spp", "640", "--tile", "32"]);
-    assert_identical(&farm, &local);
+    assert_job_matches_local_render(&c, &id, &dir, &["--width", "64", "--height", "64", "--spp", "640", "--tile", "32"]);
 }

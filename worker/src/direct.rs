@@ -21,8 +21,7 @@ pub struct LightSample {
     /// Solid-angle density of this direction for area lights; 1 for punctual (delta) lights.
     pub pdf: f32,
     pub delta: bool,
-    /// The light-sample point's own offset origin for the shadow ray's far end is implicit:
-    /// shadow rays stop short of `dist` by the surface offset.
+    /// The sampled point on the light (the shadow ray's far end; it stops just short of it).
     pub target: Vec3A,
 }
 

@@ -44,10 +44,6 @@ impl Film {
         self.channels.iter().find(|c| c.name == name).map(|c| c.data.as_slice())
     }
 
-    pub fn channel_mut(&mut self, name: &str) -> Option<&mut Vec<f32>> {
-        self.channels.iter_mut().find(|c| c.name == name).map(|c| &mut c.data)
-    }
-
     /// Writes pixel (x, y) (frame coordinates) of channel `c`.
     #[inline]
     pub fn set(&mut self, c: usize, x: u32, y: u32, v: f32) {

@@ -1,7 +1,6 @@
 //! The hemisphere of cells at a first diffuse hit: Nz × Nφ cells uniform in z = cos θ and in
 //! azimuth, so every cell subtends Ω = 2π / (Nz·Nφ) (paper §1; HEMICACHE.md "Cells").
 
-use crate::sampling::Frame;
 use glam::{Vec2, Vec3A};
 use std::f32::consts::TAU;
 
@@ -79,12 +78,6 @@ pub fn azimuth_fast(y: f32, x: f32) -> f32 {
     let r = if x < 0.0 { std::f32::consts::PI - r } else { r };
     let r = if y < 0.0 { TAU - r } else { r };
     if r >= TAU { 0.0 } else { r }
-}
-
-/// The shading frame of a hemisphere.
-#[inline]
-pub fn frame(n: Vec3A) -> Frame {
-    Frame::new(n)
 }
 
 #[cfg(test)]

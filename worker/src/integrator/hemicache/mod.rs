@@ -117,7 +117,7 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
             let mut sampler = Sampler::new(settings.seed, x, y, s, Stream::Pixel);
             let j = sampler.next_2d();
             let (o, d) = scene.camera.ray(width, height, x as f32 + j.x, y as f32 + j.y);
-            let r = st.sample(o, d, &mut sampler, (x, y, s));
+            let r = st.sample(o, d, (x, y, s));
             if r.radiance.is_finite() {
                 sum += DVec3::new(r.radiance.x as f64, r.radiance.y as f64, r.radiance.z as f64);
             }
@@ -144,7 +144,7 @@ impl TileState<'_> {
     /// emission + explicit direct light + the hemisphere's indirect term (paper §1: "a perfect
     /// mirror ... would require us to perform the ambient calculations for the second-generation
     /// rays after having reflected off the mirror").
-    fn sample(&mut self, mut o: Vec3A, mut d: Vec3A, sampler: &mut Sampler, key: (u32, u32, u32)) -> SampleResult {
+    fn sample(&mut self, mut o: Vec3A, mut d: Vec3A, key: (u32, u32, u32)) -> SampleResult {
         let scene = self.scene;
         let mut beta = Vec3A::ONE;
         let mut l = Vec3A::ZERO;
@@ -196,7 +196,6 @@ impl TileState<'_> {
                 }
             }
         }
-        let _ = sampler;
         none(l)
     }
 
