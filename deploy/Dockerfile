@@ -21,7 +21,7 @@ COPY . .
 # because a cache mount is not part of the layer.
 RUN --mount=type=cache,target=/usr/local/cargo/registry \
     --mount=type=cache,target=/src/target \
-    cargo build --release --locked -p coordinator -p worker --bins \
+    cargo build --release --locked -p hemifarm-coordinator -p hemifarm-worker --bins \
  && mkdir -p /out \
  && cp target/release/hemifarm target/release/hemifarm-worker /out/ \
  && strip /out/hemifarm /out/hemifarm-worker

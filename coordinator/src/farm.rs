@@ -10,7 +10,7 @@ use sha2::{Digest, Sha256};
 use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
-use worker::RenderSettings;
+use hemifarm_render::RenderSettings;
 
 /// What one request may ask for.
 #[derive(Clone, Debug)]

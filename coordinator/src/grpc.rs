@@ -4,8 +4,8 @@
 use crate::farm::{Farm, token_matches};
 use crate::scheduler::WorkerInfo;
 use futures::{Stream, StreamExt};
-use proto::v1::coordinator_server::{Coordinator, CoordinatorServer};
-use proto::v1::{CoordinatorMessage, GetSceneRequest, GetSceneResponse, WorkerMessage, worker_message};
+use hemifarm_proto::v1::coordinator_server::{Coordinator, CoordinatorServer};
+use hemifarm_proto::v1::{CoordinatorMessage, GetSceneRequest, GetSceneResponse, WorkerMessage, worker_message};
 use std::pin::Pin;
 use std::sync::Arc;
 use std::time::Duration;
@@ -73,8 +73,8 @@ pub fn service(
 ) -> tonic::service::interceptor::InterceptedService<CoordinatorServer<WorkerLink>, impl tonic::service::Interceptor + Clone> {
     let token = farm.token.clone();
     let server = CoordinatorServer::new(WorkerLink { farm })
-        .max_decoding_message_size(proto::MAX_MESSAGE_BYTES)
-        .max_encoding_message_size(proto::MAX_MESSAGE_BYTES);
+        .max_decoding_message_size(hemifarm_proto::MAX_MESSAGE_BYTES)
+        .max_encoding_message_size(hemifarm_proto::MAX_MESSAGE_BYTES);
     let check = move |req: Request<()>| -> Result<Request<()>, Status> {
         let Some(t) = &token else {
             return Ok(req);

@@ -6,9 +6,9 @@ use serde_json::{Value, json};
 use std::collections::{HashMap, VecDeque};
 use std::sync::Arc;
 use std::time::Instant;
-use worker::settings::RenderSettings;
-use worker::stats::RenderStats;
-use worker::tile::Rect;
+use hemifarm_render::settings::RenderSettings;
+use hemifarm_render::stats::RenderStats;
+use hemifarm_render::Rect;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum JobState {
@@ -121,7 +121,7 @@ impl JobRt {
         let settings: RenderSettings =
             serde_json::from_str(&rec.settings_json).map_err(|e| format!("job {}: stored settings: {e}", rec.id))?;
         let state = JobState::parse(&rec.state).ok_or_else(|| format!("job {}: unknown state {:?}", rec.id, rec.state))?;
-        let rects = worker::tile::plan_tiles(rec.width, rec.height, rec.tile_size);
+        let rects = hemifarm_render::plan_tiles(rec.width, rec.height, rec.tile_size);
         let mut tiles = vec![TileRt::new(); rects.len()];
         let mut stats = RenderStats::default();
         let mut n_done = 0;

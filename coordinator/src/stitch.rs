@@ -4,10 +4,11 @@
 use crate::store::read_tile;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use worker::film::Film;
-use worker::service::decode_film;
-use worker::settings::Method;
-use worker::tile::{Rect, channel_names};
+use hemifarm_render::film::Film;
+use hemifarm_render::wire::decode_film;
+use hemifarm_render::settings::Method;
+use hemifarm_render::Rect;
+use hemifarm_render::tile::channel_names;
 
 /// A job's finished tiles and where their pixels are.
 #[derive(Clone, Debug)]

@@ -34,7 +34,7 @@ fn render_writes_exr_stats_and_preview() {
     assert_eq!(r["total"].as_u64().unwrap(), sum);
     assert_eq!(r["camera"].as_u64().unwrap(), 256 * 256 * 2);
     assert!(j["seconds"].as_f64().unwrap() > 0.0);
-    let film = worker::film::Film::read_exr(&exr).unwrap();
+    let film = hemifarm_render::film::Film::read_exr(&exr).unwrap();
     assert_eq!(film.channel("samples").unwrap()[0], 2.0);
     assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
     // compare against itself: zero error
@@ -59,7 +59,7 @@ fn hemicache_stats_carry_cache_figures() {
     assert!(hit > 0.5 && hit < 1.0, "{hit}");
     let f = j["cells_traced_fraction"].as_f64().unwrap();
     assert!(f > 0.0 && f < 0.2, "{f}");
-    let film = worker::film::Film::read_exr(&exr).unwrap();
+    let film = hemifarm_render::film::Film::read_exr(&exr).unwrap();
     assert!(film.channel("cache_hit").is_some() && film.channel("cells_traced").is_some());
 }
 

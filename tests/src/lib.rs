@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
-use worker::film::Film;
+use hemifarm_render::film::Film;
 
 /// A built binary of this workspace, in the profile the tests were built with.
 pub fn bin(name: &str) -> PathBuf {

@@ -12,7 +12,7 @@ use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-use tests::{Coordinator, TempDir, free_port, scene};
+use hemifarm_e2e::{Coordinator, TempDir, free_port, scene};
 
 const ELEMENT: &str = "element-6066-11e4-a52e-4f735466cecf";
 

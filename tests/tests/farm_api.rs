@@ -1,8 +1,8 @@
 //! The API's contract: cancel and delete, bad input refused with a 4xx JSON error while the
-//! server keeps serving (DESIGN.md rule 4), and the token.
+//! server keeps serving (ARCHITECTURE.md invariant 4), and the token.
 
 use std::time::Duration;
-use tests::{Coordinator, TempDir, scene};
+use hemifarm_e2e::{Coordinator, TempDir, scene};
 
 fn error_code(v: &serde_json::Value) -> &str {
     v["error"]["code"].as_str().unwrap_or_else(|| panic!("not an error document: {v}"))
@@ -136,7 +136,7 @@ fn a_wrong_or_missing_token_gets_401_and_nothing_else() {
     let c = Coordinator::start(dir.path(), &["--local-workers", "1", "--token", "s3cret"]);
     let room = std::fs::read(scene("room.gltf")).unwrap();
     for token in [None, Some("wrong"), Some("s3cre"), Some("s3cret!")] {
-        let h = tests::Http::new(c.http_port, token.map(String::from));
+        let h = hemifarm_e2e::Http::new(c.http_port, token.map(String::from));
         for path in ["/v1/jobs", "/v1/workers", "/v1/jobs/x"] {
             let r = h.raw_get(path).unwrap();
             assert_eq!(r.status().as_u16(), 401, "GET {path} with {token:?}");

@@ -1,4 +1,4 @@
-//! No tile is lost (DESIGN.md rule 3): a worker killed mid-job, a coordinator killed and
+//! No tile is lost (ARCHITECTURE.md invariant 3): a worker killed mid-job, a coordinator killed and
 //! restarted mid-job, and a stalled worker all end in the same EXR as a local render.
 //!
 //! These tests measure timing-sensitive behaviour on a shared 2-core machine, so they run one
@@ -6,7 +6,7 @@
 
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
-use tests::{Coordinator, TempDir, assert_identical, local_render, scene, signal};
+use hemifarm_e2e::{Coordinator, TempDir, assert_identical, local_render, scene, signal};
 
 static SERIAL: Mutex<()> = Mutex::new(());
 

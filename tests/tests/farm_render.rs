@@ -4,7 +4,7 @@
 
 use std::process::Command;
 use std::time::Duration;
-use tests::{Coordinator, TempDir, assert_identical, bin, local_render, scene};
+use hemifarm_e2e::{Coordinator, TempDir, assert_identical, bin, local_render, scene};
 
 fn two_workers_match(tag: &str, settings: &str, render_args: &[&str]) {
     let dir = TempDir::new(tag);

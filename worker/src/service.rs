@@ -1,5 +1,5 @@
 //! The gRPC side of a worker: dial the coordinator, hold one `Work` stream, render what it
-//! assigns (DESIGN.md "Worker protocol").
+//! assigns (docs/ARCHITECTURE.md, "Worker protocol").
 //!
 //! The worker needs only the coordinator's address. It reconnects with capped exponential
 //! backoff, keeps scenes (and their BVHs) cached by content hash across sessions, renders one
@@ -7,15 +7,15 @@
 //! keeps each finished tile until the coordinator acknowledges it — a result that could not be
 //! delivered because the stream broke is sent again on the next session.
 //!
-//! [`encode_film`] / [`decode_film`] are the wire form of a tile's pixels; the coordinator uses
-//! the same functions, so a tile means the same bytes on both ends.
+//! The tile's bytes are [`hemifarm_render::wire`]'s: the coordinator decodes with the same
+//! module, so a tile means the same bytes on both ends.
 
-use crate::film::{Channel, Film};
-use crate::scene::{LoadOptions, Scene};
-use crate::settings::RenderSettings;
-use crate::tile::{Rect, TileOutput, render_tile};
-use proto::v1::coordinator_client::CoordinatorClient;
-use proto::v1::{
+use hemifarm_render::scene::{LoadOptions, Scene};
+use hemifarm_render::settings::RenderSettings;
+use hemifarm_render::wire::encode_film;
+use hemifarm_render::{Rect, TileOutput, render_tile};
+use hemifarm_proto::v1::coordinator_client::CoordinatorClient;
+use hemifarm_proto::v1::{
     Assignment, GetSceneRequest, Hello, TileError, TileProgress, TileResult, WorkerMessage, coordinator_message, worker_message,
 };
 use sha2::{Digest, Sha256};
@@ -196,8 +196,8 @@ pub async fn run(cfg: WorkerConfig) -> Result<(), ServiceError> {
 async fn session(shared: &Arc<Shared>, endpoint: &Endpoint, auth: Auth) -> Result<(), ServiceError> {
     let channel = endpoint.connect().await?;
     let mut client: Client = CoordinatorClient::with_interceptor(channel, auth)
-        .max_decoding_message_size(proto::MAX_MESSAGE_BYTES)
-        .max_encoding_message_size(proto::MAX_MESSAGE_BYTES);
+        .max_decoding_message_size(hemifarm_proto::MAX_MESSAGE_BYTES)
+        .max_encoding_message_size(hemifarm_proto::MAX_MESSAGE_BYTES);
     let (tx, rx) = mpsc::channel::<WorkerMessage>(4096);
     let hello = Hello {
         worker_id: shared.cfg.worker_id.clone(),
@@ -342,71 +342,10 @@ pub fn tile_result(attempt_id: u64, job_id: &str, tile_index: u32, out: &TileOut
         attempt_id,
         job_id: job_id.to_string(),
         tile_index,
-        rect: Some(proto::v1::Rect { x: r.x, y: r.y, w: r.w, h: r.h }),
+        rect: Some(hemifarm_proto::v1::Rect { x: r.x, y: r.y, w: r.w, h: r.h }),
         channels,
         pixels,
         stats_json: serde_json::to_string(&out.stats).unwrap_or_default(),
         seconds,
-    }
-}
-
-/// Channel names and planar little-endian f32 pixels.
-pub fn encode_film(film: &Film) -> (Vec<String>, Vec<u8>) {
-    let names = film.channels.iter().map(|c| c.name.clone()).collect();
-    let mut bytes = Vec::with_capacity(film.channels.len() * film.rect.area() * 4);
-    for c in &film.channels {
-        for v in &c.data {
-            bytes.extend_from_slice(&v.to_le_bytes());
-        }
-    }
-    (names, bytes)
-}
-
-/// The inverse of [`encode_film`]; refuses a byte count that does not match.
-pub fn decode_film(rect: Rect, names: &[String], bytes: &[u8]) -> Result<Film, String> {
-    let n = rect.area();
-    if bytes.len() != names.len() * n * 4 {
-        return Err(format!(
-            "tile {}x{} with {} channels needs {} bytes, got {}",
-            rect.w,
-            rect.h,
-            names.len(),
-            names.len() * n * 4,
-            bytes.len()
-        ));
-    }
-    let channels = names
-        .iter()
-        .zip(bytes.chunks_exact(n * 4).chain(std::iter::repeat(&[][..])))
-        .map(|(name, chunk)| Channel {
-            name: name.clone(),
-            data: chunk.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect(),
-        })
-        .collect();
-    Ok(Film { rect, channels })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn film_wire_form_round_trips_bit_for_bit() {
-        let rect = Rect { x: 3, y: 5, w: 4, h: 2 };
-        let mut f = Film::new(rect, &["R", "G", "B", "samples"]);
-        for (c, ch) in f.channels.iter_mut().enumerate() {
-            for (i, v) in ch.data.iter_mut().enumerate() {
-                *v = (i as f32 - 3.5) * (c as f32 + 0.1);
-            }
-        }
-        f.channels[0].data[1] = f32::NAN;
-        let (names, bytes) = encode_film(&f);
-        let g = decode_film(rect, &names, &bytes).unwrap();
-        for (a, b) in f.channels.iter().zip(&g.channels) {
-            assert_eq!(a.name, b.name);
-            let bits = |v: &Vec<f32>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&a.data), bits(&b.data));
-        }
-        assert!(decode_film(rect, &names, &bytes[1..]).is_err());
     }
 }

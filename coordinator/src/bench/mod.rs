@@ -23,6 +23,7 @@ pub mod plan;
 pub mod report;
 pub mod runner;
 pub mod score;
+pub mod farm;
 pub mod traversal;
 
 use anyhow::{Context, Result, bail};

@@ -10,7 +10,7 @@ use std::collections::HashMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use worker::film::Film;
+use hemifarm_render::film::Film;
 
 #[derive(Clone, Debug)]
 pub struct PeerRow {

@@ -4,8 +4,8 @@
 
 use super::BenchCmd;
 use std::path::PathBuf;
-use worker::RenderSettings;
-use worker::settings::{Method, Projection, ReuseGuard};
+use hemifarm_render::RenderSettings;
+use hemifarm_render::settings::{Method, Projection, ReuseGuard};
 
 /// One planned render.
 #[derive(Clone, Debug)]

@@ -8,8 +8,8 @@ use super::score::{self, Row};
 use anyhow::{Context as _, Result};
 use std::collections::HashMap;
 use std::path::PathBuf;
-use worker::film::Film;
-use worker::{FrameOptions, LoadOptions, RenderSettings, Scene, render_frame};
+use hemifarm_render::film::Film;
+use hemifarm_render::{FrameOptions, LoadOptions, RenderSettings, Scene, render_frame};
 
 /// A reference image and where it came from.
 pub struct Reference {
@@ -138,7 +138,7 @@ impl Context {
         let opts = FrameOptions { threads, tile_size: run.tile, reverse_order: false };
         // Renders are deterministic, so a repeat changes only the timing: keep the fastest,
         // the one least disturbed by other processes.
-        let mut best: Option<(worker::Frame, f64)> = None;
+        let mut best: Option<(hemifarm_render::Frame, f64)> = None;
         for _ in 0..run.repeats.max(1) {
             let cpu0 = process_cpu_seconds();
             let frame = render_frame(scene, &run.settings, &opts, &|_, _| {})?;
@@ -188,7 +188,7 @@ impl Context {
     /// Scores a film against a reference (either may be the larger by an integer factor).
     pub fn score(&self, film: &Film, reference: &Reference, tile: u32) -> Result<Row> {
         let r = score::reference_for(film, &reference.film)?;
-        let m = worker::metrics::compare(film, &r)?;
+        let m = hemifarm_render::image_metrics::compare(film, &r)?;
         let (seam, interior) = score::seam_split(film, &r, tile);
         Ok(Row {
             relmse: m.relmse,

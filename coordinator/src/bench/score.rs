@@ -1,13 +1,13 @@
 //! Metrics glue: one CSV row per run. relMSE, RMSE and the mean-luminance ratio are the
-//! worker's ([`worker::metrics::compare`], the eval kit's definitions); FLIP is NVIDIA's LDR-FLIP
+//! worker's ([`hemifarm_render::image_metrics::compare`], the eval kit's definitions); FLIP is NVIDIA's LDR-FLIP
 //! (`nv-flip`) after the eval kit's fixed tone map; the seam split is ours: relMSE in 4-pixel
 //! bands along interior tile edges (2 pixels each side) against the rest of the image.
 
 use anyhow::{Context, Result, bail};
 use std::io::Write;
 use std::path::Path;
-use worker::film::{Film, luminance};
-use worker::tile::Rect;
+use hemifarm_render::film::{Film, luminance};
+use hemifarm_render::image_metrics::{box_downsample, relmse_term};
 
 /// Everything the bench records about one render. Field order is the CSV's column order.
 #[derive(Clone, Debug, Default)]
@@ -164,31 +164,14 @@ pub fn reference_for(candidate: &Film, reference: &Film) -> Result<Film> {
     if rw % cw != 0 || rh % ch != 0 || rw / cw != rh / ch {
         bail!("candidate {cw}x{ch} and reference {rw}x{rh} are not integer multiples");
     }
-    Ok(downsample(reference, rw / cw))
-}
-
-/// Box-downsamples R, G, B by an integer factor.
-pub fn downsample(f: &Film, k: u32) -> Film {
-    let (w, h) = (f.rect.w / k, f.rect.h / k);
-    let mut out = Film::new(Rect { x: 0, y: 0, w, h }, &["R", "G", "B"]);
-    let norm = 1.0 / (k * k) as f32;
-    for c in 0..3 {
-        let src = &f.channels[c].data;
-        let dst = &mut out.channels[c].data;
-        for y in 0..f.rect.h {
-            for x in 0..f.rect.w {
-                dst[((y / k) * w + x / k) as usize] += src[(y * f.rect.w + x) as usize] * norm;
-            }
-        }
-    }
-    out
+    Ok(box_downsample(reference, rw / cw))
 }
 
 /// relMSE in the bands along interior tile edges and in the tile interiors, at the reference's
 /// resolution (a candidate k× larger is downsampled and its tile edge scaled by 1/k).
 pub fn seam_split(candidate: &Film, reference: &Film, tile: u32) -> (f64, f64) {
     let k = (candidate.rect.w / reference.rect.w).max(1);
-    let c = if k > 1 { downsample(candidate, k) } else { candidate.clone() };
+    let c = if k > 1 { box_downsample(candidate, k) } else { candidate.clone() };
     let (w, h) = (reference.rect.w, reference.rect.h);
     if c.rect.w != w || c.rect.h != h || tile % k != 0 {
         return (f64::NAN, f64::NAN);
@@ -207,8 +190,7 @@ pub fn seam_split(candidate: &Film, reference: &Film, tile: u32) -> (f64, f64) {
             let mut e = 0.0;
             for ch in 0..3 {
                 let (a, b) = (a[ch] as f64, b[ch] as f64);
-                let d = if a.is_finite() { a - b } else { b };
-                e += d * d / (b * b + 0.01);
+                e += relmse_term(if a.is_finite() { a } else { 0.0 }, b);
             }
             if near(x, w) || near(y, h) {
                 s += e;
@@ -222,25 +204,10 @@ pub fn seam_split(candidate: &Film, reference: &Film, tile: u32) -> (f64, f64) {
     (if ns > 0 { s / ns as f64 } else { f64::NAN }, if ni > 0 { i / ni as f64 } else { f64::NAN })
 }
 
-/// The eval kit's fixed tone map (`evalcommon.tonemap`): exposure 0.18 / mean luminance of
-/// the reference, Reinhard x/(1+x), sRGB OETF, 8 bits.
-fn tonemap(f: &Film, k: f32) -> Vec<u8> {
-    let mut out = Vec::with_capacity(f.rect.area() * 3);
-    for i in 0..f.rect.area() {
-        for v in f.rgb(i) {
-            let x = if v.is_finite() { (v * k).max(0.0) } else { 0.0 };
-            let x = x / (1.0 + x);
-            let s = if x <= 0.0031308 { 12.92 * x } else { 1.055 * x.powf(1.0 / 2.4) - 0.055 };
-            out.push((s.clamp(0.0, 1.0) * 255.0 + 0.5) as u8);
-        }
-    }
-    out
-}
-
 /// Mean LDR-FLIP of the candidate (downsampled to the reference's size) against the reference.
 pub fn flip(candidate: &Film, reference: &Film) -> f64 {
     let k = (candidate.rect.w / reference.rect.w).max(1);
-    let c = if k > 1 { downsample(candidate, k) } else { candidate.clone() };
+    let c = if k > 1 { box_downsample(candidate, k) } else { candidate.clone() };
     if c.rect.w != reference.rect.w || c.rect.h != reference.rect.h {
         return f64::NAN;
     }
@@ -248,8 +215,8 @@ pub fn flip(candidate: &Film, reference: &Film) -> f64 {
     let mean_lum: f64 = (0..reference.rect.area()).map(|i| luminance(reference.rgb(i)) as f64).sum::<f64>() / n as f64;
     let k = (0.18 / mean_lum.max(1e-12)) as f32;
     let (w, h) = (reference.rect.w, reference.rect.h);
-    let r = nv_flip::FlipImageRgb8::with_data(w, h, &tonemap(reference, k));
-    let t = nv_flip::FlipImageRgb8::with_data(w, h, &tonemap(&c, k));
+    let r = nv_flip::FlipImageRgb8::with_data(w, h, &reference.tonemap_srgb8(k));
+    let t = nv_flip::FlipImageRgb8::with_data(w, h, &c.tonemap_srgb8(k));
     let err = nv_flip::flip(r, t, nv_flip::DEFAULT_PIXELS_PER_DEGREE);
     nv_flip::FlipPool::from_image(&err).mean() as f64
 }
@@ -257,6 +224,7 @@ pub fn flip(candidate: &Film, reference: &Film) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use hemifarm_render::Rect;
 
     #[test]
     fn seam_bands_cover_two_pixels_each_side_of_interior_edges() {

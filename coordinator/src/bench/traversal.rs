@@ -1,5 +1,5 @@
-//! Traversal benchmark (issue 2): the renderer's BVH queries ([`worker::bvh::Bvh::intersect`]
-//! and [`worker::bvh::Bvh::occluded`], wrapper included) against bare obvhs
+//! Traversal benchmark (issue 2): the renderer's BVH queries ([`hemifarm_render::bvh::Bvh::intersect`]
+//! and [`hemifarm_render::bvh::Bvh::occluded`], wrapper included) against bare obvhs
 //! (`CwBvh::ray_traverse` / `ray_traverse_miss` with `RtTriangle::intersect` on pre-built
 //! `Ray`s) on the same tree and the same rays, single-threaded, alternating A/B so load drifts
 //! hit both alike. Rays: one camera ray per pixel and one cosine-weighted bounce from each hit,
@@ -17,10 +17,10 @@ use std::hint::black_box;
 use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
-use worker::bvh::Bvh;
-use worker::camera::Camera;
-use worker::sampling::{Frame, cosine_hemisphere, mix64};
-use worker::{LoadOptions, Scene};
+use hemifarm_render::bvh::Bvh;
+use hemifarm_render::camera::Camera;
+use hemifarm_render::sampling::{Frame, cosine_hemisphere, mix64};
+use hemifarm_render::{LoadOptions, Scene};
 
 #[derive(Clone, Debug)]
 pub struct TraversalRow {
@@ -66,7 +66,7 @@ fn make_rays(bvh: &Bvh, cam: &Camera, size: u32) -> Vec<TestRay> {
                 let r = mix64(((y as u64) << 32) | x as u64);
                 let u = glam::Vec2::new((r >> 40) as f32 / (1u64 << 24) as f32, ((r >> 16) & 0xff_ffff) as f32 / (1u64 << 24) as f32);
                 let dir = Frame::new(n).to_world(cosine_hemisphere(u)).normalize();
-                bounces.push(TestRay { origin: worker::bvh::offset_origin(p, n, dir), dir, tmax_occ: f32::INFINITY });
+                bounces.push(TestRay { origin: hemifarm_render::bvh::offset_origin(p, n, dir), dir, tmax_occ: f32::INFINITY });
             }
         }
     }

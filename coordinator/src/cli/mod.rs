@@ -1,0 +1,57 @@
+//! The `hemifarm` command line: one module per subcommand.
+
+pub mod client;
+pub mod compare;
+pub mod render;
+pub mod serve;
+pub mod status;
+pub mod submit;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser, Debug)]
+#[command(name = "hemifarm", version, about = "A distributed render farm for the hemisphere-cache renderer")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Render one frame locally and write a linear EXR.
+    Render(render::RenderCmd),
+    /// Score an EXR against a reference: relMSE, RMSE, mean-luminance ratio.
+    Compare(compare::CompareCmd),
+    /// Speed against accuracy: render, time and score every method and peer; CSV, charts, report.
+    Bench(crate::bench::BenchCmd),
+    /// Run the coordinator (HTTP API, worker endpoint, job store) with in-process workers.
+    Serve(serve::ServeCmd),
+    /// Submit a scene to a farm; optionally wait for it and download the EXR.
+    Submit(submit::SubmitCmd),
+    /// Show a farm's jobs, or one job.
+    Status(status::StatusCmd),
+    /// Benchmark the farm: loopback overhead against a local render, and the scheduler alone.
+    BenchFarm(crate::bench::farm::BenchFarmCmd),
+}
+
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Render(c) => render::run(c),
+        Command::Compare(c) => compare::run(c),
+        Command::Bench(c) => crate::bench::run(c),
+        Command::Serve(c) => serve::run(c),
+        Command::Submit(c) => submit::run(c),
+        Command::Status(c) => status::run(c),
+        Command::BenchFarm(c) => crate::bench::farm::run(c),
+    }
+}
+
+/// Logs to stderr; `RUST_LOG` overrides the default level (info).
+pub fn init_logging() {
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .try_init();
+}

@@ -1,0 +1,50 @@
+//! `hemifarm status [ID]`: a farm's jobs as a table, or one job's full status.
+
+use crate::cli::client::Client;
+use anyhow::Result;
+use clap::Args;
+
+#[derive(Args, Debug)]
+pub struct StatusCmd {
+    /// One job's id (default: list every job).
+    pub id: Option<String>,
+    #[arg(long, env = "HEMIFARM_SERVER", default_value = "http://127.0.0.1:8080")]
+    pub server: String,
+    #[arg(long, env = "HEMIFARM_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(cmd: StatusCmd) -> Result<()> {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    rt.block_on(async move {
+        let client = Client::new(&cmd.server, cmd.token.clone())?;
+        if let Some(id) = &cmd.id {
+            let job = client.get(&format!("/v1/jobs/{id}")).await?;
+            println!("{}", serde_json::to_string_pretty(&job)?);
+            return Ok(());
+        }
+        let jobs = client.get("/v1/jobs").await?;
+        if cmd.json {
+            println!("{}", serde_json::to_string_pretty(&jobs)?);
+            return Ok(());
+        }
+        println!("{:<16}  {:<8}  {:>6}  {:>13}  {:>4}  {:>9}  error", "id", "state", "done", "tiles", "prio", "elapsed");
+        for j in jobs["jobs"].as_array().into_iter().flatten() {
+            println!(
+                "{:<16}  {:<8}  {:>5.1}%  {:>6}/{:<6}  {:>4}  {:>8.1}s  {}",
+                j["id"].as_str().unwrap_or(""),
+                j["state"].as_str().unwrap_or(""),
+                j["progress"].as_f64().unwrap_or(0.0) * 100.0,
+                j["tiles"]["done"].as_u64().unwrap_or(0),
+                j["tiles"]["total"].as_u64().unwrap_or(0),
+                j["priority"].as_i64().unwrap_or(0),
+                j["elapsed"].as_f64().unwrap_or(0.0),
+                j["error"].as_str().unwrap_or("")
+            );
+        }
+        Ok(())
+    })
+}

@@ -1,0 +1,91 @@
+//! `hemifarm submit`: send a scene and settings to a farm; with `--wait`, follow its events
+//! with a progress bar and download the EXR.
+
+use crate::cli::client::Client;
+use hemifarm_render::RenderSettings;
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct SubmitCmd {
+    /// The scene (.gltf with embedded buffers, or .glb).
+    pub scene: PathBuf,
+    /// The coordinator's HTTP address.
+    #[arg(long, env = "HEMIFARM_SERVER", default_value = "http://127.0.0.1:8080")]
+    pub server: String,
+    #[command(flatten)]
+    pub render: RenderSettings,
+    /// Tile edge in pixels (the hemicache's image depends on it; match `hemifarm render --tile`).
+    #[arg(long, default_value_t = 32)]
+    pub tile: u32,
+    /// Higher runs first; FIFO within a priority.
+    #[arg(long, default_value_t = 0)]
+    pub priority: i64,
+    /// Wait for the job to finish (implied by -o).
+    #[arg(long)]
+    pub wait: bool,
+    /// Where to download the EXR once done (default with --wait: JOB_ID.exr).
+    #[arg(short = 'o', long = "output")]
+    pub output: Option<PathBuf>,
+    #[arg(long, env = "HEMIFARM_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+pub fn run(cmd: SubmitCmd) -> Result<()> {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    rt.block_on(submit(cmd))
+}
+
+async fn submit(cmd: SubmitCmd) -> Result<()> {
+    let bytes = std::fs::read(&cmd.scene).with_context(|| format!("cannot read {}", cmd.scene.display()))?;
+    let mut settings = serde_json::to_value(cmd.render.clone())?;
+    settings["tile_size"] = cmd.tile.into();
+    settings["priority"] = cmd.priority.into();
+    let client = Client::new(&cmd.server, cmd.token.clone())?;
+    let name = cmd.scene.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "scene.gltf".into());
+    let job = client.submit(bytes, name, &settings).await?;
+    let id = job["id"].as_str().context("the farm returned no job id")?.to_string();
+    for w in job["scene"]["warnings"].as_array().into_iter().flatten() {
+        eprintln!("warning: {}: {}", cmd.scene.display(), w.as_str().unwrap_or(""));
+    }
+    if !(cmd.wait || cmd.output.is_some()) {
+        println!("{id}");
+        return Ok(());
+    }
+    eprintln!("submitted {id} ({} tiles)", job["tiles"]["total"]);
+    let bar = if cmd.quiet { ProgressBar::hidden() } else { ProgressBar::new(job["tiles"]["total"].as_u64().unwrap_or(0)) };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} {msg} [{bar:40}] {pos}/{len} tiles, {elapsed} elapsed, eta {eta}")?.progress_chars("=> "),
+    );
+    bar.set_message(id.clone());
+    let last = client
+        .follow(&id, |_, s| {
+            bar.set_length(s["tiles"]["total"].as_u64().unwrap_or(0));
+            bar.set_position(s["tiles"]["done"].as_u64().unwrap_or(0));
+        })
+        .await?;
+    bar.finish_and_clear();
+    // The stream can end early (a coordinator restart): fall back to asking.
+    let mut status = last;
+    loop {
+        match status["state"].as_str() {
+            Some("done") => break,
+            Some("failed") => bail!("job {id} failed: {}", status["error"].as_str().unwrap_or("no error recorded")),
+            Some("canceled") => bail!("job {id} was canceled"),
+            _ => {
+                tokio::time::sleep(std::time::Duration::from_millis(500)).await;
+                status = client.get(&format!("/v1/jobs/{id}")).await?;
+            }
+        }
+    }
+    let out = cmd.output.unwrap_or_else(|| PathBuf::from(format!("{id}.exr")));
+    let n = client.download(&id, &out).await?;
+    eprintln!("{id}: done in {:.2}s, {} rays, {n} bytes -> {}", status["elapsed"].as_f64().unwrap_or(0.0), status["rays"], out.display());
+    println!("{id}");
+    Ok(())
+}

@@ -1,0 +1,195 @@
+//! The routes for running a farm rather than rendering on it: `/metrics`, `/openapi.json`,
+//! the dashboard at `/`, the farm-wide event stream `/v1/events`, and re-prioritising a job.
+//! [`crate::http::jobs::router`] mounts them; the dashboard's page and the OpenAPI document are
+//! public (a browser must load the page before it can ask for the token), the rest need the
+//! farm's token like every other API call.
+
+use crate::http::jobs::ApiError;
+use crate::farm::Farm;
+use axum::Json;
+use axum::Router;
+use axum::body::Bytes;
+use axum::extract::{Path, State};
+use axum::http::{StatusCode, header};
+use axum::response::sse::{Event, KeepAlive, Sse};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
+use std::collections::{HashMap, HashSet, VecDeque};
+use std::convert::Infallible;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Routes behind the token check.
+pub fn api_routes() -> Router<Arc<Farm>> {
+    Router::new().route("/metrics", get(metrics)).route("/v1/events", get(farm_events)).route("/v1/jobs/{id}/priority", post(set_priority))
+}
+
+/// Routes anyone may fetch.
+pub fn public_routes() -> Router<Arc<Farm>> {
+    Router::new().route("/openapi.json", get(openapi)).merge(crate::http::dashboard::routes())
+}
+
+async fn metrics(State(farm): State<Arc<Farm>>) -> Response {
+    let text = crate::metrics::render(&farm.sched.gauges());
+    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")], text).into_response()
+}
+
+async fn openapi() -> Json<Value> {
+    Json(crate::http::openapi::spec())
+}
+
+/// The body of `POST /v1/jobs/{id}/priority`.
+#[derive(Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PriorityRequest {
+    /// Higher first; the same range as a submission's `priority`.
+    pub priority: i64,
+}
+
+pub fn parse_priority(body: &[u8]) -> Result<i64, ApiError> {
+    let r: PriorityRequest = serde_json::from_slice(body).map_err(|e| {
+        ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_settings",
+            format!("the body must be {{\"priority\": <integer in -1000..=1000>}}: {e}"),
+        )
+    })?;
+    if !(-1000..=1000).contains(&r.priority) {
+        return Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_settings",
+            format!("priority {} must be an integer in -1000..=1000", r.priority),
+        ));
+    }
+    Ok(r.priority)
+}
+
+async fn set_priority(State(farm): State<Arc<Farm>>, Path(id): Path<String>, body: Bytes) -> Result<Json<Value>, ApiError> {
+    let priority = parse_priority(&body)?;
+    let not_found = || ApiError::new(StatusCode::NOT_FOUND, "not_found", format!("no job {id:?}"));
+    let Some(state) = farm.sched.job_state(&id) else {
+        return Err(not_found());
+    };
+    if state.is_terminal() {
+        return Err(ApiError::new(StatusCode::CONFLICT, "already_finished", format!("job {id} is already {}", state.name())));
+    }
+    // Durable first, so a restart keeps what the API answered.
+    let store = farm.store.clone();
+    let key = id.clone();
+    let stored = tokio::task::spawn_blocking(move || store.set_priority_now(&key, priority))
+        .await
+        .map_err(|_| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", "store panicked"))?
+        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "storage", format!("cannot store the priority: {e}")))?;
+    if !stored {
+        return Err(not_found());
+    }
+    match farm.sched.set_priority(&id, priority) {
+        None => Err(not_found()),
+        Some(Ok(status)) => Ok(Json(status)),
+        Some(Err(state)) => Err(ApiError::new(StatusCode::CONFLICT, "already_finished", format!("job {id} is already {}", state.name()))),
+    }
+}
+
+/// The whole farm as Server-Sent Events, for the dashboard. On connect: `jobs` (`{"jobs":
+/// […]}`, as `GET /v1/jobs`) and `workers` (as `GET /v1/workers`). Then, at most every 250 ms:
+/// `job` (one job's status, as `GET /v1/jobs/{id}`) for each job that changed, `deleted`
+/// (`{"id"}`) for each job that is gone, and `workers` when the workers changed. Only changes
+/// travel, so a farm with a long history costs a dashboard little.
+async fn farm_events(State(farm): State<Arc<Farm>>) -> Sse<impl futures::Stream<Item = Result<Event, Infallible>>> {
+    struct Feed {
+        farm: Arc<Farm>,
+        diff: FeedDiff,
+        pending: VecDeque<(&'static str, String)>,
+        first: bool,
+    }
+    let feed = Feed { farm, diff: FeedDiff::default(), pending: VecDeque::new(), first: true };
+    let stream = futures::stream::unfold(feed, |mut f| async move {
+        loop {
+            if let Some((name, data)) = f.pending.pop_front() {
+                return Some((Ok(Event::default().event(name).data(data)), f));
+            }
+            if !f.first {
+                tokio::time::sleep(Duration::from_millis(250)).await;
+            }
+            f.first = false;
+            let (jobs, workers) = (f.farm.sched.list_jobs(), f.farm.sched.workers());
+            f.pending.extend(f.diff.next(jobs, workers));
+        }
+    });
+    Sse::new(stream).keep_alive(KeepAlive::default())
+}
+
+/// What a feed has sent, to send only what changed.
+#[derive(Default)]
+struct FeedDiff {
+    started: bool,
+    jobs: HashMap<String, String>,
+    workers: String,
+}
+
+impl FeedDiff {
+    /// The events that bring a client from the last look to this one, in sending order.
+    fn next(&mut self, jobs: Vec<Value>, workers: Vec<Value>) -> Vec<(&'static str, String)> {
+        let mut out = Vec::new();
+        let texts: Vec<(String, String)> = jobs.iter().map(|j| (j["id"].as_str().unwrap_or("").to_string(), j.to_string())).collect();
+        let workers = json!({ "workers": workers }).to_string();
+        if !self.started {
+            self.started = true;
+            out.push(("jobs", json!({ "jobs": jobs }).to_string()));
+            out.push(("workers", workers.clone()));
+        } else {
+            for (id, text) in &texts {
+                if self.jobs.get(id) != Some(text) {
+                    out.push(("job", text.clone()));
+                }
+            }
+            let now: HashSet<&String> = texts.iter().map(|(id, _)| id).collect();
+            let mut gone: Vec<&String> = self.jobs.keys().filter(|id| !now.contains(id)).collect();
+            gone.sort();
+            for id in gone {
+                out.push(("deleted", json!({ "id": id }).to_string()));
+            }
+            if workers != self.workers {
+                out.push(("workers", workers.clone()));
+            }
+        }
+        self.jobs = texts.into_iter().collect();
+        self.workers = workers;
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_feed_sends_a_snapshot_then_only_changes() {
+        let job = |id: &str, done: u64| json!({"id": id, "tiles": {"done": done}});
+        let w = |busy: u64| vec![json!({"id": "w", "busy": busy})];
+        let mut d = FeedDiff::default();
+        let first = d.next(vec![job("a", 0), job("b", 0)], w(0));
+        assert_eq!(first.iter().map(|e| e.0).collect::<Vec<_>>(), ["jobs", "workers"]);
+        assert!(first[0].1.contains("\"a\"") && first[0].1.contains("\"b\""));
+        // Nothing changed: nothing sent.
+        assert!(d.next(vec![job("a", 0), job("b", 0)], w(0)).is_empty());
+        // b progressed, a was deleted, c is new, a worker got busy.
+        let ev = d.next(vec![job("b", 3), job("c", 0)], w(1));
+        let names: Vec<&str> = ev.iter().map(|e| e.0).collect();
+        assert_eq!(names, ["job", "job", "deleted", "workers"]);
+        assert!(ev[0].1.contains("\"b\"") && ev[0].1.contains('3'));
+        assert!(ev[1].1.contains("\"c\""));
+        assert_eq!(ev[2].1, r#"{"id":"a"}"#);
+    }
+
+    #[test]
+    fn priority_bodies_are_checked() {
+        assert_eq!(parse_priority(br#"{"priority": 7}"#).unwrap(), 7);
+        assert_eq!(parse_priority(br#"{"priority": -1000}"#).unwrap(), -1000);
+        for bad in [&br#"{"priority": 1001}"#[..], br#"{"priority": 1.5}"#, br#"{"prio": 1}"#, b"", b"[]", br#"{"priority": 1, "x": 2}"#] {
+            assert!(parse_priority(bad).is_err(), "{}", String::from_utf8_lossy(bad));
+        }
+    }
+}

@@ -1,0 +1,31 @@
+//! The hemifarm coordinator, as a library; `src/main.rs` is the thin `hemifarm` binary.
+//!
+//! # Layout
+//! - [`cli`]: one file per subcommand (`render`, `compare`, `serve`, `submit`, `status`) and
+//!   the HTTP [`cli::client`] that `submit`/`status` use.
+//! - [`http`]: the axum router, the jobs API, ops routes (metrics, events, priority), the
+//!   dashboard's embedded assets, the OpenAPI document, the one `ApiError` mapping.
+//! - [`grpc`]: the worker-facing `Coordinator` service (sessions, scene download).
+//! - [`scheduler`]: who renders which tile: dispatch by priority, leases, fencing, failure policy.
+//! - [`lease`]: lease timing.
+//! - [`store`]: SQLite (jobs, tiles, attempts) and the data dir's files; durable before acked.
+//! - [`stitch`]: finished tiles → the frame's film, EXR and preview.
+//! - [`job`]: a job's run-time state and its status view.
+//! - [`metrics`]: the farm's Prometheus counters.
+//! - [`farm`]: all of it opened from a data dir, the value every handler shares.
+//! - [`bench`]: `hemifarm bench` (speed against accuracy, peers, sweeps) and `bench-farm`.
+//!
+//! Not here: the renderer (crate `hemifarm-render`) and the worker session (`hemifarm-worker`),
+//! which the embedded default runs in-process.
+
+pub mod bench;
+pub mod cli;
+pub mod farm;
+pub mod grpc;
+pub mod http;
+pub mod job;
+pub mod lease;
+pub mod metrics;
+pub mod scheduler;
+pub mod stitch;
+pub mod store;

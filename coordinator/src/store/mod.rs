@@ -1,0 +1,573 @@
+//! The job store: SQLite (WAL) for jobs, finished tiles and attempts, plain files for scenes
+//! and tile pixels, all under the data dir.
+//!
+//! ```text
+//! DATA_DIR/hemifarm.sqlite       jobs, tiles (finished only), attempts, meta(epoch)
+//! DATA_DIR/scenes/<sha256>       submitted scenes, by content hash
+//! DATA_DIR/jobs/<id>/tiles.bin   finished tiles' pixels, appended (offset/len in `tiles`)
+//! DATA_DIR/jobs/<id>/result.exr  the stitched frame
+//! ```
+//!
+//! One writer thread owns the write connection and commits in groups: it takes every command
+//! queued since its last commit, appends the tiles' pixels, `fdatasync`s the tile files, then
+//! commits the rows in one transaction (synchronous=FULL). Only then does it report the tiles
+//! durable, and only then does the scheduler acknowledge them to workers (ARCHITECTURE.md invariant 3).
+//! Grouping is what lets one SQLite file keep up with a thousand workers.
+
+use rusqlite::{Connection, OptionalExtension, params};
+use sha2::{Digest, Sha256};
+use std::collections::HashMap;
+use std::fs::{File, OpenOptions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+use hemifarm_render::stats::RenderStats;
+
+mod priority;
+
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("{path}: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("database: {0}")]
+    Db(#[from] rusqlite::Error),
+    #[error("{0}")]
+    Corrupt(String),
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
+    move |source| StoreError::Io { path: path.display().to_string(), source }
+}
+
+/// A job as stored.
+#[derive(Clone, Debug)]
+pub struct JobRecord {
+    pub id: String,
+    pub seq: i64,
+    pub state: String,
+    pub priority: i64,
+    pub scene_hash: String,
+    pub settings_json: String,
+    pub tile_size: u32,
+    pub width: u32,
+    pub height: u32,
+    pub created_at: f64,
+    pub started_at: Option<f64>,
+    pub finished_at: Option<f64>,
+    pub error: Option<String>,
+    pub triangles: u64,
+    pub warnings_json: String,
+}
+
+/// A finished tile as stored: where its pixels are and what it took.
+#[derive(Clone, Debug)]
+pub struct TileRecord {
+    pub idx: u32,
+    pub offset: u64,
+    pub len: u32,
+    pub stats: RenderStats,
+}
+
+/// A tile to make durable.
+#[derive(Debug)]
+pub struct TileWrite {
+    pub job_id: String,
+    pub idx: u32,
+    pub attempt: u64,
+    pub session: u64,
+    pub worker_id: String,
+    pub pixels: Vec<u8>,
+    pub stats: RenderStats,
+}
+
+/// The writer's answer for a [`TileWrite`]: durable at `offset`, or not (`error`).
+#[derive(Debug)]
+pub struct Durable {
+    pub job_id: String,
+    pub idx: u32,
+    pub attempt: u64,
+    pub session: u64,
+    pub worker_id: String,
+    pub offset: u64,
+    pub len: u32,
+    pub stats: RenderStats,
+    pub error: Option<String>,
+}
+
+/// One finished lease, for the attempts history.
+#[derive(Debug)]
+pub struct AttemptRecord {
+    pub id: u64,
+    pub job_id: String,
+    pub idx: u32,
+    pub worker_id: String,
+    pub started_at: f64,
+    pub ended_at: f64,
+    /// done | failed | expired | lost | fenced | canceled
+    pub outcome: &'static str,
+    pub error: Option<String>,
+}
+
+type Reply = tokio::sync::oneshot::Sender<Result<(), String>>;
+
+enum Cmd {
+    Tile(TileWrite),
+    Attempt(AttemptRecord),
+    InsertJob(Box<JobRecord>, Reply),
+    JobState { id: String, state: &'static str, started_at: Option<f64>, finished_at: Option<f64>, error: Option<String> },
+    DeleteJob(String),
+    Barrier(Reply),
+}
+
+/// What a restarted coordinator finds.
+#[derive(Debug, Default)]
+pub struct Loaded {
+    pub jobs: Vec<(JobRecord, Vec<TileRecord>)>,
+    /// Incremented at every open; the high bits of attempt ids, so no id is ever reused.
+    pub epoch: u64,
+}
+
+pub struct Store {
+    dir: PathBuf,
+    tx: mpsc::Sender<Cmd>,
+}
+
+const SCHEMA: &str = "
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS jobs (
+    id TEXT PRIMARY KEY, seq INTEGER NOT NULL, state TEXT NOT NULL, priority INTEGER NOT NULL,
+    scene_hash TEXT NOT NULL, settings TEXT NOT NULL, tile_size INTEGER NOT NULL,
+    width INTEGER NOT NULL, height INTEGER NOT NULL, created_at REAL NOT NULL,
+    started_at REAL, finished_at REAL, error TEXT, triangles INTEGER NOT NULL,
+    warnings TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS tiles (
+    job_id TEXT NOT NULL, idx INTEGER NOT NULL, offset INTEGER NOT NULL, len INTEGER NOT NULL,
+    attempt INTEGER NOT NULL, worker TEXT NOT NULL, stats TEXT NOT NULL,
+    PRIMARY KEY (job_id, idx)) WITHOUT ROWID;
+CREATE TABLE IF NOT EXISTS attempts (
+    id INTEGER PRIMARY KEY, job_id TEXT NOT NULL, idx INTEGER NOT NULL, worker TEXT NOT NULL,
+    started_at REAL NOT NULL, ended_at REAL NOT NULL, outcome TEXT NOT NULL, error TEXT);
+CREATE INDEX IF NOT EXISTS attempts_job ON attempts (job_id);
+";
+
+impl Store {
+    /// Opens (or creates) the store in `dir`, loads every job, and starts the writer. Durable
+    /// tiles are reported on the returned receiver.
+    pub fn open(dir: &Path) -> Result<(Store, Loaded, mpsc::Receiver<Vec<Durable>>), StoreError> {
+        for sub in ["scenes", "jobs"] {
+            let p = dir.join(sub);
+            std::fs::create_dir_all(&p).map_err(io_err(&p))?;
+        }
+        let db = dir.join("hemifarm.sqlite");
+        let mut conn = Connection::open(&db)?;
+        conn.pragma_update(None, "journal_mode", "WAL")?;
+        conn.pragma_update(None, "synchronous", "FULL")?;
+        conn.pragma_update(None, "busy_timeout", 5000)?;
+        conn.execute_batch(SCHEMA)?;
+        let epoch: u64 = conn
+            .query_row("SELECT value FROM meta WHERE key = 'epoch'", [], |r| r.get::<_, String>(0))
+            .optional()?
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(0)
+            + 1;
+        conn.execute(
+            "INSERT INTO meta (key, value) VALUES ('epoch', ?1)
+             ON CONFLICT(key) DO UPDATE SET value = excluded.value",
+            params![epoch.to_string()],
+        )?;
+        let jobs = load_jobs(&mut conn)?;
+        let (tx, rx) = mpsc::channel();
+        let (durable_tx, durable_rx) = mpsc::channel();
+        let writer = Writer { dir: dir.to_path_buf(), conn, files: HashMap::new(), durable: durable_tx };
+        std::thread::Builder::new().name("store-writer".into()).spawn(move || writer.run(rx)).map_err(io_err(dir))?;
+        Ok((Store { dir: dir.to_path_buf(), tx }, Loaded { jobs, epoch }, durable_rx))
+    }
+
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    pub fn scene_path(&self, hash: &str) -> PathBuf {
+        self.dir.join("scenes").join(hash)
+    }
+
+    pub fn job_dir(&self, id: &str) -> PathBuf {
+        self.dir.join("jobs").join(id)
+    }
+
+    pub fn tiles_path(&self, id: &str) -> PathBuf {
+        self.job_dir(id).join("tiles.bin")
+    }
+
+    pub fn result_path(&self, id: &str) -> PathBuf {
+        self.job_dir(id).join("result.exr")
+    }
+
+    /// Stores a scene under its sha256 (written to a temporary name, synced, renamed, so a
+    /// crash never leaves a truncated scene under a valid hash). Returns the hash.
+    pub fn put_scene(&self, bytes: &[u8]) -> Result<String, StoreError> {
+        let hash = hex::encode(Sha256::digest(bytes));
+        let path = self.scene_path(&hash);
+        if path.exists() {
+            return Ok(hash);
+        }
+        let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+        let mut f = File::create(&tmp).map_err(io_err(&tmp))?;
+        f.write_all(bytes).map_err(io_err(&tmp))?;
+        f.sync_all().map_err(io_err(&tmp))?;
+        std::fs::rename(&tmp, &path).map_err(io_err(&path))?;
+        sync_dir(&self.dir.join("scenes"))?;
+        Ok(hash)
+    }
+
+    pub fn read_scene(&self, hash: &str) -> Result<Vec<u8>, StoreError> {
+        if hash.len() != 64 || !hash.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return Err(StoreError::Corrupt(format!("{hash:?} is not a sha256")));
+        }
+        let p = self.scene_path(hash);
+        std::fs::read(&p).map_err(io_err(&p))
+    }
+
+    /// Inserts a job; the receiver resolves once it is committed.
+    pub fn insert_job(&self, job: JobRecord) -> tokio::sync::oneshot::Receiver<Result<(), String>> {
+        let (tx, rx) = tokio::sync::oneshot::channel();
+        if let Err(mpsc::SendError(Cmd::InsertJob(_, reply))) = self.tx.send(Cmd::InsertJob(Box::new(job), tx)) {
+            let _ = reply.send(Err("the store's writer has stopped".into()));
+        }
+        rx
+    }
+
+    pub fn persist_tile(&self, t: TileWrite) {
+        let _ = self.tx.send(Cmd::Tile(t));
+    }
+
+    pub fn record_attempt(&self, a: AttemptRecord) {
+        let _ = self.tx.send(Cmd::Attempt(a));
+    }
+
+    pub fn set_job_state(&self, id: &str, state: &'static str, started_at: Option<f64>, finished_at: Option<f64>, error: Option<String>) {
+        let _ = self.tx.send(Cmd::JobState { id: id.to_string(), state, started_at, finished_at, error });
+    }
+
+    pub fn delete_job(&self, id: &str) {
+        let _ = self.tx.send(Cmd::DeleteJob(id.to_string()));
+    }
+
+    /// Resolves when everything queued before it is committed.
+    pub fn barrier(&self) -> tokio::sync::oneshot::Receiver<Result<(), String>> {
+        let (tx, rx) = tokio::sync::oneshot::channel();
+        let _ = self.tx.send(Cmd::Barrier(tx));
+        rx
+    }
+}
+
+fn load_jobs(conn: &mut Connection) -> Result<Vec<(JobRecord, Vec<TileRecord>)>, StoreError> {
+    let mut stmt = conn.prepare(
+        "SELECT id, seq, state, priority, scene_hash, settings, tile_size, width, height,
+                created_at, started_at, finished_at, error, triangles, warnings
+         FROM jobs ORDER BY seq",
+    )?;
+    let jobs: Vec<JobRecord> = stmt
+        .query_map([], |r| {
+            Ok(JobRecord {
+                id: r.get(0)?,
+                seq: r.get(1)?,
+                state: r.get(2)?,
+                priority: r.get(3)?,
+                scene_hash: r.get(4)?,
+                settings_json: r.get(5)?,
+                tile_size: r.get(6)?,
+                width: r.get(7)?,
+                height: r.get(8)?,
+                created_at: r.get(9)?,
+                started_at: r.get(10)?,
+                finished_at: r.get(11)?,
+                error: r.get(12)?,
+                triangles: r.get::<_, i64>(13)? as u64,
+                warnings_json: r.get(14)?,
+            })
+        })?
+        .collect::<Result<_, _>>()?;
+    let mut tiles_stmt = conn.prepare("SELECT idx, offset, len, stats FROM tiles WHERE job_id = ?1")?;
+    let mut out = Vec::with_capacity(jobs.len());
+    for job in jobs {
+        let tiles: Vec<TileRecord> = tiles_stmt
+            .query_map(params![job.id], |r| {
+                let stats: String = r.get(3)?;
+                Ok(TileRecord {
+                    idx: r.get(0)?,
+                    offset: r.get::<_, i64>(1)? as u64,
+                    len: r.get(2)?,
+                    stats: serde_json::from_str(&stats).unwrap_or_default(),
+                })
+            })?
+            .collect::<Result<_, _>>()?;
+        out.push((job, tiles));
+    }
+    Ok(out)
+}
+
+struct Writer {
+    dir: PathBuf,
+    conn: Connection,
+    /// Open tile files and their current length.
+    files: HashMap<String, (File, u64)>,
+    durable: mpsc::Sender<Vec<Durable>>,
+}
+
+/// Commands folded into one commit at most; bounds a commit's latency under load.
+const MAX_GROUP: usize = 8192;
+
+impl Writer {
+    fn run(mut self, rx: mpsc::Receiver<Cmd>) {
+        while let Ok(first) = rx.recv() {
+            let mut group = vec![first];
+            while group.len() < MAX_GROUP {
+                match rx.try_recv() {
+                    Ok(c) => group.push(c),
+                    Err(_) => break,
+                }
+            }
+            self.commit(group);
+        }
+    }
+
+    fn tile_file(&mut self, job: &str) -> Result<&mut (File, u64), StoreError> {
+        if !self.files.contains_key(job) {
+            let dir = self.dir.join("jobs").join(job);
+            std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
+            let path = dir.join("tiles.bin");
+            let f = OpenOptions::new().create(true).append(true).open(&path).map_err(io_err(&path))?;
+            // Bytes past the last committed tile (a crash between append and commit) are
+            // never referenced; appending after them is safe.
+            let len = f.metadata().map_err(io_err(&path))?.len();
+            if len == 0 {
+                // A new file's directory entries must be durable too, or a crash could lose
+                // the file under rows that point into it.
+                sync_dir(&dir)?;
+                sync_dir(&self.dir.join("jobs"))?;
+            }
+            self.files.insert(job.to_string(), (f, len));
+        }
+        Ok(self.files.get_mut(job).unwrap())
+    }
+
+    fn commit(&mut self, group: Vec<Cmd>) {
+        // 1. Pixels first, synced, so a committed row never points at bytes that are not there.
+        //    Tiles go back to back, with one writev per job and 1024 tiles (no copying).
+        let mut placed: Vec<Result<(u64, u32), String>> = Vec::new();
+        let mut pending: Vec<(String, Vec<&[u8]>, u64)> = Vec::new();
+        for cmd in &group {
+            if let Cmd::Tile(t) = cmd {
+                let file_len = match self.tile_file(&t.job_id) {
+                    Ok((_, len)) => *len,
+                    Err(e) => {
+                        placed.push(Err(e.to_string()));
+                        continue;
+                    }
+                };
+                let k = match pending.iter().position(|(j, _, _)| *j == t.job_id) {
+                    Some(k) => k,
+                    None => {
+                        pending.push((t.job_id.clone(), Vec::new(), 0));
+                        pending.len() - 1
+                    }
+                };
+                let (_, slices, size) = &mut pending[k];
+                placed.push(Ok((file_len + *size, t.pixels.len() as u32)));
+                slices.push(&t.pixels);
+                *size += t.pixels.len() as u64;
+            }
+        }
+        let mut buffers: Vec<(String, Vec<&[u8]>, u64)> = pending;
+        let mut job_errors: HashMap<String, String> = HashMap::new();
+        for (job, slices, size) in buffers.iter_mut() {
+            let (f, len) = self.files.get_mut(job.as_str()).expect("opened above");
+            let r = write_all_vectored(f, slices).and_then(|_| f.sync_data());
+            match r {
+                Ok(()) => *len += *size,
+                Err(e) => {
+                    // The file may hold part of the buffer now; find its real end again.
+                    *len = f.metadata().map(|m| m.len()).unwrap_or(*len);
+                    job_errors.insert(job.clone(), format!("jobs/{job}/tiles.bin: {e}"));
+                }
+            }
+        }
+        let mut k = 0;
+        for cmd in &group {
+            if let Cmd::Tile(t) = cmd {
+                if let (Ok(_), Some(e)) = (&placed[k], job_errors.get(&t.job_id)) {
+                    placed[k] = Err(e.clone());
+                }
+                k += 1;
+            }
+        }
+        let sync_error: Option<String> = None;
+        // 2. Rows, in one transaction.
+        let mut deleted = Vec::new();
+        let db_result = (|| -> Result<(), rusqlite::Error> {
+            let tx = self.conn.transaction()?;
+            {
+                let mut ins_tile = tx.prepare_cached(
+                    "INSERT OR REPLACE INTO tiles (job_id, idx, offset, len, attempt, worker, stats)
+                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+                )?;
+                let mut ins_attempt = tx.prepare_cached(
+                    "INSERT OR REPLACE INTO attempts
+                     (id, job_id, idx, worker, started_at, ended_at, outcome, error)
+                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+                )?;
+                let mut k = 0;
+                for cmd in &group {
+                    match cmd {
+                        Cmd::Tile(t) => {
+                            if let Ok((off, len)) = &placed[k] {
+                                if sync_error.is_none() {
+                                    ins_tile.execute(params![
+                                        t.job_id,
+                                        t.idx,
+                                        *off as i64,
+                                        len,
+                                        t.attempt as i64,
+                                        t.worker_id,
+                                        serde_json::to_string(&t.stats).unwrap_or_default(),
+                                    ])?;
+                                }
+                            }
+                            k += 1;
+                        }
+                        Cmd::Attempt(a) => {
+                            ins_attempt.execute(params![
+                                a.id as i64,
+                                a.job_id,
+                                a.idx,
+                                a.worker_id,
+                                a.started_at,
+                                a.ended_at,
+                                a.outcome,
+                                a.error,
+                            ])?;
+                        }
+                        Cmd::InsertJob(j, _) => {
+                            tx.execute(
+                                "INSERT INTO jobs (id, seq, state, priority, scene_hash, settings,
+                                   tile_size, width, height, created_at, started_at, finished_at,
+                                   error, triangles, warnings)
+                                 VALUES (?1,?2,?3,?4,?5,?6,?7,?8,?9,?10,?11,?12,?13,?14,?15)",
+                                params![
+                                    j.id,
+                                    j.seq,
+                                    j.state,
+                                    j.priority,
+                                    j.scene_hash,
+                                    j.settings_json,
+                                    j.tile_size,
+                                    j.width,
+                                    j.height,
+                                    j.created_at,
+                                    j.started_at,
+                                    j.finished_at,
+                                    j.error,
+                                    j.triangles as i64,
+                                    j.warnings_json,
+                                ],
+                            )?;
+                        }
+                        Cmd::JobState { id, state, started_at, finished_at, error } => {
+                            tx.execute(
+                                "UPDATE jobs SET state = ?2,
+                                   started_at = COALESCE(?3, started_at),
+                                   finished_at = COALESCE(?4, finished_at),
+                                   error = COALESCE(?5, error)
+                                 WHERE id = ?1",
+                                params![id, state, started_at, finished_at, error],
+                            )?;
+                        }
+                        Cmd::DeleteJob(id) => {
+                            tx.execute("DELETE FROM tiles WHERE job_id = ?1", params![id])?;
+                            tx.execute("DELETE FROM attempts WHERE job_id = ?1", params![id])?;
+                            tx.execute("DELETE FROM jobs WHERE id = ?1", params![id])?;
+                            deleted.push(id.clone());
+                        }
+                        Cmd::Barrier(_) => {}
+                    }
+                }
+            }
+            tx.commit()
+        })();
+        if let Err(e) = &db_result {
+            tracing::error!("store commit failed: {e}");
+        }
+        for id in deleted {
+            self.files.remove(&id);
+            let _ = std::fs::remove_dir_all(self.dir.join("jobs").join(&id));
+        }
+        // 3. Report.
+        let db_error = db_result.err().map(|e| format!("database: {e}"));
+        let mut durable = Vec::new();
+        let mut k = 0;
+        for cmd in group {
+            match cmd {
+                Cmd::Tile(t) => {
+                    let (offset, len, error) = match &placed[k] {
+                        Ok((o, l)) => (*o, *l, sync_error.clone().or_else(|| db_error.clone())),
+                        Err(e) => (0, 0, Some(e.clone())),
+                    };
+                    k += 1;
+                    durable.push(Durable {
+                        job_id: t.job_id,
+                        idx: t.idx,
+                        attempt: t.attempt,
+                        session: t.session,
+                        worker_id: t.worker_id,
+                        offset,
+                        len,
+                        stats: t.stats,
+                        error,
+                    });
+                }
+                Cmd::InsertJob(_, reply) | Cmd::Barrier(reply) => {
+                    let _ = reply.send(match &db_error {
+                        None => Ok(()),
+                        Some(e) => Err(e.clone()),
+                    });
+                }
+                _ => {}
+            }
+        }
+        if !durable.is_empty() {
+            let _ = self.durable.send(durable);
+        }
+    }
+}
+
+/// Makes a directory's entries (files created or renamed in it) durable.
+pub fn sync_dir(dir: &Path) -> Result<(), StoreError> {
+    File::open(dir).and_then(|d| d.sync_all()).map_err(io_err(dir))
+}
+
+/// `write_all` over many buffers with `writev`, at most 1024 (IOV_MAX) per call.
+fn write_all_vectored(f: &mut File, bufs: &[&[u8]]) -> std::io::Result<()> {
+    use std::io::IoSlice;
+    for chunk in bufs.chunks(1024) {
+        let mut slices: Vec<IoSlice> = chunk.iter().map(|b| IoSlice::new(b)).collect();
+        let mut rest = &mut slices[..];
+        while !rest.is_empty() {
+            match f.write_vectored(rest) {
+                Ok(0) => return Err(std::io::ErrorKind::WriteZero.into()),
+                Ok(n) => IoSlice::advance_slices(&mut rest, n),
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => return Err(e),
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Reads one stored tile's pixels.
+pub fn read_tile(file: &File, offset: u64, len: u32) -> std::io::Result<Vec<u8>> {
+    use std::os::unix::fs::FileExt;
+    let mut buf = vec![0u8; len as usize];
+    file.read_exact_at(&mut buf, offset)?;
+    Ok(buf)
+}

@@ -1,0 +1,358 @@
+//! The hemisphere-cache integrator: the paper "a better calculation of the ambient term".
+//!
+//! At each first-generation diffuse hit x the indirect ("ambient") term is the cosine-weighted
+//! average over a hemisphere of equal-solid-angle cells (docs/ESTIMATOR.md):
+//!
+//!   L(x→eye) = Le(x) + (ρ/π)·E_direct(x) + 2ρ · mean_S mean_{c∈S} (L_c z_c)
+//!
+//! where E_direct is estimated with stratified shadow rays ([`crate::direct`]), S runs over
+//! super-cells and c over their filled cells. Cells are filled from the tile's intersection
+//! [`cache::Cache`] by [`projection`]; a super-cell left wholly empty gets one jittered ray,
+//! path traced for `hemi_depth` segments, whose hit joins the cache.
+//!
+//! # Layout
+//! - [`hemisphere`]: cells, super-cells, directions, azimuth functions.
+//! - [`cache`]: the intersection cache (per tile).
+//! - [`projection`]: cache points → cells, with the reuse guards.
+//! - [`walk`]: the pixel order within a tile.
+//!
+//! Where this departs from the paper, and why, is in `docs/HEMICACHE.md`.
+
+pub mod cache;
+pub mod hemisphere;
+pub mod projection;
+pub mod walk;
+
+use super::Interaction;
+use super::path::{FirstSegment, PathTracer, Traced};
+use crate::bvh::offset_origin;
+use crate::direct::direct_stratified;
+use crate::film::Film;
+use crate::integrator::reflect;
+use crate::sampling::{Frame, Sampler, Stream};
+use crate::scene::{MaterialKind, Scene};
+use crate::settings::{LightRemoval, RenderSettings, ReuseGuard};
+use crate::stats::RenderStats;
+use super::TileOutput;
+use crate::rect::Rect;
+use cache::Cache;
+use glam::{DVec3, Vec3A};
+use hemisphere::CellGrid;
+use projection::CellBuffer;
+use std::f32::consts::FRAC_1_PI;
+use std::time::Instant;
+
+/// The hemicache's film: radiance, the fraction of super-cells the cache filled, and the cells traced
+/// per pixel (averaged over the pixel's samples).
+pub const CHANNELS: [&str; 5] = ["R", "G", "B", "cache_hit", "cells_traced"];
+
+/// Per-tile state: the cache and the hemisphere scratch buffers (pbrt's ImageTileIntegrator
+/// level — the cache belongs to the tile, never to a thread or a global).
+struct TileState<'a> {
+    scene: &'a Scene,
+    settings: &'a RenderSettings,
+    grid: CellGrid,
+    cache: Cache,
+    buf: CellBuffer,
+    /// Per super-cell: Σ (L_c z_c) and the number of filled cells.
+    sc_sum: Vec<Vec3A>,
+    sc_count: Vec<u32>,
+    /// The super-cell of every cell (a table: integer division per filled cell per pixel was
+    /// 16% of the render time).
+    cell_supercell: Vec<u32>,
+    tracer: PathTracer<'a>,
+    stats: RenderStats,
+    /// Distance at which escaped cell rays are cached (far beyond the scene).
+    far: f32,
+    /// Visibility clusters (the visibility guard): the latest hemisphere centre and normal of
+    /// each recent cluster, most recent first, and the next fresh id.
+    clusters: Vec<(Vec3A, Vec3A, u32)>,
+    next_cluster: u32,
+    /// Hemispheres already evaluated for the current pixel: (point, normal, material, indirect).
+    pixel_hemispheres: Vec<(Vec3A, Vec3A, u32, Vec3A)>,
+}
+
+/// Two camera samples of one pixel share a hemisphere when their hits are on the same
+/// material, face the same way and lie within this fraction of their distance from the camera
+/// (a few pixel footprints): the indirect term is smooth at that scale.
+const SHARE_DISTANCE: f32 = 0.01;
+
+/// Recent visibility clusters a new hemisphere may join (one shadow ray each, at most).
+const RECENT_CLUSTERS: usize = 4;
+
+/// What one camera sample produced.
+struct SampleResult {
+    radiance: Vec3A,
+    cells_traced: u32,
+    /// Fraction of the hemisphere's super-cells filled from the cache (0 without a hemisphere).
+    hit_fraction: f32,
+}
+
+pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> TileOutput {
+    let start = Instant::now();
+    let (width, height) = settings.resolve_size(scene);
+    let grid = CellGrid { nz: settings.cells_z, nphi: settings.cells_phi, s: settings.supercell };
+    let mut st = TileState {
+        scene,
+        settings,
+        grid,
+        cache: Cache::new(settings.cache_capacity() as usize),
+        buf: CellBuffer::new(grid.cells(), settings.cache_capacity() as usize),
+        sc_sum: vec![Vec3A::ZERO; grid.supercells()],
+        sc_count: vec![0; grid.supercells()],
+        cell_supercell: (0..grid.cells() as u32).map(|c| grid.supercell_of(c / grid.nphi, c % grid.nphi) as u32).collect(),
+        tracer: PathTracer { scene, max_depth: settings.hemi_depth() },
+        stats: RenderStats::default(),
+        far: 1e4 * scene.bvh.cwbvh.total_aabb.diagonal().length().max(1.0),
+        clusters: Vec::with_capacity(RECENT_CLUSTERS + 1),
+        next_cluster: 0,
+        pixel_hemispheres: Vec::new(),
+    };
+    let spp = settings.spp();
+    let mut film = Film::new(rect, &CHANNELS);
+    for (x, y) in walk::order(rect, settings.walk) {
+        let mut sum = DVec3::ZERO;
+        let (mut traced, mut hit) = (0u64, 0.0f64);
+        st.pixel_hemispheres.clear();
+        for s in 0..spp {
+            let mut sampler = Sampler::new(settings.seed, x, y, s, Stream::Pixel);
+            let j = sampler.next_2d();
+            let (o, d) = scene.camera.ray(width, height, x as f32 + j.x, y as f32 + j.y);
+            let r = st.sample(o, d, (x, y, s));
+            if r.radiance.is_finite() {
+                sum += DVec3::new(r.radiance.x as f64, r.radiance.y as f64, r.radiance.z as f64);
+            }
+            traced += r.cells_traced as u64;
+            hit += r.hit_fraction as f64;
+        }
+        let inv = 1.0 / spp as f64;
+        film.set(0, x, y, (sum.x * inv) as f32);
+        film.set(1, x, y, (sum.y * inv) as f32);
+        film.set(2, x, y, (sum.z * inv) as f32);
+        film.set(3, x, y, (hit * inv) as f32);
+        film.set(4, x, y, (traced as f64 * inv) as f32);
+    }
+    let mut stats = st.stats;
+    stats.pixels = rect.area() as u64;
+    stats.samples = stats.pixels * spp as u64;
+    let total = start.elapsed().as_secs_f64();
+    stats.other_seconds = (total - stats.projection_seconds - stats.tracing_seconds).max(0.0);
+    TileOutput { film, stats }
+}
+
+impl TileState<'_> {
+    /// One camera sample: follow the camera ray through mirrors to the first diffuse hit, then
+    /// emission + explicit direct light + the hemisphere's indirect term (paper §1: "a perfect
+    /// mirror ... would require us to perform the ambient calculations for the second-generation
+    /// rays after having reflected off the mirror").
+    fn sample(&mut self, mut o: Vec3A, mut d: Vec3A, key: (u32, u32, u32)) -> SampleResult {
+        let scene = self.scene;
+        let mut beta = Vec3A::ONE;
+        let mut l = Vec3A::ZERO;
+        let mut travelled = 0.0f32;
+        let none = |radiance| SampleResult { radiance, cells_traced: 0, hit_fraction: 0.0 };
+        for _ in 0..self.settings.max_depth {
+            self.stats.rays.camera += 1;
+            let Some(hit) = scene.bvh.intersect(o, d, f32::INFINITY) else {
+                return none(l + beta * scene.background);
+            };
+            let si = Interaction::new(scene, o, d, &hit);
+            travelled += hit.t;
+            let mat = si.material(scene);
+            l += beta * si.emitted(scene);
+            match mat.kind {
+                MaterialKind::Mirror => {
+                    beta *= mat.albedo;
+                    if beta.max_element() <= 0.0 {
+                        return none(l);
+                    }
+                    d = reflect(d, si.n);
+                    o = offset_origin(si.p, si.n, d);
+                }
+                MaterialKind::Diffuse => {
+                    if mat.albedo.max_element() <= 0.0 {
+                        return none(l);
+                    }
+                    let t0 = Instant::now();
+                    let mut ds = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Direct);
+                    let direct =
+                        direct_stratified(scene, si.p, si.n, self.settings.shadow_rays_per_sample(), &mut ds, &mut self.stats.rays);
+                    self.stats.tracing_seconds += t0.elapsed().as_secs_f64();
+                    let shared = self.settings.share_hemispheres.then(|| {
+                        self.pixel_hemispheres.iter().find(|(p, n, m, _)| {
+                            *m == si.material && n.dot(si.n) > 0.999 && (*p - si.p).length() < SHARE_DISTANCE * travelled
+                        })
+                    });
+                    let (indirect, traced, hit_fraction) = match shared.flatten() {
+                        Some(&(_, _, _, indirect)) => (indirect, 0, 1.0),
+                        None => {
+                            let hs = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Hemisphere);
+                            let r = self.hemisphere(&si, hs);
+                            self.pixel_hemispheres.push((si.p, si.n, si.material, r.0));
+                            r
+                        }
+                    };
+                    l += beta * mat.albedo * (direct * FRAC_1_PI + indirect);
+                    return SampleResult { radiance: l, cells_traced: traced, hit_fraction };
+                }
+            }
+        }
+        none(l)
+    }
+
+    /// The indirect term at x without the albedo: 2 · mean_S mean_{c∈S}(L_c z_c).
+    /// Returns it with the number of cells traced and the fraction of super-cells the cache filled.
+    fn hemisphere(&mut self, si: &Interaction, sampler: Sampler) -> (Vec3A, u32, f32) {
+        let g = self.grid;
+        let frame = Frame::new(si.n);
+        let x = si.p;
+
+        let cluster = if self.settings.reuse_guard == ReuseGuard::Visibility { self.join_cluster(si) } else { 0 };
+
+        // 1. Project the cache (paper §2).
+        let t0 = Instant::now();
+        self.buf.reset();
+        self.stats.points_projected +=
+            projection::project(&self.cache, x, &frame, &g, self.settings.reuse_guard, cluster, self.settings.projection, &mut self.buf);
+        self.stats.projection_seconds += t0.elapsed().as_secs_f64();
+
+        let t1 = Instant::now();
+        if self.settings.reuse_guard == ReuseGuard::Occlusion {
+            self.occlusion_guard(si);
+        }
+        // 2. Sum filled cells per super-cell.
+        self.sc_sum.iter_mut().for_each(|v| *v = Vec3A::ZERO);
+        self.sc_count.iter_mut().for_each(|v| *v = 0);
+        for &c in &self.buf.touched {
+            let sc = self.cell_supercell[c as usize] as usize;
+            self.sc_sum[sc] += self.buf.value[c as usize];
+            self.sc_count[sc] += 1;
+        }
+        let n_sc = g.supercells();
+        let from_cache = self.sc_count.iter().filter(|&&c| c > 0).count();
+
+        // 3. Trace one jittered ray through every wholly empty super-cell.
+        let mut traced = 0u32;
+        let removal = self.settings.light_removal;
+        let first = match removal {
+            LightRemoval::Exact => FirstSegment::CellExcludingEmission,
+            LightRemoval::Clip => FirstSegment::CellIncludingEmission,
+        };
+        for sc in 0..n_sc {
+            if self.sc_count[sc] > 0 {
+                continue;
+            }
+            let mut cs = sampler.fork(sc as u64);
+            let (local, _, _) = g.sample_supercell(sc, cs.next_2d());
+            let dir = frame.to_world(local);
+            let origin = offset_origin(x, si.n, dir);
+            // One cell ray, then `cell_paths` independent continuations from its hit, averaged:
+            // a traced cell is reused by many later pixels, so its value is worth refining.
+            self.stats.rays.hemisphere += 1;
+            let hit = self.scene.bvh.intersect(origin, dir, f32::INFINITY);
+            let k = self.settings.cell_paths.max(1);
+            let mut lc = Vec3A::ZERO;
+            let mut first_hit = None;
+            for i in 0..k {
+                let mut ps = if i == 0 { cs.clone() } else { cs.fork(i as u64) };
+                let t = self.tracer.trace_with(origin, dir, Some(hit), first, &mut ps, &mut self.stats.rays);
+                lc += t.radiance;
+                first_hit = t.first_hit;
+            }
+            lc /= k as f32;
+            let t = Traced { radiance: lc, first_hit };
+            if removal == LightRemoval::Clip {
+                lc = lc.min(Vec3A::ONE); // the paper: clip each cell's intensity to 1
+            }
+            if !lc.is_finite() {
+                lc = Vec3A::ZERO;
+            }
+            self.sc_sum[sc] = lc * local.z;
+            self.sc_count[sc] = 1;
+            traced += 1;
+            match t.first_hit {
+                // Only Lambertian points are view-independent, so only they are reusable.
+                Some(h) if h.material(self.scene).kind == MaterialKind::Diffuse => self.cache.insert(h.p, h.n, lc, x, cluster),
+                Some(_) => {}
+                // An escaped ray is cached as a point far along its direction, facing back: the
+                // background is the same from everywhere, and a far point loses every cell to
+                // a nearer one. Without it, super-cells straddling an opening are averaged
+                // over their cached (lit) cells only and come out too bright.
+                None => self.cache.insert(x + dir * self.far, -dir, lc, x, cluster),
+            }
+        }
+        let mut sum = Vec3A::ZERO;
+        for sc in 0..n_sc {
+            sum += self.sc_sum[sc] / self.sc_count[sc] as f32;
+        }
+        self.stats.tracing_seconds += t1.elapsed().as_secs_f64();
+        self.stats.hemispheres += 1;
+        self.stats.cells_total += g.cells() as u64;
+        self.stats.cells_traced += traced as u64;
+        self.stats.supercells_total += n_sc as u64;
+        self.stats.supercells_from_cache += from_cache as u64;
+        (sum * (2.0 / n_sc as f32), traced, from_cache as f32 / n_sc as f32)
+    }
+
+    /// The visibility cluster of the hemisphere at `si`: the most recent cluster whose latest
+    /// centre it can see, else a new one. Chained visibility is not transitive, but crossing a
+    /// wall always breaks the chain, which is what matters for leaks.
+    fn join_cluster(&mut self, si: &Interaction) -> u32 {
+        let t = Instant::now();
+        let mut joined = None;
+        for (k, &(c, cn, id)) in self.clusters.iter().enumerate() {
+            let d = c - si.p;
+            let dist2 = d.length_squared();
+            if dist2 == 0.0 {
+                joined = Some((k, id));
+                break;
+            }
+            // Lift both ends off their surfaces by a tenth of their distance: two points on one
+            // floor would otherwise test visibility along a grazing line that slips under a
+            // wall standing on that floor (T-junctions are never watertight).
+            let lift = 0.1 * dist2.sqrt();
+            let o = si.p + si.n * lift;
+            let target = c + cn * lift;
+            let seg = target - o;
+            let len = seg.length();
+            self.stats.rays.shadow += 1;
+            if len <= 0.0 || !self.scene.bvh.occluded(o, seg / len, len) {
+                joined = Some((k, id));
+                break;
+            }
+        }
+        let id = match joined {
+            Some((k, id)) => {
+                self.clusters.remove(k);
+                id
+            }
+            None => {
+                self.next_cluster += 1;
+                self.next_cluster
+            }
+        };
+        self.clusters.insert(0, (si.p, si.n, id));
+        self.clusters.truncate(RECENT_CLUSTERS);
+        self.stats.tracing_seconds += t.elapsed().as_secs_f64();
+        id
+    }
+
+    /// The exact reuse guard: a kept point must be visible from x (one shadow ray each).
+    fn occlusion_guard(&mut self, si: &Interaction) {
+        let mut kept = Vec::with_capacity(self.buf.touched.len());
+        for &c in &self.buf.touched {
+            let p = self.cache.point(self.buf.source[c as usize] as usize);
+            let d = p - si.p;
+            let dist = d.length();
+            let dir = d / dist;
+            let o = offset_origin(si.p, si.n, dir);
+            self.stats.rays.shadow += 1;
+            if self.scene.bvh.occluded(o, dir, dist * (1.0 - 1e-3)) {
+                self.buf.best_r2[c as usize] = f32::INFINITY;
+            } else {
+                kept.push(c);
+            }
+        }
+        self.buf.touched = kept;
+    }
+}

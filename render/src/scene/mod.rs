@@ -1,0 +1,225 @@
+//! The scene model: triangles, materials, lights, cameras and background — no more than the
+//! renderer needs (ARCHITECTURE.md "The scene model").
+//!
+//! [`Scene::from_gltf_slice`] turns a `.gltf`/`.glb` into world-space triangles with a BVH over
+//! them. Whatever the model does not support is reported in [`Scene::warnings`], never silently
+//! misrendered; whatever cannot be rendered at all is a [`SceneError`] that names the fault.
+
+mod accessor;
+mod gltf_load;
+
+use crate::bvh::Bvh;
+use crate::camera::Camera;
+use glam::Vec3A;
+use std::path::Path;
+
+pub use gltf_load::LoadOptions;
+
+/// How a surface scatters light.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MaterialKind {
+    /// Lambertian: BRDF ρ/π.
+    Diffuse,
+    /// Perfect specular reflection with reflectance ρ and no Fresnel term.
+    Mirror,
+}
+
+#[derive(Clone, Debug)]
+pub struct Material {
+    pub name: String,
+    pub kind: MaterialKind,
+    /// Lambertian albedo or mirror reflectance (linear RGB).
+    pub albedo: Vec3A,
+    /// Emitted radiance on the front face, W m⁻² sr⁻¹ (emissiveFactor × emissiveStrength).
+    pub emission: Vec3A,
+}
+
+impl Material {
+    pub fn is_emissive(&self) -> bool {
+        self.emission.max_element() > 0.0
+    }
+}
+
+/// Per-triangle data in BVH order, so a hit's primitive id indexes it directly.
+#[derive(Clone, Copy, Debug)]
+pub struct TriangleInfo {
+    /// Unit geometric normal on the front face (counter-clockwise winding).
+    pub normal: Vec3A,
+    pub material: u32,
+    /// Index into [`Scene::lights`] of the area light this triangle belongs to, or [`NO_LIGHT`].
+    pub light: u32,
+    pub area: f32,
+}
+
+pub const NO_LIGHT: u32 = u32::MAX;
+
+/// An emitter, as next-event estimation sees it.
+#[derive(Clone, Debug)]
+pub enum Light {
+    /// The emissive triangles of one glTF primitive instance, sampled uniformly by area.
+    Area {
+        /// Triangle indices (BVH order) and the running area sum over them.
+        triangles: Vec<u32>,
+        cdf: Vec<f32>,
+        area: f32,
+        radiance: Vec3A,
+    },
+    /// Radiant intensity in W/sr (glTF candela / 683).
+    Point { position: Vec3A, intensity: Vec3A },
+    /// A point light restricted to a hard-edged cone around `direction`.
+    Spot { position: Vec3A, direction: Vec3A, cos_outer: f32, intensity: Vec3A },
+}
+
+impl Light {
+    /// Emitted power (luminance-weighted), for choosing lights in proportion to it.
+    pub fn power(&self) -> f32 {
+        use std::f32::consts::PI;
+        match self {
+            Light::Area { area, radiance, .. } => luminance(*radiance) * area * PI,
+            Light::Point { intensity, .. } => luminance(*intensity) * 4.0 * PI,
+            Light::Spot { intensity, cos_outer, .. } => luminance(*intensity) * 2.0 * PI * (1.0 - cos_outer),
+        }
+    }
+
+    pub fn is_delta(&self) -> bool {
+        !matches!(self, Light::Area { .. })
+    }
+}
+
+/// Rec. 709 luminance of linear RGB.
+#[inline]
+pub fn luminance(c: Vec3A) -> f32 {
+    crate::film::luminance(c.to_array())
+}
+
+/// A loaded, render-ready scene.
+#[derive(Debug)]
+pub struct Scene {
+    pub bvh: Bvh,
+    pub triangles: Vec<TriangleInfo>,
+    pub materials: Vec<Material>,
+    pub lights: Vec<Light>,
+    /// How next-event estimation chooses among [`Scene::lights`].
+    pub selection: LightSelection,
+    pub camera: Camera,
+    /// Radiance seen by rays that escape the scene.
+    pub background: Vec3A,
+    /// `scenes[0].extras.resolution`, if the file gives one.
+    pub resolution: Option<(u32, u32)>,
+    /// Everything in the file the model does not render, one line each.
+    pub warnings: Vec<String>,
+    /// Polygon (triangle) count after loading.
+    pub triangle_count: usize,
+}
+
+/// Why a scene cannot be rendered. Each variant names the part of the file at fault.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    #[error("not a readable glTF file: {0}")]
+    Parse(String),
+    #[error("the file has no scene to render")]
+    NoScene,
+    #[error("buffer {buffer}: {msg}")]
+    Buffer { buffer: usize, msg: String },
+    #[error("accessor {accessor}: {msg}")]
+    Accessor { accessor: usize, msg: String },
+    #[error("mesh {mesh} ({name}) primitive {primitive}: {msg}")]
+    Primitive { mesh: usize, name: String, primitive: usize, msg: String },
+    #[error("node {node} ({name}): {msg}")]
+    Node { node: usize, name: String, msg: String },
+    #[error("material {material} ({name}): {msg}")]
+    Material { material: usize, name: String, msg: String },
+    #[error("light {light}: {msg}")]
+    Light { light: usize, msg: String },
+    #[error("camera: {0}")]
+    Camera(String),
+    #[error("scenes[0].extras: {0}")]
+    Extras(String),
+    #[error("the scene has no triangles to render")]
+    NoTriangles,
+    #[error("the scene is too large: {0}")]
+    TooLarge(String),
+    #[error("{path}: {source}")]
+    Io { path: String, source: std::io::Error },
+}
+
+impl Scene {
+    /// Loads a `.gltf` or `.glb` file; external buffers resolve relative to its folder.
+    pub fn load(path: &Path, opts: &LoadOptions) -> Result<Scene, SceneError> {
+        let bytes = std::fs::read(path).map_err(|e| SceneError::Io { path: path.display().to_string(), source: e })?;
+        Self::from_gltf_slice(&bytes, path.parent(), opts)
+    }
+
+    /// Loads a scene from the bytes of a `.gltf` or `.glb`. With `base_dir` `None`, buffers must
+    /// be embedded (data URIs or the GLB binary chunk), as for scenes submitted over HTTP.
+    pub fn from_gltf_slice(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) -> Result<Scene, SceneError> {
+        // The gltf crate is trusted not to panic on validated input; if it ever does on hostile
+        // input, that must still be a clean refusal rather than a crashed worker.
+        match std::panic::catch_unwind(|| gltf_load::load(bytes, base_dir, opts)) {
+            Ok(r) => r,
+            Err(_) => Err(SceneError::Parse("the glTF parser failed on this file".into())),
+        }
+    }
+
+    /// Samples one light of the selected set in proportion to its power: (index, probability).
+    #[inline]
+    pub fn pick_light(&self, u: f32) -> Option<(usize, f32)> {
+        let sel = &self.selection;
+        let n = sel.cdf.len();
+        if n == 0 {
+            return None;
+        }
+        let k = sel.cdf.partition_point(|&c| c <= u).min(n - 1);
+        let i = sel.sampled[k] as usize;
+        Some((i, sel.pmf[i]))
+    }
+
+    /// Probability that [`Scene::pick_light`] returns light `i` (0 for lights sampled always).
+    #[inline]
+    pub fn light_pmf(&self, i: usize) -> f32 {
+        self.selection.pmf[i]
+    }
+}
+
+/// At most this many punctual lights are sampled at every vertex; more join the power-based
+/// choice with the emitters.
+pub const MAX_ALWAYS_SAMPLED: usize = 8;
+
+/// Next-event estimation's choice of lights. Punctual lights (a few) get a shadow ray at every
+/// vertex; the emitters are chosen one at a time in proportion to power. Choosing every light
+/// by power starves small strong spots of samples where they matter (the hall scene's relMSE at
+/// 16 spp was 1.49× Mitsuba's that way, 1.0× with spots sampled always).
+#[derive(Clone, Debug, Default)]
+pub struct LightSelection {
+    /// Lights taking part in the power-based choice, and its cumulative distribution.
+    pub sampled: Vec<u32>,
+    pub cdf: Vec<f32>,
+    /// Selection probability per light index (0 for the always-sampled ones).
+    pub pmf: Vec<f32>,
+    /// Lights sampled at every vertex.
+    pub always: Vec<u32>,
+}
+
+impl LightSelection {
+    pub fn new(lights: &[Light]) -> LightSelection {
+        let punctual: Vec<u32> = (0..lights.len() as u32).filter(|&i| lights[i as usize].is_delta()).collect();
+        let always = if punctual.len() <= MAX_ALWAYS_SAMPLED { punctual } else { Vec::new() };
+        let sampled: Vec<u32> = (0..lights.len() as u32).filter(|i| !always.contains(i)).collect();
+        let total: f32 = sampled.iter().map(|&i| lights[i as usize].power()).sum();
+        let mut pmf = vec![0.0; lights.len()];
+        let mut cdf = Vec::with_capacity(sampled.len());
+        if total > 0.0 {
+            let mut acc = 0.0;
+            for &i in &sampled {
+                pmf[i as usize] = lights[i as usize].power() / total;
+                acc += pmf[i as usize];
+                cdf.push(acc);
+            }
+            if let Some(last) = cdf.last_mut() {
+                *last = 1.0;
+            }
+        }
+        let (sampled, cdf) = if total > 0.0 { (sampled, cdf) } else { (Vec::new(), Vec::new()) };
+        LightSelection { sampled, cdf, pmf, always }
+    }
+}

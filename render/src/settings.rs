@@ -1,0 +1,318 @@
+//! Render settings: one struct for the CLI flags (feature `cli`), the HTTP API's `settings`
+//! JSON, its OpenAPI schema (feature `schema`) and the gRPC assignment, so a job means the same
+//! thing wherever it runs. Unknown fields are refused. Defaults live in [`DEFAULT_SETTINGS`] and
+//! limits in [`crate::settings::limits`]; nothing else repeats them.
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Path tracing with next-event estimation (the baseline and reference).
+    #[default]
+    Path,
+    /// The paper's hemisphere cache.
+    Hemicache,
+}
+
+impl Method {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Method::Path => "path",
+            Method::Hemicache => "hemicache",
+        }
+    }
+}
+
+/// How light sources are kept out of the hemisphere, since direct light is computed explicitly.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
+#[serde(rename_all = "lowercase")]
+pub enum LightRemoval {
+    /// Cells exclude emitted radiance at their hit point (next-event estimation counts it).
+    #[default]
+    Exact,
+    /// The paper: clip each cell's radiance to 1 per channel (biased; for comparison).
+    Clip,
+}
+
+/// The order pixels of a tile are visited in, which decides what the cache holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
+#[serde(rename_all = "lowercase")]
+pub enum Walk {
+    /// Rows alternating left-to-right and right-to-left.
+    #[default]
+    Serpentine,
+    /// A Hilbert curve over the tile.
+    Hilbert,
+}
+
+/// When a cache point may be reused at a new hemisphere (ESTIMATOR.md "What a cache point
+/// holds and when it may be reused").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
+#[serde(rename_all = "lowercase")]
+pub enum ReuseGuard {
+    /// The paper: closest point per cell, only facing and horizon tests.
+    None,
+    /// Also refuse points traced from a hemisphere centre farther from the new point than
+    /// a quarter of the point's distance (a parallax bound: what was visible from there is
+    /// visible from here unless an occluder sits within about 14° of the line of sight).
+    Plane,
+    /// Parallax, and reuse only points traced from the same visibility cluster: consecutive
+    /// hemisphere centres that see each other (one shadow ray per hemisphere, a few when the
+    /// walk crosses a wall). Stops light leaking through thin walls at a fraction of the
+    /// occlusion guard's cost.
+    #[default]
+    Visibility,
+    /// Also cast an occlusion ray from the new point to each kept point (exact, costs rays).
+    Occlusion,
+}
+
+/// How a cache point is mapped to its cell (the paper's future work: table lookup etc.).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
+#[serde(rename_all = "lowercase")]
+pub enum Projection {
+    /// z = ω·n, φ = atan2 — the paper's two square roots and an arctangent.
+    Atan2,
+    /// A polynomial atan2 and one reciprocal square root.
+    #[default]
+    Fast,
+}
+
+/// What to render. Every field is optional in JSON and on the command line; what is not given
+/// keeps [`DEFAULT_SETTINGS`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::Args))]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields, default)]
+pub struct RenderSettings {
+    /// Image width (default: the scene's extras.resolution, else 512 at the camera's aspect).
+    #[cfg_attr(feature = "cli", arg(long))]
+    pub width: Option<u32>,
+    /// Image height (default: as for width).
+    #[cfg_attr(feature = "cli", arg(long))]
+    pub height: Option<u32>,
+    /// Integrator.
+    #[cfg_attr(feature = "cli", arg(long, value_enum, default_value_t = DEFAULT_SETTINGS.method))]
+    pub method: Method,
+    /// Samples (camera rays) per pixel (default: 64 for path, 8 for hemicache, whose samples on
+    /// one surface share a hemisphere).
+    #[cfg_attr(feature = "cli", arg(long))]
+    pub spp: Option<u32>,
+    /// Seed of every random stream.
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = DEFAULT_SETTINGS.seed))]
+    pub seed: u64,
+    /// Maximum path length in segments (Mitsuba's max_depth; 64 matches the reference, the
+    /// paper's baseline is 5).
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = DEFAULT_SETTINGS.max_depth))]
+    pub max_depth: u32,
+    /// Camera node to render (depth-first order; default the first perspective camera).
+    #[cfg_attr(feature = "cli", arg(long))]
+    pub camera: Option<u32>,
+
+    // --- hemicache ---------------------------------------------------------------------------
+    /// Hemicache: cells along z = cos θ.
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = DEFAULT_SETTINGS.cells_z))]
+    pub cells_z: u32,
+    /// Hemicache: cells along azimuth.
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = DEFAULT_SETTINGS.cells_phi))]
+    pub cells_phi: u32,
+    /// Hemicache: path segments traced from each cell ray's hit (default max_depth − 1).
+    #[cfg_attr(feature = "cli", arg(long))]
+    pub hemi_depth: Option<u32>,
+    /// Hemicache: cache points kept per tile (default 2 × cells, the paper).
+    #[cfg_attr(feature = "cli", arg(long))]
+    pub cache_capacity: Option<u32>,
+    /// Hemicache: super-cell edge in cells (2 → the paper's 2×2 super-cells; 1 disables them).
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = DEFAULT_SETTINGS.supercell))]
+    pub supercell: u32,
+    /// Hemicache: shadow rays per area light and pixel for the explicit direct term (the paper:
+    /// 10), shared among the pixel's camera samples (at least one each).
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = DEFAULT_SETTINGS.shadow_rays))]
+    pub shadow_rays: u32,
+    /// Hemicache: how emitters are kept out of the hemisphere (clip = the paper).
+    #[cfg_attr(feature = "cli", arg(long, value_enum, default_value_t = DEFAULT_SETTINGS.light_removal))]
+    pub light_removal: LightRemoval,
+    /// Hemicache: pixel walk inside a tile.
+    #[cfg_attr(feature = "cli", arg(long, value_enum, default_value_t = DEFAULT_SETTINGS.walk))]
+    pub walk: Walk,
+    /// Hemicache: when a cache point may be reused (none = the paper).
+    #[cfg_attr(feature = "cli", arg(long, value_enum, default_value_t = DEFAULT_SETTINGS.reuse_guard))]
+    pub reuse_guard: ReuseGuard,
+    /// Hemicache: cache-point projection (atan2 = the paper's).
+    #[cfg_attr(feature = "cli", arg(long, value_enum, default_value_t = DEFAULT_SETTINGS.projection))]
+    pub projection: Projection,
+    /// Hemicache: paths traced from each new cell ray's hit, averaged (the paper: 1). A traced
+    /// cell is reused by many pixels, so refining its value is cheap per pixel.
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = DEFAULT_SETTINGS.cell_paths))]
+    pub cell_paths: u32,
+    /// Hemicache: camera samples of one pixel that hit the same surface share one hemisphere
+    /// (each still gets its own direct light). On the command line, `--no-shared-hemispheres`
+    /// gives every sample its own.
+    #[cfg_attr(feature = "cli", arg(long = "no-shared-hemispheres", action = clap::ArgAction::SetFalse))]
+    pub share_hemispheres: bool,
+}
+
+/// The defaults of every setting (what `RenderSettings::default()` and the flags start from).
+pub const DEFAULT_SETTINGS: RenderSettings = RenderSettings {
+    width: None,
+    height: None,
+    method: Method::Path,
+    spp: None,
+    seed: 0,
+    max_depth: 64,
+    camera: None,
+    cells_z: 16,
+    cells_phi: 32,
+    hemi_depth: None,
+    cache_capacity: None,
+    supercell: 2,
+    shadow_rays: 10,
+    light_removal: LightRemoval::Exact,
+    walk: Walk::Serpentine,
+    reuse_guard: ReuseGuard::Visibility,
+    projection: Projection::Fast,
+    cell_paths: 1,
+    share_hemispheres: true,
+};
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        DEFAULT_SETTINGS
+    }
+}
+
+/// Hard limits that keep a single request from exhausting a machine (the coordinator may set
+/// tighter ones with its flags). Every check of a setting's range uses these.
+pub mod limits {
+    pub const MAX_DIMENSION: u32 = 16_384;
+    pub const MAX_SPP: u32 = 65_536;
+    pub const MAX_DEPTH: u32 = 1024;
+    pub const MAX_CELLS_Z: u32 = 1024;
+    pub const MAX_CELLS_PHI: u32 = 4096;
+    pub const MAX_CELLS: u32 = 1 << 20;
+    pub const MAX_CACHE_CAPACITY: u32 = 1 << 22;
+    pub const MAX_SHADOW_RAYS: u32 = 4096;
+    pub const MAX_CELL_PATHS: u32 = 1024;
+}
+use limits::*;
+
+impl RenderSettings {
+    pub fn spp(&self) -> u32 {
+        self.spp.unwrap_or(match self.method {
+            Method::Path => 64,
+            Method::Hemicache => 8,
+        })
+    }
+
+    /// Shadow rays per area light for each camera sample: `shadow_rays` split over the samples.
+    pub fn shadow_rays_per_sample(&self) -> u32 {
+        self.shadow_rays.div_ceil(self.spp()).max(1)
+    }
+
+    pub fn hemi_depth(&self) -> u32 {
+        self.hemi_depth.unwrap_or(self.max_depth.saturating_sub(1).max(1))
+    }
+
+    pub fn cells(&self) -> u32 {
+        self.cells_z * self.cells_phi
+    }
+
+    pub fn cache_capacity(&self) -> u32 {
+        self.cache_capacity.unwrap_or(2 * self.cells())
+    }
+
+    /// Checks every field's range; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v) in [("width", self.width), ("height", self.height)] {
+            if let Some(v) = v {
+                if v == 0 || v > MAX_DIMENSION {
+                    return Err(format!("{name} {v} must be within 1..={MAX_DIMENSION}"));
+                }
+            }
+        }
+        let spp = self.spp();
+        if spp == 0 || spp > MAX_SPP {
+            return Err(format!("spp {spp} must be within 1..={MAX_SPP}"));
+        }
+        if self.max_depth == 0 || self.max_depth > MAX_DEPTH {
+            return Err(format!("max_depth {} must be within 1..={MAX_DEPTH}", self.max_depth));
+        }
+        if let Some(d) = self.hemi_depth {
+            if d == 0 || d > MAX_DEPTH {
+                return Err(format!("hemi_depth {d} must be within 1..={MAX_DEPTH}"));
+            }
+        }
+        if !(1..=MAX_CELLS_Z).contains(&self.cells_z) || !(1..=MAX_CELLS_PHI).contains(&self.cells_phi) {
+            return Err(format!(
+                "cells_z {} must be within 1..={MAX_CELLS_Z} and cells_phi {} within 1..={MAX_CELLS_PHI}",
+                self.cells_z, self.cells_phi
+            ));
+        }
+        if self.cells() > MAX_CELLS {
+            return Err(format!("cells_z × cells_phi = {} exceeds {MAX_CELLS}", self.cells()));
+        }
+        if self.supercell == 0 || self.cells_z % self.supercell != 0 || self.cells_phi % self.supercell != 0 {
+            return Err(format!(
+                "supercell {} must be at least 1 and divide cells_z {} and cells_phi {}",
+                self.supercell, self.cells_z, self.cells_phi
+            ));
+        }
+        if let Some(c) = self.cache_capacity {
+            if c > MAX_CACHE_CAPACITY {
+                return Err(format!("cache_capacity {c} exceeds {MAX_CACHE_CAPACITY}"));
+            }
+        }
+        if self.shadow_rays == 0 || self.shadow_rays > MAX_SHADOW_RAYS {
+            return Err(format!("shadow_rays {} must be within 1..={MAX_SHADOW_RAYS}", self.shadow_rays));
+        }
+        if self.cell_paths == 0 || self.cell_paths > MAX_CELL_PATHS {
+            return Err(format!("cell_paths {} must be within 1..={MAX_CELL_PATHS}", self.cell_paths));
+        }
+        Ok(())
+    }
+
+    /// The image size for `scene`: explicit width/height, else the scene's extras, else 512
+    /// wide at the camera's aspect ratio.
+    pub fn resolve_size(&self, scene: &crate::scene::Scene) -> (u32, u32) {
+        match (self.width, self.height, scene.resolution) {
+            (None, None, Some(r)) => r,
+            (w, h, _) => scene.camera.default_resolution(w, h),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unknown_fields_are_refused_and_defaults_fill_in() {
+        let s: RenderSettings = serde_json::from_str(r#"{"method":"hemicache","spp":2}"#).unwrap();
+        assert_eq!(s.method, Method::Hemicache);
+        assert_eq!(s.spp(), 2);
+        assert_eq!(s.max_depth, 64);
+        let e = serde_json::from_str::<RenderSettings>(r#"{"sppp":2}"#).unwrap_err().to_string();
+        assert!(e.contains("sppp"), "{e}");
+    }
+
+    #[test]
+    fn validation_names_the_field() {
+        let s = RenderSettings { spp: Some(0), ..Default::default() };
+        assert!(s.validate().unwrap_err().contains("spp"));
+        let s = RenderSettings { cells_z: 31, ..Default::default() };
+        assert!(s.validate().unwrap_err().contains("supercell"));
+        let s = RenderSettings { width: Some(100_000), ..Default::default() };
+        assert!(s.validate().unwrap_err().contains("width"));
+        assert!(RenderSettings::default().validate().is_ok());
+    }
+}

@@ -1,0 +1,42 @@
+//! Helpers shared by the renderer's integration tests.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+use hemifarm_render::film::Film;
+use hemifarm_render::{FrameOptions, LoadOptions, RenderSettings, Scene, render_frame};
+
+pub fn scenes_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/scenes")
+}
+
+pub fn ref_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/ref")
+}
+
+pub fn load(name: &str) -> Scene {
+    Scene::load(&scenes_dir().join(format!("{name}.gltf")), &LoadOptions::default()).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+pub fn render(scene: &Scene, settings: &RenderSettings, threads: usize, tile: u32) -> Film {
+    render_frame(scene, settings, &FrameOptions { threads, tile_size: tile, reverse_order: false }, &|_, _| {}).unwrap().film
+}
+
+pub fn expected_mean(name: &str) -> f64 {
+    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(scenes_dir().join(format!("{name}.gltf"))).unwrap()).unwrap();
+    j["scenes"][0]["extras"]["expected_mean_radiance"].as_f64().unwrap()
+}
+
+/// Mitsuba's relMSE on `scene` at `spp` from a shipped peer curve (`tests/ref/peers/FILE`).
+pub fn mitsuba_relmse(file: &str, scene: &str, spp: u32) -> f64 {
+    let csv = std::fs::read_to_string(ref_dir().join("peers").join(file)).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| header.iter().position(|h| *h == n).unwrap();
+    for l in lines {
+        let f: Vec<&str> = l.split(',').collect();
+        if f[col("scene")] == scene && f[col("spp")] == spp.to_string() {
+            return f[col("relmse")].parse().unwrap();
+        }
+    }
+    panic!("no Mitsuba row for {scene} at {spp} spp")
+}
