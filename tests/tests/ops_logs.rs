@@ -71,7 +71,7 @@ fn json_logs_carry_job_tile_attempt_and_worker_ids_and_worker_probes_answer() {
             .arg(format!("--grpc-listen=127.0.0.1:{grpc_port}"))
             .arg("--data-dir")
             .arg(dir.path().join("data"))
-            .env("RUST_LOG", "info,hemifarm=debug"),
+            .env("RUST_LOG", "info,hemifarm_coordinator=debug"),
         &serve_log,
     ));
     let http = reqwest::blocking::Client::builder().timeout(Duration::from_secs(10)).build().unwrap();
@@ -82,7 +82,7 @@ fn json_logs_carry_job_tile_attempt_and_worker_ids_and_worker_probes_answer() {
             .arg(format!("--coordinator=http://127.0.0.1:{grpc_port}"))
             .args(["--slots", "1", "--id", "logtest-worker", "--log-format", "json"])
             .arg(format!("--health-listen=127.0.0.1:{health_port}"))
-            .env("RUST_LOG", "info,worker=debug"),
+            .env("RUST_LOG", "info,hemifarm_worker=debug"),
         &worker_log,
     ));
     let probe = format!("http://127.0.0.1:{health_port}");

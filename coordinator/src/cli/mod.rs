@@ -45,13 +45,3 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::BenchFarm(c) => crate::bench::farm::run(c),
     }
 }
-
-/// Logs to stderr; `RUST_LOG` overrides the default level (info).
-pub fn init_logging() {
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .try_init();
-}
