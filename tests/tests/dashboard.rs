@@ -104,9 +104,22 @@ impl Browser {
         }
     }
 
+    /// Clicks the element `css` names. The job table is re-rendered on every event, so an
+    /// element found a moment ago may be gone ("stale element reference"): find it again.
     fn click(&self, css: &str) {
-        let e = self.find(css);
-        self.call("POST", &format!("/element/{e}/click"), json!({}));
+        for _ in 0..20 {
+            let e = self.find(css);
+            let url = format!("{}/session/{}/element/{e}/click", self.base, self.session);
+            let resp = self.http.post(&url).json(&json!({})).send().unwrap_or_else(|e| panic!("WebDriver click {css}: {e}"));
+            let status = resp.status();
+            let v: Value = resp.json().unwrap_or(Value::Null);
+            if status.is_success() {
+                return;
+            }
+            assert_eq!(v["value"]["error"], "stale element reference", "WebDriver click {css} → {status}: {v}");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        panic!("{css} went stale 20 times in a row");
     }
 
     fn js(&self, script: &str) -> Value {
