@@ -16,6 +16,7 @@
 //! - [`tile`]: `render_tile(scene, settings, rect)`, the unit of work everywhere.
 //! - [`render`]: a whole frame on a local thread pool.
 //! - [`film`]: float channels, EXR and PNG output, tone mapping for previews.
+//! - [`denoise`]: the denoiser's features (albedo, normal) and OIDN, loaded at run time.
 //! - [`image_metrics`]: relMSE, RMSE, mean luminance, box downsampling — the one definition.
 //! - [`settings`], [`stats`]: what to render, and what rendering it took.
 //! - [`wire`]: the byte form of a rendered tile, shared by workers and the coordinator.
@@ -26,6 +27,7 @@
 
 pub mod bvh;
 pub mod camera;
+pub mod denoise;
 pub mod direct;
 pub mod film;
 pub mod image_metrics;

@@ -160,6 +160,19 @@ pub struct RenderSettings {
     /// gives every sample its own.
     #[cfg_attr(feature = "cli", arg(long = "no-shared-hemispheres", action = clap::ArgAction::SetFalse))]
     pub share_hemispheres: bool,
+
+    // --- output ------------------------------------------------------------------------------
+    /// Denoise the finished frame with Intel Open Image Denoise (RT filter, HDR, prefiltered
+    /// albedo and normal): R, G, B become the denoised beauty, `noisy.R/G/B` keep the raw one.
+    /// Needs the OIDN library at run time (see `docs/DENOISE.md`); an error if it is missing.
+    /// Left out of JSON when false, so settings written before it existed stay the same.
+    #[cfg_attr(feature = "cli", arg(long))]
+    #[serde(skip_serializing_if = "is_false")]
+    pub denoise: bool,
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 /// The defaults of every setting (what `RenderSettings::default()` and the flags start from).
@@ -183,6 +196,7 @@ pub const DEFAULT_SETTINGS: RenderSettings = RenderSettings {
     projection: Projection::Fast,
     cell_paths: 1,
     share_hemispheres: true,
+    denoise: false,
 };
 
 impl Default for RenderSettings {

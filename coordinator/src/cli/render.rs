@@ -12,7 +12,8 @@ use hemifarm_render::{FrameOptions, LoadOptions, Scene, render_frame};
 pub struct RenderCmd {
     /// The scene (.gltf or .glb).
     pub scene: PathBuf,
-    /// Output EXR (linear float32 R, G, B plus statistics channels).
+    /// Output EXR (linear float32 R, G, B, statistics channels, and the denoiser's features
+    /// albedo.R/G/B and normal.X/Y/Z).
     #[arg(short = 'o', long = "output")]
     pub output: PathBuf,
     #[command(flatten)]
@@ -41,6 +42,10 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
     if cmd.tile == 0 || cmd.tile > 4096 {
         bail!("--tile {} must be within 1..=4096", cmd.tile);
     }
+    // --denoise: find OIDN before rendering, so a missing library costs no render time.
+    if settings.denoise {
+        hemifarm_render::denoise::check_available().context("--denoise")?;
+    }
     let load_start = Instant::now();
     let opts = LoadOptions { camera: settings.camera.map(|c| c as usize), ..Default::default() };
     let scene = Scene::load(&cmd.scene, &opts).with_context(|| format!("cannot render {}", cmd.scene.display()))?;
@@ -66,8 +71,14 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
         }
     };
     let frame_opts = FrameOptions { threads: cmd.threads, tile_size: cmd.tile, reverse_order: false };
-    let frame = render_frame(&scene, &settings, &frame_opts, &progress)?;
+    let mut frame = render_frame(&scene, &settings, &frame_opts, &progress)?;
     bar.finish_and_clear();
+    let mut denoise_seconds = None;
+    if settings.denoise {
+        let t = Instant::now();
+        hemifarm_render::denoise::denoise_film(&mut frame.film, cmd.threads).context("--denoise")?;
+        denoise_seconds = Some(t.elapsed().as_secs_f64());
+    }
 
     frame.film.write_exr(&cmd.output).with_context(|| format!("cannot write {}", cmd.output.display()))?;
     if let Some(p) = &cmd.preview {
@@ -77,6 +88,9 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
     if let Some(p) = &cmd.stats {
         let mut j = frame.stats.to_json(frame.seconds, w, h, settings.spp(), settings.method.name());
         j["load_seconds"] = serde_json::json!(load_seconds);
+        if let Some(d) = denoise_seconds {
+            j["denoise_seconds"] = serde_json::json!(d);
+        }
         j["triangles"] = serde_json::json!(scene.triangle_count);
         j["threads"] = serde_json::json!(if cmd.threads == 0 { rayon::current_num_threads() } else { cmd.threads });
         j["tile"] = serde_json::json!(cmd.tile);
@@ -85,7 +99,7 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
     }
     if !cmd.quiet {
         eprintln!(
-            "{}: {}x{} {} spp={} in {:.2}s, {:.1} Mrays/s -> {}",
+            "{}: {}x{} {} spp={} in {:.2}s, {:.1} Mrays/s{} -> {}",
             cmd.scene.display(),
             w,
             h,
@@ -93,6 +107,7 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
             settings.spp(),
             frame.seconds,
             frame.stats.rays.total() as f64 / frame.seconds.max(1e-9) / 1e6,
+            denoise_seconds.map(|d| format!(", denoised in {d:.2}s")).unwrap_or_default(),
             cmd.output.display()
         );
     }

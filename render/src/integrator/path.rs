@@ -9,6 +9,7 @@ use crate::direct::{area_light_pdf, sample_light, visible};
 use crate::sampling::{Frame, Sampler, cosine_hemisphere};
 use crate::scene::{MaterialKind, NO_LIGHT, Scene};
 use super::TileOutput;
+use crate::denoise::aux::{Aux, AuxSum};
 use crate::film::Film;
 use crate::rect::Rect;
 use crate::sampling::Stream;
@@ -21,8 +22,11 @@ use std::f32::consts::FRAC_1_PI;
 /// Russian roulette starts after this many segments (Mitsuba's rr_depth = 5).
 pub const RR_DEPTH: u32 = 5;
 
-/// The path tracer's film: radiance and the sample count of each pixel.
-pub const CHANNELS: [&str; 4] = ["R", "G", "B", "samples"];
+/// The path tracer's film: radiance, the sample count of each pixel and the denoiser's
+/// features ([`crate::denoise::aux::AUX_CHANNELS`], from channel [`AUX_FIRST`] on).
+pub const CHANNELS: [&str; 10] = ["R", "G", "B", "samples", "albedo.R", "albedo.G", "albedo.B", "normal.X", "normal.Y", "normal.Z"];
+/// Index of the first auxiliary (denoiser feature) channel.
+pub const AUX_FIRST: usize = 4;
 
 #[derive(Clone, Copy, Debug)]
 pub struct PathTracer<'a> {
@@ -69,6 +73,29 @@ impl<'a> PathTracer<'a> {
         sampler: &mut Sampler,
         rays: &mut RayCounts,
     ) -> Traced {
+        self.trace_full(origin, dir, known_first, first, sampler, rays, None)
+    }
+
+    /// A camera path, with the denoiser's features of its first non-mirror hit.
+    pub fn trace_camera(&self, origin: Vec3A, dir: Vec3A, sampler: &mut Sampler, rays: &mut RayCounts) -> (Traced, Aux) {
+        let mut aux = Aux::default();
+        let t = self.trace_full(origin, dir, None, FirstSegment::Camera, sampler, rays, Some(&mut aux));
+        (t, aux)
+    }
+
+    /// The path tracer; `aux`, when given, receives the features of the first hit that is not
+    /// a mirror (and stays zero if the path escapes or ends before one).
+    #[allow(clippy::too_many_arguments)]
+    fn trace_full(
+        &self,
+        origin: Vec3A,
+        dir: Vec3A,
+        known_first: Option<Option<crate::bvh::Hit>>,
+        first: FirstSegment,
+        sampler: &mut Sampler,
+        rays: &mut RayCounts,
+        mut aux: Option<&mut Aux>,
+    ) -> Traced {
         let scene = self.scene;
         let mut l = Vec3A::ZERO;
         let mut beta = Vec3A::ONE;
@@ -99,6 +126,15 @@ impl<'a> PathTracer<'a> {
                 first_hit = Some(si);
             }
             let mat = si.material(scene);
+            // Denoiser features: through mirrors (beta is their reflectance so far) to the
+            // first other hit.
+            if let Some(a) = aux.take() {
+                if mat.kind == MaterialKind::Mirror {
+                    aux = Some(a);
+                } else {
+                    *a = Aux::at(beta, mat.albedo, si.n);
+                }
+            }
             let le = si.emitted(scene);
             if le.max_element() > 0.0 && !(depth == 0 && first == FirstSegment::CellExcludingEmission) {
                 let w = match bsdf_pdf {
@@ -179,11 +215,14 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
     for y in rect.y..rect.y + rect.h {
         for x in rect.x..rect.x + rect.w {
             let mut sum = glam::DVec3::ZERO;
+            let mut aux = AuxSum::default();
             for s in 0..spp {
                 let mut sampler = Sampler::new(settings.seed, x, y, s, Stream::Pixel);
                 let j = sampler.next_2d();
                 let (o, d) = scene.camera.ray(width, height, x as f32 + j.x, y as f32 + j.y);
-                let l = tracer.trace(o, d, FirstSegment::Camera, &mut sampler, &mut stats.rays).radiance;
+                let (t, a) = tracer.trace_camera(o, d, &mut sampler, &mut stats.rays);
+                aux.add(a);
+                let l = t.radiance;
                 // A non-finite sample (it should not happen) must not poison the pixel.
                 if l.is_finite() {
                     sum += glam::DVec3::new(l.x as f64, l.y as f64, l.z as f64);
@@ -194,6 +233,7 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
             film.set(1, x, y, mean.y as f32);
             film.set(2, x, y, mean.z as f32);
             film.set(3, x, y, spp as f32);
+            aux.write(&mut film, AUX_FIRST, x, y, spp);
         }
     }
     stats.pixels = rect.area() as u64;

@@ -26,6 +26,7 @@ pub mod walk;
 use super::Interaction;
 use super::path::{FirstSegment, PathTracer, Traced};
 use crate::bvh::offset_origin;
+use crate::denoise::aux::{Aux, AuxSum};
 use crate::direct::direct_stratified;
 use crate::film::Film;
 use crate::integrator::reflect;
@@ -43,8 +44,12 @@ use std::f32::consts::FRAC_1_PI;
 use std::time::Instant;
 
 /// The hemicache's film: radiance, the fraction of super-cells the cache filled, and the cells traced
-/// per pixel (averaged over the pixel's samples).
-pub const CHANNELS: [&str; 5] = ["R", "G", "B", "cache_hit", "cells_traced"];
+/// per pixel (averaged over the pixel's samples), then the denoiser's features
+/// ([`crate::denoise::aux::AUX_CHANNELS`], from channel [`AUX_FIRST`] on).
+pub const CHANNELS: [&str; 11] =
+    ["R", "G", "B", "cache_hit", "cells_traced", "albedo.R", "albedo.G", "albedo.B", "normal.X", "normal.Y", "normal.Z"];
+/// Index of the first auxiliary (denoiser feature) channel.
+pub const AUX_FIRST: usize = 5;
 
 /// Per-tile state: the cache and the hemisphere scratch buffers (pbrt's ImageTileIntegrator
 /// level — the cache belongs to the tile, never to a thread or a global).
@@ -86,6 +91,8 @@ struct SampleResult {
     cells_traced: u32,
     /// Fraction of the hemisphere's super-cells filled from the cache (0 without a hemisphere).
     hit_fraction: f32,
+    /// The denoiser's features of the first diffuse hit (zero if the sample never reaches one).
+    aux: Aux,
 }
 
 pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> TileOutput {
@@ -113,6 +120,7 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
     for (x, y) in walk::order(rect, settings.walk) {
         let mut sum = DVec3::ZERO;
         let (mut traced, mut hit) = (0u64, 0.0f64);
+        let mut aux = AuxSum::default();
         st.pixel_hemispheres.clear();
         for s in 0..spp {
             let mut sampler = Sampler::new(settings.seed, x, y, s, Stream::Pixel);
@@ -124,6 +132,7 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
             }
             traced += r.cells_traced as u64;
             hit += r.hit_fraction as f64;
+            aux.add(r.aux);
         }
         let inv = 1.0 / spp as f64;
         film.set(0, x, y, (sum.x * inv) as f32);
@@ -131,6 +140,7 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
         film.set(2, x, y, (sum.z * inv) as f32);
         film.set(3, x, y, (hit * inv) as f32);
         film.set(4, x, y, (traced as f64 * inv) as f32);
+        aux.write(&mut film, AUX_FIRST, x, y, spp);
     }
     let mut stats = st.stats;
     stats.pixels = rect.area() as u64;
@@ -150,7 +160,7 @@ impl TileState<'_> {
         let mut beta = Vec3A::ONE;
         let mut l = Vec3A::ZERO;
         let mut travelled = 0.0f32;
-        let none = |radiance| SampleResult { radiance, cells_traced: 0, hit_fraction: 0.0 };
+        let none = |radiance| SampleResult { radiance, cells_traced: 0, hit_fraction: 0.0, aux: Aux::default() };
         for _ in 0..self.settings.max_depth {
             self.stats.rays.camera += 1;
             let Some(hit) = scene.bvh.intersect(o, d, f32::INFINITY) else {
@@ -170,8 +180,9 @@ impl TileState<'_> {
                     o = offset_origin(si.p, si.n, d);
                 }
                 MaterialKind::Diffuse => {
+                    let aux = Aux::at(beta, mat.albedo, si.n);
                     if mat.albedo.max_element() <= 0.0 {
-                        return none(l);
+                        return SampleResult { aux, ..none(l) };
                     }
                     let t0 = Instant::now();
                     let mut ds = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Direct);
@@ -193,7 +204,7 @@ impl TileState<'_> {
                         }
                     };
                     l += beta * mat.albedo * (direct * FRAC_1_PI + indirect);
-                    return SampleResult { radiance: l, cells_traced: traced, hit_fraction };
+                    return SampleResult { radiance: l, cells_traced: traced, hit_fraction, aux };
                 }
             }
         }

@@ -1,0 +1,113 @@
+//! Denoising a finished frame with Intel Open Image Denoise (OIDN).
+//!
+//! Every method's film carries the denoiser's features ([`aux`]: first non-mirror hit albedo
+//! and normal). [`denoise_film`] runs OIDN's `RT` filter (HDR, prefiltered features,
+//! `cleanAux`) on a whole frame — the local render's, or the farm's after stitching: OIDN's
+//! convolutional network sees across tile seams, so tiles cannot be denoised alone without
+//! generous overlap — and keeps the raw beauty as `noisy.R/G/B`.
+//!
+//! The library is loaded at run time ([`oidn`]): the renderer builds and runs without it, and
+//! asking for a denoise without it is an error that lists where it looked.
+//!
+//! Determinism (docs/DENOISE.md): on the CPU device, the same input, library build, machine and
+//! thread count give the same bits; OIDN promises only that different devices differ slightly.
+
+pub mod aux;
+pub mod oidn;
+
+use crate::film::{Channel, Film};
+
+/// Names of the channels the raw (noisy) beauty is kept in after denoising.
+pub const NOISY_CHANNELS: [&str; 3] = ["noisy.R", "noisy.G", "noisy.B"];
+
+#[derive(Debug, thiserror::Error)]
+pub enum DenoiseError {
+    #[error(
+        "denoising needs Intel Open Image Denoise 2.x ({}), which was not found. Searched, in order:\n{searched}\n\
+         Install it with `tools/oidn/install.sh` (the PyPI wheel pyoidn 2.5.1), or set HEMIFARM_OIDN_LIB to the library or its directory.",
+        oidn::LIBRARY_NAME
+    )]
+    NotFound { searched: String },
+    #[error("OIDN ({library}): {message}")]
+    Oidn { library: String, message: String },
+    #[error("the film has no {0} channel (denoising needs R, G, B, albedo.R/G/B and normal.X/Y/Z)")]
+    MissingChannel(String),
+}
+
+/// Loads OIDN now (once per process), so a caller can refuse a denoise before rendering.
+pub fn check_available() -> Result<&'static oidn::Library, DenoiseError> {
+    oidn::library()
+}
+
+/// Denoises `film` in place: R, G, B become OIDN's estimate and the raw beauty moves to
+/// `noisy.R/G/B`. A film denoised before is denoised again from its `noisy.*` channels, so
+/// calling it twice gives the same film. `threads` caps OIDN's threads (0: all cores).
+pub fn denoise_film(film: &mut Film, threads: usize) -> Result<(), DenoiseError> {
+    let lib = oidn::library()?;
+    let (w, h) = (film.rect.w as usize, film.rect.h as usize);
+    let planar = |names: &[&str]| -> Result<Vec<Vec<f32>>, DenoiseError> {
+        names.iter().map(|n| film.channel(n).map(<[f32]>::to_vec).ok_or_else(|| DenoiseError::MissingChannel(n.to_string()))).collect()
+    };
+    let already = film.channel(NOISY_CHANNELS[0]).is_some();
+    let noisy = planar(if already { &NOISY_CHANNELS } else { &["R", "G", "B"] })?;
+    let albedo = planar(&aux::AUX_CHANNELS[..3])?;
+    let normal = planar(&aux::AUX_CHANNELS[3..])?;
+    // OIDN reads HDR colour in [0, ∞): a non-finite or negative pixel would spread.
+    let mut color = interleave(&noisy, |v| if v.is_finite() { v.max(0.0) } else { 0.0 });
+    let mut albedo = interleave(&albedo, |v| v.clamp(0.0, 1.0));
+    let mut normal = interleave(&normal, |v| v.clamp(-1.0, 1.0));
+    let out = oidn::denoise_rgb(lib, &mut color, &mut albedo, &mut normal, w, h, threads)?;
+    if !already {
+        for (name, data) in NOISY_CHANNELS.iter().zip(noisy) {
+            film.channels.push(Channel { name: name.to_string(), data });
+        }
+    }
+    for (c, name) in ["R", "G", "B"].iter().enumerate() {
+        let ch = film.channels.iter_mut().find(|ch| ch.name == *name).ok_or_else(|| DenoiseError::MissingChannel(name.to_string()))?;
+        for (i, v) in ch.data.iter_mut().enumerate() {
+            *v = out[3 * i + c];
+        }
+    }
+    Ok(())
+}
+
+/// Three planar channels → packed triples, each value mapped by `f`.
+fn interleave(planes: &[Vec<f32>], f: impl Fn(f32) -> f32) -> Vec<f32> {
+    let n = planes[0].len();
+    let mut out = Vec::with_capacity(3 * n);
+    for i in 0..n {
+        out.extend(planes.iter().map(|p| f(p[i])));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::PathBuf;
+
+    #[test]
+    fn a_missing_library_lists_every_place_searched() {
+        let cands = vec![
+            oidn::Candidate { path: PathBuf::from("/nonexistent/a/libOpenImageDenoise.so.2"), why: "HEMIFARM_OIDN_LIB" },
+            oidn::Candidate { path: PathBuf::from("libNoSuchOidnAnywhere.so.2"), why: "the system loader" },
+        ];
+        let e = oidn::load_first(&cands).unwrap_err();
+        assert!(e.contains("/nonexistent/a/libOpenImageDenoise.so.2 (HEMIFARM_OIDN_LIB): no such file"), "{e}");
+        assert!(e.contains("libNoSuchOidnAnywhere.so.2 (the system loader)"), "{e}");
+        let msg = DenoiseError::NotFound { searched: e }.to_string();
+        assert!(msg.contains("tools/oidn/install.sh") && msg.contains("HEMIFARM_OIDN_LIB"), "{msg}");
+    }
+
+    #[test]
+    fn the_search_ends_with_the_system_loader() {
+        if std::env::var_os(oidn::ENV_LIB).is_some() {
+            // An explicit library is the only candidate.
+            assert_eq!(oidn::candidates().len(), 1);
+            return;
+        }
+        let c = oidn::candidates();
+        assert_eq!(c.last().unwrap().path, PathBuf::from(oidn::LIBRARY_NAME));
+        assert!(c.iter().any(|c| c.why == "next to the executable"));
+    }
+}

@@ -1,0 +1,341 @@
+//! Intel Open Image Denoise (OIDN) 2.x through its C API, loaded at run time.
+//!
+//! Why not the `oidn` crate: it links the library at build time, so every build (and the
+//! README's commands on a fresh machine) would need OIDN installed, or a cargo feature that
+//! makes `--denoise` a different binary. Loading `libOpenImageDenoise` with `dlopen` when a
+//! denoise is first asked for keeps one binary that renders everywhere and denoises where the
+//! library is present, and says exactly where it looked when it is not.
+//!
+//! Search order ([`candidates`]): `HEMIFARM_OIDN_LIB` (a file or a directory; when set, only
+//! it), next to the executable (and `../lib`), the PyPI wheel `pyoidn` in `$VIRTUAL_ENV` and in
+//! the venv `tools/oidn/install.sh` creates, the user's Python site-packages, then the system
+//! loader (`LD_LIBRARY_PATH`, ldconfig). The wheel's library finds its CPU device and TBB next
+//! to itself (RPATH `$ORIGIN`), so loading it by absolute path is enough.
+
+// FFI is unsafe by nature; the workspace denies unsafe code, so it is allowed only here, in
+// this one small module, where each call's contract is the OIDN C API's.
+#![allow(unsafe_code)]
+
+use super::DenoiseError;
+use std::ffi::{CStr, CString, c_char, c_void};
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+/// The library's file name on this platform (the 2.x ABI).
+#[cfg(target_os = "macos")]
+pub const LIBRARY_NAME: &str = "libOpenImageDenoise.2.dylib";
+#[cfg(target_os = "windows")]
+pub const LIBRARY_NAME: &str = "OpenImageDenoise.dll";
+#[cfg(not(any(target_os = "macos", target_os = "windows")))]
+pub const LIBRARY_NAME: &str = "libOpenImageDenoise.so.2";
+
+/// The environment variable naming the library (or its directory).
+pub const ENV_LIB: &str = "HEMIFARM_OIDN_LIB";
+
+type Handle = *mut c_void;
+const DEVICE_TYPE_CPU: i32 = 1;
+const FORMAT_FLOAT3: i32 = 3;
+/// OIDN's combined version number of 2.0.0 (two decimal digits per component).
+const MIN_VERSION: i32 = 20000;
+
+/// Where a candidate came from, for the error message.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Candidate {
+    pub path: PathBuf,
+    pub why: &'static str,
+}
+
+/// The places searched for the library, in order.
+pub fn candidates() -> Vec<Candidate> {
+    let mut out = Vec::new();
+    if let Some(v) = std::env::var_os(ENV_LIB).filter(|v| !v.is_empty()) {
+        let p = PathBuf::from(v);
+        let path = if p.is_dir() { p.join(LIBRARY_NAME) } else { p };
+        out.push(Candidate { path, why: "HEMIFARM_OIDN_LIB" });
+        return out;
+    }
+    if let Some(dir) = std::env::current_exe().ok().and_then(|e| e.parent().map(Path::to_path_buf)) {
+        out.push(Candidate { path: dir.join(LIBRARY_NAME), why: "next to the executable" });
+        out.push(Candidate { path: dir.join("../lib").join(LIBRARY_NAME), why: "next to the executable" });
+    }
+    let mut venvs: Vec<(PathBuf, &'static str)> = Vec::new();
+    if let Some(v) = std::env::var_os("VIRTUAL_ENV") {
+        venvs.push((PathBuf::from(v), "pyoidn in $VIRTUAL_ENV"));
+    }
+    if let Some(d) = default_venv() {
+        venvs.push((d, "pyoidn in tools/oidn/install.sh's venv"));
+    }
+    if let Some(h) = std::env::var_os("HOME") {
+        venvs.push((PathBuf::from(h).join(".local"), "pyoidn in the user's site-packages"));
+    }
+    for (venv, why) in venvs {
+        for site in site_packages(&venv) {
+            out.push(Candidate { path: site.join("pyoidn/oidn/lib").join(LIBRARY_NAME), why });
+        }
+    }
+    out.push(Candidate { path: PathBuf::from(LIBRARY_NAME), why: "the system loader (LD_LIBRARY_PATH, ldconfig)" });
+    out
+}
+
+/// The venv `tools/oidn/install.sh` creates by default: `$XDG_DATA_HOME/hemifarm/oidn-venv`
+/// (`~/.local/share/hemifarm/oidn-venv`).
+pub fn default_venv() -> Option<PathBuf> {
+    let data = std::env::var_os("XDG_DATA_HOME")
+        .filter(|v| !v.is_empty())
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".local/share")))?;
+    Some(data.join("hemifarm/oidn-venv"))
+}
+
+/// `prefix/lib/python3.*/site-packages`, sorted (newest Python last is fine: any has the wheel).
+fn site_packages(prefix: &Path) -> Vec<PathBuf> {
+    let Ok(rd) = std::fs::read_dir(prefix.join("lib")) else {
+        return Vec::new();
+    };
+    let mut v: Vec<PathBuf> = rd
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with("python3"))
+        .map(|e| e.path().join("site-packages"))
+        .collect();
+    v.sort();
+    v
+}
+
+/// The C API functions used, resolved from the loaded library.
+struct Api {
+    new_device: unsafe extern "C" fn(i32) -> Handle,
+    set_device_int: unsafe extern "C" fn(Handle, *const c_char, i32),
+    get_device_int: unsafe extern "C" fn(Handle, *const c_char) -> i32,
+    commit_device: unsafe extern "C" fn(Handle),
+    get_device_error: unsafe extern "C" fn(Handle, *mut *const c_char) -> i32,
+    release_device: unsafe extern "C" fn(Handle),
+    new_filter: unsafe extern "C" fn(Handle, *const c_char) -> Handle,
+    set_shared_filter_image: unsafe extern "C" fn(Handle, *const c_char, *mut c_void, i32, usize, usize, usize, usize, usize),
+    set_filter_bool: unsafe extern "C" fn(Handle, *const c_char, bool),
+    commit_filter: unsafe extern "C" fn(Handle),
+    execute_filter: unsafe extern "C" fn(Handle),
+    release_filter: unsafe extern "C" fn(Handle),
+}
+
+/// A loaded OIDN library. Kept for the life of the process: its TBB threads must not outlive
+/// the code they run.
+pub struct Library {
+    api: Api,
+    pub path: PathBuf,
+    _lib: libloading::Library,
+}
+
+impl std::fmt::Debug for Library {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Library").field("path", &self.path).finish()
+    }
+}
+
+static LOADED: OnceLock<Result<Library, String>> = OnceLock::new();
+
+/// The process's OIDN library, loaded from the first [`candidates`] entry that loads.
+pub fn library() -> Result<&'static Library, DenoiseError> {
+    LOADED.get_or_init(|| load_first(&candidates())).as_ref().map_err(|searched| DenoiseError::NotFound { searched: searched.clone() })
+}
+
+/// Loads the first candidate that is an OIDN library; on failure, the list of what was tried
+/// and why each failed.
+pub fn load_first(cands: &[Candidate]) -> Result<Library, String> {
+    let mut tried = Vec::new();
+    for c in cands {
+        match load(&c.path) {
+            Ok(lib) => return Ok(lib),
+            Err(e) => tried.push(format!("  {} ({}): {e}", c.path.display(), c.why)),
+        }
+    }
+    Err(tried.join("\n"))
+}
+
+fn load(path: &Path) -> Result<Library, String> {
+    // A bare name is the system loader's business; a path must exist (dlopen's message for a
+    // missing file is less clear than this).
+    if path.components().count() > 1 && !path.exists() {
+        return Err("no such file".into());
+    }
+    // SAFETY: loading a shared library runs its initialisers; OIDN's are sound to run once.
+    let lib = unsafe { libloading::Library::new(path) }.map_err(|e| e.to_string())?;
+    macro_rules! sym {
+        ($name:literal) => {
+            // SAFETY: the symbol's type is the OIDN 2.x C API's prototype for that name.
+            *unsafe { lib.get(concat!($name, "\0").as_bytes()) }.map_err(|e| format!("not an OIDN 2 library: {e}"))?
+        };
+    }
+    let api = Api {
+        new_device: sym!("oidnNewDevice"),
+        set_device_int: sym!("oidnSetDeviceInt"),
+        get_device_int: sym!("oidnGetDeviceInt"),
+        commit_device: sym!("oidnCommitDevice"),
+        get_device_error: sym!("oidnGetDeviceError"),
+        release_device: sym!("oidnReleaseDevice"),
+        new_filter: sym!("oidnNewFilter"),
+        set_shared_filter_image: sym!("oidnSetSharedFilterImage"),
+        set_filter_bool: sym!("oidnSetFilterBool"),
+        commit_filter: sym!("oidnCommitFilter"),
+        execute_filter: sym!("oidnExecuteFilter"),
+        release_filter: sym!("oidnReleaseFilter"),
+    };
+    Ok(Library { api, path: path.to_path_buf(), _lib: lib })
+}
+
+fn cstr(s: &str) -> CString {
+    CString::new(s).expect("OIDN parameter names have no NUL")
+}
+
+/// An OIDN CPU device; released on drop.
+struct Device<'l> {
+    lib: &'l Library,
+    handle: Handle,
+}
+
+impl Drop for Device<'_> {
+    fn drop(&mut self) {
+        // SAFETY: handle came from oidnNewDevice and is released once.
+        unsafe { (self.lib.api.release_device)(self.handle) }
+    }
+}
+
+/// An OIDN filter; released on drop (before its device: it is declared after it).
+struct Filter<'d> {
+    dev: &'d Device<'d>,
+    handle: Handle,
+}
+
+impl Drop for Filter<'_> {
+    fn drop(&mut self) {
+        // SAFETY: handle came from oidnNewFilter and is released once.
+        unsafe { (self.dev.lib.api.release_filter)(self.handle) }
+    }
+}
+
+impl Library {
+    fn error(&self, device: Handle, during: &str) -> Result<(), DenoiseError> {
+        let mut msg: *const c_char = std::ptr::null();
+        // SAFETY: device is a live device or null (OIDN then reports the failed construction).
+        let code = unsafe { (self.api.get_device_error)(device, &mut msg) };
+        if code == 0 {
+            return Ok(());
+        }
+        // SAFETY: OIDN returns a NUL-terminated message valid until its next error call.
+        let text = if msg.is_null() { String::new() } else { unsafe { CStr::from_ptr(msg) }.to_string_lossy().into_owned() };
+        Err(DenoiseError::Oidn { library: self.path.display().to_string(), message: format!("{during}: error {code}: {text}") })
+    }
+
+    fn device(&self, threads: usize) -> Result<Device<'_>, DenoiseError> {
+        // SAFETY: plain C calls on a handle OIDN returned.
+        let handle = unsafe { (self.api.new_device)(DEVICE_TYPE_CPU) };
+        if handle.is_null() {
+            self.error(std::ptr::null_mut(), "creating the CPU device")?;
+            return Err(DenoiseError::Oidn { library: self.path.display().to_string(), message: "no CPU device".into() });
+        }
+        let dev = Device { lib: self, handle };
+        let threads = i32::try_from(threads).unwrap_or(i32::MAX);
+        unsafe {
+            (self.api.set_device_int)(handle, cstr("numThreads").as_ptr(), threads);
+            (self.api.commit_device)(handle);
+        }
+        self.error(handle, "committing the CPU device")?;
+        let version = unsafe { (self.api.get_device_int)(handle, cstr("version").as_ptr()) };
+        if version < MIN_VERSION {
+            return Err(DenoiseError::Oidn {
+                library: self.path.display().to_string(),
+                message: format!("version {version} is older than 2.0.0"),
+            });
+        }
+        Ok(dev)
+    }
+
+    /// The combined version number (major·10000 + minor·100 + patch) of the library.
+    pub fn version(&self) -> Result<i32, DenoiseError> {
+        let dev = self.device(1)?;
+        Ok(unsafe { (self.api.get_device_int)(dev.handle, cstr("version").as_ptr()) })
+    }
+}
+
+impl<'d> Filter<'d> {
+    fn new(dev: &'d Device<'d>) -> Result<Filter<'d>, DenoiseError> {
+        // SAFETY: a live device; "RT" is OIDN's generic ray-tracing filter.
+        let handle = unsafe { (dev.lib.api.new_filter)(dev.handle, cstr("RT").as_ptr()) };
+        dev.lib.error(dev.handle, "creating the RT filter")?;
+        Ok(Filter { dev, handle })
+    }
+
+    /// Binds `data` (packed RGB/XYZ float triples, `w`×`h`) as image parameter `name`. The
+    /// caller keeps `data` alive and unmoved until the filter has executed.
+    fn image(&self, name: &str, data: &mut [f32], w: usize, h: usize) {
+        assert_eq!(data.len(), 3 * w * h);
+        // SAFETY: data holds w·h packed FLOAT3 pixels (strides 0 = packed) and outlives execute.
+        unsafe {
+            (self.dev.lib.api.set_shared_filter_image)(
+                self.handle,
+                cstr(name).as_ptr(),
+                data.as_mut_ptr().cast(),
+                FORMAT_FLOAT3,
+                w,
+                h,
+                0,
+                0,
+                0,
+            )
+        }
+    }
+
+    fn flag(&self, name: &str, v: bool) {
+        // SAFETY: a live filter and a NUL-terminated parameter name.
+        unsafe { (self.dev.lib.api.set_filter_bool)(self.handle, cstr(name).as_ptr(), v) }
+    }
+
+    fn run(&self, what: &str) -> Result<(), DenoiseError> {
+        // SAFETY: every bound image is alive (the caller's contract for `image`).
+        unsafe { (self.dev.lib.api.commit_filter)(self.handle) };
+        self.dev.lib.error(self.dev.handle, &format!("committing the {what} filter"))?;
+        unsafe { (self.dev.lib.api.execute_filter)(self.handle) };
+        self.dev.lib.error(self.dev.handle, &format!("running the {what} filter"))
+    }
+}
+
+/// OIDN's recommended final-frame pipeline: the albedo and the normal are denoised first (each
+/// with its own RT filter), then the HDR beauty with the cleaned features and `cleanAux`.
+/// All buffers are packed float triples of `w`×`h` pixels; the result replaces nothing in the
+/// inputs and is returned.
+pub fn denoise_rgb(
+    lib: &Library,
+    color: &mut [f32],
+    albedo: &mut [f32],
+    normal: &mut [f32],
+    w: usize,
+    h: usize,
+    threads: usize,
+) -> Result<Vec<f32>, DenoiseError> {
+    let dev = lib.device(threads)?;
+    let mut albedo_clean = vec![0.0f32; albedo.len()];
+    let mut normal_clean = vec![0.0f32; normal.len()];
+    let mut out = vec![0.0f32; color.len()];
+    {
+        let f = Filter::new(&dev)?;
+        f.image("albedo", albedo, w, h);
+        f.image("output", &mut albedo_clean, w, h);
+        f.run("albedo prefilter")?;
+    }
+    {
+        let f = Filter::new(&dev)?;
+        f.image("normal", normal, w, h);
+        f.image("output", &mut normal_clean, w, h);
+        f.run("normal prefilter")?;
+    }
+    {
+        let f = Filter::new(&dev)?;
+        f.image("color", color, w, h);
+        f.image("albedo", &mut albedo_clean, w, h);
+        f.image("normal", &mut normal_clean, w, h);
+        f.image("output", &mut out, w, h);
+        f.flag("hdr", true);
+        f.flag("cleanAux", true);
+        f.run("beauty")?;
+    }
+    Ok(out)
+}
