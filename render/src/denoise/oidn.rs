@@ -87,16 +87,19 @@ pub fn default_venv() -> Option<PathBuf> {
     Some(data.join("hemifarm/oidn-venv"))
 }
 
-/// `prefix/lib/python3.*/site-packages`, sorted (newest Python last is fine: any has the wheel).
+/// `prefix/lib/python3.*/site-packages`, sorted; the pattern itself when there is none, so the
+/// error message still shows where the wheel was expected.
 fn site_packages(prefix: &Path) -> Vec<PathBuf> {
-    let Ok(rd) = std::fs::read_dir(prefix.join("lib")) else {
-        return Vec::new();
-    };
-    let mut v: Vec<PathBuf> = rd
+    let mut v: Vec<PathBuf> = std::fs::read_dir(prefix.join("lib"))
+        .into_iter()
+        .flatten()
         .filter_map(|e| e.ok())
         .filter(|e| e.file_name().to_string_lossy().starts_with("python3"))
         .map(|e| e.path().join("site-packages"))
         .collect();
+    if v.is_empty() {
+        v.push(prefix.join("lib/python3.*/site-packages"));
+    }
     v.sort();
     v
 }
