@@ -115,11 +115,11 @@ fn denoising_a_hemicache_render_drops_its_error() {
     if oidn_tests_skipped() {
         return;
     }
-    assert_denoise_helps("cornell", Method::Hemicache, 1, 0.5);
+    assert_denoise_helps("cornell", Method::Hemicache, 1, 0.6);
 }
 
 #[test]
-fn denoising_is_bit_identical_for_the_same_thread_count_and_idempotent() {
+fn denoising_is_bit_identical_run_to_run_and_across_thread_counts_and_idempotent() {
     if oidn_tests_skipped() {
         return;
     }
@@ -135,6 +135,10 @@ fn denoising_is_bit_identical_for_the_same_thread_count_and_idempotent() {
     assert_ne!(a.channels[0].data, noisy.channels[0].data, "the denoiser changed nothing");
     assert_eq!(a, run(2), "two denoises with 2 threads differ");
     assert_eq!(run(1), run(1), "two denoises with 1 thread differ");
+    // Not promised by OIDN (docs/DENOISE.md), but observed with its CPU device: the thread
+    // count does not change the bits either. If this fails, farm and local denoises must run
+    // with the same thread count to match.
+    assert_eq!(run(1), a, "1 and 2 threads differ");
     // A denoised film is denoised again from its noisy.* channels: the same film.
     let mut again = a.clone();
     denoise::denoise_film(&mut again, 2).unwrap();
