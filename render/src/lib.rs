@@ -14,7 +14,8 @@
 //! - [`integrator`]: [`integrator::path`] (baseline) and [`integrator::hemicache`] (the paper).
 //! - [`rect`]: pixel rectangles and the tile grid.
 //! - [`tile`]: `render_tile(scene, settings, rect)`, the unit of work everywhere.
-//! - [`render`]: a whole frame on a local thread pool.
+//! - [`passes`]: progressive passes (pass seeds, shifted tile grids, mean and variance).
+//! - [`render`]: a whole frame on a local thread pool, one pass or many.
 //! - [`film`]: float channels, EXR and PNG output, tone mapping for previews.
 //! - [`image_metrics`]: relMSE, RMSE, mean luminance, box downsampling — the one definition.
 //! - [`settings`], [`stats`]: what to render, and what rendering it took.
@@ -30,6 +31,7 @@ pub mod direct;
 pub mod film;
 pub mod image_metrics;
 pub mod integrator;
+pub mod passes;
 pub mod rect;
 pub mod render;
 pub mod sampling;
@@ -41,7 +43,8 @@ pub mod wire;
 
 pub use integrator::TileOutput;
 pub use rect::{Rect, plan_tiles};
-pub use render::{Frame, FrameOptions, render_frame};
+pub use passes::render_tile_pass;
+pub use render::{Frame, FrameOptions, render_frame, render_pass};
 pub use scene::{LoadOptions, Scene, SceneError};
 pub use settings::{Method, RenderSettings};
 pub use tile::render_tile;

@@ -1,13 +1,16 @@
 //! A whole frame on this machine: tiles rendered in parallel on a rayon pool, stitched into one
-//! film. Used by `hemifarm render` and as the benchmark's baseline.
+//! film, for one pass or progressively over many ([`crate::passes`]). Used by `hemifarm render`
+//! and as the benchmark's baseline.
 
 use crate::film::Film;
 use crate::scene::Scene;
 use crate::settings::RenderSettings;
 use crate::stats::RenderStats;
 use crate::integrator::TileOutput;
-use crate::rect::{Rect, plan_tiles};
-use crate::tile::{channel_names, render_tile};
+use crate::passes::{PassAccumulator, plan_pass_tiles, render_tile_pass};
+use crate::rect::Rect;
+use crate::settings::limits;
+use crate::tile::channel_names;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
@@ -32,6 +35,10 @@ pub struct Frame {
     pub film: Film,
     pub stats: RenderStats,
     pub seconds: f64,
+    /// Passes rendered (the most any pixel got, with adaptive passes).
+    pub passes: u32,
+    /// Estimated relMSE of the mean over the passes (None for a single pass).
+    pub estimated_relmse: Option<f64>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -42,7 +49,22 @@ pub enum RenderError {
     Pool(String),
 }
 
-/// Renders the frame; `progress(done, total)` is called after each tile.
+/// Passes rendered on every tile before adaptive passes start skipping tiles whose estimate
+/// is already below the target (a few passes, so a tile's estimate is not itself too noisy to
+/// trust, the role of Cycles' minimum sample count).
+pub const ADAPTIVE_MIN_PASSES: u32 = 4;
+
+/// Renders the frame; `progress(done, total)` is called after each tile (counted within the
+/// pass under way).
+///
+/// One pass (the default) is the frame as it always was. With `settings.passes` > 1,
+/// `target_error` or `time_limit`, passes are rendered one after another ([`crate::passes`])
+/// and the film is their mean with `variance` and `passes` channels: `passes` passes, or with
+/// `target_error` as many as it takes for the estimated relMSE of the mean to reach the target
+/// (at most `passes`, if given), stopping early at `time_limit` seconds. With
+/// `target_error` and `adaptive`, passes after the first [`ADAPTIVE_MIN_PASSES`] render only
+/// the tiles whose own estimate is above the target. The time limit is the only input that is
+/// not deterministic.
 pub fn render_frame(
     scene: &Scene,
     settings: &RenderSettings,
@@ -50,30 +72,110 @@ pub fn render_frame(
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Frame, RenderError> {
     settings.validate().map_err(RenderError::Settings)?;
-    let (width, height) = settings.resolve_size(scene);
     let start = Instant::now();
-    let mut tiles = plan_tiles(width, height, opts.tile_size);
+    let progressive = settings.passes.unwrap_or(1) > 1 || settings.target_error.is_some() || settings.time_limit.is_some();
+    if !progressive {
+        let (film, stats) = render_pass_tiles(scene, settings, opts, 0, None, progress)?;
+        return Ok(Frame { film, stats, seconds: start.elapsed().as_secs_f64(), passes: 1, estimated_relmse: None });
+    }
+    let (width, height) = settings.resolve_size(scene);
+    let max_passes = settings.passes.unwrap_or(if settings.target_error.is_some() { limits::MAX_PASSES } else { 1 });
+    let mut acc = PassAccumulator::new(Rect { x: 0, y: 0, w: width, h: height }, &channel_names(settings.method));
+    let mut stats = RenderStats::default();
+    let mut passes = 0;
+    for pass in 0..max_passes {
+        if pass > 0 && settings.time_limit.is_some_and(|t| start.elapsed().as_secs_f64() >= t) {
+            break;
+        }
+        let select = match settings.target_error {
+            Some(target) if settings.adaptive && pass >= ADAPTIVE_MIN_PASSES => Some(target),
+            _ => None,
+        };
+        let tiles = pass_tiles(width, height, opts, pass, select.map(|t| (&acc, t)));
+        if tiles.is_empty() {
+            break;
+        }
+        let outputs = render_tiles(scene, settings, opts, pass, &tiles, progress)?;
+        for out in &outputs {
+            acc.add(&out.film);
+            stats.add(&out.stats);
+        }
+        passes = pass + 1;
+        if let (Some(target), Some(est)) = (settings.target_error, acc.estimated_relmse()) {
+            if est <= target {
+                break;
+            }
+        }
+    }
+    Ok(Frame { film: acc.film(), stats, seconds: start.elapsed().as_secs_f64(), passes, estimated_relmse: acc.estimated_relmse() })
+}
+
+/// The tiles of `pass`, in the order given by `opts`; with `select = (acc, target)`, only
+/// those whose estimated relMSE so far is above `target`.
+fn pass_tiles(width: u32, height: u32, opts: &FrameOptions, pass: u32, select: Option<(&PassAccumulator, f64)>) -> Vec<Rect> {
+    let mut tiles = plan_pass_tiles(width, height, opts.tile_size, pass);
+    if let Some((acc, target)) = select {
+        tiles.retain(|&r| acc.estimated_relmse_in(r).is_none_or(|e| e > target));
+    }
     if opts.reverse_order {
         tiles.reverse();
     }
+    tiles
+}
+
+fn render_tiles(
+    scene: &Scene,
+    settings: &RenderSettings,
+    opts: &FrameOptions,
+    pass: u32,
+    tiles: &[Rect],
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Vec<TileOutput>, RenderError> {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(opts.threads).build().map_err(|e| RenderError::Pool(e.to_string()))?;
     let done = AtomicUsize::new(0);
     let total = tiles.len();
-    let outputs: Vec<TileOutput> = pool.install(|| {
+    Ok(pool.install(|| {
         tiles
             .par_iter()
             .map(|&rect| {
-                let out = render_tile(scene, settings, rect);
+                let out = render_tile_pass(scene, settings, rect, pass);
                 progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
                 out
             })
             .collect()
-    });
+    }))
+}
+
+/// One pass of the frame, stitched (no mean, no variance): what the farm stitches per pass.
+pub fn render_pass(
+    scene: &Scene,
+    settings: &RenderSettings,
+    opts: &FrameOptions,
+    pass: u32,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Frame, RenderError> {
+    settings.validate().map_err(RenderError::Settings)?;
+    let start = Instant::now();
+    let (film, stats) = render_pass_tiles(scene, settings, opts, pass, None, progress)?;
+    Ok(Frame { film, stats, seconds: start.elapsed().as_secs_f64(), passes: 1, estimated_relmse: None })
+}
+
+fn render_pass_tiles(
+    scene: &Scene,
+    settings: &RenderSettings,
+    opts: &FrameOptions,
+    pass: u32,
+    select: Option<(&PassAccumulator, f64)>,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<(Film, RenderStats), RenderError> {
+    let (width, height) = settings.resolve_size(scene);
+    let tiles = pass_tiles(width, height, opts, pass, select);
+    let outputs = render_tiles(scene, settings, opts, pass, &tiles, progress)?;
     let mut film = Film::new(Rect { x: 0, y: 0, w: width, h: height }, &channel_names(settings.method));
     let mut stats = RenderStats::default();
     for out in &outputs {
         film.blit(&out.film);
         stats.add(&out.stats);
     }
-    Ok(Frame { film, stats, seconds: start.elapsed().as_secs_f64() })
+    Ok((film, stats))
 }

@@ -160,6 +160,31 @@ pub struct RenderSettings {
     /// gives every sample its own.
     #[cfg_attr(feature = "cli", arg(long = "no-shared-hemispheres", action = clap::ArgAction::SetFalse))]
     pub share_hemispheres: bool,
+    /// Hemicache: K → K×K interleaved caches per tile (Keller & Heidrich 2001): pixel (x, y)
+    /// uses cache (x mod K, y mod K), so the error a cached path leaves is spread over a
+    /// K-pixel pattern instead of a tile-sized blotch (1: one cache per tile, the paper).
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = DEFAULT_SETTINGS.interleave))]
+    pub interleave: u32,
+    /// Hemicache: probability that a super-cell the cache could fill is traced afresh anyway
+    /// (stochastic refresh: bounds how long one cached path keeps lighting its neighbours).
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = DEFAULT_SETTINGS.refresh))]
+    pub refresh: f32,
+
+    // --- progressive passes (frame level; a tile is rendered for one pass at a time) --------
+    /// Independent passes (own seed, own tile-grid offset) averaged into the image (default 1;
+    /// with `target_error`, the most passes to render).
+    #[cfg_attr(feature = "cli", arg(long))]
+    pub passes: Option<u32>,
+    /// Keep adding passes until the estimated relMSE of their mean is at most this.
+    #[cfg_attr(feature = "cli", arg(long))]
+    pub target_error: Option<f64>,
+    /// Stop adding passes after this many seconds (the pass under way is finished).
+    #[cfg_attr(feature = "cli", arg(long))]
+    pub time_limit: Option<f64>,
+    /// With `target_error`: after the first passes, render further passes only on tiles whose
+    /// own estimate is above the target (`--no-adaptive`: every tile, every pass).
+    #[cfg_attr(feature = "cli", arg(long = "no-adaptive", action = clap::ArgAction::SetFalse))]
+    pub adaptive: bool,
 }
 
 /// The defaults of every setting (what `RenderSettings::default()` and the flags start from).
@@ -183,6 +208,12 @@ pub const DEFAULT_SETTINGS: RenderSettings = RenderSettings {
     projection: Projection::Fast,
     cell_paths: 1,
     share_hemispheres: true,
+    interleave: 1,
+    refresh: 0.0,
+    passes: None,
+    target_error: None,
+    time_limit: None,
+    adaptive: true,
 };
 
 impl Default for RenderSettings {
@@ -203,6 +234,8 @@ pub mod limits {
     pub const MAX_CACHE_CAPACITY: u32 = 1 << 22;
     pub const MAX_SHADOW_RAYS: u32 = 4096;
     pub const MAX_CELL_PATHS: u32 = 1024;
+    pub const MAX_INTERLEAVE: u32 = 16;
+    pub const MAX_PASSES: u32 = 65_536;
 }
 use limits::*;
 
@@ -277,6 +310,27 @@ impl RenderSettings {
         }
         if self.cell_paths == 0 || self.cell_paths > MAX_CELL_PATHS {
             return Err(format!("cell_paths {} must be within 1..={MAX_CELL_PATHS}", self.cell_paths));
+        }
+        if self.interleave == 0 || self.interleave > MAX_INTERLEAVE {
+            return Err(format!("interleave {} must be within 1..={MAX_INTERLEAVE}", self.interleave));
+        }
+        if !(0.0..=1.0).contains(&self.refresh) {
+            return Err(format!("refresh {} must be within 0..=1", self.refresh));
+        }
+        if let Some(p) = self.passes {
+            if p == 0 || p > MAX_PASSES {
+                return Err(format!("passes {p} must be within 1..={MAX_PASSES}"));
+            }
+        }
+        if let Some(e) = self.target_error {
+            if !(e.is_finite() && e > 0.0) {
+                return Err(format!("target_error {e} must be a positive number"));
+            }
+        }
+        if let Some(t) = self.time_limit {
+            if !(t.is_finite() && t > 0.0) {
+                return Err(format!("time_limit {t} must be a positive number of seconds"));
+            }
         }
         Ok(())
     }

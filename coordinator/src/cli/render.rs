@@ -81,16 +81,22 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
         j["threads"] = serde_json::json!(if cmd.threads == 0 { rayon::current_num_threads() } else { cmd.threads });
         j["tile"] = serde_json::json!(cmd.tile);
         j["settings"] = serde_json::to_value(&settings)?;
+        j["passes"] = serde_json::json!(frame.passes);
+        j["estimated_relmse"] = serde_json::json!(frame.estimated_relmse);
         std::fs::write(p, serde_json::to_string_pretty(&j)?).with_context(|| format!("cannot write {}", p.display()))?;
     }
     if !cmd.quiet {
         eprintln!(
-            "{}: {}x{} {} spp={} in {:.2}s, {:.1} Mrays/s -> {}",
+            "{}: {}x{} {} spp={}{} in {:.2}s, {:.1} Mrays/s -> {}",
             cmd.scene.display(),
             w,
             h,
             settings.method.name(),
             settings.spp(),
+            match frame.estimated_relmse {
+                Some(e) => format!(" passes={} estimated relMSE {e:.5}", frame.passes),
+                None => String::new(),
+            },
             frame.seconds,
             frame.stats.rays.total() as f64 / frame.seconds.max(1e-9) / 1e6,
             cmd.output.display()

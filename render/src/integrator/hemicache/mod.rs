@@ -110,15 +110,42 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
     };
     let spp = settings.spp();
     let mut film = Film::new(rect, &CHANNELS);
-    for (x, y) in walk::order(rect, settings.walk) {
+    // K×K interleaved caches (Keller & Heidrich 2001): each sub-lattice of the tile (pixels
+    // with the same (x mod K, y mod K) relative to the tile) is walked on its own with a fresh
+    // cache, so neighbouring pixels draw on independent cached paths and the error a cached
+    // path leaves is spread over a K-pixel pattern rather than a tile-sized blotch.
+    let k = settings.interleave.max(1);
+    for (ky, kx) in (0..k.min(rect.h)).flat_map(|ky| (0..k.min(rect.w)).map(move |kx| (ky, kx))) {
+        if kx > 0 || ky > 0 {
+            st.cache = Cache::new(settings.cache_capacity() as usize);
+            st.clusters.clear();
+        }
+        let sub = Rect { x: 0, y: 0, w: (rect.w - kx).div_ceil(k), h: (rect.h - ky).div_ceil(k) };
+        for (i, j) in walk::order(sub, settings.walk) {
+            let (x, y) = (rect.x + kx + i * k, rect.y + ky + j * k);
+            st.shade_pixel(&mut film, x, y, spp, width, height);
+        }
+    }
+    let mut stats = st.stats;
+    stats.pixels = rect.area() as u64;
+    stats.samples = stats.pixels * spp as u64;
+    let total = start.elapsed().as_secs_f64();
+    stats.other_seconds = (total - stats.projection_seconds - stats.tracing_seconds).max(0.0);
+    TileOutput { film, stats }
+}
+
+impl TileState<'_> {
+    /// All camera samples of pixel (x, y), averaged into the film.
+    fn shade_pixel(&mut self, film: &mut Film, x: u32, y: u32, spp: u32, width: u32, height: u32) {
+        let (scene, settings) = (self.scene, self.settings);
         let mut sum = DVec3::ZERO;
         let (mut traced, mut hit) = (0u64, 0.0f64);
-        st.pixel_hemispheres.clear();
+        self.pixel_hemispheres.clear();
         for s in 0..spp {
             let mut sampler = Sampler::new(settings.seed, x, y, s, Stream::Pixel);
             let j = sampler.next_2d();
             let (o, d) = scene.camera.ray(width, height, x as f32 + j.x, y as f32 + j.y);
-            let r = st.sample(o, d, (x, y, s));
+            let r = self.sample(o, d, (x, y, s));
             if r.radiance.is_finite() {
                 sum += DVec3::new(r.radiance.x as f64, r.radiance.y as f64, r.radiance.z as f64);
             }
@@ -132,15 +159,7 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
         film.set(3, x, y, (hit * inv) as f32);
         film.set(4, x, y, (traced as f64 * inv) as f32);
     }
-    let mut stats = st.stats;
-    stats.pixels = rect.area() as u64;
-    stats.samples = stats.pixels * spp as u64;
-    let total = start.elapsed().as_secs_f64();
-    stats.other_seconds = (total - stats.projection_seconds - stats.tracing_seconds).max(0.0);
-    TileOutput { film, stats }
-}
 
-impl TileState<'_> {
     /// One camera sample: follow the camera ray through mirrors to the first diffuse hit, then
     /// emission + explicit direct light + the hemisphere's indirect term (paper §1: "a perfect
     /// mirror ... would require us to perform the ambient calculations for the second-generation
@@ -229,6 +248,18 @@ impl TileState<'_> {
             self.sc_count[sc] += 1;
         }
         let n_sc = g.supercells();
+        // Stochastic refresh: a super-cell the cache could fill is traced afresh with
+        // probability `refresh`, so no cached path lights an unbounded run of pixels and new
+        // independent paths keep entering the cache. The fresh value replaces the cached ones
+        // for this pixel (either is an estimate of the same cells).
+        if self.settings.refresh > 0.0 {
+            let mut rs = sampler.fork(u64::MAX);
+            for c in self.sc_count.iter_mut() {
+                if *c > 0 && rs.next_f32() < self.settings.refresh {
+                    *c = 0;
+                }
+            }
+        }
         let from_cache = self.sc_count.iter().filter(|&&c| c > 0).count();
 
         // 3. Trace one jittered ray through every wholly empty super-cell.

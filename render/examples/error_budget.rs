@@ -1,0 +1,104 @@
+//! Error budget of a render setting: relMSE against `tests/ref` at full resolution and after an
+//! 8×8 box downsample (the scale of tile-sized blotches), per seed and for the mean of the
+//! seeds, with the wall time. `docs/HEMICACHE.md` quotes its output.
+//!
+//!     cargo run --release -p hemifarm-render --example error_budget -- SCENES SEEDS VARIANT...
+//!
+//! SCENES is comma-separated (room,hall,...), SEEDS the number of independent seeds, and each
+//! VARIANT a comma-separated list of key=value over the defaults of `--method hemicache` at
+//! 256×256: method=path|hemicache, spp, shadow (shadow rays), cellpaths, cap (cache capacity),
+//! tile, cz, cphi, interleave, refresh, guard=none|visibility, pass (a pass index instead of
+//! seeds: the seeds then become passes 0..SEEDS of seed 0). `default` is the defaults.
+
+use hemifarm_render::film::Film;
+use hemifarm_render::image_metrics::{box_downsample, compare};
+use hemifarm_render::settings::ReuseGuard;
+use hemifarm_render::{LoadOptions, Method, RenderSettings, Scene};
+use std::path::PathBuf;
+use std::time::Instant;
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.len() < 3 {
+        eprintln!("usage: error_budget SCENES SEEDS VARIANT...");
+        std::process::exit(2);
+    }
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let seeds: u32 = args[1].parse().expect("SEEDS must be a number");
+    println!("scene,variant,seconds_per_render,relmse_mean_of_renders,relmse8_mean_of_renders,lum_ratio_min,lum_ratio_max,relmse_of_mean,relmse8_of_mean");
+    for name in args[0].split(',') {
+        let scene = Scene::load(&root.join(format!("tests/scenes/{name}.gltf")), &LoadOptions::default()).expect("scene");
+        let reference = Film::read_exr(&root.join(format!("tests/ref/{name}.exr"))).expect("reference");
+        let ref8 = box_downsample(&reference, 8);
+        for variant in &args[2..] {
+            let (settings, tile, by_pass) = parse(variant);
+            let mut sum: Option<Film> = None;
+            let (mut secs, mut rel, mut rel8, mut lmin, mut lmax) = (0.0, 0.0, 0.0, f64::MAX, f64::MIN);
+            for k in 0..seeds {
+                let (s, pass) = if by_pass { (settings.clone(), k) } else { (RenderSettings { seed: k as u64, ..settings.clone() }, 0) };
+                let t = Instant::now();
+                let frame = hemifarm_render::render_pass(&scene, &s, &hemifarm_render::FrameOptions { threads: 0, tile_size: tile, reverse_order: false }, pass, &|_, _| {})
+                    .expect("render");
+                secs += t.elapsed().as_secs_f64();
+                let m = compare(&frame.film, &reference).unwrap();
+                let m8 = compare(&box_downsample(&frame.film, 8), &ref8).unwrap();
+                rel += m.relmse;
+                rel8 += m8.relmse;
+                lmin = lmin.min(m.mean_lum_ratio);
+                lmax = lmax.max(m.mean_lum_ratio);
+                let rgb = box_downsample(&frame.film, 1);
+                match &mut sum {
+                    None => sum = Some(rgb),
+                    Some(acc) => {
+                        for c in 0..3 {
+                            for (a, b) in acc.channels[c].data.iter_mut().zip(&rgb.channels[c].data) {
+                                *a += b;
+                            }
+                        }
+                    }
+                }
+            }
+            let mut mean = sum.unwrap();
+            for c in &mut mean.channels {
+                c.data.iter_mut().for_each(|v| *v /= seeds as f32);
+            }
+            let mm = compare(&mean, &reference).unwrap();
+            let mm8 = compare(&box_downsample(&mean, 8), &ref8).unwrap();
+            let n = seeds as f64;
+            println!(
+                "{name},{variant},{:.3},{:.5},{:.6},{lmin:.4},{lmax:.4},{:.5},{:.6}",
+                secs / n,
+                rel / n,
+                rel8 / n,
+                mm.relmse,
+                mm8.relmse
+            );
+        }
+    }
+}
+
+fn parse(variant: &str) -> (RenderSettings, u32, bool) {
+    let mut s = RenderSettings { width: Some(256), height: Some(256), method: Method::Hemicache, ..Default::default() };
+    let mut tile = 32;
+    let mut by_pass = false;
+    for kv in variant.split(',').filter(|kv| *kv != "default") {
+        let (k, v) = kv.split_once('=').unwrap_or_else(|| panic!("{kv}: want key=value"));
+        let n = || v.parse::<u32>().unwrap_or_else(|_| panic!("{kv}: not a number"));
+        match k {
+            "method" => s.method = if v == "path" { Method::Path } else { Method::Hemicache },
+            "spp" => s.spp = Some(n()),
+            "shadow" => s.shadow_rays = n(),
+            "cellpaths" => s.cell_paths = n(),
+            "cap" => s.cache_capacity = Some(n()),
+            "tile" => tile = n(),
+            "cz" => s.cells_z = n(),
+            "cphi" => s.cells_phi = n(),
+            "interleave" => s.interleave = n(),
+            "refresh" => s.refresh = v.parse().unwrap(),
+            "guard" => s.reuse_guard = if v == "none" { ReuseGuard::None } else { ReuseGuard::Visibility },
+            "pass" => by_pass = v == "1",
+            _ => panic!("unknown key {k}"),
+        }
+    }
+    (s, tile, by_pass)
+}

@@ -1,0 +1,245 @@
+//! Progressive passes: independent renders of the same frame, averaged, with a per-pixel
+//! estimate of the error of their mean.
+//!
+//! Pass `p` is the frame rendered with its own seed ([`pass_seed`]) on its own tile grid
+//! ([`plan_pass_tiles`], shifted by a pass-dependent offset), so the hemicache's per-tile
+//! caches of different passes are independent and their tile edges never line up. A tile of
+//! a pass depends only on (scene, settings, tile rectangle, pass) — [`render_tile_pass`] — and
+//! pass 0 is exactly what [`crate::render_tile`] renders (same seed, same grid).
+//!
+//! [`PassAccumulator`] keeps a per-pixel running mean and variance (Welford) of R, G, B over
+//! the passes that covered the pixel; the variance of the mean is s²/n. The estimated relMSE
+//! of the mean is the same normalisation as [`crate::image_metrics`]' relMSE:
+//!
+//!   mean over pixels and channels of var_of_mean / (m̂² + 0.01),  m̂² = max(mean² − var_of_mean, 0)
+//!
+//! where m̂² corrects the bias of mean² as an estimate of the true value squared
+//! (E[mean²] = value² + var_of_mean). The estimate sees variance only: a biased method's
+//! bias is invisible to it.
+
+use crate::film::Film;
+use crate::integrator::TileOutput;
+use crate::rect::Rect;
+use crate::sampling::mix64;
+use crate::scene::Scene;
+use crate::settings::RenderSettings;
+use crate::tile::render_tile;
+
+/// The seed of pass `pass`: the settings' seed for pass 0, a hash of (seed, pass) after it.
+pub fn pass_seed(seed: u64, pass: u32) -> u64 {
+    if pass == 0 { seed } else { mix64(seed ^ mix64(0x7a5e_5eed_0000_0000 ^ pass as u64)) }
+}
+
+/// The settings a pass renders with (its own seed; everything else as given).
+pub fn pass_settings(settings: &RenderSettings, pass: u32) -> RenderSettings {
+    RenderSettings { seed: pass_seed(settings.seed, pass), ..settings.clone() }
+}
+
+/// Offset of pass `pass`'s tile grid, in pixels within one tile: (0, 0) for pass 0.
+pub fn pass_offset(tile: u32, pass: u32) -> (u32, u32) {
+    if pass == 0 || tile <= 1 {
+        return (0, 0);
+    }
+    let h = mix64(0x0ff5_e7_0000 ^ pass as u64);
+    ((h % tile as u64) as u32, ((h >> 32) % tile as u64) as u32)
+}
+
+/// The tiles of pass `pass`: a `tile`-sized grid shifted by [`pass_offset`], clipped to the
+/// frame (edge tiles are smaller), row by row. Pass 0 is [`crate::plan_tiles`].
+pub fn plan_pass_tiles(width: u32, height: u32, tile: u32, pass: u32) -> Vec<Rect> {
+    let tile = tile.max(1);
+    let (ox, oy) = pass_offset(tile, pass);
+    // Grid lines at −o + k·tile; the first tile of a row/column is the part of the shifted
+    // tile that lies inside the frame.
+    let edges = |len: u32, o: u32| {
+        let mut v = vec![0u32];
+        let mut e = if o == 0 { tile } else { tile - o };
+        while e < len {
+            v.push(e);
+            e += tile;
+        }
+        v.push(len);
+        v
+    };
+    let (xs, ys) = (edges(width, ox), edges(height, oy));
+    let mut out = Vec::new();
+    for yw in ys.windows(2) {
+        for xw in xs.windows(2) {
+            out.push(Rect { x: xw[0], y: yw[0], w: xw[1] - xw[0], h: yw[1] - yw[0] });
+        }
+    }
+    out
+}
+
+/// Renders `rect` for pass `pass` (pass 0 == [`render_tile`] with `settings`).
+pub fn render_tile_pass(scene: &Scene, settings: &RenderSettings, rect: Rect, pass: u32) -> TileOutput {
+    render_tile(scene, &pass_settings(settings, pass), rect)
+}
+
+/// Per-pixel running mean and variance over passes.
+#[derive(Clone, Debug)]
+pub struct PassAccumulator {
+    pub rect: Rect,
+    /// Channel names of the passes' films (R, G, B first).
+    names: Vec<String>,
+    /// Passes that covered each pixel.
+    count: Vec<u32>,
+    /// Running mean of every channel, and Σ (x − mean)² of R, G, B (Welford).
+    mean: Vec<Vec<f64>>,
+    m2: [Vec<f64>; 3],
+}
+
+impl PassAccumulator {
+    pub fn new(rect: Rect, names: &[&str]) -> Self {
+        let n = rect.area();
+        PassAccumulator {
+            rect,
+            names: names.iter().map(|s| s.to_string()).collect(),
+            count: vec![0; n],
+            mean: vec![vec![0.0; n]; names.len()],
+            m2: [vec![0.0; n], vec![0.0; n], vec![0.0; n]],
+        }
+    }
+
+    /// Adds one pass's film of a tile (any rectangle inside the frame; channels by name).
+    pub fn add(&mut self, tile: &Film) {
+        let r = self.rect.intersect(&tile.rect);
+        let src: Vec<Option<&[f32]>> = self.names.iter().map(|n| tile.channel(n)).collect();
+        for y in r.y..r.y + r.h {
+            for x in r.x..r.x + r.w {
+                let i = ((y - self.rect.y) * self.rect.w + (x - self.rect.x)) as usize;
+                let j = ((y - tile.rect.y) * tile.rect.w + (x - tile.rect.x)) as usize;
+                self.count[i] += 1;
+                let n = self.count[i] as f64;
+                for (c, s) in src.iter().enumerate() {
+                    let Some(s) = s else { continue };
+                    let v = s[j] as f64;
+                    let v = if v.is_finite() { v } else { 0.0 };
+                    let d = v - self.mean[c][i];
+                    self.mean[c][i] += d / n;
+                    if c < 3 {
+                        self.m2[c][i] += d * (v - self.mean[c][i]);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Passes that covered pixel index `i`.
+    pub fn count(&self, i: usize) -> u32 {
+        self.count[i]
+    }
+
+    /// Fewest passes over the pixels of `r`.
+    pub fn min_count(&self, r: Rect) -> u32 {
+        let r = self.rect.intersect(&r);
+        let mut m = u32::MAX;
+        for y in r.y..r.y + r.h {
+            let i0 = ((y - self.rect.y) * self.rect.w + (r.x - self.rect.x)) as usize;
+            m = m.min(self.count[i0..i0 + r.w as usize].iter().copied().min().unwrap_or(u32::MAX));
+        }
+        m
+    }
+
+    /// Variance of the mean of channel `c` (0..3) at pixel `i` (0 below two passes).
+    #[inline]
+    pub fn var_of_mean(&self, c: usize, i: usize) -> f64 {
+        let n = self.count[i] as f64;
+        if n < 2.0 { 0.0 } else { self.m2[c][i] / (n - 1.0) / n }
+    }
+
+    /// One pixel-channel's term of the estimated relMSE (see the module doc).
+    #[inline]
+    fn relmse_term(&self, c: usize, i: usize) -> f64 {
+        let v = self.var_of_mean(c, i);
+        let m = self.mean[c][i];
+        v / ((m * m - v).max(0.0) + 0.01)
+    }
+
+    /// Estimated relMSE of the mean over the pixels of `r` (None if a pixel has < 2 passes).
+    pub fn estimated_relmse_in(&self, r: Rect) -> Option<f64> {
+        let r = self.rect.intersect(&r);
+        if r.area() == 0 || self.min_count(r) < 2 {
+            return None;
+        }
+        let mut sum = 0.0;
+        for y in r.y..r.y + r.h {
+            for x in r.x..r.x + r.w {
+                let i = ((y - self.rect.y) * self.rect.w + (x - self.rect.x)) as usize;
+                sum += (0..3).map(|c| self.relmse_term(c, i)).sum::<f64>();
+            }
+        }
+        Some(sum / (3 * r.area()) as f64)
+    }
+
+    /// Estimated relMSE of the mean over the whole frame.
+    pub fn estimated_relmse(&self) -> Option<f64> {
+        self.estimated_relmse_in(self.rect)
+    }
+
+    /// The mean as a film: the passes' channels, then `variance` (the variance of the mean,
+    /// averaged over R, G, B) and `passes` (passes that covered the pixel).
+    pub fn film(&self) -> Film {
+        let mut names: Vec<&str> = self.names.iter().map(|s| s.as_str()).collect();
+        names.extend(["variance", "passes"]);
+        let mut f = Film::new(self.rect, &names);
+        let k = self.names.len();
+        for (c, m) in self.mean.iter().enumerate() {
+            f.channels[c].data = m.iter().map(|&v| v as f32).collect();
+        }
+        f.channels[k].data = (0..self.rect.area()).map(|i| ((0..3).map(|c| self.var_of_mean(c, i)).sum::<f64>() / 3.0) as f32).collect();
+        f.channels[k + 1].data = self.count.iter().map(|&n| n as f32).collect();
+        f
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pass_grids_cover_the_frame_once_and_pass_zero_is_the_plain_grid() {
+        assert_eq!(plan_pass_tiles(100, 70, 32, 0), crate::plan_tiles(100, 70, 32));
+        for pass in 0..20 {
+            let tiles = plan_pass_tiles(100, 70, 32, pass);
+            let mut hits = vec![0u8; 100 * 70];
+            for t in &tiles {
+                assert!(t.w >= 1 && t.w <= 32 && t.h >= 1 && t.h <= 32, "{t:?}");
+                for y in t.y..t.y + t.h {
+                    for x in t.x..t.x + t.w {
+                        hits[(y * 100 + x) as usize] += 1;
+                    }
+                }
+            }
+            assert!(hits.iter().all(|&h| h == 1), "pass {pass}");
+        }
+        let offsets: std::collections::HashSet<_> = (1..20).map(|p| pass_offset(32, p)).collect();
+        assert!(offsets.len() > 10, "offsets should vary between passes: {offsets:?}");
+        assert_eq!(pass_seed(7, 0), 7);
+        assert_ne!(pass_seed(7, 1), pass_seed(7, 2));
+    }
+
+    #[test]
+    fn accumulator_mean_and_variance_match_the_textbook_formulas() {
+        let rect = Rect { x: 0, y: 0, w: 2, h: 1 };
+        let mut acc = PassAccumulator::new(rect, &["R", "G", "B"]);
+        let vals = [1.0f32, 2.0, 4.0, 9.0];
+        for &v in &vals {
+            let mut f = Film::new(rect, &["R", "G", "B"]);
+            for c in &mut f.channels {
+                c.data = vec![v, 3.0];
+            }
+            acc.add(&f);
+        }
+        let mean = 4.0f64;
+        let s2 = vals.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / 3.0;
+        assert!((acc.var_of_mean(0, 0) - s2 / 4.0).abs() < 1e-12);
+        assert_eq!(acc.var_of_mean(1, 1), 0.0);
+        let film = acc.film();
+        assert_eq!(film.channel("R").unwrap(), &[4.0, 3.0]);
+        assert_eq!(film.channel("passes").unwrap(), &[4.0, 4.0]);
+        let v = s2 / 4.0;
+        let expected = (v / ((16.0 - v) + 0.01)) / 2.0;
+        assert!((acc.estimated_relmse().unwrap() - expected).abs() < 1e-12);
+    }
+}
