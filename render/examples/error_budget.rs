@@ -1,6 +1,7 @@
 //! Error budget of a render setting: relMSE against `tests/ref` at full resolution and after an
 //! 8×8 box downsample (the scale of tile-sized blotches), per seed and for the mean of the
-//! seeds, with the wall time. `docs/HEMICACHE.md` quotes its output.
+//! seeds, with the wall time, the CPU time and the work per pixel (rays, cache points
+//! projected). `docs/HEMICACHE.md` quotes its output.
 //!
 //!     cargo run --release -p hemifarm-render --example error_budget -- SCENES SEEDS VARIANT...
 //!
@@ -25,7 +26,7 @@ fn main() {
     }
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
     let seeds: u32 = args[1].parse().expect("SEEDS must be a number");
-    println!("scene,variant,seconds_per_render,relmse_mean_of_renders,relmse8_mean_of_renders,lum_ratio_min,lum_ratio_max,relmse_of_mean,relmse8_of_mean");
+    println!("scene,variant,seconds_per_render,cpu_seconds_per_render,rays_per_px,points_per_px,relmse_mean_of_renders,relmse8_mean_of_renders,lum_ratio_min,lum_ratio_max,relmse_of_mean,relmse8_of_mean");
     for name in args[0].split(',') {
         let scene = Scene::load(&root.join(format!("tests/scenes/{name}.gltf")), &LoadOptions::default()).expect("scene");
         let reference = Film::read_exr(&root.join(format!("tests/ref/{name}.exr"))).expect("reference");
@@ -33,13 +34,17 @@ fn main() {
         for variant in &args[2..] {
             let (settings, tile, by_pass) = parse(variant);
             let mut sum: Option<Film> = None;
+            let (mut cpu, mut rays, mut points) = (0.0, 0.0, 0.0);
             let (mut secs, mut rel, mut rel8, mut lmin, mut lmax) = (0.0, 0.0, 0.0, f64::MAX, f64::MIN);
             for k in 0..seeds {
                 let (s, pass) = if by_pass { (settings.clone(), k) } else { (RenderSettings { seed: k as u64, ..settings.clone() }, 0) };
-                let t = Instant::now();
+                let (t, c0) = (Instant::now(), cpu_seconds());
                 let frame = hemifarm_render::render_pass(&scene, &s, &hemifarm_render::FrameOptions { threads: 0, tile_size: tile, reverse_order: false }, pass, &|_, _| {})
                     .expect("render");
                 secs += t.elapsed().as_secs_f64();
+                cpu += cpu_seconds() - c0;
+                rays += frame.stats.rays.total() as f64 / frame.stats.pixels as f64;
+                points += frame.stats.points_projected_per_pixel();
                 let m = compare(&frame.film, &reference).unwrap();
                 let m8 = compare(&box_downsample(&frame.film, 8), &ref8).unwrap();
                 rel += m.relmse;
@@ -66,8 +71,11 @@ fn main() {
             let mm8 = compare(&box_downsample(&mean, 8), &ref8).unwrap();
             let n = seeds as f64;
             println!(
-                "{name},{variant},{:.3},{:.5},{:.6},{lmin:.4},{lmax:.4},{:.5},{:.6}",
+                "{name},{variant},{:.3},{:.3},{:.1},{:.0},{:.5},{:.6},{lmin:.4},{lmax:.4},{:.5},{:.6}",
                 secs / n,
+                cpu / n,
+                rays / n,
+                points / n,
                 rel / n,
                 rel8 / n,
                 mm.relmse,
@@ -101,4 +109,15 @@ fn parse(variant: &str) -> (RenderSettings, u32, bool) {
         }
     }
     (s, tile, by_pass)
+}
+
+/// CPU seconds (user + system) this process has used, from /proc/self/stat: on a shared
+/// machine wall time measures the other processes' load as much as this one's work.
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // Fields after the parenthesised command name; utime and stime are the 12th and 13th.
+    let rest = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (ticks(11) + ticks(12)) / 100.0
 }

@@ -162,7 +162,8 @@ pub struct RenderSettings {
     pub share_hemispheres: bool,
     /// Hemicache: K → K×K interleaved caches per tile (Keller & Heidrich 2001): pixel (x, y)
     /// uses cache (x mod K, y mod K), so the error a cached path leaves is spread over a
-    /// K-pixel pattern instead of a tile-sized blotch (1: one cache per tile, the paper).
+    /// K-pixel pattern instead of a tile-sized blotch (1: one cache per tile, the paper; the
+    /// default 3 is the most efficient at the 8×8 scale in docs/HEMICACHE.md's error budget).
     #[cfg_attr(feature = "cli", arg(long, default_value_t = DEFAULT_SETTINGS.interleave))]
     pub interleave: u32,
     /// Hemicache: probability that a super-cell the cache could fill is traced afresh anyway
@@ -208,7 +209,7 @@ pub const DEFAULT_SETTINGS: RenderSettings = RenderSettings {
     projection: Projection::Fast,
     cell_paths: 1,
     share_hemispheres: true,
-    interleave: 1,
+    interleave: 3,
     refresh: 0.0,
     passes: None,
     target_error: None,

@@ -1,0 +1,127 @@
+//! Progressive passes (issue 10): the per-pixel variance the passes give must be an honest
+//! estimate of the error of their mean, and `render_frame`'s pass loop (fixed count, target
+//! error, adaptive tiles) must be the accumulation of independent, deterministic passes.
+
+mod common;
+use common::*;
+use hemifarm_render::film::Film;
+use hemifarm_render::image_metrics::{box_downsample, compare};
+use hemifarm_render::passes::{PassAccumulator, plan_pass_tiles};
+use hemifarm_render::tile::channel_names;
+use hemifarm_render::{FrameOptions, Method, Rect, RenderSettings, render_frame, render_pass, render_tile, render_tile_pass};
+
+/// The reference's own relMSE at `factor`× downsampling, from the disagreement of its two
+/// halves (tests/ref/meta.json): two half-spp renders differ by twice the variance of a half,
+/// four times that of the whole; a box downsample by `factor` divides independent pixel noise
+/// by factor².
+fn reference_noise(name: &str, factor: u32) -> f64 {
+    let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(ref_dir().join("meta.json")).unwrap()).unwrap();
+    meta[name]["halves_relmse"].as_f64().unwrap_or_else(|| panic!("{name}: no halves_relmse in meta.json")) / 4.0 / (factor * factor) as f64
+}
+
+/// Every scene with a reference: the estimated relMSE of the mean of 2, 4 and 16 default
+/// hemicache passes is within a factor 1.5 of the true one (measured against the reference,
+/// less the reference's own noise). Rendered at half the reference's size so the whole test
+/// stays within about a minute on two cores.
+#[test]
+fn estimated_relmse_is_within_a_factor_1_5_of_the_truth_at_2_4_and_16_passes() {
+    let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(ref_dir().join("meta.json")).unwrap()).unwrap();
+    let mut failures = Vec::new();
+    let mut names: Vec<&str> = meta.as_object().unwrap().keys().map(|k| k.as_str()).collect();
+    names.sort();
+    for name in names {
+        if !scenes_dir().join(format!("{name}.gltf")).exists() {
+            continue;
+        }
+        let scene = load(name);
+        let reference = Film::read_exr(&ref_dir().join(format!("{name}.exr"))).unwrap();
+        let factor = if reference.rect.w >= 128 { 2 } else { 1 };
+        let reference = box_downsample(&reference, factor);
+        let (w, h) = (reference.rect.w, reference.rect.h);
+        let s = RenderSettings { width: Some(w), height: Some(h), method: Method::Hemicache, ..Default::default() };
+        let opts = FrameOptions { threads: 0, tile_size: 32, reverse_order: false };
+        let mut acc = PassAccumulator::new(Rect { x: 0, y: 0, w, h }, &channel_names(s.method));
+        let noise = reference_noise(name, factor);
+        for pass in 0..16 {
+            acc.add(&render_pass(&scene, &s, &opts, pass, &|_, _| {}).unwrap().film);
+            let n = pass + 1;
+            if [2, 4, 16].contains(&n) {
+                let est = acc.estimated_relmse().unwrap();
+                let measured = compare(&acc.film(), &reference).unwrap().relmse;
+                let truth = (measured - noise).max(measured * 0.25);
+                let ratio = est / truth;
+                eprintln!(
+                    "{name:14} {n:2} passes: estimated {est:.6} true {truth:.6} (measured {measured:.6}, reference noise {noise:.6}) ratio {ratio:.3}"
+                );
+                if !(1.0 / 1.5..=1.5).contains(&ratio) {
+                    failures.push(format!("{name} at {n} passes: estimate {est:.6} vs true {truth:.6} (ratio {ratio:.3})"));
+                }
+            }
+        }
+    }
+    assert!(failures.is_empty(), "estimates off by more than 1.5x:\n{}", failures.join("\n"));
+}
+
+/// `render_frame` with `passes: N` is the mean of passes 0..N; its variance channel is the
+/// accumulator's; pass 0 is the single-pass frame; and a tile of a pass depends only on
+/// (scene, settings, tile, pass), whatever the threads.
+#[test]
+fn passes_are_deterministic_and_render_frame_is_their_mean() {
+    let scene = load("room");
+    let s = RenderSettings { width: Some(48), height: Some(40), method: Method::Hemicache, cells_z: 8, cells_phi: 16, spp: Some(2), ..Default::default() };
+    let one = |threads| FrameOptions { threads, tile_size: 16, reverse_order: threads == 2 };
+    let single = render_frame(&scene, &s, &one(1), &|_, _| {}).unwrap();
+    assert_eq!(single.passes, 1);
+    assert_eq!(single.estimated_relmse, None);
+    assert_eq!(single.film, render_pass(&scene, &s, &one(2), 0, &|_, _| {}).unwrap().film);
+    let rect = Rect { x: 16, y: 16, w: 16, h: 16 };
+    assert_eq!(render_tile_pass(&scene, &s, rect, 0).film, render_tile(&scene, &s, rect).film);
+    assert_ne!(render_tile_pass(&scene, &s, rect, 1).film, render_tile_pass(&scene, &s, rect, 2).film);
+
+    let three = RenderSettings { passes: Some(3), ..s.clone() };
+    let a = render_frame(&scene, &three, &one(1), &|_, _| {}).unwrap();
+    let b = render_frame(&scene, &three, &one(2), &|_, _| {}).unwrap();
+    assert_eq!(a.film, b.film, "passes must not depend on threads or tile order");
+    assert_eq!(a.passes, 3);
+    let mut acc = PassAccumulator::new(Rect { x: 0, y: 0, w: 48, h: 40 }, &channel_names(s.method));
+    for pass in 0..3 {
+        // Each pass's own grid (shifted after pass 0), tile by tile, as a farm would render it.
+        for r in plan_pass_tiles(48, 40, 16, pass) {
+            acc.add(&render_tile_pass(&scene, &s, r, pass).film);
+        }
+    }
+    assert_eq!(a.film, acc.film());
+    assert_eq!(a.estimated_relmse, acc.estimated_relmse());
+    assert!(a.film.channel("variance").unwrap().iter().any(|&v| v > 0.0));
+    assert!(a.film.channel("passes").unwrap().iter().all(|&v| v == 3.0));
+}
+
+/// `target_error` stops as soon as the estimate reaches the target; adaptive passes then leave
+/// the quiet tiles at fewer passes than the noisy ones; `time_limit` stops early.
+#[test]
+fn target_error_stops_at_the_target_and_adaptive_passes_skip_quiet_tiles() {
+    let scene = load("cornell");
+    let s = RenderSettings { width: Some(64), height: Some(64), method: Method::Hemicache, cells_z: 8, cells_phi: 16, spp: Some(1), ..Default::default() };
+    let opts = FrameOptions { threads: 0, tile_size: 16, reverse_order: false };
+    let fixed = |n| render_frame(&scene, &RenderSettings { passes: Some(n), ..s.clone() }, &opts, &|_, _| {}).unwrap();
+    let e4 = fixed(4).estimated_relmse.unwrap();
+    let e8 = fixed(8).estimated_relmse.unwrap();
+    assert!(e8 < e4, "more passes must lower the estimate: 4 → {e4}, 8 → {e8}");
+
+    // Uniform passes: stops at the first pass count whose estimate is at most the target.
+    let target = e8 * 1.0001;
+    let uniform = render_frame(&scene, &RenderSettings { target_error: Some(target), adaptive: false, ..s.clone() }, &opts, &|_, _| {}).unwrap();
+    assert!(uniform.estimated_relmse.unwrap() <= target);
+    assert!(uniform.passes <= 8, "uniform passes: {} for a target 8 passes reach", uniform.passes);
+    assert!(uniform.film.channel("passes").unwrap().iter().all(|&v| v == uniform.passes as f32));
+
+    let adaptive = render_frame(&scene, &RenderSettings { target_error: Some(target), ..s.clone() }, &opts, &|_, _| {}).unwrap();
+    assert!(adaptive.estimated_relmse.unwrap() <= target, "adaptive stopped above the target: {:?}", adaptive.estimated_relmse);
+    let counts = adaptive.film.channel("passes").unwrap();
+    let (lo, hi) = counts.iter().fold((f32::MAX, 0.0f32), |(a, b), &v| (a.min(v), b.max(v)));
+    assert!(lo >= 4.0 && hi > lo, "adaptive passes should differ between tiles: {lo}..{hi}");
+    assert!(adaptive.stats.pixels < uniform.stats.pixels * 2, "adaptive rendered {} pixels vs {}", adaptive.stats.pixels, uniform.stats.pixels);
+
+    let limited = render_frame(&scene, &RenderSettings { target_error: Some(1e-12), time_limit: Some(1e-6), ..s.clone() }, &opts, &|_, _| {}).unwrap();
+    assert_eq!(limited.passes, 1, "a time limit already passed after the first pass stops there");
+}
