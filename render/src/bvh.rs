@@ -4,8 +4,14 @@
 //! triangles are reordered into that order at build time (and [`Bvh::build`] returns the order
 //! so the scene lays its per-triangle data out the same way); and barycentrics come from
 //! `RtTriangle::compute_barycentric` (the plain `Triangle` one returns scaled values).
+//!
+//! Alpha cut-outs (glTF `alphaMode` MASK, and BLEND rendered as a stochastic cut-out) are part
+//! of the BVH: a candidate hit on a cut-out triangle is evaluated (UV, alpha texture, vertex
+//! alpha) inside traversal and skipped where it is transparent, for closest hits and shadow
+//! rays alike. Scenes without cut-outs take the plain traversal.
 
-use glam::Vec3A;
+use crate::scene::texture::{TexRef, TextureSet};
+use glam::{Vec2, Vec3A};
 use obvhs::cwbvh::CwBvh;
 use obvhs::ray::{Ray, RayHit};
 use obvhs::rt_triangle::RtTriangle;
@@ -16,6 +22,78 @@ pub struct Bvh {
     pub cwbvh: CwBvh,
     /// Triangles in BVH primitive order.
     pub tris: Vec<RtTriangle>,
+    /// The alpha test, when any triangle is a cut-out.
+    pub cutouts: Option<Cutouts>,
+}
+
+/// How a cut-out material decides where it is transparent.
+#[derive(Clone, Copy, Debug)]
+pub struct CutoutMaterial {
+    /// baseColorFactor's alpha.
+    pub alpha: f32,
+    pub texture: Option<TexRef>,
+    /// MASK: opaque where alpha ≥ cutoff. `None`: BLEND, opaque with probability alpha.
+    pub cutoff: Option<f32>,
+}
+
+/// One cut-out triangle: its material and per-vertex UVs (of the alpha texture's set) and
+/// vertex alpha (COLOR_0's, 1 without it).
+#[derive(Clone, Copy, Debug)]
+pub struct CutoutTriangle {
+    pub material: u32,
+    pub uv: [Vec2; 3],
+    pub alpha: [f32; 3],
+}
+
+/// The alpha test of the cut-out triangles.
+#[derive(Debug)]
+pub struct Cutouts {
+    /// Per triangle (BVH order): index into `triangles`, or `u32::MAX` for opaque ones.
+    pub index: Vec<u32>,
+    pub triangles: Vec<CutoutTriangle>,
+    pub materials: Vec<CutoutMaterial>,
+    pub textures: std::sync::Arc<TextureSet>,
+}
+
+impl Cutouts {
+    /// Is triangle `prim` opaque where `ray` hits it?
+    #[inline]
+    fn opaque(&self, tri: &RtTriangle, prim: usize, ray: &Ray) -> bool {
+        let i = self.index[prim];
+        if i == u32::MAX {
+            return true;
+        }
+        let c = &self.triangles[i as usize];
+        let b = tri.compute_barycentric(ray);
+        self.opaque_at(c, b, || {
+            // BLEND: a hash of the ray and the triangle, so the choice is deterministic per ray
+            // and independent between rays (a pure function of the inputs keeps tiles
+            // reproducible).
+            let d = ray.direction.to_array().map(f32::to_bits);
+            let o = ray.origin.to_array().map(f32::to_bits);
+            let mut h = crate::sampling::mix64((prim as u64) ^ 0x5bd1_e995);
+            for w in o.iter().chain(d.iter()) {
+                h = crate::sampling::mix64(h ^ *w as u64);
+            }
+            (h >> 40) as f32 * (1.0 / (1u64 << 24) as f32)
+        })
+    }
+
+    /// The alpha test at barycentrics `b` (weights of vertices 1 and 2); `u` draws the BLEND
+    /// coin.
+    pub fn opaque_at(&self, c: &CutoutTriangle, b: Vec2, u: impl FnOnce() -> f32) -> bool {
+        let m = &self.materials[c.material as usize];
+        let w0 = 1.0 - b.x - b.y;
+        let mut alpha = m.alpha * (c.alpha[0] * w0 + c.alpha[1] * b.x + c.alpha[2] * b.y);
+        if let Some(t) = &m.texture {
+            let uv = c.uv[0] * w0 + c.uv[1] * b.x + c.uv[2] * b.y;
+            alpha *= self.textures.sample(t.texture, t.uv(uv), false).w;
+        }
+        match m.cutoff {
+            Some(cut) => alpha >= cut,
+            None => u() < alpha,
+        }
+    }
 }
 
 impl std::fmt::Debug for Bvh {
@@ -43,7 +121,7 @@ impl Bvh {
         let cwbvh = obvhs::cwbvh::builder::build_cwbvh_from_tris(&tris, obvhs::BvhBuildParams::medium_build(), &mut Duration::default());
         let order = cwbvh.primitive_indices.clone();
         let rt = order.iter().map(|&i| RtTriangle::from(&tris[i as usize])).collect();
-        (Bvh { cwbvh, tris: rt }, order)
+        (Bvh { cwbvh, tris: rt, cutouts: None }, order)
     }
 
     /// Closest hit along `dir` from `origin` within (0, tmax).
@@ -51,7 +129,11 @@ impl Bvh {
     pub fn intersect(&self, origin: Vec3A, dir: Vec3A, tmax: f32) -> Option<Hit> {
         let ray = Ray::new(origin, dir, 0.0, tmax);
         let mut hit = RayHit::none();
-        if self.cwbvh.ray_traverse(ray, &mut hit, |r, id| self.tris[id].intersect(r)) {
+        let found = match &self.cutouts {
+            None => self.cwbvh.ray_traverse(ray, &mut hit, |r, id| self.tris[id].intersect(r)),
+            Some(c) => self.cwbvh.ray_traverse(ray, &mut hit, |r, id| self.cutout_intersect(c, r, id)),
+        };
+        if found {
             Some(Hit { t: hit.t, prim: hit.primitive_id })
         } else {
             None
@@ -62,18 +144,47 @@ impl Bvh {
     #[inline]
     pub fn occluded(&self, origin: Vec3A, dir: Vec3A, tmax: f32) -> bool {
         let ray = Ray::new(origin, dir, 0.0, tmax);
-        !self.cwbvh.ray_traverse_miss(ray, |r, id| self.tris[id].intersect(r))
+        match &self.cutouts {
+            None => !self.cwbvh.ray_traverse_miss(ray, |r, id| self.tris[id].intersect(r)),
+            Some(c) => !self.cwbvh.ray_traverse_miss(ray, |r, id| self.cutout_intersect(c, r, id)),
+        }
+    }
+
+    /// A triangle test that lets rays through the transparent parts of cut-outs.
+    #[inline]
+    fn cutout_intersect(&self, c: &Cutouts, r: &Ray, id: usize) -> f32 {
+        let tri = &self.tris[id];
+        let t = tri.intersect(r);
+        if t < r.tmax && !c.opaque(tri, id, r) { f32::INFINITY } else { t }
+    }
+
+    /// Barycentric weights (of vertices 1 and 2) of `hit` on its triangle.
+    #[inline]
+    pub fn barycentrics(&self, origin: Vec3A, dir: Vec3A, hit: &Hit) -> Vec2 {
+        let ray = Ray::new(origin, dir, 0.0, f32::INFINITY);
+        self.tris[hit.prim as usize].compute_barycentric(&ray)
+    }
+
+    /// The point at barycentrics `b` on triangle `prim`.
+    #[inline]
+    pub fn point_at(&self, prim: u32, b: Vec2) -> Vec3A {
+        let tri = &self.tris[prim as usize];
+        let (v0, v1, v2) = (tri.v0, tri.v0 - tri.e1, tri.v0 + tri.e2);
+        v0 * (1.0 - b.x - b.y) + v1 * b.x + v2 * b.y
+    }
+
+    /// The three vertices of triangle `prim` (BVH order), in their input order.
+    #[inline]
+    pub fn vertices(&self, prim: u32) -> [Vec3A; 3] {
+        let tri = &self.tris[prim as usize];
+        [tri.v0, tri.v0 - tri.e1, tri.v0 + tri.e2]
     }
 
     /// The hit point, interpolated from the triangle's vertices rather than origin + t·dir, so
     /// its error is a few ulps of |p| whatever the ray's length.
     #[inline]
     pub fn hit_point(&self, origin: Vec3A, dir: Vec3A, hit: &Hit) -> Vec3A {
-        let tri = &self.tris[hit.prim as usize];
-        let ray = Ray::new(origin, dir, 0.0, f32::INFINITY);
-        let b = tri.compute_barycentric(&ray);
-        let (v0, v1, v2) = (tri.v0, tri.v0 - tri.e1, tri.v0 + tri.e2);
-        v0 * (1.0 - b.x - b.y) + v1 * b.x + v2 * b.y
+        self.point_at(hit.prim, self.barycentrics(origin, dir, hit))
     }
 }
 

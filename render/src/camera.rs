@@ -1,4 +1,6 @@
 //! The pinhole camera: glTF perspective camera, node world transform, local −Z forward, +Y up.
+//! [`Camera::look_at`] builds one from a position and a target (`--look-from`/`--look-at`, and
+//! the automatic camera of a scene that has none).
 
 use glam::{Mat4, Vec3, Vec3A};
 
@@ -24,6 +26,21 @@ impl Camera {
         let right = forward.cross(up0).try_normalize()?;
         let up = right.cross(forward);
         origin.is_finite().then_some(Camera { origin, forward, right, up, tan_half_fov: (yfov * 0.5).tan(), aspect })
+    }
+
+    /// A camera at `from` looking at `at` with +Y up (+Z when looking straight up or down),
+    /// vertical field of view `yfov` radians. `None` when the two points coincide.
+    pub fn look_at(from: Vec3A, at: Vec3A, yfov: f32) -> Option<Camera> {
+        let forward = (at - from).try_normalize()?;
+        let up0 = if forward.cross(Vec3A::Y).length_squared() < 1e-6 { Vec3A::Z } else { Vec3A::Y };
+        let right = forward.cross(up0).try_normalize()?;
+        let up = right.cross(forward);
+        from.is_finite().then_some(Camera { origin: from, forward, right, up, tan_half_fov: (yfov * 0.5).tan(), aspect: None })
+    }
+
+    /// The vertical field of view in radians.
+    pub fn yfov(&self) -> f32 {
+        2.0 * self.tan_half_fov.atan()
     }
 
     /// The primary ray through film position (px, py) in pixels, (0, 0) the top-left corner
@@ -63,6 +80,21 @@ mod tests {
         // Right edge goes to +X (image x grows to the right).
         let (_, d) = c.ray(100, 100, 100.0, 50.0);
         assert!(d.x > 0.0);
+    }
+
+    #[test]
+    fn look_at_points_the_centre_ray_at_the_target() {
+        let c = Camera::look_at(Vec3A::new(1.0, 2.0, 5.0), Vec3A::new(1.0, 2.0, 0.0), 0.8).unwrap();
+        let (o, d) = c.ray(64, 64, 32.0, 32.0);
+        assert_eq!(o, Vec3A::new(1.0, 2.0, 5.0));
+        assert!((d - Vec3A::NEG_Z).length() < 1e-6);
+        // Same frame as an identity glTF camera: +Y up, +X right.
+        assert!((c.up - Vec3A::Y).length() < 1e-6 && (c.right - Vec3A::X).length() < 1e-6);
+        assert!((c.yfov() - 0.8).abs() < 1e-6);
+        // Straight down still gives a frame.
+        let c = Camera::look_at(Vec3A::new(0.0, 5.0, 0.0), Vec3A::ZERO, 0.8).unwrap();
+        assert!(c.right.is_finite() && c.up.is_finite());
+        assert!(Camera::look_at(Vec3A::ONE, Vec3A::ONE, 0.8).is_none());
     }
 
     #[test]

@@ -118,6 +118,18 @@ pub struct RenderSettings {
     /// Camera node to render (depth-first order; default the first perspective camera).
     #[cfg_attr(feature = "cli", arg(long))]
     pub camera: Option<u32>,
+    /// Camera position X,Y,Z (with `look_at`: replaces the scene's camera, or the automatic
+    /// one of a scene without camera).
+    #[cfg_attr(feature = "cli", arg(long, value_parser = parse_vec3, allow_hyphen_values = true, requires = "look_at"))]
+    #[cfg_attr(feature = "schema", schema(value_type = Option<Vec<f32>>))]
+    pub look_from: Option<[f32; 3]>,
+    /// The point the camera looks at, X,Y,Z (with `look_from`; +Y is up).
+    #[cfg_attr(feature = "cli", arg(long, value_parser = parse_vec3, allow_hyphen_values = true, requires = "look_from"))]
+    #[cfg_attr(feature = "schema", schema(value_type = Option<Vec<f32>>))]
+    pub look_at: Option<[f32; 3]>,
+    /// Vertical field of view in degrees (default: the scene camera's).
+    #[cfg_attr(feature = "cli", arg(long))]
+    pub fov: Option<f32>,
 
     // --- hemicache ---------------------------------------------------------------------------
     /// Hemicache: cells along z = cos θ.
@@ -171,6 +183,9 @@ pub const DEFAULT_SETTINGS: RenderSettings = RenderSettings {
     seed: 0,
     max_depth: 64,
     camera: None,
+    look_from: None,
+    look_at: None,
+    fov: None,
     cells_z: 16,
     cells_phi: 32,
     hemi_depth: None,
@@ -189,6 +204,22 @@ impl Default for RenderSettings {
     fn default() -> Self {
         DEFAULT_SETTINGS
     }
+}
+
+/// Parses `X,Y,Z` (three finite numbers) for `--look-from` / `--look-at`.
+pub fn parse_vec3(s: &str) -> Result<[f32; 3], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 3 {
+        return Err(format!("'{s}' is not X,Y,Z (three comma-separated numbers)"));
+    }
+    let mut v = [0f32; 3];
+    for (c, p) in v.iter_mut().zip(&parts) {
+        *c = p.parse::<f32>().map_err(|e| format!("'{p}' in '{s}' is not a number: {e}"))?;
+        if !c.is_finite() {
+            return Err(format!("'{p}' in '{s}' is not finite"));
+        }
+    }
+    Ok(v)
 }
 
 /// Hard limits that keep a single request from exhausting a machine (the coordinator may set
@@ -278,6 +309,23 @@ impl RenderSettings {
         if self.cell_paths == 0 || self.cell_paths > MAX_CELL_PATHS {
             return Err(format!("cell_paths {} must be within 1..={MAX_CELL_PATHS}", self.cell_paths));
         }
+        match (self.look_from, self.look_at) {
+            (Some(f), Some(a)) => {
+                if !f.iter().chain(a.iter()).all(|x| x.is_finite()) {
+                    return Err(format!("look_from {f:?} and look_at {a:?} must be finite"));
+                }
+                if f == a {
+                    return Err(format!("look_from and look_at are the same point {f:?}"));
+                }
+            }
+            (None, None) => {}
+            _ => return Err("look_from and look_at must be given together".into()),
+        }
+        if let Some(fov) = self.fov {
+            if !(fov.is_finite() && fov > 0.0 && fov < 180.0) {
+                return Err(format!("fov {fov} must be within (0, 180) degrees"));
+            }
+        }
         Ok(())
     }
 
@@ -303,6 +351,23 @@ mod tests {
         assert_eq!(s.max_depth, 64);
         let e = serde_json::from_str::<RenderSettings>(r#"{"sppp":2}"#).unwrap_err().to_string();
         assert!(e.contains("sppp"), "{e}");
+    }
+
+    #[test]
+    fn look_at_settings_parse_and_validate() {
+        assert_eq!(parse_vec3("1, -2.5,3").unwrap(), [1.0, -2.5, 3.0]);
+        assert!(parse_vec3("1,2").unwrap_err().contains("X,Y,Z"));
+        assert!(parse_vec3("1,x,3").unwrap_err().contains("'x'"));
+        assert!(parse_vec3("1,inf,3").unwrap_err().contains("finite"));
+        let s: RenderSettings = serde_json::from_str(r#"{"look_from":[0,1,5],"look_at":[0,1,0],"fov":40}"#).unwrap();
+        assert_eq!(s.look_from, Some([0.0, 1.0, 5.0]));
+        assert!(s.validate().is_ok());
+        let s = RenderSettings { look_from: Some([0.0; 3]), ..Default::default() };
+        assert!(s.validate().unwrap_err().contains("together"));
+        let s = RenderSettings { look_from: Some([0.0; 3]), look_at: Some([0.0; 3]), ..Default::default() };
+        assert!(s.validate().unwrap_err().contains("same point"));
+        let s = RenderSettings { fov: Some(180.0), ..Default::default() };
+        assert!(s.validate().unwrap_err().contains("fov"));
     }
 
     #[test]

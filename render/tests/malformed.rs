@@ -64,12 +64,111 @@ fn not_gltf_at_all() {
 }
 
 #[test]
-fn no_camera() {
+fn no_camera_gets_an_automatic_one_with_a_warning() {
     let mut g = room();
     for n in g["nodes"].as_array_mut().unwrap() {
         n.as_object_mut().unwrap().remove("camera");
     }
-    refuse("no camera", &g, &["no camera"]);
+    let s = load_bytes(&serde_json::to_vec(&g).unwrap(), &LoadOptions::default()).unwrap();
+    assert!(s.warnings.iter().any(|w| w.contains("no camera") && w.contains("automatic")), "{:?}", s.warnings);
+    // Asking for a camera that is not there is still an error.
+    refuse_bytes("no camera 0", &serde_json::to_vec(&g).unwrap(), &["--camera 0", "0 camera"], &LoadOptions { camera: Some(0), ..Default::default() });
+}
+
+fn png(w: u32, h: u32) -> Vec<u8> {
+    let mut out = Vec::new();
+    {
+        let mut e = png::Encoder::new(&mut out, w, h);
+        e.set_color(png::ColorType::Rgba);
+        let mut wr = e.write_header().unwrap();
+        wr.write_image_data(&vec![200u8; (w * h * 4) as usize]).unwrap();
+    }
+    out
+}
+
+/// The room with material 0 textured by one image given as a data URI.
+fn room_with_image(image: &[u8], mime: &str) -> Value {
+    let mut g = room();
+    let uri = format!("data:{mime};base64,{}", base64::engine::general_purpose::STANDARD.encode(image));
+    g["images"] = json!([{"uri": uri, "name": "wallpaper"}]);
+    g["textures"] = json!([{"source": 0}]);
+    g["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"] = json!({"index": 0});
+    g
+}
+
+#[test]
+fn a_good_texture_loads_without_warnings() {
+    let s = load_bytes(&serde_json::to_vec(&room_with_image(&png(4, 4), "image/png")).unwrap(), &LoadOptions::default()).unwrap();
+    assert!(s.warnings.is_empty(), "{:?}", s.warnings);
+    assert!(s.materials[0].base_color_texture.is_some());
+}
+
+#[test]
+fn texture_index_out_of_range() {
+    let mut g = room_with_image(&png(4, 4), "image/png");
+    g["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"] = json!({"index": 7});
+    refuse("texture 7", &g, &["baseColorTexture", "index"]);
+    let mut g = room_with_image(&png(4, 4), "image/png");
+    g["textures"][0]["source"] = json!(3);
+    refuse("image 3", &g, &["textures[0].source"]);
+}
+
+#[test]
+fn an_image_that_does_not_decode_is_a_warning_and_the_factor_is_used() {
+    for (bytes, mime, says) in [
+        (b"definitely not an image".to_vec(), "image/png", "neither PNG nor JPEG"),
+        (png(4, 4)[..40].to_vec(), "image/png", "PNG"),
+        (include_bytes!("data/solid_200_100_50.jpg")[..200].to_vec(), "image/jpeg", "JPEG"),
+    ] {
+        let s = load_bytes(&serde_json::to_vec(&room_with_image(&bytes, mime)).unwrap(), &LoadOptions::default()).unwrap();
+        let w = s.warnings.join("\n");
+        assert!(w.contains("image 0 (wallpaper)") && w.contains(says) && w.contains("constant factors"), "{w}");
+        assert!(s.materials[0].base_color_texture.is_none());
+    }
+}
+
+#[test]
+fn decompression_bombs_are_refused_from_the_header() {
+    // A PNG header claiming 50000 × 50000 (2.5 G texels) and nothing behind it: refused
+    // before any pixel is allocated.
+    let mut bomb = Vec::new();
+    {
+        let e = png::Encoder::new(&mut bomb, 50_000, 50_000);
+        let _ = e.write_header().unwrap();
+    }
+    refuse("png bomb", &room_with_image(&bomb, "image/png"), &["image 0 (wallpaper)", "50000×50000", "texels"]);
+    // The same for a JPEG: patch the frame header (SOF0: FF C0, length, precision, height, width).
+    let mut jpeg = include_bytes!("data/solid_200_100_50.jpg").to_vec();
+    let sof = jpeg.windows(2).position(|w| w == [0xff, 0xc0]).unwrap();
+    jpeg[sof + 5..sof + 7].copy_from_slice(&50_000u16.to_be_bytes());
+    jpeg[sof + 7..sof + 9].copy_from_slice(&50_000u16.to_be_bytes());
+    refuse("jpeg bomb", &room_with_image(&jpeg, "image/jpeg"), &["image 0", "50000×50000", "texels"]);
+}
+
+#[test]
+fn uv_accessor_of_the_wrong_type() {
+    // TEXCOORD_0 pointing at the VEC3 normals.
+    let mut g = room();
+    g["meshes"][0]["primitives"][0]["attributes"]["TEXCOORD_0"] = json!(1);
+    refuse("uv vec3", &g, &["accessor 1", "TEXCOORD_0", "Vec2"]);
+    // TEXCOORD_0 as unnormalized unsigned bytes (glTF requires them normalized).
+    let mut g = room();
+    let n = g["accessors"].as_array().unwrap().len();
+    g["accessors"].as_array_mut().unwrap().push(json!({"bufferView": 2, "componentType": 5121, "count": 4, "type": "VEC2"}));
+    g["meshes"][0]["primitives"][0]["attributes"]["TEXCOORD_0"] = json!(n);
+    refuse("uv u8", &g, &[&format!("accessor {n}"), "TEXCOORD_0", "normalized"]);
+}
+
+#[test]
+fn non_finite_normals_are_ignored_with_a_warning() {
+    let mut g = room();
+    let mut b = buffer(&g);
+    let o = byte_offset(&g, 1);
+    b[o..o + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+    set_buffer(&mut g, &b);
+    let s = load_bytes(&serde_json::to_vec(&g).unwrap(), &LoadOptions::default()).unwrap();
+    let w = s.warnings.join("\n");
+    assert!(w.contains("mesh 0") && w.contains("NORMAL (accessor 1)") && w.contains("non-finite") && w.contains("ignored"), "{w}");
 }
 
 #[test]

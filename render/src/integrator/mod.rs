@@ -11,6 +11,9 @@ pub mod hemicache;
 pub mod path;
 
 use crate::bvh::Hit;
+use crate::direct::{sample_light, visible};
+use crate::sampling::{Sampler, stratum_2d};
+use crate::stats::RayCounts;
 use crate::film::Film;
 use crate::scene::{Material, MaterialKind, Scene};
 use crate::stats::RenderStats;
@@ -24,13 +27,27 @@ pub struct TileOutput {
 }
 
 /// A ray's hit, resolved against the scene.
+///
+/// Two normals: `n`, the geometric one on the arrival side, decides the side, offsets new rays
+/// and is what the hemicache's reuse guards compare; `ns`, the shading normal (interpolated
+/// `NORMAL`, normal map), orients the BSDF: cosines and hemisphere frames. Where they disagree,
+/// nothing may pass through the surface: `ns` is flipped onto `n`'s side, a sampled direction
+/// that falls below the geometric surface is mirrored back above it ([`Interaction::to_upper`],
+/// which keeps its energy, so no black facets), and a light below the geometric surface gets
+/// no shadow ray (no leaks).
 #[derive(Clone, Copy, Debug)]
 pub struct Interaction {
     pub p: Vec3A,
     /// Geometric normal of the front face (counter-clockwise winding).
     pub n_front: Vec3A,
-    /// The normal on the side the ray arrived from (surfaces reflect on both sides).
+    /// The geometric normal on the side the ray arrived from (surfaces reflect on both sides).
     pub n: Vec3A,
+    /// The shading normal on the same side as `n` (`ns · n ≥ 0`); equal to `n` on flat faces.
+    pub ns: Vec3A,
+    /// Albedo / mirror reflectance here, textures and vertex colours applied.
+    pub albedo: Vec3A,
+    /// Emitted radiance toward the ray's origin (zero on the back face).
+    pub emission: Vec3A,
     /// Did the ray arrive at the front (emitting) face?
     pub front: bool,
     pub prim: u32,
@@ -42,17 +59,40 @@ impl Interaction {
     #[inline]
     pub fn new(scene: &Scene, origin: Vec3A, dir: Vec3A, hit: &Hit) -> Interaction {
         let info = &scene.triangles[hit.prim as usize];
-        let p = scene.bvh.hit_point(origin, dir, hit);
+        let b = scene.bvh.barycentrics(origin, dir, hit);
+        let p = scene.bvh.point_at(hit.prim, b);
         let front = info.normal.dot(dir) < 0.0;
+        let n = if front { info.normal } else { -info.normal };
+        let sp = scene.surface(hit.prim, b);
+        let ns = if front { sp.ns_front } else { -sp.ns_front };
         Interaction {
             p,
             n_front: info.normal,
-            n: if front { info.normal } else { -info.normal },
+            n,
+            ns: if ns.dot(n) < 0.0 { -ns } else { ns },
+            albedo: sp.albedo,
+            emission: if front { sp.emission } else { Vec3A::ZERO },
             front,
             prim: hit.prim,
             material: info.material,
             t: hit.t,
         }
+    }
+
+    /// `wi` if it leaves above the geometric surface, else its mirror image about the surface's
+    /// plane: a direction sampled around the shading normal never passes through the surface.
+    #[inline]
+    pub fn to_upper(&self, wi: Vec3A) -> Vec3A {
+        let c = wi.dot(self.n);
+        if c < 0.0 { wi - self.n * (2.0 * c) } else { wi }
+    }
+
+    /// The cosine factor of a light from `wi`: against the shading normal, and zero when `wi`
+    /// is below either normal (a shadow ray below the geometric surface would leave through
+    /// the back).
+    #[inline]
+    pub fn cos_light(&self, wi: Vec3A) -> f32 {
+        if wi.dot(self.n) <= 0.0 { 0.0 } else { self.ns.dot(wi).max(0.0) }
     }
 
     #[inline]
@@ -62,14 +102,38 @@ impl Interaction {
 
     /// Radiance emitted toward the ray's origin (front face only).
     #[inline]
-    pub fn emitted(&self, scene: &Scene) -> Vec3A {
-        if self.front { self.material(scene).emission } else { Vec3A::ZERO }
+    pub fn emitted(&self, _scene: &Scene) -> Vec3A {
+        self.emission
     }
 
     #[inline]
     pub fn is_mirror(&self, scene: &Scene) -> bool {
         self.material(scene).kind == MaterialKind::Mirror
     }
+}
+
+/// The stratified explicit direct-light estimate at `si` ([`crate::direct::direct_stratified`])
+/// with the cosine taken against the shading normal and lights below the geometric surface
+/// skipped ([`Interaction::cos_light`]). On flat faces it is the same estimate, draw for draw.
+pub fn direct_at(scene: &Scene, si: &Interaction, per_light: u32, sampler: &mut Sampler, rays: &mut RayCounts) -> Vec3A {
+    let mut sum = Vec3A::ZERO;
+    for light in &scene.lights {
+        let n_samples = if light.is_delta() { 1 } else { per_light.max(1) };
+        let mut acc = Vec3A::ZERO;
+        for k in 0..n_samples {
+            let u = stratum_2d(k, n_samples, sampler.next_2d());
+            let Some(s) = sample_light(scene, light, si.p, u) else {
+                continue;
+            };
+            let cos_x = si.cos_light(s.wi);
+            if cos_x <= 0.0 || !visible(&scene.bvh, si.p, si.n, &s, rays) {
+                continue;
+            }
+            acc += s.li * (cos_x / s.pdf);
+        }
+        sum += acc / n_samples as f32;
+    }
+    sum
 }
 
 /// Perfect mirror reflection of `d` about `n`.

@@ -100,9 +100,12 @@ impl<'a> PathTracer<'a> {
             }
             let mat = si.material(scene);
             let le = si.emitted(scene);
-            if le.max_element() > 0.0 && !(depth == 0 && first == FirstSegment::CellExcludingEmission) {
+            // Only emitters that next-event estimation samples are left out of a cell (a
+            // textured emitter is not one of them, so its light stays in the cell).
+            let is_light = scene.triangles[si.prim as usize].light != NO_LIGHT;
+            if le.max_element() > 0.0 && !(depth == 0 && first == FirstSegment::CellExcludingEmission && is_light) {
                 let w = match bsdf_pdf {
-                    Some(pdf) if scene.triangles[si.prim as usize].light != NO_LIGHT => {
+                    Some(pdf) if is_light => {
                         power_heuristic(pdf, area_light_pdf(scene, si.prim, prev_p, si.p))
                     }
                     _ => 1.0,
@@ -114,22 +117,22 @@ impl<'a> PathTracer<'a> {
             }
             match mat.kind {
                 MaterialKind::Mirror => {
-                    beta *= mat.albedo;
-                    d = reflect(d, si.n);
+                    beta *= si.albedo;
+                    d = si.to_upper(reflect(d, si.ns));
                     o = offset_origin(si.p, si.n, d);
                     bsdf_pdf = None;
                 }
                 MaterialKind::Diffuse => {
-                    if mat.albedo.max_element() <= 0.0 {
+                    if si.albedo.max_element() <= 0.0 {
                         break;
                     }
                     // Next-event estimation: every punctual light (a few), then one emitter
                     // chosen by power and one point on it.
-                    let f = mat.albedo * FRAC_1_PI;
+                    let f = si.albedo * FRAC_1_PI;
                     for &li in &scene.selection.always {
                         let u = sampler.next_2d();
                         if let Some(s) = sample_light(scene, &scene.lights[li as usize], si.p, u) {
-                            let cos = si.n.dot(s.wi);
+                            let cos = si.cos_light(s.wi);
                             if cos > 0.0 && visible(&scene.bvh, si.p, si.n, &s, rays) {
                                 l += beta * f * s.li * cos;
                             }
@@ -138,7 +141,7 @@ impl<'a> PathTracer<'a> {
                     if let Some((li, pmf)) = scene.pick_light(sampler.next_f32()) {
                         let u = sampler.next_2d();
                         if let Some(s) = sample_light(scene, &scene.lights[li], si.p, u) {
-                            let cos = si.n.dot(s.wi);
+                            let cos = si.cos_light(s.wi);
                             if cos > 0.0 && visible(&scene.bvh, si.p, si.n, &s, rays) {
                                 let light_pdf = pmf * s.pdf;
                                 let w = if s.delta { 1.0 } else { power_heuristic(light_pdf, cos * FRAC_1_PI) };
@@ -148,8 +151,8 @@ impl<'a> PathTracer<'a> {
                     }
                     // BSDF sampling: cosine-weighted, so f·cos/pdf = albedo.
                     let local = cosine_hemisphere(sampler.next_2d());
-                    let wi = Frame::new(si.n).to_world(local);
-                    beta *= mat.albedo;
+                    let wi = si.to_upper(Frame::new(si.ns).to_world(local));
+                    beta *= si.albedo;
                     bsdf_pdf = Some(local.z * FRAC_1_PI);
                     d = wi;
                     o = offset_origin(si.p, si.n, wi);
@@ -174,6 +177,7 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
     let (width, height) = settings.resolve_size(scene);
     let spp = settings.spp();
     let tracer = PathTracer { scene, max_depth: settings.max_depth };
+    let camera = scene.view(settings);
     let mut film = Film::new(rect, &CHANNELS);
     let mut stats = RenderStats::default();
     for y in rect.y..rect.y + rect.h {
@@ -182,7 +186,7 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
             for s in 0..spp {
                 let mut sampler = Sampler::new(settings.seed, x, y, s, Stream::Pixel);
                 let j = sampler.next_2d();
-                let (o, d) = scene.camera.ray(width, height, x as f32 + j.x, y as f32 + j.y);
+                let (o, d) = camera.ray(width, height, x as f32 + j.x, y as f32 + j.y);
                 let l = tracer.trace(o, d, FirstSegment::Camera, &mut sampler, &mut stats.rays).radiance;
                 // A non-finite sample (it should not happen) must not poison the pixel.
                 if l.is_finite() {

@@ -106,3 +106,54 @@ pub fn read_indices(acc: &gltf::Accessor, buffers: &[Vec<u8>]) -> Result<Vec<u32
     }
     Ok(out)
 }
+
+/// Reads a float vertex attribute (NORMAL, TANGENT, TEXCOORD_n, COLOR_0) as up to four
+/// components (missing ones 0). `dims` lists the accepted element shapes; `normalized_ok` also
+/// accepts normalized UNSIGNED_BYTE / UNSIGNED_SHORT components, as glTF allows for UVs and
+/// colours. `what` names the attribute in errors. Non-finite values are returned as they are:
+/// the caller decides whether they are an error or a warning.
+pub fn read_floats(
+    acc: &gltf::Accessor,
+    buffers: &[Vec<u8>],
+    what: &str,
+    dims: &[Dimensions],
+    normalized_ok: bool,
+) -> Result<Vec<[f32; 4]>, SceneError> {
+    let bad = |msg: String| SceneError::Accessor { accessor: acc.index(), msg };
+    let n = match acc.dimensions() {
+        d if !dims.contains(&d) => {
+            return Err(bad(format!("is {d:?}; a {what} attribute must be one of {dims:?}")));
+        }
+        Dimensions::Scalar => 1,
+        Dimensions::Vec2 => 2,
+        Dimensions::Vec3 => 3,
+        Dimensions::Vec4 => 4,
+        d => return Err(bad(format!("is {d:?}; a {what} attribute must be one of {dims:?}"))),
+    };
+    let size = match acc.data_type() {
+        DataType::F32 => 4,
+        DataType::U8 if normalized_ok && acc.normalized() => 1,
+        DataType::U16 if normalized_ok && acc.normalized() => 2,
+        other => {
+            let allowed = if normalized_ok { "FLOAT or normalized UNSIGNED_BYTE/UNSIGNED_SHORT" } else { "FLOAT" };
+            let norm = if acc.normalized() { "normalized " } else { "" };
+            return Err(bad(format!("has {norm}component type {other:?}; a {what} attribute must be {allowed}")));
+        }
+    };
+    let l = layout(acc, buffers, n * size)?;
+    let mut out = Vec::with_capacity(l.count);
+    for i in 0..l.count {
+        let o = l.offset + i * l.stride;
+        let mut v = [0f32; 4];
+        for (k, c) in v.iter_mut().take(n).enumerate() {
+            let b = &l.bytes[o + size * k..o + size * k + size];
+            *c = match size {
+                4 => f32::from_le_bytes([b[0], b[1], b[2], b[3]]),
+                2 => u16::from_le_bytes([b[0], b[1]]) as f32 / 65535.0,
+                _ => b[0] as f32 / 255.0,
+            };
+        }
+        out.push(v);
+    }
+    Ok(out)
+}

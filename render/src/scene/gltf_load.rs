@@ -1,19 +1,36 @@
 //! glTF 2.0 → [`Scene`], per the conventions in `tests/scenes/README.md`.
+//!
+//! Vertex attributes read: POSITION, NORMAL, TANGENT, TEXCOORD_0/1 and COLOR_0; textures:
+//! baseColor, emissive and normal (with KHR_texture_transform). Fallbacks, each with a warning:
+//! an image that does not decode leaves its textures out (the constant factors are used); a
+//! NORMAL, TANGENT, TEXCOORD or COLOR_0 accessor with non-finite values is ignored for its
+//! primitive (flat shading, UV (0, 0), white). Refused with an error naming the part: a
+//! texture or accessor index out of range (the glTF validator's message), an attribute
+//! accessor of the wrong type, an image larger than the texel limits (before decoding).
 
-use super::accessor::{read_indices, read_vec3};
-use super::{Light, LightSelection, Material, MaterialKind, NO_LIGHT, Scene, SceneError, TriangleInfo};
-use crate::bvh::Bvh;
+use super::accessor::{read_floats, read_indices, read_vec3};
+use super::texture::{self, IDENTITY_TRANSFORM, TexRef, Texture, TextureSet};
+use super::{
+    ATTR_COLOR, ATTR_NORMAL, ATTR_TANGENT, ATTR_UV0, ATTR_UV1, AlphaMode, Light, LightSelection, Material, MaterialKind, NO_LIGHT,
+    Scene, SceneError, TriangleInfo, Vertex,
+};
+use crate::bvh::{Bvh, CutoutMaterial, CutoutTriangle, Cutouts};
 use crate::camera::Camera;
 use base64::Engine;
-use glam::{Mat4, Vec3A};
-use std::collections::BTreeSet;
+use gltf::accessor::Dimensions;
+use glam::{Mat3, Mat4, Vec2, Vec3, Vec3A};
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
+use std::sync::Arc;
 
 /// KHR_lights_punctual intensities are photometric (candela); radiometric W/sr = cd / 683.
 pub const LUMENS_PER_WATT: f32 = 683.0;
 
 /// Extensions whose content the renderer honours.
-const SUPPORTED_EXTENSIONS: &[&str] = &["KHR_lights_punctual", "KHR_materials_emissive_strength"];
+const SUPPORTED_EXTENSIONS: &[&str] = &["KHR_lights_punctual", "KHR_materials_emissive_strength", "KHR_texture_transform"];
+
+/// The automatic camera's vertical field of view (a scene without a camera).
+const AUTO_YFOV_DEG: f32 = 45.0;
 
 #[derive(Clone, Debug)]
 pub struct LoadOptions {
@@ -34,6 +51,8 @@ struct RawTriangle {
     material: u32,
     /// Index of the emissive primitive instance, if the material emits.
     emitter_group: u32,
+    verts: [u32; 3],
+    attrs: u8,
 }
 
 /// A camera node met during the walk: its world transform and, if perspective, (yfov, aspect).
@@ -55,11 +74,13 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) ->
     let scene = doc.default_scene().or_else(|| doc.scenes().next()).ok_or(SceneError::NoScene)?;
     let extras = parse_extras(&scene)?;
 
-    let materials = load_materials(&doc, &mut warnings)?;
+    let textures = Arc::new(load_textures(&doc, &buffers, base_dir, &mut warnings)?);
+    let materials = load_materials(&doc, &textures, &mut warnings)?;
     // glTF's default material (no `material` on a primitive): white Lambertian.
     let default_material = materials.len() as u32;
     let mut materials = materials;
-    materials.push(Material { name: "default".into(), kind: MaterialKind::Diffuse, albedo: Vec3A::ONE, emission: Vec3A::ZERO });
+    materials.push(Material::plain("default", MaterialKind::Diffuse, Vec3A::ONE, Vec3A::ZERO));
+    let mut vertices: Vec<Vertex> = Vec::new();
 
     // Walk the node hierarchy, depth first, collecting world-space triangles, lights and cameras.
     let mut tris: Vec<RawTriangle> = Vec::new();
@@ -119,8 +140,11 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) ->
                     )));
                 }
                 let material = prim.material().index().map(|i| i as u32).unwrap_or(default_material);
+                let (attrs, base) =
+                    read_vertex_attributes(&prim, &mesh, &buffers, world, positions.len(), &mut vertices, &mut warnings)?;
                 let emission = materials[material as usize].emission;
-                let group = if emission.max_element() > 0.0 {
+                // A textured emitter is not an area light: its radiance varies over the surface.
+                let group = if emission.max_element() > 0.0 && materials[material as usize].emissive_texture.is_none() {
                     emitter_groups.push(emission);
                     emitter_groups.len() as u32 - 1
                 } else {
@@ -130,8 +154,8 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) ->
                 let flip = world.determinant() < 0.0;
                 let world_pos: Vec<Vec3A> = positions.iter().map(|p| Vec3A::from(world.transform_point3((*p).into()))).collect();
                 for t in indices.chunks_exact(3) {
-                    let (a, b, c) = (world_pos[t[0] as usize], world_pos[t[1] as usize], world_pos[t[2] as usize]);
-                    let v = if flip { [a, c, b] } else { [a, b, c] };
+                    let t = if flip { [t[0], t[2], t[1]] } else { [t[0], t[1], t[2]] };
+                    let v = t.map(|i| world_pos[i as usize]);
                     if !v.iter().all(|p| p.is_finite()) {
                         return Err(perr("a transformed vertex is not finite".into()));
                     }
@@ -139,7 +163,8 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) ->
                         degenerate += 1;
                         continue;
                     }
-                    tris.push(RawTriangle { v, material, emitter_group: group });
+                    let verts = if attrs != 0 { t.map(|i| base + i) } else { [0; 3] };
+                    tris.push(RawTriangle { v, material, emitter_group: group, verts, attrs });
                 }
                 if tris.len() > opts.max_triangles {
                     return Err(SceneError::TooLarge(format!("more than {} triangles", opts.max_triangles)));
@@ -170,7 +195,7 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) ->
         return Err(SceneError::NoTriangles);
     }
 
-    let camera = pick_camera(&cameras, opts, &mut warnings)?;
+    let camera = pick_camera(&cameras, opts, &tris, &mut warnings)?;
 
     // Build the BVH, then lay every per-triangle array out in its primitive order so a hit's
     // primitive id indexes them directly (obvhs's `primitive_indices` is that order).
@@ -185,8 +210,17 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) ->
         if t.emitter_group != NO_LIGHT {
             group_tris[t.emitter_group as usize].push(new_index as u32);
         }
-        triangles.push(TriangleInfo { normal: n.normalize(), material: t.material, light: NO_LIGHT, area });
+        let normal = n.normalize();
+        let mut attrs = t.attrs;
+        // Vertex normals that all equal the face normal shade flat: drop them, so flat faces
+        // render exactly (and as fast) as without NORMAL.
+        if attrs & ATTR_NORMAL != 0 && t.verts.iter().all(|&i| Vec3A::from(vertices[i as usize].normal).dot(normal) > 1.0 - 1e-6) {
+            attrs &= !ATTR_NORMAL;
+        }
+        triangles.push(TriangleInfo { normal, material: t.material, light: NO_LIGHT, area, verts: t.verts, attrs });
     }
+    let mut bvh = bvh;
+    bvh.cutouts = build_cutouts(&triangles, &vertices, &materials, &textures);
     // One area light per emissive primitive instance that kept any triangles.
     for (g, members) in group_tris.into_iter().enumerate() {
         if members.is_empty() {
@@ -211,7 +245,9 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) ->
     Ok(Scene {
         bvh,
         triangles,
+        vertices,
         materials,
+        textures,
         lights,
         selection,
         camera,
@@ -237,31 +273,7 @@ fn load_buffers(doc: &gltf::Document, blob: Option<Vec<u8>>, base_dir: Option<&P
         let berr = |msg: String| SceneError::Buffer { buffer: b.index(), msg };
         let data = match b.source() {
             gltf::buffer::Source::Bin => blob.take().ok_or_else(|| berr("refers to the GLB binary chunk, which is missing".into()))?,
-            gltf::buffer::Source::Uri(uri) if uri.starts_with("data:") => {
-                let (_, payload) = uri.split_once(',').ok_or_else(|| berr("malformed data URI (no comma)".into()))?;
-                if !uri[..uri.find(',').unwrap_or(0)].ends_with(";base64") {
-                    return Err(berr("data URI is not base64-encoded".into()));
-                }
-                base64::engine::general_purpose::STANDARD
-                    .decode(payload.trim())
-                    .map_err(|e| berr(format!("data URI is not valid base64: {e}")))?
-            }
-            gltf::buffer::Source::Uri(uri) => {
-                let dir = base_dir.ok_or_else(|| {
-                    berr(format!(
-                        "refers to the external file '{uri}', which was not supplied (submit a .glb or a .gltf with embedded buffers)"
-                    ))
-                })?;
-                let rel = percent_decode(uri);
-                let rel_path = Path::new(&rel);
-                // Relative paths inside the scene's folder only: a scene must not read
-                // arbitrary files of the machine that renders it.
-                if rel_path.is_absolute() || rel_path.components().any(|c| matches!(c, std::path::Component::ParentDir)) {
-                    return Err(berr(format!("external file '{uri}' is outside the scene's folder")));
-                }
-                let p = dir.join(rel_path);
-                std::fs::read(&p).map_err(|e| berr(format!("cannot read '{}': {e}", p.display())))?
-            }
+            gltf::buffer::Source::Uri(uri) => read_uri(uri, base_dir).map_err(berr)?,
         };
         if data.len() < b.length() {
             return Err(berr(format!("holds {} bytes but byteLength says {}", data.len(), b.length())));
@@ -269,6 +281,30 @@ fn load_buffers(doc: &gltf::Document, blob: Option<Vec<u8>>, base_dir: Option<&P
         out.push(data);
     }
     Ok(out)
+}
+
+/// The bytes of a buffer's or image's URI: a base64 data URI, or (with `base_dir`) a file
+/// inside the scene's folder.
+fn read_uri(uri: &str, base_dir: Option<&Path>) -> Result<Vec<u8>, String> {
+    if uri.starts_with("data:") {
+        let (head, payload) = uri.split_once(',').ok_or("malformed data URI (no comma)")?;
+        if !head.ends_with(";base64") {
+            return Err("data URI is not base64-encoded".into());
+        }
+        return base64::engine::general_purpose::STANDARD.decode(payload.trim()).map_err(|e| format!("data URI is not valid base64: {e}"));
+    }
+    let dir = base_dir.ok_or_else(|| {
+        format!("refers to the external file '{uri}', which was not supplied (submit a .glb or a .gltf with embedded buffers and images)")
+    })?;
+    let rel = percent_decode(uri);
+    let rel_path = Path::new(&rel);
+    // Relative paths inside the scene's folder only: a scene must not read arbitrary files of
+    // the machine that renders it.
+    if rel_path.is_absolute() || rel_path.components().any(|c| matches!(c, std::path::Component::ParentDir)) {
+        return Err(format!("external file '{uri}' is outside the scene's folder"));
+    }
+    let p = dir.join(rel_path);
+    std::fs::read(&p).map_err(|e| format!("cannot read '{}': {e}", p.display()))
 }
 
 fn percent_decode(s: &str) -> String {
@@ -341,7 +377,115 @@ fn parse_extras(scene: &gltf::Scene) -> Result<Extras, SceneError> {
     Ok(out)
 }
 
-fn load_materials(doc: &gltf::Document, warnings: &mut Vec<String>) -> Result<Vec<Material>, SceneError> {
+/// The images the supported texture slots use, decoded once, and every texture's sampler.
+/// An image that fails to decode is a warning, and textures using it are left out of the
+/// materials (`TextureSet::images` keeps a 0×0 placeholder so indices stay valid).
+fn load_textures(
+    doc: &gltf::Document,
+    buffers: &[Vec<u8>],
+    base_dir: Option<&Path>,
+    warnings: &mut Vec<String>,
+) -> Result<TextureSet, SceneError> {
+    let mut used: BTreeSet<usize> = BTreeSet::new();
+    for m in doc.materials() {
+        let pbr = m.pbr_metallic_roughness();
+        used.extend(pbr.base_color_texture().map(|t| t.texture().source().index()));
+        used.extend(m.emissive_texture().map(|t| t.texture().source().index()));
+        used.extend(m.normal_texture().map(|t| t.texture().source().index()));
+    }
+    let mut set = TextureSet::default();
+    let mut total: u64 = 0;
+    for img in doc.images() {
+        let iname = name(img.name()).to_string();
+        let ierr = |msg: String| SceneError::Image { image: img.index(), name: iname.clone(), msg };
+        if !used.contains(&img.index()) {
+            set.images.push(texture::Image { width: 0, height: 0, rgba: Vec::new() });
+            continue;
+        }
+        let bytes: Result<Vec<u8>, String> = match img.source() {
+            gltf::image::Source::View { view, .. } => {
+                let buf = &buffers[view.buffer().index()];
+                let end = view.offset().checked_add(view.length());
+                match end {
+                    Some(e) if e <= buf.len() => Ok(buf[view.offset()..e].to_vec()),
+                    _ => Err(format!("bufferView {} runs past the end of buffer {}", view.index(), view.buffer().index())),
+                }
+            }
+            gltf::image::Source::Uri { uri, .. } => read_uri(uri, base_dir),
+        };
+        let budget = texture::MAX_IMAGE_TEXELS.min(texture::MAX_TOTAL_TEXELS - total);
+        let decoded = bytes.and_then(|b| texture::decode(&b, budget));
+        match decoded {
+            Ok(image) => {
+                total += image.width as u64 * image.height as u64;
+                set.images.push(image);
+            }
+            // Too many texels is a resource limit, not a broken file: refuse the scene rather
+            // than render it without its textures.
+            Err(msg) if msg.contains("texels") => return Err(ierr(msg)),
+            Err(msg) => {
+                warnings.push(format!("image {} ({iname}): {msg}; textures using it are ignored (constant factors used)", img.index()));
+                set.images.push(texture::Image { width: 0, height: 0, rgba: Vec::new() });
+            }
+        }
+    }
+    for t in doc.textures() {
+        let s = t.sampler();
+        set.textures.push(Texture {
+            image: t.source().index() as u32,
+            wrap_s: s.wrap_s().into(),
+            wrap_t: s.wrap_t().into(),
+            nearest: s.mag_filter() == Some(gltf::texture::MagFilter::Nearest),
+        });
+    }
+    Ok(set)
+}
+
+/// A texture slot as a [`TexRef`], or `None` (with a warning) when it cannot be used.
+fn tex_ref(
+    slot: &str,
+    mat: usize,
+    mname: &str,
+    texture: gltf::texture::Texture,
+    set: u32,
+    transform: Option<(Option<u32>, [f32; 6])>,
+    textures: &TextureSet,
+    warnings: &mut Vec<String>,
+) -> Option<TexRef> {
+    let (set, transform) = match transform {
+        Some((over, m)) => (over.unwrap_or(set), m),
+        None => (set, IDENTITY_TRANSFORM),
+    };
+    let img = &textures.images[texture.source().index()];
+    if img.width == 0 {
+        return None; // undecodable: warned about already
+    }
+    if set > 1 {
+        warnings.push(format!("material {mat} ({mname}): {slot} uses TEXCOORD_{set}; only TEXCOORD_0 and TEXCOORD_1 are read, so it is ignored"));
+        return None;
+    }
+    Some(TexRef { texture: texture.index() as u32, set: set as u8, transform })
+}
+
+/// KHR_texture_transform from its JSON (for texture infos the gltf crate gives no accessor
+/// for, such as normalTexture): (texCoord override, matrix).
+fn transform_json(v: Option<&serde_json::Value>) -> Option<(Option<u32>, [f32; 6])> {
+    let v = v?;
+    let pair = |k: &str, d: [f32; 2]| {
+        v.get(k).and_then(|a| a.as_array()).filter(|a| a.len() == 2).map_or(d, |a| {
+            [a[0].as_f64().unwrap_or(d[0] as f64) as f32, a[1].as_f64().unwrap_or(d[1] as f64) as f32]
+        })
+    };
+    let rotation = v.get("rotation").and_then(|r| r.as_f64()).unwrap_or(0.0) as f32;
+    let tc = v.get("texCoord").and_then(|t| t.as_u64()).map(|t| t as u32);
+    Some((tc, texture::transform_matrix(pair("offset", [0.0, 0.0]), rotation, pair("scale", [1.0, 1.0]))))
+}
+
+fn info_transform(info: &gltf::texture::Info) -> Option<(Option<u32>, [f32; 6])> {
+    info.texture_transform().map(|t| (t.tex_coord(), texture::transform_matrix(t.offset(), t.rotation(), t.scale())))
+}
+
+fn load_materials(doc: &gltf::Document, textures: &TextureSet, warnings: &mut Vec<String>) -> Result<Vec<Material>, SceneError> {
     let mut out = Vec::new();
     for (i, m) in doc.materials().enumerate() {
         let mname = name(m.name()).to_string();
@@ -351,7 +495,8 @@ fn load_materials(doc: &gltf::Document, warnings: &mut Vec<String>) -> Result<Ve
         let em = m.emissive_factor();
         let strength = m.emissive_strength().unwrap_or(1.0);
         let (metallic, roughness) = (pbr.metallic_factor(), pbr.roughness_factor());
-        let all = bc.iter().chain(em.iter()).chain([strength, metallic, roughness].iter()).copied().collect::<Vec<f32>>();
+        let cutoff = m.alpha_cutoff().unwrap_or(0.5);
+        let all = bc.iter().chain(em.iter()).chain([strength, metallic, roughness, cutoff].iter()).copied().collect::<Vec<f32>>();
         if all.iter().any(|x| !x.is_finite()) {
             return Err(merr("has a non-finite factor".into()));
         }
@@ -369,29 +514,161 @@ fn load_materials(doc: &gltf::Document, warnings: &mut Vec<String>) -> Result<Ve
                 "material {i} ({mname}): metallic {metallic} roughness {roughness} is rendered as Lambertian (only metallic 1, roughness 0 is a mirror)"
             ));
         }
-        let tex = [
-            ("baseColorTexture", pbr.base_color_texture().is_some()),
-            ("metallicRoughnessTexture", pbr.metallic_roughness_texture().is_some()),
-            ("normalTexture", m.normal_texture().is_some()),
-            ("occlusionTexture", m.occlusion_texture().is_some()),
-            ("emissiveTexture", m.emissive_texture().is_some()),
-        ];
-        for (t, present) in tex {
+        // Textures that only modulate what the model does not render (metallic/roughness,
+        // ambient occlusion, which a path tracer computes) are ignored with a note.
+        let ignored = [("metallicRoughnessTexture", pbr.metallic_roughness_texture().is_some() && metallic > 0.0), ("occlusionTexture", m.occlusion_texture().is_some())];
+        for (t, present) in ignored {
             if present {
-                warnings.push(format!("material {i} ({mname}): {t} is not supported; the constant factor is used"));
+                warnings.push(format!("material {i} ({mname}): {t} is not supported and is ignored"));
             }
         }
-        if m.alpha_mode() != gltf::material::AlphaMode::Opaque || bc[3] < 1.0 {
-            warnings.push(format!("material {i} ({mname}): transparency (alphaMode/alpha) is ignored; rendered opaque"));
-        }
+        let base_color_texture = pbr
+            .base_color_texture()
+            .and_then(|t| tex_ref("baseColorTexture", i, &mname, t.texture(), t.tex_coord(), info_transform(&t), textures, warnings));
+        let emissive_texture = m
+            .emissive_texture()
+            .and_then(|t| tex_ref("emissiveTexture", i, &mname, t.texture(), t.tex_coord(), info_transform(&t), textures, warnings));
+        let normal_texture = m.normal_texture().and_then(|t| {
+            let tr = transform_json(t.extension_value("KHR_texture_transform"));
+            let scale = t.scale();
+            tex_ref("normalTexture", i, &mname, t.texture(), t.tex_coord(), tr, textures, warnings).map(|r| (r, if scale.is_finite() { scale } else { 1.0 }))
+        });
+        let alpha_mode = match m.alpha_mode() {
+            gltf::material::AlphaMode::Opaque => AlphaMode::Opaque,
+            gltf::material::AlphaMode::Mask => AlphaMode::Mask { cutoff },
+            gltf::material::AlphaMode::Blend => {
+                warnings.push(format!(
+                    "material {i} ({mname}): alphaMode BLEND is rendered as a stochastic cut-out (opaque with probability alpha, no tint)"
+                ));
+                AlphaMode::Blend
+            }
+        };
         out.push(Material {
             name: mname,
             kind: if mirror { MaterialKind::Mirror } else { MaterialKind::Diffuse },
             albedo,
             emission: Vec3A::new(em[0], em[1], em[2]) * strength,
+            base_color_texture,
+            emissive_texture,
+            normal_texture,
+            alpha_mode,
+            base_alpha: bc[3],
         });
     }
     Ok(out)
+}
+
+/// Reads NORMAL, TANGENT, TEXCOORD_0/1 and COLOR_0 of a primitive into world-space
+/// [`Vertex`]es appended to `out`; returns which it had (0: none, nothing appended) and the
+/// index of its first vertex. Non-finite values drop that attribute with a warning.
+fn read_vertex_attributes(
+    prim: &gltf::Primitive,
+    mesh: &gltf::Mesh,
+    buffers: &[Vec<u8>],
+    world: Mat4,
+    count: usize,
+    out: &mut Vec<Vertex>,
+    warnings: &mut Vec<String>,
+) -> Result<(u8, u32), SceneError> {
+    use gltf::Semantic;
+    let where_ = format!("mesh {} ({}) primitive {}", mesh.index(), name(mesh.name()), prim.index());
+    let mut read = |sem: Semantic, what: &str, dims: &[Dimensions], normalized: bool| -> Result<Option<Vec<[f32; 4]>>, SceneError> {
+        let Some(acc) = prim.get(&sem) else {
+            return Ok(None);
+        };
+        let v = read_floats(&acc, buffers, what, dims, normalized)?;
+        if v.len() != count {
+            return Err(SceneError::Accessor {
+                accessor: acc.index(),
+                msg: format!("{what} has {} elements but POSITION has {count}", v.len()),
+            });
+        }
+        if v.iter().any(|e| !e.iter().all(|c| c.is_finite())) {
+            warnings.push(format!("{where_}: {what} (accessor {}) has non-finite values; the attribute is ignored", acc.index()));
+            return Ok(None);
+        }
+        Ok(Some(v))
+    };
+    let normals = read(Semantic::Normals, "NORMAL", &[Dimensions::Vec3], false)?;
+    let tangents = read(Semantic::Tangents, "TANGENT", &[Dimensions::Vec4], false)?;
+    let uv0 = read(Semantic::TexCoords(0), "TEXCOORD_0", &[Dimensions::Vec2], true)?;
+    let uv1 = read(Semantic::TexCoords(1), "TEXCOORD_1", &[Dimensions::Vec2], true)?;
+    let colors = read(Semantic::Colors(0), "COLOR_0", &[Dimensions::Vec3, Dimensions::Vec4], true)?;
+    let is_vec4_color = prim.get(&Semantic::Colors(0)).is_some_and(|a| a.dimensions() == Dimensions::Vec4);
+    let mut attrs = 0u8;
+    for (present, bit) in [
+        (normals.is_some(), ATTR_NORMAL),
+        (tangents.is_some(), ATTR_TANGENT),
+        (uv0.is_some(), ATTR_UV0),
+        (uv1.is_some(), ATTR_UV1),
+        (colors.is_some(), ATTR_COLOR),
+    ] {
+        if present {
+            attrs |= bit;
+        }
+    }
+    if attrs == 0 {
+        return Ok((0, 0));
+    }
+    let base = out.len();
+    if base + count > u32::MAX as usize {
+        return Err(SceneError::TooLarge("more than 2³² vertices with attributes".into()));
+    }
+    // Normals transform by the inverse transpose; tangents are directions on the surface.
+    let normal_m = Mat3::from_mat4(world).inverse().transpose();
+    let linear = Mat3::from_mat4(world);
+    // A mirroring transform flips the handedness of the tangent frame.
+    let w_sign = if world.determinant() < 0.0 { -1.0 } else { 1.0 };
+    for i in 0..count {
+        let mut v = Vertex::default();
+        if let Some(n) = &normals {
+            v.normal = (normal_m * Vec3::new(n[i][0], n[i][1], n[i][2])).normalize_or_zero().to_array();
+        }
+        if let Some(t) = &tangents {
+            let d = (linear * Vec3::new(t[i][0], t[i][1], t[i][2])).normalize_or_zero();
+            v.tangent = [d.x, d.y, d.z, if t[i][3] < 0.0 { -w_sign } else { w_sign }];
+        }
+        if let Some(u) = &uv0 {
+            v.uv[0] = [u[i][0], u[i][1]];
+        }
+        if let Some(u) = &uv1 {
+            v.uv[1] = [u[i][0], u[i][1]];
+        }
+        if let Some(c) = &colors {
+            v.color = [c[i][0], c[i][1], c[i][2], if is_vec4_color { c[i][3] } else { 1.0 }];
+        }
+        out.push(v);
+    }
+    Ok((attrs, base as u32))
+}
+
+/// The alpha test for the triangles whose material is MASK or BLEND (None when there are none).
+fn build_cutouts(triangles: &[TriangleInfo], vertices: &[Vertex], materials: &[Material], textures: &Arc<TextureSet>) -> Option<Cutouts> {
+    let mut index = vec![u32::MAX; triangles.len()];
+    let mut tris = Vec::new();
+    let mut mats: Vec<CutoutMaterial> = Vec::new();
+    let mut mat_index: BTreeMap<u32, u32> = BTreeMap::new();
+    for (k, t) in triangles.iter().enumerate() {
+        let m = &materials[t.material as usize];
+        let cutoff = match m.alpha_mode {
+            AlphaMode::Opaque => continue,
+            AlphaMode::Mask { cutoff } => Some(cutoff),
+            AlphaMode::Blend => None,
+        };
+        let mi = *mat_index.entry(t.material).or_insert_with(|| {
+            mats.push(CutoutMaterial { alpha: 1.0, texture: m.base_color_texture, cutoff });
+            mats.len() as u32 - 1
+        });
+        mats[mi as usize].alpha = m.base_alpha;
+        let set = m.base_color_texture.map_or(0, |r| r.set) as usize;
+        let has_uv = t.attrs & if set == 0 { ATTR_UV0 } else { ATTR_UV1 } != 0;
+        let v = |j: usize| vertices.get(t.verts[j] as usize).filter(|_| t.attrs != 0);
+        let uv = std::array::from_fn(|j| v(j).filter(|_| has_uv).map_or(Vec2::ZERO, |x| Vec2::from(x.uv[set])));
+        let alpha = std::array::from_fn(|j| v(j).filter(|_| t.attrs & ATTR_COLOR != 0).map_or(1.0, |x| x.color[3]));
+        index[k] = tris.len() as u32;
+        tris.push(CutoutTriangle { material: mi, uv, alpha });
+    }
+    (!tris.is_empty()).then(|| Cutouts { index, triangles: tris, materials: mats, textures: textures.clone() })
 }
 
 fn convert_light(light: &gltf::khr_lights_punctual::Light, world: Mat4, warnings: &mut Vec<String>) -> Result<Option<Light>, SceneError> {
@@ -431,9 +708,32 @@ fn convert_light(light: &gltf::khr_lights_punctual::Light, world: Mat4, warnings
     })
 }
 
-fn pick_camera(cameras: &[CameraNode], opts: &LoadOptions, warnings: &mut Vec<String>) -> Result<Camera, SceneError> {
-    if cameras.is_empty() {
-        return Err(SceneError::Camera("the scene has no camera node (add a perspective camera)".into()));
+/// A camera framing the scene's bounds: from the front (+Z) and a little above, far enough
+/// that the bounding sphere fits the vertical field of view.
+fn auto_camera(tris: &[RawTriangle]) -> Option<Camera> {
+    let (mut lo, mut hi) = (Vec3A::splat(f32::INFINITY), Vec3A::splat(f32::NEG_INFINITY));
+    for t in tris {
+        for v in t.v {
+            lo = lo.min(v);
+            hi = hi.max(v);
+        }
+    }
+    let centre = (lo + hi) * 0.5;
+    let radius = ((hi - lo).length() * 0.5).max(1e-3);
+    let yfov = AUTO_YFOV_DEG.to_radians();
+    let dist = radius / (yfov * 0.5).sin();
+    Camera::look_at(centre + Vec3A::new(0.0, 0.35, 1.0).normalize() * dist, centre, yfov)
+}
+
+fn pick_camera(cameras: &[CameraNode], opts: &LoadOptions, tris: &[RawTriangle], warnings: &mut Vec<String>) -> Result<Camera, SceneError> {
+    if cameras.is_empty() && opts.camera.is_none() {
+        let cam = auto_camera(tris).ok_or_else(|| SceneError::Camera("the scene has no camera and its bounds are degenerate".into()))?;
+        let (o, f) = (cam.origin, cam.origin + cam.forward);
+        warnings.push(format!(
+            "the scene has no camera: rendering from an automatic one framing its bounds (from {:.3},{:.3},{:.3} toward {:.3},{:.3},{:.3}, fov {AUTO_YFOV_DEG}°); set one with --look-from X,Y,Z --look-at X,Y,Z [--fov DEG]",
+            o.x, o.y, o.z, f.x, f.y, f.z
+        ));
+        return Ok(cam);
     }
     let chosen = match opts.camera {
         Some(n) => cameras

@@ -4,16 +4,24 @@
 //! [`Scene::from_gltf_slice`] turns a `.gltf`/`.glb` into world-space triangles with a BVH over
 //! them. Whatever the model does not support is reported in [`Scene::warnings`], never silently
 //! misrendered; whatever cannot be rendered at all is a [`SceneError`] that names the fault.
+//!
+//! Surfaces carry what real scenes use: textures ([`texture`]), interpolated vertex normals,
+//! normal maps, vertex colours and alpha cut-outs; [`Scene::surface`] evaluates them at a hit.
 
 mod accessor;
 mod gltf_load;
+mod surface;
+pub mod texture;
 
 use crate::bvh::Bvh;
 use crate::camera::Camera;
 use glam::Vec3A;
 use std::path::Path;
+use std::sync::Arc;
+use texture::{TexRef, TextureSet};
 
 pub use gltf_load::LoadOptions;
+pub use surface::SurfacePoint;
 
 /// How a surface scatters light.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -32,6 +40,44 @@ pub struct Material {
     pub albedo: Vec3A,
     /// Emitted radiance on the front face, W m⁻² sr⁻¹ (emissiveFactor × emissiveStrength).
     pub emission: Vec3A,
+    /// baseColorTexture (sRGB), multiplied into `albedo`.
+    pub base_color_texture: Option<TexRef>,
+    /// emissiveTexture (sRGB), multiplied into `emission`. A material with one is not an area
+    /// light for next-event estimation (its radiance varies over the surface); paths find it
+    /// by BSDF sampling, which is unbiased but noisier.
+    pub emissive_texture: Option<TexRef>,
+    /// normalTexture and its scale.
+    pub normal_texture: Option<(TexRef, f32)>,
+    pub alpha_mode: AlphaMode,
+    /// baseColorFactor's alpha (used by MASK and BLEND only).
+    pub base_alpha: f32,
+}
+
+/// glTF `alphaMode`: how baseColor's alpha (factor × texture × COLOR_0) is used.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum AlphaMode {
+    Opaque,
+    /// Transparent where alpha < cutoff.
+    Mask { cutoff: f32 },
+    /// Rendered as a stochastic cut-out: opaque with probability alpha.
+    Blend,
+}
+
+impl Material {
+    /// A constant-coloured material with no textures.
+    pub fn plain(name: &str, kind: MaterialKind, albedo: Vec3A, emission: Vec3A) -> Material {
+        Material {
+            name: name.into(),
+            kind,
+            albedo,
+            emission,
+            base_color_texture: None,
+            emissive_texture: None,
+            normal_texture: None,
+            alpha_mode: AlphaMode::Opaque,
+            base_alpha: 1.0,
+        }
+    }
 }
 
 impl Material {
@@ -49,9 +95,32 @@ pub struct TriangleInfo {
     /// Index into [`Scene::lights`] of the area light this triangle belongs to, or [`NO_LIGHT`].
     pub light: u32,
     pub area: f32,
+    /// Indices into [`Scene::vertices`] of its corners (meaningful when `attrs` is not 0).
+    pub verts: [u32; 3],
+    /// Which vertex attributes it has: [`ATTR_NORMAL`] | [`ATTR_TANGENT`] | [`ATTR_UV0`] | ...
+    pub attrs: u8,
 }
 
 pub const NO_LIGHT: u32 = u32::MAX;
+
+pub const ATTR_NORMAL: u8 = 1;
+pub const ATTR_TANGENT: u8 = 2;
+pub const ATTR_UV0: u8 = 4;
+pub const ATTR_UV1: u8 = 8;
+pub const ATTR_COLOR: u8 = 16;
+
+/// Per-vertex shading attributes in world space (absent ones are zero; see
+/// [`TriangleInfo::attrs`]).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Vertex {
+    pub normal: [f32; 3],
+    /// xyz and the bitangent sign w.
+    pub tangent: [f32; 4],
+    /// TEXCOORD_0 and TEXCOORD_1.
+    pub uv: [[f32; 2]; 2],
+    /// COLOR_0 (RGBA, linear).
+    pub color: [f32; 4],
+}
 
 /// An emitter, as next-event estimation sees it.
 #[derive(Clone, Debug)]
@@ -97,7 +166,11 @@ pub fn luminance(c: Vec3A) -> f32 {
 pub struct Scene {
     pub bvh: Bvh,
     pub triangles: Vec<TriangleInfo>,
+    /// Shading attributes of the triangles that have any.
+    pub vertices: Vec<Vertex>,
     pub materials: Vec<Material>,
+    /// Decoded images and samplers (shared with the BVH's alpha test).
+    pub textures: Arc<TextureSet>,
     pub lights: Vec<Light>,
     /// How next-event estimation chooses among [`Scene::lights`].
     pub selection: LightSelection,
@@ -137,6 +210,8 @@ pub enum SceneError {
     Extras(String),
     #[error("the scene has no triangles to render")]
     NoTriangles,
+    #[error("image {image} ({name}): {msg}")]
+    Image { image: usize, name: String, msg: String },
     #[error("the scene is too large: {0}")]
     TooLarge(String),
     #[error("{path}: {source}")]
@@ -158,6 +233,18 @@ impl Scene {
         match std::panic::catch_unwind(|| gltf_load::load(bytes, base_dir, opts)) {
             Ok(r) => r,
             Err(_) => Err(SceneError::Parse("the glTF parser failed on this file".into())),
+        }
+    }
+
+    /// The camera to render with: `look_from`/`look_at`/`fov` of the settings, when given,
+    /// override the scene's (a validated setting never fails here; a degenerate one falls
+    /// back to the scene's camera).
+    pub fn view(&self, settings: &crate::settings::RenderSettings) -> Camera {
+        let yfov = settings.fov.map(f32::to_radians).unwrap_or_else(|| self.camera.yfov());
+        match (settings.look_from, settings.look_at, settings.fov) {
+            (Some(f), Some(a), _) => Camera::look_at(f.into(), a.into(), yfov).unwrap_or(self.camera),
+            (_, _, Some(_)) => Camera { tan_half_fov: (yfov * 0.5).tan(), ..self.camera },
+            _ => self.camera,
         }
     }
 

@@ -26,7 +26,7 @@ pub mod walk;
 use super::Interaction;
 use super::path::{FirstSegment, PathTracer, Traced};
 use crate::bvh::offset_origin;
-use crate::direct::direct_stratified;
+use super::direct_at;
 use crate::film::Film;
 use crate::integrator::reflect;
 use crate::sampling::{Frame, Sampler, Stream};
@@ -91,6 +91,7 @@ struct SampleResult {
 pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> TileOutput {
     let start = Instant::now();
     let (width, height) = settings.resolve_size(scene);
+    let camera = scene.view(settings);
     let grid = CellGrid { nz: settings.cells_z, nphi: settings.cells_phi, s: settings.supercell };
     let mut st = TileState {
         scene,
@@ -117,7 +118,7 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
         for s in 0..spp {
             let mut sampler = Sampler::new(settings.seed, x, y, s, Stream::Pixel);
             let j = sampler.next_2d();
-            let (o, d) = scene.camera.ray(width, height, x as f32 + j.x, y as f32 + j.y);
+            let (o, d) = camera.ray(width, height, x as f32 + j.x, y as f32 + j.y);
             let r = st.sample(o, d, (x, y, s));
             if r.radiance.is_finite() {
                 sum += DVec3::new(r.radiance.x as f64, r.radiance.y as f64, r.radiance.z as f64);
@@ -162,21 +163,21 @@ impl TileState<'_> {
             l += beta * si.emitted(scene);
             match mat.kind {
                 MaterialKind::Mirror => {
-                    beta *= mat.albedo;
+                    beta *= si.albedo;
                     if beta.max_element() <= 0.0 {
                         return none(l);
                     }
-                    d = reflect(d, si.n);
+                    d = si.to_upper(reflect(d, si.ns));
                     o = offset_origin(si.p, si.n, d);
                 }
                 MaterialKind::Diffuse => {
-                    if mat.albedo.max_element() <= 0.0 {
+                    if si.albedo.max_element() <= 0.0 {
                         return none(l);
                     }
                     let t0 = Instant::now();
                     let mut ds = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Direct);
                     let direct =
-                        direct_stratified(scene, si.p, si.n, self.settings.shadow_rays_per_sample(), &mut ds, &mut self.stats.rays);
+                        direct_at(scene, &si, self.settings.shadow_rays_per_sample(), &mut ds, &mut self.stats.rays);
                     self.stats.tracing_seconds += t0.elapsed().as_secs_f64();
                     let shared = self.settings.share_hemispheres.then(|| {
                         self.pixel_hemispheres.iter().find(|(p, n, m, _)| {
@@ -192,7 +193,7 @@ impl TileState<'_> {
                             r
                         }
                     };
-                    l += beta * mat.albedo * (direct * FRAC_1_PI + indirect);
+                    l += beta * si.albedo * (direct * FRAC_1_PI + indirect);
                     return SampleResult { radiance: l, cells_traced: traced, hit_fraction };
                 }
             }
@@ -204,7 +205,7 @@ impl TileState<'_> {
     /// Returns it with the number of cells traced and the fraction of super-cells the cache filled.
     fn hemisphere(&mut self, si: &Interaction, sampler: Sampler) -> (Vec3A, u32, f32) {
         let g = self.grid;
-        let frame = Frame::new(si.n);
+        let frame = Frame::new(si.ns);
         let x = si.p;
 
         let cluster = if self.settings.reuse_guard == ReuseGuard::Visibility { self.join_cluster(si) } else { 0 };
@@ -244,7 +245,7 @@ impl TileState<'_> {
             }
             let mut cs = sampler.fork(sc as u64);
             let (local, _, _) = g.sample_supercell(sc, cs.next_2d());
-            let dir = frame.to_world(local);
+            let dir = si.to_upper(frame.to_world(local));
             let origin = offset_origin(x, si.n, dir);
             // One cell ray, then `cell_paths` independent continuations from its hit, averaged:
             // a traced cell is reused by many later pixels, so its value is worth refining.
