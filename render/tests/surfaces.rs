@@ -410,7 +410,8 @@ fn normal_map_tilts_the_shading_normal_along_the_generated_tangent() {
     let expect = Vec3A::new(204.0 / 255.0 * 2.0 - 1.0, 128.0 / 255.0 * 2.0 - 1.0, 230.0 / 255.0 * 2.0 - 1.0).normalize();
     assert!((si.ns - expect).length() < 1e-3, "ns {} expected {expect}", si.ns);
     assert_eq!(si.n, Vec3A::Z);
-    // The same map with an explicit TANGENT along −X mirrors the tilt.
+    // The same map with an explicit TANGENT along −X (w = 1, so the bitangent N × T is −Y)
+    // mirrors the tilt in both tangent directions.
     let mut g2 = Gltf::new();
     let tex = g2.texture(&png_rgba(1, 1, &[204, 128, 230, 255]), "image/png", json!({}));
     let m = g2.push("materials", json!({"pbrMetallicRoughness": {"metallicFactor": 0.0}, "normalTexture": {"index": tex}}));
@@ -422,7 +423,7 @@ fn normal_map_tilts_the_shading_normal_along_the_generated_tangent() {
     let scene = g2.load();
     let hit = scene.bvh.intersect(o, Vec3A::NEG_Z, f32::INFINITY).unwrap();
     let si = Interaction::new(&scene, o, Vec3A::NEG_Z, &hit);
-    assert!((si.ns - Vec3A::new(-expect.x, expect.y, expect.z)).length() < 1e-3, "ns {}", si.ns);
+    assert!((si.ns - Vec3A::new(-expect.x, -expect.y, expect.z)).length() < 1e-3, "ns {}", si.ns);
 }
 
 /// A quad whose alpha texture is opaque on its left half only, in front of the camera, and a
