@@ -499,3 +499,21 @@ fn a_scene_without_camera_is_framed_and_look_at_overrides_it() {
         assert!((c[0] - 0.5).abs() < 1e-4, "{c:?}");
     }
 }
+
+#[test]
+fn the_textured_test_scene_loads_cleanly_and_both_integrators_agree() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/scenes/textured.gltf");
+    let scene = Scene::load(&path, &LoadOptions::default()).unwrap_or_else(|e| panic!("{e}"));
+    assert!(scene.warnings.is_empty(), "{:?}", scene.warnings);
+    assert!(scene.bvh.cutouts.is_some(), "the screen is alpha-masked");
+    assert_eq!(scene.textures.textures.len(), 3);
+    assert!(scene.materials.iter().filter(|m| m.base_color_texture.is_some()).count() == 3);
+    assert!(scene.triangles.iter().any(|t| t.attrs & hemifarm_render::scene::ATTR_NORMAL != 0), "the sphere is smooth");
+    assert!(scene.triangles.iter().any(|t| t.attrs & hemifarm_render::scene::ATTR_COLOR != 0), "the sphere has COLOR_0");
+    let lum = |img: &[[f32; 3]]| img.iter().map(|c| 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]).sum::<f32>() / img.len() as f32;
+    let path_img = render(&scene, 32, 64, RenderSettings::default());
+    let hemi_img = render(&scene, 32, 8, RenderSettings { method: hemifarm_render::settings::Method::Hemicache, ..RenderSettings::default() });
+    assert!(path_img.iter().chain(&hemi_img).all(|c| c.iter().all(|v| v.is_finite() && *v >= 0.0)));
+    let (p, h) = (lum(&path_img), lum(&hemi_img));
+    assert!(p > 0.0 && (h / p - 1.0).abs() < 0.05, "mean luminance: path {p}, hemicache {h}");
+}

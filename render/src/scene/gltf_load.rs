@@ -414,7 +414,7 @@ fn load_textures(
             gltf::image::Source::Uri { uri, .. } => read_uri(uri, base_dir),
         };
         let budget = texture::MAX_IMAGE_TEXELS.min(texture::MAX_TOTAL_TEXELS - total);
-        let decoded = bytes.and_then(|b| texture::decode(&b, budget));
+        let decoded = bytes.map_err(texture::DecodeError::Invalid).and_then(|b| texture::decode(&b, budget));
         match decoded {
             Ok(image) => {
                 total += image.width as u64 * image.height as u64;
@@ -422,8 +422,8 @@ fn load_textures(
             }
             // Too many texels is a resource limit, not a broken file: refuse the scene rather
             // than render it without its textures.
-            Err(msg) if msg.contains("texels") => return Err(ierr(msg)),
-            Err(msg) => {
+            Err(texture::DecodeError::TooLarge(msg)) => return Err(ierr(msg)),
+            Err(texture::DecodeError::Invalid(msg)) => {
                 warnings.push(format!("image {} ({iname}): {msg}; textures using it are ignored (constant factors used)", img.index()));
                 set.images.push(texture::Image { width: 0, height: 0, rgba: Vec::new() });
             }

@@ -186,15 +186,24 @@ fn sniff(bytes: &[u8]) -> Option<Format> {
     }
 }
 
+/// Why an image was not decoded.
+#[derive(Debug)]
+pub enum DecodeError {
+    /// Its header claims more texels than allowed (a decompression bomb, or just too big).
+    TooLarge(String),
+    /// It is not a PNG or JPEG, or it is corrupt.
+    Invalid(String),
+}
+
 /// Decodes a PNG or JPEG into RGBA8, refusing it from its header when it has more than
 /// `budget` texels (the smaller of the per-image limit and what the scene has left).
-pub fn decode(bytes: &[u8], budget: u64) -> Result<Image, String> {
+pub fn decode(bytes: &[u8], budget: u64) -> Result<Image, DecodeError> {
     let too_big = |w: u64, h: u64| {
-        format!(
+        DecodeError::TooLarge(format!(
             "is {w}×{h} = {} texels, more than the {} allowed (at most {MAX_IMAGE_TEXELS} per image and {MAX_TOTAL_TEXELS} per scene)",
             w * h,
             budget
-        )
+        ))
     };
     match sniff(bytes) {
         Some(Format::Png) => {
@@ -202,18 +211,18 @@ pub fn decode(bytes: &[u8], budget: u64) -> Result<Image, String> {
             // Expand palettes and low bit depths, strip 16-bit to 8.
             dec.set_transformations(png::Transformations::normalize_to_color8());
             let (w, h) = {
-                let info = dec.read_header_info().map_err(|e| format!("is not a readable PNG: {e}"))?;
+                let info = dec.read_header_info().map_err(|e| DecodeError::Invalid(format!("is not a readable PNG: {e}")))?;
                 (info.width as u64, info.height as u64)
             };
             if w * h > budget || w == 0 || h == 0 {
-                return Err(if w == 0 || h == 0 { "has zero size".into() } else { too_big(w, h) });
+                return Err(if w == 0 || h == 0 { DecodeError::Invalid("has zero size".into()) } else { too_big(w, h) });
             }
             // The decoder's own allocation limit, set above what this image needs.
             dec.set_limits(png::Limits { bytes: (w * h * 8 + (1 << 20)) as usize });
-            let mut reader = dec.read_info().map_err(|e| format!("is not a readable PNG: {e}"))?;
-            let size = reader.output_buffer_size().ok_or("is too large to decode")?;
+            let mut reader = dec.read_info().map_err(|e| DecodeError::Invalid(format!("is not a readable PNG: {e}")))?;
+            let size = reader.output_buffer_size().ok_or_else(|| DecodeError::Invalid("is too large to decode".into()))?;
             let mut buf = vec![0u8; size];
-            let out = reader.next_frame(&mut buf).map_err(|e| format!("does not decode as PNG: {e}"))?;
+            let out = reader.next_frame(&mut buf).map_err(|e| DecodeError::Invalid(format!("does not decode as PNG: {e}")))?;
             let data = &buf[..out.buffer_size()];
             let n = (out.width as usize) * (out.height as usize);
             let rgba = match out.color_type {
@@ -221,20 +230,20 @@ pub fn decode(bytes: &[u8], budget: u64) -> Result<Image, String> {
                 png::ColorType::Rgb => expand(data, out.line_size, out.width, 3, |p| [p[0], p[1], p[2], 255]),
                 png::ColorType::GrayscaleAlpha => expand(data, out.line_size, out.width, 2, |p| [p[0], p[0], p[0], p[1]]),
                 png::ColorType::Grayscale => expand(data, out.line_size, out.width, 1, |p| [p[0], p[0], p[0], 255]),
-                png::ColorType::Indexed => return Err("is an indexed PNG that did not expand".into()),
+                png::ColorType::Indexed => return Err(DecodeError::Invalid("is an indexed PNG that did not expand".into())),
             };
-            finish(out.width, out.height, rgba, n)
+            finish(out.width, out.height, rgba, n).map_err(DecodeError::Invalid)
         }
         Some(Format::Jpeg) => {
             let mut dec = jpeg_decoder::Decoder::new(std::io::Cursor::new(bytes));
-            dec.read_info().map_err(|e| format!("is not a readable JPEG: {e}"))?;
-            let info = dec.info().ok_or("is not a readable JPEG: no frame header")?;
+            dec.read_info().map_err(|e| DecodeError::Invalid(format!("is not a readable JPEG: {e}")))?;
+            let info = dec.info().ok_or_else(|| DecodeError::Invalid("is not a readable JPEG: no frame header".into()))?;
             let (w, h) = (info.width as u64, info.height as u64);
             if w * h > budget || w == 0 || h == 0 {
-                return Err(if w == 0 || h == 0 { "has zero size".into() } else { too_big(w, h) });
+                return Err(if w == 0 || h == 0 { DecodeError::Invalid("has zero size".into()) } else { too_big(w, h) });
             }
             dec.set_max_decoding_buffer_size((w * h * 4 + (1 << 20)) as usize);
-            let data = dec.decode().map_err(|e| format!("does not decode as JPEG: {e}"))?;
+            let data = dec.decode().map_err(|e| DecodeError::Invalid(format!("does not decode as JPEG: {e}")))?;
             let (w32, h32) = (info.width as u32, info.height as u32);
             let line = |bpp: usize| w32 as usize * bpp;
             let rgba = match info.pixel_format {
@@ -248,9 +257,9 @@ pub fn decode(bytes: &[u8], budget: u64) -> Result<Image, String> {
                     [c(p[0]), c(p[1]), c(p[2]), 255]
                 }),
             };
-            finish(w32, h32, rgba, (w * h) as usize)
+            finish(w32, h32, rgba, (w * h) as usize).map_err(DecodeError::Invalid)
         }
-        None => Err("is neither PNG nor JPEG (only image/png and image/jpeg are supported)".into()),
+        None => Err(DecodeError::Invalid("is neither PNG nor JPEG (only image/png and image/jpeg are supported)".into())),
     }
 }
 
