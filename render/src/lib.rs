@@ -15,6 +15,7 @@
 //! - [`rect`]: pixel rectangles and the tile grid.
 //! - [`tile`]: `render_tile(scene, settings, rect)`, the unit of work everywhere.
 //! - [`render`]: a whole frame on a local thread pool.
+//! - [`frames`]: frame lists ("1-48", "1-48:2", "1,5,9") and `out_####.exr` output names.
 //! - [`film`]: float channels, EXR and PNG output, tone mapping for previews.
 //! - [`image_metrics`]: relMSE, RMSE, mean luminance, box downsampling — the one definition.
 //! - [`settings`], [`stats`]: what to render, and what rendering it took.
@@ -28,6 +29,7 @@ pub mod bvh;
 pub mod camera;
 pub mod direct;
 pub mod film;
+pub mod frames;
 pub mod image_metrics;
 pub mod integrator;
 pub mod rect;
@@ -42,6 +44,6 @@ pub mod wire;
 pub use integrator::TileOutput;
 pub use rect::{Rect, plan_tiles};
 pub use render::{Frame, FrameOptions, render_frame};
-pub use scene::{LoadOptions, Scene, SceneError};
+pub use scene::{FrameTime, LoadOptions, Scene, SceneError};
 pub use settings::{Method, RenderSettings};
 pub use tile::render_tile;

@@ -160,6 +160,17 @@ pub struct RenderSettings {
     /// gives every sample its own.
     #[cfg_attr(feature = "cli", arg(long = "no-shared-hemispheres", action = clap::ArgAction::SetFalse))]
     pub share_hemispheres: bool,
+
+    // --- animation ---------------------------------------------------------------------------
+    /// Animation frame to render, at time frame / fps (default: the rest pose, unanimated).
+    #[cfg_attr(feature = "cli", arg(long))]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub frame: Option<u32>,
+    /// Frames per second that map frames to animation time (default: the scene's extras.fps,
+    /// else 24).
+    #[cfg_attr(feature = "cli", arg(long))]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fps: Option<f32>,
 }
 
 /// The defaults of every setting (what `RenderSettings::default()` and the flags start from).
@@ -183,6 +194,8 @@ pub const DEFAULT_SETTINGS: RenderSettings = RenderSettings {
     projection: Projection::Fast,
     cell_paths: 1,
     share_hemispheres: true,
+    frame: None,
+    fps: None,
 };
 
 impl Default for RenderSettings {
@@ -277,6 +290,17 @@ impl RenderSettings {
         }
         if self.cell_paths == 0 || self.cell_paths > MAX_CELL_PATHS {
             return Err(format!("cell_paths {} must be within 1..={MAX_CELL_PATHS}", self.cell_paths));
+        }
+        if let Some(f) = self.frame {
+            if f > crate::frames::MAX_FRAME {
+                return Err(format!("frame {f} exceeds {}", crate::frames::MAX_FRAME));
+            }
+        }
+        if let Some(fps) = self.fps {
+            let max = crate::scene::animation::MAX_FPS;
+            if !(fps.is_finite() && fps > 0.0 && fps <= max) {
+                return Err(format!("fps {fps} must be within (0, {max}]"));
+            }
         }
         Ok(())
     }

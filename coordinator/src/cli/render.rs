@@ -1,4 +1,5 @@
-//! `hemifarm render`: one frame on this machine, no server.
+//! `hemifarm render`: one frame, or a frame range of the scene's animation, on this machine, no
+//! server.
 
 use hemifarm_render::RenderSettings;
 use anyhow::{Context, Result, bail};
@@ -6,15 +7,20 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
-use hemifarm_render::{FrameOptions, LoadOptions, Scene, render_frame};
+use hemifarm_render::frames::{FrameList, frame_path, has_frame_pattern};
+use hemifarm_render::{FrameOptions, FrameTime, LoadOptions, Scene, render_frame};
 
 #[derive(Args, Debug)]
 pub struct RenderCmd {
     /// The scene (.gltf or .glb).
     pub scene: PathBuf,
-    /// Output EXR (linear float32 R, G, B plus statistics channels).
+    /// Output EXR (linear float32 R, G, B plus statistics channels). With --frames, the last
+    /// run of `#` in its name becomes the zero-padded frame number (out_####.exr).
     #[arg(short = 'o', long = "output")]
     pub output: PathBuf,
+    /// Frames of the scene's animation to render, one EXR each: "1-48", "1-48:2", "1,5,9".
+    #[arg(long, conflicts_with = "frame")]
+    pub frames: Option<String>,
     #[command(flatten)]
     pub render: RenderSettings,
     /// Render threads (default: all cores). The image does not depend on it.
@@ -36,16 +42,54 @@ pub struct RenderCmd {
 }
 
 pub fn run(cmd: RenderCmd) -> Result<()> {
-    let settings = cmd.render.clone();
-    settings.validate().map_err(|e| anyhow::anyhow!("invalid settings: {e}"))?;
+    cmd.render.validate().map_err(|e| anyhow::anyhow!("invalid settings: {e}"))?;
     if cmd.tile == 0 || cmd.tile > 4096 {
         bail!("--tile {} must be within 1..=4096", cmd.tile);
     }
+    let Some(list) = &cmd.frames else {
+        // One frame (--frame N, or the rest pose) writes exactly -o.
+        return render_one(&cmd, &cmd.render, &cmd.output, cmd.preview.as_deref(), cmd.stats.as_deref(), true);
+    };
+    let list = FrameList::parse(list).map_err(|e| anyhow::anyhow!("--frames: {e}"))?;
+    let outputs = [Some(&cmd.output), cmd.preview.as_ref(), cmd.stats.as_ref()];
+    if list.len() > 1 {
+        if let Some(p) = outputs.into_iter().flatten().find(|p| !has_frame_pattern(p)) {
+            bail!("--frames renders {} frames: {} needs a # run for the frame number (e.g. out_####.exr)", list.len(), p.display());
+        }
+    }
+    // Check every frame against the animation before rendering any.
+    let first = FrameTime { frame: Some(list.frames()[0]), fps: cmd.render.fps };
+    let opts = LoadOptions { camera: cmd.render.camera.map(|c| c as usize), ..Default::default() };
+    let probe = Scene::load_frame(&cmd.scene, &opts, first).with_context(|| format!("cannot render {}", cmd.scene.display()))?;
+    list.check_animation(probe.animation.as_ref()).map_err(|e| anyhow::anyhow!("--frames {}: {e}", cmd.frames.as_deref().unwrap_or("")))?;
+    drop(probe);
+    for (i, &f) in list.frames().iter().enumerate() {
+        // Each frame is rendered exactly as `--frame f` would render it.
+        let settings = hemifarm_render::RenderSettings { frame: Some(f), ..cmd.render.clone() };
+        let preview = cmd.preview.as_ref().map(|p| frame_path(p, f));
+        let stats = cmd.stats.as_ref().map(|p| frame_path(p, f));
+        render_one(&cmd, &settings, &frame_path(&cmd.output, f), preview.as_deref(), stats.as_deref(), i == 0)?;
+    }
+    Ok(())
+}
+
+/// Renders one frame of `settings` to `output` (and the optional preview and statistics).
+fn render_one(
+    cmd: &RenderCmd,
+    settings: &hemifarm_render::RenderSettings,
+    output: &std::path::Path,
+    preview: Option<&std::path::Path>,
+    stats: Option<&std::path::Path>,
+    show_warnings: bool,
+) -> Result<()> {
     let load_start = Instant::now();
     let opts = LoadOptions { camera: settings.camera.map(|c| c as usize), ..Default::default() };
-    let scene = Scene::load(&cmd.scene, &opts).with_context(|| format!("cannot render {}", cmd.scene.display()))?;
-    for w in &scene.warnings {
-        eprintln!("warning: {}: {w}", cmd.scene.display());
+    let scene = Scene::load_frame(&cmd.scene, &opts, FrameTime::from_settings(settings))
+        .with_context(|| format!("cannot render {}", cmd.scene.display()))?;
+    if show_warnings {
+        for w in &scene.warnings {
+            eprintln!("warning: {}: {w}", cmd.scene.display());
+        }
     }
     let load_seconds = load_start.elapsed().as_secs_f64();
 
@@ -66,21 +110,21 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
         }
     };
     let frame_opts = FrameOptions { threads: cmd.threads, tile_size: cmd.tile, reverse_order: false };
-    let frame = render_frame(&scene, &settings, &frame_opts, &progress)?;
+    let frame = render_frame(&scene, settings, &frame_opts, &progress)?;
     bar.finish_and_clear();
 
-    frame.film.write_exr(&cmd.output).with_context(|| format!("cannot write {}", cmd.output.display()))?;
-    if let Some(p) = &cmd.preview {
+    frame.film.write_exr(output).with_context(|| format!("cannot write {}", output.display()))?;
+    if let Some(p) = preview {
         frame.film.write_preview_png(p).with_context(|| format!("cannot write {}", p.display()))?;
     }
     let (w, h) = (frame.film.rect.w, frame.film.rect.h);
-    if let Some(p) = &cmd.stats {
+    if let Some(p) = stats {
         let mut j = frame.stats.to_json(frame.seconds, w, h, settings.spp(), settings.method.name());
         j["load_seconds"] = serde_json::json!(load_seconds);
         j["triangles"] = serde_json::json!(scene.triangle_count);
         j["threads"] = serde_json::json!(if cmd.threads == 0 { rayon::current_num_threads() } else { cmd.threads });
         j["tile"] = serde_json::json!(cmd.tile);
-        j["settings"] = serde_json::to_value(&settings)?;
+        j["settings"] = serde_json::to_value(settings)?;
         std::fs::write(p, serde_json::to_string_pretty(&j)?).with_context(|| format!("cannot write {}", p.display()))?;
     }
     if !cmd.quiet {
@@ -93,7 +137,7 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
             settings.spp(),
             frame.seconds,
             frame.stats.rays.total() as f64 / frame.seconds.max(1e-9) / 1e6,
-            cmd.output.display()
+            output.display()
         );
     }
     Ok(())

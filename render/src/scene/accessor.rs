@@ -7,14 +7,14 @@ use super::SceneError;
 use gltf::accessor::{DataType, Dimensions};
 
 /// The byte range and layout of one accessor, resolved and checked against its buffer.
-struct Layout<'b> {
-    bytes: &'b [u8],
-    offset: usize,
-    stride: usize,
-    count: usize,
+pub(super) struct Layout<'b> {
+    pub bytes: &'b [u8],
+    pub offset: usize,
+    pub stride: usize,
+    pub count: usize,
 }
 
-fn layout<'b>(acc: &gltf::Accessor, buffers: &'b [Vec<u8>], elem_size: usize) -> Result<Layout<'b>, SceneError> {
+pub(super) fn layout<'b>(acc: &gltf::Accessor, buffers: &'b [Vec<u8>], elem_size: usize) -> Result<Layout<'b>, SceneError> {
     let bad = |msg: String| SceneError::Accessor { accessor: acc.index(), msg };
     if acc.sparse().is_some() {
         return Err(bad("sparse accessors are not supported".into()));

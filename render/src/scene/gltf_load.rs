@@ -1,6 +1,7 @@
 //! glTF 2.0 → [`Scene`], per the conventions in `tests/scenes/README.md`.
 
 use super::accessor::{read_indices, read_vec3};
+use super::animation::{self, Animations, FrameTime};
 use super::{Light, LightSelection, Material, MaterialKind, NO_LIGHT, Scene, SceneError, TriangleInfo};
 use crate::bvh::Bvh;
 use crate::camera::Camera;
@@ -44,7 +45,7 @@ struct CameraNode {
     perspective: Option<(f32, Option<f32>)>,
 }
 
-pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) -> Result<Scene, SceneError> {
+pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions, at: FrameTime) -> Result<Scene, SceneError> {
     let gltf = gltf::Gltf::from_slice(bytes).map_err(|e| SceneError::Parse(e.to_string()))?;
     let doc = gltf.document;
     let mut warnings: Vec<String> = Vec::new();
@@ -54,6 +55,10 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) ->
 
     let scene = doc.default_scene().or_else(|| doc.scenes().next()).ok_or(SceneError::NoScene)?;
     let extras = parse_extras(&scene)?;
+    let animations = Animations::parse(&doc, &buffers, &mut warnings)?;
+    let animation = animation::resolve(animations.as_ref(), at, animation::extras_fps(&scene)?, &mut warnings)?;
+    // Node transforms come from the animation at this time; `None` keeps the rest pose.
+    let pose = animations.as_ref().zip(animation.as_ref().and_then(|a| a.time));
 
     let materials = load_materials(&doc, &mut warnings)?;
     // glTF's default material (no `material` on a primitive): white Lambertian.
@@ -73,7 +78,9 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) ->
         if depth > 256 {
             return Err(node_err(&node, "node hierarchy is deeper than 256 levels (a cycle?)"));
         }
-        let local = Mat4::from_cols_array_2d(&node.transform().matrix());
+        let local = pose
+            .and_then(|(a, t)| a.local(&node, t))
+            .unwrap_or_else(|| Mat4::from_cols_array_2d(&node.transform().matrix()));
         if !local.is_finite() {
             return Err(node_err(&node, "transform is not finite"));
         }
@@ -219,6 +226,7 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) ->
         resolution: extras.resolution,
         warnings,
         triangle_count,
+        animation,
     })
 }
 
@@ -295,10 +303,6 @@ fn warn_unsupported(doc: &gltf::Document, warnings: &mut Vec<String>) {
         if !SUPPORTED_EXTENSIONS.contains(&ext) {
             warnings.push(format!("extension {ext} is not supported and is ignored"));
         }
-    }
-    let animations = doc.animations().count();
-    if animations > 0 {
-        warnings.push(format!("{animations} animation(s) ignored: the scene renders at its rest pose"));
     }
     if doc.skins().count() > 0 {
         warnings.push("skins are ignored".into());

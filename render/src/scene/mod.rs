@@ -6,6 +6,7 @@
 //! misrendered; whatever cannot be rendered at all is a [`SceneError`] that names the fault.
 
 mod accessor;
+pub mod animation;
 mod gltf_load;
 
 use crate::bvh::Bvh;
@@ -13,6 +14,7 @@ use crate::camera::Camera;
 use glam::Vec3A;
 use std::path::Path;
 
+pub use animation::{AnimationInfo, FrameTime};
 pub use gltf_load::LoadOptions;
 
 /// How a surface scatters light.
@@ -110,6 +112,9 @@ pub struct Scene {
     pub warnings: Vec<String>,
     /// Polygon (triangle) count after loading.
     pub triangle_count: usize,
+    /// The animation's extent and the time this scene was built at; `None` when the file has
+    /// no node animation.
+    pub animation: Option<AnimationInfo>,
 }
 
 /// Why a scene cannot be rendered. Each variant names the part of the file at fault.
@@ -133,6 +138,10 @@ pub enum SceneError {
     Light { light: usize, msg: String },
     #[error("camera: {0}")]
     Camera(String),
+    #[error("animation {animation} ({name}) {part}: {msg}")]
+    Animation { animation: usize, name: String, part: String, msg: String },
+    #[error("{0}")]
+    Frame(String),
     #[error("scenes[0].extras: {0}")]
     Extras(String),
     #[error("the scene has no triangles to render")]
@@ -146,16 +155,28 @@ pub enum SceneError {
 impl Scene {
     /// Loads a `.gltf` or `.glb` file; external buffers resolve relative to its folder.
     pub fn load(path: &Path, opts: &LoadOptions) -> Result<Scene, SceneError> {
+        Self::load_frame(path, opts, FrameTime::default())
+    }
+
+    /// Loads a scene posed at one frame of its animation (`FrameTime::default()`: the rest
+    /// pose). The CLI and the farm both build frames through this, so a frame is the same
+    /// wherever and in whichever range it is rendered.
+    pub fn load_frame(path: &Path, opts: &LoadOptions, at: FrameTime) -> Result<Scene, SceneError> {
         let bytes = std::fs::read(path).map_err(|e| SceneError::Io { path: path.display().to_string(), source: e })?;
-        Self::from_gltf_slice(&bytes, path.parent(), opts)
+        Self::from_gltf_slice_frame(&bytes, path.parent(), opts, at)
     }
 
     /// Loads a scene from the bytes of a `.gltf` or `.glb`. With `base_dir` `None`, buffers must
     /// be embedded (data URIs or the GLB binary chunk), as for scenes submitted over HTTP.
     pub fn from_gltf_slice(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) -> Result<Scene, SceneError> {
+        Self::from_gltf_slice_frame(bytes, base_dir, opts, FrameTime::default())
+    }
+
+    /// [`Scene::from_gltf_slice`] posed at one frame (see [`Scene::load_frame`]).
+    pub fn from_gltf_slice_frame(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions, at: FrameTime) -> Result<Scene, SceneError> {
         // The gltf crate is trusted not to panic on validated input; if it ever does on hostile
         // input, that must still be a clean refusal rather than a crashed worker.
-        match std::panic::catch_unwind(|| gltf_load::load(bytes, base_dir, opts)) {
+        match std::panic::catch_unwind(|| gltf_load::load(bytes, base_dir, opts, at)) {
             Ok(r) => r,
             Err(_) => Err(SceneError::Parse("the glTF parser failed on this file".into())),
         }
