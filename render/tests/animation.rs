@@ -38,7 +38,8 @@ fn centre_of_material(s: &Scene, m: u32) -> Vec3A {
     for (i, t) in s.triangles.iter().enumerate() {
         if t.material == m {
             let rt = &s.bvh.tris[i];
-            for p in [rt.v0, rt.v0 + rt.e1, rt.v0 + rt.e2] {
+            // obvhs keeps e1 = v0 − v1 and e2 = v2 − v0.
+            for p in [rt.v0, rt.v0 - rt.e1, rt.v0 + rt.e2] {
                 let p = Vec3A::from(p);
                 lo = lo.min(p);
                 hi = hi.max(p);
@@ -85,7 +86,7 @@ fn the_cube_moves_and_the_walls_stay() {
     let h = |s: &Scene| {
         let ys: Vec<f32> = (0..s.triangles.len()).filter(|&i| s.triangles[i].material == cube).flat_map(|i| {
             let t = &s.bvh.tris[i];
-            [t.v0.y, t.v0.y + t.e1.y, t.v0.y + t.e2.y]
+            [t.v0.y, t.v0.y - t.e1.y, t.v0.y + t.e2.y]
         }).collect();
         ys.iter().cloned().fold(f32::MIN, f32::max) - ys.iter().cloned().fold(f32::MAX, f32::min)
     };
@@ -177,7 +178,10 @@ fn bad_animations_and_frames_are_refused_naming_the_fault() {
     refuse("NaN time", load_at(&with_animation(gltf("room.gltf"), &[0.0, f32::NAN], &[[0.0; 3]; 2], "STEP"), at), &["non-finite time"]);
     let mut missing = ok.clone();
     missing["animations"][0]["channels"][0]["target"]["node"] = json!(42);
-    refuse("missing node", load_at(&missing, at), &["animations[0].channels[0].target.node"]);
+    refuse("missing node", load_at(&missing, at), &["animation 0 (broken) channel 0", "targets node 42", "10 nodes"]);
+    let mut path = ok.clone();
+    path["animations"][0]["channels"][0]["target"]["path"] = json!("colour");
+    refuse("unknown path", load_at(&path, at), &["channel 0", "unknown target path"]);
     // Frames: past the end, on a still scene, and a bad frame rate in the file.
     refuse("past the end", load_at(&ok, FrameTime::frame(25)), &["frame 25", "past the end", "last frame is 24"]);
     refuse("still scene", load_at(&gltf("room.gltf"), FrameTime::frame(3)), &["frame 3", "no animation"]);
@@ -283,7 +287,7 @@ fn render_frames(name: &str, frames: &[u32], s: &RenderSettings) -> (Vec<Film>, 
 #[ignore = "a measurement: cargo test --release -p hemifarm-render --test animation -- --ignored flicker --nocapture"]
 fn flicker_table() {
     let frames: Vec<u32> = (12..17).collect();
-    let size = 96;
+    let size = 64;
     let ref_spp = 2048;
     println!("| scene | method | spp | s/frame | difference relMSE | static pixels | static temporal variance |");
     println!("|---|---|---|---|---|---|---|");

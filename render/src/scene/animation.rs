@@ -207,11 +207,16 @@ impl Animations {
                     part: format!("channel {ci} (sampler {})", sampler.index()),
                     msg,
                 };
-                let node = ch.target().node();
-                if node.index() >= out.by_node.len() {
-                    return Err(err(format!("targets node {}, which does not exist", node.index())));
+                // The gltf crate does not validate a channel's target and panics on a bad one,
+                // so it is checked on the JSON first.
+                let target = &doc.as_json().animations[anim.index()].channels[ci].target;
+                if target.node.value() >= out.by_node.len() {
+                    return Err(err(format!("targets node {}, but the file has {} nodes", target.node.value(), out.by_node.len())));
                 }
-                let property = ch.target().property();
+                let gltf::json::validation::Checked::Valid(property) = target.path else {
+                    return Err(err("has an unknown target path (expected translation, rotation, scale or weights)".into()));
+                };
+                let node = ch.target().node();
                 if property == Property::MorphTargetWeights {
                     warnings.push(format!(
                         "animation {} ({aname}) channel {ci}: morph target weights are ignored",
