@@ -16,6 +16,7 @@
 //! - [`tile`]: `render_tile(scene, settings, rect)`, the unit of work everywhere.
 //! - [`passes`]: progressive passes (pass seeds, shifted tile grids, mean and variance).
 //! - [`render`]: a whole frame on a local thread pool, one pass or many.
+//! - [`frames`]: frame lists ("1-48", "1-48:2", "1,5,9") and `out_####.exr` output names.
 //! - [`film`]: float channels, EXR and PNG output, tone mapping for previews.
 //! - [`denoise`]: the denoiser's features (albedo, normal) and OIDN, loaded at run time.
 //! - [`image_metrics`]: relMSE, RMSE, mean luminance, box downsampling — the one definition.
@@ -31,6 +32,7 @@ pub mod camera;
 pub mod denoise;
 pub mod direct;
 pub mod film;
+pub mod frames;
 pub mod image_metrics;
 pub mod integrator;
 pub mod passes;
@@ -47,6 +49,6 @@ pub use integrator::TileOutput;
 pub use rect::{Rect, plan_tiles};
 pub use passes::render_tile_pass;
 pub use render::{Frame, FrameOptions, render_frame, render_pass};
-pub use scene::{LoadOptions, Scene, SceneError};
+pub use scene::{FrameTime, LoadOptions, Scene, SceneError};
 pub use settings::{Method, RenderSettings};
 pub use tile::render_tile;

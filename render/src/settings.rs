@@ -199,6 +199,17 @@ pub struct RenderSettings {
     #[cfg_attr(feature = "cli", arg(long = "no-adaptive", action = clap::ArgAction::SetFalse))]
     pub adaptive: bool,
 
+    // --- animation ---------------------------------------------------------------------------
+    /// Animation frame to render, at time frame / fps (default: the rest pose, unanimated).
+    #[cfg_attr(feature = "cli", arg(long))]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub frame: Option<u32>,
+    /// Frames per second that map frames to animation time (default: the scene's extras.fps,
+    /// else 24).
+    #[cfg_attr(feature = "cli", arg(long))]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fps: Option<f32>,
+
     // --- output ------------------------------------------------------------------------------
     /// Denoise the finished frame with Intel Open Image Denoise (RT filter, HDR, prefiltered
     /// albedo and normal): R, G, B become the denoised beauty, `noisy.R/G/B` keep the raw one.
@@ -244,6 +255,8 @@ pub const DEFAULT_SETTINGS: RenderSettings = RenderSettings {
     time_limit: None,
     adaptive: true,
     denoise: false,
+    frame: None,
+    fps: None,
 };
 
 impl Default for RenderSettings {
@@ -393,6 +406,17 @@ impl RenderSettings {
         if let Some(fov) = self.fov {
             if !(fov.is_finite() && fov > 0.0 && fov < 180.0) {
                 return Err(format!("fov {fov} must be within (0, 180) degrees"));
+            }
+        }
+        if let Some(f) = self.frame {
+            if f > crate::frames::MAX_FRAME {
+                return Err(format!("frame {f} exceeds {}", crate::frames::MAX_FRAME));
+            }
+        }
+        if let Some(fps) = self.fps {
+            let max = crate::scene::animation::MAX_FPS;
+            if !(fps.is_finite() && fps > 0.0 && fps <= max) {
+                return Err(format!("fps {fps} must be within (0, {max}]"));
             }
         }
         Ok(())
