@@ -42,6 +42,6 @@ pub mod wire;
 pub use integrator::TileOutput;
 pub use rect::{Rect, plan_tiles};
 pub use render::{Frame, FrameOptions, render_frame};
-pub use scene::{LoadOptions, Scene, SceneError};
+pub use scene::{Limits, LoadOptions, Scene, SceneError};
 pub use settings::{Method, RenderSettings};
 pub use tile::render_tile;

@@ -1,12 +1,14 @@
 //! glTF 2.0 → [`Scene`], per the conventions in `tests/scenes/README.md`.
 
 use super::accessor::{read_indices, read_vec3};
+use super::limits::{At, Budget, Limits, check_expansion};
 use super::{Light, LightSelection, Material, MaterialKind, NO_LIGHT, Scene, SceneError, TriangleInfo};
 use crate::bvh::Bvh;
 use crate::camera::Camera;
 use base64::Engine;
 use glam::{Mat4, Vec3A};
-use std::collections::BTreeSet;
+use std::collections::{BTreeSet, HashMap};
+use std::rc::Rc;
 use std::path::Path;
 
 /// KHR_lights_punctual intensities are photometric (candela); radiometric W/sr = cd / 683.
@@ -44,7 +46,69 @@ struct CameraNode {
     perspective: Option<(f32, Option<f32>)>,
 }
 
-pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) -> Result<Scene, SceneError> {
+/// One step of the depth-first node walk: visit a node under its parent's transform at a
+/// depth, or leave a node (its subtree is done, so it is no longer an ancestor).
+enum Step<'a> {
+    Enter(gltf::Node<'a>, Mat4, usize),
+    Leave(usize),
+}
+
+/// A primitive's checked vertex data, in model space.
+struct PrimData {
+    positions: Vec<[f32; 3]>,
+    /// Triangle list indices, each checked against `positions`.
+    indices: Vec<u32>,
+}
+
+/// Primitives already read, keyed by (mesh, primitive): an instanced mesh is read and
+/// validated once, and its accessors count once against `max_accessor_bytes`.
+struct PrimCache {
+    prims: HashMap<(usize, usize), Rc<PrimData>>,
+}
+
+impl PrimCache {
+    fn new() -> Self {
+        PrimCache { prims: HashMap::new() }
+    }
+
+    fn get(
+        &mut self,
+        mesh: &gltf::Mesh,
+        prim: &gltf::Primitive,
+        buffers: &[Vec<u8>],
+        budget: &mut Budget,
+    ) -> Result<Rc<PrimData>, SceneError> {
+        if let Some(d) = self.prims.get(&(mesh.index(), prim.index())) {
+            return Ok(d.clone());
+        }
+        let perr = |msg: String| SceneError::Primitive { mesh: mesh.index(), name: name(mesh.name()).to_string(), primitive: prim.index(), msg };
+        let pos_acc = prim.get(&gltf::Semantic::Positions).ok_or_else(|| perr("has no POSITION attribute".into()))?;
+        budget.accessor_bytes(pos_acc.index(), pos_acc.count() as u64 * 12)?;
+        let positions = read_vec3(&pos_acc, buffers)?;
+        let indices = match prim.indices() {
+            Some(acc) => {
+                budget.accessor_bytes(acc.index(), acc.count() as u64 * acc.data_type().size() as u64)?;
+                read_indices(&acc, buffers)?
+            }
+            None => (0..positions.len() as u32).collect(),
+        };
+        if indices.len() % 3 != 0 {
+            return Err(perr(format!("has {} indices, not a multiple of 3", indices.len())));
+        }
+        if let Some(bad) = indices.iter().find(|&&i| i as usize >= positions.len()) {
+            return Err(perr(format!(
+                "index {bad} is out of range: the POSITION accessor {} has {} vertices",
+                pos_acc.index(),
+                positions.len()
+            )));
+        }
+        let d = Rc::new(PrimData { positions, indices });
+        self.prims.insert((mesh.index(), prim.index()), d.clone());
+        Ok(d)
+    }
+}
+
+pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions, limits: &Limits) -> Result<Scene, SceneError> {
     let gltf = gltf::Gltf::from_slice(bytes).map_err(|e| SceneError::Parse(e.to_string()))?;
     let doc = gltf.document;
     let mut warnings: Vec<String> = Vec::new();
@@ -62,24 +126,47 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) ->
     materials.push(Material { name: "default".into(), kind: MaterialKind::Diffuse, albedo: Vec3A::ONE, emission: Vec3A::ZERO });
 
     // Walk the node hierarchy, depth first, collecting world-space triangles, lights and cameras.
+    // Every visit counts against `limits` (a node under two parents is walked twice), so the
+    // walk's work is bounded by what the limits accept; `on_path` finds cycles.
+    check_expansion(&doc, &scene, limits)?;
+    let mut budget = Budget::new(limits);
+    let mut on_path = vec![false; doc.nodes().count()];
+    let mut prims: PrimCache = PrimCache::new();
+    let mut warned_mesh = vec![false; doc.meshes().count()];
+    let mut warned_node = vec![false; doc.nodes().count()];
     let mut tris: Vec<RawTriangle> = Vec::new();
     let mut lights: Vec<Light> = Vec::new();
     let mut cameras: Vec<CameraNode> = Vec::new();
     let mut emitter_groups: Vec<Vec3A> = Vec::new();
     let mut degenerate = 0usize;
-    let mut stack: Vec<(gltf::Node, Mat4, usize)> = scene.nodes().map(|n| (n, Mat4::IDENTITY, 0)).collect();
+    let mut stack: Vec<Step> = scene.nodes().map(|n| Step::Enter(n, Mat4::IDENTITY, 0)).collect();
     stack.reverse();
-    while let Some((node, parent, depth)) = stack.pop() {
-        if depth > 256 {
-            return Err(node_err(&node, "node hierarchy is deeper than 256 levels (a cycle?)"));
+    while let Some(step) = stack.pop() {
+        let (node, parent, depth) = match step {
+            Step::Enter(node, parent, depth) => (node, parent, depth),
+            Step::Leave(index) => {
+                on_path[index] = false;
+                continue;
+            }
+        };
+        let at = At { node: node.index(), name: name(node.name()) };
+        if on_path[node.index()] {
+            return Err(node_err(&node, "is its own ancestor: the node hierarchy has a cycle"));
         }
+        if depth > budget.max_depth() {
+            return Err(node_err(&node, &format!("node hierarchy is deeper than {} levels (limit max_depth)", budget.max_depth())));
+        }
+        budget.visit(&at)?;
         let local = Mat4::from_cols_array_2d(&node.transform().matrix());
         if !local.is_finite() {
             return Err(node_err(&node, "transform is not finite"));
         }
         let world = parent * local;
         if let Some(mesh) = node.mesh() {
-            if node.skin().is_some() || node.weights().is_some() || mesh.weights().is_some() {
+            let first_visit = !std::mem::replace(&mut warned_mesh[mesh.index()], true);
+            if (node.skin().is_some() || node.weights().is_some() || mesh.weights().is_some())
+                && !std::mem::replace(&mut warned_node[node.index()], true)
+            {
                 warnings.push(format!("node {} ({}): skinning and morph weights are ignored", node.index(), name(node.name())));
             }
             for prim in mesh.primitives() {
@@ -90,36 +177,27 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) ->
                     msg,
                 };
                 if prim.mode() != gltf::mesh::Mode::Triangles {
-                    warnings.push(format!(
-                        "mesh {} ({}) primitive {}: mode {:?} is not supported (only TRIANGLES); skipped",
-                        mesh.index(),
-                        name(mesh.name()),
-                        prim.index(),
-                        prim.mode()
-                    ));
+                    if first_visit {
+                        warnings.push(format!(
+                            "mesh {} ({}) primitive {}: mode {:?} is not supported (only TRIANGLES); skipped",
+                            mesh.index(),
+                            name(mesh.name()),
+                            prim.index(),
+                            prim.mode()
+                        ));
+                    }
                     continue;
                 }
-                if prim.morph_targets().next().is_some() {
+                if first_visit && prim.morph_targets().next().is_some() {
                     warnings.push(format!("mesh {} primitive {}: morph targets are ignored", mesh.index(), prim.index()));
                 }
-                let pos_acc = prim.get(&gltf::Semantic::Positions).ok_or_else(|| perr("has no POSITION attribute".into()))?;
-                let positions = read_vec3(&pos_acc, &buffers)?;
-                let indices = match prim.indices() {
-                    Some(acc) => read_indices(&acc, &buffers)?,
-                    None => (0..positions.len() as u32).collect(),
-                };
-                if indices.len() % 3 != 0 {
-                    return Err(perr(format!("has {} indices, not a multiple of 3", indices.len())));
-                }
-                if let Some(bad) = indices.iter().find(|&&i| i as usize >= positions.len()) {
-                    return Err(perr(format!(
-                        "index {bad} is out of range: the POSITION accessor {} has {} vertices",
-                        pos_acc.index(),
-                        positions.len()
-                    )));
-                }
+                // Accessors are read and checked once per primitive, however often it is instanced.
+                let data = prims.get(&mesh, &prim, &buffers, &mut budget)?;
+                let (positions, indices) = (&data.positions, &data.indices);
+                budget.triangles(&at, (indices.len() / 3) as u64)?;
+                budget.check_time(&at)?;
                 let material = prim.material().index().map(|i| i as u32).unwrap_or(default_material);
-                let emission = materials[material as usize].emission;
+                let emission = materials.get(material as usize).ok_or_else(|| perr(format!("material {material} does not exist")))?.emission;
                 let group = if emission.max_element() > 0.0 {
                     emitter_groups.push(emission);
                     emitter_groups.len() as u32 - 1
@@ -128,9 +206,11 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) ->
                 };
                 // A mirroring transform flips the winding, and with it the front face.
                 let flip = world.determinant() < 0.0;
-                let world_pos: Vec<Vec3A> = positions.iter().map(|p| Vec3A::from(world.transform_point3((*p).into()))).collect();
+                // Only the referenced vertices are transformed: a primitive's cost per instance is
+                // its triangle count, whatever the size of its POSITION accessor.
+                let xf = |i: u32| Vec3A::from(world.transform_point3(positions[i as usize].into()));
                 for t in indices.chunks_exact(3) {
-                    let (a, b, c) = (world_pos[t[0] as usize], world_pos[t[1] as usize], world_pos[t[2] as usize]);
+                    let (a, b, c) = (xf(t[0]), xf(t[1]), xf(t[2]));
                     let v = if flip { [a, c, b] } else { [a, b, c] };
                     if !v.iter().all(|p| p.is_finite()) {
                         return Err(perr("a transformed vertex is not finite".into()));
@@ -147,6 +227,7 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) ->
             }
         }
         if let Some(cam) = node.camera() {
+            budget.camera(&at)?;
             let perspective = match cam.projection() {
                 gltf::camera::Projection::Perspective(p) => Some((p.yfov(), p.aspect_ratio())),
                 gltf::camera::Projection::Orthographic(_) => None,
@@ -154,13 +235,23 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) ->
             cameras.push(CameraNode { node: node.index(), camera: cam.index(), world, perspective });
         }
         if let Some(light) = node.light() {
-            if let Some(l) = convert_light(&light, world, &mut warnings)? {
+            budget.light(&at)?;
+            let mut light_warnings = Vec::new();
+            if let Some(l) = convert_light(&light, world, &mut light_warnings)? {
                 lights.push(l);
             }
+            // One line per light, not per instance of it.
+            for w in light_warnings {
+                if !warnings.contains(&w) {
+                    warnings.push(w);
+                }
+            }
         }
+        on_path[node.index()] = true;
+        stack.push(Step::Leave(node.index()));
         let children: Vec<_> = node.children().collect();
         for child in children.into_iter().rev() {
-            stack.push((child, world, depth + 1));
+            stack.push(Step::Enter(child, world, depth + 1));
         }
     }
     if degenerate > 0 {

@@ -7,6 +7,7 @@
 
 mod accessor;
 mod gltf_load;
+mod limits;
 
 use crate::bvh::Bvh;
 use crate::camera::Camera;
@@ -14,6 +15,7 @@ use glam::Vec3A;
 use std::path::Path;
 
 pub use gltf_load::LoadOptions;
+pub use limits::Limits;
 
 /// How a surface scatters light.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -153,9 +155,20 @@ impl Scene {
     /// Loads a scene from the bytes of a `.gltf` or `.glb`. With `base_dir` `None`, buffers must
     /// be embedded (data URIs or the GLB binary chunk), as for scenes submitted over HTTP.
     pub fn from_gltf_slice(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions) -> Result<Scene, SceneError> {
+        let limits = Limits { max_triangles: opts.max_triangles as u64, ..Limits::default() };
+        Self::from_gltf_slice_with_limits(bytes, base_dir, opts, &limits)
+    }
+
+    /// [`Scene::from_gltf_slice`] under explicit [`Limits`] on the work the file may ask for.
+    pub fn from_gltf_slice_with_limits(
+        bytes: &[u8],
+        base_dir: Option<&Path>,
+        opts: &LoadOptions,
+        limits: &Limits,
+    ) -> Result<Scene, SceneError> {
         // The gltf crate is trusted not to panic on validated input; if it ever does on hostile
         // input, that must still be a clean refusal rather than a crashed worker.
-        match std::panic::catch_unwind(|| gltf_load::load(bytes, base_dir, opts)) {
+        match std::panic::catch_unwind(|| gltf_load::load(bytes, base_dir, opts, limits)) {
             Ok(r) => r,
             Err(_) => Err(SceneError::Parse("the glTF parser failed on this file".into())),
         }
