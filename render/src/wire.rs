@@ -20,13 +20,19 @@ pub fn encode_film(film: &Film) -> (Vec<String>, Vec<u8>) {
 /// The inverse of [`encode_film`]; refuses a byte count that does not match.
 pub fn decode_film(rect: Rect, names: &[String], bytes: &[u8]) -> Result<Film, String> {
     let n = rect.area();
-    if bytes.len() != names.len() * n * 4 {
+    // A zero-area tile is never planned; the fuzzer found that one made `chunks_exact(0)` panic.
+    if n == 0 {
+        return Err(format!("tile {}x{} has no pixels", rect.w, rect.h));
+    }
+    // Checked: a hostile rectangle must not wrap the expected size around to the actual one.
+    let need = names.len().checked_mul(n).and_then(|v| v.checked_mul(4));
+    if need != Some(bytes.len()) {
         return Err(format!(
             "tile {}x{} with {} channels needs {} bytes, got {}",
             rect.w,
             rect.h,
             names.len(),
-            names.len() * n * 4,
+            need.map(|v| v.to_string()).unwrap_or_else(|| "more than usize::MAX".into()),
             bytes.len()
         ));
     }
@@ -63,5 +69,8 @@ mod tests {
             assert_eq!(bits(&a.data), bits(&b.data));
         }
         assert!(decode_film(rect, &names, &bytes[1..]).is_err());
+        // Found by fuzzing: zero-area tiles, and sizes that overflow.
+        assert!(decode_film(Rect { w: 0, ..rect }, &names, &[]).unwrap_err().contains("no pixels"));
+        assert!(decode_film(Rect { x: 0, y: 0, w: 1 << 31, h: 1 << 31 }, &names, &[]).is_err());
     }
 }
