@@ -17,7 +17,8 @@ services:
     build:
       context: ..
       dockerfile: deploy/Dockerfile
-    image: hemifarm:latest
+    # tools/ci/compose_e2e.sh runs an image built from release binaries (deploy/Dockerfile.runtime).
+    image: ${HEMIFARM_IMAGE:-hemifarm:latest}
     command:
       - hemifarm
       - serve
@@ -30,8 +31,8 @@ services:
       <<: *token
       RUST_LOG: info
     ports:
-      - "8080:8080"     # HTTP API, dashboard, /metrics
-      - "50051:50051"   # workers (gRPC)
+      - "${HEMIFARM_HTTP_PORT:-8080}:8080"     # HTTP API, dashboard, /metrics
+      - "${HEMIFARM_GRPC_PORT:-50051}:50051"   # workers (gRPC)
     volumes:
       - hemifarm-data:/var/lib/hemifarm
     restart: unless-stopped
@@ -39,7 +40,7 @@ services:
     # The image's HEALTHCHECK probes /healthz.
 
   worker:
-    image: hemifarm:latest
+    image: ${HEMIFARM_IMAGE:-hemifarm:latest}
     depends_on:
       coordinator:
         condition: service_healthy

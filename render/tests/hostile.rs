@@ -227,3 +227,35 @@ fn warnings_are_one_per_mesh_not_one_per_instance() {
     let s = timed_load("warnings", &g, &Limits::default()).unwrap();
     assert_eq!(s.warnings.iter().filter(|w| w.contains("mode")).count(), 1, "{:?}", s.warnings);
 }
+
+/// The measurement behind docs/RELIABILITY.md: obvhs's own build against [`hemifarm_render::bvh::Bvh::build`]
+/// on tie-prone input (coincident copies; equal triangles evenly spaced in a row). Ignored by
+/// default because the plain obvhs build takes about a minute here:
+///   cargo test --release -p hemifarm-render --test hostile -- --ignored --nocapture
+#[test]
+#[ignore]
+fn measure_obvhs_plain_build_against_ours_on_ties() {
+    use glam::Vec3A;
+    use obvhs::triangle::Triangle;
+    let cases: [(&str, fn(usize) -> [Vec3A; 3]); 2] = [
+        ("coincident", |_| [Vec3A::new(0.0, 0.0, 0.0), Vec3A::new(1.0, 0.0, 0.0), Vec3A::new(0.0, 1.0, 0.0)]),
+        ("row", |i| {
+            let x = i as f32;
+            [Vec3A::new(x, 0.0, 0.0), Vec3A::new(x + 0.5, 0.0, 0.0), Vec3A::new(x, 1.0, 0.0)]
+        }),
+    ];
+    for (name, make) in cases {
+        for n in [5_000, 10_000, 20_000] {
+            let v: Vec<[Vec3A; 3]> = (0..n).map(make).collect();
+            let tris: Vec<Triangle> = v.iter().map(|t| Triangle { v0: t[0], v1: t[1], v2: t[2] }).collect();
+            let t = Instant::now();
+            let _ = obvhs::cwbvh::builder::build_cwbvh_from_tris(&tris, obvhs::BvhBuildParams::medium_build(), &mut Duration::default());
+            let plain = t.elapsed();
+            let t = Instant::now();
+            let _ = hemifarm_render::bvh::Bvh::build(&v);
+            let ours = t.elapsed();
+            eprintln!("{name} n={n}: obvhs build_cwbvh_from_tris {plain:.2?}, Bvh::build {ours:.2?}");
+            assert!(ours < FAST, "{name} n={n}: {ours:?}");
+        }
+    }
+}
