@@ -49,6 +49,6 @@ pub use integrator::TileOutput;
 pub use rect::{Rect, plan_tiles};
 pub use passes::render_tile_pass;
 pub use render::{Frame, FrameOptions, render_frame, render_pass};
-pub use scene::{FrameTime, LoadOptions, Scene, SceneError};
+pub use scene::{FrameTime, Limits, LoadOptions, Scene, SceneError};
 pub use settings::{Method, RenderSettings};
 pub use tile::render_tile;

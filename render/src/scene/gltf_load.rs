@@ -16,11 +16,13 @@ use super::{
 };
 use crate::bvh::{Bvh, CutoutMaterial, CutoutTriangle, Cutouts};
 use super::animation::{self, Animations, FrameTime};
+use super::limits::{At, Budget, Limits, check_expansion};
 use crate::camera::Camera;
 use base64::Engine;
 use gltf::accessor::Dimensions;
 use glam::{Mat3, Mat4, Vec2, Vec3, Vec3A};
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::rc::Rc;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -64,7 +66,75 @@ struct CameraNode {
     perspective: Option<(f32, Option<f32>)>,
 }
 
-pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions, at: FrameTime) -> Result<Scene, SceneError> {
+/// One step of the depth-first node walk: visit a node under its parent's transform at a
+/// depth, or leave a node (its subtree is done, so it is no longer an ancestor).
+enum Step<'a> {
+    Enter(gltf::Node<'a>, Mat4, usize),
+    Leave(usize),
+}
+
+/// A primitive's checked vertex data, in model space.
+struct PrimData {
+    positions: Vec<[f32; 3]>,
+    /// Triangle list indices, each checked against `positions`.
+    indices: Vec<u32>,
+}
+
+/// Primitives already read, keyed by (mesh, primitive): an instanced mesh is read and
+/// validated once, and its accessors count once against `max_accessor_bytes`.
+struct PrimCache {
+    prims: HashMap<(usize, usize), Rc<PrimData>>,
+}
+
+impl PrimCache {
+    fn new() -> Self {
+        PrimCache { prims: HashMap::new() }
+    }
+
+    fn get(
+        &mut self,
+        mesh: &gltf::Mesh,
+        prim: &gltf::Primitive,
+        buffers: &[Vec<u8>],
+        budget: &mut Budget,
+    ) -> Result<Rc<PrimData>, SceneError> {
+        if let Some(d) = self.prims.get(&(mesh.index(), prim.index())) {
+            return Ok(d.clone());
+        }
+        let perr = |msg: String| SceneError::Primitive { mesh: mesh.index(), name: name(mesh.name()).to_string(), primitive: prim.index(), msg };
+        let pos_acc = prim.get(&gltf::Semantic::Positions).ok_or_else(|| perr("has no POSITION attribute".into()))?;
+        budget.accessor_bytes(pos_acc.index(), pos_acc.count() as u64 * 12)?;
+        let positions = read_vec3(&pos_acc, buffers)?;
+        let indices = match prim.indices() {
+            Some(acc) => {
+                budget.accessor_bytes(acc.index(), acc.count() as u64 * acc.data_type().size() as u64)?;
+                read_indices(&acc, buffers)?
+            }
+            None => (0..positions.len() as u32).collect(),
+        };
+        if indices.len() % 3 != 0 {
+            return Err(perr(format!("has {} indices, not a multiple of 3", indices.len())));
+        }
+        if let Some(bad) = indices.iter().find(|&&i| i as usize >= positions.len()) {
+            return Err(perr(format!(
+                "index {bad} is out of range: the POSITION accessor {} has {} vertices",
+                pos_acc.index(),
+                positions.len()
+            )));
+        }
+        let d = Rc::new(PrimData { positions, indices });
+        self.prims.insert((mesh.index(), prim.index()), d.clone());
+        Ok(d)
+    }
+}
+
+pub(super) fn load(
+    bytes: &[u8],
+    base_dir: Option<&Path>,
+    opts: &LoadOptions,
+    limits: &Limits,
+    frame_time: FrameTime,
+) -> Result<Scene, SceneError> {
     let gltf = gltf::Gltf::from_slice(bytes).map_err(|e| SceneError::Parse(e.to_string()))?;
     let doc = gltf.document;
     let mut warnings: Vec<String> = Vec::new();
@@ -75,7 +145,7 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions, at
     let scene = doc.default_scene().or_else(|| doc.scenes().next()).ok_or(SceneError::NoScene)?;
     let extras = parse_extras(&scene)?;
     let animations = Animations::parse(&doc, &buffers, &mut warnings)?;
-    let animation = animation::resolve(animations.as_ref(), at, animation::extras_fps(&scene)?, &mut warnings)?;
+    let animation = animation::resolve(animations.as_ref(), frame_time, animation::extras_fps(&scene)?, &mut warnings)?;
     // Node transforms come from the animation at this time; `None` keeps the rest pose.
     let pose = animations.as_ref().zip(animation.as_ref().and_then(|a| a.time));
 
@@ -88,17 +158,37 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions, at
     let mut vertices: Vec<Vertex> = Vec::new();
 
     // Walk the node hierarchy, depth first, collecting world-space triangles, lights and cameras.
+    // Every visit counts against `limits` (a node under two parents is walked twice), so the
+    // walk's work is bounded by what the limits accept; `on_path` finds cycles.
+    check_expansion(&doc, &scene, limits)?;
+    let mut budget = Budget::new(limits);
+    let mut on_path = vec![false; doc.nodes().count()];
+    let mut prims: PrimCache = PrimCache::new();
+    let mut warned_mesh = vec![false; doc.meshes().count()];
+    let mut warned_node = vec![false; doc.nodes().count()];
     let mut tris: Vec<RawTriangle> = Vec::new();
     let mut lights: Vec<Light> = Vec::new();
     let mut cameras: Vec<CameraNode> = Vec::new();
     let mut emitter_groups: Vec<Vec3A> = Vec::new();
     let mut degenerate = 0usize;
-    let mut stack: Vec<(gltf::Node, Mat4, usize)> = scene.nodes().map(|n| (n, Mat4::IDENTITY, 0)).collect();
+    let mut stack: Vec<Step> = scene.nodes().map(|n| Step::Enter(n, Mat4::IDENTITY, 0)).collect();
     stack.reverse();
-    while let Some((node, parent, depth)) = stack.pop() {
-        if depth > 256 {
-            return Err(node_err(&node, "node hierarchy is deeper than 256 levels (a cycle?)"));
+    while let Some(step) = stack.pop() {
+        let (node, parent, depth) = match step {
+            Step::Enter(node, parent, depth) => (node, parent, depth),
+            Step::Leave(index) => {
+                on_path[index] = false;
+                continue;
+            }
+        };
+        let at = At { node: node.index(), name: name(node.name()) };
+        if on_path[node.index()] {
+            return Err(node_err(&node, "is its own ancestor: the node hierarchy has a cycle"));
         }
+        if depth > budget.max_depth() {
+            return Err(node_err(&node, &format!("node hierarchy is deeper than {} levels (limit max_depth)", budget.max_depth())));
+        }
+        budget.visit(&at)?;
         let local = pose
             .and_then(|(a, t)| a.local(&node, t))
             .unwrap_or_else(|| Mat4::from_cols_array_2d(&node.transform().matrix()));
@@ -107,7 +197,10 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions, at
         }
         let world = parent * local;
         if let Some(mesh) = node.mesh() {
-            if node.skin().is_some() || node.weights().is_some() || mesh.weights().is_some() {
+            let first_visit = !std::mem::replace(&mut warned_mesh[mesh.index()], true);
+            if (node.skin().is_some() || node.weights().is_some() || mesh.weights().is_some())
+                && !std::mem::replace(&mut warned_node[node.index()], true)
+            {
                 warnings.push(format!("node {} ({}): skinning and morph weights are ignored", node.index(), name(node.name())));
             }
             for prim in mesh.primitives() {
@@ -118,38 +211,29 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions, at
                     msg,
                 };
                 if prim.mode() != gltf::mesh::Mode::Triangles {
-                    warnings.push(format!(
-                        "mesh {} ({}) primitive {}: mode {:?} is not supported (only TRIANGLES); skipped",
-                        mesh.index(),
-                        name(mesh.name()),
-                        prim.index(),
-                        prim.mode()
-                    ));
+                    if first_visit {
+                        warnings.push(format!(
+                            "mesh {} ({}) primitive {}: mode {:?} is not supported (only TRIANGLES); skipped",
+                            mesh.index(),
+                            name(mesh.name()),
+                            prim.index(),
+                            prim.mode()
+                        ));
+                    }
                     continue;
                 }
-                if prim.morph_targets().next().is_some() {
+                if first_visit && prim.morph_targets().next().is_some() {
                     warnings.push(format!("mesh {} primitive {}: morph targets are ignored", mesh.index(), prim.index()));
                 }
-                let pos_acc = prim.get(&gltf::Semantic::Positions).ok_or_else(|| perr("has no POSITION attribute".into()))?;
-                let positions = read_vec3(&pos_acc, &buffers)?;
-                let indices = match prim.indices() {
-                    Some(acc) => read_indices(&acc, &buffers)?,
-                    None => (0..positions.len() as u32).collect(),
-                };
-                if indices.len() % 3 != 0 {
-                    return Err(perr(format!("has {} indices, not a multiple of 3", indices.len())));
-                }
-                if let Some(bad) = indices.iter().find(|&&i| i as usize >= positions.len()) {
-                    return Err(perr(format!(
-                        "index {bad} is out of range: the POSITION accessor {} has {} vertices",
-                        pos_acc.index(),
-                        positions.len()
-                    )));
-                }
+                // Accessors are read and checked once per primitive, however often it is instanced.
+                let data = prims.get(&mesh, &prim, &buffers, &mut budget)?;
+                let (positions, indices) = (&data.positions, &data.indices);
+                budget.triangles(&at, (indices.len() / 3) as u64)?;
+                budget.check_time(&at)?;
                 let material = prim.material().index().map(|i| i as u32).unwrap_or(default_material);
+                let emission = materials.get(material as usize).ok_or_else(|| perr(format!("material {material} does not exist")))?.emission;
                 let (attrs, base) =
                     read_vertex_attributes(&prim, &mesh, &buffers, world, positions.len(), &mut vertices, &mut warnings)?;
-                let emission = materials[material as usize].emission;
                 // A textured emitter is not an area light: its radiance varies over the surface.
                 let group = if emission.max_element() > 0.0 && materials[material as usize].emissive_texture.is_none() {
                     emitter_groups.push(emission);
@@ -159,10 +243,12 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions, at
                 };
                 // A mirroring transform flips the winding, and with it the front face.
                 let flip = world.determinant() < 0.0;
-                let world_pos: Vec<Vec3A> = positions.iter().map(|p| Vec3A::from(world.transform_point3((*p).into()))).collect();
+                // Only the referenced vertices are transformed: a primitive's cost per instance is
+                // its triangle count, whatever the size of its POSITION accessor.
+                let xf = |i: u32| Vec3A::from(world.transform_point3(positions[i as usize].into()));
                 for t in indices.chunks_exact(3) {
                     let t = if flip { [t[0], t[2], t[1]] } else { [t[0], t[1], t[2]] };
-                    let v = t.map(|i| world_pos[i as usize]);
+                    let v = t.map(xf);
                     if !v.iter().all(|p| p.is_finite()) {
                         return Err(perr("a transformed vertex is not finite".into()));
                     }
@@ -179,6 +265,7 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions, at
             }
         }
         if let Some(cam) = node.camera() {
+            budget.camera(&at)?;
             let perspective = match cam.projection() {
                 gltf::camera::Projection::Perspective(p) => Some((p.yfov(), p.aspect_ratio())),
                 gltf::camera::Projection::Orthographic(_) => None,
@@ -186,13 +273,23 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions, at
             cameras.push(CameraNode { node: node.index(), camera: cam.index(), world, perspective });
         }
         if let Some(light) = node.light() {
-            if let Some(l) = convert_light(&light, world, &mut warnings)? {
+            budget.light(&at)?;
+            let mut light_warnings = Vec::new();
+            if let Some(l) = convert_light(&light, world, &mut light_warnings)? {
                 lights.push(l);
             }
+            // One line per light, not per instance of it.
+            for w in light_warnings {
+                if !warnings.contains(&w) {
+                    warnings.push(w);
+                }
+            }
         }
+        on_path[node.index()] = true;
+        stack.push(Step::Leave(node.index()));
         let children: Vec<_> = node.children().collect();
         for child in children.into_iter().rev() {
-            stack.push((child, world, depth + 1));
+            stack.push(Step::Enter(child, world, depth + 1));
         }
     }
     if degenerate > 0 {

@@ -13,6 +13,7 @@ pub mod animation;
 mod gltf_load;
 mod surface;
 pub mod texture;
+mod limits;
 
 use crate::bvh::Bvh;
 use crate::camera::Camera;
@@ -24,6 +25,7 @@ use texture::{TexRef, TextureSet};
 pub use animation::{AnimationInfo, FrameTime};
 pub use gltf_load::LoadOptions;
 pub use surface::SurfacePoint;
+pub use limits::Limits;
 
 /// How a surface scatters light.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -249,9 +251,24 @@ impl Scene {
 
     /// [`Scene::from_gltf_slice`] posed at one frame (see [`Scene::load_frame`]).
     pub fn from_gltf_slice_frame(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions, at: FrameTime) -> Result<Scene, SceneError> {
+        let limits = Limits { max_triangles: opts.max_triangles as u64, ..Limits::default() };
+        Self::parse(bytes, base_dir, opts, &limits, at)
+    }
+
+    /// [`Scene::from_gltf_slice`] under explicit [`Limits`] on the work the file may ask for.
+    pub fn from_gltf_slice_with_limits(
+        bytes: &[u8],
+        base_dir: Option<&Path>,
+        opts: &LoadOptions,
+        limits: &Limits,
+    ) -> Result<Scene, SceneError> {
+        Self::parse(bytes, base_dir, opts, limits, FrameTime::default())
+    }
+
+    fn parse(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions, limits: &Limits, at: FrameTime) -> Result<Scene, SceneError> {
         // The gltf crate is trusted not to panic on validated input; if it ever does on hostile
         // input, that must still be a clean refusal rather than a crashed worker.
-        match std::panic::catch_unwind(|| gltf_load::load(bytes, base_dir, opts, at)) {
+        match std::panic::catch_unwind(|| gltf_load::load(bytes, base_dir, opts, limits, at)) {
             Ok(r) => r,
             Err(_) => Err(SceneError::Parse("the glTF parser failed on this file".into())),
         }
