@@ -146,7 +146,7 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
 impl TileState<'_> {
     /// All camera samples of pixel (x, y), averaged into the film.
     fn shade_pixel(&mut self, film: &mut Film, camera: &Camera, x: u32, y: u32, spp: u32, width: u32, height: u32) {
-        let (scene, settings) = (self.scene, self.settings);
+        let settings = self.settings;
         let mut sum = DVec3::ZERO;
         let (mut traced, mut hit) = (0u64, 0.0f64);
         let mut aux = AuxSum::default();
@@ -169,7 +169,7 @@ impl TileState<'_> {
         film.set(2, x, y, (sum.z * inv) as f32);
         film.set(3, x, y, (hit * inv) as f32);
         film.set(4, x, y, (traced as f64 * inv) as f32);
-        aux.write(&mut film, AUX_FIRST, x, y, spp);
+        aux.write(film, AUX_FIRST, x, y, spp);
     }
 
     /// One camera sample: follow the camera ray through mirrors to the first diffuse hit, then
