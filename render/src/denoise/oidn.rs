@@ -237,11 +237,14 @@ impl Library {
         }
         let dev = Device { lib: self, handle };
         let threads = i32::try_from(threads).unwrap_or(i32::MAX);
+        // SAFETY: a live, not yet committed device; "numThreads" is a CPU-device parameter
+        // (0: OIDN picks).
         unsafe {
             (self.api.set_device_int)(handle, cstr("numThreads").as_ptr(), threads);
             (self.api.commit_device)(handle);
         }
         self.error(handle, "committing the CPU device")?;
+        // SAFETY: a committed device; "version" is a constant parameter of every device.
         let version = unsafe { (self.api.get_device_int)(handle, cstr("version").as_ptr()) };
         if version < MIN_VERSION {
             return Err(DenoiseError::Oidn {
@@ -255,6 +258,7 @@ impl Library {
     /// The combined version number (major·10000 + minor·100 + patch) of the library.
     pub fn version(&self) -> Result<i32, DenoiseError> {
         let dev = self.device(1)?;
+        // SAFETY: as in `device`.
         Ok(unsafe { (self.api.get_device_int)(dev.handle, cstr("version").as_ptr()) })
     }
 }
@@ -296,6 +300,7 @@ impl<'d> Filter<'d> {
         // SAFETY: every bound image is alive (the caller's contract for `image`).
         unsafe { (self.dev.lib.api.commit_filter)(self.handle) };
         self.dev.lib.error(self.dev.handle, &format!("committing the {what} filter"))?;
+        // SAFETY: a committed filter whose images are alive.
         unsafe { (self.dev.lib.api.execute_filter)(self.handle) };
         self.dev.lib.error(self.dev.handle, &format!("running the {what} filter"))
     }
