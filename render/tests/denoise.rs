@@ -38,8 +38,8 @@ fn both_methods_write_the_same_features_in_range() {
     let a = channels(&p, &AUX_CHANNELS[..3]);
     let nrm = channels(&p, &AUX_CHANNELS[3..]);
     for i in 0..p.rect.area() {
-        for c in 0..3 {
-            assert!((0.0..=1.0).contains(&a[c][i]), "albedo {}", a[c][i]);
+        for ch in &a {
+            assert!((0.0..=1.0).contains(&ch[i]), "albedo {}", ch[i]);
         }
         let len = (0..3).map(|c| nrm[c][i] * nrm[c][i]).sum::<f32>().sqrt();
         assert!(len <= 1.0 + 1e-5, "normal length {len}");
