@@ -710,7 +710,7 @@ fn convert_light(light: &gltf::khr_lights_punctual::Light, world: Mat4, warnings
 
 /// A camera framing the scene's bounds: from the front (+Z) and a little above, far enough
 /// that the bounding sphere fits the vertical field of view.
-fn auto_camera(tris: &[RawTriangle]) -> Option<Camera> {
+fn auto_camera(tris: &[RawTriangle]) -> Option<(Camera, Vec3A)> {
     let (mut lo, mut hi) = (Vec3A::splat(f32::INFINITY), Vec3A::splat(f32::NEG_INFINITY));
     for t in tris {
         for v in t.v {
@@ -722,13 +722,13 @@ fn auto_camera(tris: &[RawTriangle]) -> Option<Camera> {
     let radius = ((hi - lo).length() * 0.5).max(1e-3);
     let yfov = AUTO_YFOV_DEG.to_radians();
     let dist = radius / (yfov * 0.5).sin();
-    Camera::look_at(centre + Vec3A::new(0.0, 0.35, 1.0).normalize() * dist, centre, yfov)
+    Camera::look_at(centre + Vec3A::new(0.0, 0.35, 1.0).normalize() * dist, centre, yfov).map(|c| (c, centre))
 }
 
 fn pick_camera(cameras: &[CameraNode], opts: &LoadOptions, tris: &[RawTriangle], warnings: &mut Vec<String>) -> Result<Camera, SceneError> {
     if cameras.is_empty() && opts.camera.is_none() {
-        let cam = auto_camera(tris).ok_or_else(|| SceneError::Camera("the scene has no camera and its bounds are degenerate".into()))?;
-        let (o, f) = (cam.origin, cam.origin + cam.forward);
+        let (cam, f) = auto_camera(tris).ok_or_else(|| SceneError::Camera("the scene has no camera and its bounds are degenerate".into()))?;
+        let o = cam.origin;
         warnings.push(format!(
             "the scene has no camera: rendering from an automatic one framing its bounds (from {:.3},{:.3},{:.3} toward {:.3},{:.3},{:.3}, fov {AUTO_YFOV_DEG}°); set one with --look-from X,Y,Z --look-at X,Y,Z [--fov DEG]",
             o.x, o.y, o.z, f.x, f.y, f.z
