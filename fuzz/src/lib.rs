@@ -19,8 +19,8 @@ use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-/// An input slower than this is a finding (the loader's limits are meant to keep every input
-/// far below it).
+/// An input taking more CPU time than this is a finding (the loader's limits are meant to keep
+/// every input far below it).
 pub const SLOW: Duration = Duration::from_secs(5);
 
 /// Largest input the mutator produces, in bytes.
@@ -73,13 +73,13 @@ pub struct Finding {
 /// Runs `data` on `target`, catching a panic as a finding.
 pub fn run_one(target: Target, data: &[u8]) -> Result<String, String> {
     quiet_panics_in_targets();
-    let t = Instant::now();
+    let t = Cpu::now();
     IN_TARGET.with(|f| f.set(true));
     let r = std::panic::catch_unwind(|| target.run(data));
     IN_TARGET.with(|f| f.set(false));
     let took = t.elapsed();
     match r {
-        Ok(_) if took > SLOW => Err(format!("slow: {took:.1?} (more than {SLOW:?})")),
+        Ok(_) if took > SLOW => Err(format!("slow: {took:.1?} of CPU time (more than {SLOW:?})")),
         Ok(outcome) => Ok(outcome),
         Err(p) => {
             let msg = p
@@ -88,6 +88,31 @@ pub fn run_one(target: Target, data: &[u8]) -> Result<String, String> {
                 .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
                 .unwrap_or_else(|| "non-string panic".into());
             Err(format!("panic: {msg}"))
+        }
+    }
+}
+
+/// This thread's CPU time where Linux reports it (`/proc/thread-self/schedstat`, nanoseconds on
+/// the CPU), else wall-clock time. A fuzzer niced on a busy machine waits seconds for the CPU;
+/// only the time an input spends running says it is slow.
+struct Cpu {
+    wall: Instant,
+    cpu: Option<u64>,
+}
+
+impl Cpu {
+    fn read() -> Option<u64> {
+        std::fs::read_to_string("/proc/thread-self/schedstat").ok()?.split_whitespace().next()?.parse().ok()
+    }
+
+    fn now() -> Cpu {
+        Cpu { wall: Instant::now(), cpu: Cpu::read() }
+    }
+
+    fn elapsed(&self) -> Duration {
+        match (self.cpu, Cpu::read()) {
+            (Some(a), Some(b)) => Duration::from_nanos(b.saturating_sub(a)),
+            _ => self.wall.elapsed(),
         }
     }
 }

@@ -259,3 +259,12 @@ fn measure_obvhs_plain_build_against_ours_on_ties() {
         }
     }
 }
+
+#[test]
+fn a_triangle_whose_area_overflows_is_refused() {
+    // Found by fuzzing: finite vertices whose squared cross product overflows f32; the triangle
+    // used to load with a NaN normal and area.
+    let mut g = room();
+    set_cube_mesh(&mut g, &[[0.0, 0.0, 0.0], [3e19, 0.0, 0.0], [0.0, 3e19, 0.0]], &[0, 1, 2]);
+    refused("overflowing area", &g, &Limits::default(), &["mesh 8", "too large for single precision"]);
+}

@@ -5,6 +5,7 @@
 # local `hemifarm render` with the same settings. Exits non-zero on any failure.
 #
 #   tools/ci/compose_e2e.sh            # as root (starts dockerd, installs debootstrap if needed)
+#   HEMIFARM_E2E_PREBUILT=1 tools/ci/compose_e2e.sh   # with the release binaries already built
 #
 # No registry but Debian's is needed: the base image is `debootstrap --variant=minbase` of
 # Debian bookworm (with tini and ca-certificates) turned into an image by `docker import`,
@@ -68,8 +69,12 @@ if ! docker image inspect "$base_tag" >/dev/null 2>&1; then
     docker import --change 'ENV PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin' "$cache/rootfs.tar" "$base_tag" >/dev/null
 fi
 
-# 3. The release binaries, and the runtime image around them.
-cargo build --release --locked -p hemifarm-coordinator -p hemifarm-worker --bins
+# 3. The release binaries, and the runtime image around them. HEMIFARM_E2E_PREBUILT=1 takes
+# them as they are in the target dir (CI has just built the workspace).
+if [ "${HEMIFARM_E2E_PREBUILT:-0}" != 1 ]; then
+    cargo build --release --locked -p hemifarm-coordinator -p hemifarm-worker --bins
+fi
+[ -x "$target/release/hemifarm" ] && [ -x "$target/release/hemifarm-worker" ] || die "no release binaries in $target/release"
 mkdir -p "$work/ctx/bin"
 cp "$target/release/hemifarm" "$target/release/hemifarm-worker" "$work/ctx/bin/"
 docker build -q -f deploy/Dockerfile.runtime --build-arg "BASE_IMAGE=$base_tag" -t "$image" "$work/ctx" >/dev/null
@@ -125,4 +130,4 @@ settings=(--width 64 --height 64 --spp 8 --tile 16)
 busy="$(workers_with "x['tiles_done'] > 0")"
 [ "$busy" = 2 ] || say "note: only $busy of the 2 workers rendered tiles"
 cmp "$work/farm.exr" "$work/local.exr" || die "the farm's EXR differs from the local render"
-say "OK: the containerised farm (coordinator + 2 workers, $busy rendered tiles) is byte-identical to hemifarm render"
+say "OK: the containerised farm (coordinator + 2 workers, $busy of them rendered tiles) is byte-identical to hemifarm render"

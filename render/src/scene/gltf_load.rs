@@ -215,9 +215,18 @@ pub(super) fn load(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions, li
                     if !v.iter().all(|p| p.is_finite()) {
                         return Err(perr("a transformed vertex is not finite".into()));
                     }
-                    if (v[1] - v[0]).cross(v[2] - v[0]).length_squared() <= 0.0 {
+                    let area2 = (v[1] - v[0]).cross(v[2] - v[0]).length_squared();
+                    if area2 <= 0.0 {
                         degenerate += 1;
                         continue;
+                    }
+                    // Finite vertices can still overflow the squared cross product (edges beyond
+                    // ~4e9 units), which the fuzzer found loading with a NaN normal and area.
+                    if !area2.is_finite() {
+                        return Err(perr(format!(
+                            "a triangle is too large for single precision (its area overflows): vertices {:?}",
+                            v.map(|p| p.to_array())
+                        )));
                     }
                     tris.push(RawTriangle { v, material, emitter_group: group });
                 }
