@@ -24,21 +24,25 @@ pub fn decode_film(rect: Rect, names: &[String], bytes: &[u8]) -> Result<Film, S
     if n == 0 {
         return Err(format!("tile {}x{} has no pixels", rect.w, rect.h));
     }
-    // Checked: a hostile rectangle must not wrap the expected size around to the actual one.
-    let need = names.len().checked_mul(n).and_then(|v| v.checked_mul(4));
-    if need != Some(bytes.len()) {
-        return Err(format!(
-            "tile {}x{} with {} channels needs {} bytes, got {}",
-            rect.w,
-            rect.h,
-            names.len(),
-            need.map(|v| v.to_string()).unwrap_or_else(|| "more than usize::MAX".into()),
-            bytes.len()
-        ));
-    }
+    // Checked: a hostile rectangle must not wrap the expected size around to the actual one,
+    // nor (with no channels, found by the fuzzer) wrap one channel's size to a zero chunk.
+    let sizes = n.checked_mul(4).and_then(|c| Some((c, names.len().checked_mul(c)?)));
+    let per_channel = match sizes {
+        Some((per_channel, total)) if total == bytes.len() => per_channel,
+        _ => {
+            return Err(format!(
+                "tile {}x{} with {} channels needs {} bytes, got {}",
+                rect.w,
+                rect.h,
+                names.len(),
+                sizes.map(|(_, t)| t.to_string()).unwrap_or_else(|| "more than usize::MAX".into()),
+                bytes.len()
+            ));
+        }
+    };
     let channels = names
         .iter()
-        .zip(bytes.chunks_exact(n * 4).chain(std::iter::repeat(&[][..])))
+        .zip(bytes.chunks_exact(per_channel).chain(std::iter::repeat(&[][..])))
         .map(|(name, chunk)| Channel {
             name: name.clone(),
             data: chunk.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect(),
@@ -72,5 +76,6 @@ mod tests {
         // Found by fuzzing: zero-area tiles, and sizes that overflow.
         assert!(decode_film(Rect { w: 0, ..rect }, &names, &[]).unwrap_err().contains("no pixels"));
         assert!(decode_film(Rect { x: 0, y: 0, w: 1 << 31, h: 1 << 31 }, &names, &[]).is_err());
+        assert!(decode_film(Rect { x: 0, y: 0, w: 1 << 31, h: 1 << 31 }, &[], &[]).is_err());
     }
 }
