@@ -51,12 +51,9 @@ fn a_range_writes_numbered_frames_equal_to_single_frames() {
 fn bad_ranges_are_refused_before_rendering() {
     let d = tmp_dir("bad");
     let pattern = d.join("f_##.exr");
-    for (frames, expect) in [
-        ("1-10000000", "exceeds"),
-        ("5-1", "backwards"),
-        ("0:0", "step must be at least 1"),
-        ("40-60", "last frame is 48"),
-    ] {
+    for (frames, expect) in
+        [("1-10000000", "exceeds"), ("5-1", "backwards"), ("0:0", "step must be at least 1"), ("40-60", "last frame is 48")]
+    {
         let out = bin()
             .args(["render", &scene("room_camera_move.gltf"), "--frames", frames, "-o", pattern.to_str().unwrap()])
             .args(SMALL)
@@ -66,11 +63,19 @@ fn bad_ranges_are_refused_before_rendering() {
         assert!(!out.status.success() && err.contains(expect), "--frames {frames}: {err}");
     }
     // Several frames need a # in the output name; a still scene has no frames.
-    let out = bin().args(["render", &scene("room_camera_move.gltf"), "--frames", "1-2", "-o", d.join("x.exr").to_str().unwrap()]).args(SMALL).output().unwrap();
+    let out = bin()
+        .args(["render", &scene("room_camera_move.gltf"), "--frames", "1-2", "-o", d.join("x.exr").to_str().unwrap()])
+        .args(SMALL)
+        .output()
+        .unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("needs a # run"), "{}", String::from_utf8_lossy(&out.stderr));
-    let out = bin().args(["render", &scene("room.gltf"), "--frame", "2", "-o", d.join("x.exr").to_str().unwrap()]).args(SMALL).output().unwrap();
+    let out =
+        bin().args(["render", &scene("room.gltf"), "--frame", "2", "-o", d.join("x.exr").to_str().unwrap()]).args(SMALL).output().unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("no animation"), "{}", String::from_utf8_lossy(&out.stderr));
-    let out = bin().args(["render", &scene("room_camera_move.gltf"), "--frame", "2", "--frames", "1-3", "-o", pattern.to_str().unwrap()]).output().unwrap();
+    let out = bin()
+        .args(["render", &scene("room_camera_move.gltf"), "--frame", "2", "--frames", "1-3", "-o", pattern.to_str().unwrap()])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     assert_eq!(std::fs::read_dir(&d).unwrap().count(), 0, "nothing may be written");
 }

@@ -25,7 +25,8 @@ fn load_at(g: &Value, at: FrameTime) -> Result<Scene, String> {
 }
 
 fn frame(name: &str, f: u32) -> Scene {
-    Scene::load_frame(&scenes_dir().join(name), &LoadOptions::default(), FrameTime::frame(f)).unwrap_or_else(|e| panic!("{name} frame {f}: {e}"))
+    Scene::load_frame(&scenes_dir().join(name), &LoadOptions::default(), FrameTime::frame(f))
+        .unwrap_or_else(|e| panic!("{name} frame {f}: {e}"))
 }
 
 fn close(a: Vec3A, b: Vec3A, tol: f32) -> bool {
@@ -84,13 +85,21 @@ fn the_cube_moves_and_the_walls_stay() {
     assert_eq!(centre_of_material(&f30, 0), centre_of_material(&still, 0));
     // The STEP scale holds 0.8 from 1 s on: the cube's box is 0.8 m tall at frame 30.
     let h = |s: &Scene| {
-        let ys: Vec<f32> = (0..s.triangles.len()).filter(|&i| s.triangles[i].material == cube).flat_map(|i| {
-            let t = &s.bvh.tris[i];
-            [t.v0.y, t.v0.y - t.e1.y, t.v0.y + t.e2.y]
-        }).collect();
+        let ys: Vec<f32> = (0..s.triangles.len())
+            .filter(|&i| s.triangles[i].material == cube)
+            .flat_map(|i| {
+                let t = &s.bvh.tris[i];
+                [t.v0.y, t.v0.y - t.e1.y, t.v0.y + t.e2.y]
+            })
+            .collect();
         ys.iter().cloned().fold(f32::MIN, f32::max) - ys.iter().cloned().fold(f32::MAX, f32::min)
     };
-    assert!((h(&f30) - 0.8).abs() < 1e-4 && (h(&frame("room_moving_cube.gltf", 23)) - 1.0).abs() < 1e-4, "{} {}", h(&f30), h(&frame("room_moving_cube.gltf", 23)));
+    assert!(
+        (h(&f30) - 0.8).abs() < 1e-4 && (h(&frame("room_moving_cube.gltf", 23)) - 1.0).abs() < 1e-4,
+        "{} {}",
+        h(&f30),
+        h(&frame("room_moving_cube.gltf", 23))
+    );
 }
 
 #[test]
@@ -215,16 +224,31 @@ fn grid(n: usize, offset: Vec3A) -> Vec<[Vec3A; 3]> {
 fn bvh_rebuild_time_of_a_moving_262k_triangle_mesh() {
     // 362² quads = 262 088 triangles, moved per frame as an animated node would be.
     let n = 362;
-    let mut times = Vec::new();
+    let (mut times, mut core) = (Vec::new(), Vec::new());
     for f in 0..5 {
         let verts = grid(n, Vec3A::new(0.01 * f as f32, 0.0, 0.0));
         let t0 = Instant::now();
         let (bvh, _) = hemifarm_render::bvh::Bvh::build(&verts);
         times.push(t0.elapsed().as_secs_f64());
         assert_eq!(bvh.tris.len(), verts.len());
+        // The same build through obvhs directly, for its split: the binary BVH build (what a
+        // refit would replace) against the whole, which adds the conversion to the wide BVH.
+        let tris: Vec<obvhs::triangle::Triangle> =
+            verts.iter().map(|v| obvhs::triangle::Triangle { v0: v[0], v1: v[1], v2: v[2] }).collect();
+        let mut c = std::time::Duration::default();
+        obvhs::cwbvh::builder::build_cwbvh_from_tris(&tris, obvhs::BvhBuildParams::medium_build(), &mut c);
+        core.push(c.as_secs_f64());
     }
     times.sort_by(f64::total_cmp);
-    println!("bvh rebuild, {} triangles: median {:.3} s, min {:.3} s, max {:.3} s over 5 frames", 2 * n * n, times[2], times[0], times[4]);
+    core.sort_by(f64::total_cmp);
+    println!(
+        "bvh rebuild, {} triangles: median {:.3} s (min {:.3}, max {:.3}) over 5 frames; of which the binary BVH build, median {:.3} s",
+        2 * n * n,
+        times[2],
+        times[0],
+        times[4],
+        core[2]
+    );
 }
 
 // --- flicker -------------------------------------------------------------------------------
@@ -310,6 +334,9 @@ fn flicker_table() {
                 static_temporal_variance(films, &reference, &stat)
             );
         }
-        println!("| {scene} | reference path | {ref_spp} | | 0 | {pct:.0}% | {:.2e} |", static_temporal_variance(&reference, &reference, &stat));
+        println!(
+            "| {scene} | reference path | {ref_spp} | | 0 | {pct:.0}% | {:.2e} |",
+            static_temporal_variance(&reference, &reference, &stat)
+        );
     }
 }

@@ -102,12 +102,7 @@ impl Track {
             return Err(format!("key {i} has a non-finite time {t}"));
         }
         if let Some(i) = (1..times.len()).find(|&i| times[i] <= times[i - 1]) {
-            return Err(format!(
-                "key times must increase: key {i} is at {} s, not after key {} at {} s",
-                times[i],
-                i - 1,
-                times[i - 1]
-            ));
+            return Err(format!("key times must increase: key {i} is at {} s, not after key {} at {} s", times[i], i - 1, times[i - 1]));
         }
         let per_key = if interp == Interp::CubicSpline { 3 } else { 1 };
         if values.len() != per_key * times.len() {
@@ -218,10 +213,7 @@ impl Animations {
                 };
                 let node = ch.target().node();
                 if property == Property::MorphTargetWeights {
-                    warnings.push(format!(
-                        "animation {} ({aname}) channel {ci}: morph target weights are ignored",
-                        anim.index()
-                    ));
+                    warnings.push(format!("animation {} ({aname}) channel {ci}: morph target weights are ignored", anim.index()));
                     continue;
                 }
                 let interp = match sampler.interpolation() {
@@ -232,7 +224,9 @@ impl Animations {
                 let rotation = property == Property::Rotation;
                 let times = read_times(&sampler.input(), buffers)?;
                 let values = read_values(&sampler.output(), buffers, rotation)?;
-                let track = Track::new(interp, rotation, times, values).map_err(|m| err(format!("{m} (input accessor {}, output accessor {})", sampler.input().index(), sampler.output().index())))?;
+                let track = Track::new(interp, rotation, times, values).map_err(|m| {
+                    err(format!("{m} (input accessor {}, output accessor {})", sampler.input().index(), sampler.output().index()))
+                })?;
                 out.duration = out.duration.max(track.end());
                 let tracks = out.by_node[node.index()].get_or_insert_with(NodeTracks::default);
                 let slot = match property {
@@ -369,7 +363,12 @@ fn read_values(acc: &gltf::Accessor, buffers: &[Vec<u8>], rotation: bool) -> Res
     };
     if acc.dimensions() != dims || size == 0 {
         let want = if rotation { "VEC4 of FLOAT or normalised (U)BYTE/(U)SHORT" } else { "VEC3 of FLOAT" };
-        return Err(bad(format!("is {:?} of {:?}; an animated {} must be {want}", acc.dimensions(), acc.data_type(), if rotation { "rotation" } else { "translation or scale" })));
+        return Err(bad(format!(
+            "is {:?} of {:?}; an animated {} must be {want}",
+            acc.dimensions(),
+            acc.data_type(),
+            if rotation { "rotation" } else { "translation or scale" }
+        )));
     }
     let l = layout(acc, buffers, n * size)?;
     let mut out = Vec::with_capacity(l.count);
@@ -406,7 +405,8 @@ mod tests {
 
     #[test]
     fn step_holds_the_earlier_key() {
-        let t = Track::new(Interp::Step, false, vec![0.0, 1.0, 2.0], vec![v3(0.0, 0.0, 0.0), v3(1.0, 2.0, 3.0), v3(5.0, 5.0, 5.0)]).unwrap();
+        let t =
+            Track::new(Interp::Step, false, vec![0.0, 1.0, 2.0], vec![v3(0.0, 0.0, 0.0), v3(1.0, 2.0, 3.0), v3(5.0, 5.0, 5.0)]).unwrap();
         assert_eq!(t.sample(0.999), v3(0.0, 0.0, 0.0));
         assert_eq!(t.sample(1.0), v3(1.0, 2.0, 3.0));
         assert_eq!(t.sample(1.5), v3(1.0, 2.0, 3.0));
