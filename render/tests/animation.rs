@@ -310,9 +310,9 @@ fn render_frames(name: &str, frames: &[u32], s: &RenderSettings) -> (Vec<Film>, 
 #[test]
 #[ignore = "a measurement: cargo test --release -p hemifarm-render --test animation -- --ignored flicker --nocapture"]
 fn flicker_table() {
-    let frames: Vec<u32> = (12..17).collect();
-    let size = 64;
-    let ref_spp = 2048;
+    let frames: Vec<u32> = (12..16).collect();
+    let size = 32;
+    let ref_spp = 1024;
     println!("| scene | method | spp | s/frame | difference relMSE | static pixels | static temporal variance |");
     println!("|---|---|---|---|---|---|---|");
     for name in ["room_camera_move.gltf", "room_moving_cube.gltf"] {
