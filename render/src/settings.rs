@@ -325,6 +325,10 @@ mod tests {
         assert_eq!(s.method, Method::Hemicache);
         assert_eq!(s.spp(), 2);
         assert_eq!(s.max_depth, 64);
+        // frame and fps are left out of the JSON when unset, so existing settings read the same.
+        assert!(!serde_json::to_string(&s).unwrap().contains("fps"));
+        let s: RenderSettings = serde_json::from_str(r#"{"frame":12,"fps":30}"#).unwrap();
+        assert_eq!((s.frame, s.fps), (Some(12), Some(30.0)));
         let e = serde_json::from_str::<RenderSettings>(r#"{"sppp":2}"#).unwrap_err().to_string();
         assert!(e.contains("sppp"), "{e}");
     }
@@ -337,6 +341,10 @@ mod tests {
         assert!(s.validate().unwrap_err().contains("supercell"));
         let s = RenderSettings { width: Some(100_000), ..Default::default() };
         assert!(s.validate().unwrap_err().contains("width"));
+        let s = RenderSettings { fps: Some(0.0), ..Default::default() };
+        assert!(s.validate().unwrap_err().contains("fps 0"));
+        let s = RenderSettings { frame: Some(5_000_000), ..Default::default() };
+        assert!(s.validate().unwrap_err().contains("frame 5000000"));
         assert!(RenderSettings::default().validate().is_ok());
     }
 }
