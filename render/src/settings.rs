@@ -291,10 +291,8 @@ impl RenderSettings {
         if self.cell_paths == 0 || self.cell_paths > MAX_CELL_PATHS {
             return Err(format!("cell_paths {} must be within 1..={MAX_CELL_PATHS}", self.cell_paths));
         }
-        if let Some(f) = self.frame {
-            if f > crate::frames::MAX_FRAME {
-                return Err(format!("frame {f} exceeds {}", crate::frames::MAX_FRAME));
-            }
+        if let Some(f) = self.frame.filter(|&f| f > crate::frames::MAX_FRAME) {
+            return Err(format!("frame {f} exceeds {}", crate::frames::MAX_FRAME));
         }
         if let Some(fps) = self.fps {
             let max = crate::scene::animation::MAX_FPS;

@@ -41,7 +41,6 @@ fn centre_of_material(s: &Scene, m: u32) -> Vec3A {
             let rt = &s.bvh.tris[i];
             // obvhs keeps e1 = v0 − v1 and e2 = v2 − v0.
             for p in [rt.v0, rt.v0 - rt.e1, rt.v0 + rt.e2] {
-                let p = Vec3A::from(p);
                 lo = lo.min(p);
                 hi = hi.max(p);
             }

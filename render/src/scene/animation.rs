@@ -116,10 +116,10 @@ impl Track {
         if let Some(i) = values.iter().position(|v| !v.is_finite()) {
             return Err(format!("output value {i} is not finite"));
         }
-        if rotation {
-            if let Some(i) = values.iter().enumerate().position(|(i, v)| (per_key == 1 || i % 3 == 1) && v.length_squared() < 1e-12) {
-                return Err(format!("output value {i} is a zero quaternion, not a rotation"));
-            }
+        // Tangents may be zero; a key's rotation may not.
+        let zero_rotation = values.iter().enumerate().position(|(i, v)| (per_key == 1 || i % 3 == 1) && v.length_squared() < 1e-12);
+        if let (true, Some(i)) = (rotation, zero_rotation) {
+            return Err(format!("output value {i} is a zero quaternion, not a rotation"));
         }
         Ok(Track { interp, rotation, times, values })
     }
