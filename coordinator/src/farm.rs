@@ -1,7 +1,7 @@
 //! The farm as one value: store, scheduler and limits, opened from a data dir. `hemifarm
 //! serve` puts it behind HTTP and gRPC; the scheduler benchmark drives it directly.
 
-use crate::job::{JobRt, now_unix};
+use crate::job::{BadRecord, JobRt, JobState, now_unix};
 use crate::scheduler::Scheduler;
 use crate::stitch;
 use crate::store::JobRecord;
@@ -11,6 +11,17 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
 use hemifarm_render::RenderSettings;
+
+/// Why the farm could not do what it was asked.
+#[derive(Debug, thiserror::Error)]
+pub enum FarmError {
+    #[error("cannot store the job: {0}")]
+    Store(#[from] StoreError),
+    #[error(transparent)]
+    Record(#[from] BadRecord),
+    #[error("cannot encode the settings: {0}")]
+    Settings(#[from] serde_json::Error),
+}
 
 /// What one request may ask for.
 #[derive(Clone, Debug)]
@@ -85,7 +96,7 @@ pub struct NewJob {
 
 impl Farm {
     /// Stores the job (committed before this returns) and starts scheduling its tiles.
-    pub async fn create_job(&self, new: NewJob) -> Result<String, String> {
+    pub async fn create_job(&self, new: NewJob) -> Result<String, FarmError> {
         let seq = self.sched.next_job_seq();
         let now = now_unix();
         let digest = Sha256::digest(format!("{seq}/{now}/{}/{}", std::process::id(), new.scene_hash));
@@ -93,10 +104,10 @@ impl Farm {
         let rec = JobRecord {
             id: id.clone(),
             seq,
-            state: "queued".into(),
+            state: JobState::Queued,
             priority: new.priority,
             scene_hash: new.scene_hash,
-            settings_json: serde_json::to_string(&new.settings).map_err(|e| e.to_string())?,
+            settings_json: serde_json::to_string(&new.settings)?,
             tile_size: new.tile_size,
             width: new.width,
             height: new.height,
@@ -108,11 +119,7 @@ impl Farm {
             warnings_json: serde_json::to_string(&new.warnings).unwrap_or_default(),
         };
         let job = JobRt::from_record(&rec, &[])?;
-        match self.store.insert_job(rec).await {
-            Ok(Ok(())) => {}
-            Ok(Err(e)) => return Err(format!("cannot store the job: {e}")),
-            Err(_) => return Err("cannot store the job: the store's writer has stopped".into()),
-        }
+        self.store.insert_job(rec).await?;
         tracing::info!(job = %id, width = new.width, height = new.height, tiles = job.total(), priority = new.priority, "job submitted");
         self.sched.add_job(job);
         Ok(id)

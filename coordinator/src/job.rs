@@ -1,16 +1,20 @@
-//! A job as the scheduler holds it: its tiles' states, counters and statistics, and the JSON
-//! the API reports for it (`GET /v1/jobs/{id}`).
+//! A job's data, in the three shapes it takes: as stored ([`JobRecord`], [`TileRecord`]), as
+//! the scheduler holds it ([`JobRt`]: its tiles' states, counters and statistics) and as the
+//! API reports it ([`JobStatus`], the body of `GET /v1/jobs/{id}`). The store and the scheduler
+//! both import this module and it imports neither, so neither depends on the other through it.
 
-use crate::store::JobRecord;
-use serde_json::{Value, json};
+use serde::{Deserialize, Serialize};
 use std::collections::{HashMap, VecDeque};
 use std::sync::Arc;
 use std::time::Instant;
-use hemifarm_render::settings::RenderSettings;
+use hemifarm_render::settings::{Method, RenderSettings};
 use hemifarm_render::stats::RenderStats;
 use hemifarm_render::Rect;
+use utoipa::ToSchema;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// A job's state; the JSON and the store's `jobs.state` column hold it lowercase.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
 pub enum JobState {
     Queued,
     Running,
@@ -44,15 +48,75 @@ impl JobState {
     pub fn is_terminal(self) -> bool {
         matches!(self, JobState::Done | JobState::Failed | JobState::Canceled)
     }
+
+    /// Every state, in the order `/metrics` lists them.
+    pub const ALL: [JobState; 5] = [JobState::Queued, JobState::Running, JobState::Done, JobState::Failed, JobState::Canceled];
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+impl std::fmt::Display for JobState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A stored state that is none of [`JobState`]'s names.
+#[derive(Debug, thiserror::Error)]
+#[error("unknown job state {0:?}")]
+pub struct UnknownState(pub String);
+
+impl std::str::FromStr for JobState {
+    type Err = UnknownState;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        JobState::parse(s).ok_or_else(|| UnknownState(s.to_string()))
+    }
+}
+
+/// A tile's state in the scheduler (not part of the API: the status counts tiles instead).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum TileState {
     Queued,
     Leased,
     /// Result accepted, waiting for the store to make it durable.
     Persisting,
     Done,
+}
+
+/// A job as stored (one row of `jobs`).
+#[derive(Clone, Debug)]
+pub struct JobRecord {
+    pub id: String,
+    pub seq: i64,
+    pub state: JobState,
+    pub priority: i64,
+    pub scene_hash: String,
+    pub settings_json: String,
+    pub tile_size: u32,
+    pub width: u32,
+    pub height: u32,
+    pub created_at: f64,
+    pub started_at: Option<f64>,
+    pub finished_at: Option<f64>,
+    pub error: Option<String>,
+    pub triangles: u64,
+    pub warnings_json: String,
+}
+
+/// A finished tile as stored: where its pixels are and what it took.
+#[derive(Clone, Debug)]
+pub struct TileRecord {
+    pub idx: u32,
+    pub offset: u64,
+    pub len: u32,
+    pub stats: RenderStats,
+}
+
+/// A stored job that cannot be loaded.
+#[derive(Debug, thiserror::Error)]
+#[error("job {id}: stored settings: {source}")]
+pub struct BadRecord {
+    pub id: String,
+    pub source: serde_json::Error,
 }
 
 #[derive(Clone, Debug)]
@@ -117,10 +181,10 @@ pub struct JobRt {
 
 impl JobRt {
     /// A job from its stored record; `done` lists the tiles already durable.
-    pub fn from_record(rec: &JobRecord, done: &[crate::store::TileRecord]) -> Result<JobRt, String> {
+    pub fn from_record(rec: &JobRecord, done: &[TileRecord]) -> Result<JobRt, BadRecord> {
         let settings: RenderSettings =
-            serde_json::from_str(&rec.settings_json).map_err(|e| format!("job {}: stored settings: {e}", rec.id))?;
-        let state = JobState::parse(&rec.state).ok_or_else(|| format!("job {}: unknown state {:?}", rec.id, rec.state))?;
+            serde_json::from_str(&rec.settings_json).map_err(|source| BadRecord { id: rec.id.clone(), source })?;
+        let state = rec.state;
         let rects = hemifarm_render::plan_tiles(rec.width, rec.height, rec.tile_size);
         let mut tiles = vec![TileRt::new(); rects.len()];
         let mut stats = RenderStats::default();
@@ -185,7 +249,7 @@ impl JobRt {
     }
 
     /// The status document of `GET /v1/jobs/{id}` (and of each SSE event).
-    pub fn status_json(&self, now: f64) -> Value {
+    pub fn status(&self, now: f64) -> JobStatus {
         let elapsed = self.started_at.map(|s| (self.finished_at.unwrap_or(now) - s).max(0.0));
         let p = self.progress();
         let eta = match (self.state, elapsed) {
@@ -197,46 +261,107 @@ impl JobRt {
             }
             _ => None,
         };
-        json!({
-            "id": self.id,
-            "state": self.state.name(),
-            "priority": self.priority,
-            "progress": p,
-            "tiles": {
-                "total": self.total(),
-                "done": self.done,
-                "running": self.running,
-                "queued": self.total().saturating_sub(self.done + self.running),
-                "failed": self.failed_tiles,
-                "resumed": self.resumed,
+        JobStatus {
+            id: self.id.clone(),
+            state: self.state,
+            priority: self.priority,
+            progress: p,
+            tiles: TileCounts {
+                total: self.total() as u64,
+                done: self.done as u64,
+                running: self.running as u64,
+                queued: self.total().saturating_sub(self.done + self.running) as u64,
+                failed: self.failed_tiles as u64,
+                resumed: self.resumed as u64,
             },
-            "rays": self.stats.rays.total(),
-            "cache_hit_ratio": self.stats.cache_hit_ratio(),
-            "elapsed": elapsed,
-            "eta": eta,
-            "error": self.error,
-            "created_at": self.created_at,
-            "started_at": self.started_at,
-            "finished_at": self.finished_at,
-            "width": self.width,
-            "height": self.height,
-            "tile_size": self.tile_size,
-            "method": self.settings.method.name(),
-            "spp": self.settings.spp(),
-            "settings": self.settings,
-            "scene": {
-                "hash": self.scene_hash,
-                "triangles": self.triangles,
-                "warnings": self.warnings,
+            rays: self.stats.rays.total(),
+            cache_hit_ratio: self.stats.cache_hit_ratio(),
+            elapsed,
+            eta,
+            error: self.error.clone(),
+            created_at: self.created_at,
+            started_at: self.started_at,
+            finished_at: self.finished_at,
+            width: self.width,
+            height: self.height,
+            tile_size: self.tile_size,
+            method: self.settings.method,
+            spp: self.settings.spp(),
+            settings: self.settings.clone(),
+            scene: SceneInfo { hash: self.scene_hash.clone(), triangles: self.triangles, warnings: self.warnings.clone() },
+            attempts: AttemptCounts {
+                retries: self.retries,
+                leases_expired: self.leases_expired,
+                leases_lost: self.leases_lost,
+                results_fenced: self.results_fenced,
             },
-            "attempts": {
-                "retries": self.retries,
-                "leases_expired": self.leases_expired,
-                "leases_lost": self.leases_lost,
-                "results_fenced": self.results_fenced,
-            },
-        })
+        }
     }
+}
+
+/// A job's status: `GET /v1/jobs/{id}`, each element of `GET /v1/jobs`, each SSE event.
+/// Options serialise as `null` (not omitted): clients read a missing `eta` as "unknown".
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct JobStatus {
+    pub id: String,
+    pub state: JobState,
+    /// Higher first; FIFO within a priority.
+    pub priority: i64,
+    /// Fraction of tiles done, 0..=1.
+    pub progress: f64,
+    pub tiles: TileCounts,
+    /// Rays traced in the finished tiles.
+    pub rays: u64,
+    pub cache_hit_ratio: f64,
+    /// Seconds since the first tile was leased (to the end, once finished).
+    pub elapsed: Option<f64>,
+    /// Seconds left at the current rate; `null` until it can be estimated.
+    pub eta: Option<f64>,
+    pub error: Option<String>,
+    /// Unix seconds.
+    pub created_at: f64,
+    pub started_at: Option<f64>,
+    pub finished_at: Option<f64>,
+    pub width: u32,
+    pub height: u32,
+    pub tile_size: u32,
+    pub method: Method,
+    pub spp: u32,
+    pub settings: RenderSettings,
+    pub scene: SceneInfo,
+    pub attempts: AttemptCounts,
+}
+
+/// A job's tiles by state.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct TileCounts {
+    pub total: u64,
+    pub done: u64,
+    pub running: u64,
+    pub queued: u64,
+    /// Tiles that failed at least once.
+    pub failed: u64,
+    /// Tiles found finished when this coordinator started (not rendered again).
+    pub resumed: u64,
+}
+
+/// The job's scene.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SceneInfo {
+    /// sha256 of the submitted file.
+    pub hash: String,
+    pub triangles: u64,
+    pub warnings: Vec<String>,
+}
+
+/// What went wrong along the way (none of it fails the job by itself).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct AttemptCounts {
+    /// Tiles requeued after a worker reported an error.
+    pub retries: u64,
+    pub leases_expired: u64,
+    pub leases_lost: u64,
+    pub results_fenced: u64,
 }
 
 /// Seconds since the Unix epoch.

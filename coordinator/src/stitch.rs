@@ -4,7 +4,7 @@
 use crate::store::read_tile;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use hemifarm_render::film::Film;
+use hemifarm_render::film::{Film, FilmError};
 use hemifarm_render::wire::decode_film;
 use hemifarm_render::settings::Method;
 use hemifarm_render::Rect;
@@ -22,19 +22,43 @@ pub struct StitchInput {
     pub tiles_path: PathBuf,
 }
 
+/// Why a frame could not be stitched.
+#[derive(Debug, thiserror::Error)]
+pub enum StitchError {
+    #[error("{path}: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("{path} tile {idx}: {source}")]
+    ReadTile { path: String, idx: u32, source: std::io::Error },
+    #[error("tile {0} is outside the job")]
+    OutsideJob(u32),
+    #[error("tile {idx}: {message}")]
+    Decode { idx: u32, message: String },
+    #[error("{done} of {total} tiles are finished")]
+    Unfinished { done: usize, total: usize },
+    #[error("{path}: {source}")]
+    Exr { path: String, source: FilmError },
+    #[error(transparent)]
+    Store(#[from] crate::store::StoreError),
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> StitchError + '_ {
+    move |source| StitchError::Io { path: path.display().to_string(), source }
+}
+
 /// The frame with every listed tile in place (missing tiles stay zero).
-pub fn assemble(input: &StitchInput) -> Result<Film, String> {
+pub fn assemble(input: &StitchInput) -> Result<Film, StitchError> {
     let names = channel_names(input.method);
     let mut film = Film::new(Rect { x: 0, y: 0, w: input.width, h: input.height }, &names);
     if input.tiles.is_empty() {
         return Ok(film);
     }
     let names: Vec<String> = names.iter().map(|s| s.to_string()).collect();
-    let file = std::fs::File::open(&input.tiles_path).map_err(|e| format!("{}: {e}", input.tiles_path.display()))?;
+    let file = std::fs::File::open(&input.tiles_path).map_err(io(&input.tiles_path))?;
     for &(idx, offset, len) in &input.tiles {
-        let rect = *input.rects.get(idx as usize).ok_or_else(|| format!("tile {idx} is outside the job"))?;
-        let bytes = read_tile(&file, offset, len).map_err(|e| format!("{} tile {idx}: {e}", input.tiles_path.display()))?;
-        let tile = decode_film(rect, &names, &bytes).map_err(|e| format!("tile {idx}: {e}"))?;
+        let rect = *input.rects.get(idx as usize).ok_or(StitchError::OutsideJob(idx))?;
+        let bytes = read_tile(&file, offset, len)
+            .map_err(|source| StitchError::ReadTile { path: input.tiles_path.display().to_string(), idx, source })?;
+        let tile = decode_film(rect, &names, &bytes).map_err(|message| StitchError::Decode { idx, message })?;
         film.blit(&tile);
     }
     Ok(film)
@@ -42,17 +66,17 @@ pub fn assemble(input: &StitchInput) -> Result<Film, String> {
 
 /// Assembles the whole frame and writes it to `out` via a temporary file and a rename, so a
 /// reader (or a crash) never sees half an EXR.
-pub fn write_result(input: &StitchInput, out: &Path) -> Result<(), String> {
+pub fn write_result(input: &StitchInput, out: &Path) -> Result<(), StitchError> {
     if input.tiles.len() != input.rects.len() {
-        return Err(format!("{} of {} tiles are finished", input.tiles.len(), input.rects.len()));
+        return Err(StitchError::Unfinished { done: input.tiles.len(), total: input.rects.len() });
     }
     let film = assemble(input)?;
     let tmp = out.with_file_name("result.partial.exr");
-    film.write_exr(&tmp).map_err(|e| format!("{}: {e}", tmp.display()))?;
-    std::fs::File::open(&tmp).and_then(|f| f.sync_all()).map_err(|e| format!("{}: {e}", tmp.display()))?;
-    std::fs::rename(&tmp, out).map_err(|e| format!("{}: {e}", out.display()))?;
+    film.write_exr(&tmp).map_err(|source| StitchError::Exr { path: tmp.display().to_string(), source })?;
+    std::fs::File::open(&tmp).and_then(|f| f.sync_all()).map_err(io(&tmp))?;
+    std::fs::rename(&tmp, out).map_err(io(out))?;
     if let Some(dir) = out.parent() {
-        crate::store::sync_dir(dir).map_err(|e| e.to_string())?;
+        crate::store::sync_dir(dir)?;
     }
     Ok(())
 }

@@ -9,6 +9,7 @@
 
 use crate::cli::client::Client;
 use crate::farm::{Farm, Limits, NewJob};
+use crate::job::JobState;
 use crate::scheduler::WorkerInfo;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
@@ -341,23 +342,22 @@ fn scheduler(a: SchedulerArgs) -> Result<()> {
                 width: a.size,
                 height: a.size,
             })
-            .await
-            .map_err(anyhow::Error::msg)?;
+            .await?;
         let mut t_tiles = None;
         let mut rss_tiles = 0;
         let total;
         loop {
             let s = farm.sched.job_status(&id).context("job vanished")?;
-            if t_tiles.is_none() && s["tiles"]["done"] == s["tiles"]["total"] {
+            if t_tiles.is_none() && s.tiles.done == s.tiles.total {
                 t_tiles = Some(t0.elapsed().as_secs_f64());
                 rss_tiles = peak_rss();
             }
-            match s["state"].as_str() {
-                Some("done") => {
-                    total = s["tiles"]["total"].as_u64().unwrap_or(0);
+            match s.state {
+                JobState::Done => {
+                    total = s.tiles.total;
                     break;
                 }
-                Some("failed" | "canceled") => bail!("job {id}: {s}"),
+                JobState::Failed | JobState::Canceled => bail!("job {id}: {}", s.error.as_deref().unwrap_or(s.state.name())),
                 _ => tokio::time::sleep(Duration::from_millis(5)).await,
             }
         }

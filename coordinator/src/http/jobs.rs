@@ -218,8 +218,8 @@ async fn submit(State(farm): State<Arc<Farm>>, mut form: Multipart) -> ApiResult
             height,
         })
         .await
-        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "storage", e))?;
-    let status = farm.sched.job_status(&id).unwrap_or(json!({"id": id}));
+        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "storage", e.to_string()))?;
+    let status = farm.sched.job_status(&id).map(|s| json!(s)).unwrap_or(json!({"id": id}));
     Ok((StatusCode::CREATED, Json(status)))
 }
 
@@ -227,7 +227,7 @@ async fn list_jobs(State(farm): State<Arc<Farm>>) -> Json<Value> {
     Json(json!({"jobs": farm.sched.list_jobs()}))
 }
 
-async fn job(State(farm): State<Arc<Farm>>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
+async fn job(State(farm): State<Arc<Farm>>, Path(id): Path<String>) -> ApiResult<Json<crate::job::JobStatus>> {
     farm.sched.job_status(&id).map(Json).ok_or_else(|| ApiError::not_found(&id))
 }
 
@@ -249,9 +249,9 @@ async fn events(
                 let ev = Event::default().event("deleted").data(json!({"id": id}).to_string());
                 return Some((Ok(ev), (farm, id, last, true)));
             };
-            let state = status["state"].as_str().unwrap_or("").to_string();
-            let terminal = JobState::parse(&state).is_some_and(|s| s.is_terminal());
-            let text = status.to_string();
+            let state = status.state.name().to_string();
+            let terminal = status.state.is_terminal();
+            let text = json!(status).to_string();
             if last.as_deref() != Some(text.as_str()) {
                 let name = if terminal { state } else { "progress".into() };
                 let ev = Event::default().event(name).data(text.clone());
@@ -265,14 +265,14 @@ async fn events(
 
 async fn result(State(farm): State<Arc<Farm>>, Path(id): Path<String>) -> ApiResult<Response> {
     let status = farm.sched.job_status(&id).ok_or_else(|| ApiError::not_found(&id))?;
-    if status["state"] != "done" {
+    if status.state != JobState::Done {
         return Err(ApiError::new(
             StatusCode::CONFLICT,
             "not_done",
             format!(
                 "job {id} is {} ({:.0}% of tiles done); its result exists once it is done",
-                status["state"].as_str().unwrap_or("?"),
-                status["progress"].as_f64().unwrap_or(0.0) * 100.0
+                status.state,
+                status.progress * 100.0
             ),
         ));
     }
@@ -313,18 +313,19 @@ fn tokio_util_stream(file: tokio::fs::File) -> impl futures::Stream<Item = std::
 /// The frame so far, tone-mapped: finished tiles in place, the rest black.
 async fn preview(State(farm): State<Arc<Farm>>, Path(id): Path<String>) -> ApiResult<Response> {
     let input = farm.sched.stitch_input(&id).ok_or_else(|| ApiError::not_found(&id))?;
-    let png = tokio::task::spawn_blocking(move || crate::stitch::assemble(&input).and_then(|f| f.preview_png().map_err(|e| e.to_string())))
+    let png = tokio::task::spawn_blocking(move || crate::stitch::assemble(&input).map_err(|e| e.to_string()).and_then(|f| f.preview_png().map_err(|e| e.to_string())))
         .await
         .map_err(|_| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", "preview panicked"))?
         .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "preview", e))?;
     Ok(([(header::CONTENT_TYPE, "image/png")], png).into_response())
 }
 
-async fn cancel(State(farm): State<Arc<Farm>>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
+async fn cancel(State(farm): State<Arc<Farm>>, Path(id): Path<String>) -> ApiResult<Json<crate::job::JobStatus>> {
+    use crate::scheduler::SchedulerError;
     match farm.sched.cancel(&id) {
-        None => Err(ApiError::not_found(&id)),
-        Some(Ok(status)) => Ok(Json(status)),
-        Some(Err(state)) => Err(ApiError::new(StatusCode::CONFLICT, "already_finished", format!("job {id} is already {}", state.name()))),
+        Err(SchedulerError::NotFound(_)) => Err(ApiError::not_found(&id)),
+        Ok(status) => Ok(Json(status)),
+        Err(e @ SchedulerError::AlreadyFinished { .. }) => Err(ApiError::new(StatusCode::CONFLICT, "already_finished", e.to_string())),
     }
 }
 

@@ -66,7 +66,11 @@ pub fn parse_priority(body: &[u8]) -> Result<i64, ApiError> {
     Ok(r.priority)
 }
 
-async fn set_priority(State(farm): State<Arc<Farm>>, Path(id): Path<String>, body: Bytes) -> Result<Json<Value>, ApiError> {
+async fn set_priority(
+    State(farm): State<Arc<Farm>>,
+    Path(id): Path<String>,
+    body: Bytes,
+) -> Result<Json<crate::job::JobStatus>, ApiError> {
     let priority = parse_priority(&body)?;
     let not_found = || ApiError::new(StatusCode::NOT_FOUND, "not_found", format!("no job {id:?}"));
     let Some(state) = farm.sched.job_state(&id) else {
@@ -85,10 +89,11 @@ async fn set_priority(State(farm): State<Arc<Farm>>, Path(id): Path<String>, bod
     if !stored {
         return Err(not_found());
     }
+    use crate::scheduler::SchedulerError;
     match farm.sched.set_priority(&id, priority) {
-        None => Err(not_found()),
-        Some(Ok(status)) => Ok(Json(status)),
-        Some(Err(state)) => Err(ApiError::new(StatusCode::CONFLICT, "already_finished", format!("job {id} is already {}", state.name()))),
+        Err(SchedulerError::NotFound(_)) => Err(not_found()),
+        Ok(status) => Ok(Json(status)),
+        Err(e @ SchedulerError::AlreadyFinished { .. }) => Err(ApiError::new(StatusCode::CONFLICT, "already_finished", e.to_string())),
     }
 }
 
@@ -114,7 +119,8 @@ async fn farm_events(State(farm): State<Arc<Farm>>) -> Sse<impl futures::Stream<
                 tokio::time::sleep(Duration::from_millis(250)).await;
             }
             f.first = false;
-            let (jobs, workers) = (f.farm.sched.list_jobs(), f.farm.sched.workers());
+            let jobs = f.farm.sched.list_jobs().iter().map(|j| json!(j)).collect();
+            let workers = f.farm.sched.workers().iter().map(|w| json!(w)).collect();
             f.pending.extend(f.diff.next(jobs, workers));
         }
     });

@@ -13,11 +13,12 @@
 //! All state sits behind one mutex: every operation is a few hash lookups, so one lock is
 //! simpler than finer ones and fast enough (see docs/FARM_BENCHMARKS.md).
 
-use crate::job::{JobRt, JobState, TileRt, TileState, now_unix};
+use crate::job::{JobRt, JobState, JobStatus, TileRt, TileState, now_unix};
 use crate::lease::Lease;
 use crate::store::{AttemptRecord, Durable, Store, TileWrite};
 use hemifarm_proto::v1::{Ack, Assignment, Cancel, CoordinatorMessage, TileResult, Welcome, coordinator_message};
-use serde_json::{Value, json};
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
 use std::cmp::Reverse;
 use std::collections::{BTreeSet, HashMap, HashSet, VecDeque};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -42,6 +43,37 @@ pub const BAR_DURATION: Duration = Duration::from_secs(30);
 /// Results per slot that may wait for the store before the session gets no new tiles: deep
 /// enough that commits group many tiles (one fsync each), shallow enough to bound memory.
 pub const PERSIST_DEPTH: u32 = 4;
+
+/// Why the scheduler refused a request about a job.
+#[derive(Debug, thiserror::Error)]
+pub enum SchedulerError {
+    #[error("no job {0:?}")]
+    NotFound(String),
+    #[error("job {id} is already {state}")]
+    AlreadyFinished { id: String, state: JobState },
+}
+
+/// One connected worker session: an element of `GET /v1/workers`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct WorkerStatus {
+    /// The worker's own id (stable across its reconnects).
+    pub id: String,
+    /// This session's number (a reconnect opens a new one).
+    pub session: u64,
+    pub hostname: String,
+    pub version: String,
+    /// The worker's address as the coordinator sees it.
+    pub peer: String,
+    pub slots: u32,
+    /// Slots rendering a tile now.
+    pub busy: u64,
+    /// Unix seconds.
+    pub connected_at: f64,
+    pub tiles_done: u64,
+    pub tiles_failed: u64,
+    pub results_fenced: u64,
+    pub leases_expired: u64,
+}
 
 /// What a worker says about itself when its session opens.
 #[derive(Clone, Debug)]
@@ -461,7 +493,7 @@ impl Scheduler {
     }
 
     /// The stitcher's answer: the job is done, or failed with `error`.
-    pub fn on_stitched(&self, id: &str, result: Result<(), String>) {
+    pub fn on_stitched(&self, id: &str, result: Result<(), crate::stitch::StitchError>) {
         let mut st = self.lock();
         let Some(job) = st.jobs.get_mut(id) else {
             return;
@@ -476,12 +508,12 @@ impl Scheduler {
             Ok(()) => {
                 job.state = JobState::Done;
                 tracing::info!(job = %id, "done");
-                self.store.set_job_state(id, "done", None, Some(now), None);
+                self.store.set_job_state(id, JobState::Done, None, Some(now), None);
             }
             Err(e) => {
                 job.state = JobState::Failed;
                 job.error = Some(format!("stitching: {e}"));
-                self.store.set_job_state(id, "failed", None, Some(now), job.error.clone());
+                self.store.set_job_state(id, JobState::Failed, None, Some(now), job.error.clone());
             }
         }
     }
@@ -665,7 +697,7 @@ impl Scheduler {
                 job.state = JobState::Running;
                 let t = now_unix();
                 job.started_at = Some(t);
-                self.store.set_job_state(&job.id, "running", Some(t), None, None);
+                self.store.set_job_state(&job.id, JobState::Running, Some(t), None, None);
             }
             let rect = job.rects[idx as usize];
             let a = Assignment {
@@ -717,7 +749,7 @@ impl Scheduler {
         job.finished_at = Some(now);
         let key = ready_key(job);
         st.ready.remove(&key);
-        self.store.set_job_state(id, state.name(), None, Some(now), error);
+        self.store.set_job_state(id, state, None, Some(now), error);
         let mut cancels = Vec::new();
         for (&attempt, l) in st.leases.iter_mut() {
             if l.job_id == id && l.is_live() {
@@ -740,9 +772,9 @@ impl Scheduler {
 
     // --- the API's view ---------------------------------------------------------------------
 
-    pub fn job_status(&self, id: &str) -> Option<Value> {
+    pub fn job_status(&self, id: &str) -> Option<JobStatus> {
         let st = self.lock();
-        st.jobs.get(id).map(|j| j.status_json(now_unix()))
+        st.jobs.get(id).map(|j| j.status(now_unix()))
     }
 
     pub fn job_state(&self, id: &str) -> Option<JobState> {
@@ -750,48 +782,47 @@ impl Scheduler {
     }
 
     /// Every job, newest first.
-    pub fn list_jobs(&self) -> Vec<Value> {
+    pub fn list_jobs(&self) -> Vec<JobStatus> {
         let st = self.lock();
         let now = now_unix();
         let mut v: Vec<&JobRt> = st.jobs.values().collect();
         v.sort_by_key(|j| Reverse(j.seq));
-        v.into_iter().map(|j| j.status_json(now)).collect()
+        v.into_iter().map(|j| j.status(now)).collect()
     }
 
-    pub fn workers(&self) -> Vec<Value> {
+    /// Every open worker session, oldest first.
+    pub fn workers(&self) -> Vec<WorkerStatus> {
         let st = self.lock();
         let mut v: Vec<(&u64, &WorkerRt)> = st.workers.iter().collect();
         v.sort_by_key(|(s, _)| **s);
         v.into_iter()
-            .map(|(s, w)| {
-                json!({
-                    "id": w.info.worker_id,
-                    "session": s,
-                    "hostname": w.info.hostname,
-                    "version": w.info.version,
-                    "peer": w.info.peer,
-                    "slots": w.info.slots,
-                    "busy": w.busy.len(),
-                    "connected_at": w.connected_at,
-                    "tiles_done": w.tiles_done,
-                    "tiles_failed": w.tiles_failed,
-                    "results_fenced": w.results_fenced,
-                    "leases_expired": w.leases_expired,
-                })
+            .map(|(&session, w)| WorkerStatus {
+                id: w.info.worker_id.clone(),
+                session,
+                hostname: w.info.hostname.clone(),
+                version: w.info.version.clone(),
+                peer: w.info.peer.clone(),
+                slots: w.info.slots,
+                busy: w.busy.len() as u64,
+                connected_at: w.connected_at,
+                tiles_done: w.tiles_done,
+                tiles_failed: w.tiles_failed,
+                results_fenced: w.results_fenced,
+                leases_expired: w.leases_expired,
             })
             .collect()
     }
 
-    /// Cancels a job that is not finished. `Err` carries the state it is already in.
-    pub fn cancel(&self, id: &str) -> Option<Result<Value, JobState>> {
+    /// Cancels a job that is not finished and returns its status.
+    pub fn cancel(&self, id: &str) -> Result<JobStatus, SchedulerError> {
         let mut st = self.lock();
-        let state = st.jobs.get(id)?.state;
+        let state = st.jobs.get(id).ok_or_else(|| SchedulerError::NotFound(id.to_string()))?.state;
         if state.is_terminal() {
-            return Some(Err(state));
+            return Err(SchedulerError::AlreadyFinished { id: id.to_string(), state });
         }
         self.finish(&mut st, id, JobState::Canceled, None);
         self.dispatch(&mut st);
-        Some(Ok(st.jobs[id].status_json(now_unix())))
+        Ok(st.jobs[id].status(now_unix()))
     }
 
     /// Cancels (if needed) and forgets a job, its tiles and its files.
@@ -885,7 +916,7 @@ mod tests {
             (self.farm.sched.connect(info, tx, &[]), rx)
         }
 
-        fn status(&self, id: &str) -> Value {
+        fn status(&self, id: &str) -> JobStatus {
             self.farm.sched.job_status(id).unwrap()
         }
     }
@@ -989,14 +1020,14 @@ mod tests {
         f.farm.sched.on_result(w2, result_for(&a2));
         assert!(ack(&mut rx2).accepted);
         let t = Instant::now();
-        while f.status(&id)["state"] != "done" {
-            assert!(t.elapsed() < Duration::from_secs(10), "{}", f.status(&id));
+        while f.status(&id).state != JobState::Done {
+            assert!(t.elapsed() < Duration::from_secs(10), "{:?}", f.status(&id));
             std::thread::sleep(Duration::from_millis(5));
         }
         let s = f.status(&id);
-        assert_eq!(s["attempts"]["leases_expired"], 1);
-        assert_eq!(s["attempts"]["results_fenced"], 1);
-        assert_eq!(s["attempts"]["retries"], 0, "an expiry is not a failure");
+        assert_eq!(s.attempts.leases_expired, 1);
+        assert_eq!(s.attempts.results_fenced, 1);
+        assert_eq!(s.attempts.retries, 0, "an expiry is not a failure");
         assert!(f.farm.store.result_path(&id).exists());
     }
 
@@ -1008,8 +1039,8 @@ mod tests {
         let a1 = assignment(&mut rx1);
         f.farm.sched.disconnect(w1);
         let s = f.status(&id);
-        assert_eq!((s["attempts"]["leases_lost"].as_u64(), s["attempts"]["retries"].as_u64()), (Some(1), Some(0)));
-        assert_eq!(s["tiles"]["running"], 0);
+        assert_eq!((s.attempts.leases_lost, s.attempts.retries), (1, 0));
+        assert_eq!(s.tiles.running, 0);
         let (_w2, mut rx2) = f.worker("w2");
         let a2 = assignment(&mut rx2);
         assert_eq!(a2.tile_index, a1.tile_index);
@@ -1031,10 +1062,10 @@ mod tests {
         seen.sort();
         assert_eq!(seen, vec![0, 1, 2], "the retries went to distinct workers");
         let s = f.status(&id);
-        assert_eq!(s["state"], "failed", "{s}");
-        let e = s["error"].as_str().unwrap();
+        assert_eq!(s.state, JobState::Failed, "{s:?}");
+        let e = s.error.as_deref().unwrap();
         assert!(e.contains("3 workers") && e.contains("material 3: boom"), "{e}");
-        assert_eq!(s["tiles"]["failed"], 1);
+        assert_eq!(s.tiles.failed, 1);
         workers.clear();
     }
 
@@ -1054,8 +1085,8 @@ mod tests {
         let k = ack(&mut rx);
         assert!(k.accepted && k.attempt_id == a1.attempt_id, "{k:?}");
         let t = Instant::now();
-        while f.status(&id)["state"] != "done" {
-            assert!(t.elapsed() < Duration::from_secs(10), "{}", f.status(&id));
+        while f.status(&id).state != JobState::Done {
+            assert!(t.elapsed() < Duration::from_secs(10), "{:?}", f.status(&id));
             std::thread::sleep(Duration::from_millis(5));
         }
         // The tile was never leased again.
@@ -1101,10 +1132,10 @@ mod tests {
             f.farm.sched.on_result(w2, result_for(&a));
         }
         let t = Instant::now();
-        while f.status(&id)["state"] != "done" {
-            assert!(t.elapsed() < Duration::from_secs(10), "{}", f.status(&id));
+        while f.status(&id).state != JobState::Done {
+            assert!(t.elapsed() < Duration::from_secs(10), "{:?}", f.status(&id));
             std::thread::sleep(Duration::from_millis(5));
         }
-        assert_eq!(f.status(&id)["attempts"]["retries"], BAR_AFTER as u64);
+        assert_eq!(f.status(&id).attempts.retries, BAR_AFTER as u64);
     }
 }

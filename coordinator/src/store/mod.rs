@@ -20,10 +20,13 @@ use std::collections::HashMap;
 use std::fs::{File, OpenOptions};
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::mpsc;
+use std::sync::{Arc, mpsc};
+use crate::job::JobState;
 use hemifarm_render::stats::RenderStats;
 
 mod priority;
+
+pub use crate::job::{JobRecord, TileRecord};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
@@ -31,41 +34,17 @@ pub enum StoreError {
     Io { path: String, source: std::io::Error },
     #[error("database: {0}")]
     Db(#[from] rusqlite::Error),
+    /// A commit failed; every command in its group gets the same error.
+    #[error("database commit: {0}")]
+    Commit(Arc<rusqlite::Error>),
     #[error("{0}")]
     Corrupt(String),
+    #[error("the store's writer has stopped")]
+    WriterStopped,
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
     move |source| StoreError::Io { path: path.display().to_string(), source }
-}
-
-/// A job as stored.
-#[derive(Clone, Debug)]
-pub struct JobRecord {
-    pub id: String,
-    pub seq: i64,
-    pub state: String,
-    pub priority: i64,
-    pub scene_hash: String,
-    pub settings_json: String,
-    pub tile_size: u32,
-    pub width: u32,
-    pub height: u32,
-    pub created_at: f64,
-    pub started_at: Option<f64>,
-    pub finished_at: Option<f64>,
-    pub error: Option<String>,
-    pub triangles: u64,
-    pub warnings_json: String,
-}
-
-/// A finished tile as stored: where its pixels are and what it took.
-#[derive(Clone, Debug)]
-pub struct TileRecord {
-    pub idx: u32,
-    pub offset: u64,
-    pub len: u32,
-    pub stats: RenderStats,
 }
 
 /// A tile to make durable.
@@ -91,7 +70,7 @@ pub struct Durable {
     pub offset: u64,
     pub len: u32,
     pub stats: RenderStats,
-    pub error: Option<String>,
+    pub error: Option<Arc<StoreError>>,
 }
 
 /// One finished lease, for the attempts history.
@@ -108,13 +87,14 @@ pub struct AttemptRecord {
     pub error: Option<String>,
 }
 
-type Reply = tokio::sync::oneshot::Sender<Result<(), String>>;
+/// A commit's answer to whoever waits for it.
+type Reply = tokio::sync::oneshot::Sender<Result<(), Arc<rusqlite::Error>>>;
 
 enum Cmd {
     Tile(TileWrite),
     Attempt(AttemptRecord),
     InsertJob(Box<JobRecord>, Reply),
-    JobState { id: String, state: &'static str, started_at: Option<f64>, finished_at: Option<f64>, error: Option<String> },
+    JobState { id: String, state: JobState, started_at: Option<f64>, finished_at: Option<f64>, error: Option<String> },
     DeleteJob(String),
     Barrier(Reply),
 }
@@ -229,12 +209,14 @@ impl Store {
     }
 
     /// Inserts a job; the receiver resolves once it is committed.
-    pub fn insert_job(&self, job: JobRecord) -> tokio::sync::oneshot::Receiver<Result<(), String>> {
+    pub async fn insert_job(&self, job: JobRecord) -> Result<(), StoreError> {
         let (tx, rx) = tokio::sync::oneshot::channel();
-        if let Err(mpsc::SendError(Cmd::InsertJob(_, reply))) = self.tx.send(Cmd::InsertJob(Box::new(job), tx)) {
-            let _ = reply.send(Err("the store's writer has stopped".into()));
+        self.tx.send(Cmd::InsertJob(Box::new(job), tx)).map_err(|_| StoreError::WriterStopped)?;
+        match rx.await {
+            Ok(Ok(())) => Ok(()),
+            Ok(Err(e)) => Err(StoreError::Commit(e)),
+            Err(_) => Err(StoreError::WriterStopped),
         }
-        rx
     }
 
     pub fn persist_tile(&self, t: TileWrite) {
@@ -245,7 +227,7 @@ impl Store {
         let _ = self.tx.send(Cmd::Attempt(a));
     }
 
-    pub fn set_job_state(&self, id: &str, state: &'static str, started_at: Option<f64>, finished_at: Option<f64>, error: Option<String>) {
+    pub fn set_job_state(&self, id: &str, state: JobState, started_at: Option<f64>, finished_at: Option<f64>, error: Option<String>) {
         let _ = self.tx.send(Cmd::JobState { id: id.to_string(), state, started_at, finished_at, error });
     }
 
@@ -254,7 +236,7 @@ impl Store {
     }
 
     /// Resolves when everything queued before it is committed.
-    pub fn barrier(&self) -> tokio::sync::oneshot::Receiver<Result<(), String>> {
+    pub fn barrier(&self) -> tokio::sync::oneshot::Receiver<Result<(), Arc<rusqlite::Error>>> {
         let (tx, rx) = tokio::sync::oneshot::channel();
         let _ = self.tx.send(Cmd::Barrier(tx));
         rx
@@ -272,7 +254,10 @@ fn load_jobs(conn: &mut Connection) -> Result<Vec<(JobRecord, Vec<TileRecord>)>,
             Ok(JobRecord {
                 id: r.get(0)?,
                 seq: r.get(1)?,
-                state: r.get(2)?,
+                state: {
+                    let s: String = r.get(2)?;
+                    s.parse().map_err(|e| rusqlite::Error::FromSqlConversionFailure(2, rusqlite::types::Type::Text, Box::new(e)))?
+                },
                 priority: r.get(3)?,
                 scene_hash: r.get(4)?,
                 settings_json: r.get(5)?,
@@ -355,14 +340,14 @@ impl Writer {
     fn commit(&mut self, group: Vec<Cmd>) {
         // 1. Pixels first, synced, so a committed row never points at bytes that are not there.
         //    Tiles go back to back, with one writev per job and 1024 tiles (no copying).
-        let mut placed: Vec<Result<(u64, u32), String>> = Vec::new();
+        let mut placed: Vec<Result<(u64, u32), Arc<StoreError>>> = Vec::new();
         let mut pending: Vec<(String, Vec<&[u8]>, u64)> = Vec::new();
         for cmd in &group {
             if let Cmd::Tile(t) = cmd {
                 let file_len = match self.tile_file(&t.job_id) {
                     Ok((_, len)) => *len,
                     Err(e) => {
-                        placed.push(Err(e.to_string()));
+                        placed.push(Err(Arc::new(e)));
                         continue;
                     }
                 };
@@ -380,7 +365,7 @@ impl Writer {
             }
         }
         let mut buffers: Vec<(String, Vec<&[u8]>, u64)> = pending;
-        let mut job_errors: HashMap<String, String> = HashMap::new();
+        let mut job_errors: HashMap<String, Arc<StoreError>> = HashMap::new();
         for (job, slices, size) in buffers.iter_mut() {
             let (f, len) = self.files.get_mut(job.as_str()).expect("opened above");
             let r = write_all_vectored(f, slices).and_then(|_| f.sync_data());
@@ -389,7 +374,8 @@ impl Writer {
                 Err(e) => {
                     // The file may hold part of the buffer now; find its real end again.
                     *len = f.metadata().map(|m| m.len()).unwrap_or(*len);
-                    job_errors.insert(job.clone(), format!("jobs/{job}/tiles.bin: {e}"));
+                    let path = format!("jobs/{job}/tiles.bin");
+                    job_errors.insert(job.clone(), Arc::new(StoreError::Io { path, source: e }));
                 }
             }
         }
@@ -402,7 +388,6 @@ impl Writer {
                 k += 1;
             }
         }
-        let sync_error: Option<String> = None;
         // 2. Rows, in one transaction.
         let mut deleted = Vec::new();
         let db_result = (|| -> Result<(), rusqlite::Error> {
@@ -422,17 +407,15 @@ impl Writer {
                     match cmd {
                         Cmd::Tile(t) => {
                             if let Ok((off, len)) = &placed[k] {
-                                if sync_error.is_none() {
-                                    ins_tile.execute(params![
-                                        t.job_id,
-                                        t.idx,
-                                        *off as i64,
-                                        len,
-                                        t.attempt as i64,
-                                        t.worker_id,
-                                        serde_json::to_string(&t.stats).unwrap_or_default(),
-                                    ])?;
-                                }
+                                ins_tile.execute(params![
+                                    t.job_id,
+                                    t.idx,
+                                    *off as i64,
+                                    len,
+                                    t.attempt as i64,
+                                    t.worker_id,
+                                    serde_json::to_string(&t.stats).unwrap_or_default(),
+                                ])?;
                             }
                             k += 1;
                         }
@@ -457,7 +440,7 @@ impl Writer {
                                 params![
                                     j.id,
                                     j.seq,
-                                    j.state,
+                                    j.state.name(),
                                     j.priority,
                                     j.scene_hash,
                                     j.settings_json,
@@ -480,7 +463,7 @@ impl Writer {
                                    finished_at = COALESCE(?4, finished_at),
                                    error = COALESCE(?5, error)
                                  WHERE id = ?1",
-                                params![id, state, started_at, finished_at, error],
+                                params![id, state.name(), started_at, finished_at, error],
                             )?;
                         }
                         Cmd::DeleteJob(id) => {
@@ -503,14 +486,14 @@ impl Writer {
             let _ = std::fs::remove_dir_all(self.dir.join("jobs").join(&id));
         }
         // 3. Report.
-        let db_error = db_result.err().map(|e| format!("database: {e}"));
+        let db_error: Option<Arc<rusqlite::Error>> = db_result.err().map(Arc::new);
         let mut durable = Vec::new();
         let mut k = 0;
         for cmd in group {
             match cmd {
                 Cmd::Tile(t) => {
                     let (offset, len, error) = match &placed[k] {
-                        Ok((o, l)) => (*o, *l, sync_error.clone().or_else(|| db_error.clone())),
+                        Ok((o, l)) => (*o, *l, db_error.as_ref().map(|e| Arc::new(StoreError::Commit(e.clone())))),
                         Err(e) => (0, 0, Some(e.clone())),
                     };
                     k += 1;
