@@ -1,0 +1,66 @@
+//! Ending jobs: cancel (`POST /v1/jobs/{id}/cancel`), delete, and the shared [`Scheduler::finish`]
+//! that the failure policy also uses. Finishing a job cancels its live leases on their workers
+//! and drops it from service order; tiles already being stored finish storing.
+
+use super::{Scheduler, SchedulerError, State, msg, ready_key};
+use crate::job::{JobState, JobStatus, TileState, now_unix};
+use hemifarm_proto::v1::{Cancel, coordinator_message};
+
+impl Scheduler {
+    /// Ends a job (failed or canceled): its live leases are canceled on their workers.
+    pub(super) fn finish(&self, st: &mut State, id: &str, state: JobState, error: Option<String>) {
+        let Some(job) = st.jobs.get_mut(id) else {
+            return;
+        };
+        job.state = state;
+        job.error = error.clone();
+        let now = now_unix();
+        job.finished_at = Some(now);
+        let key = ready_key(job);
+        st.ready.remove(&key);
+        self.store.set_job_state(id, state, None, Some(now), error);
+        let mut cancels = Vec::new();
+        for (&attempt, l) in st.leases.iter_mut() {
+            if l.job_id == id && l.is_live() {
+                l.canceled = true;
+                cancels.push((l.session, attempt));
+            }
+        }
+        if let Some(job) = st.jobs.get_mut(id) {
+            for t in job.tiles.iter_mut() {
+                if t.state == TileState::Leased {
+                    t.state = TileState::Queued;
+                }
+            }
+            job.running = job.tiles.iter().filter(|t| t.state == TileState::Persisting).count();
+        }
+        for (session, attempt) in cancels {
+            self.send(st, session, msg(coordinator_message::Msg::Cancel(Cancel { attempt_id: attempt })));
+        }
+    }
+    /// Cancels a job that is not finished and returns its status.
+    pub fn cancel(&self, id: &str) -> Result<JobStatus, SchedulerError> {
+        let mut st = self.lock();
+        let state = st.jobs.get(id).ok_or_else(|| SchedulerError::NotFound(id.to_string()))?.state;
+        if state.is_terminal() {
+            return Err(SchedulerError::AlreadyFinished { id: id.to_string(), state });
+        }
+        self.finish(&mut st, id, JobState::Canceled, None);
+        self.dispatch(&mut st);
+        Ok(st.jobs[id].status(now_unix()))
+    }
+    /// Cancels (if needed) and forgets a job, its tiles and its files.
+    pub fn delete(&self, id: &str) -> bool {
+        let mut st = self.lock();
+        let Some(state) = st.jobs.get(id).map(|j| j.state) else {
+            return false;
+        };
+        if !state.is_terminal() {
+            self.finish(&mut st, id, JobState::Canceled, None);
+        }
+        st.jobs.remove(id);
+        self.store.delete_job(id);
+        self.dispatch(&mut st);
+        true
+    }
+}

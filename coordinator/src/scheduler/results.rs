@@ -1,0 +1,178 @@
+//! Results and acknowledgements: a delivered tile is accepted only under its latest attempt
+//! (fencing), checked for shape, handed to the store, and acknowledged to the worker only once
+//! the store reports it durable ([`Scheduler::on_durable`]). Apart from dispatch and failure
+//! because this is where the farm's "durable before acknowledged" rule is kept.
+
+use super::{Scheduler, State, msg, ready_key};
+use crate::job::{JobState, TileState, now_unix};
+use crate::store::{Durable, TileWrite};
+use hemifarm_proto::v1::{Ack, TileResult, coordinator_message};
+use hemifarm_render::stats::RenderStats;
+use hemifarm_render::tile::channel_names;
+
+impl Scheduler {
+    pub(super) fn fence(&self, st: &mut State, session: u64, attempt: u64, job_id: &str, reason: &str) {
+        if let Some(job) = st.jobs.get_mut(job_id) {
+            job.results_fenced += 1;
+        }
+        crate::metrics::Counters::bump(&crate::metrics::COUNTERS.results_fenced);
+        if let Some(w) = st.workers.get_mut(&session) {
+            w.results_fenced += 1;
+        }
+        tracing::info!(attempt, job = %job_id, session, "result rejected: {reason}");
+        self.send(
+            st,
+            session,
+            msg(coordinator_message::Msg::Ack(Ack { attempt_id: attempt, accepted: false, reason: reason.to_string() })),
+        );
+    }
+    /// A worker delivered a tile. Accepted only under the tile's latest attempt (fencing).
+    pub fn on_result(&self, session: u64, r: TileResult) {
+        let attempt = r.attempt_id;
+        let mut st = self.lock();
+        let lease = st.leases.remove(&attempt);
+        if let Some(l) = &lease {
+            self.free_slot(&mut st, l.session, attempt);
+        }
+        let Some(lease) = lease else {
+            self.free_slot(&mut st, session, attempt);
+            return self.fence(&mut st, session, attempt, &r.job_id, "unknown or finished attempt");
+        };
+        let now = now_unix();
+        if lease.expired {
+            self.record(&lease, attempt, now, "fenced", Some("lease expired".into()));
+            return self.fence(&mut st, session, attempt, &lease.job_id, "lease expired");
+        }
+        if lease.canceled {
+            return self.fence(&mut st, session, attempt, &lease.job_id, "job canceled");
+        }
+        let Some(job) = st.jobs.get_mut(&lease.job_id) else {
+            return self.fence(&mut st, session, attempt, &lease.job_id, "job deleted");
+        };
+        let idx = lease.tile as usize;
+        let tile = &job.tiles[idx];
+        let current = tile.attempt == attempt && matches!(tile.state, TileState::Leased | TileState::Queued) && !job.state.is_terminal();
+        if !current {
+            self.record(&lease, attempt, now, "fenced", Some("superseded".into()));
+            return self.fence(&mut st, session, attempt, &lease.job_id, "superseded attempt");
+        }
+        // The result must be the tile it claims to be, in the job's channels.
+        let rect = job.rects[idx];
+        let want = channel_names(job.settings.method);
+        let shape_ok = r.job_id == lease.job_id
+            && r.tile_index == lease.tile
+            && r.rect.is_some_and(|q| (q.x, q.y, q.w, q.h) == (rect.x, rect.y, rect.w, rect.h))
+            && r.channels.len() == want.len()
+            && r.channels.iter().zip(&want).all(|(a, b)| a == b)
+            && r.pixels.len() == want.len() * rect.area() * 4;
+        let stats: Option<RenderStats> = serde_json::from_str(&r.stats_json).ok();
+        let (true, Some(stats)) = (shape_ok, stats) else {
+            drop(st);
+            return self.on_error(session, attempt, "the worker returned a tile of the wrong shape".into(), Some(lease));
+        };
+        let was_lost = tile.state == TileState::Queued;
+        job.tiles[idx].state = TileState::Persisting;
+        if was_lost {
+            // A result resent after a reconnect, and nobody else took the tile meanwhile.
+            job.running += 1;
+        }
+        // A successful attempt is recorded in its tile's row (attempt, worker), not in
+        // `attempts`, which keeps the history of the ones that did not deliver.
+        let _ = now;
+        if let Some(w) = st.workers.get_mut(&session) {
+            w.persisting += 1;
+        }
+        self.store.persist_tile(TileWrite {
+            job_id: lease.job_id.clone(),
+            idx: lease.tile,
+            attempt,
+            session,
+            worker_id: lease.worker_id.clone(),
+            pixels: r.pixels,
+            stats,
+        });
+        self.dispatch(&mut st);
+    }
+    /// The store made tiles durable: count them, acknowledge them, stitch finished jobs.
+    pub(super) fn on_durable(&self, batch: Vec<Durable>) {
+        let mut st = self.lock();
+        let mut to_stitch = Vec::new();
+        for d in batch {
+            let st = &mut *st;
+            if let Some(w) = st.workers.get_mut(&d.session) {
+                w.persisting = w.persisting.saturating_sub(1);
+                if !w.in_free && w.has_free_slot() {
+                    w.in_free = true;
+                    st.free.push_back(d.session);
+                }
+            }
+            let Some(job) = st.jobs.get_mut(&d.job_id) else {
+                continue;
+            };
+            let tile = &mut job.tiles[d.idx as usize];
+            if tile.state != TileState::Persisting || tile.attempt != d.attempt {
+                continue;
+            }
+            job.running -= 1;
+            if let Some(e) = d.error {
+                tracing::error!(job = %d.job_id, tile = d.idx, worker = %d.worker_id, "cannot store tile: {e}");
+                tile.state = TileState::Queued;
+                job.queue.push_back(d.idx);
+                if !job.state.is_terminal() {
+                    st.ready.insert(ready_key(job));
+                }
+                if let Some(w) = st.workers.get(&d.session) {
+                    let _ = w.tx.send(msg(coordinator_message::Msg::Ack(Ack {
+                        attempt_id: d.attempt,
+                        accepted: false,
+                        reason: "the coordinator could not store the tile".into(),
+                    })));
+                }
+                continue;
+            }
+            tile.state = TileState::Done;
+            tile.offset = d.offset;
+            tile.len = d.len;
+            job.done += 1;
+            job.stats.add(&d.stats);
+            crate::metrics::COUNTERS.tile_completed(d.stats.rays.total());
+            tracing::debug!(job = %d.job_id, tile = d.idx, attempt = d.attempt, worker = %d.worker_id, "tile stored");
+            if job.done == job.total() && job.state == JobState::Running && !job.stitching {
+                job.stitching = true;
+                to_stitch.push(job.id.clone());
+            }
+            if let Some(w) = st.workers.get_mut(&d.session) {
+                w.tiles_done += 1;
+                let _ = w.tx.send(msg(coordinator_message::Msg::Ack(Ack { attempt_id: d.attempt, accepted: true, reason: String::new() })));
+            }
+        }
+        self.dispatch(&mut st);
+        drop(st);
+        for id in to_stitch {
+            self.start_stitch(&id);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::scheduler::testkit::*;
+
+    #[test]
+    fn a_superseded_attempt_is_refused_even_from_the_same_worker() {
+        let f = fixture("supersede", Duration::from_secs(60));
+        let _id = f.job(0, 8);
+        let (w1, mut rx1) = f.worker("w1");
+        let a1 = assignment(&mut rx1);
+        f.farm.sched.disconnect(w1);
+        // Another worker takes the tile before w1 is back.
+        let (_w2, mut rx2) = f.worker("w2");
+        let a2 = assignment(&mut rx2);
+        assert_ne!(a2.attempt_id, a1.attempt_id);
+        let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+        let info = WorkerInfo { worker_id: "w1".into(), hostname: "t".into(), version: "t".into(), slots: 1, peer: "t".into() };
+        let w1b = f.farm.sched.connect(info, tx, &[a1.attempt_id]);
+        f.farm.sched.on_result(w1b, result_for(&a1));
+        assert!(!ack(&mut rx).accepted);
+    }
+}

@@ -1,0 +1,131 @@
+//! What the scheduler's unit tests share: a farm in a temporary data dir with the tiny scene
+//! stored, fake worker sessions, and helpers that wait for the messages a worker would get.
+
+pub(crate) use crate::job::{JobState, JobStatus};
+pub(crate) use crate::scheduler::{BAR_AFTER, WorkerInfo};
+pub(crate) use hemifarm_proto::v1::{Ack, Assignment, CoordinatorMessage, TileResult, coordinator_message};
+pub(crate) use std::time::{Duration, Instant};
+use crate::farm::{Farm, Limits, NewJob};
+use hemifarm_render::RenderSettings;
+use hemifarm_render::stats::RenderStats;
+use hemifarm_render::tile::channel_names;
+use std::sync::Arc;
+use tokio::sync::mpsc::UnboundedReceiver;
+
+pub(crate) struct Fixture {
+    pub farm: Arc<Farm>,
+    pub rt: tokio::runtime::Runtime,
+    pub hash: String,
+    /// Removed when the fixture is dropped (after the farm, which is declared first).
+    _dir: tempfile::TempDir,
+}
+
+pub(crate) fn fixture(tag: &str, lease_timeout: Duration) -> Fixture {
+    let dir = tempfile::Builder::new().prefix(&format!("hemifarm-sched-{tag}-")).tempdir().unwrap();
+    let farm = Farm::open(dir.path(), lease_timeout, Limits::default(), None).unwrap();
+    let scene = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/scenes/tiny.gltf")).unwrap();
+    let hash = farm.store.put_scene(&scene).unwrap();
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    Fixture { farm, rt, hash, _dir: dir }
+}
+
+impl Fixture {
+    /// A job of `size`×`size` pixels in 8×8 tiles.
+    pub fn job(&self, priority: i64, size: u32) -> String {
+        let settings = RenderSettings { width: Some(size), height: Some(size), spp: Some(1), ..Default::default() };
+        self.rt
+            .block_on(self.farm.create_job(NewJob {
+                scene_hash: self.hash.clone(),
+                triangles: 1,
+                warnings: vec![],
+                settings,
+                tile_size: 8,
+                priority,
+                width: size,
+                height: size,
+            }))
+            .unwrap()
+    }
+
+    pub fn worker(&self, name: &str) -> (u64, UnboundedReceiver<CoordinatorMessage>) {
+        let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+        let info = WorkerInfo { worker_id: name.into(), hostname: "test".into(), version: "test".into(), slots: 1, peer: "test".into() };
+        (self.farm.sched.connect(info, tx, &[]), rx)
+    }
+
+    pub fn status(&self, id: &str) -> JobStatus {
+        self.farm.sched.job_status(id).unwrap()
+    }
+
+    /// Waits up to 10 s for job `id` to be done.
+    pub fn wait_done(&self, id: &str) {
+        let t = Instant::now();
+        while self.status(id).state != JobState::Done {
+            assert!(t.elapsed() < Duration::from_secs(10), "{:?}", self.status(id));
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+}
+
+/// The next message matching `f`, waiting up to 5 s (acks come from the store's thread).
+pub(crate) fn next<T>(rx: &mut UnboundedReceiver<CoordinatorMessage>, mut f: impl FnMut(coordinator_message::Msg) -> Option<T>) -> T {
+    let t = Instant::now();
+    while t.elapsed() < Duration::from_secs(5) {
+        match rx.try_recv() {
+            Ok(CoordinatorMessage { msg: Some(m) }) => {
+                if let Some(v) = f(m) {
+                    return v;
+                }
+            }
+            Ok(_) => {}
+            Err(_) => std::thread::sleep(Duration::from_millis(2)),
+        }
+    }
+    panic!("no such message within 5 s");
+}
+
+pub(crate) fn assignment(rx: &mut UnboundedReceiver<CoordinatorMessage>) -> Assignment {
+    next(rx, |m| match m {
+        coordinator_message::Msg::Assignment(a) => Some(a),
+        _ => None,
+    })
+}
+
+/// Whichever of `ws` gets an assignment first, and the assignment.
+pub(crate) fn any_assignment(ws: &mut [(u64, UnboundedReceiver<CoordinatorMessage>)]) -> (usize, Assignment) {
+    let t = Instant::now();
+    loop {
+        for (i, w) in ws.iter_mut().enumerate() {
+            while let Ok(m) = w.1.try_recv() {
+                if let Some(coordinator_message::Msg::Assignment(a)) = m.msg {
+                    return (i, a);
+                }
+            }
+        }
+        assert!(t.elapsed() < Duration::from_secs(5), "nobody got the tile");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+pub(crate) fn ack(rx: &mut UnboundedReceiver<CoordinatorMessage>) -> Ack {
+    next(rx, |m| match m {
+        coordinator_message::Msg::Ack(a) => Some(a),
+        _ => None,
+    })
+}
+
+/// A well-formed (black) result for an assignment.
+pub(crate) fn result_for(a: &Assignment) -> TileResult {
+    let r = a.rect.unwrap();
+    let names: Vec<String> = channel_names(hemifarm_render::settings::Method::Path).iter().map(|s| s.to_string()).collect();
+    TileResult {
+        attempt_id: a.attempt_id,
+        job_id: a.job_id.clone(),
+        tile_index: a.tile_index,
+        rect: Some(r),
+        pixels: vec![0; (r.w * r.h) as usize * names.len() * 4],
+        channels: names,
+        stats_json: serde_json::to_string(&RenderStats::default()).unwrap(),
+        seconds: 0.0,
+    }
+}
