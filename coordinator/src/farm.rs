@@ -2,6 +2,7 @@
 //! serve` puts it behind HTTP and gRPC; the scheduler benchmark drives it directly.
 
 use crate::job::{BadRecord, JobRt, JobState, now_unix};
+use crate::metrics::Metrics;
 use crate::scheduler::Scheduler;
 use crate::stitch;
 use crate::store::JobRecord;
@@ -34,13 +35,21 @@ pub struct Limits {
 
 impl Default for Limits {
     fn default() -> Self {
-        Limits { max_upload_bytes: 256 * 1024 * 1024, max_pixels: 8192 * 8192, max_spp: 65_536, max_triangles: 20_000_000 }
+        use crate::limits::*;
+        Limits {
+            max_upload_bytes: DEFAULT_MAX_UPLOAD_MB * 1024 * 1024,
+            max_pixels: DEFAULT_MAX_PIXELS,
+            max_spp: DEFAULT_MAX_SPP,
+            max_triangles: DEFAULT_MAX_TRIANGLES,
+        }
     }
 }
 
 pub struct Farm {
     pub sched: Arc<Scheduler>,
     pub store: Arc<Store>,
+    /// This farm's counters and histograms (not shared with any other farm in the process).
+    pub metrics: Arc<Metrics>,
     pub limits: Limits,
     pub token: Option<String>,
 }
@@ -76,8 +85,9 @@ impl Farm {
                 sched.on_stitched(&id, result);
             });
         });
-        let sched = Scheduler::new(store.clone(), jobs, loaded.epoch, durable, lease_timeout, stitcher);
-        Ok(Arc::new(Farm { sched, store, limits, token }))
+        let metrics = Arc::new(Metrics::new());
+        let sched = Scheduler::new(store.clone(), jobs, loaded.epoch, durable, lease_timeout, stitcher, metrics.clone());
+        Ok(Arc::new(Farm { sched, store, metrics, limits, token }))
     }
 }
 

@@ -8,6 +8,7 @@
 //! - [`grpc`]: the worker-facing `Coordinator` service (sessions, scene download).
 //! - [`scheduler`]: who renders which tile: dispatch by priority, leases, fencing, failure policy.
 //! - [`lease`]: lease timing.
+//! - [`limits`]: every limit a request is checked against.
 //! - [`store`]: SQLite (jobs, tiles, attempts) and the data dir's files; durable before acked.
 //! - [`stitch`]: finished tiles → the frame's film, EXR and preview.
 //! - [`job`]: a job's run-time state and its status view.
@@ -25,6 +26,7 @@ pub mod grpc;
 pub mod http;
 pub mod job;
 pub mod lease;
+pub mod limits;
 pub mod metrics;
 pub mod scheduler;
 pub mod stitch;

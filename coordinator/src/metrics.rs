@@ -1,178 +1,260 @@
-//! `GET /metrics`: the farm in Prometheus text format (version 0.0.4), every series prefixed
-//! `hemifarm_`.
+//! `GET /metrics`: the farm in the OpenMetrics text format (via the `prometheus-client` crate),
+//! every series prefixed `hemifarm_`.
+//!
+//! Each [`crate::farm::Farm`] owns one [`Metrics`]: nothing here is process-wide, so two farms
+//! in one process (tests, the benchmark) count apart. This module is a leaf: it defines the
+//! counters and the [`Gauges`] snapshot type and imports nothing of the farm; the scheduler bumps
+//! the counters where events happen and fills a [`Gauges`] at scrape time.
 //!
 //! Two kinds of numbers:
-//! - **counters** that only grow ([`COUNTERS`]): bumped by the scheduler where the event
-//!   happens (a tile made durable, a lease expired, …), so they survive job deletion and
-//!   Prometheus computes rates (`rate(hemifarm_tiles_completed_total[1m])` is tiles/s);
-//! - **gauges** read from the scheduler at scrape time ([`crate::scheduler::Gauges`]).
+//! - **counters** that only grow: a tile made durable, a lease expired, … They survive job
+//!   deletion and Prometheus computes rates (`rate(hemifarm_tiles_completed_total[1m])` is tiles/s);
+//! - **gauges** read from the scheduler at scrape time.
 //!
-//! Request latency is a histogram per route *template* (`/v1/jobs/{id}`, not every id), filled
-//! by the [`track`] middleware. The counters are process-wide: one coordinator per process.
+//! Request latency is a histogram per (method, route template, status), filled by the [`track`]
+//! middleware. Its labels come only from fixed sets, never from raw input: the route is the
+//! router's matched template (`/v1/jobs/{id}`, not every id) or `unmatched`, the method one of
+//! the standard ones or `other`, and the status a code the server itself chose.
 
-use axum::extract::{MatchedPath, Request};
+use axum::extract::{MatchedPath, Request, State};
 use axum::middleware::Next;
 use axum::response::Response;
-use std::collections::BTreeMap;
-use std::fmt::Write as _;
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicU64, Ordering};
+use prometheus_client::encoding::EncodeLabelSet;
+use prometheus_client::metrics::counter::Counter;
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
+use prometheus_client::metrics::histogram::Histogram;
+use prometheus_client::registry::Registry;
+use std::sync::Arc;
 use std::time::Instant;
 
-/// Monotonic event counts, bumped where the events happen.
-#[derive(Debug, Default)]
-pub struct Counters {
-    pub tiles_completed: AtomicU64,
-    pub rays: AtomicU64,
-    pub lease_expiries: AtomicU64,
-    pub leases_lost: AtomicU64,
-    pub tile_retries: AtomicU64,
-    pub results_fenced: AtomicU64,
-}
-
-pub static COUNTERS: Counters = Counters {
-    tiles_completed: AtomicU64::new(0),
-    rays: AtomicU64::new(0),
-    lease_expiries: AtomicU64::new(0),
-    leases_lost: AtomicU64::new(0),
-    tile_retries: AtomicU64::new(0),
-    results_fenced: AtomicU64::new(0),
-};
-
-impl Counters {
-    /// A tile became durable, with the rays its render traced.
-    pub fn tile_completed(&self, rays: u64) {
-        self.tiles_completed.fetch_add(1, Ordering::Relaxed);
-        self.rays.fetch_add(rays, Ordering::Relaxed);
-    }
-
-    pub fn bump(c: &AtomicU64) {
-        c.fetch_add(1, Ordering::Relaxed);
-    }
-}
+/// What `/metrics` answers with (the OpenMetrics exposition `prometheus_client` writes).
+pub const CONTENT_TYPE: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
 
 /// Latency buckets in seconds: from a status read (~100 µs) to a large upload (~10 s).
 pub const LATENCY_BUCKETS: [f64; 14] = [0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0];
 
-#[derive(Clone, Debug, Default)]
-struct Histogram {
-    /// Cumulative only at rendering time; here each bucket counts its own observations.
-    buckets: [u64; LATENCY_BUCKETS.len()],
-    count: u64,
-    sum: f64,
+/// The methods that get a label of their own; any other is counted as `other`.
+const KNOWN_METHODS: [&str; 7] = ["GET", "HEAD", "POST", "PUT", "DELETE", "OPTIONS", "PATCH"];
+
+/// A snapshot of what the farm holds now, filled by the scheduler at scrape time.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Gauges {
+    /// Every state, also those with no job (a series that vanishes reads as "no data").
+    pub jobs_by_state: Vec<(&'static str, u64)>,
+    /// Tiles of unfinished jobs waiting for a worker.
+    pub queued_tiles: u64,
+    /// Tiles leased or being stored.
+    pub running_tiles: u64,
+    pub workers: u64,
+    pub slots: u64,
+    pub slots_busy: u64,
 }
 
-impl Histogram {
-    fn observe(&mut self, secs: f64) {
-        if let Some(i) = LATENCY_BUCKETS.iter().position(|&b| secs <= b) {
-            self.buckets[i] += 1;
-        }
-        self.count += 1;
-        self.sum += secs;
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct StateLabels {
+    state: &'static str,
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct RequestLabels {
+    method: &'static str,
+    route: String,
+    status: u16,
+}
+
+type LatencyFamily = Family<RequestLabels, Histogram, fn() -> Histogram>;
+
+fn latency_histogram() -> Histogram {
+    Histogram::new(LATENCY_BUCKETS)
+}
+
+/// One farm's counters, gauges and request histograms, and the registry that writes them out.
+#[derive(Debug)]
+pub struct Metrics {
+    registry: Registry,
+    tiles_completed: Counter,
+    rays: Counter,
+    pub lease_expiries: Counter,
+    pub leases_lost: Counter,
+    pub tile_retries: Counter,
+    pub results_fenced: Counter,
+    jobs: Family<StateLabels, Gauge>,
+    queue_depth: Gauge,
+    tiles_running: Gauge,
+    workers_connected: Gauge,
+    worker_slots: Gauge,
+    worker_slots_busy: Gauge,
+    requests: LatencyFamily,
+}
+
+impl Default for Metrics {
+    fn default() -> Self {
+        Self::new()
     }
 }
 
-/// (method, route template, status) → histogram.
-type LatencyKey = (String, String, u16);
-static LATENCY: Mutex<BTreeMap<LatencyKey, Histogram>> = Mutex::new(BTreeMap::new());
+impl Metrics {
+    pub fn new() -> Metrics {
+        let mut registry = Registry::with_prefix("hemifarm");
+        let jobs = Family::<StateLabels, Gauge>::default();
+        registry.register("jobs", "Jobs by state.", jobs.clone());
+        let gauge = |registry: &mut Registry, name: &str, help: &str| {
+            let g = Gauge::default();
+            registry.register(name, help, g.clone());
+            g
+        };
+        let queue_depth = gauge(&mut registry, "queue_depth_tiles", "Tiles of unfinished jobs waiting for a worker.");
+        let tiles_running = gauge(&mut registry, "tiles_running", "Tiles leased to a worker or being stored.");
+        let workers_connected = gauge(&mut registry, "workers_connected", "Worker sessions open.");
+        let worker_slots = gauge(&mut registry, "worker_slots", "Tile slots over all connected workers.");
+        let worker_slots_busy = gauge(&mut registry, "worker_slots_busy", "Tile slots rendering a tile now.");
+        // Counters are registered without `_total`: the encoder appends it to the sample.
+        let counter = |registry: &mut Registry, name: &str, help: &str| {
+            let c = Counter::default();
+            registry.register(name, help, c.clone());
+            c
+        };
+        let tiles_completed = counter(&mut registry, "tiles_completed", "Tiles rendered and made durable.");
+        let rays = counter(&mut registry, "rays", "Rays traced in completed tiles (camera, hemisphere, path and shadow).");
+        let lease_expiries = counter(&mut registry, "lease_expiries", "Leases requeued after no progress for the lease timeout.");
+        let leases_lost = counter(&mut registry, "leases_lost", "Leases requeued because their worker's stream broke.");
+        let tile_retries = counter(&mut registry, "tile_retries", "Tiles requeued after a worker reported an error rendering them.");
+        let results_fenced =
+            counter(&mut registry, "results_fenced", "Tile results refused as stale (superseded, expired or canceled attempts).");
+        let requests: LatencyFamily = Family::new_with_constructor(latency_histogram as fn() -> Histogram);
+        registry.register(
+            "http_request_duration_seconds",
+            "HTTP request latency to the response headers, by route template.",
+            requests.clone(),
+        );
+        Metrics {
+            registry,
+            tiles_completed,
+            rays,
+            lease_expiries,
+            leases_lost,
+            tile_retries,
+            results_fenced,
+            jobs,
+            queue_depth,
+            tiles_running,
+            workers_connected,
+            worker_slots,
+            worker_slots_busy,
+            requests,
+        }
+    }
+
+    /// A tile became durable, with the rays its render traced.
+    pub fn tile_completed(&self, rays: u64) {
+        self.tiles_completed.inc();
+        self.rays.inc_by(rays);
+    }
+
+    /// One request's latency. `method` and `route` are mapped onto their fixed sets here, so no
+    /// caller can add a series per raw value.
+    pub fn observe_request(&self, method: &str, route: Option<&str>, status: u16, secs: f64) {
+        let method = KNOWN_METHODS.iter().copied().find(|m| *m == method).unwrap_or("other");
+        let route = route.unwrap_or("unmatched").to_string();
+        self.requests.get_or_create(&RequestLabels { method, route, status }).observe(secs);
+    }
+
+    /// The whole exposition: `g` (the scheduler's snapshot), the counters, the histograms.
+    pub fn render(&self, g: &Gauges) -> String {
+        for &(state, n) in &g.jobs_by_state {
+            self.jobs.get_or_create(&StateLabels { state }).set(n as i64);
+        }
+        self.queue_depth.set(g.queued_tiles as i64);
+        self.tiles_running.set(g.running_tiles as i64);
+        self.workers_connected.set(g.workers as i64);
+        self.worker_slots.set(g.slots as i64);
+        self.worker_slots_busy.set(g.slots_busy as i64);
+        let mut out = String::with_capacity(4096);
+        // Writing into a String cannot fail.
+        let _ = prometheus_client::encoding::text::encode(&mut out, &self.registry);
+        out
+    }
+}
 
 /// Records each request's latency under its route template. Streaming responses (SSE, EXR
 /// downloads) are timed to their headers, which is what a client waits for.
-pub async fn track(req: Request, next: Next) -> Response {
-    let route = req.extensions().get::<MatchedPath>().map(|p| p.as_str().to_string()).unwrap_or_else(|| "unmatched".to_string());
-    let method = req.method().as_str().to_string();
+pub async fn track(State(metrics): State<Arc<Metrics>>, req: Request, next: Next) -> Response {
+    let route = req.extensions().get::<MatchedPath>().map(|p| p.as_str().to_string());
+    let method = req.method().clone();
     let start = Instant::now();
     let resp = next.run(req).await;
-    let secs = start.elapsed().as_secs_f64();
-    let status = resp.status().as_u16();
-    let mut h = LATENCY.lock().unwrap_or_else(|e| e.into_inner());
-    h.entry((method, route, status)).or_default().observe(secs);
+    metrics.observe_request(method.as_str(), route.as_deref(), resp.status().as_u16(), start.elapsed().as_secs_f64());
     resp
-}
-
-/// Escapes a label value (backslash, quote, newline) per the exposition format.
-fn label(v: &str) -> String {
-    v.replace('\\', "\\\\").replace('"', "\\\"").replace('\n', "\\n")
-}
-
-fn family(out: &mut String, name: &str, kind: &str, help: &str) {
-    let _ = writeln!(out, "# HELP {name} {help}");
-    let _ = writeln!(out, "# TYPE {name} {kind}");
-}
-
-/// The whole exposition: the scheduler's gauges, the counters and the latency histograms.
-pub fn render(g: &crate::scheduler::Gauges) -> String {
-    let mut out = String::with_capacity(4096);
-    let c = &COUNTERS;
-    let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
-
-    family(&mut out, "hemifarm_jobs", "gauge", "Jobs by state.");
-    for (state, n) in &g.jobs_by_state {
-        let _ = writeln!(out, "hemifarm_jobs{{state=\"{state}\"}} {n}");
-    }
-    let gauges: [(&str, &str, u64); 5] = [
-        ("hemifarm_queue_depth_tiles", "Tiles of unfinished jobs waiting for a worker.", g.queued_tiles),
-        ("hemifarm_tiles_running", "Tiles leased to a worker or being stored.", g.running_tiles),
-        ("hemifarm_workers_connected", "Worker sessions open.", g.workers),
-        ("hemifarm_worker_slots", "Tile slots over all connected workers.", g.slots),
-        ("hemifarm_worker_slots_busy", "Tile slots rendering a tile now.", g.slots_busy),
-    ];
-    for (name, help, v) in gauges {
-        family(&mut out, name, "gauge", help);
-        let _ = writeln!(out, "{name} {v}");
-    }
-    let counters: [(&str, &str, u64); 6] = [
-        ("hemifarm_tiles_completed_total", "Tiles rendered and made durable.", load(&c.tiles_completed)),
-        ("hemifarm_rays_total", "Rays traced in completed tiles (camera, hemisphere, path and shadow).", load(&c.rays)),
-        ("hemifarm_lease_expiries_total", "Leases requeued after no progress for the lease timeout.", load(&c.lease_expiries)),
-        ("hemifarm_leases_lost_total", "Leases requeued because their worker's stream broke.", load(&c.leases_lost)),
-        ("hemifarm_tile_retries_total", "Tiles requeued after a worker reported an error rendering them.", load(&c.tile_retries)),
-        (
-            "hemifarm_results_fenced_total",
-            "Tile results refused as stale (superseded, expired or canceled attempts).",
-            load(&c.results_fenced),
-        ),
-    ];
-    for (name, help, v) in counters {
-        family(&mut out, name, "counter", help);
-        let _ = writeln!(out, "{name} {v}");
-    }
-
-    let name = "hemifarm_http_request_duration_seconds";
-    family(&mut out, name, "histogram", "HTTP request latency to the response headers, by route template.");
-    let h = LATENCY.lock().unwrap_or_else(|e| e.into_inner()).clone();
-    for ((method, route, status), h) in &h {
-        let labels = format!("method=\"{}\",route=\"{}\",status=\"{status}\"", label(method), label(route));
-        let mut cum = 0;
-        for (b, n) in LATENCY_BUCKETS.iter().zip(h.buckets) {
-            cum += n;
-            let _ = writeln!(out, "{name}_bucket{{{labels},le=\"{b}\"}} {cum}");
-        }
-        let _ = writeln!(out, "{name}_bucket{{{labels},le=\"+Inf\"}} {}", h.count);
-        let _ = writeln!(out, "{name}_sum{{{labels}}} {}", h.sum);
-        let _ = writeln!(out, "{name}_count{{{labels}}} {}", h.count);
-    }
-    out
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    #[test]
-    fn histogram_buckets_are_cumulative_and_inf_is_the_count() {
-        let mut h = Histogram::default();
-        for s in [0.0001, 0.003, 0.003, 20.0] {
-            h.observe(s);
-        }
-        assert_eq!(h.count, 4);
-        assert_eq!(h.buckets[0], 1); // ≤ 0.5 ms
-        assert_eq!(h.buckets[3], 2); // ≤ 5 ms
-        assert_eq!(h.buckets.iter().sum::<u64>(), 3, "20 s is only in +Inf");
+    fn sample(text: &str, key: &str) -> Option<f64> {
+        text.lines().find_map(|l| l.strip_prefix(key)?.strip_prefix(' ')?.parse().ok())
     }
 
     #[test]
-    fn label_values_are_escaped() {
-        assert_eq!(label("a\"b\\c\nd"), "a\\\"b\\\\c\\nd");
+    fn two_farms_count_apart() {
+        let (a, b) = (Metrics::new(), Metrics::new());
+        a.tile_completed(100);
+        a.tile_completed(20);
+        a.leases_lost.inc();
+        let (ta, tb) = (a.render(&Gauges::default()), b.render(&Gauges::default()));
+        assert_eq!(sample(&ta, "hemifarm_tiles_completed_total"), Some(2.0), "{ta}");
+        assert_eq!(sample(&ta, "hemifarm_rays_total"), Some(120.0), "{ta}");
+        assert_eq!(sample(&ta, "hemifarm_leases_lost_total"), Some(1.0), "{ta}");
+        assert_eq!(sample(&tb, "hemifarm_tiles_completed_total"), Some(0.0), "{tb}");
+        assert_eq!(sample(&tb, "hemifarm_leases_lost_total"), Some(0.0), "{tb}");
+    }
+
+    #[test]
+    fn gauges_and_every_series_name_are_written() {
+        let m = Metrics::new();
+        let g = Gauges {
+            jobs_by_state: vec![("queued", 2), ("done", 0)],
+            queued_tiles: 7,
+            running_tiles: 3,
+            workers: 1,
+            slots: 4,
+            slots_busy: 3,
+        };
+        let t = m.render(&g);
+        assert_eq!(sample(&t, "hemifarm_jobs{state=\"queued\"}"), Some(2.0), "{t}");
+        assert_eq!(sample(&t, "hemifarm_jobs{state=\"done\"}"), Some(0.0), "{t}");
+        for (name, v) in [
+            ("hemifarm_queue_depth_tiles", 7.0),
+            ("hemifarm_tiles_running", 3.0),
+            ("hemifarm_workers_connected", 1.0),
+            ("hemifarm_worker_slots", 4.0),
+            ("hemifarm_worker_slots_busy", 3.0),
+            ("hemifarm_lease_expiries_total", 0.0),
+            ("hemifarm_tile_retries_total", 0.0),
+            ("hemifarm_results_fenced_total", 0.0),
+        ] {
+            assert_eq!(sample(&t, name), Some(v), "{name} in {t}");
+        }
+    }
+
+    #[test]
+    fn request_labels_come_from_fixed_sets_and_buckets_are_cumulative() {
+        let m = Metrics::new();
+        for s in [0.0001, 0.003, 0.003, 20.0] {
+            m.observe_request("GET", Some("/v1/jobs/{id}"), 200, s);
+        }
+        m.observe_request("BREW\"\n", None, 404, 0.001);
+        let t = m.render(&Gauges::default());
+        let l = "method=\"GET\",route=\"/v1/jobs/{id}\",status=\"200\"";
+        let h = "hemifarm_http_request_duration_seconds";
+        assert_eq!(sample(&t, &format!("{h}_count{{{l}}}")), Some(4.0), "{t}");
+        assert_eq!(sample(&t, &format!("{h}_bucket{{{l},le=\"0.0005\"}}")), Some(1.0), "{t}");
+        assert_eq!(sample(&t, &format!("{h}_bucket{{{l},le=\"0.005\"}}")), Some(3.0), "{t}");
+        assert_eq!(sample(&t, &format!("{h}_bucket{{{l},le=\"10.0\"}}")), Some(3.0), "20 s is only in +Inf: {t}");
+        assert_eq!(sample(&t, &format!("{h}_bucket{{{l},le=\"+Inf\"}}")), Some(4.0), "{t}");
+        let other = format!("{h}_count{{method=\"other\",route=\"unmatched\",status=\"404\"}}");
+        assert_eq!(sample(&t, &other), Some(1.0), "an unknown method is `other`: {t}");
+        assert!(!t.contains("BREW"), "{t}");
     }
 }

@@ -274,7 +274,13 @@ fn peak_rss() -> u64 {
 
 fn scheduler(a: SchedulerArgs) -> Result<()> {
     let own_dir = a.data_dir.is_none();
-    let dir = a.data_dir.clone().unwrap_or_else(|| std::env::temp_dir().join(format!("hemifarm-bench-sched-{}", std::process::id())));
+    // Without --data-dir, a fresh temporary dir that is removed when the benchmark ends.
+    let tmp = if own_dir { Some(tempfile::Builder::new().prefix("hemifarm-bench-sched-").tempdir()?) } else { None };
+    let dir = match (&a.data_dir, &tmp) {
+        (Some(d), _) => d.clone(),
+        (None, Some(t)) => t.path().to_path_buf(),
+        (None, None) => unreachable!("a temporary dir is made when no --data-dir is given"),
+    };
     let _ = std::fs::remove_dir_all(&dir);
     let scene_bytes = std::fs::read(&a.scene).with_context(|| format!("cannot read {}", a.scene.display()))?;
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;

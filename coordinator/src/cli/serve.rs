@@ -30,13 +30,13 @@ pub struct ServeCmd {
     #[arg(long, default_value_t = 30.0)]
     pub lease_timeout: f64,
     /// Largest accepted scene upload, MiB (413 above it).
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, default_value_t = crate::limits::DEFAULT_MAX_UPLOAD_MB)]
     pub max_upload_mb: usize,
     /// Largest accepted frame, pixels (422 above it).
-    #[arg(long, default_value_t = 8192 * 8192)]
+    #[arg(long, default_value_t = crate::limits::DEFAULT_MAX_PIXELS)]
     pub max_pixels: u64,
     /// Largest accepted samples per pixel (422 above it).
-    #[arg(long, default_value_t = 65_536)]
+    #[arg(long, default_value_t = crate::limits::DEFAULT_MAX_SPP)]
     pub max_spp: u32,
     /// Log lines as text or as JSON objects (with job, tile, attempt and worker fields).
     #[arg(long, value_enum, default_value_t = hemifarm_worker::logging::LogFormat::Text)]

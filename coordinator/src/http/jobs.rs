@@ -5,6 +5,7 @@
 
 use crate::farm::{Farm, NewJob, token_matches};
 use crate::job::JobState;
+use crate::limits;
 use axum::body::Body;
 use axum::extract::{DefaultBodyLimit, Multipart, Path, Request, State};
 use axum::http::{StatusCode, header};
@@ -78,7 +79,7 @@ pub fn router(farm: Arc<Farm>) -> Router {
         .merge(crate::http::ops::public_routes())
         .merge(api)
         .fallback(|| async { ApiError::new(StatusCode::NOT_FOUND, "not_found", "no such route") })
-        .layer(middleware::from_fn(crate::metrics::track))
+        .layer(middleware::from_fn_with_state(farm.metrics.clone(), crate::metrics::track))
         .with_state(farm)
 }
 
@@ -127,18 +128,19 @@ pub fn parse_settings(bytes: Option<&[u8]>) -> ApiResult<(RenderSettings, u32, i
         return Err(ApiError::invalid_settings("settings must be a JSON object"));
     };
     let tile_size = match obj.remove("tile_size") {
-        None | Some(Value::Null) => 32,
-        Some(t) => t
-            .as_u64()
-            .filter(|t| (1..=4096).contains(t))
-            .ok_or_else(|| ApiError::invalid_settings(format!("tile_size {t} must be an integer in 1..=4096")))? as u32,
+        None | Some(Value::Null) => limits::DEFAULT_TILE_SIZE,
+        Some(t) => t.as_u64().filter(|&t| limits::tile_size_ok(t)).ok_or_else(|| {
+            ApiError::invalid_settings(format!("tile_size {t} must be an integer in {}..={}", limits::MIN_TILE_SIZE, limits::MAX_TILE_SIZE))
+        })? as u32,
     };
     let priority = match obj.remove("priority") {
         None | Some(Value::Null) => 0,
         Some(p) => p
             .as_i64()
-            .filter(|p| (-1000..=1000).contains(p))
-            .ok_or_else(|| ApiError::invalid_settings(format!("priority {p} must be an integer in -1000..=1000")))?,
+            .filter(|&p| limits::priority_ok(p))
+            .ok_or_else(|| {
+                ApiError::invalid_settings(format!("priority {p} must be an integer in {}..={}", limits::MIN_PRIORITY, limits::MAX_PRIORITY))
+            })?,
     };
     let settings: RenderSettings = serde_json::from_value(v).map_err(|e| ApiError::invalid_settings(format!("settings: {e}")))?;
     settings.validate().map_err(|e| ApiError::invalid_settings(format!("settings: {e}")))?;

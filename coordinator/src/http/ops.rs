@@ -32,8 +32,8 @@ pub fn public_routes() -> Router<Arc<Farm>> {
 }
 
 async fn metrics(State(farm): State<Arc<Farm>>) -> Response {
-    let text = crate::metrics::render(&farm.sched.gauges());
-    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")], text).into_response()
+    let text = farm.metrics.render(&farm.sched.gauges());
+    ([(header::CONTENT_TYPE, crate::metrics::CONTENT_TYPE)], text).into_response()
 }
 
 async fn openapi() -> Json<Value> {
@@ -53,14 +53,18 @@ pub fn parse_priority(body: &[u8]) -> Result<i64, ApiError> {
         ApiError::new(
             StatusCode::UNPROCESSABLE_ENTITY,
             "invalid_settings",
-            format!("the body must be {{\"priority\": <integer in -1000..=1000>}}: {e}"),
+            format!(
+                "the body must be {{\"priority\": <integer in {}..={}>}}: {e}",
+                crate::limits::MIN_PRIORITY,
+                crate::limits::MAX_PRIORITY
+            ),
         )
     })?;
-    if !(-1000..=1000).contains(&r.priority) {
+    if !crate::limits::priority_ok(r.priority) {
         return Err(ApiError::new(
             StatusCode::UNPROCESSABLE_ENTITY,
             "invalid_settings",
-            format!("priority {} must be an integer in -1000..=1000", r.priority),
+            format!("priority {} must be an integer in {}..={}", r.priority, crate::limits::MIN_PRIORITY, crate::limits::MAX_PRIORITY),
         ));
     }
     Ok(r.priority)

@@ -27,7 +27,7 @@ impl Scheduler {
             }
             if let Some(job) = st.jobs.get_mut(&lease.job_id) {
                 job.leases_expired += 1;
-                crate::metrics::Counters::bump(&crate::metrics::COUNTERS.lease_expiries);
+                self.metrics.lease_expiries.inc();
                 let tile = &mut job.tiles[lease.tile as usize];
                 if tile.attempt == attempt && tile.state == TileState::Leased {
                     tile.state = TileState::Queued;

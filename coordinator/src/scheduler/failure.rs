@@ -65,7 +65,7 @@ impl Scheduler {
         tile.last_error = Some(message.clone());
         job.running -= 1;
         job.retries += 1;
-        crate::metrics::Counters::bump(&crate::metrics::COUNTERS.tile_retries);
+        self.metrics.tile_retries.inc();
         if tile.failed_on.len() >= MAX_DISTINCT_FAILURES || tile.failures >= MAX_TILE_FAILURES {
             let e = format!("tile {} failed {} times on {} workers: {message}", lease.tile, tile.failures, tile.failed_on.len());
             let id = job.id.clone();

@@ -1,27 +1,14 @@
-//! The scheduler's numbers of the moment, for `/metrics` (the counters that only grow are in
-//! [`crate::metrics::COUNTERS`]).
+//! The scheduler's numbers of the moment, for `/metrics`: it fills the [`Gauges`] snapshot that
+//! [`crate::metrics`] defines (the counters that only grow are bumped where events happen).
 
 use super::Scheduler;
 use crate::job::JobState;
-
-/// A snapshot of what the farm holds now.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Gauges {
-    /// Every state, also those with no job (a series that vanishes reads as "no data").
-    pub jobs_by_state: Vec<(&'static str, u64)>,
-    /// Tiles of unfinished jobs waiting for a worker.
-    pub queued_tiles: u64,
-    /// Tiles leased or being stored.
-    pub running_tiles: u64,
-    pub workers: u64,
-    pub slots: u64,
-    pub slots_busy: u64,
-}
+pub use crate::metrics::Gauges;
 
 impl Scheduler {
     pub fn gauges(&self) -> Gauges {
         let st = self.lock();
-        let states = [JobState::Queued, JobState::Running, JobState::Done, JobState::Failed, JobState::Canceled];
+        let states = JobState::ALL;
         let mut by_state = [0u64; 5];
         let mut g = Gauges::default();
         for j in st.jobs.values() {

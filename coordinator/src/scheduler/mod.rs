@@ -21,6 +21,7 @@
 
 use crate::job::{JobRt, JobState};
 use crate::lease::Lease;
+use crate::metrics::Metrics;
 use crate::store::{AttemptRecord, Durable, Store};
 use hemifarm_proto::v1::{CoordinatorMessage, coordinator_message};
 use std::cmp::Reverse;
@@ -107,6 +108,8 @@ pub struct Scheduler {
     next_session: AtomicU64,
     /// Called (on a fresh thread) to stitch a job whose last tile is durable.
     stitcher: Box<dyn Fn(Arc<Scheduler>, String) + Send + Sync>,
+    /// The farm's counters, bumped where the events happen.
+    metrics: Arc<Metrics>,
     me: std::sync::Weak<Scheduler>,
 }
 
@@ -126,6 +129,7 @@ impl Scheduler {
         durable: std::sync::mpsc::Receiver<Vec<Durable>>,
         lease_timeout: Duration,
         stitcher: Box<dyn Fn(Arc<Scheduler>, String) + Send + Sync>,
+        metrics: Arc<Metrics>,
     ) -> Arc<Scheduler> {
         let mut st = State::default();
         for j in jobs {
@@ -143,6 +147,7 @@ impl Scheduler {
             next_attempt: AtomicU64::new(1),
             next_session: AtomicU64::new(1),
             stitcher,
+            metrics,
             me: me.clone(),
         });
         let s = sched.clone();

@@ -15,7 +15,7 @@ impl Scheduler {
         if let Some(job) = st.jobs.get_mut(job_id) {
             job.results_fenced += 1;
         }
-        crate::metrics::Counters::bump(&crate::metrics::COUNTERS.results_fenced);
+        self.metrics.results_fenced.inc();
         if let Some(w) = st.workers.get_mut(&session) {
             w.results_fenced += 1;
         }
@@ -135,7 +135,7 @@ impl Scheduler {
             tile.len = d.len;
             job.done += 1;
             job.stats.add(&d.stats);
-            crate::metrics::COUNTERS.tile_completed(d.stats.rays.total());
+            self.metrics.tile_completed(d.stats.rays.total());
             tracing::debug!(job = %d.job_id, tile = d.idx, attempt = d.attempt, worker = %d.worker_id, "tile stored");
             if job.done == job.total() && job.state == JobState::Running && !job.stitching {
                 job.stitching = true;

@@ -104,7 +104,7 @@ impl Scheduler {
                     tile.state = TileState::Queued;
                     job.running -= 1;
                     job.leases_lost += 1;
-                    crate::metrics::Counters::bump(&crate::metrics::COUNTERS.leases_lost);
+                    self.metrics.leases_lost.inc();
                     job.queue.push_front(lease.tile);
                     if !job.state.is_terminal() {
                         st.ready.insert(ready_key(job));

@@ -24,7 +24,11 @@ use std::sync::{Arc, mpsc};
 use crate::job::JobState;
 use hemifarm_render::stats::RenderStats;
 
+mod migrations;
 mod priority;
+mod tiles;
+pub use tiles::{read_tile, sync_dir};
+use tiles::write_all_vectored;
 
 pub use crate::job::{JobRecord, TileRecord};
 
@@ -41,6 +45,8 @@ pub enum StoreError {
     Corrupt(String),
     #[error("the store's writer has stopped")]
     WriterStopped,
+    #[error("database schema: {0}")]
+    Migration(#[from] migrations::MigrationError),
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
@@ -112,23 +118,6 @@ pub struct Store {
     tx: mpsc::Sender<Cmd>,
 }
 
-const SCHEMA: &str = "
-CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS jobs (
-    id TEXT PRIMARY KEY, seq INTEGER NOT NULL, state TEXT NOT NULL, priority INTEGER NOT NULL,
-    scene_hash TEXT NOT NULL, settings TEXT NOT NULL, tile_size INTEGER NOT NULL,
-    width INTEGER NOT NULL, height INTEGER NOT NULL, created_at REAL NOT NULL,
-    started_at REAL, finished_at REAL, error TEXT, triangles INTEGER NOT NULL,
-    warnings TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS tiles (
-    job_id TEXT NOT NULL, idx INTEGER NOT NULL, offset INTEGER NOT NULL, len INTEGER NOT NULL,
-    attempt INTEGER NOT NULL, worker TEXT NOT NULL, stats TEXT NOT NULL,
-    PRIMARY KEY (job_id, idx)) WITHOUT ROWID;
-CREATE TABLE IF NOT EXISTS attempts (
-    id INTEGER PRIMARY KEY, job_id TEXT NOT NULL, idx INTEGER NOT NULL, worker TEXT NOT NULL,
-    started_at REAL NOT NULL, ended_at REAL NOT NULL, outcome TEXT NOT NULL, error TEXT);
-CREATE INDEX IF NOT EXISTS attempts_job ON attempts (job_id);
-";
 
 impl Store {
     /// Opens (or creates) the store in `dir`, loads every job, and starts the writer. Durable
@@ -143,7 +132,7 @@ impl Store {
         conn.pragma_update(None, "journal_mode", "WAL")?;
         conn.pragma_update(None, "synchronous", "FULL")?;
         conn.pragma_update(None, "busy_timeout", 5000)?;
-        conn.execute_batch(SCHEMA)?;
+        migrations::migrate(&mut conn)?;
         let epoch: u64 = conn
             .query_row("SELECT value FROM meta WHERE key = 'epoch'", [], |r| r.get::<_, String>(0))
             .optional()?
@@ -524,33 +513,3 @@ impl Writer {
     }
 }
 
-/// Makes a directory's entries (files created or renamed in it) durable.
-pub fn sync_dir(dir: &Path) -> Result<(), StoreError> {
-    File::open(dir).and_then(|d| d.sync_all()).map_err(io_err(dir))
-}
-
-/// `write_all` over many buffers with `writev`, at most 1024 (IOV_MAX) per call.
-fn write_all_vectored(f: &mut File, bufs: &[&[u8]]) -> std::io::Result<()> {
-    use std::io::IoSlice;
-    for chunk in bufs.chunks(1024) {
-        let mut slices: Vec<IoSlice> = chunk.iter().map(|b| IoSlice::new(b)).collect();
-        let mut rest = &mut slices[..];
-        while !rest.is_empty() {
-            match f.write_vectored(rest) {
-                Ok(0) => return Err(std::io::ErrorKind::WriteZero.into()),
-                Ok(n) => IoSlice::advance_slices(&mut rest, n),
-                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                Err(e) => return Err(e),
-            }
-        }
-    }
-    Ok(())
-}
-
-/// Reads one stored tile's pixels.
-pub fn read_tile(file: &File, offset: u64, len: u32) -> std::io::Result<Vec<u8>> {
-    use std::os::unix::fs::FileExt;
-    let mut buf = vec![0u8; len as usize];
-    file.read_exact_at(&mut buf, offset)?;
-    Ok(buf)
-}
