@@ -32,7 +32,7 @@ pub const VERSION: u32 = STEPS.len() as u32;
 
 #[derive(Debug, thiserror::Error)]
 pub enum MigrationError {
-    #[error("the database is at schema version {found}, newer than this build's {VERSION}: run a newer hemifarm")]
+    #[error("the database is at schema version {found}, newer than this build's {version}: run a newer hemifarm", version = VERSION)]
     TooNew { found: u32 },
     #[error("schema step {step}: {source}")]
     Step { step: u32, source: rusqlite::Error },

@@ -13,6 +13,9 @@
 //! commits the rows in one transaction (synchronous=FULL). Only then does it report the tiles
 //! durable, and only then does the scheduler acknowledge them to workers (ARCHITECTURE.md invariant 3).
 //! Grouping is what lets one SQLite file keep up with a thousand workers.
+//!
+//! The schema is built by numbered steps in [`migrations`] (`PRAGMA user_version`); the
+//! `tiles.bin` files' writing and reading are in [`tiles`].
 
 use rusqlite::{Connection, OptionalExtension, params};
 use sha2::{Digest, Sha256};
