@@ -82,7 +82,7 @@ fn parse_metrics(text: &str) -> BTreeMap<String, f64> {
         let v: f64 = value.parse().unwrap_or_else(|_| panic!("bad value in {line:?}"));
         let name = key.split('{').next().unwrap();
         assert!(name.starts_with("hemifarm_"), "{line}");
-        let family = ["_bucket", "_sum", "_count"].iter().find_map(|s| name.strip_suffix(s).filter(|f| typed.contains(*f))).unwrap_or(name);
+        let family = ["_bucket", "_sum", "_count", "_total"].iter().find_map(|s| name.strip_suffix(s).filter(|f| typed.contains(*f))).unwrap_or(name);
         assert!(typed.contains(family), "{name} has no # TYPE line");
         out.insert(key.to_string(), v);
     }
