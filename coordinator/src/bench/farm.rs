@@ -9,6 +9,7 @@
 
 use crate::cli::client::Client;
 use crate::farm::{Farm, Limits, NewJob};
+use crate::job::JobState;
 use crate::scheduler::WorkerInfo;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
@@ -273,7 +274,13 @@ fn peak_rss() -> u64 {
 
 fn scheduler(a: SchedulerArgs) -> Result<()> {
     let own_dir = a.data_dir.is_none();
-    let dir = a.data_dir.clone().unwrap_or_else(|| std::env::temp_dir().join(format!("hemifarm-bench-sched-{}", std::process::id())));
+    // Without --data-dir, a fresh temporary dir that is removed when the benchmark ends.
+    let tmp = if own_dir { Some(tempfile::Builder::new().prefix("hemifarm-bench-sched-").tempdir()?) } else { None };
+    let dir = match (&a.data_dir, &tmp) {
+        (Some(d), _) => d.clone(),
+        (None, Some(t)) => t.path().to_path_buf(),
+        (None, None) => unreachable!("a temporary dir is made when no --data-dir is given"),
+    };
     let _ = std::fs::remove_dir_all(&dir);
     let scene_bytes = std::fs::read(&a.scene).with_context(|| format!("cannot read {}", a.scene.display()))?;
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
@@ -341,23 +348,22 @@ fn scheduler(a: SchedulerArgs) -> Result<()> {
                 width: a.size,
                 height: a.size,
             })
-            .await
-            .map_err(anyhow::Error::msg)?;
+            .await?;
         let mut t_tiles = None;
         let mut rss_tiles = 0;
         let total;
         loop {
             let s = farm.sched.job_status(&id).context("job vanished")?;
-            if t_tiles.is_none() && s["tiles"]["done"] == s["tiles"]["total"] {
+            if t_tiles.is_none() && s.tiles.done == s.tiles.total {
                 t_tiles = Some(t0.elapsed().as_secs_f64());
                 rss_tiles = peak_rss();
             }
-            match s["state"].as_str() {
-                Some("done") => {
-                    total = s["tiles"]["total"].as_u64().unwrap_or(0);
+            match s.state {
+                JobState::Done => {
+                    total = s.tiles.total;
                     break;
                 }
-                Some("failed" | "canceled") => bail!("job {id}: {s}"),
+                JobState::Failed | JobState::Canceled => bail!("job {id}: {}", s.error.as_deref().unwrap_or(s.state.name())),
                 _ => tokio::time::sleep(Duration::from_millis(5)).await,
             }
         }

@@ -13,6 +13,9 @@
 //! commits the rows in one transaction (synchronous=FULL). Only then does it report the tiles
 //! durable, and only then does the scheduler acknowledge them to workers (ARCHITECTURE.md invariant 3).
 //! Grouping is what lets one SQLite file keep up with a thousand workers.
+//!
+//! The schema is built by numbered steps in [`migrations`] (`PRAGMA user_version`); the
+//! `tiles.bin` files' writing and reading are in [`tiles`].
 
 use rusqlite::{Connection, OptionalExtension, params};
 use sha2::{Digest, Sha256};
@@ -20,10 +23,17 @@ use std::collections::HashMap;
 use std::fs::{File, OpenOptions};
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::mpsc;
+use std::sync::{Arc, mpsc};
+use crate::job::JobState;
 use hemifarm_render::stats::RenderStats;
 
+mod migrations;
 mod priority;
+mod tiles;
+pub use tiles::{read_tile, sync_dir};
+use tiles::write_all_vectored;
+
+pub use crate::job::{JobRecord, TileRecord};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
@@ -31,41 +41,19 @@ pub enum StoreError {
     Io { path: String, source: std::io::Error },
     #[error("database: {0}")]
     Db(#[from] rusqlite::Error),
+    /// A commit failed; every command in its group gets the same error.
+    #[error("database commit: {0}")]
+    Commit(Arc<rusqlite::Error>),
     #[error("{0}")]
     Corrupt(String),
+    #[error("the store's writer has stopped")]
+    WriterStopped,
+    #[error("database schema: {0}")]
+    Migration(#[from] migrations::MigrationError),
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
     move |source| StoreError::Io { path: path.display().to_string(), source }
-}
-
-/// A job as stored.
-#[derive(Clone, Debug)]
-pub struct JobRecord {
-    pub id: String,
-    pub seq: i64,
-    pub state: String,
-    pub priority: i64,
-    pub scene_hash: String,
-    pub settings_json: String,
-    pub tile_size: u32,
-    pub width: u32,
-    pub height: u32,
-    pub created_at: f64,
-    pub started_at: Option<f64>,
-    pub finished_at: Option<f64>,
-    pub error: Option<String>,
-    pub triangles: u64,
-    pub warnings_json: String,
-}
-
-/// A finished tile as stored: where its pixels are and what it took.
-#[derive(Clone, Debug)]
-pub struct TileRecord {
-    pub idx: u32,
-    pub offset: u64,
-    pub len: u32,
-    pub stats: RenderStats,
 }
 
 /// A tile to make durable.
@@ -91,7 +79,7 @@ pub struct Durable {
     pub offset: u64,
     pub len: u32,
     pub stats: RenderStats,
-    pub error: Option<String>,
+    pub error: Option<Arc<StoreError>>,
 }
 
 /// One finished lease, for the attempts history.
@@ -108,13 +96,14 @@ pub struct AttemptRecord {
     pub error: Option<String>,
 }
 
-type Reply = tokio::sync::oneshot::Sender<Result<(), String>>;
+/// A commit's answer to whoever waits for it.
+type Reply = tokio::sync::oneshot::Sender<Result<(), Arc<rusqlite::Error>>>;
 
 enum Cmd {
     Tile(TileWrite),
     Attempt(AttemptRecord),
     InsertJob(Box<JobRecord>, Reply),
-    JobState { id: String, state: &'static str, started_at: Option<f64>, finished_at: Option<f64>, error: Option<String> },
+    JobState { id: String, state: JobState, started_at: Option<f64>, finished_at: Option<f64>, error: Option<String> },
     DeleteJob(String),
     Barrier(Reply),
 }
@@ -132,23 +121,6 @@ pub struct Store {
     tx: mpsc::Sender<Cmd>,
 }
 
-const SCHEMA: &str = "
-CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS jobs (
-    id TEXT PRIMARY KEY, seq INTEGER NOT NULL, state TEXT NOT NULL, priority INTEGER NOT NULL,
-    scene_hash TEXT NOT NULL, settings TEXT NOT NULL, tile_size INTEGER NOT NULL,
-    width INTEGER NOT NULL, height INTEGER NOT NULL, created_at REAL NOT NULL,
-    started_at REAL, finished_at REAL, error TEXT, triangles INTEGER NOT NULL,
-    warnings TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS tiles (
-    job_id TEXT NOT NULL, idx INTEGER NOT NULL, offset INTEGER NOT NULL, len INTEGER NOT NULL,
-    attempt INTEGER NOT NULL, worker TEXT NOT NULL, stats TEXT NOT NULL,
-    PRIMARY KEY (job_id, idx)) WITHOUT ROWID;
-CREATE TABLE IF NOT EXISTS attempts (
-    id INTEGER PRIMARY KEY, job_id TEXT NOT NULL, idx INTEGER NOT NULL, worker TEXT NOT NULL,
-    started_at REAL NOT NULL, ended_at REAL NOT NULL, outcome TEXT NOT NULL, error TEXT);
-CREATE INDEX IF NOT EXISTS attempts_job ON attempts (job_id);
-";
 
 impl Store {
     /// Opens (or creates) the store in `dir`, loads every job, and starts the writer. Durable
@@ -163,7 +135,7 @@ impl Store {
         conn.pragma_update(None, "journal_mode", "WAL")?;
         conn.pragma_update(None, "synchronous", "FULL")?;
         conn.pragma_update(None, "busy_timeout", 5000)?;
-        conn.execute_batch(SCHEMA)?;
+        migrations::migrate(&mut conn)?;
         let epoch: u64 = conn
             .query_row("SELECT value FROM meta WHERE key = 'epoch'", [], |r| r.get::<_, String>(0))
             .optional()?
@@ -229,12 +201,14 @@ impl Store {
     }
 
     /// Inserts a job; the receiver resolves once it is committed.
-    pub fn insert_job(&self, job: JobRecord) -> tokio::sync::oneshot::Receiver<Result<(), String>> {
+    pub async fn insert_job(&self, job: JobRecord) -> Result<(), StoreError> {
         let (tx, rx) = tokio::sync::oneshot::channel();
-        if let Err(mpsc::SendError(Cmd::InsertJob(_, reply))) = self.tx.send(Cmd::InsertJob(Box::new(job), tx)) {
-            let _ = reply.send(Err("the store's writer has stopped".into()));
+        self.tx.send(Cmd::InsertJob(Box::new(job), tx)).map_err(|_| StoreError::WriterStopped)?;
+        match rx.await {
+            Ok(Ok(())) => Ok(()),
+            Ok(Err(e)) => Err(StoreError::Commit(e)),
+            Err(_) => Err(StoreError::WriterStopped),
         }
-        rx
     }
 
     pub fn persist_tile(&self, t: TileWrite) {
@@ -245,7 +219,7 @@ impl Store {
         let _ = self.tx.send(Cmd::Attempt(a));
     }
 
-    pub fn set_job_state(&self, id: &str, state: &'static str, started_at: Option<f64>, finished_at: Option<f64>, error: Option<String>) {
+    pub fn set_job_state(&self, id: &str, state: JobState, started_at: Option<f64>, finished_at: Option<f64>, error: Option<String>) {
         let _ = self.tx.send(Cmd::JobState { id: id.to_string(), state, started_at, finished_at, error });
     }
 
@@ -254,7 +228,7 @@ impl Store {
     }
 
     /// Resolves when everything queued before it is committed.
-    pub fn barrier(&self) -> tokio::sync::oneshot::Receiver<Result<(), String>> {
+    pub fn barrier(&self) -> tokio::sync::oneshot::Receiver<Result<(), Arc<rusqlite::Error>>> {
         let (tx, rx) = tokio::sync::oneshot::channel();
         let _ = self.tx.send(Cmd::Barrier(tx));
         rx
@@ -272,7 +246,10 @@ fn load_jobs(conn: &mut Connection) -> Result<Vec<(JobRecord, Vec<TileRecord>)>,
             Ok(JobRecord {
                 id: r.get(0)?,
                 seq: r.get(1)?,
-                state: r.get(2)?,
+                state: {
+                    let s: String = r.get(2)?;
+                    s.parse().map_err(|e| rusqlite::Error::FromSqlConversionFailure(2, rusqlite::types::Type::Text, Box::new(e)))?
+                },
                 priority: r.get(3)?,
                 scene_hash: r.get(4)?,
                 settings_json: r.get(5)?,
@@ -355,14 +332,14 @@ impl Writer {
     fn commit(&mut self, group: Vec<Cmd>) {
         // 1. Pixels first, synced, so a committed row never points at bytes that are not there.
         //    Tiles go back to back, with one writev per job and 1024 tiles (no copying).
-        let mut placed: Vec<Result<(u64, u32), String>> = Vec::new();
+        let mut placed: Vec<Result<(u64, u32), Arc<StoreError>>> = Vec::new();
         let mut pending: Vec<(String, Vec<&[u8]>, u64)> = Vec::new();
         for cmd in &group {
             if let Cmd::Tile(t) = cmd {
                 let file_len = match self.tile_file(&t.job_id) {
                     Ok((_, len)) => *len,
                     Err(e) => {
-                        placed.push(Err(e.to_string()));
+                        placed.push(Err(Arc::new(e)));
                         continue;
                     }
                 };
@@ -380,7 +357,7 @@ impl Writer {
             }
         }
         let mut buffers: Vec<(String, Vec<&[u8]>, u64)> = pending;
-        let mut job_errors: HashMap<String, String> = HashMap::new();
+        let mut job_errors: HashMap<String, Arc<StoreError>> = HashMap::new();
         for (job, slices, size) in buffers.iter_mut() {
             let (f, len) = self.files.get_mut(job.as_str()).expect("opened above");
             let r = write_all_vectored(f, slices).and_then(|_| f.sync_data());
@@ -389,7 +366,8 @@ impl Writer {
                 Err(e) => {
                     // The file may hold part of the buffer now; find its real end again.
                     *len = f.metadata().map(|m| m.len()).unwrap_or(*len);
-                    job_errors.insert(job.clone(), format!("jobs/{job}/tiles.bin: {e}"));
+                    let path = format!("jobs/{job}/tiles.bin");
+                    job_errors.insert(job.clone(), Arc::new(StoreError::Io { path, source: e }));
                 }
             }
         }
@@ -402,7 +380,6 @@ impl Writer {
                 k += 1;
             }
         }
-        let sync_error: Option<String> = None;
         // 2. Rows, in one transaction.
         let mut deleted = Vec::new();
         let db_result = (|| -> Result<(), rusqlite::Error> {
@@ -422,17 +399,15 @@ impl Writer {
                     match cmd {
                         Cmd::Tile(t) => {
                             if let Ok((off, len)) = &placed[k] {
-                                if sync_error.is_none() {
-                                    ins_tile.execute(params![
-                                        t.job_id,
-                                        t.idx,
-                                        *off as i64,
-                                        len,
-                                        t.attempt as i64,
-                                        t.worker_id,
-                                        serde_json::to_string(&t.stats).unwrap_or_default(),
-                                    ])?;
-                                }
+                                ins_tile.execute(params![
+                                    t.job_id,
+                                    t.idx,
+                                    *off as i64,
+                                    len,
+                                    t.attempt as i64,
+                                    t.worker_id,
+                                    serde_json::to_string(&t.stats).unwrap_or_default(),
+                                ])?;
                             }
                             k += 1;
                         }
@@ -457,7 +432,7 @@ impl Writer {
                                 params![
                                     j.id,
                                     j.seq,
-                                    j.state,
+                                    j.state.name(),
                                     j.priority,
                                     j.scene_hash,
                                     j.settings_json,
@@ -480,7 +455,7 @@ impl Writer {
                                    finished_at = COALESCE(?4, finished_at),
                                    error = COALESCE(?5, error)
                                  WHERE id = ?1",
-                                params![id, state, started_at, finished_at, error],
+                                params![id, state.name(), started_at, finished_at, error],
                             )?;
                         }
                         Cmd::DeleteJob(id) => {
@@ -503,14 +478,14 @@ impl Writer {
             let _ = std::fs::remove_dir_all(self.dir.join("jobs").join(&id));
         }
         // 3. Report.
-        let db_error = db_result.err().map(|e| format!("database: {e}"));
+        let db_error: Option<Arc<rusqlite::Error>> = db_result.err().map(Arc::new);
         let mut durable = Vec::new();
         let mut k = 0;
         for cmd in group {
             match cmd {
                 Cmd::Tile(t) => {
                     let (offset, len, error) = match &placed[k] {
-                        Ok((o, l)) => (*o, *l, sync_error.clone().or_else(|| db_error.clone())),
+                        Ok((o, l)) => (*o, *l, db_error.as_ref().map(|e| Arc::new(StoreError::Commit(e.clone())))),
                         Err(e) => (0, 0, Some(e.clone())),
                     };
                     k += 1;
@@ -541,33 +516,3 @@ impl Writer {
     }
 }
 
-/// Makes a directory's entries (files created or renamed in it) durable.
-pub fn sync_dir(dir: &Path) -> Result<(), StoreError> {
-    File::open(dir).and_then(|d| d.sync_all()).map_err(io_err(dir))
-}
-
-/// `write_all` over many buffers with `writev`, at most 1024 (IOV_MAX) per call.
-fn write_all_vectored(f: &mut File, bufs: &[&[u8]]) -> std::io::Result<()> {
-    use std::io::IoSlice;
-    for chunk in bufs.chunks(1024) {
-        let mut slices: Vec<IoSlice> = chunk.iter().map(|b| IoSlice::new(b)).collect();
-        let mut rest = &mut slices[..];
-        while !rest.is_empty() {
-            match f.write_vectored(rest) {
-                Ok(0) => return Err(std::io::ErrorKind::WriteZero.into()),
-                Ok(n) => IoSlice::advance_slices(&mut rest, n),
-                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                Err(e) => return Err(e),
-            }
-        }
-    }
-    Ok(())
-}
-
-/// Reads one stored tile's pixels.
-pub fn read_tile(file: &File, offset: u64, len: u32) -> std::io::Result<Vec<u8>> {
-    use std::os::unix::fs::FileExt;
-    let mut buf = vec![0u8; len as usize];
-    file.read_exact_at(&mut buf, offset)?;
-    Ok(buf)
-}
