@@ -11,10 +11,13 @@
 //! the passes that covered the pixel; the variance of the mean is s²/n. The estimated relMSE
 //! of the mean is the same normalisation as [`crate::image_metrics`]' relMSE:
 //!
-//!   mean over pixels and channels of var_of_mean / (m̂² + 0.01),  m̂² = max(mean² − var_of_mean, 0)
+//!   mean over pixels and channels of var_of_mean / (mean² + 0.01)
 //!
-//! where m̂² corrects the bias of mean² as an estimate of the true value squared
-//! (E[mean²] = value² + var_of_mean). The estimate sees variance only: a biased method's
+//! No bias correction: mean² over-estimates the true value squared by var_of_mean on
+//! average, but subtracting it lets a pixel whose few passes disagree wildly (one hits a
+//! small emitter, one misses) divide by almost nothing (measured: 5× over the truth on the
+//! Cornell box's light edge at 2 passes). Uncorrected, each term is below 1, since for
+//! non-negative radiance var_of_mean ≤ mean². The estimate sees variance only: a biased method's
 //! bias is invisible to it.
 
 use crate::film::Film;
@@ -153,7 +156,7 @@ impl PassAccumulator {
     fn relmse_term(&self, c: usize, i: usize) -> f64 {
         let v = self.var_of_mean(c, i);
         let m = self.mean[c][i];
-        v / ((m * m - v).max(0.0) + 0.01)
+        v / (m * m + 0.01)
     }
 
     /// Estimated relMSE of the mean over the pixels of `r` (None if a pixel has < 2 passes).
@@ -239,7 +242,7 @@ mod tests {
         assert_eq!(film.channel("R").unwrap(), &[4.0, 3.0]);
         assert_eq!(film.channel("passes").unwrap(), &[4.0, 4.0]);
         let v = s2 / 4.0;
-        let expected = (v / ((16.0 - v) + 0.01)) / 2.0;
+        let expected = (v / (16.0 + 0.01)) / 2.0;
         assert!((acc.estimated_relmse().unwrap() - expected).abs() < 1e-12);
     }
 }

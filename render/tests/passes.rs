@@ -10,21 +10,29 @@ use hemifarm_render::passes::{PassAccumulator, plan_pass_tiles};
 use hemifarm_render::tile::channel_names;
 use hemifarm_render::{FrameOptions, Method, Rect, RenderSettings, render_frame, render_pass, render_tile, render_tile_pass};
 
-/// The reference's own relMSE at `factor`× downsampling, from the disagreement of its two
-/// halves (tests/ref/meta.json): two half-spp renders differ by twice the variance of a half,
-/// four times that of the whole; a box downsample by `factor` divides independent pixel noise
-/// by factor².
-fn reference_noise(name: &str, factor: u32) -> f64 {
-    let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(ref_dir().join("meta.json")).unwrap()).unwrap();
-    meta[name]["halves_relmse"].as_f64().unwrap_or_else(|| panic!("{name}: no halves_relmse in meta.json")) / 4.0 / (factor * factor) as f64
+/// relMSE-normalised squared difference of two films' R, G, B, over `reference`'s pixels.
+fn relmse_between(a: &Film, b: &Film, reference: &Film) -> f64 {
+    let mut sum = 0.0;
+    for c in 0..3 {
+        for ((x, y), r) in a.channels[c].data.iter().zip(&b.channels[c].data).zip(&reference.channels[c].data) {
+            let (d, r) = (*x as f64 - *y as f64, *r as f64);
+            sum += d * d / (r * r + 0.01);
+        }
+    }
+    sum / (3 * a.rect.area()) as f64
 }
 
 /// Every scene with a reference: the estimated relMSE of the mean of 2, 4 and 16 default
-/// hemicache passes is within a factor 1.5 of the true one (measured against the reference,
-/// less the reference's own noise). Rendered at half the reference's size so the whole test
-/// stays within about a minute on two cores.
+/// hemicache passes is within a factor 1.5 of the true variance part of its relMSE.
+///
+/// The truth is measured without the method's bias (which no estimate from the passes can
+/// see, see docs/HEMICACHE.md): two independent N-pass means A (passes 0..N) and B (passes
+/// N..2N) differ by E|A − B|² = 2 Var(mean of N), so half their relMSE-normalised squared
+/// difference is the true relMSE of an N-pass mean less its bias². The relMSE against the
+/// reference is printed beside it. Rendered at a quarter of the reference's size (64×64)
+/// so 32 passes of every scene stay within about a minute on two idle cores.
 #[test]
-fn estimated_relmse_is_within_a_factor_1_5_of_the_truth_at_2_4_and_16_passes() {
+fn estimated_relmse_is_within_a_factor_1_5_of_the_true_variance_at_2_4_and_16_passes() {
     let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(ref_dir().join("meta.json")).unwrap()).unwrap();
     let mut failures = Vec::new();
     let mut names: Vec<&str> = meta.as_object().unwrap().keys().map(|k| k.as_str()).collect();
@@ -35,27 +43,26 @@ fn estimated_relmse_is_within_a_factor_1_5_of_the_truth_at_2_4_and_16_passes() {
         }
         let scene = load(name);
         let reference = Film::read_exr(&ref_dir().join(format!("{name}.exr"))).unwrap();
-        let factor = if reference.rect.w >= 128 { 2 } else { 1 };
+        let factor = (reference.rect.w / 64).max(1);
         let reference = box_downsample(&reference, factor);
         let (w, h) = (reference.rect.w, reference.rect.h);
         let s = RenderSettings { width: Some(w), height: Some(h), method: Method::Hemicache, ..Default::default() };
         let opts = FrameOptions { threads: 0, tile_size: 32, reverse_order: false };
-        let mut acc = PassAccumulator::new(Rect { x: 0, y: 0, w, h }, &channel_names(s.method));
-        let noise = reference_noise(name, factor);
-        for pass in 0..16 {
-            acc.add(&render_pass(&scene, &s, &opts, pass, &|_, _| {}).unwrap().film);
-            let n = pass + 1;
-            if [2, 4, 16].contains(&n) {
-                let est = acc.estimated_relmse().unwrap();
-                let measured = compare(&acc.film(), &reference).unwrap().relmse;
-                let truth = (measured - noise).max(measured * 0.25);
-                let ratio = est / truth;
-                eprintln!(
-                    "{name:14} {n:2} passes: estimated {est:.6} true {truth:.6} (measured {measured:.6}, reference noise {noise:.6}) ratio {ratio:.3}"
-                );
-                if !(1.0 / 1.5..=1.5).contains(&ratio) {
-                    failures.push(format!("{name} at {n} passes: estimate {est:.6} vs true {truth:.6} (ratio {ratio:.3})"));
-                }
+        let passes: Vec<Film> = (0..32).map(|p| render_pass(&scene, &s, &opts, p, &|_, _| {}).unwrap().film).collect();
+        for n in [2usize, 4, 16] {
+            let mean = |range: std::ops::Range<usize>| {
+                let mut acc = PassAccumulator::new(Rect { x: 0, y: 0, w, h }, &channel_names(s.method));
+                passes[range].iter().for_each(|f| acc.add(f));
+                acc
+            };
+            let (a, b) = (mean(0..n), mean(n..2 * n));
+            let est = a.estimated_relmse().unwrap();
+            let truth = relmse_between(&a.film(), &b.film(), &reference) / 2.0;
+            let against_reference = compare(&a.film(), &reference).unwrap().relmse;
+            let ratio = est / truth;
+            eprintln!("{name:14} {n:2} passes: estimated {est:.6} true variance {truth:.6} ratio {ratio:.3} (relMSE against the reference {against_reference:.6})");
+            if !(1.0 / 1.5..=1.5).contains(&ratio) {
+                failures.push(format!("{name} at {n} passes: estimate {est:.6} vs true {truth:.6} (ratio {ratio:.3})"));
             }
         }
     }
