@@ -118,13 +118,3 @@ impl Farm {
         Ok(id)
     }
 }
-
-/// Compares without an early exit, so response timing does not reveal a token's prefix.
-pub fn token_matches(expected: &str, given: &str) -> bool {
-    let (a, b) = (expected.as_bytes(), given.as_bytes());
-    let mut diff = a.len() ^ b.len();
-    for i in 0..a.len().max(b.len()) {
-        diff |= (*a.get(i).unwrap_or(&0) ^ *b.get(i).unwrap_or(&1)) as usize;
-    }
-    diff == 0
-}

@@ -1,7 +1,8 @@
 //! The coordinator's gRPC side: one `Work` stream per worker session, and `GetScene`.
 //! It only translates messages; what they mean is the [`Scheduler`]'s business.
 
-use crate::farm::{Farm, token_matches};
+use crate::farm::Farm;
+use crate::http::auth::{bearer, token_matches};
 use crate::scheduler::WorkerInfo;
 use futures::{Stream, StreamExt};
 use hemifarm_proto::v1::coordinator_server::{Coordinator, CoordinatorServer};
@@ -79,7 +80,7 @@ pub fn service(
         let Some(t) = &token else {
             return Ok(req);
         };
-        let given = req.metadata().get("authorization").and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer ")).unwrap_or("");
+        let given = bearer(req.metadata().get("authorization").and_then(|v| v.to_str().ok())).unwrap_or("");
         if token_matches(t, given) { Ok(req) } else { Err(Status::unauthenticated("a valid farm token is required")) }
     };
     tonic::service::interceptor::InterceptedService::new(server, check)

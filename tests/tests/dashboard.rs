@@ -6,8 +6,10 @@
 //! screenshot.
 //!
 //! Needs Debian's `chromium` and `chromium-driver` (or `HEMIFARM_CHROMIUM` /
-//! `HEMIFARM_CHROMEDRIVER`); without them the test says so and skips.
+//! `HEMIFARM_CHROMEDRIVER`); without them the tests fail, unless `HEMIFARM_SKIP_BROWSER_TESTS=1`
+//! is set to skip them on purpose.
 
+use base64::Engine;
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -132,7 +134,7 @@ impl Browser {
 
     fn screenshot(&self, path: &Path) -> usize {
         let v = self.call("GET", "/screenshot", Value::Null);
-        let png = base64_decode(v.as_str().unwrap());
+        let png = base64::engine::general_purpose::STANDARD.decode(v.as_str().unwrap()).expect("the screenshot is not base64");
         assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "the screenshot is not a PNG");
         std::fs::write(path, &png).unwrap();
         png.len()
@@ -149,39 +151,21 @@ impl Drop for Browser {
     }
 }
 
-/// Standard base64 (WebDriver screenshots), padding and whitespace ignored.
-fn base64_decode(s: &str) -> Vec<u8> {
-    let val = |c: u8| match c {
-        b'A'..=b'Z' => Some(c - b'A'),
-        b'a'..=b'z' => Some(c - b'a' + 26),
-        b'0'..=b'9' => Some(c - b'0' + 52),
-        b'+' => Some(62),
-        b'/' => Some(63),
-        _ => None,
-    };
-    let (mut out, mut acc, mut bits) = (Vec::with_capacity(s.len() * 3 / 4), 0u32, 0);
-    for v in s.bytes().filter_map(val) {
-        acc = (acc << 6) | v as u32;
-        bits += 6;
-        if bits >= 8 {
-            bits -= 8;
-            out.push((acc >> bits) as u8);
-        }
-    }
-    out
-}
-
-/// chromium and chromedriver, or `None` after saying why the test is skipped.
+/// chromium and chromedriver. Missing, the test fails — a browser test that passes without
+/// a browser proves nothing — unless `HEMIFARM_SKIP_BROWSER_TESTS=1` says to skip it on
+/// purpose (CI never sets it); then `None`.
 fn browser_tools() -> Option<(PathBuf, PathBuf)> {
+    let skip = std::env::var("HEMIFARM_SKIP_BROWSER_TESTS").is_ok_and(|v| v == "1");
     match (find_tool("HEMIFARM_CHROMIUM", "/usr/bin/chromium"), find_tool("HEMIFARM_CHROMEDRIVER", "/usr/bin/chromedriver")) {
         (Some(a), Some(b)) => Some((a, b)),
-        _ => {
-            eprintln!(
-                "SKIPPED dashboard browser test: chromium and/or chromedriver not found \
-                 (apt-get install -y chromium chromium-driver, or set HEMIFARM_CHROMIUM / HEMIFARM_CHROMEDRIVER)"
-            );
+        _ if skip => {
+            eprintln!("SKIPPED dashboard browser test: chromium and/or chromedriver not found and HEMIFARM_SKIP_BROWSER_TESTS=1");
             None
         }
+        _ => panic!(
+            "chromium and/or chromedriver not found: apt-get install -y chromium chromium-driver, or set \
+             HEMIFARM_CHROMIUM / HEMIFARM_CHROMEDRIVER; HEMIFARM_SKIP_BROWSER_TESTS=1 skips the browser tests on purpose"
+        ),
     }
 }
 

@@ -2,6 +2,7 @@
 //! proxy in front of the coordinator when the network is not trusted).
 
 use anyhow::{Context, Result, bail};
+use eventsource_stream::Eventsource;
 use futures::StreamExt;
 use serde_json::Value;
 use std::path::Path;
@@ -71,32 +72,19 @@ impl Client {
     }
 
     /// Follows `/v1/jobs/{id}/events`, calling `on` for each (event, status); returns the
-    /// last status when the stream ends.
+    /// last status when the stream ends. The stream is parsed by `eventsource-stream`.
     pub async fn follow(&self, id: &str, mut on: impl FnMut(&str, &Value)) -> Result<Value> {
         let resp = self.send(self.req(reqwest::Method::GET, &format!("/v1/jobs/{id}/events"))).await?;
-        let mut body = resp.bytes_stream();
-        let mut buf = String::new();
+        let mut events = resp.bytes_stream().eventsource();
         let mut last = Value::Null;
-        while let Some(chunk) = body.next().await {
-            buf.push_str(&String::from_utf8_lossy(&chunk?));
-            while let Some(end) = buf.find("\n\n") {
-                let block: String = buf.drain(..end + 2).collect();
-                let mut event = "message".to_string();
-                let mut data = String::new();
-                for line in block.lines() {
-                    if let Some(v) = line.strip_prefix("event:") {
-                        event = v.trim().to_string();
-                    } else if let Some(v) = line.strip_prefix("data:") {
-                        data.push_str(v.trim_start());
-                    }
-                }
-                if data.is_empty() {
-                    continue; // keep-alive comment
-                }
-                if let Ok(v) = serde_json::from_str::<Value>(&data) {
-                    on(&event, &v);
-                    last = v;
-                }
+        while let Some(ev) = events.next().await {
+            let ev = ev.with_context(|| format!("the event stream of job {id} broke"))?;
+            if ev.data.is_empty() {
+                continue;
+            }
+            if let Ok(v) = serde_json::from_str::<Value>(&ev.data) {
+                on(&ev.event, &v);
+                last = v;
             }
         }
         Ok(last)

@@ -38,8 +38,8 @@ pub struct RenderCmd {
 pub fn run(cmd: RenderCmd) -> Result<()> {
     let settings = cmd.render.clone();
     settings.validate().map_err(|e| anyhow::anyhow!("invalid settings: {e}"))?;
-    if cmd.tile == 0 || cmd.tile > 4096 {
-        bail!("--tile {} must be within 1..=4096", cmd.tile);
+    if !crate::http::types::TILE_SIZE_RANGE.contains(&cmd.tile) {
+        bail!("--tile {} must be within {:?}", cmd.tile, crate::http::types::TILE_SIZE_RANGE);
     }
     let load_start = Instant::now();
     let opts = LoadOptions { camera: settings.camera.map(|c| c as usize), ..Default::default() };

@@ -84,7 +84,7 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
             tracing::error!("gRPC server stopped: {e}");
         }
     });
-    let app = crate::http::jobs::router(farm.clone());
+    let app = crate::http::router(farm.clone());
     tokio::spawn(async move {
         if let Err(e) = axum::serve(http, app).await {
             tracing::error!("HTTP server stopped: {e}");

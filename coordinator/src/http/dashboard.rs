@@ -5,19 +5,22 @@
 //! submits, cancels and re-prioritises jobs through the same routes as any client.
 
 use crate::farm::Farm;
-use axum::Router;
+use crate::http::error::{ApiError, ApiResult, RequestError};
+use crate::http::types::ErrorBody;
 use axum::extract::Path;
-use axum::http::{StatusCode, header};
+use axum::http::header;
 use axum::response::{IntoResponse, Response};
-use axum::routing::get;
 use std::sync::Arc;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 const INDEX_HTML: &str = include_str!("dashboard/index.html");
 const APP_JS: &str = include_str!("dashboard/app.js");
 const STYLE_CSS: &str = include_str!("dashboard/style.css");
 
-pub fn routes() -> Router<Arc<Farm>> {
-    Router::new().route("/", get(index)).route("/dashboard/{file}", get(asset))
+/// The page and its files; public (the page asks for the token itself).
+pub fn routes() -> OpenApiRouter<Arc<Farm>> {
+    OpenApiRouter::new().routes(routes!(index)).routes(routes!(asset))
 }
 
 fn file(content_type: &'static str, body: &'static str) -> Response {
@@ -32,14 +35,26 @@ fn file(content_type: &'static str, body: &'static str) -> Response {
         .into_response()
 }
 
+/// The web dashboard (HTML; its scripts ask for the token if the farm has one).
+#[utoipa::path(get, path = "/", operation_id = "dashboard", tag = "dashboard", security(()),
+    responses((status = 200, description = "HTML.", content_type = "text/html", body = String)))]
 async fn index() -> Response {
     file("text/html; charset=utf-8", INDEX_HTML)
 }
 
-async fn asset(Path(name): Path<String>) -> Response {
+/// The dashboard's script and style sheet. Only these two names are served: the name is
+/// never used as a path, so `..` leads nowhere.
+#[utoipa::path(get, path = "/dashboard/{file}", operation_id = "dashboardAsset", tag = "dashboard", security(()),
+    params(("file" = String, Path, description = "app.js or style.css.")),
+    responses(
+        (status = 200, description = "The file.", content((String = "text/javascript"), (String = "text/css"))),
+        (status = 404, description = "No such file.", body = ErrorBody),
+    ))]
+async fn asset(name: Result<Path<String>, axum::extract::rejection::PathRejection>) -> ApiResult<Response> {
+    let Path(name) = name.map_err(ApiError::from)?;
     match name.as_str() {
-        "app.js" => file("text/javascript; charset=utf-8", APP_JS),
-        "style.css" => file("text/css; charset=utf-8", STYLE_CSS),
-        _ => crate::http::jobs::ApiError::new(StatusCode::NOT_FOUND, "not_found", "no such route").into_response(),
+        "app.js" => Ok(file("text/javascript; charset=utf-8", APP_JS)),
+        "style.css" => Ok(file("text/css; charset=utf-8", STYLE_CSS)),
+        _ => Err(RequestError::NoDashboardFile(name).into()),
     }
 }

@@ -1,184 +1,137 @@
-//! The HTTP API (axum): submit, watch, fetch and manage jobs; list workers.
+//! The job routes: submit, watch, fetch and manage jobs; list workers; `/healthz`.
 //!
-//! Every error is `{"error": {"code", "message"}}` with a 4xx/5xx status. Bad input is
-//! refused here, at submission, so no worker ever sees it (ARCHITECTURE.md invariant 4).
+//! Bad input is refused here, at submission, so no worker ever sees it.
 
-use crate::farm::{Farm, NewJob, token_matches};
-use crate::job::JobState;
+use crate::farm::{Farm, NewJob};
+use crate::http::JobId;
+use crate::http::error::{ApiError, ApiResult, RequestError};
+use crate::http::types::{
+    Binary, DEFAULT_TILE_SIZE, ErrorBody, Health, HealthStatus, JobList, JobStatus, PRIORITY_RANGE, SubmitForm, TILE_SIZE_RANGE,
+    Worker, WorkerList,
+};
+use axum::Json;
 use axum::body::Body;
-use axum::extract::{DefaultBodyLimit, Multipart, Path, Request, State};
+use axum::extract::multipart::MultipartRejection;
+use axum::extract::{Multipart, State};
 use axum::http::{StatusCode, header};
-use axum::middleware::{self, Next};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
-use axum::{Json, Router};
+use hemifarm_render::{LoadOptions, RenderSettings, Scene};
 use serde_json::{Value, json};
 use std::convert::Infallible;
 use std::sync::Arc;
 use std::time::Duration;
-use hemifarm_render::{LoadOptions, RenderSettings, Scene};
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
-#[derive(Debug)]
-pub struct ApiError {
-    status: StatusCode,
-    code: &'static str,
-    message: String,
+/// Routes behind the token check.
+pub fn routes() -> OpenApiRouter<Arc<Farm>> {
+    OpenApiRouter::new()
+        .routes(routes!(submit, list_jobs))
+        .routes(routes!(job, delete_job))
+        .routes(routes!(events))
+        .routes(routes!(result))
+        .routes(routes!(preview))
+        .routes(routes!(cancel))
+        .routes(routes!(workers))
 }
 
-impl ApiError {
-    pub fn new(status: StatusCode, code: &'static str, message: impl Into<String>) -> Self {
-        ApiError { status, code, message: message.into() }
-    }
-
-    fn bad_request(message: impl Into<String>) -> Self {
-        Self::new(StatusCode::BAD_REQUEST, "bad_request", message)
-    }
-
-    fn invalid_settings(message: impl Into<String>) -> Self {
-        Self::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_settings", message)
-    }
-
-    fn not_found(id: &str) -> Self {
-        Self::new(StatusCode::NOT_FOUND, "not_found", format!("no job {id:?}"))
-    }
+/// Routes anyone may fetch.
+pub fn public_routes() -> OpenApiRouter<Arc<Farm>> {
+    OpenApiRouter::new().routes(routes!(healthz))
 }
 
-impl IntoResponse for ApiError {
-    fn into_response(self) -> Response {
-        let body = json!({"error": {"code": self.code, "message": self.message}});
-        let mut resp = (self.status, Json(body)).into_response();
-        // These answer before the request body was read; the server then drops the
-        // connection, so tell the client not to reuse it for its next request.
-        if matches!(self.status, StatusCode::UNAUTHORIZED | StatusCode::PAYLOAD_TOO_LARGE | StatusCode::BAD_REQUEST) {
-            resp.headers_mut().insert(header::CONNECTION, header::HeaderValue::from_static("close"));
-        }
-        resp
-    }
+/// A job's status now, typed.
+pub(crate) fn status(farm: &Farm, id: &str) -> ApiResult<JobStatus> {
+    let doc = farm.sched.job_status(id).ok_or_else(|| RequestError::JobNotFound(id.to_string()))?;
+    Ok(JobStatus::from_document(doc)?)
 }
 
-type ApiResult<T> = Result<T, ApiError>;
-
-pub fn router(farm: Arc<Farm>) -> Router {
-    // Slack above the scene limit for the settings part and multipart framing.
-    let body_limit = farm.limits.max_upload_bytes.saturating_add(1 << 20);
-    let api = Router::new()
-        .route("/v1/jobs", post(submit).get(list_jobs))
-        .route("/v1/jobs/{id}", get(job).delete(delete_job))
-        .route("/v1/jobs/{id}/events", get(events))
-        .route("/v1/jobs/{id}/result", get(result))
-        .route("/v1/jobs/{id}/preview.png", get(preview))
-        .route("/v1/jobs/{id}/cancel", post(cancel))
-        .route("/v1/workers", get(workers))
-        .merge(crate::http::ops::api_routes())
-        .layer(DefaultBodyLimit::max(body_limit))
-        .route_layer(middleware::from_fn_with_state(farm.clone(), require_token));
-    Router::new()
-        .route("/healthz", get(healthz))
-        .merge(crate::http::ops::public_routes())
-        .merge(api)
-        .fallback(|| async { ApiError::new(StatusCode::NOT_FOUND, "not_found", "no such route") })
-        .layer(middleware::from_fn(crate::metrics::track))
-        .with_state(farm)
-}
-
-/// With a farm token, every route but `/healthz` needs `Authorization: Bearer <token>`.
-async fn require_token(State(farm): State<Arc<Farm>>, req: Request, next: Next) -> Response {
-    if let Some(t) = &farm.token {
-        let given = req.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer "));
-        match given {
-            Some(g) if token_matches(t, g) => {}
-            Some(_) => {
-                return ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", "wrong token").into_response();
-            }
-            None => {
-                return ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", "this farm needs 'Authorization: Bearer <token>'")
-                    .into_response();
-            }
-        }
-    }
-    next.run(req).await
-}
-
-async fn healthz() -> Json<Value> {
-    Json(json!({"status": "ok", "version": env!("CARGO_PKG_VERSION")}))
-}
-
-fn multipart_error(e: axum::extract::multipart::MultipartError, limit: usize) -> ApiError {
-    if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-        ApiError::new(
-            StatusCode::PAYLOAD_TOO_LARGE,
-            "too_large",
-            format!("the upload exceeds this farm's limit of {limit} bytes (--max-upload-mb)"),
-        )
-    } else {
-        ApiError::bad_request(format!("cannot read the multipart body: {}", e.body_text()))
-    }
+/// Liveness; never needs the token.
+#[utoipa::path(get, path = "/healthz", operation_id = "healthz", tag = "jobs", security(()),
+    responses((status = 200, description = "Up.", body = Health)))]
+async fn healthz() -> Json<Health> {
+    Json(Health { status: HealthStatus::Ok, version: env!("CARGO_PKG_VERSION").to_string() })
 }
 
 /// The `settings` part: render settings plus the job's own `tile_size` and `priority`.
 pub fn parse_settings(bytes: Option<&[u8]>) -> ApiResult<(RenderSettings, u32, i64)> {
+    let invalid = |m: String| ApiError::from(RequestError::InvalidSettings(m));
     let mut v: Value = match bytes {
         None => json!({}),
         Some(b) if b.iter().all(|c| c.is_ascii_whitespace()) => json!({}),
-        Some(b) => serde_json::from_slice(b).map_err(|e| ApiError::invalid_settings(format!("settings is not valid JSON: {e}")))?,
+        Some(b) => serde_json::from_slice(b).map_err(|e| invalid(format!("settings is not valid JSON: {e}")))?,
     };
     let Some(obj) = v.as_object_mut() else {
-        return Err(ApiError::invalid_settings("settings must be a JSON object"));
+        return Err(invalid("settings must be a JSON object".into()));
     };
     let tile_size = match obj.remove("tile_size") {
-        None | Some(Value::Null) => 32,
+        None | Some(Value::Null) => DEFAULT_TILE_SIZE,
         Some(t) => t
             .as_u64()
-            .filter(|t| (1..=4096).contains(t))
-            .ok_or_else(|| ApiError::invalid_settings(format!("tile_size {t} must be an integer in 1..=4096")))? as u32,
+            .and_then(|t| u32::try_from(t).ok())
+            .filter(|t| TILE_SIZE_RANGE.contains(t))
+            .ok_or_else(|| invalid(format!("tile_size {t} must be an integer in {TILE_SIZE_RANGE:?}")))?,
     };
     let priority = match obj.remove("priority") {
         None | Some(Value::Null) => 0,
-        Some(p) => p
-            .as_i64()
-            .filter(|p| (-1000..=1000).contains(p))
-            .ok_or_else(|| ApiError::invalid_settings(format!("priority {p} must be an integer in -1000..=1000")))?,
+        Some(p) => {
+            p.as_i64().filter(|p| PRIORITY_RANGE.contains(p)).ok_or_else(|| invalid(format!("priority {p} must be an integer in {PRIORITY_RANGE:?}")))?
+        }
     };
-    let settings: RenderSettings = serde_json::from_value(v).map_err(|e| ApiError::invalid_settings(format!("settings: {e}")))?;
-    settings.validate().map_err(|e| ApiError::invalid_settings(format!("settings: {e}")))?;
+    let settings: RenderSettings = serde_json::from_value(v).map_err(|e| invalid(format!("settings: {e}")))?;
+    settings.validate().map_err(|e| invalid(format!("settings: {e}")))?;
     Ok((settings, tile_size, priority))
 }
 
-async fn submit(State(farm): State<Arc<Farm>>, mut form: Multipart) -> ApiResult<(StatusCode, Json<Value>)> {
+/// Submit a scene with settings.
+#[utoipa::path(post, path = "/v1/jobs", operation_id = "submitJob", tag = "jobs",
+    request_body(content = SubmitForm, content_type = "multipart/form-data",
+        description = "Parts: `scene` (the file) and optionally `settings` (JSON, a SubmitSettings)."),
+    responses(
+        (status = 201, description = "Accepted and queued: the job's status.", body = JobStatus),
+        (status = 400, description = "Malformed multipart body, unknown part, or no scene.", body = ErrorBody),
+        (status = 401, description = "The farm has a token and the request lacks it or has a wrong one.", body = ErrorBody),
+        (status = 413, description = "The upload exceeds --max-upload-mb.", body = ErrorBody),
+        (status = 422, description = "Bad settings (unknown field, out of range, over a limit) or a scene that does not load.", body = ErrorBody),
+    ))]
+async fn submit(State(farm): State<Arc<Farm>>, form: Result<Multipart, MultipartRejection>) -> ApiResult<(StatusCode, Json<JobStatus>)> {
+    let mut form = form?;
     let limit = farm.limits.max_upload_bytes;
     let mut scene: Option<Vec<u8>> = None;
     let mut settings: Option<Vec<u8>> = None;
-    while let Some(field) = form.next_field().await.map_err(|e| multipart_error(e, limit))? {
+    while let Some(field) = form.next_field().await.map_err(|e| ApiError::multipart(e, limit))? {
         let name = field.name().unwrap_or("").to_string();
-        let bytes = field.bytes().await.map_err(|e| multipart_error(e, limit))?;
+        let bytes = field.bytes().await.map_err(|e| ApiError::multipart(e, limit))?;
         match name.as_str() {
             "scene" => scene = Some(bytes.to_vec()),
             "settings" => settings = Some(bytes.to_vec()),
             other => {
-                return Err(ApiError::bad_request(format!(
+                return Err(RequestError::BadRequest(format!(
                     "unknown part {other:?}: the parts are 'scene' (.gltf or .glb) and 'settings' (JSON)"
-                )));
+                ))
+                .into());
             }
         }
     }
     let Some(scene_bytes) = scene else {
-        return Err(ApiError::bad_request("the 'scene' part (a .gltf or .glb file) is missing"));
+        return Err(RequestError::BadRequest("the 'scene' part (a .gltf or .glb file) is missing".into()).into());
     };
     if scene_bytes.len() > limit {
-        return Err(ApiError::new(
-            StatusCode::PAYLOAD_TOO_LARGE,
-            "too_large",
-            format!("the scene is {} bytes; this farm's limit is {limit} (--max-upload-mb)", scene_bytes.len()),
-        ));
+        return Err(RequestError::TooLarge(format!(
+            "the scene is {} bytes; this farm's limit is {limit} (--max-upload-mb)",
+            scene_bytes.len()
+        ))
+        .into());
     }
     let (settings, tile_size, priority) = parse_settings(settings.as_deref())?;
     if settings.spp() > farm.limits.max_spp {
-        return Err(ApiError::invalid_settings(format!(
+        return Err(RequestError::InvalidSettings(format!(
             "spp {} exceeds this farm's limit of {} (--max-spp)",
             settings.spp(),
             farm.limits.max_spp
-        )));
+        ))
+        .into());
     }
 
     // Validate the scene the way a worker will load it: no base dir, so buffers must be
@@ -190,21 +143,21 @@ async fn submit(State(farm): State<Arc<Farm>>, mut form: Multipart) -> ApiResult
         Ok::<_, hemifarm_render::SceneError>((scene, scene_bytes))
     })
     .await
-    .map_err(|_| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_scene", "the scene loader failed on this file"))?;
-    let (scene, scene_bytes) =
-        checked.map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_scene", format!("scene: {e}")))?;
+    .map_err(|_| RequestError::InvalidScene("the scene loader failed on this file".into()))?;
+    let (scene, scene_bytes) = checked.map_err(|e| RequestError::InvalidScene(e.to_string()))?;
     let (width, height) = settings.resolve_size(&scene);
     let pixels = width as u64 * height as u64;
     if pixels > farm.limits.max_pixels {
-        return Err(ApiError::invalid_settings(format!(
+        return Err(RequestError::InvalidSettings(format!(
             "{width}x{height} = {pixels} pixels exceeds this farm's limit of {} (--max-pixels)",
             farm.limits.max_pixels
-        )));
+        ))
+        .into());
     }
     let hash = tokio::task::spawn_blocking(move || store.put_scene(&scene_bytes))
         .await
-        .map_err(|_| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", "scene store panicked"))?
-        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "storage", format!("cannot store the scene: {e}")))?;
+        .map_err(|_| RequestError::Internal("scene store panicked".into()))?
+        .map_err(|e| RequestError::Storage(format!("cannot store the scene: {e}")))?;
 
     let id = farm
         .create_job(NewJob {
@@ -218,42 +171,65 @@ async fn submit(State(farm): State<Arc<Farm>>, mut form: Multipart) -> ApiResult
             height,
         })
         .await
-        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "storage", e))?;
-    let status = farm.sched.job_status(&id).unwrap_or(json!({"id": id}));
-    Ok((StatusCode::CREATED, Json(status)))
+        .map_err(RequestError::Storage)?;
+    Ok((StatusCode::CREATED, Json(status(&farm, &id)?)))
 }
 
-async fn list_jobs(State(farm): State<Arc<Farm>>) -> Json<Value> {
-    Json(json!({"jobs": farm.sched.list_jobs()}))
+/// Every job, newest first.
+#[utoipa::path(get, path = "/v1/jobs", operation_id = "listJobs", tag = "jobs",
+    responses(
+        (status = 200, description = "The jobs.", body = JobList),
+        (status = 401, description = "Missing or wrong token.", body = ErrorBody),
+    ))]
+async fn list_jobs(State(farm): State<Arc<Farm>>) -> ApiResult<Json<JobList>> {
+    let jobs = farm.sched.list_jobs().into_iter().map(JobStatus::from_document).collect::<Result<_, _>>()?;
+    Ok(Json(JobList { jobs }))
 }
 
-async fn job(State(farm): State<Arc<Farm>>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
-    farm.sched.job_status(&id).map(Json).ok_or_else(|| ApiError::not_found(&id))
+/// A job's status.
+#[utoipa::path(get, path = "/v1/jobs/{id}", operation_id = "getJob", tag = "jobs",
+    params(("id" = String, Path, description = "The job id returned by POST /v1/jobs.")),
+    responses(
+        (status = 200, description = "The status.", body = JobStatus),
+        (status = 401, description = "Missing or wrong token.", body = ErrorBody),
+        (status = 404, description = "No such job.", body = ErrorBody),
+    ))]
+async fn job(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Json<JobStatus>> {
+    Ok(Json(status(&farm, &id)?))
 }
 
-/// Server-Sent Events: the job's status whenever it changes (`progress`), then one final
-/// event named after the terminal state (`done`, `failed`, `canceled`), then the stream ends.
-async fn events(
-    State(farm): State<Arc<Farm>>,
-    Path(id): Path<String>,
-) -> ApiResult<Sse<impl futures::Stream<Item = Result<Event, Infallible>>>> {
-    if farm.sched.job_status(&id).is_none() {
-        return Err(ApiError::not_found(&id));
-    }
+/// Server-Sent Events: `progress` (a JobStatus) on every change, then one event named after
+/// the terminal state (`done`, `failed`, `canceled`; or `deleted`, a DeletedEvent), then the
+/// stream ends.
+#[utoipa::path(get, path = "/v1/jobs/{id}/events", operation_id = "jobEvents", tag = "jobs",
+    params(("id" = String, Path, description = "The job id returned by POST /v1/jobs.")),
+    responses(
+        (status = 200, description = "An event stream whose data are JobStatus documents.", content_type = "text/event-stream", body = String),
+        (status = 401, description = "Missing or wrong token.", body = ErrorBody),
+        (status = 404, description = "No such job.", body = ErrorBody),
+    ))]
+async fn events(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Sse<impl futures::Stream<Item = Result<Event, Infallible>>>> {
+    status(&farm, &id)?;
     let stream = futures::stream::unfold((farm, id, None::<String>, false), |(farm, id, last, finished)| async move {
         if finished {
             return None;
         }
         loop {
-            let Some(status) = farm.sched.job_status(&id) else {
-                let ev = Event::default().event("deleted").data(json!({"id": id}).to_string());
-                return Some((Ok(ev), (farm, id, last, true)));
+            let st = match status(&farm, &id) {
+                Ok(st) => st,
+                Err(e) if e.status == StatusCode::NOT_FOUND => {
+                    let ev = Event::default().event("deleted").data(json!({"id": id}).to_string());
+                    return Some((Ok(ev), (farm, id, last, true)));
+                }
+                Err(e) => {
+                    tracing::error!(job = %id, "{}", e.message);
+                    return None;
+                }
             };
-            let state = status["state"].as_str().unwrap_or("").to_string();
-            let terminal = JobState::parse(&state).is_some_and(|s| s.is_terminal());
-            let text = status.to_string();
+            let terminal = st.state.is_terminal();
+            let text = serde_json::to_string(&st).unwrap_or_default();
             if last.as_deref() != Some(text.as_str()) {
-                let name = if terminal { state } else { "progress".into() };
+                let name = if terminal { st.state.name() } else { "progress" };
                 let ev = Event::default().event(name).data(text.clone());
                 return Some((Ok(ev), (farm, id, Some(text), terminal)));
             }
@@ -263,25 +239,24 @@ async fn events(
     Ok(Sse::new(stream).keep_alive(KeepAlive::default()))
 }
 
-async fn result(State(farm): State<Arc<Farm>>, Path(id): Path<String>) -> ApiResult<Response> {
-    let status = farm.sched.job_status(&id).ok_or_else(|| ApiError::not_found(&id))?;
-    if status["state"] != "done" {
-        return Err(ApiError::new(
-            StatusCode::CONFLICT,
-            "not_done",
-            format!(
-                "job {id} is {} ({:.0}% of tiles done); its result exists once it is done",
-                status["state"].as_str().unwrap_or("?"),
-                status["progress"].as_f64().unwrap_or(0.0) * 100.0
-            ),
-        ));
+/// The finished frame: a linear EXR with the same channels `hemifarm render` writes.
+#[utoipa::path(get, path = "/v1/jobs/{id}/result", operation_id = "getResult", tag = "jobs",
+    params(("id" = String, Path, description = "The job id returned by POST /v1/jobs.")),
+    responses(
+        (status = 200, description = "The EXR.", content_type = "image/x-exr", body = Binary),
+        (status = 401, description = "Missing or wrong token.", body = ErrorBody),
+        (status = 404, description = "No such job.", body = ErrorBody),
+        (status = 409, description = "The job is not done yet.", body = ErrorBody),
+    ))]
+async fn result(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Response> {
+    let st = status(&farm, &id)?;
+    if st.state != crate::http::types::JobStateName::Done {
+        return Err(RequestError::NotDone { id, state: st.state.name().to_string(), progress: st.progress }.into());
     }
     let path = farm.store.result_path(&id);
-    let file = tokio::fs::File::open(&path)
-        .await
-        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "storage", format!("cannot read the result: {e}")))?;
+    let file = tokio::fs::File::open(&path).await.map_err(|e| RequestError::Storage(format!("cannot read the result: {e}")))?;
     let len = file.metadata().await.map(|m| m.len()).unwrap_or(0);
-    let body = Body::from_stream(tokio_util_stream(file));
+    let body = Body::from_stream(file_chunks(file));
     Ok((
         [
             (header::CONTENT_TYPE, "image/x-exr".to_string()),
@@ -294,7 +269,7 @@ async fn result(State(farm): State<Arc<Farm>>, Path(id): Path<String>) -> ApiRes
 }
 
 /// A file as a stream of chunks, so a large EXR is not read into memory at once.
-fn tokio_util_stream(file: tokio::fs::File) -> impl futures::Stream<Item = std::io::Result<Vec<u8>>> {
+fn file_chunks(file: tokio::fs::File) -> impl futures::Stream<Item = std::io::Result<Vec<u8>>> {
     use tokio::io::AsyncReadExt;
     futures::stream::unfold(Some(file), |file| async move {
         let mut file = file?;
@@ -310,30 +285,61 @@ fn tokio_util_stream(file: tokio::fs::File) -> impl futures::Stream<Item = std::
     })
 }
 
-/// The frame so far, tone-mapped: finished tiles in place, the rest black.
-async fn preview(State(farm): State<Arc<Farm>>, Path(id): Path<String>) -> ApiResult<Response> {
-    let input = farm.sched.stitch_input(&id).ok_or_else(|| ApiError::not_found(&id))?;
+/// The frame so far, tone-mapped to sRGB: finished tiles in place, the rest black.
+#[utoipa::path(get, path = "/v1/jobs/{id}/preview.png", operation_id = "getPreview", tag = "jobs",
+    params(("id" = String, Path, description = "The job id returned by POST /v1/jobs.")),
+    responses(
+        (status = 200, description = "A PNG.", content_type = "image/png", body = Binary),
+        (status = 401, description = "Missing or wrong token.", body = ErrorBody),
+        (status = 404, description = "No such job.", body = ErrorBody),
+    ))]
+async fn preview(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Response> {
+    let input = farm.sched.stitch_input(&id).ok_or_else(|| RequestError::JobNotFound(id.clone()))?;
     let png = tokio::task::spawn_blocking(move || crate::stitch::assemble(&input).and_then(|f| f.preview_png().map_err(|e| e.to_string())))
         .await
-        .map_err(|_| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", "preview panicked"))?
-        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "preview", e))?;
+        .map_err(|_| RequestError::Internal("preview panicked".into()))?
+        .map_err(RequestError::Preview)?;
     Ok(([(header::CONTENT_TYPE, "image/png")], png).into_response())
 }
 
-async fn cancel(State(farm): State<Arc<Farm>>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
+/// Cancel an unfinished job; its leased tiles are canceled on their workers.
+#[utoipa::path(post, path = "/v1/jobs/{id}/cancel", operation_id = "cancelJob", tag = "jobs",
+    params(("id" = String, Path, description = "The job id returned by POST /v1/jobs.")),
+    responses(
+        (status = 200, description = "Canceled: the job's status.", body = JobStatus),
+        (status = 401, description = "Missing or wrong token.", body = ErrorBody),
+        (status = 404, description = "No such job.", body = ErrorBody),
+        (status = 409, description = "Already finished.", body = ErrorBody),
+    ))]
+async fn cancel(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Json<JobStatus>> {
     match farm.sched.cancel(&id) {
-        None => Err(ApiError::not_found(&id)),
-        Some(Ok(status)) => Ok(Json(status)),
-        Some(Err(state)) => Err(ApiError::new(StatusCode::CONFLICT, "already_finished", format!("job {id} is already {}", state.name()))),
+        None => Err(RequestError::JobNotFound(id).into()),
+        Some(Ok(doc)) => Ok(Json(JobStatus::from_document(doc)?)),
+        Some(Err(state)) => Err(RequestError::AlreadyFinished { id, state: state.name() }.into()),
     }
 }
 
-async fn delete_job(State(farm): State<Arc<Farm>>, Path(id): Path<String>) -> ApiResult<StatusCode> {
-    if farm.sched.delete(&id) { Ok(StatusCode::NO_CONTENT) } else { Err(ApiError::not_found(&id)) }
+/// Cancel (if running) and forget a job and its files.
+#[utoipa::path(delete, path = "/v1/jobs/{id}", operation_id = "deleteJob", tag = "jobs",
+    params(("id" = String, Path, description = "The job id returned by POST /v1/jobs.")),
+    responses(
+        (status = 204, description = "Deleted."),
+        (status = 401, description = "Missing or wrong token.", body = ErrorBody),
+        (status = 404, description = "No such job.", body = ErrorBody),
+    ))]
+async fn delete_job(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<StatusCode> {
+    if farm.sched.delete(&id) { Ok(StatusCode::NO_CONTENT) } else { Err(RequestError::JobNotFound(id).into()) }
 }
 
-async fn workers(State(farm): State<Arc<Farm>>) -> Json<Value> {
-    Json(json!({"workers": farm.sched.workers()}))
+/// Connected worker sessions.
+#[utoipa::path(get, path = "/v1/workers", operation_id = "listWorkers", tag = "jobs",
+    responses(
+        (status = 200, description = "The workers.", body = WorkerList),
+        (status = 401, description = "Missing or wrong token.", body = ErrorBody),
+    ))]
+async fn workers(State(farm): State<Arc<Farm>>) -> ApiResult<Json<WorkerList>> {
+    let workers = farm.sched.workers().into_iter().map(Worker::from_document).collect::<Result<_, _>>()?;
+    Ok(Json(WorkerList { workers }))
 }
 
 #[cfg(test)]
@@ -348,6 +354,8 @@ mod tests {
         assert_eq!(e.status, StatusCode::UNPROCESSABLE_ENTITY);
         assert!(e.message.contains("sppp"), "{}", e.message);
         assert!(parse_settings(Some(br#"{"tile_size":0}"#)).is_err());
+        assert!(parse_settings(Some(br#"{"tile_size":4294967312}"#)).is_err());
+        assert!(parse_settings(Some(br#"{"priority":1001}"#)).is_err());
         assert!(parse_settings(Some(b"[1]")).is_err());
         assert!(parse_settings(Some(b"{")).is_err());
         assert!(parse_settings(Some(br#"{"spp":0}"#)).is_err());

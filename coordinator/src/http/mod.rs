@@ -1,13 +1,94 @@
-//! The HTTP side of the coordinator.
+//! The HTTP side of the coordinator: the router and what every route shares.
 //!
+//! - [`error`]: the one [`error::ApiError`] every handler fails with.
+//! - [`types`]: the request and response bodies, from which the OpenAPI schemas are derived.
+//! - [`auth`]: the farm token check (also used by the gRPC endpoint).
 //! - [`jobs`]: submit, watch, fetch and manage jobs; list workers.
 //! - [`ops`]: `/metrics`, farm-wide events, re-prioritising.
 //! - [`dashboard`]: the embedded web dashboard.
-//! - [`openapi`]: the OpenAPI document.
+//! - [`openapi`]: `GET /openapi.json`, generated from the handlers' `#[utoipa::path]`s.
+//!
+//! The route modules depend on this one, `error`, `types` and `auth`, never on each other.
+//! Each hands its routes over as a `utoipa_axum` router, so a route and its documentation are
+//! registered by the same call and [`document`] lists exactly what [`router`] serves.
 
+pub mod auth;
 pub mod dashboard;
+pub mod error;
 pub mod jobs;
 pub mod openapi;
 pub mod ops;
+pub mod types;
 #[cfg(test)]
 mod tests;
+
+use crate::farm::Farm;
+use crate::http::error::{ApiError, RequestError};
+use axum::Router;
+use axum::extract::FromRequestParts;
+use axum::extract::{DefaultBodyLimit, Request, State};
+use axum::http::header;
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use std::sync::{Arc, OnceLock};
+use utoipa_axum::router::OpenApiRouter;
+
+/// Routes anyone may fetch: liveness, the document, the dashboard's files (a browser must
+/// load the page before it can ask for the token).
+fn public_routes() -> OpenApiRouter<Arc<Farm>> {
+    OpenApiRouter::new().merge(jobs::public_routes()).merge(openapi::routes()).merge(dashboard::routes())
+}
+
+/// Routes behind the token check when the farm has a token.
+fn api_routes() -> OpenApiRouter<Arc<Farm>> {
+    OpenApiRouter::new().merge(jobs::routes()).merge(ops::routes())
+}
+
+/// The OpenAPI document of every route [`router`] serves.
+pub fn document() -> &'static utoipa::openapi::OpenApi {
+    static DOC: OnceLock<utoipa::openapi::OpenApi> = OnceLock::new();
+    DOC.get_or_init(|| {
+        OpenApiRouter::with_openapi(openapi::base()).merge(public_routes()).merge(api_routes()).into_openapi()
+    })
+}
+
+pub fn router(farm: Arc<Farm>) -> Router {
+    // Slack above the scene limit for the settings part and multipart framing.
+    let body_limit = farm.limits.max_upload_bytes.saturating_add(1 << 20);
+    let (api, _) = api_routes().split_for_parts();
+    let (public, _) = public_routes().split_for_parts();
+    let api = api.layer(DefaultBodyLimit::max(body_limit)).route_layer(middleware::from_fn_with_state(farm.clone(), require_token));
+    Router::new()
+        .merge(public)
+        .merge(api)
+        .fallback(|| async { RequestError::NoSuchRoute })
+        // After every route is in: it applies to the routes registered so far.
+        .method_not_allowed_fallback(|req: Request| async move { RequestError::MethodNotAllowed(req.method().to_string()) })
+        .layer(middleware::from_fn(crate::metrics::track))
+        .with_state(farm)
+}
+
+/// The `{id}` of a job route; a path that does not decode answers in the API's error shape.
+#[derive(Debug)]
+pub struct JobId(pub String);
+
+impl<S: Send + Sync> FromRequestParts<S> for JobId {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut axum::http::request::Parts, state: &S) -> Result<Self, ApiError> {
+        let axum::extract::Path(id) = axum::extract::Path::<String>::from_request_parts(parts, state).await?;
+        Ok(JobId(id))
+    }
+}
+
+/// With a farm token, every API route needs `Authorization: Bearer <token>`.
+async fn require_token(State(farm): State<Arc<Farm>>, req: Request, next: Next) -> Response {
+    if let Some(t) = &farm.token {
+        match auth::bearer(req.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok())) {
+            Some(g) if auth::token_matches(t, g) => {}
+            Some(_) => return RequestError::Unauthorized("wrong token").into_response(),
+            None => return RequestError::Unauthorized("this farm needs 'Authorization: Bearer <token>'").into_response(),
+        }
+    }
+    next.run(req).await
+}

@@ -1,94 +1,87 @@
-//! The routes for running a farm rather than rendering on it: `/metrics`, `/openapi.json`,
-//! the dashboard at `/`, the farm-wide event stream `/v1/events`, and re-prioritising a job.
-//! [`crate::http::jobs::router`] mounts them; the dashboard's page and the OpenAPI document are
-//! public (a browser must load the page before it can ask for the token), the rest need the
-//! farm's token like every other API call.
+//! The routes for running a farm rather than rendering on it: `/metrics`, the farm-wide event
+//! stream `/v1/events` (the dashboard's feed), and re-prioritising a job. All need the farm's
+//! token like every other API call.
 
-use crate::http::jobs::ApiError;
 use crate::farm::Farm;
+use crate::http::JobId;
+use crate::http::error::{ApiResult, RequestError};
+use crate::http::types::{ErrorBody, JobStatus, PRIORITY_RANGE, PriorityRequest};
 use axum::Json;
-use axum::Router;
 use axum::body::Bytes;
-use axum::extract::{Path, State};
-use axum::http::{StatusCode, header};
+use axum::extract::State;
+use axum::extract::rejection::BytesRejection;
+use axum::http::header;
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
-use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 use std::collections::{HashMap, HashSet, VecDeque};
 use std::convert::Infallible;
 use std::sync::Arc;
 use std::time::Duration;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 /// Routes behind the token check.
-pub fn api_routes() -> Router<Arc<Farm>> {
-    Router::new().route("/metrics", get(metrics)).route("/v1/events", get(farm_events)).route("/v1/jobs/{id}/priority", post(set_priority))
+pub fn routes() -> OpenApiRouter<Arc<Farm>> {
+    OpenApiRouter::new().routes(routes!(metrics)).routes(routes!(farm_events)).routes(routes!(set_priority))
 }
 
-/// Routes anyone may fetch.
-pub fn public_routes() -> Router<Arc<Farm>> {
-    Router::new().route("/openapi.json", get(openapi)).merge(crate::http::dashboard::routes())
-}
-
+/// Prometheus text exposition; series prefixed hemifarm_ (see docs/deploy.md).
+#[utoipa::path(get, path = "/metrics", operation_id = "metrics", tag = "ops",
+    responses(
+        (status = 200, description = "Metrics.", content_type = "text/plain", body = String),
+        (status = 401, description = "Missing or wrong token.", body = ErrorBody),
+    ))]
 async fn metrics(State(farm): State<Arc<Farm>>) -> Response {
     let text = crate::metrics::render(&farm.sched.gauges());
     ([(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")], text).into_response()
 }
 
-async fn openapi() -> Json<Value> {
-    Json(crate::http::openapi::spec())
-}
-
-/// The body of `POST /v1/jobs/{id}/priority`.
-#[derive(Debug, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct PriorityRequest {
-    /// Higher first; the same range as a submission's `priority`.
-    pub priority: i64,
-}
-
-pub fn parse_priority(body: &[u8]) -> Result<i64, ApiError> {
+pub fn parse_priority(body: &[u8]) -> Result<i64, RequestError> {
     let r: PriorityRequest = serde_json::from_slice(body).map_err(|e| {
-        ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "invalid_settings",
-            format!("the body must be {{\"priority\": <integer in -1000..=1000>}}: {e}"),
-        )
+        RequestError::InvalidSettings(format!("the body must be {{\"priority\": <integer in {PRIORITY_RANGE:?}>}}: {e}"))
     })?;
-    if !(-1000..=1000).contains(&r.priority) {
-        return Err(ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "invalid_settings",
-            format!("priority {} must be an integer in -1000..=1000", r.priority),
-        ));
+    if !PRIORITY_RANGE.contains(&r.priority) {
+        return Err(RequestError::InvalidSettings(format!("priority {} must be an integer in {PRIORITY_RANGE:?}", r.priority)));
     }
     Ok(r.priority)
 }
 
-async fn set_priority(State(farm): State<Arc<Farm>>, Path(id): Path<String>, body: Bytes) -> Result<Json<Value>, ApiError> {
-    let priority = parse_priority(&body)?;
-    let not_found = || ApiError::new(StatusCode::NOT_FOUND, "not_found", format!("no job {id:?}"));
+/// Re-prioritise an unfinished job: its queued tiles move in service order now.
+#[utoipa::path(post, path = "/v1/jobs/{id}/priority", operation_id = "setPriority", tag = "ops",
+    params(("id" = String, Path, description = "The job id returned by POST /v1/jobs.")),
+    request_body = PriorityRequest,
+    responses(
+        (status = 200, description = "The job's status with its new priority.", body = JobStatus),
+        (status = 401, description = "Missing or wrong token.", body = ErrorBody),
+        (status = 404, description = "No such job.", body = ErrorBody),
+        (status = 409, description = "Already finished.", body = ErrorBody),
+        (status = 413, description = "The body exceeds the farm's body limit.", body = ErrorBody),
+        (status = 422, description = "Not {\"priority\": integer in -1000..=1000}.", body = ErrorBody),
+    ))]
+async fn set_priority(State(farm): State<Arc<Farm>>, JobId(id): JobId, body: Result<Bytes, BytesRejection>) -> ApiResult<Json<JobStatus>> {
+    let priority = parse_priority(&body?)?;
+    let not_found = || RequestError::JobNotFound(id.clone());
     let Some(state) = farm.sched.job_state(&id) else {
-        return Err(not_found());
+        return Err(not_found().into());
     };
     if state.is_terminal() {
-        return Err(ApiError::new(StatusCode::CONFLICT, "already_finished", format!("job {id} is already {}", state.name())));
+        return Err(RequestError::AlreadyFinished { id, state: state.name() }.into());
     }
     // Durable first, so a restart keeps what the API answered.
     let store = farm.store.clone();
     let key = id.clone();
     let stored = tokio::task::spawn_blocking(move || store.set_priority_now(&key, priority))
         .await
-        .map_err(|_| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", "store panicked"))?
-        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "storage", format!("cannot store the priority: {e}")))?;
+        .map_err(|_| RequestError::Internal("store panicked".into()))?
+        .map_err(|e| RequestError::Storage(format!("cannot store the priority: {e}")))?;
     if !stored {
-        return Err(not_found());
+        return Err(not_found().into());
     }
     match farm.sched.set_priority(&id, priority) {
-        None => Err(not_found()),
-        Some(Ok(status)) => Ok(Json(status)),
-        Some(Err(state)) => Err(ApiError::new(StatusCode::CONFLICT, "already_finished", format!("job {id} is already {}", state.name()))),
+        None => Err(not_found().into()),
+        Some(Ok(doc)) => Ok(Json(JobStatus::from_document(doc)?)),
+        Some(Err(state)) => Err(RequestError::AlreadyFinished { id, state: state.name() }.into()),
     }
 }
 
@@ -97,6 +90,11 @@ async fn set_priority(State(farm): State<Arc<Farm>>, Path(id): Path<String>, bod
 /// `job` (one job's status, as `GET /v1/jobs/{id}`) for each job that changed, `deleted`
 /// (`{"id"}`) for each job that is gone, and `workers` when the workers changed. Only changes
 /// travel, so a farm with a long history costs a dashboard little.
+#[utoipa::path(get, path = "/v1/events", operation_id = "farmEvents", tag = "ops",
+    responses(
+        (status = 200, description = "An event stream: `jobs` (a JobList), `workers` (a WorkerList), `job` (a JobStatus), `deleted` (a DeletedEvent).", content_type = "text/event-stream", body = String),
+        (status = 401, description = "Missing or wrong token.", body = ErrorBody),
+    ))]
 async fn farm_events(State(farm): State<Arc<Farm>>) -> Sse<impl futures::Stream<Item = Result<Event, Infallible>>> {
     struct Feed {
         farm: Arc<Farm>,

@@ -1,45 +1,97 @@
 //! A real farm in this process (store in a temp dir, gRPC and HTTP on loopback, one
-//! in-process worker) checked against what `/openapi.json` and `/metrics` promise:
-//! every response validates against its documented schema, every documented path answers,
-//! the counters count what happened, and re-prioritising changes the service order.
+//! in-process worker) checked against what the generated `/openapi.json` and `/metrics`
+//! promise: every route the API has always had is documented, every documented route is
+//! served, every response validates (with the `jsonschema` crate) against the schema its
+//! operation documents for its status, every error is the JSON error, the counters count what
+//! happened, and re-prioritising changes the service order.
 
 use crate::farm::{Farm, Limits};
-use crate::http::openapi::{spec, validate};
+use hemifarm_render::RenderSettings;
 use serde_json::{Value, json};
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::PathBuf;
+use std::io::{Read, Write};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-fn temp_dir(tag: &str) -> PathBuf {
-    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos();
-    let d = std::env::temp_dir().join(format!("hemifarm-{tag}-{}-{nanos}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// The routes the API had before the document was generated (method, path); none may go.
+const ROUTES: [(&str, &str); 16] = [
+    ("get", "/healthz"),
+    ("post", "/v1/jobs"),
+    ("get", "/v1/jobs"),
+    ("get", "/v1/jobs/{id}"),
+    ("delete", "/v1/jobs/{id}"),
+    ("get", "/v1/jobs/{id}/events"),
+    ("get", "/v1/jobs/{id}/result"),
+    ("get", "/v1/jobs/{id}/preview.png"),
+    ("post", "/v1/jobs/{id}/cancel"),
+    ("post", "/v1/jobs/{id}/priority"),
+    ("get", "/v1/workers"),
+    ("get", "/v1/events"),
+    ("get", "/metrics"),
+    ("get", "/openapi.json"),
+    ("get", "/"),
+    ("get", "/dashboard/{file}"),
+];
+
+fn doc() -> Value {
+    serde_json::to_value(crate::http::document()).unwrap()
+}
+
+/// Every (method, path) the document lists.
+fn documented(doc: &Value) -> BTreeSet<(String, String)> {
+    let mut out = BTreeSet::new();
+    for (path, item) in doc["paths"].as_object().unwrap() {
+        for method in item.as_object().unwrap().keys() {
+            if ["get", "post", "put", "delete", "patch", "head", "options", "trace"].contains(&method.as_str()) {
+                out.insert((method.clone(), path.clone()));
+            }
+        }
+    }
+    out
+}
+
+/// A validator for `schema` inside the document (its `$ref`s resolve against the document).
+fn validator(doc: &Value, schema: &Value) -> jsonschema::Validator {
+    let mut root = schema.clone();
+    root["components"] = doc["components"].clone();
+    jsonschema::options().with_draft(jsonschema::Draft::Draft202012).build(&root).unwrap_or_else(|e| panic!("bad schema {schema}: {e}"))
+}
+
+fn errors(doc: &Value, schema: &Value, value: &Value) -> Vec<String> {
+    validator(doc, schema).iter_errors(value).map(|e| format!("{} at {}", e, e.instance_path())).collect()
+}
+
+fn named(name: &str) -> Value {
+    json!({"$ref": format!("#/components/schemas/{name}")})
+}
+
+/// `value` validates against the schema the operation documents for this status.
+fn check(doc: &Value, method: &str, path: &str, status: u16, value: &Value) {
+    let op = &doc["paths"][path][method];
+    assert!(op.is_object(), "{method} {path} is not documented");
+    let resp = &op["responses"][status.to_string()];
+    assert!(resp.is_object(), "{method} {path} answered {status}, which it does not document: {value}");
+    let schema = &resp["content"]["application/json"]["schema"];
+    assert!(schema.is_object(), "{method} {path} {status} documents no JSON body");
+    let errs = errors(doc, schema, value);
+    assert!(errs.is_empty(), "{method} {path} ({status}) does not match its schema: {errs:#?}\n{value:#}");
 }
 
 fn scene(name: &str) -> Vec<u8> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/scenes").join(name);
+    let p = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/scenes").join(name);
     std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-}
-
-fn check(doc: &Value, schema: &str, value: &Value, what: &str) {
-    let mut errors = Vec::new();
-    let s = json!({"$ref": format!("#/components/schemas/{schema}")});
-    validate(doc, &s, value, "$", &mut errors);
-    assert!(errors.is_empty(), "{what} does not match schema {schema}: {errors:#?}\n{value:#}");
 }
 
 struct Running {
     http: String,
     grpc: String,
     farm: Arc<Farm>,
-    dir: PathBuf,
+    dir: tempfile::TempDir,
 }
 
-async fn start() -> Running {
-    let dir = temp_dir("ops");
-    let farm = Farm::open(&dir, Duration::from_secs(30), Limits::default(), None).unwrap();
+async fn start(limits: Limits, token: Option<&str>) -> Running {
+    let dir = tempfile::tempdir().unwrap();
+    let farm = Farm::open(dir.path(), Duration::from_secs(30), limits, token.map(String::from)).unwrap();
     let grpc = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let grpc_addr = grpc.local_addr().unwrap();
     let service = crate::grpc::service(farm.clone());
@@ -48,7 +100,7 @@ async fn start() -> Running {
     );
     let http = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let http_addr = http.local_addr().unwrap();
-    let app = crate::http::jobs::router(farm.clone());
+    let app = crate::http::router(farm.clone());
     tokio::spawn(async move { axum::serve(http, app).await });
     Running { http: format!("http://{http_addr}"), grpc: format!("http://{grpc_addr}"), farm, dir }
 }
@@ -60,10 +112,31 @@ async fn submit(c: &reqwest::Client, base: &str, scene_name: &str, settings: Val
     c.post(format!("{base}/v1/jobs")).multipart(form).send().await.unwrap()
 }
 
-async fn get_json(c: &reqwest::Client, url: &str) -> (u16, Value) {
-    let r = c.get(url).send().await.unwrap();
+async fn json_of(r: reqwest::Response) -> (u16, Value) {
     let status = r.status().as_u16();
-    (status, r.json().await.unwrap_or(Value::Null))
+    let text = r.text().await.unwrap();
+    (status, serde_json::from_str(&text).unwrap_or_else(|e| panic!("not JSON ({e}): {text:?}")))
+}
+
+async fn get_json(c: &reqwest::Client, url: &str) -> (u16, Value) {
+    json_of(c.get(url).send().await.unwrap()).await
+}
+
+/// The first events of an SSE stream as (name, JSON data), parsed with `eventsource-stream`.
+async fn first_events(c: &reqwest::Client, url: &str, n: usize) -> Vec<(String, Value)> {
+    use eventsource_stream::Eventsource;
+    use futures::StreamExt;
+    let resp = c.get(url).send().await.unwrap();
+    assert_eq!(resp.status().as_u16(), 200, "{url}");
+    let mut events = resp.bytes_stream().eventsource();
+    let mut out = Vec::new();
+    while out.len() < n {
+        let ev = tokio::time::timeout(Duration::from_secs(10), events.next()).await.expect("an event within 10 s");
+        let Some(ev) = ev else { break };
+        let ev = ev.unwrap();
+        out.push((ev.event, serde_json::from_str(&ev.data).unwrap()));
+    }
+    out
 }
 
 /// `name{labels}` → value of every sample line; panics on a malformed line.
@@ -89,33 +162,172 @@ fn parse_metrics(text: &str) -> BTreeMap<String, f64> {
     out
 }
 
+/// A request written by hand, so no client normalises its path; returns (status, body).
+fn raw_get(base: &str, path: &str) -> (u16, String) {
+    let addr = base.trim_start_matches("http://");
+    let mut s = std::net::TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").unwrap();
+    let mut text = String::new();
+    s.read_to_string(&mut text).unwrap();
+    let status = text.split_whitespace().nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
+    let body = text.split_once("\r\n\r\n").map(|(_, b)| b.to_string()).unwrap_or_default();
+    (status, body)
+}
+
+#[test]
+fn every_route_the_api_has_is_documented_and_nothing_else() {
+    let doc = doc();
+    let want: BTreeSet<(String, String)> = ROUTES.iter().map(|(m, p)| (m.to_string(), p.to_string())).collect();
+    assert_eq!(documented(&doc), want);
+    assert_eq!(doc["openapi"], "3.1.0");
+    // Each operation documents its 200-ish answer, and every token-checked one its 401.
+    for (method, path) in &want {
+        let op = &doc["paths"][path][method];
+        let responses = op["responses"].as_object().unwrap();
+        assert!(responses.keys().any(|s| s.starts_with('2')), "{method} {path}: {responses:?}");
+        let public = op["security"].as_array().is_some_and(|s| s.iter().all(|r| r.as_object().is_some_and(|o| o.is_empty())));
+        assert_eq!(
+            public,
+            ["/healthz", "/openapi.json", "/", "/dashboard/{file}"].contains(&path.as_str()),
+            "{method} {path}: security {}",
+            op["security"]
+        );
+        if !public {
+            assert!(responses.contains_key("401"), "{method} {path} does not document 401");
+        }
+    }
+    assert_eq!(doc["security"], json!([{"bearer": []}]));
+    assert_eq!(doc["components"]["securitySchemes"]["bearer"]["scheme"], "bearer");
+}
+
+/// The routes are registered only through `utoipa_axum::routes!`, which documents them: a
+/// plain axum `.route(` in the HTTP sources would be served but undocumented.
+#[test]
+fn no_route_bypasses_the_document() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("src/http");
+    let mut seen = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let p = entry.unwrap().path();
+        if p.extension().is_some_and(|e| e == "rs") && p.file_name().is_some_and(|n| n != "tests.rs") {
+            let src = std::fs::read_to_string(&p).unwrap();
+            for needle in [".route(", ".route_service(", ".nest(", ".nest_service("] {
+                assert!(!src.contains(needle), "{} calls {needle}: register routes with utoipa_axum::routes!", p.display());
+            }
+            seen += src.matches("#[utoipa::path(").count();
+        }
+    }
+    assert_eq!(seen, ROUTES.len(), "one #[utoipa::path] per route");
+}
+
+#[test]
+fn the_settings_schemas_are_render_settings_own() {
+    let doc = doc();
+    let fields: BTreeSet<String> = serde_json::to_value(RenderSettings::default()).unwrap().as_object().unwrap().keys().cloned().collect();
+    let schema = &doc["components"]["schemas"]["RenderSettings"];
+    let props: BTreeSet<String> = schema["properties"].as_object().unwrap().keys().cloned().collect();
+    assert_eq!(props, fields);
+    assert_eq!(schema["additionalProperties"], false);
+    let submit = named("SubmitSettings");
+    let mut with_job = fields.clone();
+    with_job.extend(["tile_size".to_string(), "priority".to_string()]);
+    let submit_props: BTreeSet<String> =
+        doc["components"]["schemas"]["SubmitSettings"]["properties"].as_object().unwrap().keys().cloned().collect();
+    assert_eq!(submit_props, with_job);
+    // What the schema accepts, the parser accepts, and the other way round.
+    for (body, ok) in [
+        (json!({}), true),
+        (json!({"width": 64, "spp": 2, "method": "hemicache", "tile_size": 16, "priority": 5}), true),
+        (json!({"walk": "hilbert", "share_hemispheres": false, "priority": null}), true),
+        (json!({"sppp": 2}), false),
+        (json!({"method": "whitted"}), false),
+        (json!({"priority": 5000}), false),
+        (json!({"tile_size": 0}), false),
+    ] {
+        let schema_ok = errors(&doc, &submit, &body).is_empty();
+        let parser_ok = crate::http::jobs::parse_settings(Some(body.to_string().as_bytes())).is_ok();
+        assert_eq!((schema_ok, parser_ok), (ok, ok), "{body}");
+    }
+    let prio = named("PriorityRequest");
+    assert!(errors(&doc, &prio, &json!({"priority": 7})).is_empty());
+    for bad in [json!({"priority": 1001}), json!({"priority": 1.5}), json!({"prio": 1}), json!({"priority": 1, "x": 2})] {
+        assert!(!errors(&doc, &prio, &bad).is_empty(), "{bad}");
+        assert!(crate::http::ops::parse_priority(bad.to_string().as_bytes()).is_err(), "{bad}");
+    }
+}
+
+/// The validation can fail: a status with a missing, an extra or a mistyped field is refused.
+#[test]
+fn the_schemas_refuse_what_the_api_never_sends() {
+    let doc = doc();
+    let s = named("JobStatus");
+    let good = json!({
+        "id": "3f9c2a7d11b04e58", "state": "running", "priority": 0, "progress": 0.25,
+        "tiles": {"total": 64, "done": 16, "running": 4, "queued": 44, "failed": 0, "resumed": 0},
+        "rays": 1_843_200, "cache_hit_ratio": 0.0, "elapsed": 2.5, "eta": null, "error": null,
+        "created_at": 1_765_530_000.0, "started_at": 1_765_530_000.5, "finished_at": null,
+        "width": 256, "height": 256, "tile_size": 32, "method": "path", "spp": 16,
+        "settings": serde_json::to_value(RenderSettings::default()).unwrap(),
+        "scene": {"hash": "9b1e", "triangles": 150, "warnings": []},
+        "attempts": {"retries": 0, "leases_expired": 0, "leases_lost": 0, "results_fenced": 0},
+    });
+    assert_eq!(errors(&doc, &s, &good), Vec::<String>::new());
+    crate::http::types::JobStatus::from_document(good.clone()).unwrap();
+    let mut missing = good.clone();
+    missing.as_object_mut().unwrap().remove("eta");
+    let mut extra = good.clone();
+    extra["surprise"] = json!(1);
+    let mut state = good.clone();
+    state["state"] = json!("paused");
+    let mut negative = good.clone();
+    negative["tiles"]["done"] = json!(-1);
+    let mut settings = good.clone();
+    settings["settings"]["sppp"] = json!(1);
+    for (what, bad) in [("missing eta", missing), ("extra field", extra), ("unknown state", state), ("negative count", negative), ("unknown setting", settings)] {
+        assert!(!errors(&doc, &s, &bad).is_empty(), "{what} validated");
+        assert!(crate::http::types::JobStatus::from_document(bad).is_err(), "{what} was read");
+    }
+    assert!(!errors(&doc, &named("ErrorBody"), &json!({"error": {"code": "x"}})).is_empty());
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_real_farm_answers_as_its_openapi_document_and_metrics_say() {
-    let r = start().await;
-    let doc = spec();
+    let r = start(Limits::default(), None).await;
+    let doc = doc();
     let c = reqwest::Client::new();
     let base = r.http.clone();
 
     let (s, health) = get_json(&c, &format!("{base}/healthz")).await;
     assert_eq!(s, 200);
-    check(&doc, "Health", &health, "GET /healthz");
+    check(&doc, "get", "/healthz", s, &health);
+    let (s, served) = get_json(&c, &format!("{base}/openapi.json")).await;
+    assert_eq!(s, 200);
+    assert_eq!(served, doc, "GET /openapi.json serves the generated document");
 
     // Two jobs before any worker: B, submitted second, is re-prioritised above A.
     let settings = json!({"width": 32, "height": 32, "spp": 2, "tile_size": 16});
-    let ra = submit(&c, &base, "tiny.gltf", settings.clone()).await;
-    assert_eq!(ra.status().as_u16(), 201);
-    let a: Value = ra.json().await.unwrap();
-    check(&doc, "JobStatus", &a, "POST /v1/jobs (201)");
-    let b: Value = submit(&c, &base, "tiny.gltf", settings).await.json().await.unwrap();
+    let (s, a) = json_of(submit(&c, &base, "tiny.gltf", settings.clone()).await).await;
+    assert_eq!(s, 201, "{a}");
+    check(&doc, "post", "/v1/jobs", s, &a);
+    let (_, b) = json_of(submit(&c, &base, "tiny.gltf", settings).await).await;
     let (a_id, b_id) = (a["id"].as_str().unwrap(), b["id"].as_str().unwrap());
-    let p = c.post(format!("{base}/v1/jobs/{b_id}/priority")).body(r#"{"priority": 5}"#).send().await.unwrap();
-    assert_eq!(p.status().as_u16(), 200);
-    let pb: Value = p.json().await.unwrap();
-    check(&doc, "JobStatus", &pb, "POST priority (200)");
+    let (s, pb) = json_of(c.post(format!("{base}/v1/jobs/{b_id}/priority")).body(r#"{"priority": 5}"#).send().await.unwrap()).await;
+    assert_eq!(s, 200);
+    check(&doc, "post", "/v1/jobs/{id}/priority", s, &pb);
     assert_eq!(pb["priority"], 5);
-    let bad = c.post(format!("{base}/v1/jobs/{b_id}/priority")).body(r#"{"priority": 5000}"#).send().await.unwrap();
-    assert_eq!(bad.status().as_u16(), 422);
-    check(&doc, "Error", &bad.json().await.unwrap(), "POST priority (422)");
+    let (s, bad) = json_of(c.post(format!("{base}/v1/jobs/{b_id}/priority")).body(r#"{"priority": 5000}"#).send().await.unwrap()).await;
+    assert_eq!(s, 422);
+    check(&doc, "post", "/v1/jobs/{id}/priority", s, &bad);
+    let (s, e) = get_json(&c, &format!("{base}/v1/jobs/{a_id}/result")).await;
+    assert_eq!(s, 409);
+    check(&doc, "get", "/v1/jobs/{id}/result", s, &e);
+    assert_eq!(e["error"]["code"], "not_done");
+
+    // The farm feed's snapshot, before a worker.
+    let feed = first_events(&c, &format!("{base}/v1/events"), 2).await;
+    assert_eq!(feed.iter().map(|e| e.0.as_str()).collect::<Vec<_>>(), ["jobs", "workers"]);
+    assert!(errors(&doc, &named("JobList"), &feed[0].1).is_empty(), "{}", feed[0].1);
+    assert!(errors(&doc, &named("WorkerList"), &feed[1].1).is_empty(), "{}", feed[1].1);
 
     // Now a worker with 2 slots.
     let mut cfg = hemifarm_worker::service::WorkerConfig::new(r.grpc.clone());
@@ -128,7 +340,7 @@ async fn a_real_farm_answers_as_its_openapi_document_and_metrics_say() {
         loop {
             let (s, st) = get_json(&c, &format!("{base}/v1/jobs/{id}")).await;
             assert_eq!(s, 200);
-            check(&doc, "JobStatus", &st, "GET /v1/jobs/{id}");
+            check(&doc, "get", "/v1/jobs/{id}", s, &st);
             if st["state"] == "done" {
                 break;
             }
@@ -144,48 +356,56 @@ async fn a_real_farm_answers_as_its_openapi_document_and_metrics_say() {
         "the re-prioritised job B should have started first: A {a}\nB {b}"
     );
     // The new priority is durable.
-    let conn = rusqlite::Connection::open(r.dir.join("hemifarm.sqlite")).unwrap();
+    let conn = rusqlite::Connection::open(r.dir.path().join("hemifarm.sqlite")).unwrap();
     let stored: i64 = conn.query_row("SELECT priority FROM jobs WHERE id = ?1", [b_id], |row| row.get(0)).unwrap();
     assert_eq!(stored, 5);
 
+    // A finished job's event stream: its final event carries its status.
+    let ev = first_events(&c, &format!("{base}/v1/jobs/{a_id}/events"), 1).await;
+    assert_eq!(ev[0].0, "done");
+    assert!(errors(&doc, &named("JobStatus"), &ev[0].1).is_empty(), "{}", ev[0].1);
+
     let (s, list) = get_json(&c, &format!("{base}/v1/jobs")).await;
     assert_eq!(s, 200);
-    check(&doc, "JobList", &list, "GET /v1/jobs");
+    check(&doc, "get", "/v1/jobs", s, &list);
     assert_eq!(list["jobs"].as_array().unwrap().len(), 2);
     let (s, workers) = get_json(&c, &format!("{base}/v1/workers")).await;
     assert_eq!(s, 200);
-    check(&doc, "WorkerList", &workers, "GET /v1/workers");
+    check(&doc, "get", "/v1/workers", s, &workers);
     assert_eq!(workers["workers"][0]["id"], "ops-test-worker");
 
     // Errors, in the documented shape.
     let (s, e) = get_json(&c, &format!("{base}/v1/jobs/nope")).await;
     assert_eq!(s, 404);
-    check(&doc, "Error", &e, "GET /v1/jobs/nope");
-    let e409 = c.post(format!("{base}/v1/jobs/{a_id}/priority")).body(r#"{"priority":1}"#).send().await.unwrap();
-    assert_eq!(e409.status().as_u16(), 409);
-    check(&doc, "Error", &e409.json().await.unwrap(), "priority on a done job");
-    let e422 = submit(&c, &base, "tiny.gltf", json!({"sppp": 1})).await;
-    assert_eq!(e422.status().as_u16(), 422);
-    check(&doc, "Error", &e422.json().await.unwrap(), "POST /v1/jobs with a bad field");
+    check(&doc, "get", "/v1/jobs/{id}", s, &e);
+    let (s, e) = json_of(c.post(format!("{base}/v1/jobs/{a_id}/priority")).body(r#"{"priority":1}"#).send().await.unwrap()).await;
+    assert_eq!(s, 409);
+    check(&doc, "post", "/v1/jobs/{id}/priority", s, &e);
+    let (s, e) = json_of(c.post(format!("{base}/v1/jobs/{a_id}/cancel")).send().await.unwrap()).await;
+    assert_eq!(s, 409);
+    check(&doc, "post", "/v1/jobs/{id}/cancel", s, &e);
+    let (s, e) = json_of(submit(&c, &base, "tiny.gltf", json!({"sppp": 1})).await).await;
+    assert_eq!(s, 422);
+    check(&doc, "post", "/v1/jobs", s, &e);
+    let (s, e) = json_of(c.post(format!("{base}/v1/jobs")).body("not multipart").send().await.unwrap()).await;
+    assert_eq!(s, 400);
+    check(&doc, "post", "/v1/jobs", s, &e);
+    let no_scene = reqwest::multipart::Form::new().text("settings", "{}");
+    let (s, e) = json_of(c.post(format!("{base}/v1/jobs")).multipart(no_scene).send().await.unwrap()).await;
+    assert_eq!((s, e["error"]["code"].as_str()), (400, Some("bad_request")));
 
-    // Every documented path answers (GETs only: the POSTs and DELETE were exercised above or
-    // have side effects), and with the documented content type.
-    for (path, item) in doc["paths"].as_object().unwrap() {
-        let Some(get) = item.get("get") else { continue };
+    // Every documented GET answers, with a documented content type.
+    for (method, path) in documented(&doc) {
+        if method != "get" {
+            continue;
+        }
         let url = format!("{base}{}", path.replace("{id}", a_id).replace("{file}", "app.js"));
-        let resp = if path.ends_with("/events") {
-            // Streams: the headers are enough.
-            tokio::time::timeout(Duration::from_secs(5), c.get(&url).send()).await.unwrap().unwrap()
-        } else {
-            c.get(&url).send().await.unwrap()
-        };
+        let resp = tokio::time::timeout(Duration::from_secs(5), c.get(&url).send()).await.unwrap().unwrap();
         assert_eq!(resp.status().as_u16(), 200, "GET {path}");
         let ct = resp.headers()[reqwest::header::CONTENT_TYPE].to_str().unwrap().to_string();
-        let documented: Vec<&String> = get["responses"]["200"]["content"].as_object().map(|m| m.keys().collect()).unwrap_or_default();
-        assert!(
-            documented.is_empty() || documented.iter().any(|d| ct.starts_with(d.as_str())),
-            "GET {path}: content type {ct} is not one of {documented:?}"
-        );
+        let content = &doc["paths"][&path]["get"]["responses"]["200"]["content"];
+        let types: Vec<&String> = content.as_object().map(|m| m.keys().collect()).unwrap_or_default();
+        assert!(types.iter().any(|d| ct.starts_with(d.as_str())), "GET {path}: content type {ct} is not one of {types:?}");
     }
 
     // The counters saw 2 jobs × 4 tiles; latency is recorded per route template.
@@ -207,33 +427,84 @@ async fn a_real_farm_answers_as_its_openapi_document_and_metrics_say() {
     let text = c.get(format!("{base}/metrics")).send().await.unwrap().text().await.unwrap();
     assert!(parse_metrics(&text).contains_key(unmatched), "{text}");
 
+    // Deleting: 204, then the job is gone.
+    let resp = c.delete(format!("{base}/v1/jobs/{a_id}")).send().await.unwrap();
+    assert_eq!(resp.status().as_u16(), 204);
+    let (s, e) = json_of(c.delete(format!("{base}/v1/jobs/{a_id}")).send().await.unwrap()).await;
+    assert_eq!(s, 404);
+    check(&doc, "delete", "/v1/jobs/{id}", s, &e);
     drop(r.farm);
-    let _ = std::fs::remove_dir_all(&r.dir);
+}
+
+/// Every failure the router itself produces (no route, wrong method, a body over the limit,
+/// a path that does not decode) is the JSON error, not axum's plain text.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_router_s_own_refusals_are_json_errors() {
+    let limits = Limits { max_upload_bytes: 1000, ..Limits::default() };
+    let r = start(limits, None).await;
+    let doc = doc();
+    let c = reqwest::Client::new();
+    let base = r.http.clone();
+    let body_err = |v: &Value| errors(&doc, &named("ErrorBody"), v);
+
+    let (s, e) = get_json(&c, &format!("{base}/no/such/route")).await;
+    assert_eq!((s, e["error"]["code"].as_str()), (404, Some("not_found")));
+    assert!(body_err(&e).is_empty());
+    for (method, path) in [(reqwest::Method::PUT, "/v1/jobs"), (reqwest::Method::POST, "/healthz"), (reqwest::Method::DELETE, "/v1/workers")] {
+        let (s, e) = json_of(c.request(method.clone(), format!("{base}{path}")).send().await.unwrap()).await;
+        assert_eq!((s, e["error"]["code"].as_str()), (405, Some("method_not_allowed")), "{method} {path}: {e}");
+        assert!(body_err(&e).is_empty());
+    }
+    // The body limit is the upload limit plus 1 MiB of slack.
+    let big = vec![b' '; 3 << 20];
+    let (s, e) = json_of(c.post(format!("{base}/v1/jobs/x/priority")).body(big.clone()).send().await.unwrap()).await;
+    assert_eq!((s, e["error"]["code"].as_str()), (413, Some("too_large")), "{e}");
+    check(&doc, "post", "/v1/jobs/{id}/priority", s, &e);
+    let form = reqwest::multipart::Form::new().part("scene", reqwest::multipart::Part::bytes(big).file_name("big.glb"));
+    let (s, e) = json_of(c.post(format!("{base}/v1/jobs")).multipart(form).send().await.unwrap()).await;
+    assert_eq!((s, e["error"]["code"].as_str()), (413, Some("too_large")), "{e}");
+    check(&doc, "post", "/v1/jobs", s, &e);
+    // Over the scene limit but within the body's slack: refused by the handler.
+    let form = reqwest::multipart::Form::new().part("scene", reqwest::multipart::Part::bytes(vec![0u8; 2000]).file_name("s.glb"));
+    let (s, e) = json_of(c.post(format!("{base}/v1/jobs")).multipart(form).send().await.unwrap()).await;
+    assert_eq!((s, e["error"]["code"].as_str()), (413, Some("too_large")), "{e}");
+    // A job id that is not UTF-8 once decoded.
+    let (s, body) = raw_get(&base, "/v1/jobs/%FF%FE");
+    let e: Value = serde_json::from_str(&body).unwrap_or_else(|_| panic!("{s}: {body}"));
+    assert_eq!((s, e["error"]["code"].as_str()), (400, Some("bad_request")), "{body}");
+    drop(r.farm);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn with_a_token_the_new_routes_refuse_strangers_and_the_page_stays_public() {
-    let dir = temp_dir("ops-token");
-    let farm = Farm::open(&dir, Duration::from_secs(30), Limits::default(), Some("s3cret".into())).unwrap();
-    let http = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let base = format!("http://{}", http.local_addr().unwrap());
-    let app = crate::http::jobs::router(farm.clone());
-    tokio::spawn(async move { axum::serve(http, app).await });
+async fn with_a_token_the_api_refuses_strangers_and_the_page_stays_public() {
+    let r = start(Limits::default(), Some("s3cret")).await;
+    let base = r.http.clone();
     let c = reqwest::Client::new();
-    for path in ["/metrics", "/v1/events"] {
-        let r = c.get(format!("{base}{path}")).send().await.unwrap();
-        assert_eq!(r.status().as_u16(), 401, "{path}");
+    for path in ["/metrics", "/v1/events", "/v1/jobs", "/v1/workers", "/v1/jobs/x"] {
+        let (s, e) = get_json(&c, &format!("{base}{path}")).await;
+        assert_eq!((s, e["error"]["code"].as_str()), (401, Some("unauthorized")), "{path}");
+        let (s, _) = json_of(c.get(format!("{base}{path}")).bearer_auth("s3cre").send().await.unwrap()).await;
+        assert_eq!(s, 401, "{path} with a wrong token");
     }
-    let r = c.post(format!("{base}/v1/jobs/x/priority")).body(r#"{"priority":1}"#).send().await.unwrap();
-    assert_eq!(r.status().as_u16(), 401);
-    let r = c.get(format!("{base}/metrics")).bearer_auth("s3cret").send().await.unwrap();
-    assert_eq!(r.status().as_u16(), 200);
+    let r401 = c.post(format!("{base}/v1/jobs/x/priority")).body(r#"{"priority":1}"#).send().await.unwrap();
+    assert_eq!(r401.status().as_u16(), 401);
+    let ok = c.get(format!("{base}/metrics")).bearer_auth("s3cret").send().await.unwrap();
+    assert_eq!(ok.status().as_u16(), 200);
     for path in ["/", "/dashboard/app.js", "/dashboard/style.css", "/openapi.json", "/healthz"] {
-        let r = c.get(format!("{base}{path}")).send().await.unwrap();
-        assert_eq!(r.status().as_u16(), 200, "{path}");
+        let resp = c.get(format!("{base}{path}")).send().await.unwrap();
+        assert_eq!(resp.status().as_u16(), 200, "{path}");
     }
-    let r = c.get(format!("{base}/dashboard/../../etc/passwd")).send().await.unwrap();
-    assert_eq!(r.status().as_u16(), 404);
-    drop(farm);
-    let _ = std::fs::remove_dir_all(&dir);
+    // Sent as written (a client would resolve the dots): the encoded form reaches the asset
+    // handler with the name "../../etc/passwd", the raw form matches no route; both are a
+    // JSON 404 and neither serves a file.
+    let (s, body) = raw_get(&base, "/dashboard/%2e%2e%2f%2e%2e%2fetc%2fpasswd");
+    let e: Value = serde_json::from_str(&body).unwrap_or_else(|_| panic!("{s}: {body}"));
+    assert_eq!(s, 404, "{body}");
+    assert_eq!(e["error"]["code"], "not_found");
+    assert!(e["error"]["message"].as_str().unwrap().contains("\"../../etc/passwd\""), "did not reach the asset handler: {body}");
+    let (s, body) = raw_get(&base, "/dashboard/../../etc/passwd");
+    let e: Value = serde_json::from_str(&body).unwrap_or_else(|_| panic!("{s}: {body}"));
+    assert_eq!((s, e["error"]["code"].as_str()), (404, Some("not_found")), "{body}");
+    assert!(!body.contains("root:"), "{body}");
+    drop(r.farm);
 }

@@ -271,22 +271,9 @@ fn load_buffers(doc: &gltf::Document, blob: Option<Vec<u8>>, base_dir: Option<&P
     Ok(out)
 }
 
+/// A URI's `%XX` escapes decoded (`percent-encoding`); invalid UTF-8 becomes U+FFFD.
 fn percent_decode(s: &str) -> String {
-    let bytes = s.as_bytes();
-    let mut out = Vec::with_capacity(bytes.len());
-    let mut i = 0;
-    while i < bytes.len() {
-        if bytes[i] == b'%' && i + 2 < bytes.len() {
-            if let Ok(v) = u8::from_str_radix(&s[i + 1..i + 3], 16) {
-                out.push(v);
-                i += 3;
-                continue;
-            }
-        }
-        out.push(bytes[i]);
-        i += 1;
-    }
-    String::from_utf8_lossy(&out).into_owned()
+    percent_encoding::percent_decode_str(s).decode_utf8_lossy().into_owned()
 }
 
 fn warn_unsupported(doc: &gltf::Document, warnings: &mut Vec<String>) {
@@ -465,4 +452,21 @@ fn pick_camera(cameras: &[CameraNode], opts: &LoadOptions, warnings: &mut Vec<St
     };
     Camera::from_world(chosen.world, yfov, aspect)
         .ok_or_else(|| SceneError::Camera(format!("camera node {}: its transform is degenerate", chosen.node)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::percent_decode;
+
+    #[test]
+    fn percent_decode_handles_escapes_and_multibyte_text() {
+        assert_eq!(percent_decode("my%20scene.bin"), "my scene.bin");
+        assert_eq!(percent_decode("caf%C3%A9.bin"), "café.bin");
+        // A multi-byte character within two bytes after % used to be sliced mid-character (a panic).
+        assert_eq!(percent_decode("a%é.bin"), "a%é.bin");
+        assert_eq!(percent_decode("%é"), "%é");
+        assert_eq!(percent_decode("x%aé.bin"), "x%aé.bin");
+        assert_eq!(percent_decode("50%"), "50%");
+        assert_eq!(percent_decode("%zz"), "%zz");
+    }
 }
