@@ -283,7 +283,9 @@ fn the_schemas_refuse_what_the_api_never_sends() {
     negative["tiles"]["done"] = json!(-1);
     let mut settings = good.clone();
     settings["settings"]["sppp"] = json!(1);
-    for (what, bad) in [("missing eta", missing), ("extra field", extra), ("unknown state", state), ("negative count", negative), ("unknown setting", settings)] {
+    // A missing nullable field: the schema refuses it (serde would read it as None).
+    assert!(!errors(&doc, &s, &missing).is_empty(), "missing eta validated");
+    for (what, bad) in [("extra field", extra), ("unknown state", state), ("negative count", negative), ("unknown setting", settings)] {
         assert!(!errors(&doc, &s, &bad).is_empty(), "{what} validated");
         assert!(crate::http::types::JobStatus::from_document(bad).is_err(), "{what} was read");
     }
