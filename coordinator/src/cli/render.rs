@@ -44,8 +44,8 @@ pub struct RenderCmd {
 
 pub fn run(cmd: RenderCmd) -> Result<()> {
     cmd.render.validate().map_err(|e| anyhow::anyhow!("invalid settings: {e}"))?;
-    if cmd.tile == 0 || cmd.tile > 4096 {
-        bail!("--tile {} must be within 1..=4096", cmd.tile);
+    if !(crate::limits::MIN_TILE_SIZE..=crate::limits::MAX_TILE_SIZE).contains(&cmd.tile) {
+        bail!("--tile {} must be within {}..={}", cmd.tile, crate::limits::MIN_TILE_SIZE, crate::limits::MAX_TILE_SIZE);
     }
     // --denoise: find OIDN before rendering, so a missing library costs no render time.
     if cmd.render.denoise {

@@ -1,0 +1,147 @@
+//! The request and response bodies of the HTTP API as types: what the handlers answer with
+//! and what the OpenAPI document's schemas are generated from (`utoipa::ToSchema`), so the
+//! document cannot drift from the wire format. The render settings' schema is
+//! [`RenderSettings`]' own derive.
+//!
+//! The job status and worker documents are the scheduler's typed views ([`crate::job::JobStatus`],
+//! [`crate::scheduler::WorkerStatus`]), re-exported here, so the document is generated from
+//! the very structs the handlers serialise.
+//!
+//! The job-level limits the API checks (tile size, priority) live here too, beside the types
+//! that carry them.
+
+use hemifarm_render::RenderSettings;
+use serde::{Deserialize, Serialize};
+use utoipa::openapi::schema::{Object, ObjectBuilder, Schema, SchemaType, Type};
+use utoipa::openapi::RefOr;
+use utoipa::{PartialSchema, ToSchema};
+
+/// A submission's `priority` and the body of `POST /v1/jobs/{id}/priority`: within this range.
+/// (The numbers live in [`crate::limits`].)
+pub const PRIORITY_RANGE: std::ops::RangeInclusive<i64> = crate::limits::MIN_PRIORITY..=crate::limits::MAX_PRIORITY;
+/// A job's `tile_size` (and `hemifarm render --tile`): within this range.
+pub const TILE_SIZE_RANGE: std::ops::RangeInclusive<u32> = crate::limits::MIN_TILE_SIZE..=crate::limits::MAX_TILE_SIZE;
+pub use crate::limits::DEFAULT_TILE_SIZE;
+
+/// Every error: a 4xx/5xx status and this body.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ErrorBody {
+    pub error: ErrorDetail,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ErrorDetail {
+    /// Machine-readable: bad_request, invalid_settings, invalid_scene, too_large,
+    /// unauthorized, not_found, method_not_allowed, not_done, already_finished, storage,
+    /// internal, preview.
+    pub code: String,
+    /// What went wrong and what to do about it.
+    pub message: String,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum HealthStatus {
+    Ok,
+}
+
+/// `GET /healthz`.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Health {
+    pub status: HealthStatus,
+    /// The coordinator's version.
+    pub version: String,
+}
+
+/// The job and worker documents are the scheduler's own typed views (one definition).
+pub use crate::job::{AttemptCounts as Attempts, JobState, JobStatus, SceneInfo, TileCounts};
+pub use crate::scheduler::WorkerStatus as Worker;
+
+/// `GET /v1/jobs`.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct JobList {
+    /// Newest first.
+    pub jobs: Vec<JobStatus>,
+}
+
+/// `GET /v1/workers`.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct WorkerList {
+    pub workers: Vec<Worker>,
+}
+
+/// The body of `POST /v1/jobs/{id}/priority`.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PriorityRequest {
+    /// Higher first; the same range as a submission's `priority`.
+    #[schema(minimum = -1000, maximum = 1000)]
+    pub priority: i64,
+}
+
+/// The data of a `deleted` event: the job that is gone.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct DeletedEvent {
+    pub id: String,
+}
+
+/// The `settings` part of a submission: [`RenderSettings`]' fields plus the job's
+/// `tile_size` and `priority`. Read by `jobs::parse_settings`; its schema is
+/// `RenderSettings`' generated one with those two properties added, so the settings are
+/// still described once.
+#[derive(Debug)]
+pub struct SubmitSettings;
+
+impl PartialSchema for SubmitSettings {
+    fn schema() -> RefOr<Schema> {
+        let RefOr::T(Schema::Object(mut obj)) = RenderSettings::schema() else {
+            unreachable!("RenderSettings derives an object schema")
+        };
+        let int = |min: i64, max: i64, description: &str| -> Object {
+            ObjectBuilder::new()
+                .schema_type(SchemaType::from_iter([Type::Integer, Type::Null]))
+                .minimum(Some(min as f64))
+                .maximum(Some(max as f64))
+                .description(Some(description))
+                .build()
+        };
+        let (t0, t1) = (*TILE_SIZE_RANGE.start() as i64, *TILE_SIZE_RANGE.end() as i64);
+        let tile = int(t0, t1, &format!("Tile edge in pixels (default {DEFAULT_TILE_SIZE})."));
+        obj.properties.insert("tile_size".into(), RefOr::T(Schema::Object(tile)));
+        let priority = int(*PRIORITY_RANGE.start(), *PRIORITY_RANGE.end(), "Higher first; FIFO within a priority (default 0).");
+        obj.properties.insert("priority".into(), RefOr::T(Schema::Object(priority)));
+        obj.description = Some("Render settings plus the job's tile_size and priority; every field is optional and unknown fields are refused (422).".into());
+        RefOr::T(Schema::Object(obj))
+    }
+}
+
+impl ToSchema for SubmitSettings {
+    fn schemas(schemas: &mut Vec<(String, RefOr<Schema>)>) {
+        schemas.push((RenderSettings::name().into_owned(), RenderSettings::schema()));
+        RenderSettings::schemas(schemas);
+    }
+}
+
+/// The multipart body of `POST /v1/jobs` (documentation only; the handler reads the parts).
+#[derive(Debug, ToSchema)]
+#[allow(dead_code)]
+pub struct SubmitForm {
+    /// A .gltf (buffers embedded as data: URIs) or .glb file.
+    #[schema(value_type = String, format = Binary)]
+    pub scene: Vec<u8>,
+    /// JSON.
+    #[schema(value_type = Option<SubmitSettings>)]
+    pub settings: Option<()>,
+}
+
+/// A binary response body (an EXR or a PNG).
+#[derive(Debug, ToSchema)]
+#[schema(value_type = String, format = Binary)]
+#[allow(dead_code)]
+pub struct Binary(pub Vec<u8>);
