@@ -302,25 +302,33 @@ impl JobRt {
 /// A job's status: `GET /v1/jobs/{id}`, each element of `GET /v1/jobs`, each SSE event.
 /// Options serialise as `null` (not omitted): clients read a missing `eta` as "unknown".
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct JobStatus {
     pub id: String,
     pub state: JobState,
     /// Higher first; FIFO within a priority.
     pub priority: i64,
     /// Fraction of tiles done, 0..=1.
+    #[schema(minimum = 0, maximum = 1)]
     pub progress: f64,
     pub tiles: TileCounts,
     /// Rays traced in the finished tiles.
     pub rays: u64,
+    #[schema(minimum = 0, maximum = 1)]
     pub cache_hit_ratio: f64,
     /// Seconds since the first tile was leased (to the end, once finished).
+    #[schema(required = true)]
     pub elapsed: Option<f64>,
     /// Seconds left at the current rate; `null` until it can be estimated.
+    #[schema(required = true)]
     pub eta: Option<f64>,
+    #[schema(required = true)]
     pub error: Option<String>,
     /// Unix seconds.
     pub created_at: f64,
+    #[schema(required = true)]
     pub started_at: Option<f64>,
+    #[schema(required = true)]
     pub finished_at: Option<f64>,
     pub width: u32,
     pub height: u32,
@@ -334,6 +342,7 @@ pub struct JobStatus {
 
 /// A job's tiles by state.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct TileCounts {
     pub total: u64,
     pub done: u64,
@@ -347,6 +356,7 @@ pub struct TileCounts {
 
 /// The job's scene.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct SceneInfo {
     /// sha256 of the submitted file.
     pub hash: String,
@@ -356,6 +366,7 @@ pub struct SceneInfo {
 
 /// What went wrong along the way (none of it fails the job by itself).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct AttemptCounts {
     /// Tiles requeued after a worker reported an error.
     pub retries: u64,

@@ -272,7 +272,7 @@ fn the_schemas_refuse_what_the_api_never_sends() {
         "attempts": {"retries": 0, "leases_expired": 0, "leases_lost": 0, "results_fenced": 0},
     });
     assert_eq!(errors(&doc, &s, &good), Vec::<String>::new());
-    crate::http::types::JobStatus::from_document(good.clone()).unwrap();
+    serde_json::from_value::<crate::http::types::JobStatus>(good.clone()).unwrap();
     let mut missing = good.clone();
     missing.as_object_mut().unwrap().remove("eta");
     let mut extra = good.clone();
@@ -287,7 +287,7 @@ fn the_schemas_refuse_what_the_api_never_sends() {
     assert!(!errors(&doc, &s, &missing).is_empty(), "missing eta validated");
     for (what, bad) in [("extra field", extra), ("unknown state", state), ("negative count", negative), ("unknown setting", settings)] {
         assert!(!errors(&doc, &s, &bad).is_empty(), "{what} validated");
-        assert!(crate::http::types::JobStatus::from_document(bad).is_err(), "{what} was read");
+        assert!(serde_json::from_value::<crate::http::types::JobStatus>(bad).is_err(), "{what} was read");
     }
     assert!(!errors(&doc, &named("ErrorBody"), &json!({"error": {"code": "x"}})).is_empty());
 }

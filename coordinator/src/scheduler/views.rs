@@ -11,6 +11,7 @@ use utoipa::ToSchema;
 
 /// One connected worker session: an element of `GET /v1/workers`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct WorkerStatus {
     /// The worker's own id (stable across its reconnects).
     pub id: String,
