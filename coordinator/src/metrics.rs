@@ -249,10 +249,10 @@ mod tests {
         let l = "method=\"GET\",route=\"/v1/jobs/{id}\",status=\"200\"";
         let h = "hemifarm_http_request_duration_seconds";
         assert_eq!(sample(&t, &format!("{h}_count{{{l}}}")), Some(4.0), "{t}");
-        assert_eq!(sample(&t, &format!("{h}_bucket{{{l},le=\"0.0005\"}}")), Some(1.0), "{t}");
-        assert_eq!(sample(&t, &format!("{h}_bucket{{{l},le=\"0.005\"}}")), Some(3.0), "{t}");
-        assert_eq!(sample(&t, &format!("{h}_bucket{{{l},le=\"10.0\"}}")), Some(3.0), "20 s is only in +Inf: {t}");
-        assert_eq!(sample(&t, &format!("{h}_bucket{{{l},le=\"+Inf\"}}")), Some(4.0), "{t}");
+        assert_eq!(sample(&t, &format!("{h}_bucket{{le=\"0.0005\",{l}}}")), Some(1.0), "{t}");
+        assert_eq!(sample(&t, &format!("{h}_bucket{{le=\"0.005\",{l}}}")), Some(3.0), "{t}");
+        assert_eq!(sample(&t, &format!("{h}_bucket{{le=\"10.0\",{l}}}")), Some(3.0), "20 s is only in +Inf: {t}");
+        assert_eq!(sample(&t, &format!("{h}_bucket{{le=\"+Inf\",{l}}}")), Some(4.0), "{t}");
         let other = format!("{h}_count{{method=\"other\",route=\"unmatched\",status=\"404\"}}");
         assert_eq!(sample(&t, &other), Some(1.0), "an unknown method is `other`: {t}");
         assert!(!t.contains("BREW"), "{t}");

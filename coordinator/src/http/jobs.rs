@@ -80,7 +80,31 @@ pub fn parse_settings(bytes: Option<&[u8]>) -> ApiResult<(RenderSettings, u32, i
     };
     let settings: RenderSettings = serde_json::from_value(v).map_err(|e| invalid(format!("settings: {e}")))?;
     settings.validate().map_err(|e| invalid(format!("settings: {e}")))?;
+    if let Some(name) = farm_unsupported(&settings) {
+        return Err(invalid(format!(
+            "settings: {name} is not rendered by the farm yet (only by `hemifarm render`); submit without it"
+        )));
+    }
     Ok((settings, tile_size, priority))
+}
+
+/// Settings the renderer has but the farm does not schedule yet: refused at submission rather
+/// than rendered as something else (a frame would render the rest pose, passes one pass,
+/// `denoise` the raw image).
+fn farm_unsupported(s: &RenderSettings) -> Option<&'static str> {
+    if s.passes.is_some_and(|p| p > 1) {
+        Some("passes")
+    } else if s.target_error.is_some() {
+        Some("target_error")
+    } else if s.time_limit.is_some() {
+        Some("time_limit")
+    } else if s.frame.is_some() {
+        Some("frame")
+    } else if s.denoise {
+        Some("denoise")
+    } else {
+        None
+    }
 }
 
 /// Submit a scene with settings.

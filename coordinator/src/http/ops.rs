@@ -29,7 +29,7 @@ pub fn routes() -> OpenApiRouter<Arc<Farm>> {
 /// Prometheus text exposition; series prefixed hemifarm_ (see docs/deploy.md).
 #[utoipa::path(get, path = "/metrics", operation_id = "metrics", tag = "ops",
     responses(
-        (status = 200, description = "Metrics.", content_type = "text/plain", body = String),
+        (status = 200, description = "Metrics (OpenMetrics text).", content_type = "application/openmetrics-text", body = String),
         (status = 401, description = "Missing or wrong token.", body = ErrorBody),
     ))]
 async fn metrics(State(farm): State<Arc<Farm>>) -> Response {

@@ -223,7 +223,9 @@ fn no_route_bypasses_the_document() {
 #[test]
 fn the_settings_schemas_are_render_settings_own() {
     let doc = doc();
-    let fields: BTreeSet<String> = serde_json::to_value(RenderSettings::default()).unwrap().as_object().unwrap().keys().cloned().collect();
+    // Fields left out of JSON at their defaults (frame, fps, denoise) are set, so every field shows.
+    let every = RenderSettings { frame: Some(1), fps: Some(24.0), denoise: true, ..RenderSettings::default() };
+    let fields: BTreeSet<String> = serde_json::to_value(every).unwrap().as_object().unwrap().keys().cloned().collect();
     let schema = &doc["components"]["schemas"]["RenderSettings"];
     let props: BTreeSet<String> = schema["properties"].as_object().unwrap().keys().cloned().collect();
     assert_eq!(props, fields);
@@ -422,7 +424,7 @@ async fn a_real_farm_answers_as_its_openapi_document_and_metrics_say() {
     assert_eq!(m["hemifarm_worker_slots"], 2.0);
     let key = "hemifarm_http_request_duration_seconds_count{method=\"GET\",route=\"/v1/jobs/{id}\",status=\"200\"}";
     assert!(m.get(key).is_some_and(|&n| n >= 2.0), "no latency for GET /v1/jobs/{{id}}:\n{text}");
-    let inf = "hemifarm_http_request_duration_seconds_bucket{method=\"GET\",route=\"/v1/jobs/{id}\",status=\"200\",le=\"+Inf\"}";
+    let inf = "hemifarm_http_request_duration_seconds_bucket{le=\"+Inf\",method=\"GET\",route=\"/v1/jobs/{id}\",status=\"200\"}";
     assert_eq!(m[inf], m[key]);
     let unmatched = "hemifarm_http_request_duration_seconds_count{method=\"GET\",route=\"unmatched\",status=\"404\"}";
     let _ = c.get(format!("{base}/no/such/route")).send().await.unwrap();
@@ -463,9 +465,16 @@ async fn the_router_s_own_refusals_are_json_errors() {
     assert_eq!((s, e["error"]["code"].as_str()), (413, Some("too_large")), "{e}");
     check(&doc, "post", "/v1/jobs/{id}/priority", s, &e);
     let form = reqwest::multipart::Form::new().part("scene", reqwest::multipart::Part::bytes(big).file_name("big.glb"));
-    let (s, e) = json_of(c.post(format!("{base}/v1/jobs")).multipart(form).send().await.unwrap()).await;
-    assert_eq!((s, e["error"]["code"].as_str()), (413, Some("too_large")), "{e}");
-    check(&doc, "post", "/v1/jobs", s, &e);
+    // The server answers 413 before the body is read and closes the connection; a client still
+    // writing the body may see the close first (broken pipe) instead of the answer.
+    match c.post(format!("{base}/v1/jobs")).multipart(form).send().await {
+        Ok(resp) => {
+            let (s, e) = json_of(resp).await;
+            assert_eq!((s, e["error"]["code"].as_str()), (413, Some("too_large")), "{e}");
+            check(&doc, "post", "/v1/jobs", s, &e);
+        }
+        Err(e) => assert!(e.is_request() && format!("{e:?}").contains("BodyWrite"), "{e:?}"),
+    }
     // Over the scene limit but within the body's slack: refused by the handler.
     let form = reqwest::multipart::Form::new().part("scene", reqwest::multipart::Part::bytes(vec![0u8; 2000]).file_name("s.glb"));
     let (s, e) = json_of(c.post(format!("{base}/v1/jobs")).multipart(form).send().await.unwrap()).await;
@@ -509,4 +518,22 @@ async fn with_a_token_the_api_refuses_strangers_and_the_page_stays_public() {
     assert_eq!((s, e["error"]["code"].as_str()), (404, Some("not_found")), "{body}");
     assert!(!body.contains("root:"), "{body}");
     drop(r.farm);
+}
+
+/// Settings the renderer has but the farm does not schedule yet are refused by name, never
+/// rendered as something else.
+#[test]
+fn settings_the_farm_does_not_render_yet_are_refused_by_name() {
+    for (body, name) in [
+        (json!({"passes": 4}), "passes"),
+        (json!({"target_error": 0.01}), "target_error"),
+        (json!({"time_limit": 5.0}), "time_limit"),
+        (json!({"frame": 3}), "frame"),
+        (json!({"denoise": true}), "denoise"),
+    ] {
+        let e = crate::http::jobs::parse_settings(Some(body.to_string().as_bytes())).unwrap_err();
+        let msg = format!("{e:?}");
+        assert!(msg.contains(name) && msg.contains("farm"), "{body}: {msg}");
+    }
+    assert!(crate::http::jobs::parse_settings(Some(br#"{"passes": 1, "interleave": 2}"#)).is_ok());
 }
