@@ -311,7 +311,9 @@ fn negative_emission() {
 fn overflowing_factor_is_not_finite() {
     let mut g = room();
     g["materials"][0]["pbrMetallicRoughness"]["baseColorFactor"] = json!([1e39, 0.5, 0.5, 1.0]);
-    refuse("1e39", &g, &["material 0", "non-finite"]);
+    // The glTF parser (with the texture extensions enabled) reads factors as f32 and refuses
+    // the overflow itself, naming where in the file it is.
+    refuse("1e39", &g, &["number out of range", "column"]);
 }
 
 #[test]
