@@ -311,9 +311,13 @@ fn negative_emission() {
 fn overflowing_factor_is_not_finite() {
     let mut g = room();
     g["materials"][0]["pbrMetallicRoughness"]["baseColorFactor"] = json!([1e39, 0.5, 0.5, 1.0]);
-    // The glTF parser (with the texture extensions enabled) reads factors as f32 and refuses
-    // the overflow itself, naming where in the file it is.
-    refuse("1e39", &g, &["number out of range", "column"]);
+    // Depending on serde_json's features (unified across the workspace), the JSON parser
+    // refuses the f32 overflow itself, naming its position, or the loader refuses the factor.
+    let msg = load_bytes(&serde_json::to_vec(&g).unwrap(), &LoadOptions::default()).err().expect("1e39 was accepted");
+    assert!(
+        (msg.contains("material 0") && msg.contains("non-finite")) || (msg.contains("number out of range") && msg.contains("column")),
+        "1e39: {msg}"
+    );
 }
 
 #[test]
