@@ -7,11 +7,11 @@ use crate::scheduler::Scheduler;
 use crate::stitch;
 use crate::store::JobRecord;
 use crate::store::{Store, StoreError};
+use hemifarm_render::RenderSettings;
 use sha2::{Digest, Sha256};
 use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
-use hemifarm_render::RenderSettings;
 
 /// Why the farm could not do what it was asked.
 #[derive(Debug, thiserror::Error)]

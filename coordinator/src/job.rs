@@ -3,13 +3,13 @@
 //! API reports it ([`JobStatus`], the body of `GET /v1/jobs/{id}`). The store and the scheduler
 //! both import this module and it imports neither, so neither depends on the other through it.
 
+use hemifarm_render::Rect;
+use hemifarm_render::settings::{Method, RenderSettings};
+use hemifarm_render::stats::RenderStats;
 use serde::{Deserialize, Serialize};
 use std::collections::{HashMap, VecDeque};
 use std::sync::Arc;
 use std::time::Instant;
-use hemifarm_render::settings::{Method, RenderSettings};
-use hemifarm_render::stats::RenderStats;
-use hemifarm_render::Rect;
 use utoipa::ToSchema;
 
 /// A job's state; the JSON and the store's `jobs.state` column hold it lowercase.

@@ -2,13 +2,13 @@
 //! builds ([`Film::blit`] over the same channels), written as EXR atomically.
 
 use crate::store::read_tile;
+use hemifarm_render::Rect;
+use hemifarm_render::film::{Film, FilmError};
+use hemifarm_render::settings::Method;
+use hemifarm_render::tile::channel_names;
+use hemifarm_render::wire::decode_film;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use hemifarm_render::film::{Film, FilmError};
-use hemifarm_render::wire::decode_film;
-use hemifarm_render::settings::Method;
-use hemifarm_render::Rect;
-use hemifarm_render::tile::channel_names;
 
 /// A job's finished tiles and where their pixels are.
 #[derive(Clone, Debug)]
@@ -56,8 +56,11 @@ pub fn assemble(input: &StitchInput) -> Result<Film, StitchError> {
     let file = std::fs::File::open(&input.tiles_path).map_err(io(&input.tiles_path))?;
     for &(idx, offset, len) in &input.tiles {
         let rect = *input.rects.get(idx as usize).ok_or(StitchError::OutsideJob(idx))?;
-        let bytes = read_tile(&file, offset, len)
-            .map_err(|source| StitchError::ReadTile { path: input.tiles_path.display().to_string(), idx, source })?;
+        let bytes = read_tile(&file, offset, len).map_err(|source| StitchError::ReadTile {
+            path: input.tiles_path.display().to_string(),
+            idx,
+            source,
+        })?;
         let tile = decode_film(rect, &names, &bytes).map_err(|message| StitchError::Decode { idx, message })?;
         film.blit(&tile);
     }

@@ -43,7 +43,12 @@ pub fn gltf(data: &[u8]) -> String {
     let out = render_tile(&scene, &settings, Rect { x: 0, y: 0, w: 2, h: 2 });
     assert_eq!(out.film.rect, Rect { x: 0, y: 0, w: 2, h: 2 });
     let nonfinite = out.film.channels.iter().flat_map(|c| c.data.iter()).filter(|v| !v.is_finite()).count();
-    format!("accepted: {} light kinds, {} warnings, {} non-finite pixels", scene.lights.len().min(3), scene.warnings.len().min(3), nonfinite.min(1))
+    format!(
+        "accepted: {} light kinds, {} warnings, {} non-finite pixels",
+        scene.lights.len().min(3),
+        scene.warnings.len().min(3),
+        nonfinite.min(1)
+    )
 }
 
 /// JSON bytes → settings → validate; valid settings' derived values are computed.

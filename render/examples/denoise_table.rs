@@ -25,7 +25,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         println!("load average at start: {}", l.trim());
     }
     println!();
-    println!("| scene | method | spp | render s (CPU s) | denoise s (CPU s) | relMSE noisy | relMSE denoised | 8×8 noisy | 8×8 denoised | mean-lum ratio noisy | mean-lum ratio denoised |");
+    println!(
+        "| scene | method | spp | render s (CPU s) | denoise s (CPU s) | relMSE noisy | relMSE denoised | 8×8 noisy | 8×8 denoised | mean-lum ratio noisy | mean-lum ratio denoised |"
+    );
     println!("|---|---|---|---|---|---|---|---|---|---|---|");
     for name in &scenes {
         let scene = Scene::load(&root.join(format!("tests/scenes/{name}.gltf")), &LoadOptions::default())?;

@@ -26,7 +26,9 @@ fn main() {
     }
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
     let seeds: u32 = args[1].parse().expect("SEEDS must be a number");
-    println!("scene,variant,seconds_per_render,cpu_seconds_per_render,rays_per_px,points_per_px,relmse_mean_of_renders,relmse8_mean_of_renders,lum_ratio_min,lum_ratio_max,relmse_of_mean,relmse8_of_mean");
+    println!(
+        "scene,variant,seconds_per_render,cpu_seconds_per_render,rays_per_px,points_per_px,relmse_mean_of_renders,relmse8_mean_of_renders,lum_ratio_min,lum_ratio_max,relmse_of_mean,relmse8_of_mean"
+    );
     for name in args[0].split(',') {
         let scene = Scene::load(&root.join(format!("tests/scenes/{name}.gltf")), &LoadOptions::default()).expect("scene");
         let reference = Film::read_exr(&root.join(format!("tests/ref/{name}.exr"))).expect("reference");
@@ -39,8 +41,14 @@ fn main() {
             for k in 0..seeds {
                 let (s, pass) = if by_pass { (settings.clone(), k) } else { (RenderSettings { seed: k as u64, ..settings.clone() }, 0) };
                 let (t, c0) = (Instant::now(), cpu_seconds());
-                let frame = hemifarm_render::render_pass(&scene, &s, &hemifarm_render::FrameOptions { threads: 0, tile_size: tile, reverse_order: false }, pass, &|_, _| {})
-                    .expect("render");
+                let frame = hemifarm_render::render_pass(
+                    &scene,
+                    &s,
+                    &hemifarm_render::FrameOptions { threads: 0, tile_size: tile, reverse_order: false },
+                    pass,
+                    &|_, _| {},
+                )
+                .expect("render");
                 secs += t.elapsed().as_secs_f64();
                 cpu += cpu_seconds() - c0;
                 rays += frame.stats.rays.total() as f64 / frame.stats.pixels as f64;

@@ -143,11 +143,7 @@ impl Bvh {
             None => self.cwbvh.ray_traverse(ray, &mut hit, |r, id| self.tris[id].intersect(r)),
             Some(c) => self.cwbvh.ray_traverse(ray, &mut hit, |r, id| self.cutout_intersect(c, r, id)),
         };
-        if found {
-            Some(Hit { t: hit.t, prim: hit.primitive_id })
-        } else {
-            None
-        }
+        if found { Some(Hit { t: hit.t, prim: hit.primitive_id }) } else { None }
     }
 
     /// True if anything blocks the segment from `origin` along `dir` before `tmax`.
@@ -311,7 +307,8 @@ mod tests {
         for k in 0..400 {
             let o = Vec3A::new(k as f32 * 7.53 % 3000.0, 0.2 + (k % 7) as f32 * 0.1, 1.0);
             let d = Vec3A::new(0.001 * (k % 5) as f32, 0.0, -1.0).normalize();
-            let brute = tris.iter().map(|t| RtTriangle::from(t).intersect(&Ray::new(o, d, 0.0, f32::INFINITY))).fold(f32::INFINITY, f32::min);
+            let brute =
+                tris.iter().map(|t| RtTriangle::from(t).intersect(&Ray::new(o, d, 0.0, f32::INFINITY))).fold(f32::INFINITY, f32::min);
             let hit = bvh.intersect(o, d, f32::INFINITY).map(|h| h.t).unwrap_or(f32::INFINITY);
             assert_eq!(hit, brute, "ray {k} from {o}");
         }

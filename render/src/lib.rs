@@ -46,8 +46,8 @@ pub mod tile;
 pub mod wire;
 
 pub use integrator::TileOutput;
-pub use rect::{Rect, plan_tiles};
 pub use passes::render_tile_pass;
+pub use rect::{Rect, plan_tiles};
 pub use render::{Frame, FrameOptions, render_frame, render_pass};
 pub use scene::{FrameTime, Limits, LoadOptions, Scene, SceneError};
 pub use settings::{Method, RenderSettings};

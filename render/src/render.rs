@@ -3,13 +3,13 @@
 //! and as the benchmark's baseline.
 
 use crate::film::Film;
-use crate::scene::Scene;
-use crate::settings::RenderSettings;
-use crate::stats::RenderStats;
 use crate::integrator::TileOutput;
 use crate::passes::{PassAccumulator, plan_pass_tiles, render_tile_pass};
 use crate::rect::Rect;
+use crate::scene::Scene;
+use crate::settings::RenderSettings;
 use crate::settings::limits;
+use crate::stats::RenderStats;
 use crate::tile::channel_names;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicUsize, Ordering};

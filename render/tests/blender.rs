@@ -4,10 +4,10 @@
 //! come back as the radiant intensities docs/blender.md promises, what hemifarm does not
 //! support is named in the warnings, and it renders to a finite, positive image.
 
-use std::f32::consts::PI;
-use std::path::PathBuf;
 use hemifarm_render::scene::{Light, MaterialKind};
 use hemifarm_render::{FrameOptions, LoadOptions, RenderSettings, Scene, render_frame};
+use std::f32::consts::PI;
+use std::path::PathBuf;
 
 fn glb() -> Vec<u8> {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/scenes/blender/blender_room.glb");

@@ -24,7 +24,11 @@ fn timed_load(what: &str, g: &Value, limits: &Limits) -> Result<Scene, String> {
     let r = Scene::from_gltf_slice_with_limits(&bytes, None, &LoadOptions::default(), limits).map_err(|e| e.to_string());
     let took = t.elapsed();
     // Printed for docs/RELIABILITY.md (`--nocapture`).
-    eprintln!("{what}: {} bytes, {took:.2?}: {}", bytes.len(), r.as_ref().map(|s| format!("accepted, {} triangles", s.triangle_count)).unwrap_or_else(|e| e.clone()));
+    eprintln!(
+        "{what}: {} bytes, {took:.2?}: {}",
+        bytes.len(),
+        r.as_ref().map(|s| format!("accepted, {} triangles", s.triangle_count)).unwrap_or_else(|e| e.clone())
+    );
     assert!(took < FAST, "{what}: {} bytes took {took:?} to load", bytes.len());
     r
 }

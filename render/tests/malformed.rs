@@ -4,8 +4,8 @@
 mod common;
 use base64::Engine;
 use common::*;
-use serde_json::{Value, json};
 use hemifarm_render::{LoadOptions, Scene};
+use serde_json::{Value, json};
 
 fn room() -> Value {
     serde_json::from_slice(&std::fs::read(scenes_dir().join("room.gltf")).unwrap()).unwrap()
@@ -72,7 +72,12 @@ fn no_camera_gets_an_automatic_one_with_a_warning() {
     let s = load_bytes(&serde_json::to_vec(&g).unwrap(), &LoadOptions::default()).unwrap();
     assert!(s.warnings.iter().any(|w| w.contains("no camera") && w.contains("automatic")), "{:?}", s.warnings);
     // Asking for a camera that is not there is still an error.
-    refuse_bytes("no camera 0", &serde_json::to_vec(&g).unwrap(), &["--camera 0", "0 camera"], &LoadOptions { camera: Some(0), ..Default::default() });
+    refuse_bytes(
+        "no camera 0",
+        &serde_json::to_vec(&g).unwrap(),
+        &["--camera 0", "0 camera"],
+        &LoadOptions { camera: Some(0), ..Default::default() },
+    );
 }
 
 fn png(w: u32, h: u32) -> Vec<u8> {

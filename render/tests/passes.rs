@@ -61,7 +61,9 @@ fn estimated_relmse_is_within_a_factor_1_5_of_the_true_variance_at_2_4_and_16_pa
             let truth = relmse_between(&a.film(), &b.film(), &reference) / 2.0;
             let against_reference = compare(&a.film(), &reference).unwrap().relmse;
             let ratio = est / truth;
-            eprintln!("{name:14} {n:2} passes: estimated {est:.6} true variance {truth:.6} ratio {ratio:.3} (relMSE against the reference {against_reference:.6})");
+            eprintln!(
+                "{name:14} {n:2} passes: estimated {est:.6} true variance {truth:.6} ratio {ratio:.3} (relMSE against the reference {against_reference:.6})"
+            );
             if !(1.0 / 1.5..=1.5).contains(&ratio) {
                 failures.push(format!("{name} at {n} passes: estimate {est:.6} vs true {truth:.6} (ratio {ratio:.3})"));
             }
@@ -76,7 +78,15 @@ fn estimated_relmse_is_within_a_factor_1_5_of_the_true_variance_at_2_4_and_16_pa
 #[test]
 fn passes_are_deterministic_and_render_frame_is_their_mean() {
     let scene = load("room");
-    let s = RenderSettings { width: Some(48), height: Some(40), method: Method::Hemicache, cells_z: 8, cells_phi: 16, spp: Some(2), ..Default::default() };
+    let s = RenderSettings {
+        width: Some(48),
+        height: Some(40),
+        method: Method::Hemicache,
+        cells_z: 8,
+        cells_phi: 16,
+        spp: Some(2),
+        ..Default::default()
+    };
     let one = |threads| FrameOptions { threads, tile_size: 16, reverse_order: threads == 2 };
     let single = render_frame(&scene, &s, &one(1), &|_, _| {}).unwrap();
     assert_eq!(single.passes, 1);
@@ -109,7 +119,15 @@ fn passes_are_deterministic_and_render_frame_is_their_mean() {
 #[test]
 fn target_error_stops_at_the_target_and_adaptive_passes_skip_quiet_tiles() {
     let scene = load("cornell");
-    let s = RenderSettings { width: Some(64), height: Some(64), method: Method::Hemicache, cells_z: 8, cells_phi: 16, spp: Some(1), ..Default::default() };
+    let s = RenderSettings {
+        width: Some(64),
+        height: Some(64),
+        method: Method::Hemicache,
+        cells_z: 8,
+        cells_phi: 16,
+        spp: Some(1),
+        ..Default::default()
+    };
     let opts = FrameOptions { threads: 0, tile_size: 16, reverse_order: false };
     let fixed = |n| render_frame(&scene, &RenderSettings { passes: Some(n), ..s.clone() }, &opts, &|_, _| {}).unwrap();
     let e4 = fixed(4).estimated_relmse.unwrap();
@@ -118,7 +136,8 @@ fn target_error_stops_at_the_target_and_adaptive_passes_skip_quiet_tiles() {
 
     // Uniform passes: stops at the first pass count whose estimate is at most the target.
     let target = e8 * 1.0001;
-    let uniform = render_frame(&scene, &RenderSettings { target_error: Some(target), adaptive: false, ..s.clone() }, &opts, &|_, _| {}).unwrap();
+    let uniform =
+        render_frame(&scene, &RenderSettings { target_error: Some(target), adaptive: false, ..s.clone() }, &opts, &|_, _| {}).unwrap();
     assert!(uniform.estimated_relmse.unwrap() <= target);
     assert!(uniform.passes <= 8, "uniform passes: {} for a target 8 passes reach", uniform.passes);
     assert!(uniform.film.channel("passes").unwrap().iter().all(|&v| v == uniform.passes as f32));
@@ -128,8 +147,15 @@ fn target_error_stops_at_the_target_and_adaptive_passes_skip_quiet_tiles() {
     let counts = adaptive.film.channel("passes").unwrap();
     let (lo, hi) = counts.iter().fold((f32::MAX, 0.0f32), |(a, b), &v| (a.min(v), b.max(v)));
     assert!(lo >= 4.0 && hi > lo, "adaptive passes should differ between tiles: {lo}..{hi}");
-    assert!(adaptive.stats.pixels < uniform.stats.pixels * 2, "adaptive rendered {} pixels vs {}", adaptive.stats.pixels, uniform.stats.pixels);
+    assert!(
+        adaptive.stats.pixels < uniform.stats.pixels * 2,
+        "adaptive rendered {} pixels vs {}",
+        adaptive.stats.pixels,
+        uniform.stats.pixels
+    );
 
-    let limited = render_frame(&scene, &RenderSettings { target_error: Some(1e-12), time_limit: Some(1e-6), ..s.clone() }, &opts, &|_, _| {}).unwrap();
+    let limited =
+        render_frame(&scene, &RenderSettings { target_error: Some(1e-12), time_limit: Some(1e-6), ..s.clone() }, &opts, &|_, _| {})
+            .unwrap();
     assert_eq!(limited.passes, 1, "a time limit already passed after the first pass stops there");
 }

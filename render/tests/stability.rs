@@ -82,7 +82,8 @@ fn clip_light_removal_is_biased_where_exact_is_not() {
     let scene = load("test_furnace");
     let base = RenderSettings { method: Method::Hemicache, spp: Some(2), ..Default::default() };
     let exact = render(&scene, &base, 0, 16).mean_radiance();
-    let clip = render(&scene, &RenderSettings { light_removal: hemifarm_render::settings::LightRemoval::Clip, ..base }, 0, 16).mean_radiance();
+    let clip =
+        render(&scene, &RenderSettings { light_removal: hemifarm_render::settings::LightRemoval::Clip, ..base }, 0, 16).mean_radiance();
     eprintln!("furnace exact {exact:.4}, clip {clip:.4} (expected 5, clip's analytic 2.6)");
     assert!((exact / 5.0 - 1.0).abs() < 0.01, "exact {exact}");
     assert!((clip / 2.6 - 1.0).abs() < 0.02, "clip {clip}");

@@ -218,10 +218,12 @@ fn jpeg_textures_vertex_colours_and_texcoord_1() {
     let tex = g.texture(jpeg, "image/jpeg", json!({}));
     // The texture reads TEXCOORD_1 (TEXCOORD_0 is deliberately out of the texture's range,
     // which would not matter for a solid colour; what matters is that set 1 is accepted).
-    let m = g.push("materials", json!({"pbrMetallicRoughness": {"baseColorTexture": {"index": tex, "texCoord": 1}, "metallicFactor": 0.0}}));
+    let m =
+        g.push("materials", json!({"pbrMetallicRoughness": {"baseColorTexture": {"index": tex, "texCoord": 1}, "metallicFactor": 0.0}}));
     let (p, uv, idx) = quad();
     let colors: Vec<f32> = [0.5f32, 1.0, 1.0, 1.0].repeat(4);
-    let (pa, u0, u1, ca, ia) = (g.floats(&p, "VEC3"), g.floats(&uv, "VEC2"), g.floats(&uv, "VEC2"), g.floats(&colors, "VEC4"), g.indices(&idx));
+    let (pa, u0, u1, ca, ia) =
+        (g.floats(&p, "VEC3"), g.floats(&uv, "VEC2"), g.floats(&uv, "VEC2"), g.floats(&colors, "VEC4"), g.indices(&idx));
     g.mesh(json!({"POSITION": pa, "TEXCOORD_0": u0, "TEXCOORD_1": u1, "COLOR_0": ca}), ia, m, [0.0; 3]);
     g.camera(2.0, FILL_YFOV);
     let scene = g.load();
@@ -464,7 +466,10 @@ fn alpha_blend_is_a_stochastic_cut_out_with_a_warning() {
     // Alpha 0.5 everywhere (baseColorFactor's): half the camera rays pass through to the
     // background, so the image is 0.5·0.5 + 0.5·1 = 0.75 on average.
     let mut g = Gltf::new();
-    let m = g.push("materials", json!({"pbrMetallicRoughness": {"baseColorFactor": [0.5, 0.5, 0.5, 0.5], "metallicFactor": 0.0}, "alphaMode": "BLEND"}));
+    let m = g.push(
+        "materials",
+        json!({"pbrMetallicRoughness": {"baseColorFactor": [0.5, 0.5, 0.5, 0.5], "metallicFactor": 0.0}, "alphaMode": "BLEND"}),
+    );
     let (p, _, idx) = quad();
     let (pa, ia) = (g.floats(&p, "VEC3"), g.indices(&idx));
     g.mesh(json!({"POSITION": pa}), ia, m, [0.0; 3]);
@@ -493,7 +498,8 @@ fn a_scene_without_camera_is_framed_and_look_at_overrides_it() {
         assert_eq!(img[i], [1.0, 1.0, 1.0], "corner {i}");
     }
     // look_from/look_at/fov: from far away with a narrow fov the sphere fills the view.
-    let s = RenderSettings { look_from: Some([0.0, 0.0, 10.0]), look_at: Some([0.0, 0.0, 0.0]), fov: Some(5.0), ..RenderSettings::default() };
+    let s =
+        RenderSettings { look_from: Some([0.0, 0.0, 10.0]), look_at: Some([0.0, 0.0, 0.0]), fov: Some(5.0), ..RenderSettings::default() };
     assert!(s.validate().is_ok());
     for c in render(&scene, 8, 1, s) {
         assert!((c[0] - 0.5).abs() < 1e-4, "{c:?}");
@@ -512,7 +518,8 @@ fn the_textured_test_scene_loads_cleanly_and_both_integrators_agree() {
     assert!(scene.triangles.iter().any(|t| t.attrs & hemifarm_render::scene::ATTR_COLOR != 0), "the sphere has COLOR_0");
     let lum = |img: &[[f32; 3]]| img.iter().map(|c| 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]).sum::<f32>() / img.len() as f32;
     let path_img = render(&scene, 32, 64, RenderSettings::default());
-    let hemi_img = render(&scene, 32, 8, RenderSettings { method: hemifarm_render::settings::Method::Hemicache, ..RenderSettings::default() });
+    let hemi_img =
+        render(&scene, 32, 8, RenderSettings { method: hemifarm_render::settings::Method::Hemicache, ..RenderSettings::default() });
     assert!(path_img.iter().chain(&hemi_img).all(|c| c.iter().all(|v| v.is_finite() && *v >= 0.0)));
     let (p, h) = (lum(&path_img), lum(&hemi_img));
     assert!(p > 0.0 && (h / p - 1.0).abs() < 0.05, "mean luminance: path {p}, hemicache {h}");

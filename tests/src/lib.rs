@@ -13,12 +13,12 @@
 //! builds their binaries before running any test); `.ci/run` also runs
 //! `cargo build --release --workspace` first.
 
+use hemifarm_render::film::Film;
 use serde_json::Value;
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-use hemifarm_render::film::Film;
 
 /// A built binary of this workspace, in the profile the tests were built with.
 pub fn bin(name: &str) -> PathBuf {

@@ -10,11 +10,11 @@
 //! is set to skip them on purpose.
 
 use base64::Engine;
+use hemifarm_e2e::{Coordinator, TempDir, free_port, scene};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-use hemifarm_e2e::{Coordinator, TempDir, free_port, scene};
 
 const ELEMENT: &str = "element-6066-11e4-a52e-4f735466cecf";
 

@@ -1,8 +1,8 @@
 //! The API's contract: cancel and delete, bad input refused with a 4xx JSON error while the
 //! server keeps serving (ARCHITECTURE.md invariant 4), and the token.
 
-use std::time::Duration;
 use hemifarm_e2e::{Coordinator, TempDir, scene};
+use std::time::Duration;
 
 fn error_code(v: &serde_json::Value) -> &str {
     v["error"]["code"].as_str().unwrap_or_else(|| panic!("not an error document: {v}"))

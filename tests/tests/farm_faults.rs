@@ -4,9 +4,9 @@
 //! These tests measure timing-sensitive behaviour on a shared 2-core machine, so they run one
 //! at a time (a process-wide lock) rather than in parallel.
 
+use hemifarm_e2e::{Coordinator, TempDir, assert_identical, local_render, scene, signal};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
-use hemifarm_e2e::{Coordinator, TempDir, assert_identical, local_render, scene, signal};
 
 static SERIAL: Mutex<()> = Mutex::new(());
 

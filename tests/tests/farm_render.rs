@@ -2,9 +2,9 @@
 //! bit-identical to `hemifarm render` with the same settings; and the quick start
 //! (`hemifarm serve` + `hemifarm submit --wait`) works as the README says.
 
+use hemifarm_e2e::{Coordinator, TempDir, assert_identical, bin, local_render, scene};
 use std::process::Command;
 use std::time::Duration;
-use hemifarm_e2e::{Coordinator, TempDir, assert_identical, bin, local_render, scene};
 
 fn two_workers_match(tag: &str, settings: &str, render_args: &[&str]) {
     let dir = TempDir::new(tag);

@@ -3,11 +3,11 @@
 //! events carry its job, tile, attempt and worker ids on both sides; `--health-listen` answers
 //! `/healthz`, and `/readyz` follows whether the coordinator can be reached.
 
+use hemifarm_e2e::{TempDir, bin, free_port, scene};
 use serde_json::Value;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-use hemifarm_e2e::{TempDir, bin, free_port, scene};
 
 fn spawn(cmd: &mut Command, log: &Path) -> Child {
     let out = std::fs::File::create(log).unwrap();

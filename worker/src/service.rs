@@ -10,14 +10,14 @@
 //! The tile's bytes are [`hemifarm_render::wire`]'s: the coordinator decodes with the same
 //! module, so a tile means the same bytes on both ends.
 
-use hemifarm_render::scene::{LoadOptions, Scene};
-use hemifarm_render::settings::RenderSettings;
-use hemifarm_render::wire::encode_film;
-use hemifarm_render::{Rect, TileOutput, render_tile};
 use hemifarm_proto::v1::coordinator_client::CoordinatorClient;
 use hemifarm_proto::v1::{
     Assignment, GetSceneRequest, Hello, TileError, TileProgress, TileResult, WorkerMessage, coordinator_message, worker_message,
 };
+use hemifarm_render::scene::{LoadOptions, Scene};
+use hemifarm_render::settings::RenderSettings;
+use hemifarm_render::wire::encode_film;
+use hemifarm_render::{Rect, TileOutput, render_tile};
 use sha2::{Digest, Sha256};
 use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::{Arc, Mutex};

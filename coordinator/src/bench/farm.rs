@@ -14,12 +14,12 @@ use crate::scheduler::WorkerInfo;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 use hemifarm_proto::v1::{TileResult, coordinator_message};
-use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
 use hemifarm_render::RenderSettings;
 use hemifarm_render::stats::RenderStats;
 use hemifarm_render::tile::channel_names;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
 
 #[derive(Args, Debug)]
 pub struct BenchFarmCmd {

@@ -18,12 +18,12 @@
 //! scaling benchmark (the farm branch writes it; the report links it when present).
 
 pub mod charts;
+pub mod farm;
 pub mod peers;
 pub mod plan;
 pub mod report;
 pub mod runner;
 pub mod score;
-pub mod farm;
 pub mod traversal;
 
 use anyhow::{Context, Result, bail};

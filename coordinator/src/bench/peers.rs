@@ -6,11 +6,11 @@ use super::plan::Plan;
 use super::runner::Context;
 use super::score::csv_field;
 use anyhow::{Context as _, Result, bail};
+use hemifarm_render::film::Film;
 use std::collections::HashMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use hemifarm_render::film::Film;
 
 #[derive(Clone, Debug)]
 pub struct PeerRow {

@@ -3,9 +3,9 @@
 //! per sweep, so CI exercises every code path in seconds.
 
 use super::BenchCmd;
-use std::path::PathBuf;
 use hemifarm_render::RenderSettings;
 use hemifarm_render::settings::{Method, Projection, ReuseGuard};
+use std::path::PathBuf;
 
 /// One planned render.
 #[derive(Clone, Debug)]

@@ -6,10 +6,10 @@ use super::BenchCmd;
 use super::plan::{Plan, Run};
 use super::score::{self, Row};
 use anyhow::{Context as _, Result};
-use std::collections::HashMap;
-use std::path::PathBuf;
 use hemifarm_render::film::Film;
 use hemifarm_render::{FrameOptions, LoadOptions, RenderSettings, Scene, render_frame};
+use std::collections::HashMap;
+use std::path::PathBuf;
 
 /// A reference image and where it came from.
 pub struct Reference {

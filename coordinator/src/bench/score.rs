@@ -4,10 +4,10 @@
 //! bands along interior tile edges (2 pixels each side) against the rest of the image.
 
 use anyhow::{Context, Result, bail};
-use std::io::Write;
-use std::path::Path;
 use hemifarm_render::film::{Film, luminance};
 use hemifarm_render::image_metrics::{box_downsample, relmse_term};
+use std::io::Write;
+use std::path::Path;
 
 /// Everything the bench records about one render. Field order is the CSV's column order.
 #[derive(Clone, Debug, Default)]

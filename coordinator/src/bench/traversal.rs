@@ -12,15 +12,15 @@
 use super::plan::Plan;
 use anyhow::{Context, Result};
 use glam::{Mat4, Vec3, Vec3A};
+use hemifarm_render::bvh::Bvh;
+use hemifarm_render::camera::Camera;
+use hemifarm_render::sampling::{Frame, cosine_hemisphere, mix64};
+use hemifarm_render::{LoadOptions, Scene};
 use obvhs::ray::{Ray, RayHit};
 use std::hint::black_box;
 use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
-use hemifarm_render::bvh::Bvh;
-use hemifarm_render::camera::Camera;
-use hemifarm_render::sampling::{Frame, cosine_hemisphere, mix64};
-use hemifarm_render::{LoadOptions, Scene};
 
 #[derive(Clone, Debug)]
 pub struct TraversalRow {

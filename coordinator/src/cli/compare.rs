@@ -2,8 +2,8 @@
 
 use anyhow::{Context, Result};
 use clap::Args;
-use std::path::PathBuf;
 use hemifarm_render::film::Film;
+use std::path::PathBuf;
 
 #[derive(Args, Debug)]
 pub struct CompareCmd {

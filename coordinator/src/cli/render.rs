@@ -1,14 +1,14 @@
 //! `hemifarm render`: one frame, or a frame range of the scene's animation, on this machine, no
 //! server.
 
-use hemifarm_render::RenderSettings;
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use hemifarm_render::RenderSettings;
+use hemifarm_render::frames::{FrameList, frame_path, has_frame_pattern};
+use hemifarm_render::{FrameOptions, FrameTime, LoadOptions, Scene, render_frame};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
-use hemifarm_render::frames::{FrameList, frame_path, has_frame_pattern};
-use hemifarm_render::{FrameOptions, FrameTime, LoadOptions, Scene, render_frame};
 
 #[derive(Args, Debug)]
 pub struct RenderCmd {

@@ -2,9 +2,9 @@
 //! with a progress bar and download the EXR.
 
 use crate::cli::client::Client;
-use hemifarm_render::RenderSettings;
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use hemifarm_render::RenderSettings;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 

@@ -6,8 +6,7 @@ use crate::farm::{Farm, NewJob};
 use crate::http::JobId;
 use crate::http::error::{ApiError, ApiResult, RequestError};
 use crate::http::types::{
-    Binary, DEFAULT_TILE_SIZE, ErrorBody, Health, HealthStatus, JobList, JobStatus, PRIORITY_RANGE, SubmitForm, TILE_SIZE_RANGE,
-    WorkerList,
+    Binary, DEFAULT_TILE_SIZE, ErrorBody, Health, HealthStatus, JobList, JobStatus, PRIORITY_RANGE, SubmitForm, TILE_SIZE_RANGE, WorkerList,
 };
 use axum::Json;
 use axum::body::Body;
@@ -74,16 +73,15 @@ pub fn parse_settings(bytes: Option<&[u8]>) -> ApiResult<(RenderSettings, u32, i
     };
     let priority = match obj.remove("priority") {
         None | Some(Value::Null) => 0,
-        Some(p) => {
-            p.as_i64().filter(|p| PRIORITY_RANGE.contains(p)).ok_or_else(|| invalid(format!("priority {p} must be an integer in {PRIORITY_RANGE:?}")))?
-        }
+        Some(p) => p
+            .as_i64()
+            .filter(|p| PRIORITY_RANGE.contains(p))
+            .ok_or_else(|| invalid(format!("priority {p} must be an integer in {PRIORITY_RANGE:?}")))?,
     };
     let settings: RenderSettings = serde_json::from_value(v).map_err(|e| invalid(format!("settings: {e}")))?;
     settings.validate().map_err(|e| invalid(format!("settings: {e}")))?;
     if let Some(name) = farm_unsupported(&settings) {
-        return Err(invalid(format!(
-            "settings: {name} is not rendered by the farm yet (only by `hemifarm render`); submit without it"
-        )));
+        return Err(invalid(format!("settings: {name} is not rendered by the farm yet (only by `hemifarm render`); submit without it")));
     }
     Ok((settings, tile_size, priority))
 }
@@ -318,10 +316,12 @@ fn file_chunks(file: tokio::fs::File) -> impl futures::Stream<Item = std::io::Re
     ))]
 async fn preview(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Response> {
     let input = farm.sched.stitch_input(&id).ok_or_else(|| RequestError::JobNotFound(id.clone()))?;
-    let png = tokio::task::spawn_blocking(move || crate::stitch::assemble(&input).map_err(|e| e.to_string()).and_then(|f| f.preview_png().map_err(|e| e.to_string())))
-        .await
-        .map_err(|_| RequestError::Internal("preview panicked".into()))?
-        .map_err(RequestError::Preview)?;
+    let png = tokio::task::spawn_blocking(move || {
+        crate::stitch::assemble(&input).map_err(|e| e.to_string()).and_then(|f| f.preview_png().map_err(|e| e.to_string()))
+    })
+    .await
+    .map_err(|_| RequestError::Internal("preview panicked".into()))?
+    .map_err(RequestError::Preview)?;
     Ok(([(header::CONTENT_TYPE, "image/png")], png).into_response())
 }
 

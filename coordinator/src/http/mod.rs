@@ -18,9 +18,9 @@ pub mod error;
 pub mod jobs;
 pub mod openapi;
 pub mod ops;
-pub mod types;
 #[cfg(test)]
 mod tests;
+pub mod types;
 
 use crate::farm::Farm;
 use crate::http::error::{ApiError, RequestError};
@@ -47,9 +47,7 @@ fn api_routes() -> OpenApiRouter<Arc<Farm>> {
 /// The OpenAPI document of every route [`router`] serves.
 pub fn document() -> &'static utoipa::openapi::OpenApi {
     static DOC: OnceLock<utoipa::openapi::OpenApi> = OnceLock::new();
-    DOC.get_or_init(|| {
-        OpenApiRouter::with_openapi(openapi::base()).merge(public_routes()).merge(api_routes()).into_openapi()
-    })
+    DOC.get_or_init(|| OpenApiRouter::with_openapi(openapi::base()).merge(public_routes()).merge(api_routes()).into_openapi())
 }
 
 pub fn router(farm: Arc<Farm>) -> Router {

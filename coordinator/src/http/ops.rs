@@ -38,9 +38,8 @@ async fn metrics(State(farm): State<Arc<Farm>>) -> Response {
 }
 
 pub fn parse_priority(body: &[u8]) -> Result<i64, RequestError> {
-    let r: PriorityRequest = serde_json::from_slice(body).map_err(|e| {
-        RequestError::InvalidSettings(format!("the body must be {{\"priority\": <integer in {PRIORITY_RANGE:?}>}}: {e}"))
-    })?;
+    let r: PriorityRequest = serde_json::from_slice(body)
+        .map_err(|e| RequestError::InvalidSettings(format!("the body must be {{\"priority\": <integer in {PRIORITY_RANGE:?}>}}: {e}")))?;
     if !PRIORITY_RANGE.contains(&r.priority) {
         return Err(RequestError::InvalidSettings(format!("priority {} must be an integer in {PRIORITY_RANGE:?}", r.priority)));
     }

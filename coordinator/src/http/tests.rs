@@ -155,7 +155,10 @@ fn parse_metrics(text: &str) -> BTreeMap<String, f64> {
         let v: f64 = value.parse().unwrap_or_else(|_| panic!("bad value in {line:?}"));
         let name = key.split('{').next().unwrap();
         assert!(name.starts_with("hemifarm_"), "{line}");
-        let family = ["_bucket", "_sum", "_count", "_total"].iter().find_map(|s| name.strip_suffix(s).filter(|f| typed.contains(*f))).unwrap_or(name);
+        let family = ["_bucket", "_sum", "_count", "_total"]
+            .iter()
+            .find_map(|s| name.strip_suffix(s).filter(|f| typed.contains(*f)))
+            .unwrap_or(name);
         assert!(typed.contains(family), "{name} has no # TYPE line");
         out.insert(key.to_string(), v);
     }
@@ -454,7 +457,9 @@ async fn the_router_s_own_refusals_are_json_errors() {
     let (s, e) = get_json(&c, &format!("{base}/no/such/route")).await;
     assert_eq!((s, e["error"]["code"].as_str()), (404, Some("not_found")));
     assert!(body_err(&e).is_empty());
-    for (method, path) in [(reqwest::Method::PUT, "/v1/jobs"), (reqwest::Method::POST, "/healthz"), (reqwest::Method::DELETE, "/v1/workers")] {
+    for (method, path) in
+        [(reqwest::Method::PUT, "/v1/jobs"), (reqwest::Method::POST, "/healthz"), (reqwest::Method::DELETE, "/v1/workers")]
+    {
         let (s, e) = json_of(c.request(method.clone(), format!("{base}{path}")).send().await.unwrap()).await;
         assert_eq!((s, e["error"]["code"].as_str()), (405, Some("method_not_allowed")), "{method} {path}: {e}");
         assert!(body_err(&e).is_empty());

@@ -12,8 +12,8 @@
 
 use hemifarm_render::RenderSettings;
 use serde::{Deserialize, Serialize};
-use utoipa::openapi::schema::{Object, ObjectBuilder, Schema, SchemaType, Type};
 use utoipa::openapi::RefOr;
+use utoipa::openapi::schema::{Object, ObjectBuilder, Schema, SchemaType, Type};
 use utoipa::{PartialSchema, ToSchema};
 
 /// A submission's `priority` and the body of `POST /v1/jobs/{id}/priority`: within this range.
@@ -100,9 +100,7 @@ pub struct SubmitSettings;
 
 impl PartialSchema for SubmitSettings {
     fn schema() -> RefOr<Schema> {
-        let RefOr::T(Schema::Object(mut obj)) = RenderSettings::schema() else {
-            unreachable!("RenderSettings derives an object schema")
-        };
+        let RefOr::T(Schema::Object(mut obj)) = RenderSettings::schema() else { unreachable!("RenderSettings derives an object schema") };
         let int = |min: i64, max: i64, description: &str| -> Object {
             ObjectBuilder::new()
                 .schema_type(SchemaType::from_iter([Type::Integer, Type::Null]))
@@ -116,7 +114,9 @@ impl PartialSchema for SubmitSettings {
         obj.properties.insert("tile_size".into(), RefOr::T(Schema::Object(tile)));
         let priority = int(*PRIORITY_RANGE.start(), *PRIORITY_RANGE.end(), "Higher first; FIFO within a priority (default 0).");
         obj.properties.insert("priority".into(), RefOr::T(Schema::Object(priority)));
-        obj.description = Some("Render settings plus the job's tile_size and priority; every field is optional and unknown fields are refused (422).".into());
+        obj.description = Some(
+            "Render settings plus the job's tile_size and priority; every field is optional and unknown fields are refused (422).".into(),
+        );
         RefOr::T(Schema::Object(obj))
     }
 }

@@ -4,8 +4,8 @@
 //! is not a broken one), which is why it lives apart from the failure policy.
 
 use super::Scheduler;
-use crate::job::{TileState, now_unix};
 use super::ready_key;
+use crate::job::{TileState, now_unix};
 use std::time::Instant;
 
 impl Scheduler {

@@ -1,15 +1,15 @@
 //! What the scheduler's unit tests share: a farm in a temporary data dir with the tiny scene
 //! stored, fake worker sessions, and helpers that wait for the messages a worker would get.
 
+use crate::farm::{Farm, Limits, NewJob};
 pub(crate) use crate::job::{JobState, JobStatus};
 pub(crate) use crate::scheduler::{BAR_AFTER, WorkerInfo};
 pub(crate) use hemifarm_proto::v1::{Ack, Assignment, CoordinatorMessage, TileResult, coordinator_message};
-pub(crate) use std::time::{Duration, Instant};
-use crate::farm::{Farm, Limits, NewJob};
 use hemifarm_render::RenderSettings;
 use hemifarm_render::stats::RenderStats;
 use hemifarm_render::tile::channel_names;
 use std::sync::Arc;
+pub(crate) use std::time::{Duration, Instant};
 use tokio::sync::mpsc::UnboundedReceiver;
 
 pub(crate) struct Fixture {

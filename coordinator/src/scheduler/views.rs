@@ -91,8 +91,27 @@ mod tests {
         let (_w, _rx) = f.worker("w1");
         let s = serde_json::to_value(f.status(&id)).unwrap();
         let want = [
-            "attempts", "cache_hit_ratio", "created_at", "elapsed", "error", "eta", "finished_at", "height", "id", "method",
-            "priority", "progress", "rays", "scene", "settings", "spp", "started_at", "state", "tile_size", "tiles", "width",
+            "attempts",
+            "cache_hit_ratio",
+            "created_at",
+            "elapsed",
+            "error",
+            "eta",
+            "finished_at",
+            "height",
+            "id",
+            "method",
+            "priority",
+            "progress",
+            "rays",
+            "scene",
+            "settings",
+            "spp",
+            "started_at",
+            "state",
+            "tile_size",
+            "tiles",
+            "width",
         ];
         assert_eq!(keys(&s), want);
         assert_eq!(keys(&s["tiles"]), ["done", "failed", "queued", "resumed", "running", "total"]);
@@ -102,8 +121,18 @@ mod tests {
         assert!(s["error"].is_null() && s["finished_at"].is_null(), "{s}");
         let w = serde_json::to_value(&f.farm.sched.workers()[0]).unwrap();
         let want = [
-            "busy", "connected_at", "hostname", "id", "leases_expired", "peer", "results_fenced", "session", "slots", "tiles_done",
-            "tiles_failed", "version",
+            "busy",
+            "connected_at",
+            "hostname",
+            "id",
+            "leases_expired",
+            "peer",
+            "results_fenced",
+            "session",
+            "slots",
+            "tiles_done",
+            "tiles_failed",
+            "version",
         ];
         assert_eq!(keys(&w), want);
         assert_eq!((w["id"].as_str(), w["busy"].as_u64()), (Some("w1"), Some(1)));

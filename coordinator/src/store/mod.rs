@@ -17,6 +17,8 @@
 //! The schema is built by numbered steps in [`migrations`] (`PRAGMA user_version`); the
 //! `tiles.bin` files' writing and reading are in [`tiles`].
 
+use crate::job::JobState;
+use hemifarm_render::stats::RenderStats;
 use rusqlite::{Connection, OptionalExtension, params};
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
@@ -24,14 +26,12 @@ use std::fs::{File, OpenOptions};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, mpsc};
-use crate::job::JobState;
-use hemifarm_render::stats::RenderStats;
 
 mod migrations;
 mod priority;
 mod tiles;
-pub use tiles::{read_tile, sync_dir};
 use tiles::write_all_vectored;
+pub use tiles::{read_tile, sync_dir};
 
 pub use crate::job::{JobRecord, TileRecord};
 
@@ -120,7 +120,6 @@ pub struct Store {
     dir: PathBuf,
     tx: mpsc::Sender<Cmd>,
 }
-
 
 impl Store {
     /// Opens (or creates) the store in `dir`, loads every job, and starts the writer. Durable
@@ -515,4 +514,3 @@ impl Writer {
         }
     }
 }
-

@@ -12,10 +12,10 @@ pub mod path;
 
 use crate::bvh::Hit;
 use crate::direct::{sample_light, visible};
-use crate::sampling::{Sampler, stratum_2d};
-use crate::stats::RayCounts;
 use crate::film::Film;
+use crate::sampling::{Sampler, stratum_2d};
 use crate::scene::{Material, MaterialKind, Scene};
+use crate::stats::RayCounts;
 use crate::stats::RenderStats;
 use glam::Vec3A;
 

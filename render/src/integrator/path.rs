@@ -3,21 +3,21 @@
 //! roulette. `max_depth` counts path segments as Mitsuba does: 1 sees emitters only, 2 adds
 //! direct light, 64 (the default) matches the reference.
 
+use super::TileOutput;
 use super::{Interaction, power_heuristic, reflect};
 use crate::bvh::offset_origin;
-use crate::direct::{area_light_pdf, sample_light, visible};
-use crate::sampling::{Frame, Sampler, cosine_hemisphere};
-use crate::scene::{MaterialKind, NO_LIGHT, Scene};
-use super::TileOutput;
 use crate::denoise::aux::{Aux, AuxSum};
+use crate::direct::{area_light_pdf, sample_light, visible};
 use crate::film::Film;
 use crate::rect::Rect;
 use crate::sampling::Stream;
+use crate::sampling::{Frame, Sampler, cosine_hemisphere};
+use crate::scene::{MaterialKind, NO_LIGHT, Scene};
 use crate::settings::RenderSettings;
 use crate::stats::{RayCounts, RenderStats};
-use std::time::Instant;
 use glam::Vec3A;
 use std::f32::consts::FRAC_1_PI;
+use std::time::Instant;
 
 /// Russian roulette starts after this many segments (Mitsuba's rr_depth = 5).
 pub const RR_DEPTH: u32 = 5;
@@ -141,9 +141,7 @@ impl<'a> PathTracer<'a> {
             let is_light = scene.triangles[si.prim as usize].light != NO_LIGHT;
             if le.max_element() > 0.0 && !(depth == 0 && first == FirstSegment::CellExcludingEmission && is_light) {
                 let w = match bsdf_pdf {
-                    Some(pdf) if is_light => {
-                        power_heuristic(pdf, area_light_pdf(scene, si.prim, prev_p, si.p))
-                    }
+                    Some(pdf) if is_light => power_heuristic(pdf, area_light_pdf(scene, si.prim, prev_p, si.p)),
                     _ => 1.0,
                 };
                 l += beta * le * w;

@@ -9,21 +9,21 @@
 //! accessor of the wrong type, an image larger than the texel limits (before decoding).
 
 use super::accessor::{read_floats, read_indices, read_vec3};
-use super::texture::{self, IDENTITY_TRANSFORM, TexRef, Texture, TextureSet};
-use super::{
-    ATTR_COLOR, ATTR_NORMAL, ATTR_TANGENT, ATTR_UV0, ATTR_UV1, AlphaMode, Light, LightSelection, Material, MaterialKind, NO_LIGHT,
-    Scene, SceneError, TriangleInfo, Vertex,
-};
-use crate::bvh::{Bvh, CutoutMaterial, CutoutTriangle, Cutouts};
 use super::animation::{self, Animations, FrameTime};
 use super::limits::{At, Budget, Limits, check_expansion};
+use super::texture::{self, IDENTITY_TRANSFORM, TexRef, Texture, TextureSet};
+use super::{
+    ATTR_COLOR, ATTR_NORMAL, ATTR_TANGENT, ATTR_UV0, ATTR_UV1, AlphaMode, Light, LightSelection, Material, MaterialKind, NO_LIGHT, Scene,
+    SceneError, TriangleInfo, Vertex,
+};
+use crate::bvh::{Bvh, CutoutMaterial, CutoutTriangle, Cutouts};
 use crate::camera::Camera;
 use base64::Engine;
-use gltf::accessor::Dimensions;
 use glam::{Mat3, Mat4, Vec2, Vec3, Vec3A};
+use gltf::accessor::Dimensions;
 use std::collections::{BTreeMap, BTreeSet, HashMap};
-use std::rc::Rc;
 use std::path::Path;
+use std::rc::Rc;
 use std::sync::Arc;
 
 /// KHR_lights_punctual intensities are photometric (candela); radiometric W/sr = cd / 683.
@@ -101,7 +101,8 @@ impl PrimCache {
         if let Some(d) = self.prims.get(&(mesh.index(), prim.index())) {
             return Ok(d.clone());
         }
-        let perr = |msg: String| SceneError::Primitive { mesh: mesh.index(), name: name(mesh.name()).to_string(), primitive: prim.index(), msg };
+        let perr =
+            |msg: String| SceneError::Primitive { mesh: mesh.index(), name: name(mesh.name()).to_string(), primitive: prim.index(), msg };
         let pos_acc = prim.get(&gltf::Semantic::Positions).ok_or_else(|| perr("has no POSITION attribute".into()))?;
         budget.accessor_bytes(pos_acc.index(), pos_acc.count() as u64 * 12)?;
         let positions = read_vec3(&pos_acc, buffers)?;
@@ -189,9 +190,7 @@ pub(super) fn load(
             return Err(node_err(&node, &format!("node hierarchy is deeper than {} levels (limit max_depth)", budget.max_depth())));
         }
         budget.visit(&at)?;
-        let local = pose
-            .and_then(|(a, t)| a.local(&node, t))
-            .unwrap_or_else(|| Mat4::from_cols_array_2d(&node.transform().matrix()));
+        let local = pose.and_then(|(a, t)| a.local(&node, t)).unwrap_or_else(|| Mat4::from_cols_array_2d(&node.transform().matrix()));
         if !local.is_finite() {
             return Err(node_err(&node, "transform is not finite"));
         }
@@ -231,9 +230,9 @@ pub(super) fn load(
                 budget.triangles(&at, (indices.len() / 3) as u64)?;
                 budget.check_time(&at)?;
                 let material = prim.material().index().map(|i| i as u32).unwrap_or(default_material);
-                let emission = materials.get(material as usize).ok_or_else(|| perr(format!("material {material} does not exist")))?.emission;
-                let (attrs, base) =
-                    read_vertex_attributes(&prim, &mesh, &buffers, world, positions.len(), &mut vertices, &mut warnings)?;
+                let emission =
+                    materials.get(material as usize).ok_or_else(|| perr(format!("material {material} does not exist")))?.emission;
+                let (attrs, base) = read_vertex_attributes(&prim, &mesh, &buffers, world, positions.len(), &mut vertices, &mut warnings)?;
                 // A textured emitter is not an area light: its radiance varies over the surface.
                 let group = if emission.max_element() > 0.0 && materials[material as usize].emissive_texture.is_none() {
                     emitter_groups.push(emission);
@@ -558,7 +557,9 @@ fn tex_ref(
         return None; // undecodable: warned about already
     }
     if set > 1 {
-        warnings.push(format!("material {mat} ({mname}): {slot} uses TEXCOORD_{set}; only TEXCOORD_0 and TEXCOORD_1 are read, so it is ignored"));
+        warnings.push(format!(
+            "material {mat} ({mname}): {slot} uses TEXCOORD_{set}; only TEXCOORD_0 and TEXCOORD_1 are read, so it is ignored"
+        ));
         return None;
     }
     Some(TexRef { texture: texture.index() as u32, set: set as u8, transform })
@@ -569,9 +570,10 @@ fn tex_ref(
 fn transform_json(v: Option<&serde_json::Value>) -> Option<(Option<u32>, [f32; 6])> {
     let v = v?;
     let pair = |k: &str, d: [f32; 2]| {
-        v.get(k).and_then(|a| a.as_array()).filter(|a| a.len() == 2).map_or(d, |a| {
-            [a[0].as_f64().unwrap_or(d[0] as f64) as f32, a[1].as_f64().unwrap_or(d[1] as f64) as f32]
-        })
+        v.get(k)
+            .and_then(|a| a.as_array())
+            .filter(|a| a.len() == 2)
+            .map_or(d, |a| [a[0].as_f64().unwrap_or(d[0] as f64) as f32, a[1].as_f64().unwrap_or(d[1] as f64) as f32])
     };
     let rotation = v.get("rotation").and_then(|r| r.as_f64()).unwrap_or(0.0) as f32;
     let tc = v.get("texCoord").and_then(|t| t.as_u64()).map(|t| t as u32);
@@ -613,7 +615,10 @@ fn load_materials(doc: &gltf::Document, textures: &TextureSet, warnings: &mut Ve
         }
         // Textures that only modulate what the model does not render (metallic/roughness,
         // ambient occlusion, which a path tracer computes) are ignored with a note.
-        let ignored = [("metallicRoughnessTexture", pbr.metallic_roughness_texture().is_some() && metallic > 0.0), ("occlusionTexture", m.occlusion_texture().is_some())];
+        let ignored = [
+            ("metallicRoughnessTexture", pbr.metallic_roughness_texture().is_some() && metallic > 0.0),
+            ("occlusionTexture", m.occlusion_texture().is_some()),
+        ];
         for (t, present) in ignored {
             if present {
                 warnings.push(format!("material {i} ({mname}): {t} is not supported and is ignored"));
@@ -628,7 +633,8 @@ fn load_materials(doc: &gltf::Document, textures: &TextureSet, warnings: &mut Ve
         let normal_texture = m.normal_texture().and_then(|t| {
             let tr = transform_json(t.extension_value("KHR_texture_transform"));
             let scale = t.scale();
-            tex_ref("normalTexture", i, &mname, t.texture(), t.tex_coord(), tr, textures, warnings).map(|r| (r, if scale.is_finite() { scale } else { 1.0 }))
+            tex_ref("normalTexture", i, &mname, t.texture(), t.tex_coord(), tr, textures, warnings)
+                .map(|r| (r, if scale.is_finite() { scale } else { 1.0 }))
         });
         let alpha_mode = match m.alpha_mode() {
             gltf::material::AlphaMode::Opaque => AlphaMode::Opaque,
@@ -824,7 +830,8 @@ fn auto_camera(tris: &[RawTriangle]) -> Option<(Camera, Vec3A)> {
 
 fn pick_camera(cameras: &[CameraNode], opts: &LoadOptions, tris: &[RawTriangle], warnings: &mut Vec<String>) -> Result<Camera, SceneError> {
     if cameras.is_empty() && opts.camera.is_none() {
-        let (cam, f) = auto_camera(tris).ok_or_else(|| SceneError::Camera("the scene has no camera and its bounds are degenerate".into()))?;
+        let (cam, f) =
+            auto_camera(tris).ok_or_else(|| SceneError::Camera("the scene has no camera and its bounds are degenerate".into()))?;
         let o = cam.origin;
         warnings.push(format!(
             "the scene has no camera: rendering from an automatic one framing its bounds (from {:.3},{:.3},{:.3} toward {:.3},{:.3},{:.3}, fov {AUTO_YFOV_DEG}°); set one with --look-from X,Y,Z --look-at X,Y,Z [--fov DEG]",

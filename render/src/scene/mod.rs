@@ -11,9 +11,9 @@
 mod accessor;
 pub mod animation;
 mod gltf_load;
+mod limits;
 mod surface;
 pub mod texture;
-mod limits;
 
 use crate::bvh::Bvh;
 use crate::camera::Camera;
@@ -24,8 +24,8 @@ use texture::{TexRef, TextureSet};
 
 pub use animation::{AnimationInfo, FrameTime};
 pub use gltf_load::LoadOptions;
-pub use surface::SurfacePoint;
 pub use limits::Limits;
+pub use surface::SurfacePoint;
 
 /// How a surface scatters light.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -62,7 +62,9 @@ pub struct Material {
 pub enum AlphaMode {
     Opaque,
     /// Transparent where alpha < cutoff.
-    Mask { cutoff: f32 },
+    Mask {
+        cutoff: f32,
+    },
     /// Rendered as a stochastic cut-out: opaque with probability alpha.
     Blend,
 }

@@ -39,7 +39,8 @@ impl Scene {
         } else {
             info.verts.map(|i| &self.vertices[i as usize])
         };
-        let lerp3 = |f: &dyn Fn(&Vertex) -> [f32; 3]| Vec3A::from(f(v[0])) * w[0] + Vec3A::from(f(v[1])) * w[1] + Vec3A::from(f(v[2])) * w[2];
+        let lerp3 =
+            |f: &dyn Fn(&Vertex) -> [f32; 3]| Vec3A::from(f(v[0])) * w[0] + Vec3A::from(f(v[1])) * w[1] + Vec3A::from(f(v[2])) * w[2];
         let uv = |set: u8| -> Vec2 {
             let has = if set == 0 { info.attrs & ATTR_UV0 != 0 } else { info.attrs & ATTR_UV1 != 0 };
             if !has {
@@ -64,11 +65,7 @@ impl Scene {
         }
 
         let ng = info.normal;
-        let mut ns = if info.attrs & ATTR_NORMAL != 0 {
-            lerp3(&|x| x.normal).try_normalize().unwrap_or(ng)
-        } else {
-            ng
-        };
+        let mut ns = if info.attrs & ATTR_NORMAL != 0 { lerp3(&|x| x.normal).try_normalize().unwrap_or(ng) } else { ng };
         if let Some((t, scale)) = &mat.normal_texture {
             let c = lookup(t, false);
             let m = Vec3A::new((2.0 * c.x - 1.0) * scale, (2.0 * c.y - 1.0) * scale, 2.0 * c.z - 1.0);

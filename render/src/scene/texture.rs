@@ -226,7 +226,9 @@ pub fn decode(bytes: &[u8], budget: u64) -> Result<Image, DecodeError> {
             let data = &buf[..out.buffer_size()];
             let n = (out.width as usize) * (out.height as usize);
             let rgba = match out.color_type {
-                png::ColorType::Rgba => data.chunks_exact(out.line_size).flat_map(|r| r[..4 * out.width as usize].iter().copied()).collect(),
+                png::ColorType::Rgba => {
+                    data.chunks_exact(out.line_size).flat_map(|r| r[..4 * out.width as usize].iter().copied()).collect()
+                }
                 png::ColorType::Rgb => expand(data, out.line_size, out.width, 3, |p| [p[0], p[1], p[2], 255]),
                 png::ColorType::GrayscaleAlpha => expand(data, out.line_size, out.width, 2, |p| [p[0], p[0], p[0], p[1]]),
                 png::ColorType::Grayscale => expand(data, out.line_size, out.width, 1, |p| [p[0], p[0], p[0], 255]),
@@ -285,7 +287,10 @@ mod tests {
     use super::*;
 
     fn set(width: u32, height: u32, rgba: Vec<u8>, wrap: Wrap) -> TextureSet {
-        TextureSet { images: vec![Image { width, height, rgba }], textures: vec![Texture { image: 0, wrap_s: wrap, wrap_t: wrap, nearest: false }] }
+        TextureSet {
+            images: vec![Image { width, height, rgba }],
+            textures: vec![Texture { image: 0, wrap_s: wrap, wrap_t: wrap, nearest: false }],
+        }
     }
 
     #[test]

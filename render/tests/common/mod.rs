@@ -1,9 +1,9 @@
 //! Helpers shared by the renderer's integration tests.
 #![allow(dead_code)]
 
-use std::path::PathBuf;
 use hemifarm_render::film::Film;
 use hemifarm_render::{FrameOptions, LoadOptions, RenderSettings, Scene, render_frame};
+use std::path::PathBuf;
 
 pub fn scenes_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/scenes")

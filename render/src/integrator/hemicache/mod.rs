@@ -24,19 +24,19 @@ pub mod projection;
 pub mod walk;
 
 use super::Interaction;
+use super::TileOutput;
+use super::direct_at;
 use super::path::{FirstSegment, PathTracer, Traced};
 use crate::bvh::offset_origin;
-use super::direct_at;
-use crate::denoise::aux::{Aux, AuxSum};
 use crate::camera::Camera;
+use crate::denoise::aux::{Aux, AuxSum};
 use crate::film::Film;
 use crate::integrator::reflect;
+use crate::rect::Rect;
 use crate::sampling::{Frame, Sampler, Stream};
 use crate::scene::{MaterialKind, Scene};
 use crate::settings::{LightRemoval, RenderSettings, ReuseGuard};
 use crate::stats::RenderStats;
-use super::TileOutput;
-use crate::rect::Rect;
 use cache::Cache;
 use glam::{DVec3, Vec3A};
 use hemisphere::CellGrid;
@@ -207,8 +207,7 @@ impl TileState<'_> {
                     }
                     let t0 = Instant::now();
                     let mut ds = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Direct);
-                    let direct =
-                        direct_at(scene, &si, self.settings.shadow_rays_per_sample(), &mut ds, &mut self.stats.rays);
+                    let direct = direct_at(scene, &si, self.settings.shadow_rays_per_sample(), &mut ds, &mut self.stats.rays);
                     self.stats.tracing_seconds += t0.elapsed().as_secs_f64();
                     let shared = self.settings.share_hemispheres.then(|| {
                         self.pixel_hemispheres.iter().find(|(p, n, m, _)| {

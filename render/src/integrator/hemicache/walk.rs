@@ -1,8 +1,8 @@
 //! The order a tile's pixels are visited in (ARCHITECTURE.md invariant 2): locality-preserving, so each
 //! pixel's neighbours on screen were shaded just before it and their points are in the cache.
 
-use crate::settings::Walk;
 use crate::rect::Rect;
+use crate::settings::Walk;
 
 pub fn order(rect: Rect, walk: Walk) -> Vec<(u32, u32)> {
     match walk {
