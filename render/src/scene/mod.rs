@@ -10,7 +10,9 @@
 
 mod accessor;
 pub mod animation;
+mod gltf_lights;
 mod gltf_load;
+mod gltf_materials;
 mod limits;
 mod surface;
 pub mod texture;
