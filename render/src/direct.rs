@@ -111,8 +111,18 @@ pub fn visible(bvh: &Bvh, p: Vec3A, n: Vec3A, s: &LightSample, rays: &mut RayCou
 
 /// The stratified explicit estimate of direct light at a diffuse point: the sum over lights of
 /// ∫ Le V cos θ_x dω (irradiance-like; multiply by ρ/π for radiance), with `per_light` shadow
-/// rays per area light on a jittered grid over its area and one per punctual light.
-pub fn direct_stratified(scene: &Scene, p: Vec3A, n: Vec3A, per_light: u32, sampler: &mut Sampler, rays: &mut RayCounts) -> Vec3A {
+/// rays per area light on a jittered grid over its area and one per punctual light. `cos_x`
+/// gives the cosine at the point for a direction to the light (the shading normal's, or zero
+/// below the geometric surface); `n`, the geometric normal, offsets the shadow rays.
+pub fn direct_stratified(
+    scene: &Scene,
+    p: Vec3A,
+    n: Vec3A,
+    cos_x: impl Fn(Vec3A) -> f32,
+    per_light: u32,
+    sampler: &mut Sampler,
+    rays: &mut RayCounts,
+) -> Vec3A {
     let mut sum = Vec3A::ZERO;
     for light in &scene.lights {
         let n_samples = if light.is_delta() { 1 } else { per_light.max(1) };
@@ -122,7 +132,7 @@ pub fn direct_stratified(scene: &Scene, p: Vec3A, n: Vec3A, per_light: u32, samp
             let Some(s) = sample_light(scene, light, p, u) else {
                 continue;
             };
-            let cos_x = n.dot(s.wi);
+            let cos_x = cos_x(s.wi);
             if cos_x <= 0.0 || !visible(&scene.bvh, p, n, &s, rays) {
                 continue;
             }

@@ -11,9 +11,8 @@ pub mod hemicache;
 pub mod path;
 
 use crate::bvh::Hit;
-use crate::direct::{sample_light, visible};
 use crate::film::Film;
-use crate::sampling::{Sampler, stratum_2d};
+use crate::sampling::Sampler;
 use crate::scene::{Material, MaterialKind, Scene};
 use crate::stats::RayCounts;
 use crate::stats::RenderStats;
@@ -116,24 +115,7 @@ impl Interaction {
 /// with the cosine taken against the shading normal and lights below the geometric surface
 /// skipped ([`Interaction::cos_light`]). On flat faces it is the same estimate, draw for draw.
 pub fn direct_at(scene: &Scene, si: &Interaction, per_light: u32, sampler: &mut Sampler, rays: &mut RayCounts) -> Vec3A {
-    let mut sum = Vec3A::ZERO;
-    for light in &scene.lights {
-        let n_samples = if light.is_delta() { 1 } else { per_light.max(1) };
-        let mut acc = Vec3A::ZERO;
-        for k in 0..n_samples {
-            let u = stratum_2d(k, n_samples, sampler.next_2d());
-            let Some(s) = sample_light(scene, light, si.p, u) else {
-                continue;
-            };
-            let cos_x = si.cos_light(s.wi);
-            if cos_x <= 0.0 || !visible(&scene.bvh, si.p, si.n, &s, rays) {
-                continue;
-            }
-            acc += s.li * (cos_x / s.pdf);
-        }
-        sum += acc / n_samples as f32;
-    }
-    sum
+    crate::direct::direct_stratified(scene, si.p, si.n, |wi| si.cos_light(wi), per_light, sampler, rays)
 }
 
 /// Perfect mirror reflection of `d` about `n`.
