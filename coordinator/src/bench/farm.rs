@@ -33,6 +33,8 @@ pub enum Which {
     Loopback(LoopbackArgs),
     /// The scheduler, store and stitching with in-process fake workers.
     Scheduler(SchedulerArgs),
+    /// The HTTP API with a deep queue: submissions/s, status and list latency, memory.
+    Api(super::api_load::ApiArgs),
 }
 
 #[derive(Args, Debug)]
@@ -77,10 +79,11 @@ pub fn run(cmd: BenchFarmCmd) -> Result<()> {
     match cmd.which {
         Which::Loopback(a) => loopback(a),
         Which::Scheduler(a) => scheduler(a),
+        Which::Api(a) => super::api_load::api(a),
     }
 }
 
-fn sibling_binary(name: &str) -> Result<PathBuf> {
+pub(super) fn sibling_binary(name: &str) -> Result<PathBuf> {
     let exe = std::env::current_exe()?;
     let p = exe.with_file_name(name);
     if !p.exists() {
@@ -89,11 +92,11 @@ fn sibling_binary(name: &str) -> Result<PathBuf> {
     Ok(p)
 }
 
-fn free_port() -> Result<u16> {
+pub(super) fn free_port() -> Result<u16> {
     Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
 }
 
-struct Killed(Child);
+pub(super) struct Killed(pub(super) Child);
 
 impl Drop for Killed {
     fn drop(&mut self) {

@@ -13,10 +13,12 @@
 //! - [`traversal`]: the renderer's BVH queries against bare obvhs on the same rays.
 //! - [`charts`]: plotters SVG and PNG charts.
 //! - [`report`]: `BENCHMARKS.md`, every number from this run's rows.
+//! - [`farm`] and [`api_load`]: `hemifarm bench-farm` (the farm over loopback, the scheduler
+//!   with fake workers, the HTTP API with a deep queue).
 //!
-//! Not here: correctness tests (those live in `worker` and `tests`), and the farm's own
-//! scaling benchmark (the farm branch writes it; the report links it when present).
+//! Not here: correctness tests (those live in `render`, `coordinator` and `tests`).
 
+pub mod api_load;
 pub mod charts;
 pub mod farm;
 pub mod peers;
