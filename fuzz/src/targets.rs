@@ -14,10 +14,17 @@ fn class(prefix: &str, msg: &str) -> String {
     format!("{prefix}: {s}")
 }
 
+/// The loader's options under fuzzing: the default limits except for triangles. The default
+/// twenty million is what a real scene may need and costs ~15 s of CPU and 2 GB to accept (a
+/// 10 KB file instancing the room 2^20 times through a node DAG was the fuzzer's one "slow"
+/// finding of its fourth run); a million keeps every accepted input within the target's
+/// 5 s budget, so "slow" still means a cost that is not linear in what was accepted.
+const FUZZ_LOAD: LoadOptions = LoadOptions { camera: None, max_triangles: 1_000_000 };
+
 /// glTF bytes → scene; an accepted scene's invariants are checked and a 2×2 tile of it is
 /// rendered (1 sample, depth 3), alternating the two integrators.
 pub fn gltf(data: &[u8]) -> String {
-    let scene = match Scene::from_gltf_slice(data, None, &LoadOptions::default()) {
+    let scene = match Scene::from_gltf_slice(data, None, &FUZZ_LOAD) {
         Ok(s) => s,
         Err(e) => return class("refused", &e.to_string()),
     };
