@@ -8,7 +8,7 @@
 //! What it measures is the coordinator's request path (auth, scene validation, the store's
 //! commit per submission, the scheduler lock, JSON), not rendering.
 
-use super::farm::{Killed, free_port, sibling_binary};
+use super::farm::{Killed, free_port, sibling_binary, wait_until_healthy};
 use crate::cli::client::Client;
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -103,15 +103,7 @@ pub fn api(a: ApiArgs) -> Result<()> {
     let name = a.scene.file_name().map_or("scene.gltf".into(), |n| n.to_string_lossy().into_owned());
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     let client = Arc::new(Client::new(&format!("http://127.0.0.1:{port}"), Some(token.to_string()))?);
-    rt.block_on(async {
-        for _ in 0..200 {
-            if client.get("/healthz").await.is_ok() {
-                return Ok(());
-            }
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-        bail!("the coordinator did not start")
-    })?;
+    rt.block_on(wait_until_healthy(&client))?;
 
     // 1. Submissions: every job a distinct seed, so none is a duplicate of another.
     let next = Arc::new(AtomicU32::new(0));

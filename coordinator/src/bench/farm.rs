@@ -96,6 +96,17 @@ pub(super) fn free_port() -> Result<u16> {
     Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
 }
 
+/// Polls `/healthz` until the coordinator answers (10 s at most).
+pub(super) async fn wait_until_healthy(client: &Client) -> Result<()> {
+    for _ in 0..200 {
+        if client.get("/healthz").await.is_ok() {
+            return Ok(());
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    bail!("the coordinator did not start")
+}
+
 pub(super) struct Killed(pub(super) Child);
 
 impl Drop for Killed {
@@ -159,15 +170,7 @@ fn loopback(a: LoopbackArgs) -> Result<()> {
     );
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     let client = Client::new(&format!("http://127.0.0.1:{http_port}"), None)?;
-    rt.block_on(async {
-        for _ in 0..200 {
-            if client.get("/healthz").await.is_ok() {
-                return Ok(());
-            }
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-        bail!("the coordinator did not start")
-    })?;
+    rt.block_on(wait_until_healthy(&client))?;
     let scene_bytes = std::fs::read(&a.scene).with_context(|| format!("cannot read {}", a.scene.display()))?;
     let settings = serde_json::json!({
         "width": a.width, "height": a.height, "spp": a.spp, "method": a.method, "tile_size": a.tile,
