@@ -8,6 +8,8 @@ import tempfile
 
 import numpy as np
 
+import gltf_textures as gt
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))  # repo root (this file is tools/eval/evalcommon.py)
 SCENE_DIR = os.environ.get("EVAL_SCENE_DIR", os.path.join(ROOT, "tests", "scenes"))
@@ -62,7 +64,8 @@ def _node_matrix(n):
 
 
 def load_gltf(path):
-    """Returns dict: meshes=[(positions (N,3) world, tri indices (M,3), material dict, name)],
+    """Returns dict: meshes=[(positions (N,3) world, tri indices (M,3), material dict, name)], attrs=[per mesh:
+    dict count, NORMAL (world, unit), TEXCOORD_0/1, COLOR_0 as float arrays when present], gltf/buffers/dir,
     camera=(4x4 world matrix, yfov, aspect), lights=[(light dict, 4x4)], extras=scene extras."""
     if path.endswith(".glb"):
         data = open(path, "rb").read()
@@ -92,8 +95,19 @@ def load_gltf(path):
         out = np.lib.stride_tricks.as_strided(raw, (a["count"], dt.itemsize * nc), (stride, 1))
         return np.ascontiguousarray(out).view(dt).reshape(a["count"], nc)
 
+    def acc_float(i):
+        """A float attribute; normalized integer accessors (UVs, colours) are mapped to [0, 1]."""
+        a = g["accessors"][i]
+        x = acc(i)
+        if a["componentType"] == 5126:
+            return x.astype(np.float64)
+        if not a.get("normalized", False):
+            raise NotImplementedError("accessor %d: unnormalized integer attribute" % i)
+        return x.astype(np.float64) / float(np.iinfo(x.dtype).max)
+
     lights_def = g.get("extensions", {}).get("KHR_lights_punctual", {}).get("lights", [])
-    out = {"meshes": [], "camera": None, "lights": [], "materials": g.get("materials", [])}
+    out = {"meshes": [], "attrs": [], "camera": None, "lights": [], "materials": g.get("materials", []),
+           "gltf": g, "buffers": buffers, "dir": os.path.dirname(path)}
     sc = g["scenes"][g.get("scene", 0)]
     out["extras"] = sc.get("extras", {})
 
@@ -112,6 +126,15 @@ def load_gltf(path):
                     idx = idx[:, ::-1]
                 mat = g["materials"][p["material"]] if "material" in p else {}
                 out["meshes"].append((pos, idx, mat, g["meshes"][n["mesh"]].get("name", "mesh")))
+                # Vertex attributes for textures and smooth shading (world-space normals).
+                at = {"count": len(pos)}
+                for k in ("NORMAL", "TEXCOORD_0", "TEXCOORD_1", "COLOR_0"):
+                    if k in p["attributes"]:
+                        at[k] = acc_float(p["attributes"][k])
+                if "NORMAL" in at:
+                    nw = at["NORMAL"] @ np.linalg.inv(m[:3, :3])  # inverse transpose, applied to rows
+                    at["NORMAL"] = nw / np.maximum(np.linalg.norm(nw, axis=1, keepdims=True), 1e-30)
+                out["attrs"].append(at)
         if "camera" in n and out["camera"] is None:
             c = g["cameras"][n["camera"]]["perspective"]
             out["camera"] = (m, c["yfov"], c.get("aspectRatio", 1.0))
@@ -156,12 +179,21 @@ def set_variant(prefer=("llvm_ad_rgb", "scalar_rgb")):
     raise RuntimeError("no usable mitsuba variant")
 
 
-def _write_ply(path, pos, idx):
+def _write_ply(path, pos, idx, normals=None, uv=None, colors=None):
+    """Binary PLY; optional per-vertex float normals (nx ny nz), UVs (u v, glTF orientation: Mitsuba's
+    PLY loader keeps v as written) and linear colours (r g b -> Mitsuba's `vertex_color` attribute)."""
+    cols = [("x", pos[:, 0]), ("y", pos[:, 1]), ("z", pos[:, 2])]
+    for names, arr in ((("nx", "ny", "nz"), normals), (("u", "v"), uv), (("r", "g", "b"), colors)):
+        if arr is not None:
+            cols += [(k, arr[:, j]) for j, k in enumerate(names)]
+    vt = np.empty(len(pos), dtype=[(k, "<f4") for k, _ in cols])
+    for k, a in cols:
+        vt[k] = a
     with open(path, "wb") as f:
-        f.write(("ply\nformat binary_little_endian 1.0\nelement vertex %d\nproperty float x\nproperty float y\n"
-                 "property float z\nelement face %d\nproperty list uchar int vertex_indices\nend_header\n"
-                 % (len(pos), len(idx))).encode())
-        f.write(pos.astype("<f4").tobytes())
+        f.write(("ply\nformat binary_little_endian 1.0\nelement vertex %d\n%selement face %d\n"
+                 "property list uchar int vertex_indices\nend_header\n"
+                 % (len(pos), "".join("property float %s\n" % k for k, _ in cols), len(idx))).encode())
+        f.write(vt.tobytes())
         faces = np.empty(len(idx), dtype=[("n", "u1"), ("i", "<i4", 3)])
         faces["n"] = 3
         faces["i"] = idx
@@ -188,19 +220,24 @@ def mitsuba_scene_dict(path, res=None, spp=64, max_depth=MAX_DEPTH, tmpdir=None)
         "film": {"type": "hdrfilm", "width": int(res[0]), "height": int(res[1]), "pixel_format": "rgb",
                  "component_format": "float32", "rfilter": {"type": "box"}, "sample_border": False},
     }
-    for i, (pos, idx, mat, name) in enumerate(s["meshes"]):
+    tx = gt.Textures(s["gltf"], s["buffers"], s["dir"])
+    for i, ((pos, idx, mat, name), at) in enumerate(zip(s["meshes"], s["attrs"])):
+        kind, _, _ = material_params(mat)
+        uv, vcol, refl, rad, op = gt.convert_material(tx, mat, at)
+        if op is False:  # fully cut out (alpha below the cutoff everywhere)
+            continue
         ply = os.path.join(tmpdir, "m%03d.ply" % i)
-        _write_ply(ply, pos, idx)
-        kind, bc, em = material_params(mat)
+        _write_ply(ply, pos, idx, at.get("NORMAL"), uv, vcol)
         if kind == "mirror":
-            bsdf = {"type": "conductor", "material": "none",
-                    "specular_reflectance": {"type": "rgb", "value": bc}}
+            bsdf = {"type": "conductor", "material": "none", "specular_reflectance": refl}
         else:
-            bsdf = {"type": "diffuse", "reflectance": {"type": "rgb", "value": bc}}
-        sh = {"type": "ply", "filename": ply, "face_normals": True,
-              "bsdf": {"type": "twosided", "bsdf": bsdf}}
-        if max(em) > 0:
-            sh["emitter"] = {"type": "area", "radiance": {"type": "rgb", "value": em}}  # front face only
+            bsdf = {"type": "diffuse", "reflectance": refl}
+        bsdf = {"type": "twosided", "bsdf": bsdf}
+        if op is not None:
+            bsdf = {"type": "mask", "opacity": op, "bsdf": bsdf}
+        sh = {"type": "ply", "filename": ply, "face_normals": "NORMAL" not in at, "bsdf": bsdf}
+        if rad is not None:
+            sh["emitter"] = {"type": "area", "radiance": rad}  # front face only
         d["shape_%03d_%s" % (i, name)] = sh
     for i, (l, m) in enumerate(s["lights"]):
         I = (np.array(l.get("color", [1, 1, 1]), float) * l.get("intensity", 1.0) / LUMENS_PER_WATT).tolist()
