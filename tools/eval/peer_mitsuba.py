@@ -7,7 +7,10 @@ renders once untimed (Dr.Jit compiles its kernels for that size) and twice timed
 seed (the same image; the faster time is kept, as the bench does for its own curves), writes the
 image to DIR/<scene>_mitsuba_<spp>spp.exr and prints one CSV row per spp on stdout:
 renderer,variant,scene,width,height,spp,seconds,load_s,warmup_s,exr
-Scoring is left to the bench, so Mitsuba and hemifarm images go through the same metric code.
+Scoring is left to the bench, so Mitsuba and hemifarm images go through the same metric code;
+`--score` instead scores each image against tests/ref/<scene>.exr here (evalcommon.metrics) and
+adds rmse,relmse,flip_ldr,mean_lum_ratio columns (the format of tests/ref/peers/*.csv). Use a
+seed far from the reference's pass seeds (reference.py uses 0, 1, 2, ...), e.g. --seed 1000.
 """
 import argparse
 import os
@@ -25,6 +28,7 @@ def main():
     ap.add_argument("--out", required=True)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--res", type=int, default=None)
+    ap.add_argument("--score", action="store_true", help="score against tests/ref/<scene>.exr")
     a = ap.parse_args()
     import mitsuba as mi
     variant = ec.set_variant()
@@ -34,7 +38,9 @@ def main():
     res = (a.res, a.res) if a.res else None
     scene = mi.load_dict(ec.mitsuba_scene_dict(a.scene, res))
     load_s = time.perf_counter() - t
-    print("renderer,variant,scene,width,height,spp,seconds,load_s,warmup_s,exr")
+    ref = ec.read_exr(os.path.join(ec.REF_DIR, name + ".exr")) if a.score else None
+    print("renderer,variant,scene,width,height,spp,seconds,load_s,warmup_s," +
+          ("rmse,relmse,flip_ldr,mean_lum_ratio" if a.score else "exr"))
     for i, spp in enumerate(int(s) for s in a.spp.split(",")):
         t = time.perf_counter()
         ec.render(scene, spp, a.seed + 1000 + i)
@@ -47,7 +53,13 @@ def main():
         path = os.path.abspath(os.path.join(a.out, "%s_mitsuba_%dspp.exr" % (name, spp)))
         ec.write_exr(path, img)
         h, w = img.shape[:2]
-        print("mitsuba,%s,%s,%d,%d,%d,%.4f,%.3f,%.3f,%s" % (variant or "", name, w, h, spp, dt, load_s, warm, path), flush=True)
+        row = "mitsuba,%s,%s,%d,%d,%d,%.4f,%.3f,%.3f," % (variant or "", name, w, h, spp, dt, load_s, warm)
+        if ref is not None:
+            m = ec.metrics(img, ref)
+            row += ",".join(repr(m[k]) for k in ("rmse", "relmse", "flip_ldr", "mean_lum_ratio"))
+        else:
+            row += path
+        print(row, flush=True)
 
 
 if __name__ == "__main__":
