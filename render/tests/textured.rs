@@ -26,7 +26,12 @@ fn textured_path_matches_mitsuba() {
     let spp = 16;
     let m = score(&RenderSettings { width: Some(256), height: Some(256), spp: Some(spp), ..Default::default() });
     let peer = mitsuba_relmse("peer_textured_mitsuba.csv", "textured", spp);
-    eprintln!("textured path {spp} spp: relMSE {:.5} (Mitsuba {peer:.5}, ratio {:.3}), mean-lum ratio {:.4}", m.relmse, m.relmse / peer, m.mean_lum_ratio);
+    eprintln!(
+        "textured path {spp} spp: relMSE {:.5} (Mitsuba {peer:.5}, ratio {:.3}), mean-lum ratio {:.4}",
+        m.relmse,
+        m.relmse / peer,
+        m.mean_lum_ratio
+    );
     assert!((m.mean_lum_ratio - 1.0).abs() < 0.01, "textured: mean-luminance ratio {}", m.mean_lum_ratio);
     assert!(m.relmse <= 1.3 * peer, "textured: relMSE {} > 1.3 × Mitsuba's {peer}", m.relmse);
 }
