@@ -182,6 +182,12 @@ pub struct RenderSettings {
     /// (stochastic refresh: bounds how long one cached path keeps lighting its neighbours).
     #[cfg_attr(feature = "cli", arg(long, default_value_t = DEFAULT_SETTINGS.refresh))]
     pub refresh: f32,
+    /// Hemicache: a cache point gets one more continuation path every R times it fills a
+    /// cell (0: never), and every pixel that used it takes the point's final mean at the end
+    /// of the tile, so the paths reused most are averaged most (docs/HEMICACHE.md "Reuse-driven
+    /// refinement").
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = DEFAULT_SETTINGS.refine_every))]
+    pub refine_every: u32,
 
     // --- progressive passes (frame level; a tile is rendered for one pass at a time) --------
     /// Independent passes (own seed, own tile-grid offset) averaged into the image (default 1;
@@ -250,6 +256,7 @@ pub const DEFAULT_SETTINGS: RenderSettings = RenderSettings {
     share_hemispheres: true,
     interleave: 3,
     refresh: 0.0,
+    refine_every: 0,
     passes: None,
     target_error: None,
     time_limit: None,
@@ -294,6 +301,7 @@ pub mod limits {
     pub const MAX_SHADOW_RAYS: u32 = 4096;
     pub const MAX_CELL_PATHS: u32 = 1024;
     pub const MAX_INTERLEAVE: u32 = 16;
+    pub const MAX_REFINE_EVERY: u32 = 1 << 20;
     pub const MAX_PASSES: u32 = 65_536;
 }
 use limits::*;
@@ -372,6 +380,9 @@ impl RenderSettings {
         }
         if self.interleave == 0 || self.interleave > MAX_INTERLEAVE {
             return Err(format!("interleave {} must be within 1..={MAX_INTERLEAVE}", self.interleave));
+        }
+        if self.refine_every > MAX_REFINE_EVERY {
+            return Err(format!("refine_every {} must be within 0..={MAX_REFINE_EVERY}", self.refine_every));
         }
         if !(0.0..=1.0).contains(&self.refresh) {
             return Err(format!("refresh {} must be within 0..=1", self.refresh));

@@ -27,6 +27,8 @@ pub struct Cache {
     pub oz: Vec<f32>,
     /// The visibility cluster of that hemisphere centre (the visibility reuse guard).
     pub cluster: Vec<u32>,
+    /// The point's index in the tile's [`super::refine::Points`] (deferred resolution).
+    pub id: Vec<u32>,
 }
 
 impl Cache {
@@ -47,6 +49,7 @@ impl Cache {
             oy: v(),
             oz: v(),
             cluster: vec![0; capacity],
+            id: vec![0; capacity],
         }
     }
 
@@ -64,7 +67,7 @@ impl Cache {
     }
 
     #[inline]
-    pub fn insert(&mut self, p: Vec3A, n: Vec3A, radiance: Vec3A, origin: Vec3A, cluster: u32) {
+    pub fn insert(&mut self, p: Vec3A, n: Vec3A, radiance: Vec3A, origin: Vec3A, cluster: u32, id: u32) {
         if self.capacity == 0 {
             return;
         }
@@ -80,6 +83,7 @@ impl Cache {
         self.oy[i] = origin.y;
         self.oz[i] = origin.z;
         self.cluster[i] = cluster;
+        self.id[i] = id;
         self.head = (self.head + 1) % self.capacity;
         self.len = (self.len + 1).min(self.capacity);
     }
@@ -93,14 +97,14 @@ mod tests {
     fn ring_buffer_evicts_oldest() {
         let mut c = Cache::new(3);
         for i in 0..5 {
-            c.insert(Vec3A::splat(i as f32), Vec3A::Z, Vec3A::ONE, Vec3A::ZERO, 0);
+            c.insert(Vec3A::splat(i as f32), Vec3A::Z, Vec3A::ONE, Vec3A::ZERO, 0, i);
         }
         assert_eq!(c.len(), 3);
         let mut xs: Vec<f32> = (0..3).map(|i| c.point(i).x).collect();
         xs.sort_by(f32::total_cmp);
         assert_eq!(xs, vec![2.0, 3.0, 4.0]);
         let mut z = Cache::new(0);
-        z.insert(Vec3A::ONE, Vec3A::Z, Vec3A::ONE, Vec3A::ZERO, 0);
+        z.insert(Vec3A::ONE, Vec3A::Z, Vec3A::ONE, Vec3A::ZERO, 0, 0);
         assert!(z.is_empty());
     }
 }

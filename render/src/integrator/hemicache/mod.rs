@@ -15,12 +15,14 @@
 //! - [`cache`]: the intersection cache (per tile).
 //! - [`projection`]: cache points → cells, with the reuse guards.
 //! - [`walk`]: the pixel order within a tile.
+//! - [`refine`]: reuse-driven refinement of cached points, resolved at the tile's end.
 //!
 //! Where this departs from the paper, and why, is in `docs/HEMICACHE.md`.
 
 pub mod cache;
 pub mod hemisphere;
 pub mod projection;
+pub mod refine;
 pub mod walk;
 
 use super::Interaction;
@@ -74,8 +76,18 @@ struct TileState<'a> {
     /// each recent cluster, most recent first, and the next fresh id.
     clusters: Vec<(Vec3A, Vec3A, u32)>,
     next_cluster: u32,
-    /// Hemispheres already evaluated for the current pixel: (point, normal, material, indirect).
-    pixel_hemispheres: Vec<(Vec3A, Vec3A, u32, Vec3A)>,
+    /// Hemispheres already evaluated for the current pixel: (point, normal, material, indirect,
+    /// index of its deferred terms in `hemis`).
+    pixel_hemispheres: Vec<(Vec3A, Vec3A, u32, Vec3A, usize)>,
+    /// Deferred resolution (`refine_every` > 0): the tile's points, every hemisphere's terms
+    /// (point id, coefficient) and which pixel each hemisphere enters with what weight.
+    deferred: bool,
+    /// The tile's top-left pixel and width (pixel indices of deferred terms).
+    film_origin: (u32, u32),
+    film_width: u32,
+    points: refine::Points,
+    pool: Vec<(u32, f32)>,
+    hemis: Vec<refine::HemiTerms>,
 }
 
 /// Two camera samples of one pixel share a hemisphere when their hits are on the same
@@ -94,6 +106,9 @@ struct SampleResult {
     hit_fraction: f32,
     /// The denoiser's features of the first diffuse hit (zero if the sample never reaches one).
     aux: Aux,
+    /// Deferred resolution: the hemisphere's entry in `hemis` and the weight (throughput ×
+    /// albedo) its terms enter this sample with.
+    deferred: Option<(usize, Vec3A)>,
 }
 
 pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> TileOutput {
@@ -116,6 +131,12 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
         clusters: Vec::with_capacity(RECENT_CLUSTERS + 1),
         next_cluster: 0,
         pixel_hemispheres: Vec::new(),
+        deferred: settings.refine_every > 0,
+        film_origin: (rect.x, rect.y),
+        film_width: rect.w,
+        points: refine::Points::new(settings.refine_every, settings.light_removal == LightRemoval::Clip),
+        pool: Vec::new(),
+        hemis: Vec::new(),
     };
     let spp = settings.spp();
     let mut film = Film::new(rect, &CHANNELS);
@@ -134,6 +155,20 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
             let (x, y) = (rect.x + kx + i * k, rect.y + ky + j * k);
             st.shade_pixel(&mut film, &camera, x, y, spp, width, height);
         }
+    }
+    if st.deferred {
+        // Every pixel takes the final mean of each point it used (the RGB written so far is
+        // the pixel's own part: emission, direct light, uncached cells).
+        let t = Instant::now();
+        let mut sums: Vec<DVec3> =
+            (0..rect.area()).map(|i| DVec3::from_array([0, 1, 2].map(|c| film.channels[c].data[i] as f64))).collect();
+        refine::resolve(&st.points.values(), &st.pool, &st.hemis, &mut sums);
+        for (i, v) in sums.iter().enumerate() {
+            for (c, x) in v.to_array().into_iter().enumerate() {
+                film.channels[c].data[i] = x as f32;
+            }
+        }
+        st.stats.tracing_seconds += t.elapsed().as_secs_f64();
     }
     let mut stats = st.stats;
     stats.pixels = rect.area() as u64;
@@ -158,6 +193,9 @@ impl TileState<'_> {
             let r = self.sample(o, d, (x, y, s));
             if r.radiance.is_finite() {
                 sum += DVec3::new(r.radiance.x as f64, r.radiance.y as f64, r.radiance.z as f64);
+                if let Some((h, w)) = r.deferred {
+                    self.hemis[h].weight += w / spp as f32;
+                }
             }
             traced += r.cells_traced as u64;
             hit += r.hit_fraction as f64;
@@ -181,7 +219,7 @@ impl TileState<'_> {
         let mut beta = Vec3A::ONE;
         let mut l = Vec3A::ZERO;
         let mut travelled = 0.0f32;
-        let none = |radiance| SampleResult { radiance, cells_traced: 0, hit_fraction: 0.0, aux: Aux::default() };
+        let none = |radiance| SampleResult { radiance, cells_traced: 0, hit_fraction: 0.0, aux: Aux::default(), deferred: None };
         for _ in 0..self.settings.max_depth {
             self.stats.rays.camera += 1;
             let Some(hit) = scene.bvh.intersect(o, d, f32::INFINITY) else {
@@ -210,21 +248,29 @@ impl TileState<'_> {
                     let direct = direct_at(scene, &si, self.settings.shadow_rays_per_sample(), &mut ds, &mut self.stats.rays);
                     self.stats.tracing_seconds += t0.elapsed().as_secs_f64();
                     let shared = self.settings.share_hemispheres.then(|| {
-                        self.pixel_hemispheres.iter().find(|(p, n, m, _)| {
+                        self.pixel_hemispheres.iter().find(|(p, n, m, _, _)| {
                             *m == si.material && n.dot(si.n) > 0.999 && (*p - si.p).length() < SHARE_DISTANCE * travelled
                         })
                     });
-                    let (indirect, traced, hit_fraction) = match shared.flatten() {
-                        Some(&(_, _, _, indirect)) => (indirect, 0, 1.0),
+                    let (indirect, traced, hit_fraction, h) = match shared.flatten() {
+                        Some(&(_, _, _, indirect, h)) => (indirect, 0, 1.0, h),
                         None => {
                             let hs = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Hemisphere);
+                            let start = self.pool.len() as u32;
                             let r = self.hemisphere(&si, hs);
-                            self.pixel_hemispheres.push((si.p, si.n, si.material, r.0));
-                            r
+                            let h = self.hemis.len();
+                            if self.deferred {
+                                let pixel = (key.1 - self.film_origin.1) * self.film_width + (key.0 - self.film_origin.0);
+                                let end = self.pool.len() as u32;
+                                self.hemis.push(refine::HemiTerms { pixel, weight: Vec3A::ZERO, start, end });
+                            }
+                            self.pixel_hemispheres.push((si.p, si.n, si.material, r.0, h));
+                            (r.0, r.1, r.2, h)
                         }
                     };
                     l += beta * si.albedo * (direct * FRAC_1_PI + indirect);
-                    return SampleResult { radiance: l, cells_traced: traced, hit_fraction, aux };
+                    let deferred = self.deferred.then_some((h, beta * si.albedo));
+                    return SampleResult { radiance: l, cells_traced: traced, hit_fraction, aux, deferred };
                 }
             }
         }
@@ -273,14 +319,30 @@ impl TileState<'_> {
             }
         }
         let from_cache = self.sc_count.iter().filter(|&&c| c > 0).count();
-
-        // 3. Trace one jittered ray through every wholly empty super-cell.
-        let mut traced = 0u32;
         let removal = self.settings.light_removal;
         let first = match removal {
             LightRemoval::Exact => FirstSegment::CellExcludingEmission,
             LightRemoval::Clip => FirstSegment::CellIncludingEmission,
         };
+        let scale = 2.0 / n_sc as f32;
+        // Deferred resolution: each cached cell is a term (point, z_c / filled cells of its
+        // super-cell), and every use counts toward the point's refinement.
+        if self.deferred {
+            for &c in &self.buf.touched {
+                let n = self.sc_count[self.cell_supercell[c as usize] as usize];
+                if n == 0 {
+                    continue;
+                }
+                let id = self.cache.id[self.buf.source[c as usize] as usize];
+                self.pool.push((id, self.buf.zc[c as usize] / n as f32 * scale));
+                self.points.use_point(id, &self.tracer, first, &mut self.stats.rays);
+            }
+        }
+        // Uncached values (traced cells that are not cached; all cells without deferral).
+        let mut own = Vec3A::ZERO;
+
+        // 3. Trace one jittered ray through every wholly empty super-cell.
+        let mut traced = 0u32;
         for sc in 0..n_sc {
             if self.sc_count[sc] > 0 {
                 continue;
@@ -296,10 +358,14 @@ impl TileState<'_> {
             let k = self.settings.cell_paths.max(1);
             let mut lc = Vec3A::ZERO;
             let mut first_hit = None;
+            let mut finite_sum = Vec3A::ZERO;
             for i in 0..k {
                 let mut ps = if i == 0 { cs.clone() } else { cs.fork(i as u64) };
                 let t = self.tracer.trace_with(origin, dir, Some(hit), first, &mut ps, &mut self.stats.rays);
                 lc += t.radiance;
+                if t.radiance.is_finite() {
+                    finite_sum += t.radiance;
+                }
                 first_hit = t.first_hit;
             }
             lc /= k as f32;
@@ -313,20 +379,33 @@ impl TileState<'_> {
             self.sc_sum[sc] = lc * local.z;
             self.sc_count[sc] = 1;
             traced += 1;
-            match t.first_hit {
-                // Only Lambertian points are view-independent, so only they are reusable.
-                Some(h) if h.material(self.scene).kind == MaterialKind::Diffuse => self.cache.insert(h.p, h.n, lc, x, cluster),
-                Some(_) => {}
-                // An escaped ray is cached as a point far along its direction, facing back: the
-                // background is the same from everywhere, and a far point loses every cell to
-                // a nearer one. Without it, super-cells straddling an opening are averaged
-                // over their cached (lit) cells only and come out too bright.
-                None => self.cache.insert(x + dir * self.far, -dir, lc, x, cluster),
+            // Only Lambertian points are view-independent, so only they are reusable. An
+            // escaped ray is cached as a point far along its direction, facing back: the
+            // background is the same from everywhere, and a far point loses every cell to a
+            // nearer one. Without it, super-cells straddling an opening are averaged over
+            // their cached (lit) cells only and come out too bright.
+            let cached = match t.first_hit {
+                Some(h) if h.material(self.scene).kind == MaterialKind::Diffuse => Some((h.p, h.n)),
+                Some(_) => None,
+                None => Some((x + dir * self.far, -dir)),
+            };
+            match cached {
+                Some((p, n)) if self.deferred => {
+                    let id = self.points.add(origin, dir, hit, cs, finite_sum, k);
+                    self.cache.insert(p, n, lc, x, cluster, id);
+                    self.pool.push((id, local.z * scale));
+                }
+                Some((p, n)) => self.cache.insert(p, n, lc, x, cluster, 0),
+                None => own += lc * local.z,
             }
         }
         let mut sum = Vec3A::ZERO;
-        for sc in 0..n_sc {
-            sum += self.sc_sum[sc] / self.sc_count[sc] as f32;
+        if self.deferred {
+            sum = own;
+        } else {
+            for sc in 0..n_sc {
+                sum += self.sc_sum[sc] / self.sc_count[sc] as f32;
+            }
         }
         self.stats.tracing_seconds += t1.elapsed().as_secs_f64();
         self.stats.hemispheres += 1;
@@ -334,7 +413,7 @@ impl TileState<'_> {
         self.stats.cells_traced += traced as u64;
         self.stats.supercells_total += n_sc as u64;
         self.stats.supercells_from_cache += from_cache as u64;
-        (sum * (2.0 / n_sc as f32), traced, from_cache as f32 / n_sc as f32)
+        (sum * scale, traced, from_cache as f32 / n_sc as f32)
     }
 
     /// The visibility cluster of the hemisphere at `si`: the most recent cluster whose latest

@@ -25,8 +25,10 @@ pub struct CellBuffer {
     pub best_r2: Vec<f32>,
     /// L_c · z_c of the kept point (or the traced ray).
     pub value: Vec<Vec3A>,
-    /// Which cache entry filled the cell (for the occlusion guard).
+    /// Which cache entry filled the cell (for the occlusion guard and deferred resolution).
     pub source: Vec<u32>,
+    /// z_c of the kept point (the cosine its value is weighted by).
+    pub zc: Vec<f32>,
     /// The cell's closest point failed a reuse guard: it still hides farther points (which it
     /// would occlude), and the cell counts as empty.
     blocked: Vec<bool>,
@@ -44,6 +46,7 @@ impl CellBuffer {
             best_r2: vec![f32::INFINITY; cells],
             value: vec![Vec3A::ZERO; cells],
             source: vec![0; cells],
+            zc: vec![0.0; cells],
             blocked: vec![false; cells],
             touched: Vec::with_capacity(cells),
             key: vec![0.0; cache_capacity],
@@ -60,18 +63,19 @@ impl CellBuffer {
     }
 
     #[inline(always)]
-    pub fn fill(&mut self, c: usize, r2: f32, value: Vec3A, source: u32) {
-        self.fill_or_block(c, r2, value, source, false);
+    pub fn fill(&mut self, c: usize, r2: f32, value: Vec3A, z: f32, source: u32) {
+        self.fill_or_block(c, r2, value, z, source, false);
     }
 
     #[inline(always)]
-    fn fill_or_block(&mut self, c: usize, r2: f32, value: Vec3A, source: u32, blocked: bool) {
+    fn fill_or_block(&mut self, c: usize, r2: f32, value: Vec3A, z: f32, source: u32, blocked: bool) {
         if self.best_r2[c] == f32::INFINITY {
             self.touched.push(c as u32);
         }
         self.best_r2[c] = r2;
         self.value[c] = value;
         self.source[c] = source;
+        self.zc[c] = z;
         self.blocked[c] = blocked;
     }
 
@@ -185,7 +189,7 @@ fn project_vectorised(cache: &Cache, x: Vec3A, f: &Frame, grid: &CellGrid, guard
         let c = grid.cell_index(k, j);
         if r2 < buf.best_r2[c] {
             let v = cache.radiance[i] * buf.z[i];
-            buf.fill_or_block(c, r2, v, i as u32, key < 0.0);
+            buf.fill_or_block(c, r2, v, buf.z[i], i as u32, key < 0.0);
         }
     }
     buf.drop_blocked();
@@ -218,7 +222,7 @@ fn project_scalar(cache: &Cache, x: Vec3A, f: &Frame, grid: &CellGrid, guard: Re
         let c = grid.cell_index(k, j);
         let r2 = r * r;
         if r2 < buf.best_r2[c] {
-            buf.fill_or_block(c, r2, cache.radiance[i] * z, i as u32, !usable);
+            buf.fill_or_block(c, r2, cache.radiance[i] * z, z, i as u32, !usable);
         }
     }
     buf.drop_blocked();
