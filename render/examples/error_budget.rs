@@ -8,7 +8,7 @@
 //! SCENES is comma-separated (room,hall,...), SEEDS the number of independent seeds, and each
 //! VARIANT a comma-separated list of key=value over the defaults of `--method hemicache` at
 //! 256×256: method=path|hemicache, spp, shadow (shadow rays), cellpaths, cap (cache capacity),
-//! tile, cz, cphi, interleave, refresh, refine (refine_every), guard=none|visibility, pass (a pass index instead of
+//! tile, cz, cphi, interleave, refresh, refine (refine_every), strat=0|1 (stratify_interleave), guard=none|visibility, pass (a pass index instead of
 //! seeds: the seeds then become passes 0..SEEDS of seed 0). `default` is the defaults.
 
 use hemifarm_render::film::Film;
@@ -112,6 +112,7 @@ fn parse(variant: &str) -> (RenderSettings, u32, bool) {
             "interleave" => s.interleave = n(),
             "refresh" => s.refresh = v.parse().unwrap(),
             "refine" => s.refine_every = n(),
+            "strat" => s.stratify_interleave = v == "1",
             "guard" => s.reuse_guard = if v == "none" { ReuseGuard::None } else { ReuseGuard::Visibility },
             "pass" => by_pass = v == "1",
             _ => panic!("unknown key {k}"),

@@ -9,7 +9,7 @@
 //!
 //!     cargo run --release -p hemifarm-render --example pass_honesty -- SCENE GROUPS PASSES [key=value...]
 //!
-//! key=value: interleave, refine (refine_every), cellpaths, as in the error_budget example.
+//! key=value: interleave, refine (refine_every), cellpaths, strat (0|1), as in the error_budget example.
 
 use hemifarm_render::film::Film;
 use hemifarm_render::image_metrics::box_downsample;
@@ -41,6 +41,7 @@ fn main() {
             "interleave" => s.interleave = v,
             "refine" => s.refine_every = v,
             "cellpaths" => s.cell_paths = v,
+            "strat" => s.stratify_interleave = v == 1,
             _ => panic!("unknown key {k}"),
         }
     }

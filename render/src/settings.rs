@@ -188,6 +188,11 @@ pub struct RenderSettings {
     /// refinement").
     #[cfg_attr(feature = "cli", arg(long, default_value_t = DEFAULT_SETTINGS.refine_every))]
     pub refine_every: u32,
+    /// Hemicache: with K×K interleaved caches, the ray that fills a super-cell in cache q is
+    /// jittered within stratum q of a K×K split of the super-cell (rotated per super-cell and
+    /// seed), so the K² caches sample each super-cell stratified, not independently.
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = DEFAULT_SETTINGS.stratify_interleave, action = clap::ArgAction::Set))]
+    pub stratify_interleave: bool,
 
     // --- progressive passes (frame level; a tile is rendered for one pass at a time) --------
     /// Independent passes (own seed, own tile-grid offset) averaged into the image (default 1;
@@ -257,6 +262,7 @@ pub const DEFAULT_SETTINGS: RenderSettings = RenderSettings {
     interleave: 3,
     refresh: 0.0,
     refine_every: 0,
+    stratify_interleave: false,
     passes: None,
     target_error: None,
     time_limit: None,

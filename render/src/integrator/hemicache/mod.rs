@@ -86,6 +86,10 @@ struct TileState<'a> {
     film_origin: (u32, u32),
     film_width: u32,
     points: refine::Points,
+    /// Stratified interleaving: the current sub-lattice's index q and the strata per side (K;
+    /// 1 when off).
+    stratum: u32,
+    strata: u32,
     pool: Vec<(u32, f32)>,
     hemis: Vec<refine::HemiTerms>,
 }
@@ -97,6 +101,11 @@ const SHARE_DISTANCE: f32 = 0.01;
 
 /// Recent visibility clusters a new hemisphere may join (one shadow ray each, at most).
 const RECENT_CLUSTERS: usize = 4;
+
+/// A super-cell's salt for the stratum rotation (distinct from the samplers' salts).
+fn mix_supercell(sc: usize) -> u64 {
+    (sc as u64).wrapping_mul(0xd1b5_4a32_d192_ed03) ^ 0x5851_f42d_4c95_7f2d
+}
 
 /// What one camera sample produced.
 struct SampleResult {
@@ -134,6 +143,8 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
         deferred: settings.refine_every > 0,
         film_origin: (rect.x, rect.y),
         film_width: rect.w,
+        stratum: 0,
+        strata: if settings.stratify_interleave { settings.interleave.max(1) } else { 1 },
         points: refine::Points::new(settings.refine_every, settings.light_removal == LightRemoval::Clip),
         pool: Vec::new(),
         hemis: Vec::new(),
@@ -146,6 +157,7 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
     // path leaves is spread over a K-pixel pattern rather than a tile-sized blotch.
     let k = settings.interleave.max(1);
     for (ky, kx) in (0..k.min(rect.h)).flat_map(|ky| (0..k.min(rect.w)).map(move |kx| (ky, kx))) {
+        st.stratum = ky * k + kx;
         if kx > 0 || ky > 0 {
             st.cache = Cache::new(settings.cache_capacity() as usize);
             st.clusters.clear();
@@ -348,7 +360,7 @@ impl TileState<'_> {
                 continue;
             }
             let mut cs = sampler.fork(sc as u64);
-            let (local, _, _) = g.sample_supercell(sc, cs.next_2d());
+            let (local, _, _) = g.sample_supercell(sc, self.stratified(sc, cs.next_2d()));
             let dir = si.to_upper(frame.to_world(local));
             let origin = offset_origin(x, si.n, dir);
             // One cell ray, then `cell_paths` independent continuations from its hit, averaged:
@@ -414,6 +426,20 @@ impl TileState<'_> {
         self.stats.supercells_total += n_sc as u64;
         self.stats.supercells_from_cache += from_cache as u64;
         (sum * scale, traced, from_cache as f32 / n_sc as f32)
+    }
+
+    /// The jitter `u` of a ray through super-cell `sc`, moved into the current sub-lattice's
+    /// stratum of a K×K split of the super-cell. Which stratum a sub-lattice gets is rotated by
+    /// a hash of (seed, super-cell), so every pixel's stratum is uniformly random over seeds
+    /// (unbiased per pixel) while the K² caches of a tile cover each super-cell once.
+    fn stratified(&self, sc: usize, u: glam::Vec2) -> glam::Vec2 {
+        let k = self.strata;
+        if k <= 1 {
+            return u;
+        }
+        let rot = crate::sampling::mix64(self.settings.seed ^ mix_supercell(sc)) % (k * k) as u64;
+        let q = (self.stratum + rot as u32) % (k * k);
+        glam::Vec2::new(((q % k) as f32 + u.x) / k as f32, ((q / k) as f32 + u.y) / k as f32)
     }
 
     /// The visibility cluster of the hemisphere at `si`: the most recent cluster whose latest
