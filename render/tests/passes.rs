@@ -26,13 +26,16 @@ fn relmse_between(a: &Film, b: &Film, reference: &Film) -> f64 {
 /// hemicache passes is within a factor 1.5 of the true variance part of its relMSE.
 ///
 /// The truth is measured without the method's bias (which no estimate from the passes can
-/// see, see docs/HEMICACHE.md): two independent N-pass means A (passes 0..N) and B (passes
-/// N..2N) differ by E|A − B|² = 2 Var(mean of N), so half their relMSE-normalised squared
-/// difference is the true relMSE of an N-pass mean less its bias². The relMSE against the
-/// reference is printed beside it. Rendered at a quarter of the reference's size (64×64)
-/// so 32 passes of every scene stay within about a minute on two idle cores.
+/// see, see docs/HEMICACHE.md): two independent N-pass means A (passes 2iN..(2i+1)N) and B
+/// (the next N) differ by E|A − B|² = 2 Var(mean of N), so half their relMSE-normalised
+/// squared difference is the true relMSE of an N-pass mean less its bias². One pair is a
+/// noisy truth where a few pixels carry the error (the Cornell box's light edge: a single pair
+/// at 16 passes came out at 0.61 of the estimate, the next pair at 1.00), so truth and
+/// estimate are both averaged over every disjoint pair of the 64 passes (16 pairs at 2
+/// passes, 8 at 4, 2 at 16). The relMSE against the reference is printed beside it. Rendered
+/// at a quarter of the reference's size (64×64).
 #[test]
-#[ignore = "14 minutes on a loaded 2-core machine, and it fails on cornell at 16 passes (ratio 1.61, the other 29 cases within 1.5x): run with --ignored; see docs/HEMICACHE.md"]
+#[ignore = "about 30 minutes on a loaded 2-core machine (64 passes of 10 scenes): run with --ignored; see docs/HEMICACHE.md"]
 fn estimated_relmse_is_within_a_factor_1_5_of_the_true_variance_at_2_4_and_16_passes() {
     let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(ref_dir().join("meta.json")).unwrap()).unwrap();
     let mut failures = Vec::new();
@@ -49,20 +52,24 @@ fn estimated_relmse_is_within_a_factor_1_5_of_the_true_variance_at_2_4_and_16_pa
         let (w, h) = (reference.rect.w, reference.rect.h);
         let s = RenderSettings { width: Some(w), height: Some(h), method: Method::Hemicache, ..Default::default() };
         let opts = FrameOptions { threads: 0, tile_size: 32, reverse_order: false };
-        let passes: Vec<Film> = (0..32).map(|p| render_pass(&scene, &s, &opts, p, &|_, _| {}).unwrap().film).collect();
+        let passes: Vec<Film> = (0..64).map(|p| render_pass(&scene, &s, &opts, p, &|_, _| {}).unwrap().film).collect();
         for n in [2usize, 4, 16] {
             let mean = |range: std::ops::Range<usize>| {
                 let mut acc = PassAccumulator::new(Rect { x: 0, y: 0, w, h }, &channel_names(s.method));
                 passes[range].iter().for_each(|f| acc.add(f));
                 acc
             };
-            let (a, b) = (mean(0..n), mean(n..2 * n));
-            let est = a.estimated_relmse().unwrap();
-            let truth = relmse_between(&a.film(), &b.film(), &reference) / 2.0;
-            let against_reference = compare(&a.film(), &reference).unwrap().relmse;
+            let pairs = passes.len() / (2 * n);
+            let (mut est, mut truth, mut against_reference) = (0.0, 0.0, 0.0);
+            for i in 0..pairs {
+                let (a, b) = (mean(2 * i * n..(2 * i + 1) * n), mean((2 * i + 1) * n..(2 * i + 2) * n));
+                est += (a.estimated_relmse().unwrap() + b.estimated_relmse().unwrap()) / (2 * pairs) as f64;
+                truth += relmse_between(&a.film(), &b.film(), &reference) / (2 * pairs) as f64;
+                against_reference += compare(&a.film(), &reference).unwrap().relmse / pairs as f64;
+            }
             let ratio = est / truth;
             eprintln!(
-                "{name:14} {n:2} passes: estimated {est:.6} true variance {truth:.6} ratio {ratio:.3} (relMSE against the reference {against_reference:.6})"
+                "{name:14} {n:2} passes ({pairs} pairs): estimated {est:.6} true variance {truth:.6} ratio {ratio:.3} (relMSE against the reference {against_reference:.6})"
             );
             if !(1.0 / 1.5..=1.5).contains(&ratio) {
                 failures.push(format!("{name} at {n} passes: estimate {est:.6} vs true {truth:.6} (ratio {ratio:.3})"));
