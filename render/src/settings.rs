@@ -190,7 +190,9 @@ pub struct RenderSettings {
     pub refine_every: u32,
     /// Hemicache: with K×K interleaved caches, the ray that fills a super-cell in cache q is
     /// jittered within stratum q of a K×K split of the super-cell (rotated per super-cell and
-    /// seed), so the K² caches sample each super-cell stratified, not independently.
+    /// seed), so the K² caches sample each super-cell stratified, not independently (default
+    /// on: docs/HEMICACHE.md "Stratified interleaved caches"; `--stratify-interleave false` is
+    /// the independent caches of before).
     #[cfg_attr(feature = "cli", arg(long, default_value_t = DEFAULT_SETTINGS.stratify_interleave, action = clap::ArgAction::Set))]
     pub stratify_interleave: bool,
 
@@ -262,7 +264,7 @@ pub const DEFAULT_SETTINGS: RenderSettings = RenderSettings {
     interleave: 3,
     refresh: 0.0,
     refine_every: 0,
-    stratify_interleave: false,
+    stratify_interleave: true,
     passes: None,
     target_error: None,
     time_limit: None,
