@@ -90,6 +90,9 @@ struct TileState<'a> {
     /// 1 when off).
     stratum: u32,
     strata: u32,
+    /// A hash of the tile's corner: the stratum rotation differs between tiles, so the tiles'
+    /// errors are not correlated through one shared rotation per seed.
+    tile_salt: u64,
     pool: Vec<(u32, f32)>,
     hemis: Vec<refine::HemiTerms>,
 }
@@ -144,6 +147,7 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
         film_origin: (rect.x, rect.y),
         film_width: rect.w,
         stratum: 0,
+        tile_salt: crate::sampling::mix64(((rect.x as u64) << 32) | rect.y as u64),
         strata: if settings.stratify_interleave { settings.interleave.max(1) } else { 1 },
         points: refine::Points::new(settings.refine_every, settings.light_removal == LightRemoval::Clip),
         pool: Vec::new(),
@@ -430,14 +434,16 @@ impl TileState<'_> {
 
     /// The jitter `u` of a ray through super-cell `sc`, moved into the current sub-lattice's
     /// stratum of a K×K split of the super-cell. Which stratum a sub-lattice gets is rotated by
-    /// a hash of (seed, super-cell), so every pixel's stratum is uniformly random over seeds
-    /// (unbiased per pixel) while the K² caches of a tile cover each super-cell once.
+    /// a hash of (seed, tile, super-cell), so every pixel's stratum is uniformly random over
+    /// seeds (unbiased per pixel) while the K² caches of a tile cover each super-cell once.
+    /// Without the tile in the hash every tile shared one rotation per seed, and the furnace's
+    /// image mean scattered 40% more between seeds than with independent caches.
     fn stratified(&self, sc: usize, u: glam::Vec2) -> glam::Vec2 {
         let k = self.strata;
         if k <= 1 {
             return u;
         }
-        let rot = crate::sampling::mix64(self.settings.seed ^ mix_supercell(sc)) % (k * k) as u64;
+        let rot = crate::sampling::mix64(self.settings.seed ^ self.tile_salt ^ mix_supercell(sc)) % (k * k) as u64;
         let q = (self.stratum + rot as u32) % (k * k);
         glam::Vec2::new(((q % k) as f32 + u.x) / k as f32, ((q / k) as f32 + u.y) / k as f32)
     }
