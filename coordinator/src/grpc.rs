@@ -1,12 +1,15 @@
-//! The coordinator's gRPC side: one `Work` stream per worker session, and `GetScene`.
-//! It only translates messages; what they mean is the [`Scheduler`]'s business.
+//! The coordinator's gRPC side: one `Work` stream per worker session, and the scene transfer
+//! (`StreamScene`: the stored file read and sent in 1 MiB chunks, so memory stays flat
+//! whatever the scene's size; `GetScene`, the whole file in one message, is kept for workers
+//! that predate the stream and refuses scenes over the message limit). It only translates
+//! messages; what they mean is the [`Scheduler`]'s business.
 
 use crate::farm::Farm;
 use crate::http::auth::{bearer, token_matches};
 use crate::scheduler::WorkerInfo;
 use futures::{Stream, StreamExt};
 use hemifarm_proto::v1::coordinator_server::{Coordinator, CoordinatorServer};
-use hemifarm_proto::v1::{CoordinatorMessage, GetSceneRequest, GetSceneResponse, WorkerMessage, worker_message};
+use hemifarm_proto::v1::{CoordinatorMessage, GetSceneRequest, GetSceneResponse, SceneChunk, WorkerMessage, worker_message};
 use std::pin::Pin;
 use std::sync::Arc;
 use std::time::Duration;
@@ -18,10 +21,28 @@ pub struct WorkerLink {
 }
 
 type WorkStream = Pin<Box<dyn Stream<Item = Result<CoordinatorMessage, Status>> + Send>>;
+type SceneStream = Pin<Box<dyn Stream<Item = Result<SceneChunk, Status>> + Send>>;
+
+/// Chunks read ahead of the worker: enough to keep the connection busy, little memory.
+const CHUNKS_AHEAD: usize = 4;
+
+impl WorkerLink {
+    /// The stored scene's file, opened, and its size; NOT_FOUND names the hash.
+    fn open_scene(&self, hash: &str) -> Result<(std::fs::File, u64), Status> {
+        if hash.len() != 64 || !hash.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return Err(Status::invalid_argument(format!("{hash:?} is not a sha256")));
+        }
+        let path = self.farm.store.scene_path(hash);
+        let file = std::fs::File::open(&path).map_err(|e| Status::not_found(format!("scene {hash}: {e}")))?;
+        let len = file.metadata().map_err(|e| Status::internal(format!("scene {hash}: {e}")))?.len();
+        Ok((file, len))
+    }
+}
 
 #[tonic::async_trait]
 impl Coordinator for WorkerLink {
     type WorkStream = WorkStream;
+    type StreamSceneStream = SceneStream;
 
     async fn work(&self, req: Request<Streaming<WorkerMessage>>) -> Result<Response<WorkStream>, Status> {
         let peer = req.remote_addr().map(|a| a.to_string()).unwrap_or_default();
@@ -57,8 +78,47 @@ impl Coordinator for WorkerLink {
         Ok(Response::new(Box::pin(out)))
     }
 
+    async fn stream_scene(&self, req: Request<GetSceneRequest>) -> Result<Response<SceneStream>, Status> {
+        let hash = req.into_inner().hash;
+        let (file, total_size) = self.open_scene(&hash)?;
+        let (tx, rx) = tokio::sync::mpsc::channel(CHUNKS_AHEAD);
+        // A blocking reader thread: file reads are blocking calls, and a full channel (a slow
+        // worker) simply parks it. A worker that hangs up closes the channel and ends it.
+        tokio::task::spawn_blocking(move || {
+            use std::io::Read;
+            let mut file = std::io::BufReader::with_capacity(hemifarm_proto::SCENE_CHUNK_BYTES, file);
+            let mut offset = 0u64;
+            loop {
+                let mut data = Vec::with_capacity(hemifarm_proto::SCENE_CHUNK_BYTES);
+                let read = (&mut file).take(hemifarm_proto::SCENE_CHUNK_BYTES as u64).read_to_end(&mut data);
+                let msg = match read {
+                    Ok(0) if offset == total_size => return,
+                    Ok(0) => Err(Status::data_loss(format!("scene {hash} ended at byte {offset} of {total_size}"))),
+                    Ok(n) => {
+                        let chunk = SceneChunk { offset, total_size, data };
+                        offset += n as u64;
+                        Ok(chunk)
+                    }
+                    Err(e) => Err(Status::internal(format!("scene {hash}: {e}"))),
+                };
+                let last = msg.is_err();
+                if tx.blocking_send(msg).is_err() || last {
+                    return;
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(tokio_stream::wrappers::ReceiverStream::new(rx))))
+    }
+
     async fn get_scene(&self, req: Request<GetSceneRequest>) -> Result<Response<GetSceneResponse>, Status> {
         let hash = req.into_inner().hash;
+        let (_, len) = self.open_scene(&hash)?;
+        // Leave room for the message's own framing under the limit.
+        if len > (hemifarm_proto::MAX_MESSAGE_BYTES - 1024) as u64 {
+            return Err(Status::resource_exhausted(format!(
+                "scene {hash} is {len} bytes, more than one message may carry; fetch it with StreamScene (a newer worker)"
+            )));
+        }
         let store = self.farm.store.clone();
         let data = tokio::task::spawn_blocking(move || store.read_scene(&hash))
             .await

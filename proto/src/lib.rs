@@ -11,6 +11,10 @@ pub mod v1 {
     tonic::include_proto!("hemifarm.v1");
 }
 
-/// Both ends raise tonic's 4 MiB default to this: a scene travels in one `GetSceneResponse`
-/// and a 512×512 tile of 8 channels is 8 MiB. It matches the HTTP upload limit's default.
+/// Both ends raise tonic's 4 MiB default to this: a 512×512 tile of 8 channels is 8 MiB.
+/// Scenes do not travel in one message (`StreamScene` sends chunks), except through the
+/// deprecated `GetScene`, which refuses scenes larger than this.
 pub const MAX_MESSAGE_BYTES: usize = 256 * 1024 * 1024;
+
+/// The payload of one `SceneChunk`.
+pub const SCENE_CHUNK_BYTES: usize = 1 << 20;

@@ -4,6 +4,7 @@
 //! # Layout
 //! - [`service`]: dial the coordinator, hold the `Work` stream, scene cache by content hash,
 //!   render assigned tiles with [`hemifarm_render::render_tile`], resend unacknowledged results.
+//! - [`scene_fetch`]: a scene's bytes from the coordinator, streamed in chunks, sha256-checked.
 //! - [`health`]: the `/healthz` and `/readyz` endpoint for orchestrators (`--health-listen`).
 //! - [`logging`]: `--log-format text|json`, shared with `hemifarm serve`.
 //!
@@ -11,4 +12,5 @@
 
 pub mod health;
 pub mod logging;
+pub mod scene_fetch;
 pub mod service;

@@ -11,9 +11,7 @@
 //! module, so a tile means the same bytes on both ends.
 
 use hemifarm_proto::v1::coordinator_client::CoordinatorClient;
-use hemifarm_proto::v1::{
-    Assignment, GetSceneRequest, Hello, TileError, TileProgress, TileResult, WorkerMessage, coordinator_message, worker_message,
-};
+use hemifarm_proto::v1::{Assignment, Hello, TileError, TileProgress, TileResult, WorkerMessage, coordinator_message, worker_message};
 use hemifarm_render::scene::{LoadOptions, Scene};
 use hemifarm_render::settings::RenderSettings;
 use hemifarm_render::wire::encode_film;
@@ -313,16 +311,7 @@ async fn scene(shared: &Arc<Shared>, client: &mut Client, hash: &str, camera: Op
     let cell = shared.scene_cell(&(hash.to_string(), camera));
     let scene = cell
         .get_or_try_init(|| async {
-            let bytes = client
-                .get_scene(GetSceneRequest { hash: hash.into() })
-                .await
-                .map_err(|e| format!("cannot fetch scene {hash}: {}", e.message()))?
-                .into_inner()
-                .data;
-            let got = hex::encode(Sha256::digest(&bytes));
-            if got != hash {
-                return Err(format!("scene {hash} arrived with hash {got}"));
-            }
+            let bytes = crate::scene_fetch::fetch(client, hash).await?;
             let opts = LoadOptions { camera: camera.map(|c| c as usize), ..Default::default() };
             let scene = tokio::task::spawn_blocking(move || Scene::from_gltf_slice(&bytes, None, &opts).map(Arc::new))
                 .await

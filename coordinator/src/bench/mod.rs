@@ -11,6 +11,8 @@
 //! - [`score`]: metrics glue — relMSE/RMSE/luminance (the worker's), FLIP, seam bands, CSV rows.
 //! - [`peers`]: peer CSVs and the same-run Mitsuba script.
 //! - [`traversal`]: the renderer's BVH queries against bare obvhs on the same rays.
+//! - [`production`]: generated 1M/5M-triangle textured scenes: load + BVH time, memory per
+//!   triangle and texel, peak RSS, traversal against bare obvhs.
 //! - [`charts`]: plotters SVG and PNG charts.
 //! - [`report`]: `BENCHMARKS.md`, every number from this run's rows.
 //!
@@ -21,6 +23,7 @@ pub mod charts;
 pub mod farm;
 pub mod peers;
 pub mod plan;
+pub mod production;
 pub mod report;
 pub mod runner;
 pub mod score;
@@ -69,6 +72,10 @@ pub struct BenchCmd {
     /// Render threads (0: all cores).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// Run only the production-sized scenes stage (1M and 5M triangles; 20k with --quick):
+    /// OUT/production.csv and OUT/production.md.
+    #[arg(long)]
+    pub only_production: bool,
 }
 
 /// What each stage did; written to OUT/stages.json so CI can check every stage ran.
@@ -106,6 +113,15 @@ impl Stages {
 pub fn run(cmd: BenchCmd) -> Result<()> {
     let started = Instant::now();
     std::fs::create_dir_all(&cmd.out).with_context(|| format!("cannot create {}", cmd.out.display()))?;
+    if cmd.only_production {
+        let plan = plan::Plan::new(&cmd);
+        let rows = production::run(&plan)?;
+        production::write_csv(&cmd.out.join("production.csv"), &rows)?;
+        let command = format!("hemifarm bench --only-production{} --out {}", if cmd.quick { " --quick" } else { "" }, cmd.out.display());
+        std::fs::write(cmd.out.join("production.md"), production::markdown(&rows, &command))?;
+        eprintln!("bench: production done in {:.1} s; results in {}", started.elapsed().as_secs_f64(), cmd.out.display());
+        return Ok(());
+    }
     if !cmd.scene_dir.is_dir() {
         bail!("--scene-dir {} is not a folder (run from the repository root, or pass --scene-dir)", cmd.scene_dir.display());
     }
@@ -200,6 +216,16 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
         })
         .unwrap_or_default();
 
+    // 3b. Production-sized scenes: generated 1M/5M-triangle textured meshes.
+    let production = stages
+        .record("production", || {
+            let p = production::run(&plan)?;
+            production::write_csv(&cmd.out.join("production.csv"), &p)?;
+            let n = p.len();
+            Ok((p, format!("{n} sizes → production.csv")))
+        })
+        .unwrap_or_default();
+
     // 4. Charts.
     let farm = match &cmd.farm_csv {
         Some(p) => stages.record("farm", || {
@@ -231,6 +257,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
             rows: &rows,
             peers: &peer_rows,
             traversal: &trav,
+            production: &production,
             charts: &chart_list,
             stages: &stage_snapshot,
             machine_before: &machine_before,

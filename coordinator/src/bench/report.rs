@@ -48,6 +48,7 @@ pub struct Input<'a> {
     pub rows: &'a [Row],
     pub peers: &'a [PeerRow],
     pub traversal: &'a [TraversalRow],
+    pub production: &'a [super::production::ProductionRow],
     pub charts: &'a [Chart],
     pub stages: &'a [StageRecord],
     pub machine_before: &'a Machine,
@@ -634,6 +635,12 @@ renders (ours and Mitsuba's) are each timed twice and the faster time kept. Othe
             sig(t.rays_per_second / 1e6, 3),
             sig(t.overhead, 3)
         );
+    }
+
+    // --- production-sized scenes ----------------------------------------------------------------
+    if !i.production.is_empty() {
+        s.push('\n');
+        s.push_str(&super::production::markdown(i.production, "this run's production stage"));
     }
 
     // --- stages -------------------------------------------------------------------------------

@@ -40,7 +40,7 @@ pub struct TraversalRow {
     pub repeats: usize,
 }
 
-struct TestRay {
+pub(super) struct TestRay {
     origin: Vec3A,
     dir: Vec3A,
     /// For the occlusion query: just short of the closest hit (an unoccluded shadow segment,
@@ -49,7 +49,7 @@ struct TestRay {
 }
 
 /// Camera rays through pixel centres and one cosine bounce off each hit's front side.
-fn make_rays(bvh: &Bvh, cam: &Camera, size: u32) -> Vec<TestRay> {
+pub(super) fn make_rays(bvh: &Bvh, cam: &Camera, size: u32) -> Vec<TestRay> {
     let mut rays = Vec::with_capacity((size * size * 2) as usize);
     let mut bounces = Vec::new();
     for y in 0..size {
@@ -152,7 +152,7 @@ fn bare(bvh: &Bvh, rays: &[Ray], closest: bool) -> f32 {
     acc
 }
 
-fn measure(scene: &str, bvh: &Bvh, rays: &[TestRay], repeats: usize) -> Vec<TraversalRow> {
+pub(super) fn measure(scene: &str, bvh: &Bvh, rays: &[TestRay], repeats: usize) -> Vec<TraversalRow> {
     let pre: Vec<Ray> = rays.iter().map(|r| Ray::new(r.origin, r.dir, 0.0, f32::INFINITY)).collect();
     let pre_occ: Vec<Ray> = rays.iter().map(|r| Ray::new(r.origin, r.dir, 0.0, r.tmax_occ)).collect();
     let blocks = rays.len().div_ceil(BLOCK);

@@ -117,34 +117,13 @@ fn farm_unsupported(s: &RenderSettings) -> Option<&'static str> {
         (status = 422, description = "Bad settings (unknown field, out of range, over a limit) or a scene that does not load.", body = ErrorBody),
     ))]
 async fn submit(State(farm): State<Arc<Farm>>, form: Result<Multipart, MultipartRejection>) -> ApiResult<(StatusCode, Json<JobStatus>)> {
-    let mut form = form?;
     let limit = farm.limits.max_upload_bytes;
-    let mut scene: Option<Vec<u8>> = None;
-    let mut settings: Option<Vec<u8>> = None;
-    while let Some(field) = form.next_field().await.map_err(|e| ApiError::multipart(e, limit))? {
-        let name = field.name().unwrap_or("").to_string();
-        let bytes = field.bytes().await.map_err(|e| ApiError::multipart(e, limit))?;
-        match name.as_str() {
-            "scene" => scene = Some(bytes.to_vec()),
-            "settings" => settings = Some(bytes.to_vec()),
-            other => {
-                return Err(RequestError::BadRequest(format!(
-                    "unknown part {other:?}: the parts are 'scene' (.gltf or .glb) and 'settings' (JSON)"
-                ))
-                .into());
-            }
-        }
-    }
-    let Some(scene_bytes) = scene else {
+    // The scene streams to a temporary file while it is hashed (http/upload.rs).
+    let upload = crate::http::upload::read_form(form?, &farm.store.upload_dir(), limit).await?;
+    let settings = upload.settings;
+    let Some(staged) = upload.scene else {
         return Err(RequestError::BadRequest("the 'scene' part (a .gltf or .glb file) is missing".into()).into());
     };
-    if scene_bytes.len() > limit {
-        return Err(RequestError::TooLarge(format!(
-            "the scene is {} bytes; this farm's limit is {limit} (--max-upload-mb)",
-            scene_bytes.len()
-        ))
-        .into());
-    }
     let (settings, tile_size, priority) = parse_settings(settings.as_deref())?;
     if settings.spp() > farm.limits.max_spp {
         return Err(RequestError::InvalidSettings(format!(
@@ -160,12 +139,13 @@ async fn submit(State(farm): State<Arc<Farm>>, form: Result<Multipart, Multipart
     let opts = LoadOptions { camera: settings.camera.map(|c| c as usize), max_triangles: farm.limits.max_triangles };
     let store = farm.store.clone();
     let checked = tokio::task::spawn_blocking(move || {
-        let scene = Scene::from_gltf_slice(&scene_bytes, None, &opts)?;
-        Ok::<_, hemifarm_render::SceneError>((scene, scene_bytes))
+        let bytes = std::fs::read(staged.file.path()).map_err(|e| RequestError::Storage(format!("cannot read the staged upload: {e}")))?;
+        let scene = Scene::from_gltf_slice(&bytes, None, &opts).map_err(|e| RequestError::InvalidScene(e.to_string()))?;
+        Ok::<_, RequestError>((scene, staged))
     })
     .await
     .map_err(|_| RequestError::InvalidScene("the scene loader failed on this file".into()))?;
-    let (scene, scene_bytes) = checked.map_err(|e| RequestError::InvalidScene(e.to_string()))?;
+    let (scene, staged) = checked?;
     let (width, height) = settings.resolve_size(&scene);
     let pixels = width as u64 * height as u64;
     if pixels > farm.limits.max_pixels {
@@ -175,7 +155,8 @@ async fn submit(State(farm): State<Arc<Farm>>, form: Result<Multipart, Multipart
         ))
         .into());
     }
-    let hash = tokio::task::spawn_blocking(move || store.put_scene(&scene_bytes))
+    let hash = staged.hash.clone();
+    tokio::task::spawn_blocking(move || store.put_scene_file(staged.file, &staged.hash))
         .await
         .map_err(|_| RequestError::Internal("scene store panicked".into()))?
         .map_err(|e| RequestError::Storage(format!("cannot store the scene: {e}")))?;

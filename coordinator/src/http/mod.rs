@@ -21,6 +21,7 @@ pub mod ops;
 #[cfg(test)]
 mod tests;
 pub mod types;
+pub mod upload;
 
 use crate::farm::Farm;
 use crate::http::error::{ApiError, RequestError};

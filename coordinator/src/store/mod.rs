@@ -52,6 +52,17 @@ pub enum StoreError {
     Migration(#[from] migrations::MigrationError),
 }
 
+/// Deletes uploads a crashed coordinator left staged (best effort: a file that cannot be
+/// removed is only wasted space).
+fn remove_staged_uploads(scenes: &Path) {
+    let Ok(entries) = std::fs::read_dir(scenes) else { return };
+    for e in entries.flatten() {
+        if e.file_name().to_string_lossy().starts_with(".upload-") {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
+
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
     move |source| StoreError::Io { path: path.display().to_string(), source }
 }
@@ -129,6 +140,7 @@ impl Store {
             let p = dir.join(sub);
             std::fs::create_dir_all(&p).map_err(io_err(&p))?;
         }
+        remove_staged_uploads(&dir.join("scenes"));
         let db = dir.join("hemifarm.sqlite");
         let mut conn = Connection::open(&db)?;
         conn.pragma_update(None, "journal_mode", "WAL")?;
@@ -174,21 +186,42 @@ impl Store {
         self.job_dir(id).join("result.exr")
     }
 
-    /// Stores a scene under its sha256 (written to a temporary name, synced, renamed, so a
-    /// crash never leaves a truncated scene under a valid hash). Returns the hash.
+    /// Where uploads are staged before [`Store::put_scene_file`]: the scene folder itself, so
+    /// storing one is a rename. Staged files start with `.upload-`; left-overs of a crash are
+    /// removed at [`Store::open`].
+    pub fn upload_dir(&self) -> PathBuf {
+        self.dir.join("scenes")
+    }
+
+    /// Stores a scene under its sha256 (written to a unique temporary name, synced, renamed,
+    /// so a crash never leaves a truncated scene under a valid hash, and concurrent stores of
+    /// the same scene never share a file). Returns the hash.
     pub fn put_scene(&self, bytes: &[u8]) -> Result<String, StoreError> {
         let hash = hex::encode(Sha256::digest(bytes));
-        let path = self.scene_path(&hash);
-        if path.exists() {
+        if self.scene_path(&hash).exists() {
             return Ok(hash);
         }
-        let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-        let mut f = File::create(&tmp).map_err(io_err(&tmp))?;
-        f.write_all(bytes).map_err(io_err(&tmp))?;
-        f.sync_all().map_err(io_err(&tmp))?;
-        std::fs::rename(&tmp, &path).map_err(io_err(&path))?;
-        sync_dir(&self.dir.join("scenes"))?;
+        let dir = self.upload_dir();
+        let mut tmp = tempfile::Builder::new().prefix(".upload-").suffix(".tmp").tempfile_in(&dir).map_err(io_err(&dir))?;
+        let tmp_path = tmp.path().to_path_buf();
+        tmp.write_all(bytes).map_err(io_err(&tmp_path))?;
+        self.put_scene_file(tmp, &hash)?;
         Ok(hash)
+    }
+
+    /// Stores a staged upload (a file in [`Store::upload_dir`]) whose sha256 is `hash`:
+    /// synced, then renamed into place. When the scene is already stored the staged file is
+    /// simply deleted; when two requests store the same scene at once, the second rename
+    /// replaces identical bytes, atomically.
+    pub fn put_scene_file(&self, staged: tempfile::NamedTempFile, hash: &str) -> Result<(), StoreError> {
+        let path = self.scene_path(hash);
+        if path.exists() {
+            return Ok(());
+        }
+        staged.as_file().sync_all().map_err(io_err(staged.path()))?;
+        staged.persist(&path).map_err(|e| StoreError::Io { path: path.display().to_string(), source: e.error })?;
+        sync_dir(&self.upload_dir())?;
+        Ok(())
     }
 
     pub fn read_scene(&self, hash: &str) -> Result<Vec<u8>, StoreError> {

@@ -30,7 +30,7 @@ pub(super) fn load_textures(
         let iname = name(img.name()).to_string();
         let ierr = |msg: String| SceneError::Image { image: img.index(), name: iname.clone(), msg };
         if !used.contains(&img.index()) {
-            set.images.push(texture::Image { width: 0, height: 0, rgba: Vec::new() });
+            set.images.push(texture::Image::empty());
             continue;
         }
         let bytes: Result<Vec<u8>, String> = match img.source() {
@@ -56,7 +56,7 @@ pub(super) fn load_textures(
             Err(texture::DecodeError::TooLarge(msg)) => return Err(ierr(msg)),
             Err(texture::DecodeError::Invalid(msg)) => {
                 warnings.push(format!("image {} ({iname}): {msg}; textures using it are ignored (constant factors used)", img.index()));
-                set.images.push(texture::Image { width: 0, height: 0, rgba: Vec::new() });
+                set.images.push(texture::Image::empty());
             }
         }
     }

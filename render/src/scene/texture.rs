@@ -12,8 +12,18 @@
 //! Decompression bombs: an image's size is read from its header and refused before any pixel
 //! is decoded when it exceeds [`MAX_IMAGE_TEXELS`], or when the scene's images together would
 //! exceed [`MAX_TOTAL_TEXELS`].
+//!
+//! Decoded once per process: [`decode`] keys each decoded image by the sha256 of its encoded
+//! bytes and hands out the same shared pixels (`Arc<[u8]>`) while any loaded scene still
+//! holds them. A worker builds a scene once per (scene, camera) and, with animation, per
+//! frame; every such build shares one copy of each texture instead of decoding it again and
+//! holding it again. The cache keeps only weak references, so it never keeps an image alive
+//! after the last scene using it is dropped.
 
 use glam::{Vec2, Vec4};
+use sha2::{Digest, Sha256};
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, OnceLock, Weak};
 
 /// Largest image accepted: 8192 × 8192 texels (256 MiB as RGBA8).
 pub const MAX_IMAGE_TEXELS: u64 = 1 << 26;
@@ -21,11 +31,19 @@ pub const MAX_IMAGE_TEXELS: u64 = 1 << 26;
 pub const MAX_TOTAL_TEXELS: u64 = 1 << 28;
 
 /// A decoded image, 8-bit RGBA, rows top to bottom (glTF's UV origin is the top-left corner).
+/// The pixels are shared between every scene that uses the same encoded image.
 #[derive(Clone)]
 pub struct Image {
     pub width: u32,
     pub height: u32,
-    pub rgba: Vec<u8>,
+    pub rgba: Arc<[u8]>,
+}
+
+impl Image {
+    /// The 0×0 placeholder for an image that is not used or did not decode.
+    pub fn empty() -> Image {
+        Image { width: 0, height: 0, rgba: Arc::from(Vec::new()) }
+    }
 }
 
 impl std::fmt::Debug for Image {
@@ -195,16 +213,48 @@ pub enum DecodeError {
     Invalid(String),
 }
 
+/// Images decoded so far, by the sha256 of their encoded bytes: (width, height, pixels).
+type DecodedCache = Mutex<HashMap<[u8; 32], (u32, u32, Weak<[u8]>)>>;
+
+fn decoded_cache() -> &'static DecodedCache {
+    static CACHE: OnceLock<DecodedCache> = OnceLock::new();
+    CACHE.get_or_init(Default::default)
+}
+
 /// Decodes a PNG or JPEG into RGBA8, refusing it from its header when it has more than
-/// `budget` texels (the smaller of the per-image limit and what the scene has left).
+/// `budget` texels (the smaller of the per-image limit and what the scene has left). An image
+/// whose bytes were decoded before and are still held by some scene is not decoded again:
+/// its pixels are shared.
 pub fn decode(bytes: &[u8], budget: u64) -> Result<Image, DecodeError> {
-    let too_big = |w: u64, h: u64| {
-        DecodeError::TooLarge(format!(
-            "is {w}×{h} = {} texels, more than the {} allowed (at most {MAX_IMAGE_TEXELS} per image and {MAX_TOTAL_TEXELS} per scene)",
-            w * h,
-            budget
-        ))
-    };
+    let key: [u8; 32] = Sha256::digest(bytes).into();
+    let cached = decoded_cache().lock().unwrap().get(&key).and_then(|(w, h, px)| Some((*w, *h, px.upgrade()?)));
+    if let Some((width, height, rgba)) = cached {
+        if width as u64 * height as u64 > budget {
+            return Err(too_large(width as u64, height as u64, budget));
+        }
+        return Ok(Image { width, height, rgba });
+    }
+    let img = decode_uncached(bytes, budget)?;
+    let mut cache = decoded_cache().lock().unwrap();
+    // Another load may have decoded the same bytes meanwhile: keep one copy, theirs.
+    if let Some(rgba) = cache.get(&key).and_then(|(_, _, px)| px.upgrade()) {
+        return Ok(Image { rgba, ..img });
+    }
+    cache.retain(|_, (_, _, px)| px.strong_count() > 0);
+    cache.insert(key, (img.width, img.height, Arc::downgrade(&img.rgba)));
+    Ok(img)
+}
+
+fn too_large(w: u64, h: u64, budget: u64) -> DecodeError {
+    DecodeError::TooLarge(format!(
+        "is {w}×{h} = {} texels, more than the {} allowed (at most {MAX_IMAGE_TEXELS} per image and {MAX_TOTAL_TEXELS} per scene)",
+        w * h,
+        budget
+    ))
+}
+
+fn decode_uncached(bytes: &[u8], budget: u64) -> Result<Image, DecodeError> {
+    let too_big = |w: u64, h: u64| too_large(w, h, budget);
     match sniff(bytes) {
         Some(Format::Png) => {
             let mut dec = png::Decoder::new(std::io::Cursor::new(bytes));
@@ -279,7 +329,7 @@ fn finish(width: u32, height: u32, rgba: Vec<u8>, n: usize) -> Result<Image, Str
     if rgba.len() != 4 * n {
         return Err(format!("decoded to {} bytes, expected {} for {width}×{height}", rgba.len(), 4 * n));
     }
-    Ok(Image { width, height, rgba })
+    Ok(Image { width, height, rgba: rgba.into() })
 }
 
 #[cfg(test)]
@@ -288,7 +338,7 @@ mod tests {
 
     fn set(width: u32, height: u32, rgba: Vec<u8>, wrap: Wrap) -> TextureSet {
         TextureSet {
-            images: vec![Image { width, height, rgba }],
+            images: vec![Image { width, height, rgba: rgba.into() }],
             textures: vec![Texture { image: 0, wrap_s: wrap, wrap_t: wrap, nearest: false }],
         }
     }
@@ -334,5 +384,47 @@ mod tests {
         let r = TexRef { texture: 0, set: 0, transform: transform_matrix([0.0, 0.0], std::f32::consts::FRAC_PI_2, [1.0, 1.0]) };
         let uv = r.uv(Vec2::new(1.0, 0.0));
         assert!((uv - Vec2::new(0.0, -1.0)).length() < 1e-6, "{uv}");
+    }
+
+    fn png(w: u32, h: u32, rgba: &[u8]) -> Vec<u8> {
+        let mut out = Vec::new();
+        let mut enc = png::Encoder::new(&mut out, w, h);
+        enc.set_color(png::ColorType::Rgba);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut wr = enc.write_header().unwrap();
+        wr.write_image_data(rgba).unwrap();
+        wr.finish().unwrap();
+        out
+    }
+
+    #[test]
+    fn the_same_image_is_decoded_once_while_it_is_held() {
+        // Bytes no other test decodes (the cache is per process).
+        let bytes = png(3, 1, &[1, 2, 3, 255, 4, 5, 6, 255, 7, 8, 9, 254]);
+        let a = decode(&bytes, MAX_IMAGE_TEXELS).unwrap();
+        let b = decode(&bytes, MAX_IMAGE_TEXELS).unwrap();
+        assert!(Arc::ptr_eq(&a.rgba, &b.rgba), "a second decode must share the first one's pixels");
+        assert_eq!((b.width, b.height, &b.rgba[..4]), (3, 1, &[1u8, 2, 3, 255][..]));
+        // A hit still answers to the caller's budget.
+        assert!(matches!(decode(&bytes, 2), Err(DecodeError::TooLarge(_))));
+        // Once nothing holds it, it is decoded afresh (the cache holds no pixels itself).
+        let weak = Arc::downgrade(&a.rgba);
+        drop((a, b));
+        assert!(weak.upgrade().is_none(), "the cache must not keep pixels alive");
+        let c = decode(&bytes, MAX_IMAGE_TEXELS).unwrap();
+        assert_eq!(&c.rgba[8..12], &[7, 8, 9, 254]);
+    }
+
+    #[test]
+    fn scenes_built_twice_share_their_decoded_textures() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/scenes/textured.gltf");
+        let opts = crate::scene::LoadOptions::default();
+        let a = crate::scene::Scene::load(&path, &opts).unwrap();
+        let b = crate::scene::Scene::load(&path, &opts).unwrap();
+        let used: Vec<_> = a.textures.images.iter().zip(&b.textures.images).filter(|(x, _)| x.width > 0).collect();
+        assert!(!used.is_empty(), "textured.gltf has decoded images");
+        for (x, y) in used {
+            assert!(Arc::ptr_eq(&x.rgba, &y.rgba), "an image was decoded twice");
+        }
     }
 }
