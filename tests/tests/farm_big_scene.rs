@@ -136,3 +136,36 @@ fn the_upload_limit_is_counted_as_bytes_arrive_and_answers_a_json_413() {
     let (stored, other) = scene_files(&dir.path().join("data"));
     assert_eq!((stored.len(), other.len()), (1, 0), "{stored:?} {other:?}");
 }
+
+/// `hemifarm bench --only-production --quick` keeps the production-sized scenes' code path
+/// alive at a small size: the CSV is well-formed and its numbers are consistent (ratios and
+/// identities, never timings against a threshold).
+#[test]
+fn bench_production_quick_writes_consistent_measurements() {
+    let dir = TempDir::new("bench-production");
+    let out = dir.path().join("out");
+    let o = std::process::Command::new(hemifarm_e2e::bin("hemifarm"))
+        .current_dir(hemifarm_e2e::repo_root())
+        .args(["bench", "--only-production", "--quick", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "bench --only-production failed:\n{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(out.join("production.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap()).collect()).collect();
+    assert_eq!(rows.len(), 1, "{text}");
+    let col = |name: &str| rows[0][header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}"))];
+    assert!(col("triangles") >= 20_000.0, "{text}");
+    assert_eq!(col("texels"), 256.0 * 256.0);
+    assert_eq!(col("bytes_per_texel"), 4.0, "RGBA8");
+    assert!(col("file_bytes") > col("triangles") * 4.0, "{text}");
+    assert!(col("peak_rss") >= col("rss_after") && col("rss_after") > 0.0, "{text}");
+    assert!(col("bytes_per_triangle") > 0.0, "{text}");
+    for c in ["load_seconds", "bvh_seconds", "render_seconds", "closest_overhead", "occluded_overhead"] {
+        assert!(col(c).is_finite() && col(c) > 0.0, "{c}: {text}");
+    }
+    let md = std::fs::read_to_string(out.join("production.md")).unwrap();
+    assert!(md.contains("## Production-sized scenes") && md.contains("hemifarm bench --only-production --quick"), "{md}");
+}
