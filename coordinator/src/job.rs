@@ -108,6 +108,8 @@ pub struct TileRecord {
     pub idx: u32,
     pub offset: u64,
     pub len: u32,
+    /// CRC-32 of the bytes (None for rows stored before checksums existed).
+    pub crc: Option<u32>,
     pub stats: RenderStats,
 }
 
@@ -127,6 +129,8 @@ pub struct TileRt {
     /// Where the finished tile's pixels are in `tiles.bin`.
     pub offset: u64,
     pub len: u32,
+    /// CRC-32 of those bytes, checked before stitching (None: unverifiable, re-rendered).
+    pub crc: Option<u32>,
     pub failures: u32,
     /// Distinct workers that failed this tile (3 fail the job).
     pub failed_on: Vec<String>,
@@ -135,7 +139,7 @@ pub struct TileRt {
 
 impl TileRt {
     pub fn new() -> Self {
-        TileRt { state: TileState::Queued, attempt: 0, offset: 0, len: 0, failures: 0, failed_on: Vec::new(), last_error: None }
+        TileRt { state: TileState::Queued, attempt: 0, offset: 0, len: 0, crc: None, failures: 0, failed_on: Vec::new(), last_error: None }
     }
 }
 
@@ -195,6 +199,7 @@ impl JobRt {
                     tile.state = TileState::Done;
                     tile.offset = t.offset;
                     tile.len = t.len;
+                    tile.crc = t.crc;
                     stats.add(&t.stats);
                     n_done += 1;
                 }

@@ -1,7 +1,7 @@
 //! Stitching: finished tiles (from `tiles.bin`) into one film, the same film `hemifarm render`
 //! builds ([`Film::blit`] over the same channels), written as EXR atomically.
 
-use crate::store::read_tile;
+use crate::store::check_tile;
 use hemifarm_render::Rect;
 use hemifarm_render::film::{Film, FilmError};
 use hemifarm_render::settings::Method;
@@ -17,8 +17,8 @@ pub struct StitchInput {
     pub height: u32,
     pub method: Method,
     pub rects: Arc<Vec<Rect>>,
-    /// (tile index, offset, length) in `tiles_path`.
-    pub tiles: Vec<(u32, u64, u32)>,
+    /// (tile index, offset, length, checksum) in `tiles_path`.
+    pub tiles: Vec<(u32, u64, u32, Option<u32>)>,
     pub tiles_path: PathBuf,
 }
 
@@ -27,12 +27,13 @@ pub struct StitchInput {
 pub enum StitchError {
     #[error("{path}: {source}")]
     Io { path: String, source: std::io::Error },
-    #[error("{path} tile {idx}: {source}")]
-    ReadTile { path: String, idx: u32, source: std::io::Error },
     #[error("tile {0} is outside the job")]
     OutsideJob(u32),
     #[error("tile {idx}: {message}")]
     Decode { idx: u32, message: String },
+    /// Stored tiles whose bytes are missing or wrong: they are rendered again, never stitched.
+    #[error("{path}: {} stored tile(s) fail verification (tile {}: {first})", .tiles.len(), .tiles[0])]
+    Damaged { path: String, tiles: Vec<u32>, first: String },
     #[error("{done} of {total} tiles are finished")]
     Unfinished { done: usize, total: usize },
     #[error("{path}: {source}")]
@@ -53,18 +54,30 @@ pub fn assemble(input: &StitchInput) -> Result<Film, StitchError> {
         return Ok(film);
     }
     let names: Vec<String> = names.iter().map(|s| s.to_string()).collect();
-    let file = std::fs::File::open(&input.tiles_path).map_err(io(&input.tiles_path))?;
-    for &(idx, offset, len) in &input.tiles {
+    let path = input.tiles_path.display().to_string();
+    let damaged_all =
+        |why: String| StitchError::Damaged { path: path.clone(), tiles: input.tiles.iter().map(|t| t.0).collect(), first: why };
+    // A missing file loses every tile in it: all of them are rendered again.
+    let file = std::fs::File::open(&input.tiles_path).map_err(|e| damaged_all(format!("cannot open the file: {e}")))?;
+    let file_len = file.metadata().map_err(io(&input.tiles_path))?.len();
+    let (mut bad, mut first) = (Vec::new(), None);
+    for &(idx, offset, len, crc) in &input.tiles {
         let rect = *input.rects.get(idx as usize).ok_or(StitchError::OutsideJob(idx))?;
-        let bytes = read_tile(&file, offset, len).map_err(|source| StitchError::ReadTile {
-            path: input.tiles_path.display().to_string(),
-            idx,
-            source,
-        })?;
-        let tile = decode_film(rect, &names, &bytes).map_err(|message| StitchError::Decode { idx, message })?;
-        film.blit(&tile);
+        match check_tile(&file, file_len, offset, len, crc) {
+            Ok(bytes) => {
+                let tile = decode_film(rect, &names, &bytes).map_err(|message| StitchError::Decode { idx, message })?;
+                film.blit(&tile);
+            }
+            Err(why) => {
+                first.get_or_insert(why);
+                bad.push(idx);
+            }
+        }
     }
-    Ok(film)
+    match first {
+        None => Ok(film),
+        Some(first) => Err(StitchError::Damaged { path, tiles: bad, first }),
+    }
 }
 
 /// Assembles the whole frame and writes it to `out` via a temporary file and a rename, so a
@@ -77,6 +90,8 @@ pub fn write_result(input: &StitchInput, out: &Path) -> Result<(), StitchError> 
     let tmp = out.with_file_name("result.partial.exr");
     film.write_exr(&tmp).map_err(|source| StitchError::Exr { path: tmp.display().to_string(), source })?;
     std::fs::File::open(&tmp).and_then(|f| f.sync_all()).map_err(io(&tmp))?;
+    // The checksum first: a crash before the rename leaves a checksum the old file fails.
+    crate::store::write_result_sum(&tmp, out)?;
     std::fs::rename(&tmp, out).map_err(io(out))?;
     if let Some(dir) = out.parent() {
         crate::store::sync_dir(dir)?;

@@ -38,6 +38,9 @@ pub enum RequestError {
     NotDone { id: String, state: String, progress: f64 },
     #[error("{0}")]
     Storage(String),
+    /// The data dir is full (ENOSPC, EDQUOT, SQLITE_FULL): 507, so clients can tell it from a bug.
+    #[error("{0}")]
+    InsufficientStorage(String),
     #[error("cannot make the preview: {0}")]
     Preview(String),
     #[error("{0}")]
@@ -59,8 +62,20 @@ impl RequestError {
             AlreadyFinished { .. } => (StatusCode::CONFLICT, "already_finished"),
             NotDone { .. } => (StatusCode::CONFLICT, "not_done"),
             Storage(_) => (StatusCode::INTERNAL_SERVER_ERROR, "storage"),
+            InsufficientStorage(_) => (StatusCode::INSUFFICIENT_STORAGE, "insufficient_storage"),
             Preview(_) => (StatusCode::INTERNAL_SERVER_ERROR, "preview"),
             Internal(_) => (StatusCode::INTERNAL_SERVER_ERROR, "internal"),
+        }
+    }
+}
+
+impl RequestError {
+    /// A store failure while doing `what`: 507 if the data dir is full, else 500.
+    pub fn storage(what: &str, e: &crate::store::StoreError) -> RequestError {
+        if e.is_disk_full() {
+            RequestError::InsufficientStorage(format!("{what}: the data dir is full ({e}); free space there and retry"))
+        } else {
+            RequestError::Storage(format!("{what}: {e}"))
         }
     }
 }
@@ -169,6 +184,7 @@ mod tests {
             (RequestError::AlreadyFinished { id: "j".into(), state: "done" }, 409, "already_finished"),
             (RequestError::NotDone { id: "j".into(), state: "running".into(), progress: 0.25 }, 409, "not_done"),
             (RequestError::Storage("s".into()), 500, "storage"),
+            (RequestError::InsufficientStorage("s".into()), 507, "insufficient_storage"),
             (RequestError::Preview("p".into()), 500, "preview"),
             (RequestError::Internal("i".into()), 500, "internal"),
         ];

@@ -115,6 +115,7 @@ fn farm_unsupported(s: &RenderSettings) -> Option<&'static str> {
         (status = 401, description = "The farm has a token and the request lacks it or has a wrong one.", body = ErrorBody),
         (status = 413, description = "The upload exceeds --max-upload-mb.", body = ErrorBody),
         (status = 422, description = "Bad settings (unknown field, out of range, over a limit) or a scene that does not load.", body = ErrorBody),
+        (status = 507, description = "The data dir is full: the job could not be stored.", body = ErrorBody),
     ))]
 async fn submit(State(farm): State<Arc<Farm>>, form: Result<Multipart, MultipartRejection>) -> ApiResult<(StatusCode, Json<JobStatus>)> {
     let mut form = form?;
@@ -178,7 +179,7 @@ async fn submit(State(farm): State<Arc<Farm>>, form: Result<Multipart, Multipart
     let hash = tokio::task::spawn_blocking(move || store.put_scene(&scene_bytes))
         .await
         .map_err(|_| RequestError::Internal("scene store panicked".into()))?
-        .map_err(|e| RequestError::Storage(format!("cannot store the scene: {e}")))?;
+        .map_err(|e| RequestError::storage("cannot store the scene", &e))?;
 
     let id = farm
         .create_job(NewJob {
@@ -192,7 +193,10 @@ async fn submit(State(farm): State<Arc<Farm>>, form: Result<Multipart, Multipart
             height,
         })
         .await
-        .map_err(|e| RequestError::Storage(e.to_string()))?;
+        .map_err(|e| match e {
+            crate::farm::FarmError::Store(e) => RequestError::storage("cannot store the job", &e),
+            e => RequestError::Storage(e.to_string()),
+        })?;
     Ok((StatusCode::CREATED, Json(status(&farm, &id)?)))
 }
 
@@ -268,6 +272,7 @@ async fn events(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Ss
         (status = 401, description = "Missing or wrong token.", body = ErrorBody),
         (status = 404, description = "No such job.", body = ErrorBody),
         (status = 409, description = "The job is not done yet.", body = ErrorBody),
+        (status = 500, description = "The stored result fails its checksum: the job runs again to stitch it anew.", body = ErrorBody),
     ))]
 async fn result(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Response> {
     let st = status(&farm, &id)?;
@@ -275,6 +280,18 @@ async fn result(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Re
         return Err(RequestError::NotDone { id, state: st.state.name().to_string(), progress: st.progress }.into());
     }
     let path = farm.store.result_path(&id);
+    // Never a 200 with bad bytes: a result that fails its checksum is stitched again.
+    let checked = path.clone();
+    let verdict = tokio::task::spawn_blocking(move || crate::store::verify_result(&checked))
+        .await
+        .map_err(|_| RequestError::Internal("result verification panicked".into()))?;
+    if let Err(why) = verdict {
+        farm.sched.result_damaged(&id, &why);
+        return Err(RequestError::Storage(format!(
+            "the stored result of job {id} is damaged ({why}); the job is running again to stitch it anew from its tiles"
+        ))
+        .into());
+    }
     let file = tokio::fs::File::open(&path).await.map_err(|e| RequestError::Storage(format!("cannot read the result: {e}")))?;
     let len = file.metadata().await.map(|m| m.len()).unwrap_or(0);
     let body = Body::from_stream(file_chunks(file));
@@ -345,9 +362,15 @@ async fn cancel(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Js
         (status = 204, description = "Deleted."),
         (status = 401, description = "Missing or wrong token.", body = ErrorBody),
         (status = 404, description = "No such job.", body = ErrorBody),
+        (status = 500, description = "The deletion could not be committed; the job is still there.", body = ErrorBody),
+        (status = 507, description = "The data dir is full: the deletion could not be committed; the job is still there.", body = ErrorBody),
     ))]
 async fn delete_job(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<StatusCode> {
-    if farm.sched.delete(&id) { Ok(StatusCode::NO_CONTENT) } else { Err(RequestError::JobNotFound(id).into()) }
+    match farm.sched.delete(&id).await {
+        Ok(true) => Ok(StatusCode::NO_CONTENT),
+        Ok(false) => Err(RequestError::JobNotFound(id).into()),
+        Err(e) => Err(RequestError::storage(&format!("cannot delete job {id}"), &e).into()),
+    }
 }
 
 /// Connected worker sessions.

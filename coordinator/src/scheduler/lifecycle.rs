@@ -49,18 +49,23 @@ impl Scheduler {
         self.dispatch(&mut st);
         Ok(st.jobs[id].status(now_unix()))
     }
-    /// Cancels (if needed) and forgets a job, its tiles and its files.
-    pub fn delete(&self, id: &str) -> bool {
-        let mut st = self.lock();
-        let Some(state) = st.jobs.get(id).map(|j| j.state) else {
-            return false;
-        };
-        if !state.is_terminal() {
-            self.finish(&mut st, id, JobState::Canceled, None);
+    /// Cancels (if needed) and forgets a job, its tiles and its files. Resolves once the
+    /// deletion is committed (`Ok(true)`; `Ok(false)`: no such job). If the store cannot
+    /// commit it (disk full, I/O error) the job stays, canceled if it was unfinished, and
+    /// the store's error is returned: a deletion is never reported that a restart would undo.
+    pub async fn delete(&self, id: &str) -> Result<bool, crate::store::StoreError> {
+        {
+            let mut st = self.lock();
+            let Some(state) = st.jobs.get(id).map(|j| j.state) else {
+                return Ok(false);
+            };
+            if !state.is_terminal() {
+                self.finish(&mut st, id, JobState::Canceled, None);
+                self.dispatch(&mut st);
+            }
         }
-        st.jobs.remove(id);
-        self.store.delete_job(id);
-        self.dispatch(&mut st);
-        true
+        self.store.delete_job(id).await?;
+        self.lock().jobs.remove(id);
+        Ok(true)
     }
 }

@@ -37,6 +37,8 @@ mod failure;
 mod gauges;
 mod lifecycle;
 mod priority;
+#[cfg(test)]
+mod proptest;
 mod results;
 mod session;
 mod stitching;

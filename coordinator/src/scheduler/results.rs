@@ -2,9 +2,15 @@
 //! (fencing), checked for shape, handed to the store, and acknowledged to the worker only once
 //! the store reports it durable ([`Scheduler::on_durable`]). Apart from dispatch and failure
 //! because this is where the farm's "durable before acknowledged" rule is kept.
+//!
+//! Also what happens when stored bytes turn out bad: tiles that fail verification when
+//! stitched are queued again ([`Scheduler::requeue_damaged`]), a result that fails it is
+//! stitched again ([`Scheduler::result_damaged`]), and a tile the store cannot write (disk
+//! full, I/O error) fails its job with the store's error.
 
 use super::{Scheduler, State, msg, ready_key};
 use crate::job::{JobState, TileState, now_unix};
+use crate::store::crash;
 use crate::store::{Durable, TileWrite};
 use hemifarm_proto::v1::{Ack, TileResult, coordinator_message};
 use hemifarm_render::stats::RenderStats;
@@ -119,7 +125,12 @@ impl Scheduler {
                 tile.state = TileState::Queued;
                 job.queue.push_back(d.idx);
                 if !job.state.is_terminal() {
-                    st.ready.insert(ready_key(job));
+                    // The data dir cannot take the job's tiles (disk full, I/O error): rendering
+                    // on would waste every worker's time, so the job ends with the reason.
+                    let error =
+                        format!("cannot store tile {}: {e}; free space in the data dir (or fix the disk) and submit the job again", d.idx);
+                    let id = d.job_id.clone();
+                    self.finish(st, &id, JobState::Failed, Some(error));
                 }
                 if let Some(w) = st.workers.get(&d.session) {
                     let _ = w.tx.send(msg(coordinator_message::Msg::Ack(Ack {
@@ -133,6 +144,7 @@ impl Scheduler {
             tile.state = TileState::Done;
             tile.offset = d.offset;
             tile.len = d.len;
+            tile.crc = Some(d.crc);
             job.done += 1;
             job.stats.add(&d.stats);
             self.metrics.tile_completed(d.stats.rays.total());
@@ -144,6 +156,7 @@ impl Scheduler {
             if let Some(w) = st.workers.get_mut(&d.session) {
                 w.tiles_done += 1;
                 let _ = w.tx.send(msg(coordinator_message::Msg::Ack(Ack { attempt_id: d.attempt, accepted: true, reason: String::new() })));
+                crash::passed("ack", 1);
             }
         }
         self.dispatch(&mut st);
@@ -151,6 +164,61 @@ impl Scheduler {
         for id in to_stitch {
             self.start_stitch(&id);
         }
+    }
+}
+
+impl Scheduler {
+    /// Stored tiles of job `id` failed verification while stitching: they are queued to be
+    /// rendered again (a finished job runs again until they are), never stitched.
+    pub(super) fn requeue_damaged(&self, st: &mut State, id: &str, tiles: &[u32], why: &str) {
+        let Some(job) = st.jobs.get_mut(id) else {
+            return;
+        };
+        tracing::warn!(job = %id, tiles = tiles.len(), "rendering damaged tiles again: {why}");
+        for &idx in tiles {
+            let Some(t) = job.tiles.get_mut(idx as usize) else {
+                continue;
+            };
+            if t.state == TileState::Done {
+                t.state = TileState::Queued;
+                t.crc = None;
+                job.done -= 1;
+                job.queue.push_back(idx);
+            }
+        }
+        if job.state == JobState::Done {
+            job.state = JobState::Running;
+            job.finished_at = None;
+            self.store.set_job_state(id, JobState::Running, None, None, None);
+        }
+        if !job.state.is_terminal() && !job.queue.is_empty() {
+            st.ready.insert(ready_key(job));
+        }
+        self.dispatch(st);
+    }
+
+    /// Job `id`'s result file failed verification (`why`): the job runs again, stitching its
+    /// result anew from its tiles (and rendering any that are damaged too). False if there is
+    /// no such job or it is not done.
+    pub fn result_damaged(&self, id: &str, why: &str) -> bool {
+        {
+            let mut st = self.lock();
+            let Some(job) = st.jobs.get_mut(id) else {
+                return false;
+            };
+            if job.state != JobState::Done {
+                return false;
+            }
+            tracing::warn!(job = %id, "the stored result fails verification, stitching it again: {why}");
+            job.state = JobState::Running;
+            job.finished_at = None;
+            self.store.set_job_state(id, JobState::Running, None, None, None);
+            if job.stitching {
+                return true;
+            }
+        }
+        self.start_stitch(id);
+        true
     }
 }
 

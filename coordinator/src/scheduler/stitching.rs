@@ -29,6 +29,12 @@ impl Scheduler {
         if job.state.is_terminal() {
             return;
         }
+        if let Err(StitchError::Damaged { tiles, .. }) = &result {
+            // Never stitched: the damaged tiles are rendered again, then the job stitches anew.
+            let why = result.as_ref().unwrap_err().to_string();
+            let tiles = tiles.clone();
+            return self.requeue_damaged(&mut st, id, &tiles, &why);
+        }
         let now = now_unix();
         job.finished_at = Some(now);
         match result {
@@ -58,7 +64,7 @@ impl Scheduler {
                 .iter()
                 .enumerate()
                 .filter(|(_, t)| t.state == TileState::Done)
-                .map(|(i, t)| (i as u32, t.offset, t.len))
+                .map(|(i, t)| (i as u32, t.offset, t.len, t.crc))
                 .collect(),
             tiles_path: self.store.tiles_path(id),
         })

@@ -1,5 +1,6 @@
 //! What the scheduler's unit tests share: a farm in a temporary data dir with the tiny scene
-//! stored, fake worker sessions, and helpers that wait for the messages a worker would get.
+//! stored, fake worker sessions, helpers that wait for the messages a worker would get, and a
+//! coordinator restart over the same data dir ([`Fixture::restart`]).
 
 use crate::farm::{Farm, Limits, NewJob};
 pub(crate) use crate::job::{JobState, JobStatus};
@@ -51,6 +52,26 @@ impl Fixture {
         let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
         let info = WorkerInfo { worker_id: name.into(), hostname: "test".into(), version: "test".into(), slots: 1, peer: "test".into() };
         (self.farm.sched.connect(info, tx, &[]), rx)
+    }
+
+    /// A coordinator restart: what is queued for the store is committed, then a new farm opens
+    /// the same data dir and this fixture uses it from now on. The old farm is never called
+    /// again (its sessions are dead to the new one), as after a crash past the last commit.
+    pub fn restart(&mut self) {
+        let _ = self.rt.block_on(self.farm.store.barrier());
+        // Let the old farm's acknowledgement thread finish the batch it was handed.
+        std::thread::sleep(Duration::from_millis(5));
+        let lease_timeout = self.farm.sched.lease_timeout;
+        self.farm = Farm::open(self._dir.path(), lease_timeout, Limits::default(), None).unwrap();
+    }
+
+    /// The stored bytes of each done tile of job `id`, by tile index, read back (and checked
+    /// against their checksums) from `tiles.bin`.
+    pub fn stored_tiles(&self, id: &str) -> Vec<(u32, Vec<u8>)> {
+        let input = self.farm.sched.stitch_input(id).unwrap();
+        let file = std::fs::File::open(&input.tiles_path).unwrap();
+        let len = file.metadata().unwrap().len();
+        input.tiles.iter().map(|&(idx, off, n, crc)| (idx, crate::store::check_tile(&file, len, off, n, crc).unwrap())).collect()
     }
 
     pub fn status(&self, id: &str) -> JobStatus {

@@ -25,6 +25,11 @@ const STEPS: &[&str] = &[
          id INTEGER PRIMARY KEY, job_id TEXT NOT NULL, idx INTEGER NOT NULL, worker TEXT NOT NULL,
          started_at REAL NOT NULL, ended_at REAL NOT NULL, outcome TEXT NOT NULL, error TEXT);
      CREATE INDEX IF NOT EXISTS attempts_job ON attempts (job_id);",
+    // 2: a CRC-32 of every stored tile's bytes, checked against `tiles.bin` when the
+    //    coordinator starts and when it stitches. Rows from before this step have NULL here:
+    //    they cannot be verified, so an unfinished job re-renders those tiles (see
+    //    `store::verify`), which costs a little work once and never stitches a torn tile.
+    "ALTER TABLE tiles ADD COLUMN crc INTEGER;",
 ];
 
 /// The schema version this build writes.
@@ -85,6 +90,17 @@ mod tests {
         assert_eq!(version(&c), VERSION);
         let n: i64 = c.query_row("SELECT COUNT(*) FROM meta", [], |r| r.get(0)).unwrap();
         assert_eq!(n, 1);
+    }
+
+    #[test]
+    fn a_version_1_database_keeps_its_tiles_with_no_checksum() {
+        let mut c = Connection::open_in_memory().unwrap();
+        c.execute_batch(STEPS[0]).unwrap();
+        c.pragma_update(None, "user_version", 1).unwrap();
+        c.execute("INSERT INTO tiles (job_id, idx, offset, len, attempt, worker, stats) VALUES ('j', 0, 0, 16, 1, 'w', '{}')", []).unwrap();
+        assert_eq!(migrate(&mut c).unwrap(), 1);
+        let crc: Option<i64> = c.query_row("SELECT crc FROM tiles WHERE job_id = 'j'", [], |r| r.get(0)).unwrap();
+        assert_eq!(crc, None);
     }
 
     #[test]

@@ -15,7 +15,9 @@
 //! Grouping is what lets one SQLite file keep up with a thousand workers.
 //!
 //! The schema is built by numbered steps in [`migrations`] (`PRAGMA user_version`); the
-//! `tiles.bin` files' writing and reading are in [`tiles`].
+//! `tiles.bin` files' writing and reading are in [`tiles`]; checksums and what is checked when
+//! (open, stitching, serving a result) in [`verify`]; fault injection for the crash tests in
+//! [`crash`].
 
 use crate::job::JobState;
 use hemifarm_render::stats::RenderStats;
@@ -23,15 +25,18 @@ use rusqlite::{Connection, OptionalExtension, params};
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
 use std::fs::{File, OpenOptions};
-use std::io::Write;
+use std::io::{Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, mpsc};
 
+pub mod crash;
 mod migrations;
 mod priority;
 mod tiles;
+pub mod verify;
 use tiles::write_all_vectored;
 pub use tiles::{read_tile, sync_dir};
+pub use verify::{check_tile, verify_result, write_result_sum};
 
 pub use crate::job::{JobRecord, TileRecord};
 
@@ -50,6 +55,22 @@ pub enum StoreError {
     WriterStopped,
     #[error("database schema: {0}")]
     Migration(#[from] migrations::MigrationError),
+}
+
+impl StoreError {
+    /// The data dir is out of space: ENOSPC or EDQUOT from a file, SQLITE_FULL from the
+    /// database. The API answers these with 507 rather than 500.
+    pub fn is_disk_full(&self) -> bool {
+        let sqlite_full = |e: &rusqlite::Error| e.sqlite_error_code() == Some(rusqlite::ErrorCode::DiskFull);
+        match self {
+            StoreError::Io { source, .. } => {
+                matches!(source.kind(), std::io::ErrorKind::StorageFull | std::io::ErrorKind::QuotaExceeded)
+            }
+            StoreError::Db(e) => sqlite_full(e),
+            StoreError::Commit(e) => sqlite_full(e),
+            _ => false,
+        }
+    }
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
@@ -78,6 +99,8 @@ pub struct Durable {
     pub worker_id: String,
     pub offset: u64,
     pub len: u32,
+    /// CRC-32 of the stored bytes.
+    pub crc: u32,
     pub stats: RenderStats,
     pub error: Option<Arc<StoreError>>,
 }
@@ -104,7 +127,7 @@ enum Cmd {
     Attempt(AttemptRecord),
     InsertJob(Box<JobRecord>, Reply),
     JobState { id: String, state: JobState, started_at: Option<f64>, finished_at: Option<f64>, error: Option<String> },
-    DeleteJob(String),
+    DeleteJob(String, Reply),
     Barrier(Reply),
 }
 
@@ -130,17 +153,32 @@ impl Store {
             std::fs::create_dir_all(&p).map_err(io_err(&p))?;
         }
         let db = dir.join("hemifarm.sqlite");
-        let mut conn = Connection::open(&db)?;
-        conn.pragma_update(None, "journal_mode", "WAL")?;
-        conn.pragma_update(None, "synchronous", "FULL")?;
-        conn.pragma_update(None, "busy_timeout", 5000)?;
-        migrations::migrate(&mut conn)?;
-        let epoch: u64 = conn
+        verify::check_database_file(dir, &db)?;
+        let unreadable = |e: &dyn std::fmt::Display| {
+            StoreError::Corrupt(format!(
+                "cannot read the database {}: {e}. Restore hemifarm.sqlite from a backup, or move it and {} away to start an empty farm",
+                db.display(),
+                dir.join("jobs").display()
+            ))
+        };
+        let mut conn = Connection::open(&db).map_err(|e| unreadable(&e))?;
+        (|| -> Result<(), rusqlite::Error> {
+            conn.pragma_update(None, "journal_mode", "WAL")?;
+            conn.pragma_update(None, "synchronous", "FULL")?;
+            conn.pragma_update(None, "busy_timeout", 5000)
+        })()
+        .map_err(|e| unreadable(&e))?;
+        migrations::migrate(&mut conn).map_err(|e| match e {
+            migrations::MigrationError::TooNew { .. } => StoreError::Migration(e),
+            e => unreadable(&e),
+        })?;
+        let previous: Option<u64> = conn
             .query_row("SELECT value FROM meta WHERE key = 'epoch'", [], |r| r.get::<_, String>(0))
             .optional()?
-            .and_then(|s| s.parse().ok())
-            .unwrap_or(0)
-            + 1;
+            .and_then(|s| s.parse().ok());
+        verify::check_job_dirs(dir, &conn, previous.is_none())?;
+        verify::check_tile_rows(dir, &mut conn)?;
+        let epoch = previous.unwrap_or(0) + 1;
         conn.execute(
             "INSERT INTO meta (key, value) VALUES ('epoch', ?1)
              ON CONFLICT(key) DO UPDATE SET value = excluded.value",
@@ -222,8 +260,15 @@ impl Store {
         let _ = self.tx.send(Cmd::JobState { id: id.to_string(), state, started_at, finished_at, error });
     }
 
-    pub fn delete_job(&self, id: &str) {
-        let _ = self.tx.send(Cmd::DeleteJob(id.to_string()));
+    /// Deletes a job's rows (committed before this resolves) and then its files.
+    pub async fn delete_job(&self, id: &str) -> Result<(), StoreError> {
+        let (tx, rx) = tokio::sync::oneshot::channel();
+        self.tx.send(Cmd::DeleteJob(id.to_string(), tx)).map_err(|_| StoreError::WriterStopped)?;
+        match rx.await {
+            Ok(Ok(())) => Ok(()),
+            Ok(Err(e)) => Err(StoreError::Commit(e)),
+            Err(_) => Err(StoreError::WriterStopped),
+        }
     }
 
     /// Resolves when everything queued before it is committed.
@@ -264,7 +309,7 @@ fn load_jobs(conn: &mut Connection) -> Result<Vec<(JobRecord, Vec<TileRecord>)>,
             })
         })?
         .collect::<Result<_, _>>()?;
-    let mut tiles_stmt = conn.prepare("SELECT idx, offset, len, stats FROM tiles WHERE job_id = ?1")?;
+    let mut tiles_stmt = conn.prepare("SELECT idx, offset, len, stats, crc FROM tiles WHERE job_id = ?1")?;
     let mut out = Vec::with_capacity(jobs.len());
     for job in jobs {
         let tiles: Vec<TileRecord> = tiles_stmt
@@ -274,6 +319,7 @@ fn load_jobs(conn: &mut Connection) -> Result<Vec<(JobRecord, Vec<TileRecord>)>,
                     idx: r.get(0)?,
                     offset: r.get::<_, i64>(1)? as u64,
                     len: r.get(2)?,
+                    crc: r.get::<_, Option<i64>>(4)?.map(|c| c as u32),
                     stats: serde_json::from_str(&stats).unwrap_or_default(),
                 })
             })?
@@ -286,7 +332,8 @@ fn load_jobs(conn: &mut Connection) -> Result<Vec<(JobRecord, Vec<TileRecord>)>,
 struct Writer {
     dir: PathBuf,
     conn: Connection,
-    /// Open tile files and their current length.
+    /// Open tile files and where the next tile goes: past the file's end and past every
+    /// byte a row points at (after a truncated file, rows may point past its end).
     files: HashMap<String, (File, u64)>,
     durable: mpsc::Sender<Vec<Durable>>,
 }
@@ -313,10 +360,15 @@ impl Writer {
             let dir = self.dir.join("jobs").join(job);
             std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
             let path = dir.join("tiles.bin");
-            let f = OpenOptions::new().create(true).append(true).open(&path).map_err(io_err(&path))?;
+            let f = OpenOptions::new().create(true).truncate(false).write(true).open(&path).map_err(io_err(&path))?;
             // Bytes past the last committed tile (a crash between append and commit) are
-            // never referenced; appending after them is safe.
-            let len = f.metadata().map_err(io_err(&path))?.len();
+            // never referenced; writing after them is safe. Rows may point past the file's
+            // end (a truncated file: rows of finished jobs are only checked when stitched),
+            // so new tiles go past those rows too, never over bytes a row points at.
+            let file_len = f.metadata().map_err(io_err(&path))?.len();
+            let rows_end: i64 =
+                self.conn.query_row("SELECT COALESCE(MAX(offset + len), 0) FROM tiles WHERE job_id = ?1", params![job], |r| r.get(0))?;
+            let len = file_len.max(rows_end as u64);
             if len == 0 {
                 // A new file's directory entries must be durable too, or a crash could lose
                 // the file under rows that point into it.
@@ -331,7 +383,7 @@ impl Writer {
     fn commit(&mut self, group: Vec<Cmd>) {
         // 1. Pixels first, synced, so a committed row never points at bytes that are not there.
         //    Tiles go back to back, with one writev per job and 1024 tiles (no copying).
-        let mut placed: Vec<Result<(u64, u32), Arc<StoreError>>> = Vec::new();
+        let mut placed: Vec<Result<(u64, u32, u32), Arc<StoreError>>> = Vec::new();
         let mut pending: Vec<(String, Vec<&[u8]>, u64)> = Vec::new();
         for cmd in &group {
             if let Cmd::Tile(t) = cmd {
@@ -350,7 +402,7 @@ impl Writer {
                     }
                 };
                 let (_, slices, size) = &mut pending[k];
-                placed.push(Ok((file_len + *size, t.pixels.len() as u32)));
+                placed.push(Ok((file_len + *size, t.pixels.len() as u32, verify::checksum(&t.pixels))));
                 slices.push(&t.pixels);
                 *size += t.pixels.len() as u64;
             }
@@ -359,17 +411,33 @@ impl Writer {
         let mut job_errors: HashMap<String, Arc<StoreError>> = HashMap::new();
         for (job, slices, size) in buffers.iter_mut() {
             let (f, len) = self.files.get_mut(job.as_str()).expect("opened above");
-            let r = write_all_vectored(f, slices).and_then(|_| f.sync_data());
-            match r {
+            let r = f.seek(SeekFrom::Start(*len)).and_then(|_| write_all_vectored(f, slices));
+            if let Err(e) = r {
+                // The file may hold part of the buffer now: the next tiles go past it.
+                *len = f.metadata().map_or(*len, |m| m.len().max(*len));
+                let path = format!("jobs/{job}/tiles.bin");
+                job_errors.insert(job.clone(), Arc::new(StoreError::Io { path, source: e }));
+            }
+        }
+        let n_tiles = |errs: &HashMap<String, Arc<StoreError>>| -> u64 {
+            buffers.iter().filter(|(j, _, _)| !errs.contains_key(j)).map(|(_, s, _)| s.len() as u64).sum()
+        };
+        crash::passed("append", n_tiles(&job_errors));
+        for (job, _, size) in buffers.iter() {
+            if job_errors.contains_key(job) {
+                continue;
+            }
+            let (f, len) = self.files.get_mut(job.as_str()).expect("opened above");
+            match f.sync_data() {
                 Ok(()) => *len += *size,
                 Err(e) => {
-                    // The file may hold part of the buffer now; find its real end again.
-                    *len = f.metadata().map(|m| m.len()).unwrap_or(*len);
+                    *len = f.metadata().map_or(*len + *size, |m| m.len().max(*len + *size));
                     let path = format!("jobs/{job}/tiles.bin");
                     job_errors.insert(job.clone(), Arc::new(StoreError::Io { path, source: e }));
                 }
             }
         }
+        crash::passed("sync", n_tiles(&job_errors));
         let mut k = 0;
         for cmd in &group {
             if let Cmd::Tile(t) = cmd {
@@ -385,8 +453,8 @@ impl Writer {
             let tx = self.conn.transaction()?;
             {
                 let mut ins_tile = tx.prepare_cached(
-                    "INSERT OR REPLACE INTO tiles (job_id, idx, offset, len, attempt, worker, stats)
-                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+                    "INSERT OR REPLACE INTO tiles (job_id, idx, offset, len, attempt, worker, stats, crc)
+                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
                 )?;
                 let mut ins_attempt = tx.prepare_cached(
                     "INSERT OR REPLACE INTO attempts
@@ -397,7 +465,7 @@ impl Writer {
                 for cmd in &group {
                     match cmd {
                         Cmd::Tile(t) => {
-                            if let Ok((off, len)) = &placed[k] {
+                            if let Ok((off, len, crc)) = &placed[k] {
                                 ins_tile.execute(params![
                                     t.job_id,
                                     t.idx,
@@ -406,6 +474,7 @@ impl Writer {
                                     t.attempt as i64,
                                     t.worker_id,
                                     serde_json::to_string(&t.stats).unwrap_or_default(),
+                                    *crc as i64,
                                 ])?;
                             }
                             k += 1;
@@ -457,7 +526,7 @@ impl Writer {
                                 params![id, state.name(), started_at, finished_at, error],
                             )?;
                         }
-                        Cmd::DeleteJob(id) => {
+                        Cmd::DeleteJob(id, _) => {
                             tx.execute("DELETE FROM tiles WHERE job_id = ?1", params![id])?;
                             tx.execute("DELETE FROM attempts WHERE job_id = ?1", params![id])?;
                             tx.execute("DELETE FROM jobs WHERE id = ?1", params![id])?;
@@ -469,8 +538,12 @@ impl Writer {
             }
             tx.commit()
         })();
-        if let Err(e) = &db_result {
-            tracing::error!("store commit failed: {e}");
+        match &db_result {
+            Err(e) => {
+                tracing::error!("store commit failed: {e}");
+                deleted.clear();
+            }
+            Ok(()) => crash::passed("commit", placed.iter().filter(|p| p.is_ok()).count() as u64),
         }
         for id in deleted {
             self.files.remove(&id);
@@ -483,9 +556,9 @@ impl Writer {
         for cmd in group {
             match cmd {
                 Cmd::Tile(t) => {
-                    let (offset, len, error) = match &placed[k] {
-                        Ok((o, l)) => (*o, *l, db_error.as_ref().map(|e| Arc::new(StoreError::Commit(e.clone())))),
-                        Err(e) => (0, 0, Some(e.clone())),
+                    let (offset, len, crc, error) = match &placed[k] {
+                        Ok((o, l, c)) => (*o, *l, *c, db_error.as_ref().map(|e| Arc::new(StoreError::Commit(e.clone())))),
+                        Err(e) => (0, 0, 0, Some(e.clone())),
                     };
                     k += 1;
                     durable.push(Durable {
@@ -496,11 +569,12 @@ impl Writer {
                         worker_id: t.worker_id,
                         offset,
                         len,
+                        crc,
                         stats: t.stats,
                         error,
                     });
                 }
-                Cmd::InsertJob(_, reply) | Cmd::Barrier(reply) => {
+                Cmd::InsertJob(_, reply) | Cmd::Barrier(reply) | Cmd::DeleteJob(_, reply) => {
                     let _ = reply.send(match &db_error {
                         None => Ok(()),
                         Some(e) => Err(e.clone()),
