@@ -221,9 +221,12 @@ impl Store {
             return Ok(hash);
         }
         let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-        let mut f = File::create(&tmp).map_err(io_err(&tmp))?;
-        f.write_all(bytes).map_err(io_err(&tmp))?;
-        f.sync_all().map_err(io_err(&tmp))?;
+        let written = File::create(&tmp).and_then(|mut f| f.write_all(bytes).and_then(|_| f.sync_all()));
+        if let Err(e) = written {
+            // A full disk must not also keep the part that fitted.
+            let _ = std::fs::remove_file(&tmp);
+            return Err(io_err(&tmp)(e));
+        }
         std::fs::rename(&tmp, &path).map_err(io_err(&path))?;
         sync_dir(&self.dir.join("scenes"))?;
         Ok(hash)
@@ -409,7 +412,7 @@ impl Writer {
         }
         let mut buffers: Vec<(String, Vec<&[u8]>, u64)> = pending;
         let mut job_errors: HashMap<String, Arc<StoreError>> = HashMap::new();
-        for (job, slices, size) in buffers.iter_mut() {
+        for (job, slices, _) in buffers.iter_mut() {
             let (f, len) = self.files.get_mut(job.as_str()).expect("opened above");
             let r = f.seek(SeekFrom::Start(*len)).and_then(|_| write_all_vectored(f, slices));
             if let Err(e) = r {
