@@ -133,6 +133,15 @@ fn run_case(seed: u64, steps: usize) -> (usize, usize) {
                     wk.session = None;
                     old_rx.extend(wk.rx.take());
                 }
+                // A stitch the old farm started must end before the new farm stitches the
+                // same file (one coordinator per data dir: a real restart has no overlap).
+                let _ = f.rt.block_on(f.farm.store.barrier());
+                let t = Instant::now();
+                while t.elapsed() < Duration::from_secs(5) && {
+                    std::thread::sleep(Duration::from_millis(2));
+                    let s = f.status(&id);
+                    s.tiles.done == s.tiles.total && s.state != JobState::Done
+                } {}
                 f.restart();
                 restarts += 1;
             }
