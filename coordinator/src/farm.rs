@@ -71,12 +71,10 @@ impl Farm {
                 Err(e) => tracing::error!("skipping a stored job: {e}"),
             }
         }
-        let st = store.clone();
         let stitcher = Box::new(move |sched: Arc<Scheduler>, id: String| {
-            let store = st.clone();
             std::thread::spawn(move || {
                 let result = match sched.stitch_input(&id) {
-                    Some(input) => stitch::write_result(&input, &store.result_path(&id)),
+                    Some(input) => stitch::write_frames(&input),
                     None => return,
                 };
                 if let Err(e) = &result {
@@ -102,6 +100,8 @@ pub struct NewJob {
     pub priority: i64,
     pub width: u32,
     pub height: u32,
+    /// The frames of a job given `frames` (None: one frame, the settings' `frame` or the rest pose).
+    pub frames: Option<Vec<u32>>,
 }
 
 impl Farm {
@@ -117,7 +117,7 @@ impl Farm {
             state: JobState::Queued,
             priority: new.priority,
             scene_hash: new.scene_hash,
-            settings_json: serde_json::to_string(&new.settings)?,
+            settings_json: crate::job::settings_record(&new.settings, new.frames.as_deref())?,
             tile_size: new.tile_size,
             width: new.width,
             height: new.height,

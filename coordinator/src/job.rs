@@ -3,7 +3,6 @@
 //! API reports it ([`JobStatus`], the body of `GET /v1/jobs/{id}`). The store and the scheduler
 //! both import this module and it imports neither, so neither depends on the other through it.
 
-use hemifarm_render::Rect;
 use hemifarm_render::settings::{Method, RenderSettings};
 use hemifarm_render::stats::RenderStats;
 use serde::{Deserialize, Serialize};
@@ -11,6 +10,9 @@ use std::collections::{HashMap, VecDeque};
 use std::sync::Arc;
 use std::time::Instant;
 use utoipa::ToSchema;
+
+mod plan;
+pub use plan::{Plan, WorkItem};
 
 /// A job's state; the JSON and the store's `jobs.state` column hold it lowercase.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
@@ -152,8 +154,11 @@ pub struct JobRt {
     pub width: u32,
     pub height: u32,
     pub tile_size: u32,
-    pub rects: Arc<Vec<Rect>>,
+    /// Every (frame, pass, tile) of the job, by work index.
+    pub plan: Arc<Plan>,
     pub tiles: Vec<TileRt>,
+    /// Per frame slot of the plan: progress and stitching.
+    pub frames: Vec<FrameRt>,
     /// Tiles waiting for a worker (may hold stale entries; popping skips non-queued tiles).
     pub queue: VecDeque<u32>,
     pub done: usize,
@@ -176,27 +181,81 @@ pub struct JobRt {
     /// Failures per worker id, and workers kept off this job until an instant.
     pub worker_failures: HashMap<String, u32>,
     pub barred: HashMap<String, Instant>,
+    /// The frame slot each worker id works on (locality, see `scheduler::locality`).
+    pub affinity: HashMap<String, u32>,
+    /// A stitcher thread is writing frames of this job (one at a time per job).
     pub stitching: bool,
+}
+
+/// One frame of a job in the scheduler.
+#[derive(Clone, Debug, Default)]
+pub struct FrameRt {
+    /// Work items of the frame (every pass) durable.
+    pub done: usize,
+    /// Durable items per pass.
+    pub pass_done: Vec<u32>,
+    /// Written to its file (this coordinator's run: frames are stitched again on restart).
+    pub stitched: bool,
+    /// In the stitcher's hands right now.
+    pub stitching: bool,
+    /// The stitched frame's estimated relMSE (progressive frames only).
+    pub estimated_relmse: Option<f64>,
+}
+
+/// The stored settings text: the render settings, plus `frames` (the frame numbers) when the
+/// job renders a list of frames. Without a list it is the settings' JSON alone, as it always was.
+pub fn settings_record(settings: &RenderSettings, frames: Option<&[u32]>) -> serde_json::Result<String> {
+    let mut v = serde_json::to_value(settings)?;
+    if let (Some(f), Some(obj)) = (frames, v.as_object_mut()) {
+        obj.insert("frames".into(), serde_json::to_value(f)?);
+    }
+    serde_json::to_string(&v)
+}
+
+/// A stored settings text split back into (render settings, frame list, the settings' JSON
+/// sent to workers).
+fn split_settings(text: &str) -> Result<(RenderSettings, Option<Vec<u32>>, Arc<str>), serde_json::Error> {
+    let mut v: serde_json::Value = serde_json::from_str(text)?;
+    let frames = match v.as_object_mut().and_then(|o| o.remove("frames")) {
+        Some(f) => Some(serde_json::from_value::<Vec<u32>>(f)?),
+        None => None,
+    };
+    let settings: RenderSettings = serde_json::from_value(v)?;
+    let json: Arc<str> = if frames.is_some() { Arc::from(serde_json::to_string(&settings)?.as_str()) } else { Arc::from(text) };
+    Ok((settings, frames, json))
+}
+
+/// Whether frames are a mean over passes (the `hemifarm render` rule, see `render_frame`).
+pub fn is_progressive(s: &RenderSettings) -> bool {
+    s.passes.unwrap_or(1) > 1 || s.target_error.is_some() || s.time_limit.is_some()
 }
 
 impl JobRt {
     /// A job from its stored record; `done` lists the tiles already durable.
     pub fn from_record(rec: &JobRecord, done: &[TileRecord]) -> Result<JobRt, BadRecord> {
-        let settings: RenderSettings =
-            serde_json::from_str(&rec.settings_json).map_err(|source| BadRecord { id: rec.id.clone(), source })?;
+        let (settings, frame_list, settings_json) =
+            split_settings(&rec.settings_json).map_err(|source| BadRecord { id: rec.id.clone(), source })?;
         let state = rec.state;
-        let rects = hemifarm_render::plan_tiles(rec.width, rec.height, rec.tile_size);
-        let mut tiles = vec![TileRt::new(); rects.len()];
+        let frame_slots: Vec<Option<u32>> = match frame_list {
+            Some(list) => list.into_iter().map(Some).collect(),
+            None => vec![settings.frame],
+        };
+        let plan = Plan::new(rec.width, rec.height, rec.tile_size, frame_slots, settings.passes.unwrap_or(1), is_progressive(&settings));
+        let mut tiles = vec![TileRt::new(); plan.len()];
+        let mut frames = vec![FrameRt { pass_done: vec![0; plan.passes as usize], ..Default::default() }; plan.frames.len()];
         let mut stats = RenderStats::default();
         let mut n_done = 0;
         for t in done {
-            if let Some(tile) = tiles.get_mut(t.idx as usize) {
+            if let (Some(tile), Some(item)) = (tiles.get_mut(t.idx as usize), plan.item(t.idx)) {
                 if tile.state != TileState::Done {
                     tile.state = TileState::Done;
                     tile.offset = t.offset;
                     tile.len = t.len;
                     stats.add(&t.stats);
                     n_done += 1;
+                    let f = &mut frames[item.slot as usize];
+                    f.done += 1;
+                    f.pass_done[item.pass as usize] += 1;
                 }
             }
         }
@@ -212,12 +271,13 @@ impl JobRt {
             state,
             scene_hash: rec.scene_hash.clone(),
             settings,
-            settings_json: Arc::from(rec.settings_json.as_str()),
+            settings_json,
             width: rec.width,
             height: rec.height,
             tile_size: rec.tile_size,
-            rects: Arc::new(rects),
+            plan: Arc::new(plan),
             tiles,
+            frames,
             queue,
             done: n_done,
             running: 0,
@@ -236,12 +296,68 @@ impl JobRt {
             failed_tiles: 0,
             worker_failures: HashMap::new(),
             barred: HashMap::new(),
+            affinity: HashMap::new(),
             stitching: false,
         })
     }
 
     pub fn total(&self) -> usize {
         self.tiles.len()
+    }
+
+    /// Counts work item `idx` durable in its frame; true when that completes the frame.
+    pub fn count_frame_item(&mut self, idx: u32) -> bool {
+        let Some(item) = self.plan.item(idx).copied() else {
+            return false;
+        };
+        let f = &mut self.frames[item.slot as usize];
+        f.done += 1;
+        f.pass_done[item.pass as usize] += 1;
+        f.done == self.plan.frame_range(item.slot as usize).len()
+    }
+
+    /// Whether every item of frame slot `slot` is durable.
+    pub fn frame_complete(&self, slot: usize) -> bool {
+        self.frames[slot].done == self.plan.frame_range(slot).len()
+    }
+
+    /// Frames whose items are all durable and that are neither stitched nor being stitched.
+    pub fn frames_to_stitch(&self) -> Vec<usize> {
+        (0..self.frames.len()).filter(|&s| self.frame_complete(s) && !self.frames[s].stitched && !self.frames[s].stitching).collect()
+    }
+
+    /// Leading passes of frame slot `slot` whose every tile is durable.
+    pub fn passes_done(&self, slot: usize) -> u32 {
+        let f = &self.frames[slot];
+        let ranges = &self.plan.pass_ranges[slot];
+        ranges.iter().zip(&f.pass_done).take_while(|(r, d)| **d as usize == r.len()).count() as u32
+    }
+
+    /// The per-frame part of the status.
+    fn frame_counts(&self) -> FrameCounts {
+        let list: Vec<FrameStatus> = (0..self.frames.len())
+            .map(|s| {
+                let f = &self.frames[s];
+                let total = self.plan.frame_range(s).len() as u64;
+                let state = if f.stitched {
+                    FrameState::Done
+                } else if f.done as u64 == total {
+                    FrameState::Stitching
+                } else if f.done > 0 {
+                    FrameState::Running
+                } else {
+                    FrameState::Queued
+                };
+                FrameStatus {
+                    frame: self.plan.frames[s],
+                    state,
+                    tiles_done: f.done as u64,
+                    tiles_total: total,
+                    passes_done: self.passes_done(s),
+                }
+            })
+            .collect();
+        FrameCounts { total: list.len() as u64, done: self.frames.iter().filter(|f| f.stitched).count() as u64, list }
     }
 
     pub fn progress(&self) -> f64 {
@@ -261,6 +377,10 @@ impl JobRt {
             }
             _ => None,
         };
+        let frames = self.frame_counts();
+        let passes_done = frames.list.iter().map(|f| f.passes_done).min().unwrap_or(0);
+        let relmse: Vec<f64> = self.frames.iter().filter_map(|f| f.estimated_relmse).collect();
+        let estimated_relmse = if relmse.is_empty() { None } else { Some(relmse.iter().cloned().fold(0.0, f64::max)) };
         JobStatus {
             id: self.id.clone(),
             state: self.state,
@@ -295,6 +415,9 @@ impl JobRt {
                 leases_lost: self.leases_lost,
                 results_fenced: self.results_fenced,
             },
+            frames,
+            passes_done,
+            estimated_relmse,
         }
     }
 }
@@ -338,6 +461,48 @@ pub struct JobStatus {
     pub settings: RenderSettings,
     pub scene: SceneInfo,
     pub attempts: AttemptCounts,
+    /// The job's frames (one, the rest pose or `frame`, unless `frames` lists more).
+    pub frames: FrameCounts,
+    /// Passes finished on every frame (leading passes whose tiles are all durable).
+    pub passes_done: u32,
+    /// The worst estimated relMSE of the mean over the finished frames; `null` when unknown
+    /// (single-pass frames, or no frame finished yet).
+    #[schema(required = true)]
+    pub estimated_relmse: Option<f64>,
+}
+
+/// A job's frames: how many, how many finished, and each one's progress.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct FrameCounts {
+    pub total: u64,
+    /// Frames stitched into their own file.
+    pub done: u64,
+    pub list: Vec<FrameStatus>,
+}
+
+/// One frame's progress.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct FrameStatus {
+    /// The frame number; `null` for the rest pose (a job with neither `frame` nor `frames`).
+    #[schema(required = true)]
+    pub frame: Option<u32>,
+    pub state: FrameState,
+    /// Work items (tiles of every pass) durable, and in all.
+    pub tiles_done: u64,
+    pub tiles_total: u64,
+    pub passes_done: u32,
+}
+
+/// Where a frame is: no tile yet, some tiles, all tiles durable and being written, written.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum FrameState {
+    Queued,
+    Running,
+    Stitching,
+    Done,
 }
 
 /// A job's tiles by state.

@@ -1,25 +1,59 @@
-//! Stitching: finished tiles (from `tiles.bin`) into one film, the same film `hemifarm render`
-//! builds ([`Film::blit`] over the same channels), written as EXR atomically.
+//! Stitching: a frame's finished tiles (from `tiles.bin`) into one film, the same film
+//! `hemifarm render --frame N [--passes P]` builds — one pass blitted ([`Film::blit`] over the
+//! same channels), or with passes the [`PassAccumulator`] fed pass by pass, giving the mean
+//! and its `variance` and `passes` channels — written as EXR atomically, one file per frame.
 
 use crate::store::read_tile;
 use hemifarm_render::Rect;
 use hemifarm_render::film::{Film, FilmError};
-use hemifarm_render::settings::Method;
+use hemifarm_render::passes::PassAccumulator;
+use hemifarm_render::settings::{Method, RenderSettings};
 use hemifarm_render::tile::channel_names;
 use hemifarm_render::wire::decode_film;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
-/// A job's finished tiles and where their pixels are.
+/// Frames of a job to stitch (or to preview), and where their tiles' pixels are.
 #[derive(Clone, Debug)]
 pub struct StitchInput {
     pub width: u32,
     pub height: u32,
     pub method: Method,
-    pub rects: Arc<Vec<Rect>>,
-    /// (tile index, offset, length) in `tiles_path`.
-    pub tiles: Vec<(u32, u64, u32)>,
+    /// The job's settings, for steps after the film is assembled (a denoiser hooks in here).
+    pub settings: RenderSettings,
+    /// Frames are the passes' mean with `variance`/`passes` channels, not one pass blitted.
+    pub progressive: bool,
+    pub frames: Vec<FrameInput>,
     pub tiles_path: PathBuf,
+}
+
+/// One frame's finished tiles, in plan order (pass after pass).
+#[derive(Clone, Debug)]
+pub struct FrameInput {
+    /// Position of the frame in the job's frame list.
+    pub slot: u32,
+    pub frame: Option<u32>,
+    pub tiles: Vec<StitchTile>,
+    /// Work items the frame has in all (stitching refuses a frame with fewer finished).
+    pub total: usize,
+    /// Where the finished frame is written.
+    pub out: PathBuf,
+}
+
+/// A finished tile: its work index, pass, rectangle and where its pixels are in `tiles_path`.
+#[derive(Clone, Copy, Debug)]
+pub struct StitchTile {
+    pub idx: u32,
+    pub pass: u32,
+    pub rect: Rect,
+    pub offset: u64,
+    pub len: u32,
+}
+
+/// What stitching produced for one frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Stitched {
+    pub slot: u32,
+    pub estimated_relmse: Option<f64>,
 }
 
 /// Why a frame could not be stitched.
@@ -45,41 +79,57 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> StitchError + '_ {
     move |source| StitchError::Io { path: path.display().to_string(), source }
 }
 
-/// The frame with every listed tile in place (missing tiles stay zero).
-pub fn assemble(input: &StitchInput) -> Result<Film, StitchError> {
+/// The frame with every listed tile in place (missing tiles stay zero; with passes, pixels no
+/// pass covered yet stay zero), and its estimated relMSE when progressive.
+pub fn assemble_frame(input: &StitchInput, frame: &FrameInput) -> Result<(Film, Option<f64>), StitchError> {
     let names = channel_names(input.method);
-    let mut film = Film::new(Rect { x: 0, y: 0, w: input.width, h: input.height }, &names);
-    if input.tiles.is_empty() {
-        return Ok(film);
+    let full = Rect { x: 0, y: 0, w: input.width, h: input.height };
+    let mut acc = input.progressive.then(|| PassAccumulator::new(full, &names));
+    let mut film = Film::new(full, &names);
+    if !frame.tiles.is_empty() {
+        let owned: Vec<String> = names.iter().map(|s| s.to_string()).collect();
+        let file = std::fs::File::open(&input.tiles_path).map_err(io(&input.tiles_path))?;
+        // Pass by pass, as `render_frame` adds them: each pixel sees its passes in order.
+        let mut tiles = frame.tiles.clone();
+        tiles.sort_by_key(|t| (t.pass, t.idx));
+        for t in &tiles {
+            let bytes = read_tile(&file, t.offset, t.len).map_err(|source| StitchError::ReadTile {
+                path: input.tiles_path.display().to_string(),
+                idx: t.idx,
+                source,
+            })?;
+            let tile = decode_film(t.rect, &owned, &bytes).map_err(|message| StitchError::Decode { idx: t.idx, message })?;
+            match &mut acc {
+                Some(acc) => acc.add(&tile),
+                None => film.blit(&tile),
+            }
+        }
     }
-    let names: Vec<String> = names.iter().map(|s| s.to_string()).collect();
-    let file = std::fs::File::open(&input.tiles_path).map_err(io(&input.tiles_path))?;
-    for &(idx, offset, len) in &input.tiles {
-        let rect = *input.rects.get(idx as usize).ok_or(StitchError::OutsideJob(idx))?;
-        let bytes = read_tile(&file, offset, len).map_err(|source| StitchError::ReadTile {
-            path: input.tiles_path.display().to_string(),
-            idx,
-            source,
-        })?;
-        let tile = decode_film(rect, &names, &bytes).map_err(|message| StitchError::Decode { idx, message })?;
-        film.blit(&tile);
-    }
-    Ok(film)
+    Ok(match acc {
+        Some(acc) => (acc.film(), acc.estimated_relmse()),
+        None => (film, None),
+    })
 }
 
-/// Assembles the whole frame and writes it to `out` via a temporary file and a rename, so a
-/// reader (or a crash) never sees half an EXR.
-pub fn write_result(input: &StitchInput, out: &Path) -> Result<(), StitchError> {
-    if input.tiles.len() != input.rects.len() {
-        return Err(StitchError::Unfinished { done: input.tiles.len(), total: input.rects.len() });
+/// Assembles each listed frame and writes it to its `out` via a temporary file and a rename,
+/// so a reader (or a crash) never sees half an EXR.
+pub fn write_frames(input: &StitchInput) -> Result<Vec<Stitched>, StitchError> {
+    let mut done = Vec::with_capacity(input.frames.len());
+    for frame in &input.frames {
+        if frame.tiles.len() != frame.total {
+            return Err(StitchError::Unfinished { done: frame.tiles.len(), total: frame.total });
+        }
+        let (film, estimated_relmse) = assemble_frame(input, frame)?;
+        // The place for steps on the assembled film (input.settings), before it is written.
+        let out = &frame.out;
+        let tmp = out.with_extension("partial.exr");
+        film.write_exr(&tmp).map_err(|source| StitchError::Exr { path: tmp.display().to_string(), source })?;
+        std::fs::File::open(&tmp).and_then(|f| f.sync_all()).map_err(io(&tmp))?;
+        std::fs::rename(&tmp, out).map_err(io(out))?;
+        if let Some(dir) = out.parent() {
+            crate::store::sync_dir(dir)?;
+        }
+        done.push(Stitched { slot: frame.slot, estimated_relmse });
     }
-    let film = assemble(input)?;
-    let tmp = out.with_file_name("result.partial.exr");
-    film.write_exr(&tmp).map_err(|source| StitchError::Exr { path: tmp.display().to_string(), source })?;
-    std::fs::File::open(&tmp).and_then(|f| f.sync_all()).map_err(io(&tmp))?;
-    std::fs::rename(&tmp, out).map_err(io(out))?;
-    if let Some(dir) = out.parent() {
-        crate::store::sync_dir(dir)?;
-    }
-    Ok(())
+    Ok(done)
 }

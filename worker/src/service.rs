@@ -2,8 +2,9 @@
 //! assigns (docs/ARCHITECTURE.md, "Worker protocol").
 //!
 //! The worker needs only the coordinator's address. It reconnects with capped exponential
-//! backoff, keeps scenes (and their BVHs) cached by content hash across sessions, renders one
-//! tile per slot with [`render_tile`] on a blocking thread, heartbeats while rendering, and
+//! backoff, keeps scenes (and their BVHs) cached by (content hash, camera, frame) across
+//! sessions, renders one tile of one pass per slot with [`render_tile_pass`] on the scene posed
+//! at the assignment's frame (as `hemifarm render --frame N` does) on a blocking thread, heartbeats while rendering, and
 //! keeps each finished tile until the coordinator acknowledges it — a result that could not be
 //! delivered because the stream broke is sent again on the next session.
 //!
@@ -14,10 +15,11 @@ use hemifarm_proto::v1::coordinator_client::CoordinatorClient;
 use hemifarm_proto::v1::{
     Assignment, GetSceneRequest, Hello, TileError, TileProgress, TileResult, WorkerMessage, coordinator_message, worker_message,
 };
-use hemifarm_render::scene::{LoadOptions, Scene};
+use hemifarm_render::passes::render_tile_pass;
+use hemifarm_render::scene::{FrameTime, LoadOptions, Scene};
 use hemifarm_render::settings::RenderSettings;
 use hemifarm_render::wire::encode_film;
-use hemifarm_render::{Rect, TileOutput, render_tile};
+use hemifarm_render::{Rect, TileOutput};
 use sha2::{Digest, Sha256};
 use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::{Arc, Mutex};
@@ -115,7 +117,9 @@ struct Shared {
     heartbeat: Mutex<Duration>,
 }
 
-type SceneKey = (String, Option<u32>);
+/// (content hash, camera, frame, fps bits): a scene posed at one frame is its own entry, with
+/// its own BVHs.
+type SceneKey = (String, Option<u32>, Option<u32>, Option<u32>);
 
 #[derive(Default)]
 struct SceneCache {
@@ -151,7 +155,7 @@ impl Shared {
 
     fn cached_hashes(&self) -> Vec<String> {
         let cache = self.scenes.lock().unwrap();
-        let mut v: Vec<String> = cache.cells.iter().filter(|(_, c)| c.initialized()).map(|((h, _), _)| h.clone()).collect();
+        let mut v: Vec<String> = cache.cells.iter().filter(|(_, c)| c.initialized()).map(|((h, ..), _)| h.clone()).collect();
         v.sort();
         v.dedup();
         v
@@ -271,7 +275,11 @@ async fn handle_assignment(shared: Arc<Shared>, mut client: Client, a: Assignmen
 /// Renders one assignment; the error is the message the coordinator records.
 async fn execute(shared: &Arc<Shared>, client: &mut Client, a: &Assignment) -> Result<TileResult, String> {
     let started = Instant::now();
-    let settings: RenderSettings = serde_json::from_str(&a.settings_json).map_err(|e| format!("settings: {e}"))?;
+    let mut settings: RenderSettings = serde_json::from_str(&a.settings_json).map_err(|e| format!("settings: {e}"))?;
+    if let Some(f) = a.frame {
+        settings.frame = Some(f);
+    }
+    let pass = a.pass;
     let rect = a.rect.ok_or("assignment without a rectangle")?;
     let rect = Rect { x: rect.x, y: rect.y, w: rect.w, h: rect.h };
     // The heartbeat: the lease stays alive while the scene loads and the tile renders.
@@ -289,7 +297,7 @@ async fn execute(shared: &Arc<Shared>, client: &mut Client, a: &Assignment) -> R
             });
         }
     });
-    let scene = match scene(shared, client, &a.scene_hash, settings.camera).await {
+    let scene = match scene(shared, client, &a.scene_hash, settings.camera, FrameTime::from_settings(&settings)).await {
         Ok(s) => s,
         Err(e) => {
             heartbeat.abort();
@@ -297,7 +305,7 @@ async fn execute(shared: &Arc<Shared>, client: &mut Client, a: &Assignment) -> R
         }
     };
     let rendered = tokio::task::spawn_blocking(move || {
-        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| render_tile(&scene, &settings, rect)))
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| render_tile_pass(&scene, &settings, rect, pass)))
     })
     .await;
     heartbeat.abort();
@@ -305,12 +313,14 @@ async fn execute(shared: &Arc<Shared>, client: &mut Client, a: &Assignment) -> R
         Ok(Ok(out)) => out,
         Ok(Err(_)) | Err(_) => return Err("the renderer panicked on this tile".into()),
     };
-    Ok(tile_result(a.attempt_id, &a.job_id, a.tile_index, &out, started.elapsed().as_secs_f64()))
+    let mut r = tile_result(a.attempt_id, &a.job_id, a.tile_index, &out, started.elapsed().as_secs_f64());
+    (r.frame, r.pass) = (a.frame, a.pass);
+    Ok(r)
 }
 
-/// The scene for `hash` (loaded once per worker, shared by every slot).
-async fn scene(shared: &Arc<Shared>, client: &mut Client, hash: &str, camera: Option<u32>) -> Result<Arc<Scene>, String> {
-    let cell = shared.scene_cell(&(hash.to_string(), camera));
+/// The scene for `hash` posed at `at` (loaded once per worker and frame, shared by every slot).
+async fn scene(shared: &Arc<Shared>, client: &mut Client, hash: &str, camera: Option<u32>, at: FrameTime) -> Result<Arc<Scene>, String> {
+    let cell = shared.scene_cell(&(hash.to_string(), camera, at.frame, at.fps.map(f32::to_bits)));
     let scene = cell
         .get_or_try_init(|| async {
             let bytes = client
@@ -324,7 +334,7 @@ async fn scene(shared: &Arc<Shared>, client: &mut Client, hash: &str, camera: Op
                 return Err(format!("scene {hash} arrived with hash {got}"));
             }
             let opts = LoadOptions { camera: camera.map(|c| c as usize), ..Default::default() };
-            let scene = tokio::task::spawn_blocking(move || Scene::from_gltf_slice(&bytes, None, &opts).map(Arc::new))
+            let scene = tokio::task::spawn_blocking(move || Scene::from_gltf_slice_frame(&bytes, None, &opts, at).map(Arc::new))
                 .await
                 .map_err(|_| "the scene loader panicked".to_string())?
                 .map_err(|e| format!("scene {hash}: {e}"))?;
@@ -347,5 +357,7 @@ pub fn tile_result(attempt_id: u64, job_id: &str, tile_index: u32, out: &TileOut
         pixels,
         stats_json: serde_json::to_string(&out.stats).unwrap_or_default(),
         seconds,
+        frame: None,
+        pass: 0,
     }
 }

@@ -6,6 +6,8 @@
 //! - `scheduler`: the coordinator's real scheduler, store (SQLite + tile file) and stitching,
 //!   driven in-process by many fake workers that return each tile the moment they get it;
 //!   tile completions per second (durable and acknowledged) and peak memory.
+//! - `frames`: locality-aware dispatch against frame-major order on a 48-frame job
+//!   ([`frames`], in `farm_frames.rs`).
 
 use crate::cli::client::Client;
 use crate::farm::{Farm, Limits, NewJob};
@@ -21,6 +23,9 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+#[path = "farm_frames.rs"]
+pub mod frames;
+
 #[derive(Args, Debug)]
 pub struct BenchFarmCmd {
     #[command(subcommand)]
@@ -33,6 +38,8 @@ pub enum Which {
     Loopback(LoopbackArgs),
     /// The scheduler, store and stitching with in-process fake workers.
     Scheduler(SchedulerArgs),
+    /// Locality against frame-major dispatch on a job of many frames, really rendered.
+    Frames(frames::FramesArgs),
 }
 
 #[derive(Args, Debug)]
@@ -77,6 +84,7 @@ pub fn run(cmd: BenchFarmCmd) -> Result<()> {
     match cmd.which {
         Which::Loopback(a) => loopback(a),
         Which::Scheduler(a) => scheduler(a),
+        Which::Frames(a) => frames::frames(a),
     }
 }
 
@@ -329,6 +337,8 @@ fn scheduler(a: SchedulerArgs) -> Result<()> {
                                 pixels,
                                 stats_json: stats_json.clone(),
                                 seconds: 0.0,
+                                frame: asg.frame,
+                                pass: asg.pass,
                             },
                         );
                     }
@@ -347,6 +357,7 @@ fn scheduler(a: SchedulerArgs) -> Result<()> {
                 priority: 0,
                 width: a.size,
                 height: a.size,
+                frames: None,
             })
             .await?;
         let mut t_tiles = None;

@@ -1,12 +1,14 @@
 //! `hemifarm submit`: send a scene and settings to a farm; with `--wait`, follow its events
-//! with a progress bar and download the EXR.
+//! with a progress bar and download the EXR (with `--frames`, one EXR per frame into `-o DIR`,
+//! unpacked from the result's tar).
 
 use crate::cli::client::Client;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use hemifarm_render::RenderSettings;
+use hemifarm_render::frames::frame_path;
 use indicatif::{ProgressBar, ProgressStyle};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Args, Debug)]
 pub struct SubmitCmd {
@@ -15,6 +17,10 @@ pub struct SubmitCmd {
     /// The coordinator's HTTP address.
     #[arg(long, env = "HEMIFARM_SERVER", default_value = "http://127.0.0.1:8080")]
     pub server: String,
+    /// Frames of the scene's animation to render, one EXR each: "1-48", "1-48:2", "1,5,9".
+    /// With --wait, -o is a directory that receives frame_####.exr.
+    #[arg(long, conflicts_with = "frame")]
+    pub frames: Option<String>,
     #[command(flatten)]
     pub render: RenderSettings,
     /// Tile edge in pixels (the hemicache's image depends on it; match `hemifarm render --tile`).
@@ -46,6 +52,9 @@ async fn submit(cmd: SubmitCmd) -> Result<()> {
     let mut settings = serde_json::to_value(cmd.render.clone())?;
     settings["tile_size"] = cmd.tile.into();
     settings["priority"] = cmd.priority.into();
+    if let Some(f) = &cmd.frames {
+        settings["frames"] = f.clone().into();
+    }
     let client = Client::new(&cmd.server, cmd.token.clone())?;
     let name = cmd.scene.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "scene.gltf".into());
     let job = client.submit(bytes, name, &settings).await?;
@@ -83,9 +92,49 @@ async fn submit(cmd: SubmitCmd) -> Result<()> {
             }
         }
     }
+    if cmd.frames.is_some() {
+        let dir = cmd.output.unwrap_or_else(|| PathBuf::from(&id));
+        let names = download_frames(&client, &id, &status, &dir).await?;
+        eprintln!("{id}: done in {:.2}s, {} frames -> {}", status["elapsed"].as_f64().unwrap_or(0.0), names.len(), dir.display());
+        println!("{id}");
+        return Ok(());
+    }
     let out = cmd.output.unwrap_or_else(|| PathBuf::from(format!("{id}.exr")));
     let n = client.download(&id, &out).await?;
     eprintln!("{id}: done in {:.2}s, {} rays, {n} bytes -> {}", status["elapsed"].as_f64().unwrap_or(0.0), status["rays"], out.display());
     println!("{id}");
     Ok(())
+}
+
+/// Writes every frame of job `id` into `dir` as `frame_####.exr`: a job of several frames
+/// answers with a tar of them, unpacked here; a job of one frame with its EXR.
+async fn download_frames(client: &Client, id: &str, status: &serde_json::Value, dir: &Path) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let frames: Vec<u64> = status["frames"]["list"].as_array().into_iter().flatten().filter_map(|f| f["frame"].as_u64()).collect();
+    if frames.len() == 1 {
+        let out = dir.join(frame_path(Path::new(crate::store::FRAME_FILE_PATTERN), frames[0] as u32));
+        client.download(id, &out).await?;
+        return Ok(vec![out]);
+    }
+    let tar_path = dir.join(format!(".{id}.tar"));
+    client.download(id, &tar_path).await?;
+    let unpack = || -> Result<Vec<PathBuf>> {
+        let mut names = Vec::new();
+        let mut archive = tar::Archive::new(std::fs::File::open(&tar_path)?);
+        for entry in archive.entries()? {
+            let mut entry = entry?;
+            let name = entry.path()?.into_owned();
+            // Only plain file names: an entry may not write outside the directory.
+            let Some(file) = name.file_name().filter(|f| Path::new(f) == name.as_path()) else {
+                bail!("the result tar holds an unexpected entry {}", name.display());
+            };
+            let out = dir.join(file);
+            entry.unpack(&out).with_context(|| format!("cannot write {}", out.display()))?;
+            names.push(out);
+        }
+        Ok(names)
+    };
+    let names = unpack();
+    let _ = std::fs::remove_file(&tar_path);
+    names
 }

@@ -36,6 +36,10 @@ pub enum RequestError {
     AlreadyFinished { id: String, state: &'static str },
     #[error("job {id} is {state} ({:.0}% of tiles done); its result exists once it is done", .progress * 100.0)]
     NotDone { id: String, state: String, progress: f64 },
+    #[error("job {id} has no frame {frame} (its frames: {frames})")]
+    FrameNotFound { id: String, frame: String, frames: String },
+    #[error("frame {frame} of job {id} is {state}; its result exists once it is done")]
+    FrameNotDone { id: String, frame: u32, state: String },
     #[error("{0}")]
     Storage(String),
     #[error("cannot make the preview: {0}")]
@@ -49,7 +53,7 @@ impl RequestError {
     fn status_and_code(&self) -> (StatusCode, &'static str) {
         use RequestError::*;
         match self {
-            JobNotFound(_) | NoSuchRoute | NoDashboardFile(_) => (StatusCode::NOT_FOUND, "not_found"),
+            JobNotFound(_) | FrameNotFound { .. } | NoSuchRoute | NoDashboardFile(_) => (StatusCode::NOT_FOUND, "not_found"),
             MethodNotAllowed(_) => (StatusCode::METHOD_NOT_ALLOWED, "method_not_allowed"),
             BadRequest(_) => (StatusCode::BAD_REQUEST, "bad_request"),
             InvalidSettings(_) => (StatusCode::UNPROCESSABLE_ENTITY, "invalid_settings"),
@@ -57,7 +61,7 @@ impl RequestError {
             TooLarge(_) => (StatusCode::PAYLOAD_TOO_LARGE, "too_large"),
             Unauthorized(_) => (StatusCode::UNAUTHORIZED, "unauthorized"),
             AlreadyFinished { .. } => (StatusCode::CONFLICT, "already_finished"),
-            NotDone { .. } => (StatusCode::CONFLICT, "not_done"),
+            NotDone { .. } | FrameNotDone { .. } => (StatusCode::CONFLICT, "not_done"),
             Storage(_) => (StatusCode::INTERNAL_SERVER_ERROR, "storage"),
             Preview(_) => (StatusCode::INTERNAL_SERVER_ERROR, "preview"),
             Internal(_) => (StatusCode::INTERNAL_SERVER_ERROR, "internal"),

@@ -15,13 +15,18 @@ use axum::extract::{Multipart, State};
 use axum::http::{StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
-use hemifarm_render::{LoadOptions, RenderSettings, Scene};
+use hemifarm_render::frames::FrameList;
+use hemifarm_render::{FrameTime, LoadOptions, RenderSettings, Scene};
 use serde_json::{Value, json};
 use std::convert::Infallible;
 use std::sync::Arc;
 use std::time::Duration;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
+
+// The frame routes, in a file of their own; part of this module (the job routes).
+#[path = "frames.rs"]
+mod frames;
 
 /// Routes behind the token check.
 pub fn routes() -> OpenApiRouter<Arc<Farm>> {
@@ -33,6 +38,7 @@ pub fn routes() -> OpenApiRouter<Arc<Farm>> {
         .routes(routes!(preview))
         .routes(routes!(cancel))
         .routes(routes!(workers))
+        .merge(frames::routes())
 }
 
 /// Routes anyone may fetch.
@@ -54,6 +60,22 @@ async fn healthz() -> Json<Health> {
 
 /// The `settings` part: render settings plus the job's own `tile_size` and `priority`.
 pub fn parse_settings(bytes: Option<&[u8]>) -> ApiResult<(RenderSettings, u32, i64)> {
+    let p = parse_submit_settings(bytes)?;
+    Ok((p.settings, p.tile_size, p.priority))
+}
+
+/// A submission's `settings` part, split into what the renderer and the job take.
+#[derive(Debug)]
+pub struct SubmitParts {
+    pub settings: RenderSettings,
+    pub tile_size: u32,
+    pub priority: i64,
+    /// `frames` when it lists more than one frame (one frame becomes the settings' `frame`).
+    pub frames: Option<FrameList>,
+}
+
+/// [`parse_settings`] plus the job's `frames` ("1-48", "1-48:2", "1,5,9"; `frame` N is one).
+pub fn parse_submit_settings(bytes: Option<&[u8]>) -> ApiResult<SubmitParts> {
     let invalid = |m: String| ApiError::from(RequestError::InvalidSettings(m));
     let mut v: Value = match bytes {
         None => json!({}),
@@ -78,26 +100,39 @@ pub fn parse_settings(bytes: Option<&[u8]>) -> ApiResult<(RenderSettings, u32, i
             .filter(|p| PRIORITY_RANGE.contains(p))
             .ok_or_else(|| invalid(format!("priority {p} must be an integer in {PRIORITY_RANGE:?}")))?,
     };
-    let settings: RenderSettings = serde_json::from_value(v).map_err(|e| invalid(format!("settings: {e}")))?;
+    let frames = match obj.remove("frames") {
+        None | Some(Value::Null) => None,
+        Some(Value::String(f)) => Some(FrameList::parse(&f).map_err(|e| invalid(format!("settings: frames: {e}")))?),
+        Some(Value::Number(n)) => Some(FrameList::parse(&n.to_string()).map_err(|e| invalid(format!("settings: frames: {e}")))?),
+        Some(other) => return Err(invalid(format!("settings: frames {other} must be a string such as \"1-48\", \"1-48:2\" or \"1,5,9\""))),
+    };
+    let mut settings: RenderSettings = serde_json::from_value(v).map_err(|e| invalid(format!("settings: {e}")))?;
     settings.validate().map_err(|e| invalid(format!("settings: {e}")))?;
     if let Some(name) = farm_unsupported(&settings) {
         return Err(invalid(format!("settings: {name} is not rendered by the farm yet (only by `hemifarm render`); submit without it")));
     }
-    Ok((settings, tile_size, priority))
+    let frames = match frames {
+        Some(_) if settings.frame.is_some() => {
+            return Err(invalid("settings: frames and frame both given; give frames (a list) or frame (one frame)".into()));
+        }
+        // One frame is a job of one frame, exactly as `frame` N.
+        Some(list) if list.len() == 1 => {
+            settings.frame = Some(list.frames()[0]);
+            None
+        }
+        other => other,
+    };
+    Ok(SubmitParts { settings, tile_size, priority, frames })
 }
 
 /// Settings the renderer has but the farm does not schedule yet: refused at submission rather
-/// than rendered as something else (a frame would render the rest pose, passes one pass,
-/// `denoise` the raw image).
+/// than rendered as something else (`target_error` and `time_limit` would render a fixed
+/// number of passes, `denoise` the raw image).
 fn farm_unsupported(s: &RenderSettings) -> Option<&'static str> {
-    if s.passes.is_some_and(|p| p > 1) {
-        Some("passes")
-    } else if s.target_error.is_some() {
+    if s.target_error.is_some() {
         Some("target_error")
     } else if s.time_limit.is_some() {
         Some("time_limit")
-    } else if s.frame.is_some() {
-        Some("frame")
     } else if s.denoise {
         Some("denoise")
     } else {
@@ -145,7 +180,7 @@ async fn submit(State(farm): State<Arc<Farm>>, form: Result<Multipart, Multipart
         ))
         .into());
     }
-    let (settings, tile_size, priority) = parse_settings(settings.as_deref())?;
+    let SubmitParts { settings, tile_size, priority, frames } = parse_submit_settings(settings.as_deref())?;
     if settings.spp() > farm.limits.max_spp {
         return Err(RequestError::InvalidSettings(format!(
             "spp {} exceeds this farm's limit of {} (--max-spp)",
@@ -159,13 +194,25 @@ async fn submit(State(farm): State<Arc<Farm>>, form: Result<Multipart, Multipart
     // embedded; then store it by content hash.
     let opts = LoadOptions { camera: settings.camera.map(|c| c as usize), max_triangles: farm.limits.max_triangles };
     let store = farm.store.clone();
+    // The rest pose, with the settings' fps: it knows the animation's extent, and a frame past
+    // the end is refused below naming `frames`/`frame` rather than failing to load.
+    let at = FrameTime { frame: None, fps: settings.fps };
     let checked = tokio::task::spawn_blocking(move || {
-        let scene = Scene::from_gltf_slice(&scene_bytes, None, &opts)?;
+        let scene = Scene::from_gltf_slice_frame(&scene_bytes, None, &opts, at)?;
         Ok::<_, hemifarm_render::SceneError>((scene, scene_bytes))
     })
     .await
     .map_err(|_| RequestError::InvalidScene("the scene loader failed on this file".into()))?;
     let (scene, scene_bytes) = checked.map_err(|e| RequestError::InvalidScene(e.to_string()))?;
+    match (&frames, settings.frame) {
+        (Some(list), _) => {
+            list.check_animation(scene.animation.as_ref()).map_err(|e| RequestError::InvalidSettings(format!("settings: frames: {e}")))?
+        }
+        (None, Some(f)) => FrameList::single(f)
+            .check_animation(scene.animation.as_ref())
+            .map_err(|e| RequestError::InvalidSettings(format!("settings: frame: {e}")))?,
+        (None, None) => {}
+    }
     let (width, height) = settings.resolve_size(&scene);
     let pixels = width as u64 * height as u64;
     if pixels > farm.limits.max_pixels {
@@ -190,6 +237,7 @@ async fn submit(State(farm): State<Arc<Farm>>, form: Result<Multipart, Multipart
             priority,
             width,
             height,
+            frames: frames.map(|f| f.frames().to_vec()),
         })
         .await
         .map_err(|e| RequestError::Storage(e.to_string()))?;
@@ -260,11 +308,12 @@ async fn events(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Ss
     Ok(Sse::new(stream).keep_alive(KeepAlive::default()))
 }
 
-/// The finished frame: a linear EXR with the same channels `hemifarm render` writes.
+/// The finished frame: a linear EXR with the same channels `hemifarm render` writes. A job of
+/// several frames answers with a tar of their EXRs, named `frame_####.exr`.
 #[utoipa::path(get, path = "/v1/jobs/{id}/result", operation_id = "getResult", tag = "jobs",
     params(("id" = String, Path, description = "The job id returned by POST /v1/jobs.")),
     responses(
-        (status = 200, description = "The EXR.", content_type = "image/x-exr", body = Binary),
+        (status = 200, description = "The EXR (a tar of one EXR per frame, `frame_####.exr`, for a job of several frames).", content_type = "image/x-exr", body = Binary),
         (status = 401, description = "Missing or wrong token.", body = ErrorBody),
         (status = 404, description = "No such job.", body = ErrorBody),
         (status = 409, description = "The job is not done yet.", body = ErrorBody),
@@ -273,6 +322,10 @@ async fn result(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Re
     let st = status(&farm, &id)?;
     if st.state != crate::job::JobState::Done {
         return Err(RequestError::NotDone { id, state: st.state.name().to_string(), progress: st.progress }.into());
+    }
+    let outputs = farm.sched.frame_outputs(&id).ok_or_else(|| RequestError::JobNotFound(id.clone()))?;
+    if outputs.len() > 1 {
+        return Ok(frames::tar_response(&id, outputs));
     }
     let path = farm.store.result_path(&id);
     let file = tokio::fs::File::open(&path).await.map_err(|e| RequestError::Storage(format!("cannot read the result: {e}")))?;
@@ -290,7 +343,7 @@ async fn result(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Re
 }
 
 /// A file as a stream of chunks, so a large EXR is not read into memory at once.
-fn file_chunks(file: tokio::fs::File) -> impl futures::Stream<Item = std::io::Result<Vec<u8>>> {
+pub(crate) fn file_chunks(file: tokio::fs::File) -> impl futures::Stream<Item = std::io::Result<Vec<u8>>> {
     use tokio::io::AsyncReadExt;
     futures::stream::unfold(Some(file), |file| async move {
         let mut file = file?;
@@ -315,9 +368,17 @@ fn file_chunks(file: tokio::fs::File) -> impl futures::Stream<Item = std::io::Re
         (status = 404, description = "No such job.", body = ErrorBody),
     ))]
 async fn preview(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Response> {
-    let input = farm.sched.stitch_input(&id).ok_or_else(|| RequestError::JobNotFound(id.clone()))?;
+    let input = farm.sched.preview_input(&id, None).ok_or_else(|| RequestError::JobNotFound(id.clone()))?;
+    preview_png(input).await
+}
+
+/// The PNG of the (one) frame of `input`, made off the async threads.
+pub(crate) async fn preview_png(input: crate::stitch::StitchInput) -> ApiResult<Response> {
     let png = tokio::task::spawn_blocking(move || {
-        crate::stitch::assemble(&input).map_err(|e| e.to_string()).and_then(|f| f.preview_png().map_err(|e| e.to_string()))
+        let frame = input.frames.first().ok_or("the job has no frame")?;
+        crate::stitch::assemble_frame(&input, frame)
+            .map_err(|e| e.to_string())
+            .and_then(|(f, _)| f.preview_png().map_err(|e| e.to_string()))
     })
     .await
     .map_err(|_| RequestError::Internal("preview panicked".into()))?

@@ -3,7 +3,7 @@
 //! - [`error`]: the one [`error::ApiError`] every handler fails with.
 //! - [`types`]: the request and response bodies, from which the OpenAPI schemas are derived.
 //! - [`auth`]: the farm token check (also used by the gRPC endpoint).
-//! - [`jobs`]: submit, watch, fetch and manage jobs; list workers.
+//! - [`jobs`]: submit, watch, fetch and manage jobs (and their frames); list workers.
 //! - [`ops`]: `/metrics`, farm-wide events, re-prioritising.
 //! - [`dashboard`]: the embedded web dashboard.
 //! - [`openapi`]: `GET /openapi.json`, generated from the handlers' `#[utoipa::path]`s.

@@ -529,16 +529,22 @@ async fn with_a_token_the_api_refuses_strangers_and_the_page_stays_public() {
 /// rendered as something else.
 #[test]
 fn settings_the_farm_does_not_render_yet_are_refused_by_name() {
-    for (body, name) in [
-        (json!({"passes": 4}), "passes"),
-        (json!({"target_error": 0.01}), "target_error"),
-        (json!({"time_limit": 5.0}), "time_limit"),
-        (json!({"frame": 3}), "frame"),
-        (json!({"denoise": true}), "denoise"),
-    ] {
+    for (body, name) in
+        [(json!({"target_error": 0.01}), "target_error"), (json!({"time_limit": 5.0}), "time_limit"), (json!({"denoise": true}), "denoise")]
+    {
         let e = crate::http::jobs::parse_settings(Some(body.to_string().as_bytes())).unwrap_err();
         let msg = format!("{e:?}");
         assert!(msg.contains(name) && msg.contains("farm"), "{body}: {msg}");
     }
     assert!(crate::http::jobs::parse_settings(Some(br#"{"passes": 1, "interleave": 2}"#)).is_ok());
+    // What the farm renders now: passes, one frame, a frame list.
+    assert!(crate::http::jobs::parse_settings(Some(br#"{"passes": 4, "frame": 3}"#)).is_ok());
+    let p = crate::http::jobs::parse_submit_settings(Some(br#"{"frames": "1-9:4"}"#)).unwrap();
+    assert_eq!(p.frames.unwrap().frames(), &[1, 5, 9]);
+    let p = crate::http::jobs::parse_submit_settings(Some(br#"{"frames": "7"}"#)).unwrap();
+    assert_eq!((p.frames, p.settings.frame), (None, Some(7)));
+    for bad in [r#"{"frames": "5-1"}"#, r#"{"frames": "0:0"}"#, r#"{"frames": [1]}"#, r#"{"frames": "1-3", "frame": 2}"#] {
+        let e = crate::http::jobs::parse_submit_settings(Some(bad.as_bytes())).unwrap_err();
+        assert!(e.status == axum::http::StatusCode::UNPROCESSABLE_ENTITY && e.message.contains("frames"), "{bad}: {}", e.message);
+    }
 }

@@ -42,13 +42,7 @@ impl Scheduler {
                 continue;
             };
             let job = st.jobs.get_mut(&key.2).unwrap();
-            let mut picked = None;
-            while let Some(i) = job.queue.pop_front() {
-                if job.tiles[i as usize].state == TileState::Queued {
-                    picked = Some(i);
-                    break;
-                }
-            }
+            let picked = super::locality::pick(job, &worker_id, self.locality.load(std::sync::atomic::Ordering::Relaxed));
             if job.queue.is_empty() {
                 exhausted.push(key.clone());
             }
@@ -78,7 +72,8 @@ impl Scheduler {
                 job.started_at = Some(t);
                 self.store.set_job_state(&job.id, JobState::Running, Some(t), None, None);
             }
-            let rect = job.rects[idx as usize];
+            let item = job.plan.items[idx as usize];
+            let rect = item.rect;
             let a = Assignment {
                 attempt_id: attempt,
                 job_id: job.id.clone(),
@@ -86,6 +81,8 @@ impl Scheduler {
                 scene_hash: job.scene_hash.clone(),
                 settings_json: job.settings_json.to_string(),
                 rect: Some(hemifarm_proto::v1::Rect { x: rect.x, y: rect.y, w: rect.w, h: rect.h }),
+                frame: job.plan.frames[item.slot as usize],
+                pass: item.pass,
             };
             st.leases.insert(
                 attempt,

@@ -11,7 +11,7 @@
 //!   done and, when the last one lands, stitched.
 //!
 //! One file per concern: [`session`] (streams opening and breaking), [`dispatch`] (tiles to
-//! free slots), [`results`] (fencing, durable-before-acked), [`failure`] (retries and bars),
+//! free slots), [`locality`] (which of a job's items a worker gets), [`results`] (fencing, durable-before-acked), [`failure`] (retries and bars),
 //! [`expiry`] (stalled leases), [`lifecycle`] (cancel, delete), [`stitching`], [`priority`],
 //! [`views`] (the API's typed statuses) and [`gauges`] (the `/metrics` snapshot). This file
 //! holds the shared state and the constructor.
@@ -36,6 +36,7 @@ mod expiry;
 mod failure;
 mod gauges;
 mod lifecycle;
+mod locality;
 mod priority;
 mod results;
 mod session;
@@ -47,6 +48,7 @@ mod views;
 pub use failure::{BAR_AFTER, BAR_DURATION, MAX_DISTINCT_FAILURES, MAX_TILE_FAILURES};
 pub use gauges::Gauges;
 pub use session::WorkerInfo;
+pub use stitching::FrameLookup;
 pub use views::WorkerStatus;
 
 /// Results per slot that may wait for the store before the session gets no new tiles: deep
@@ -106,6 +108,8 @@ pub struct Scheduler {
     epoch: u64,
     next_attempt: AtomicU64,
     next_session: AtomicU64,
+    /// Locality-aware dispatch (see [`locality`]); off only for the frame-major baseline.
+    locality: std::sync::atomic::AtomicBool,
     /// Called (on a fresh thread) to stitch a job whose last tile is durable.
     stitcher: Box<dyn Fn(Arc<Scheduler>, String) + Send + Sync>,
     /// The farm's counters, bumped where the events happen.
@@ -146,6 +150,7 @@ impl Scheduler {
             epoch,
             next_attempt: AtomicU64::new(1),
             next_session: AtomicU64::new(1),
+            locality: std::sync::atomic::AtomicBool::new(true),
             stitcher,
             metrics,
             me: me.clone(),
@@ -159,10 +164,11 @@ impl Scheduler {
                 }
             })
             .expect("cannot start the durable-acks thread");
-        // Jobs whose tiles were all durable when the last coordinator stopped.
+        // Frames whose tiles were all durable when the last coordinator stopped (written again:
+        // the same tiles give the same bits, and a frame cut off mid-write is replaced).
         let finished: Vec<String> = {
             let st = sched.lock();
-            st.jobs.values().filter(|j| !j.state.is_terminal() && j.done == j.total()).map(|j| j.id.clone()).collect()
+            st.jobs.values().filter(|j| !j.state.is_terminal() && !j.frames_to_stitch().is_empty()).map(|j| j.id.clone()).collect()
         };
         for id in finished {
             sched.start_stitch(&id);

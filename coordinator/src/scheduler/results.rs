@@ -57,10 +57,13 @@ impl Scheduler {
             return self.fence(&mut st, session, attempt, &lease.job_id, "superseded attempt");
         }
         // The result must be the tile it claims to be, in the job's channels.
-        let rect = job.rects[idx];
+        let item = job.plan.items[idx];
+        let rect = item.rect;
         let want = channel_names(job.settings.method);
         let shape_ok = r.job_id == lease.job_id
             && r.tile_index == lease.tile
+            && r.pass == item.pass
+            && r.frame == job.plan.frames[item.slot as usize]
             && r.rect.is_some_and(|q| (q.x, q.y, q.w, q.h) == (rect.x, rect.y, rect.w, rect.h))
             && r.channels.len() == want.len()
             && r.channels.iter().zip(&want).all(|(a, b)| a == b)
@@ -137,8 +140,7 @@ impl Scheduler {
             job.stats.add(&d.stats);
             self.metrics.tile_completed(d.stats.rays.total());
             tracing::debug!(job = %d.job_id, tile = d.idx, attempt = d.attempt, worker = %d.worker_id, "tile stored");
-            if job.done == job.total() && job.state == JobState::Running && !job.stitching {
-                job.stitching = true;
+            if job.count_frame_item(d.idx) && job.state == JobState::Running {
                 to_stitch.push(job.id.clone());
             }
             if let Some(w) = st.workers.get_mut(&d.session) {
@@ -148,6 +150,7 @@ impl Scheduler {
         }
         self.dispatch(&mut st);
         drop(st);
+        to_stitch.dedup();
         for id in to_stitch {
             self.start_stitch(&id);
         }

@@ -43,6 +43,26 @@ impl Fixture {
                 priority,
                 width: size,
                 height: size,
+                frames: None,
+            }))
+            .unwrap()
+    }
+
+    /// A job of `size`×`size` pixels in 8×8 tiles over `frames` (the scene is not animated:
+    /// the scheduler does not look).
+    pub fn frames_job(&self, frames: &[u32], size: u32) -> String {
+        let settings = RenderSettings { width: Some(size), height: Some(size), spp: Some(1), ..Default::default() };
+        self.rt
+            .block_on(self.farm.create_job(NewJob {
+                scene_hash: self.hash.clone(),
+                triangles: 1,
+                warnings: vec![],
+                settings,
+                tile_size: 8,
+                priority: 0,
+                width: size,
+                height: size,
+                frames: Some(frames.to_vec()),
             }))
             .unwrap()
     }
@@ -127,5 +147,7 @@ pub(crate) fn result_for(a: &Assignment) -> TileResult {
         channels: names,
         stats_json: serde_json::to_string(&RenderStats::default()).unwrap(),
         seconds: 0.0,
+        frame: a.frame,
+        pass: a.pass,
     }
 }

@@ -116,6 +116,9 @@ pub struct Loaded {
     pub epoch: u64,
 }
 
+/// The name of each frame's EXR in a job of several frames (and in the result tar).
+pub const FRAME_FILE_PATTERN: &str = "frame_####.exr";
+
 pub struct Store {
     dir: PathBuf,
     tx: mpsc::Sender<Cmd>,
@@ -172,6 +175,12 @@ impl Store {
 
     pub fn result_path(&self, id: &str) -> PathBuf {
         self.job_dir(id).join("result.exr")
+    }
+
+    /// Where frame `frame` of a job of several frames is written (`frame_####.exr`); a job of
+    /// one frame writes [`Store::result_path`] instead.
+    pub fn frame_result_path(&self, id: &str, frame: u32) -> PathBuf {
+        self.job_dir(id).join(hemifarm_render::frames::frame_path(Path::new(FRAME_FILE_PATTERN), frame))
     }
 
     /// Stores a scene under its sha256 (written to a temporary name, synced, renamed, so a
