@@ -150,6 +150,9 @@ pub struct Loaded {
     pub epoch: u64,
 }
 
+/// The name of each frame's EXR in a job of several frames (and in the result tar).
+pub const FRAME_FILE_PATTERN: &str = "frame_####.exr";
+
 pub struct Store {
     dir: PathBuf,
     tx: mpsc::Sender<Cmd>,
@@ -229,6 +232,12 @@ impl Store {
     /// removed at [`Store::open`].
     pub fn upload_dir(&self) -> PathBuf {
         self.dir.join("scenes")
+    }
+
+    /// Where frame `frame` of a job of several frames is written (`frame_####.exr`); a job of
+    /// one frame writes [`Store::result_path`] instead.
+    pub fn frame_result_path(&self, id: &str, frame: u32) -> PathBuf {
+        self.job_dir(id).join(hemifarm_render::frames::frame_path(Path::new(FRAME_FILE_PATTERN), frame))
     }
 
     /// Stores a scene under its sha256 (written to a unique temporary name, synced, renamed,
