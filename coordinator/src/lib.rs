@@ -11,6 +11,7 @@
 //! - [`limits`]: every limit a request is checked against.
 //! - [`store`]: SQLite (jobs, tiles, attempts) and the data dir's files; durable before acked.
 //! - [`stitch`]: finished tiles → the frame's film, EXR and preview.
+//! - [`denoise`]: a `denoise` job's stitched frame through OIDN; the submission check.
 //! - [`job`]: a job's run-time state and its status view.
 //! - [`metrics`]: the farm's Prometheus counters.
 //! - [`farm`]: all of it opened from a data dir, the value every handler shares.
@@ -21,6 +22,7 @@
 
 pub mod bench;
 pub mod cli;
+pub mod denoise;
 pub mod farm;
 pub mod grpc;
 pub mod http;

@@ -4,7 +4,7 @@
 use crate::store::read_tile;
 use hemifarm_render::Rect;
 use hemifarm_render::film::{Film, FilmError};
-use hemifarm_render::settings::Method;
+use hemifarm_render::settings::{Method, RenderSettings};
 use hemifarm_render::tile::channel_names;
 use hemifarm_render::wire::decode_film;
 use std::path::{Path, PathBuf};
@@ -20,6 +20,8 @@ pub struct StitchInput {
     /// (tile index, offset, length) in `tiles_path`.
     pub tiles: Vec<(u32, u64, u32)>,
     pub tiles_path: PathBuf,
+    /// The job's settings, for what happens to the whole frame ([`crate::denoise::finish_film`]).
+    pub settings: RenderSettings,
 }
 
 /// Why a frame could not be stitched.
@@ -39,6 +41,8 @@ pub enum StitchError {
     Exr { path: String, source: FilmError },
     #[error(transparent)]
     Store(#[from] crate::store::StoreError),
+    #[error("denoise: {0}")]
+    Denoise(#[from] hemifarm_render::denoise::DenoiseError),
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> StitchError + '_ {
@@ -73,7 +77,8 @@ pub fn write_result(input: &StitchInput, out: &Path) -> Result<(), StitchError> 
     if input.tiles.len() != input.rects.len() {
         return Err(StitchError::Unfinished { done: input.tiles.len(), total: input.rects.len() });
     }
-    let film = assemble(input)?;
+    let mut film = assemble(input)?;
+    crate::denoise::finish_film(&mut film, &input.settings)?;
     let tmp = out.with_file_name("result.partial.exr");
     film.write_exr(&tmp).map_err(|source| StitchError::Exr { path: tmp.display().to_string(), source })?;
     std::fs::File::open(&tmp).and_then(|f| f.sync_all()).map_err(io(&tmp))?;

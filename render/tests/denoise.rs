@@ -136,9 +136,12 @@ fn denoising_is_bit_identical_run_to_run_and_across_thread_counts_and_idempotent
     assert_eq!(a, run(2), "two denoises with 2 threads differ");
     assert_eq!(run(1), run(1), "two denoises with 1 thread differ");
     // Not promised by OIDN (docs/DENOISE.md), but observed with its CPU device: the thread
-    // count does not change the bits either. If this fails, farm and local denoises must run
-    // with the same thread count to match.
+    // count does not change the bits either. The farm relies on it (the coordinator denoises
+    // with all its cores, whatever `--threads` a local render used); if this fails, farm and
+    // local denoises must run with the same thread count to match.
     assert_eq!(run(1), a, "1 and 2 threads differ");
+    assert_eq!(run(4), a, "4 and 2 threads differ");
+    assert_eq!(run(0), a, "all cores and 2 threads differ");
     // A denoised film is denoised again from its noisy.* channels: the same film.
     let mut again = a.clone();
     denoise::denoise_film(&mut again, 2).unwrap();

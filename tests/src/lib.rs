@@ -98,6 +98,11 @@ impl Coordinator {
     /// Starts a coordinator in `dir` with `extra` flags (e.g. `--local-workers 0`) and waits
     /// until `/healthz` answers.
     pub fn start(dir: &Path, extra: &[&str]) -> Coordinator {
+        Coordinator::start_env(dir, extra, &[])
+    }
+
+    /// [`Coordinator::start`] with extra environment variables for the coordinator process.
+    pub fn start_env(dir: &Path, extra: &[&str], env: &[(&str, &str)]) -> Coordinator {
         let http_port = free_port();
         let grpc_port = free_port();
         let data_dir = dir.join("data");
@@ -113,7 +118,7 @@ impl Coordinator {
         args.extend(extra.iter().map(|s| s.to_string()));
         let token = extra.iter().position(|a| *a == "--token").map(|i| extra[i + 1].to_string());
         let log = dir.join("coordinator.log");
-        let child = spawn_logged(Command::new(bin("hemifarm")).args(&args).env_remove("HEMIFARM_TOKEN"), &log);
+        let child = spawn_logged(Command::new(bin("hemifarm")).args(&args).env_remove("HEMIFARM_TOKEN").envs(env.iter().copied()), &log);
         let http = Http::new(http_port, token);
         let c = Coordinator { child, http_port, grpc_port, data_dir, log, args, http };
         c.wait_healthy();

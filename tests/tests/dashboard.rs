@@ -406,3 +406,68 @@ fn dashboard_asks_for_the_token_and_then_works_through_it() {
     // The token is kept for the next visit.
     assert_eq!(b.js("return localStorage.getItem('hemifarm.token')"), "s3cret-token");
 }
+
+#[test]
+fn dashboard_shows_the_denoised_preview_next_to_the_raw_one() {
+    let Some((chromium, chromedriver)) = browser_tools() else {
+        return;
+    };
+    // Denoising needs OIDN: without it this fails with the search list, unless
+    // HEMIFARM_SKIP_OIDN_TESTS=1 (which CI never sets).
+    if std::env::var("HEMIFARM_SKIP_OIDN_TESTS").is_ok_and(|v| v == "1") {
+        eprintln!("HEMIFARM_SKIP_OIDN_TESTS=1: OIDN test skipped");
+        return;
+    }
+    if let Err(e) = hemifarm_render::denoise::check_available() {
+        panic!("{e}\n(set HEMIFARM_SKIP_OIDN_TESTS=1 to skip the OIDN tests on a machine without it)");
+    }
+    let dir = TempDir::new("dashboard-denoise");
+    let c = Coordinator::start(dir.path(), &["--local-workers", "2"]);
+    let profile = dir.path().join("chromium-profile");
+    std::fs::create_dir_all(&profile).unwrap();
+    let b = Browser::start(&chromium, &chromedriver, &profile, &dir.path().join("chromedriver.log"));
+    b.goto(&format!("http://127.0.0.1:{}/", c.http_port));
+    b.wait_js("the event stream", Duration::from_secs(20), "return document.getElementById('conn').textContent === 'live'");
+
+    // Submit from the form with the Denoise box ticked.
+    b.type_into("#scene-file", &scene("room.gltf").canonicalize().unwrap().display().to_string());
+    b.type_into("#width", "64");
+    b.type_into("#height", "48");
+    b.type_into("#spp", "2");
+    b.type_into("#tile-size", "16");
+    b.click("#denoise");
+    b.click("#submit-btn");
+    let id = b.wait_js("the submission", Duration::from_secs(30), "const m = document.getElementById('submit-msg'); return m.dataset.job || (m.className === 'error' ? 'ERROR: ' + m.textContent : null)");
+    let id = id.as_str().unwrap().to_string();
+    assert!(!id.starts_with("ERROR"), "the page could not submit: {id}");
+    assert_eq!(c.http.job(&id)["settings"]["denoise"], true);
+    let row = format!("document.querySelector('tr.job[data-id=\"{id}\"]')");
+    b.wait_js("the job to show as done", Duration::from_secs(90), &format!("const r = {row}; return r && r.dataset.state === 'done'"));
+    b.click(&format!("tr.job[data-id=\"{id}\"]"));
+
+    // Both images show, side by side, at the job's size: the denoised beauty and the raw frame.
+    let total = c.http.job(&id)["tiles"]["total"].as_u64().unwrap();
+    let shown = b.wait_js(
+        "both previews",
+        Duration::from_secs(30),
+        &format!(
+            "const d = document.getElementById('preview'), n = document.getElementById('preview-noisy'); \
+             const ok = (i) => i.complete && i.dataset.job === '{id}' && i.dataset.tiles === '{total}' && i.offsetWidth > 0; \
+             return ok(d) && ok(n) && d.dataset.layer === 'denoised' \
+               ? [d.naturalWidth, d.naturalHeight, n.naturalWidth, n.naturalHeight] : null"
+        ),
+    );
+    assert_eq!(shown, json!([64, 48, 64, 48]));
+    let captions = b.js("return [...document.querySelectorAll('.previews figcaption')].map((c) => c.hidden ? '' : c.textContent)");
+    assert_eq!(captions, json!(["Denoised", "Raw (noisy.R/G/B)"]));
+    // They are different images: the denoiser changed the pixels.
+    let diff =
+        b.js("const px = (i) => { const c = document.createElement('canvas'); c.width = i.naturalWidth; c.height = i.naturalHeight; \
+           const x = c.getContext('2d'); x.drawImage(i, 0, 0); return x.getImageData(0, 0, c.width, c.height).data; }; \
+         const a = px(document.getElementById('preview')), n = px(document.getElementById('preview-noisy')); \
+         let s = 0; for (let k = 0; k < a.length; k++) s += Math.abs(a[k] - n[k]); return s / a.length");
+    assert!(diff.as_f64().unwrap() > 0.5, "the denoised and the raw preview look the same: mean difference {diff}");
+    let shot = dir.path().join("dashboard-denoise.png");
+    assert!(b.screenshot(&shot) > 1000);
+    eprintln!("screenshot: {}", shot.display());
+}

@@ -1,8 +1,9 @@
 //! The web dashboard at `/`: one HTML page, a script and a style sheet, embedded in the
 //! binary (no build step, nothing to install). The script lives on the API: it follows the
 //! farm-wide event stream `GET /v1/events` (read with `fetch`, so it can send the token) for
-//! the job and worker lists, refreshes the selected job's `preview.png` as tiles land, and
-//! submits, cancels and re-prioritises jobs through the same routes as any client.
+//! the job and worker lists, refreshes the selected job's `preview.png` as tiles land (for a
+//! finished `denoise` job the denoised frame next to the raw one, `preview.png?layer=noisy`),
+//! and submits, cancels and re-prioritises jobs through the same routes as any client.
 
 use crate::farm::Farm;
 use crate::http::error::{ApiError, ApiResult, RequestError};

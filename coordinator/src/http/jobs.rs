@@ -30,7 +30,6 @@ pub fn routes() -> OpenApiRouter<Arc<Farm>> {
         .routes(routes!(job, delete_job))
         .routes(routes!(events))
         .routes(routes!(result))
-        .routes(routes!(preview))
         .routes(routes!(cancel))
         .routes(routes!(workers))
 }
@@ -83,12 +82,14 @@ pub fn parse_settings(bytes: Option<&[u8]>) -> ApiResult<(RenderSettings, u32, i
     if let Some(name) = farm_unsupported(&settings) {
         return Err(invalid(format!("settings: {name} is not rendered by the farm yet (only by `hemifarm render`); submit without it")));
     }
+    if let Some(refusal) = crate::denoise::check_available(&settings) {
+        return Err(invalid(refusal));
+    }
     Ok((settings, tile_size, priority))
 }
 
 /// Settings the renderer has but the farm does not schedule yet: refused at submission rather
-/// than rendered as something else (a frame would render the rest pose, passes one pass,
-/// `denoise` the raw image).
+/// than rendered as something else (a frame would render the rest pose, passes one pass).
 fn farm_unsupported(s: &RenderSettings) -> Option<&'static str> {
     if s.passes.is_some_and(|p| p > 1) {
         Some("passes")
@@ -98,8 +99,6 @@ fn farm_unsupported(s: &RenderSettings) -> Option<&'static str> {
         Some("time_limit")
     } else if s.frame.is_some() {
         Some("frame")
-    } else if s.denoise {
-        Some("denoise")
     } else {
         None
     }
@@ -304,25 +303,6 @@ fn file_chunks(file: tokio::fs::File) -> impl futures::Stream<Item = std::io::Re
             Err(e) => Some((Err(e), None)),
         }
     })
-}
-
-/// The frame so far, tone-mapped to sRGB: finished tiles in place, the rest black.
-#[utoipa::path(get, path = "/v1/jobs/{id}/preview.png", operation_id = "getPreview", tag = "jobs",
-    params(("id" = String, Path, description = "The job id returned by POST /v1/jobs.")),
-    responses(
-        (status = 200, description = "A PNG.", content_type = "image/png", body = Binary),
-        (status = 401, description = "Missing or wrong token.", body = ErrorBody),
-        (status = 404, description = "No such job.", body = ErrorBody),
-    ))]
-async fn preview(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Response> {
-    let input = farm.sched.stitch_input(&id).ok_or_else(|| RequestError::JobNotFound(id.clone()))?;
-    let png = tokio::task::spawn_blocking(move || {
-        crate::stitch::assemble(&input).map_err(|e| e.to_string()).and_then(|f| f.preview_png().map_err(|e| e.to_string()))
-    })
-    .await
-    .map_err(|_| RequestError::Internal("preview panicked".into()))?
-    .map_err(RequestError::Preview)?;
-    Ok(([(header::CONTENT_TYPE, "image/png")], png).into_response())
 }
 
 /// Cancel an unfinished job; its leased tiles are canceled on their workers.

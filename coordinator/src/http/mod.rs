@@ -5,6 +5,7 @@
 //! - [`auth`]: the farm token check (also used by the gRPC endpoint).
 //! - [`jobs`]: submit, watch, fetch and manage jobs; list workers.
 //! - [`ops`]: `/metrics`, farm-wide events, re-prioritising.
+//! - [`preview`]: a job's preview PNG, beauty (denoised when the job is) or raw.
 //! - [`dashboard`]: the embedded web dashboard.
 //! - [`openapi`]: `GET /openapi.json`, generated from the handlers' `#[utoipa::path]`s.
 //!
@@ -18,6 +19,7 @@ pub mod error;
 pub mod jobs;
 pub mod openapi;
 pub mod ops;
+pub mod preview;
 #[cfg(test)]
 mod tests;
 pub mod types;
@@ -41,7 +43,7 @@ fn public_routes() -> OpenApiRouter<Arc<Farm>> {
 
 /// Routes behind the token check when the farm has a token.
 fn api_routes() -> OpenApiRouter<Arc<Farm>> {
-    OpenApiRouter::new().merge(jobs::routes()).merge(ops::routes())
+    OpenApiRouter::new().merge(jobs::routes()).merge(preview::routes()).merge(ops::routes())
 }
 
 /// The OpenAPI document of every route [`router`] serves.

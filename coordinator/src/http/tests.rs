@@ -534,11 +534,25 @@ fn settings_the_farm_does_not_render_yet_are_refused_by_name() {
         (json!({"target_error": 0.01}), "target_error"),
         (json!({"time_limit": 5.0}), "time_limit"),
         (json!({"frame": 3}), "frame"),
-        (json!({"denoise": true}), "denoise"),
     ] {
         let e = crate::http::jobs::parse_settings(Some(body.to_string().as_bytes())).unwrap_err();
         let msg = format!("{e:?}");
         assert!(msg.contains(name) && msg.contains("farm"), "{body}: {msg}");
     }
     assert!(crate::http::jobs::parse_settings(Some(br#"{"passes": 1, "interleave": 2}"#)).is_ok());
+}
+
+/// `denoise` runs on the coordinator after stitching: accepted where OIDN loads, refused at
+/// submission (422, naming it and how to install it) where it does not.
+#[test]
+fn denoise_is_accepted_exactly_when_this_coordinator_can_denoise() {
+    let r = crate::http::jobs::parse_settings(Some(br#"{"denoise": true}"#));
+    match hemifarm_render::denoise::check_available() {
+        Ok(_) => assert!(r.unwrap().0.denoise),
+        Err(_) => {
+            let e = r.unwrap_err();
+            assert_eq!(e.status, axum::http::StatusCode::UNPROCESSABLE_ENTITY);
+            assert!(e.message.contains("denoise") && e.message.contains("tools/oidn/install.sh"), "{}", e.message);
+        }
+    }
 }

@@ -61,6 +61,7 @@ impl Scheduler {
                 .map(|(i, t)| (i as u32, t.offset, t.len))
                 .collect(),
             tiles_path: self.store.tiles_path(id),
+            settings: j.settings.clone(),
         })
     }
 }

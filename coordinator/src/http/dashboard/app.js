@@ -283,18 +283,20 @@ async function refreshPreview(j) {
   p.busy = true;
   p.startedAt = now;
   const want = { id: j.id, done: j.tiles.done, state: j.state };
+  // A finished `denoise` job has two images: the denoised beauty and, next to it, the raw
+  // one (preview.png?layer=noisy, the result's noisy.R/G/B). Until it is done the beauty is
+  // the raw frame so far.
+  const denoise = !!(j.settings && j.settings.denoise);
+  const both = denoise && j.state === "done";
   try {
-    const resp = await fetch("/v1/jobs/" + j.id + "/preview.png", { headers: headers() });
-    if (resp.ok) {
-      const blob = await resp.blob();
-      const url = URL.createObjectURL(blob);
-      const img = $("preview");
-      await new Promise((res) => { img.onload = res; img.onerror = res; img.src = url; });
-      if (p.url) URL.revokeObjectURL(p.url);
-      p.url = url;
+    const base = "/v1/jobs/" + j.id + "/preview.png";
+    if (await showPng("preview", base, want, p, "url")) {
+      if (both) await showPng("preview-noisy", base + "?layer=noisy", want, p, "noisyUrl");
+      $("preview-noisy-fig").hidden = !both;
+      $("preview-caption").textContent = both ? "Denoised" : denoise ? "Raw so far (denoised when done)" : "";
+      $("preview-caption").hidden = !denoise;
+      $("preview").dataset.layer = both ? "denoised" : "beauty";
       Object.assign(p, want);
-      img.dataset.job = want.id;
-      img.dataset.tiles = String(want.done);
     }
   } catch (_) { /* the next event retries */ }
   p.lastMs = performance.now() - p.startedAt;
@@ -304,6 +306,20 @@ async function refreshPreview(j) {
     const cur = selectedJob();
     if (cur) refreshPreview(cur);
   }
+}
+
+// Fetches one preview PNG into the <img id=imgId>; false if the server refused it.
+async function showPng(imgId, path, want, p, key) {
+  const resp = await fetch(path, { headers: headers() });
+  if (!resp.ok) return false;
+  const url = URL.createObjectURL(await resp.blob());
+  const img = $(imgId);
+  await new Promise((res) => { img.onload = res; img.onerror = res; img.src = url; });
+  if (p[key]) URL.revokeObjectURL(p[key]);
+  p[key] = url;
+  img.dataset.job = want.id;
+  img.dataset.tiles = String(want.done);
+  return true;
 }
 
 function renderWorkers() {
@@ -413,6 +429,7 @@ $("submit-form").addEventListener("submit", async (e) => {
   num("priority", "priority");
   num("seed", "seed");
   settings.method = $("method").value;
+  if ($("denoise").checked) settings.denoise = true;
   const extra = $("extra").value.trim();
   if (extra) {
     try { Object.assign(settings, JSON.parse(extra)); } catch (err) {
