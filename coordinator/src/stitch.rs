@@ -18,7 +18,7 @@ pub struct StitchInput {
     pub width: u32,
     pub height: u32,
     pub method: Method,
-    /// The job's settings, for steps after the film is assembled (a denoiser hooks in here).
+    /// The job's settings, for what happens to the whole frame ([`crate::denoise::finish_film`]).
     pub settings: RenderSettings,
     /// Frames are the passes' mean with `variance`/`passes` channels, not one pass blitted.
     pub progressive: bool,
@@ -77,6 +77,8 @@ pub enum StitchError {
     Exr { path: String, source: FilmError },
     #[error(transparent)]
     Store(#[from] crate::store::StoreError),
+    #[error("denoise: {0}")]
+    Denoise(#[from] hemifarm_render::denoise::DenoiseError),
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> StitchError + '_ {
@@ -137,8 +139,8 @@ pub fn write_frames(input: &StitchInput) -> Result<Vec<Stitched>, StitchError> {
         if frame.tiles.len() != frame.total {
             return Err(StitchError::Unfinished { done: frame.tiles.len(), total: frame.total });
         }
-        let (film, estimated_relmse) = assemble_frame(input, frame)?;
-        // The place for steps on the assembled film (input.settings), before it is written.
+        let (mut film, estimated_relmse) = assemble_frame(input, frame)?;
+        crate::denoise::finish_film(&mut film, &input.settings)?;
         let out = &frame.out;
         let tmp = out.with_extension("partial.exr");
         film.write_exr(&tmp).map_err(|source| StitchError::Exr { path: tmp.display().to_string(), source })?;
@@ -152,4 +154,17 @@ pub fn write_frames(input: &StitchInput) -> Result<Vec<Stitched>, StitchError> {
         done.push(Stitched { slot: frame.slot, estimated_relmse });
     }
     Ok(done)
+}
+
+/// The preview PNG of the (first) frame of `input`, tone-mapped to sRGB. With `from_file` it
+/// is the R, G, B of the frame's written file (a denoised frame: denoising again per request
+/// would cost seconds); otherwise the frame assembled from its tiles so far (the rest black).
+pub fn preview_png(input: &StitchInput, from_file: bool) -> Result<Vec<u8>, String> {
+    let frame = input.frames.first().ok_or("the job has no frame")?;
+    let film = if from_file {
+        Film::read_exr(&frame.out).map_err(|e| e.to_string())?
+    } else {
+        assemble_frame(input, frame).map_err(|e| e.to_string())?.0
+    };
+    film.preview_png().map_err(|e| e.to_string())
 }

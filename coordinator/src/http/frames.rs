@@ -83,7 +83,13 @@ async fn frame_preview(State(farm): State<Arc<Farm>>, Path((id, n)): Path<(Strin
         return Err(RequestError::FrameNotDone { id, frame: n.parse().unwrap_or(0), state: state.to_string() }.into());
     }
     let input = farm.sched.preview_input(&id, Some(slot)).ok_or_else(|| RequestError::JobNotFound(id.clone()))?;
-    super::preview_png(input).await
+    // A denoised frame is previewed from its file (its R, G, B are the denoised beauty).
+    let from_file = input.settings.denoise;
+    let png = tokio::task::spawn_blocking(move || crate::stitch::preview_png(&input, from_file))
+        .await
+        .map_err(|_| RequestError::Internal("preview panicked".into()))?
+        .map_err(RequestError::Preview)?;
+    Ok(([(header::CONTENT_TYPE, "image/png")], png).into_response())
 }
 
 /// Chunks written by the tar builder, sent to the response as they fill.

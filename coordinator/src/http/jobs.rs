@@ -35,7 +35,6 @@ pub fn routes() -> OpenApiRouter<Arc<Farm>> {
         .routes(routes!(job, delete_job))
         .routes(routes!(events))
         .routes(routes!(result))
-        .routes(routes!(preview))
         .routes(routes!(cancel))
         .routes(routes!(workers))
         .merge(frames::routes())
@@ -111,6 +110,9 @@ pub fn parse_submit_settings(bytes: Option<&[u8]>) -> ApiResult<SubmitParts> {
     if let Some(name) = farm_unsupported(&settings) {
         return Err(invalid(format!("settings: {name} is not rendered by the farm yet (only by `hemifarm render`); submit without it")));
     }
+    if let Some(refusal) = crate::denoise::check_available(&settings) {
+        return Err(invalid(refusal));
+    }
     let frames = match frames {
         Some(_) if settings.frame.is_some() => {
             return Err(invalid("settings: frames and frame both given; give frames (a list) or frame (one frame)".into()));
@@ -127,14 +129,12 @@ pub fn parse_submit_settings(bytes: Option<&[u8]>) -> ApiResult<SubmitParts> {
 
 /// Settings the renderer has but the farm does not schedule yet: refused at submission rather
 /// than rendered as something else (`target_error` and `time_limit` would render a fixed
-/// number of passes, `denoise` the raw image).
+/// number of passes).
 fn farm_unsupported(s: &RenderSettings) -> Option<&'static str> {
     if s.target_error.is_some() {
         Some("target_error")
     } else if s.time_limit.is_some() {
         Some("time_limit")
-    } else if s.denoise {
-        Some("denoise")
     } else {
         None
     }
@@ -355,33 +355,6 @@ pub(crate) fn file_chunks(file: tokio::fs::File) -> impl futures::Stream<Item = 
             Err(e) => Some((Err(e), None)),
         }
     })
-}
-
-/// The frame so far, tone-mapped to sRGB: finished tiles in place, the rest black.
-#[utoipa::path(get, path = "/v1/jobs/{id}/preview.png", operation_id = "getPreview", tag = "jobs",
-    params(("id" = String, Path, description = "The job id returned by POST /v1/jobs.")),
-    responses(
-        (status = 200, description = "A PNG.", content_type = "image/png", body = Binary),
-        (status = 401, description = "Missing or wrong token.", body = ErrorBody),
-        (status = 404, description = "No such job.", body = ErrorBody),
-    ))]
-async fn preview(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Response> {
-    let input = farm.sched.preview_input(&id, None).ok_or_else(|| RequestError::JobNotFound(id.clone()))?;
-    preview_png(input).await
-}
-
-/// The PNG of the (one) frame of `input`, made off the async threads.
-pub(crate) async fn preview_png(input: crate::stitch::StitchInput) -> ApiResult<Response> {
-    let png = tokio::task::spawn_blocking(move || {
-        let frame = input.frames.first().ok_or("the job has no frame")?;
-        crate::stitch::assemble_frame(&input, frame)
-            .map_err(|e| e.to_string())
-            .and_then(|(f, _)| f.preview_png().map_err(|e| e.to_string()))
-    })
-    .await
-    .map_err(|_| RequestError::Internal("preview panicked".into()))?
-    .map_err(RequestError::Preview)?;
-    Ok(([(header::CONTENT_TYPE, "image/png")], png).into_response())
 }
 
 /// Cancel an unfinished job; its leased tiles are canceled on their workers.

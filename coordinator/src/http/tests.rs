@@ -529,9 +529,7 @@ async fn with_a_token_the_api_refuses_strangers_and_the_page_stays_public() {
 /// rendered as something else.
 #[test]
 fn settings_the_farm_does_not_render_yet_are_refused_by_name() {
-    for (body, name) in
-        [(json!({"target_error": 0.01}), "target_error"), (json!({"time_limit": 5.0}), "time_limit"), (json!({"denoise": true}), "denoise")]
-    {
+    for (body, name) in [(json!({"target_error": 0.01}), "target_error"), (json!({"time_limit": 5.0}), "time_limit")] {
         let e = crate::http::jobs::parse_settings(Some(body.to_string().as_bytes())).unwrap_err();
         let msg = format!("{e:?}");
         assert!(msg.contains(name) && msg.contains("farm"), "{body}: {msg}");
@@ -546,5 +544,20 @@ fn settings_the_farm_does_not_render_yet_are_refused_by_name() {
     for bad in [r#"{"frames": "5-1"}"#, r#"{"frames": "0:0"}"#, r#"{"frames": [1]}"#, r#"{"frames": "1-3", "frame": 2}"#] {
         let e = crate::http::jobs::parse_submit_settings(Some(bad.as_bytes())).unwrap_err();
         assert!(e.status == axum::http::StatusCode::UNPROCESSABLE_ENTITY && e.message.contains("frames"), "{bad}: {}", e.message);
+    }
+}
+
+/// `denoise` runs on the coordinator after stitching: accepted where OIDN loads, refused at
+/// submission (422, naming it and how to install it) where it does not.
+#[test]
+fn denoise_is_accepted_exactly_when_this_coordinator_can_denoise() {
+    let r = crate::http::jobs::parse_settings(Some(br#"{"denoise": true}"#));
+    match hemifarm_render::denoise::check_available() {
+        Ok(_) => assert!(r.unwrap().0.denoise),
+        Err(_) => {
+            let e = r.unwrap_err();
+            assert_eq!(e.status, axum::http::StatusCode::UNPROCESSABLE_ENTITY);
+            assert!(e.message.contains("denoise") && e.message.contains("tools/oidn/install.sh"), "{}", e.message);
+        }
     }
 }
