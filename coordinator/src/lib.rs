@@ -13,6 +13,7 @@
 //! - [`stitch`]: finished tiles → the frame's film, EXR and preview.
 //! - [`job`]: a job's run-time state and its status view.
 //! - [`metrics`]: the farm's Prometheus counters.
+//! - [`tls`]: rustls configs for both ports and the TLS accept step (plain text refused).
 //! - [`farm`]: all of it opened from a data dir, the value every handler shares.
 //! - [`bench`]: `hemifarm bench` (speed against accuracy, peers, sweeps) and `bench-farm`.
 //!
@@ -31,3 +32,4 @@ pub mod metrics;
 pub mod scheduler;
 pub mod stitch;
 pub mod store;
+pub mod tls;

@@ -4,11 +4,14 @@
 //! # Layout
 //! - [`service`]: dial the coordinator, hold the `Work` stream, scene cache by content hash,
 //!   render assigned tiles with [`hemifarm_render::render_tile`], resend unacknowledged results.
+//! - [`connect`]: the coordinator's endpoint, with TLS (private CA, client certificate) for
+//!   an `https://` URL.
 //! - [`health`]: the `/healthz` and `/readyz` endpoint for orchestrators (`--health-listen`).
 //! - [`logging`]: `--log-format text|json`, shared with `hemifarm serve`.
 //!
 //! Not here: the renderer (crate `hemifarm-render`), scheduling and storage (the coordinator).
 
+pub mod connect;
 pub mod health;
 pub mod logging;
 pub mod service;

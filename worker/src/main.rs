@@ -8,15 +8,18 @@
 //! Not for: one-off local renders (`hemifarm render`) or running the farm itself
 //! (`hemifarm serve`).
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use clap::Parser;
+use hemifarm_worker::connect::ClientTls;
 use hemifarm_worker::logging::LogFormat;
 use hemifarm_worker::service::{WorkerConfig, run};
+use std::path::{Path, PathBuf};
 
 #[derive(Parser, Debug)]
 #[command(name = "hemifarm-worker", version, about = "A hemifarm render node")]
 struct Args {
-    /// The coordinator's gRPC address (`hemifarm serve --grpc-listen`).
+    /// The coordinator's gRPC URL (`hemifarm serve --grpc-listen`): http://HOST:PORT, or
+    /// https://HOST:PORT when it serves TLS.
     #[arg(long, env = "HEMIFARM_COORDINATOR")]
     coordinator: String,
     /// Tiles rendered at once (default: one per core).
@@ -34,6 +37,20 @@ struct Args {
     /// Serve `/healthz` and `/readyz` (coordinator reachable) here, for probes.
     #[arg(long)]
     health_listen: Option<std::net::SocketAddr>,
+    /// PEM CA that signed the coordinator's certificate (for an https:// coordinator; default:
+    /// the public web roots).
+    #[arg(long, env = "HEMIFARM_TLS_CA")]
+    tls_ca: Option<PathBuf>,
+    /// PEM certificate this worker shows a coordinator that asks for one (mutual TLS).
+    #[arg(long, env = "HEMIFARM_TLS_CERT", requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+    /// The PEM private key of --tls-cert.
+    #[arg(long, env = "HEMIFARM_TLS_KEY", requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
+}
+
+fn read(path: &Path, what: &str) -> Result<Vec<u8>> {
+    std::fs::read(path).with_context(|| format!("cannot read the {what} {}", path.display()))
 }
 
 fn main() -> Result<()> {
@@ -50,6 +67,16 @@ fn main() -> Result<()> {
     if let Some(id) = args.id {
         cfg.worker_id = id;
     }
+    if args.tls_ca.is_some() || args.tls_cert.is_some() {
+        let ca = args.tls_ca.as_deref().map(|p| read(p, "CA certificate (--tls-ca)")).transpose()?;
+        let identity = match (&args.tls_cert, &args.tls_key) {
+            (Some(c), Some(k)) => Some((read(c, "certificate (--tls-cert)")?, read(k, "key (--tls-key)")?)),
+            _ => None,
+        };
+        cfg.tls = Some(ClientTls { ca, identity });
+    }
+    // A bad URL or TLS setting is reported now, not as a retry loop.
+    hemifarm_worker::connect::endpoint(&cfg)?;
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     let (health_listen, coordinator) = (args.health_listen, cfg.coordinator.clone());
     rt.block_on(async move {

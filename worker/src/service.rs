@@ -45,6 +45,8 @@ pub struct WorkerConfig {
     /// Stable for this process, so a reconnect is recognised as the same worker.
     pub worker_id: String,
     pub hostname: String,
+    /// For an `https://` coordinator: the CA to trust and the certificate to show.
+    pub tls: Option<crate::connect::ClientTls>,
 }
 
 impl WorkerConfig {
@@ -62,6 +64,7 @@ impl WorkerConfig {
             token: None,
             worker_id: format!("{hostname}-{}", &hex::encode(digest)[..8]),
             hostname,
+            tls: None,
         }
     }
 }
@@ -72,7 +75,7 @@ pub enum ServiceError {
     Address(String, String),
     #[error("the token cannot be sent as gRPC metadata (it must be printable ASCII)")]
     Token,
-    #[error("cannot connect to the coordinator: {0}")]
+    #[error("cannot connect to the coordinator: {}", crate::connect::chain(.0))]
     Connect(#[from] tonic::transport::Error),
     #[error("the coordinator refused the session: {0}")]
     Status(#[from] tonic::Status),
@@ -161,12 +164,7 @@ impl Shared {
 /// Connects, serves the session, reconnects with backoff — forever (until the task is
 /// dropped). Returns early only for configuration errors no retry can fix.
 pub async fn run(cfg: WorkerConfig) -> Result<(), ServiceError> {
-    let endpoint = Endpoint::from_shared(cfg.coordinator.clone())
-        .map_err(|e| ServiceError::Address(cfg.coordinator.clone(), e.to_string()))?
-        .connect_timeout(Duration::from_secs(5))
-        .tcp_nodelay(true)
-        .http2_keep_alive_interval(Duration::from_secs(10))
-        .keep_alive_timeout(Duration::from_secs(20));
+    let endpoint = crate::connect::endpoint(&cfg)?;
     let auth = Auth::new(cfg.token.as_deref())?;
     let shared = Arc::new(Shared {
         cfg,

@@ -1,5 +1,5 @@
-//! The HTTP client behind `hemifarm submit` and `hemifarm status` (plain HTTP: put a TLS
-//! proxy in front of the coordinator when the network is not trusted).
+//! The HTTP client behind `hemifarm submit` and `hemifarm status`: http:// or https://
+//! (rustls; the public web roots, or only the private CA of `--tls-ca`).
 
 use anyhow::{Context, Result, bail};
 use eventsource_stream::Eventsource;
@@ -15,11 +15,33 @@ pub struct Client {
 
 impl Client {
     pub fn new(server: &str, token: Option<String>) -> Result<Client> {
+        Client::with_tls(server, token, None)
+    }
+
+    /// With `ca` (a PEM file), an https:// server's certificate must be signed by that CA.
+    pub fn with_tls(server: &str, token: Option<String>, ca: Option<&Path>) -> Result<Client> {
         let base = server.trim_end_matches('/').to_string();
-        if !base.starts_with("http://") {
-            bail!("--server {server:?} must be an http:// URL");
+        let https = base.starts_with("https://");
+        if !(https || base.starts_with("http://")) {
+            bail!("--server {server:?} must be an http:// or https:// URL");
         }
-        Ok(Client { http: reqwest::Client::builder().build()?, base, token: token.filter(|t| !t.is_empty()) })
+        let mut b = reqwest::Client::builder().use_rustls_tls();
+        if let Some(ca) = ca {
+            if !https {
+                bail!("--tls-ca {} was given, so --server {server:?} must be an https:// URL", ca.display());
+            }
+            let pem = std::fs::read(ca).with_context(|| format!("cannot read the CA certificate {} (--tls-ca)", ca.display()))?;
+            let certs = reqwest::Certificate::from_pem_bundle(&pem)
+                .with_context(|| format!("{} is not a PEM certificate file (--tls-ca)", ca.display()))?;
+            if certs.is_empty() {
+                bail!("{} holds no PEM certificate (--tls-ca)", ca.display());
+            }
+            b = b.tls_built_in_root_certs(false);
+            for c in certs {
+                b = b.add_root_certificate(c);
+            }
+        }
+        Ok(Client { http: b.build()?, base, token: token.filter(|t| !t.is_empty()) })
     }
 
     fn req(&self, method: reqwest::Method, path: &str) -> reqwest::RequestBuilder {
@@ -31,7 +53,13 @@ impl Client {
     }
 
     async fn send(&self, r: reqwest::RequestBuilder) -> Result<reqwest::Response> {
-        let resp = r.send().await.with_context(|| format!("cannot reach the farm at {}", self.base))?;
+        let resp = r.send().await.map_err(|e| {
+            let mut why = anyhow::Error::from(e).context(format!("cannot reach the farm at {}", self.base));
+            if format!("{why:#}").contains("UnknownIssuer") {
+                why = why.context("the farm's certificate is not signed by a CA this client trusts: pass that CA with --tls-ca");
+            }
+            why
+        })?;
         if resp.status().is_success() {
             return Ok(resp);
         }

@@ -1,13 +1,20 @@
 //! `hemifarm serve`: the coordinator — HTTP API, gRPC endpoint for workers, lease sweeper and,
 //! by default, in-process workers on every core (the embedded farm: nothing else to start).
+//!
+//! With `--tls-cert/--tls-key` both ports speak TLS only ([`crate::tls`]); `--tls-client-ca`
+//! also makes workers show a certificate that CA signed. The embedded worker then reaches the
+//! gRPC service through a second, plain listener bound to loopback (it holds neither the CA
+//! nor a client certificate); it still needs the token.
 
 use crate::farm::{Farm, Limits};
+use crate::tls::{self, Port};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
+use tokio_rustls::TlsAcceptor;
 
 #[derive(Args, Debug)]
 pub struct ServeCmd {
@@ -41,12 +48,36 @@ pub struct ServeCmd {
     /// Log lines as text or as JSON objects (with job, tile, attempt and worker fields).
     #[arg(long, value_enum, default_value_t = hemifarm_worker::logging::LogFormat::Text)]
     pub log_format: hemifarm_worker::logging::LogFormat,
+    /// Serve HTTPS and gRPC over TLS with this PEM certificate chain (the leaf first).
+    #[arg(long, requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// The PEM private key of --tls-cert.
+    #[arg(long, requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
+    /// Mutual TLS for workers: they must present a certificate signed by this PEM CA.
+    #[arg(long, requires = "tls_cert")]
+    pub tls_client_ca: Option<PathBuf>,
+    /// Seconds a request body may stall before it is cut (408).
+    #[arg(long, default_value_t = 30.0)]
+    pub body_timeout: f64,
+    /// Uploads (POST /v1/jobs) one client IP may have in flight (0: no limit; 429 above it).
+    #[arg(long, default_value_t = 16)]
+    pub uploads_per_client: u32,
+    /// Uploads one client IP may start per minute, sustained (0: no limit; 429 above it).
+    #[arg(long, default_value_t = 600)]
+    pub upload_rate: u32,
+    /// Uploads one client IP may start at once above --upload-rate.
+    #[arg(long, default_value_t = 100)]
+    pub upload_burst: u32,
 }
 
 pub fn run(cmd: ServeCmd) -> Result<()> {
     hemifarm_worker::logging::init(cmd.log_format);
     if !(cmd.lease_timeout > 0.0 && cmd.lease_timeout <= 86_400.0) {
         bail!("--lease-timeout {} must be within (0, 86400] seconds", cmd.lease_timeout);
+    }
+    if !(cmd.body_timeout > 0.0 && cmd.body_timeout <= 3600.0) {
+        bail!("--body-timeout {} must be within (0, 3600] seconds", cmd.body_timeout);
     }
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     rt.block_on(serve(cmd))
@@ -73,23 +104,39 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
     let http = tokio::net::TcpListener::bind(cmd.listen).await.with_context(|| format!("cannot listen for HTTP on {}", cmd.listen))?;
     let http_addr = http.local_addr()?;
 
-    let service = crate::grpc::service(farm.clone());
-    tokio::spawn(async move {
-        let r = tonic::transport::Server::builder()
-            .tcp_nodelay(true)
-            .add_service(service)
-            .serve_with_incoming(tokio_stream::wrappers::TcpListenerStream::new(grpc))
-            .await;
-        if let Err(e) = r {
-            tracing::error!("gRPC server stopped: {e}");
+    let tls = match (&cmd.tls_cert, &cmd.tls_key) {
+        (Some(cert), Some(key)) => Some((
+            tls::server_config(cert, key, None, Port::Http)?,
+            tls::server_config(cert, key, cmd.tls_client_ca.as_deref(), Port::Grpc)?,
+        )),
+        _ => None,
+    };
+    let scheme = if tls.is_some() { "https" } else { "http" };
+    // The embedded worker's way in: the public port itself, or a loopback one when that
+    // speaks TLS.
+    let mut local_grpc = grpc_addr;
+    match &tls {
+        None => spawn_grpc(farm.clone(), tokio_stream::wrappers::TcpListenerStream::new(grpc)),
+        Some((_, grpc_tls)) => {
+            spawn_grpc(farm.clone(), tls::incoming(grpc, TlsAcceptor::from(grpc_tls.clone()), Port::Grpc));
+            let ip: std::net::IpAddr =
+                if grpc_addr.is_ipv6() { std::net::Ipv6Addr::LOCALHOST.into() } else { std::net::Ipv4Addr::LOCALHOST.into() };
+            let local =
+                tokio::net::TcpListener::bind(SocketAddr::new(ip, 0)).await.context("cannot listen on loopback for the local worker")?;
+            local_grpc = local.local_addr()?;
+            spawn_grpc(farm.clone(), tokio_stream::wrappers::TcpListenerStream::new(local));
         }
-    });
-    let app = crate::http::router(farm.clone());
-    tokio::spawn(async move {
-        if let Err(e) = axum::serve(http, app).await {
-            tracing::error!("HTTP server stopped: {e}");
-        }
-    });
+    }
+    let http_limits = crate::http::limits::HttpLimits {
+        body_timeout: Duration::from_secs_f64(cmd.body_timeout),
+        uploads_per_client: cmd.uploads_per_client,
+        upload_rate: cmd.upload_rate,
+        upload_burst: cmd.upload_burst,
+        ..Default::default()
+    };
+    let app = crate::http::router_with(farm.clone(), http_limits);
+    let http_tls = tls.as_ref().map(|(h, _)| TlsAcceptor::from(h.clone()));
+    tokio::spawn(crate::http::server::serve(http, app, http_tls));
     let sweeper = farm.sched.clone();
     tokio::spawn(async move {
         let mut tick = tokio::time::interval(crate::lease::sweep_period(lease_timeout));
@@ -103,11 +150,11 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
     if slots > 0 {
         // The embedded worker speaks the same protocol as a remote one, over loopback, so
         // there is one tile path.
-        let mut ip = grpc_addr.ip();
+        let mut ip = local_grpc.ip();
         if ip.is_unspecified() {
             ip = if ip.is_ipv4() { std::net::Ipv4Addr::LOCALHOST.into() } else { std::net::Ipv6Addr::LOCALHOST.into() };
         }
-        let mut cfg = hemifarm_worker::service::WorkerConfig::new(format!("http://{}", SocketAddr::new(ip, grpc_addr.port())));
+        let mut cfg = hemifarm_worker::service::WorkerConfig::new(format!("http://{}", SocketAddr::new(ip, local_grpc.port())));
         cfg.slots = slots.min(1024);
         cfg.token = farm.token.clone();
         cfg.worker_id = format!("local-{}", cfg.hostname);
@@ -118,9 +165,10 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
         });
     }
     eprintln!(
-        "hemifarm: API on http://{http_addr}, workers dial http://{grpc_addr}, data in {}, {slots} local worker slot(s){}",
+        "hemifarm: API on {scheme}://{http_addr}, workers dial {scheme}://{grpc_addr}, data in {}, {slots} local worker slot(s){}{}",
         cmd.data_dir.display(),
-        if farm.token.is_some() { ", token required" } else { "" }
+        if farm.token.is_some() { ", token required" } else { "" },
+        if cmd.tls_client_ca.is_some() { ", worker certificates required" } else { "" }
     );
     shutdown_signal().await;
     // Whatever was acknowledged is already durable; this only lets queued history land.
@@ -128,6 +176,21 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
     eprintln!("hemifarm: stopped");
     let _: Arc<Farm> = farm;
     Ok(())
+}
+
+/// Runs the gRPC service on `incoming` (plain TCP or TLS streams) until the process ends.
+fn spawn_grpc<IO, E>(farm: Arc<Farm>, incoming: impl futures::Stream<Item = Result<IO, E>> + Send + 'static)
+where
+    IO: tokio::io::AsyncRead + tokio::io::AsyncWrite + tonic::transport::server::Connected + Unpin + Send + 'static,
+    E: Into<Box<dyn std::error::Error + Send + Sync>> + Send + 'static,
+{
+    let service = crate::grpc::service(farm);
+    tokio::spawn(async move {
+        let r = tonic::transport::Server::builder().tcp_nodelay(true).add_service(service).serve_with_incoming(incoming).await;
+        if let Err(e) = r {
+            tracing::error!("gRPC server stopped: {e}");
+        }
+    });
 }
 
 async fn shutdown_signal() {

@@ -15,12 +15,15 @@ pub struct StatusCmd {
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
+    /// PEM CA that signed an https:// farm's certificate (default: the public web roots).
+    #[arg(long, env = "HEMIFARM_TLS_CA")]
+    pub tls_ca: Option<std::path::PathBuf>,
 }
 
 pub fn run(cmd: StatusCmd) -> Result<()> {
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     rt.block_on(async move {
-        let client = Client::new(&cmd.server, cmd.token.clone())?;
+        let client = Client::with_tls(&cmd.server, cmd.token.clone(), cmd.tls_ca.as_deref())?;
         if let Some(id) = &cmd.id {
             let job = client.get(&format!("/v1/jobs/{id}")).await?;
             println!("{}", serde_json::to_string_pretty(&job)?);

@@ -34,6 +34,9 @@ pub struct SubmitCmd {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// PEM CA that signed an https:// farm's certificate (default: the public web roots).
+    #[arg(long, env = "HEMIFARM_TLS_CA")]
+    pub tls_ca: Option<PathBuf>,
 }
 
 pub fn run(cmd: SubmitCmd) -> Result<()> {
@@ -46,7 +49,7 @@ async fn submit(cmd: SubmitCmd) -> Result<()> {
     let mut settings = serde_json::to_value(cmd.render.clone())?;
     settings["tile_size"] = cmd.tile.into();
     settings["priority"] = cmd.priority.into();
-    let client = Client::new(&cmd.server, cmd.token.clone())?;
+    let client = Client::with_tls(&cmd.server, cmd.token.clone(), cmd.tls_ca.as_deref())?;
     let name = cmd.scene.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "scene.gltf".into());
     let job = client.submit(bytes, name, &settings).await?;
     let id = job["id"].as_str().context("the farm returned no job id")?.to_string();

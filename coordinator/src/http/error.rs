@@ -32,6 +32,14 @@ pub enum RequestError {
     TooLarge(String),
     #[error("{0}")]
     Unauthorized(&'static str),
+    #[error("{0}")]
+    Timeout(String),
+    #[error("{0}")]
+    UriTooLong(String),
+    #[error("{0}")]
+    HeadersTooLarge(String),
+    #[error("{0}")]
+    TooManyRequests(String),
     #[error("job {id} is already {state}")]
     AlreadyFinished { id: String, state: &'static str },
     #[error("job {id} is {state} ({:.0}% of tiles done); its result exists once it is done", .progress * 100.0)]
@@ -56,6 +64,10 @@ impl RequestError {
             InvalidScene(_) => (StatusCode::UNPROCESSABLE_ENTITY, "invalid_scene"),
             TooLarge(_) => (StatusCode::PAYLOAD_TOO_LARGE, "too_large"),
             Unauthorized(_) => (StatusCode::UNAUTHORIZED, "unauthorized"),
+            Timeout(_) => (StatusCode::REQUEST_TIMEOUT, "timeout"),
+            UriTooLong(_) => (StatusCode::URI_TOO_LONG, "uri_too_long"),
+            HeadersTooLarge(_) => (StatusCode::REQUEST_HEADER_FIELDS_TOO_LARGE, "headers_too_large"),
+            TooManyRequests(_) => (StatusCode::TOO_MANY_REQUESTS, "too_many_requests"),
             AlreadyFinished { .. } => (StatusCode::CONFLICT, "already_finished"),
             NotDone { .. } => (StatusCode::CONFLICT, "not_done"),
             Storage(_) => (StatusCode::INTERNAL_SERVER_ERROR, "storage"),
@@ -127,7 +139,18 @@ impl IntoResponse for ApiError {
         let mut resp = (self.status, Json(body)).into_response();
         // These answer before the request body was read; the server then drops the
         // connection, so tell the client not to reuse it for its next request.
-        if matches!(self.status, StatusCode::UNAUTHORIZED | StatusCode::PAYLOAD_TOO_LARGE | StatusCode::BAD_REQUEST) {
+        // Likewise after a head refused as too large, a body cut for stalling, or an upload
+        // refused for its client's rate.
+        if matches!(
+            self.status,
+            StatusCode::UNAUTHORIZED
+                | StatusCode::PAYLOAD_TOO_LARGE
+                | StatusCode::BAD_REQUEST
+                | StatusCode::REQUEST_TIMEOUT
+                | StatusCode::URI_TOO_LONG
+                | StatusCode::REQUEST_HEADER_FIELDS_TOO_LARGE
+                | StatusCode::TOO_MANY_REQUESTS
+        ) {
             resp.headers_mut().insert(header::CONNECTION, header::HeaderValue::from_static("close"));
         }
         resp
@@ -166,6 +189,10 @@ mod tests {
             (RequestError::InvalidScene("s".into()), 422, "invalid_scene"),
             (RequestError::TooLarge("t".into()), 413, "too_large"),
             (RequestError::Unauthorized("u"), 401, "unauthorized"),
+            (RequestError::Timeout("t".into()), 408, "timeout"),
+            (RequestError::UriTooLong("u".into()), 414, "uri_too_long"),
+            (RequestError::HeadersTooLarge("h".into()), 431, "headers_too_large"),
+            (RequestError::TooManyRequests("r".into()), 429, "too_many_requests"),
             (RequestError::AlreadyFinished { id: "j".into(), state: "done" }, 409, "already_finished"),
             (RequestError::NotDone { id: "j".into(), state: "running".into(), progress: 0.25 }, 409, "not_done"),
             (RequestError::Storage("s".into()), 500, "storage"),

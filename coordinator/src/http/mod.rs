@@ -7,6 +7,8 @@
 //! - [`ops`]: `/metrics`, farm-wide events, re-prioritising.
 //! - [`dashboard`]: the embedded web dashboard.
 //! - [`openapi`]: `GET /openapi.json`, generated from the handlers' `#[utoipa::path]`s.
+//! - [`limits`]: URI and header limits, the request-body timeout, per-client upload limits.
+//! - [`server`]: the accept loop (hyper, optionally TLS) with its hard caps on request heads.
 //!
 //! The route modules depend on this one, `error`, `types` and `auth`, never on each other.
 //! Each hands its routes over as a `utoipa_axum` router, so a route and its documentation are
@@ -16,10 +18,14 @@ pub mod auth;
 pub mod dashboard;
 pub mod error;
 pub mod jobs;
+pub mod limits;
 pub mod openapi;
 pub mod ops;
+pub mod server;
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_limits;
 pub mod types;
 
 use crate::farm::Farm;
@@ -50,18 +56,49 @@ pub fn document() -> &'static utoipa::openapi::OpenApi {
     DOC.get_or_init(|| OpenApiRouter::with_openapi(openapi::base()).merge(public_routes()).merge(api_routes()).into_openapi())
 }
 
+/// The routes that answer without the farm token, as "METHOD /path" (the path as
+/// `/openapi.json` writes it), sorted: what the README's list of open routes must say.
+pub fn open_routes() -> Vec<String> {
+    let (_, doc) = public_routes().split_for_parts();
+    let paths = serde_json::to_value(&doc.paths).unwrap_or_default();
+    let mut v = Vec::new();
+    for (path, item) in paths.as_object().into_iter().flatten() {
+        for method in item.as_object().into_iter().flatten().map(|(m, _)| m) {
+            if ["get", "post", "put", "delete", "patch", "head", "options", "trace"].contains(&method.as_str()) {
+                v.push(format!("{} {path}", method.to_uppercase()));
+            }
+        }
+    }
+    v.sort();
+    v
+}
+
+/// The router with the default [`limits::HttpLimits`].
 pub fn router(farm: Arc<Farm>) -> Router {
+    router_with(farm, limits::HttpLimits::default())
+}
+
+pub fn router_with(farm: Arc<Farm>, http_limits: limits::HttpLimits) -> Router {
+    let uploads = Arc::new(limits::UploadLimiter::new(&http_limits));
+    let http_limits = Arc::new(http_limits);
     // Slack above the scene limit for the settings part and multipart framing.
     let body_limit = farm.limits.max_upload_bytes.saturating_add(1 << 20);
     let (api, _) = api_routes().split_for_parts();
     let (public, _) = public_routes().split_for_parts();
-    let api = api.layer(DefaultBodyLimit::max(body_limit)).route_layer(middleware::from_fn_with_state(farm.clone(), require_token));
+    // The upload limits run before the token check (the last route layer runs first), so
+    // guessing tokens is rate limited too.
+    let api = api
+        .layer(DefaultBodyLimit::max(body_limit))
+        .route_layer(middleware::from_fn_with_state(farm.clone(), require_token))
+        .route_layer(middleware::from_fn_with_state(uploads, limits::upload_limits));
     Router::new()
         .merge(public)
         .merge(api)
         .fallback(|| async { RequestError::NoSuchRoute })
         // After every route is in: it applies to the routes registered so far.
         .method_not_allowed_fallback(|req: Request| async move { RequestError::MethodNotAllowed(req.method().to_string()) })
+        .layer(middleware::from_fn_with_state(http_limits.clone(), limits::body_timeout))
+        .layer(middleware::from_fn_with_state(http_limits, limits::head_limits))
         .layer(middleware::from_fn_with_state(farm.metrics.clone(), crate::metrics::track))
         .with_state(farm)
 }

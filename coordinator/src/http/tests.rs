@@ -101,7 +101,7 @@ async fn start(limits: Limits, token: Option<&str>) -> Running {
     let http = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let http_addr = http.local_addr().unwrap();
     let app = crate::http::router(farm.clone());
-    tokio::spawn(async move { axum::serve(http, app).await });
+    tokio::spawn(crate::http::server::serve(http, app, None));
     Running { http: format!("http://{http_addr}"), grpc: format!("http://{grpc_addr}"), farm, dir }
 }
 

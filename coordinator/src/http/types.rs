@@ -35,7 +35,8 @@ pub struct ErrorBody {
 pub struct ErrorDetail {
     /// Machine-readable: bad_request, invalid_settings, invalid_scene, too_large,
     /// unauthorized, not_found, method_not_allowed, not_done, already_finished, storage,
-    /// internal, preview.
+    /// internal, preview, timeout, uri_too_long, headers_too_large, too_many_requests,
+    /// tls_required.
     pub code: String,
     /// What went wrong and what to do about it.
     pub message: String,

@@ -1,0 +1,67 @@
+//! How a worker reaches the coordinator: the gRPC [`Endpoint`] from the configured URL, with
+//! TLS for an `https://` one (the public web roots, or only the private CA of `--tls-ca`, and a
+//! client certificate for mutual TLS), and connection errors spelled out to their cause.
+
+use crate::service::{ServiceError, WorkerConfig};
+use std::time::Duration;
+use tonic::transport::{Certificate, ClientTlsConfig, Endpoint, Identity};
+
+/// What a worker trusts and shows when the coordinator's URL is `https://`, as PEM bytes.
+#[derive(Clone, Debug, Default)]
+pub struct ClientTls {
+    /// The CA that signed the coordinator's certificate (default: the public web roots).
+    pub ca: Option<Vec<u8>>,
+    /// This worker's certificate chain and key, for a coordinator that wants one.
+    pub identity: Option<(Vec<u8>, Vec<u8>)>,
+}
+
+/// The endpoint of `cfg.coordinator`, with TLS when its scheme is `https`.
+pub fn endpoint(cfg: &WorkerConfig) -> Result<Endpoint, ServiceError> {
+    let url = &cfg.coordinator;
+    let bad = |why: String| ServiceError::Address(url.clone(), why);
+    let mut endpoint = Endpoint::from_shared(url.clone())
+        .map_err(|e| bad(e.to_string()))?
+        .connect_timeout(Duration::from_secs(5))
+        .tcp_nodelay(true)
+        .http2_keep_alive_interval(Duration::from_secs(10))
+        .keep_alive_timeout(Duration::from_secs(20));
+    let https = url.starts_with("https://");
+    match (&cfg.tls, https) {
+        (Some(_), false) => return Err(bad("a CA or client certificate was given (--tls-*), so the URL must be https://".into())),
+        (tls, true) => {
+            let tls = tls.clone().unwrap_or_default();
+            let mut c = ClientTlsConfig::new();
+            c = match &tls.ca {
+                Some(ca) => c.ca_certificate(Certificate::from_pem(ca)),
+                None => c.with_webpki_roots(),
+            };
+            if let Some((cert, key)) = &tls.identity {
+                c = c.identity(Identity::from_pem(cert, key));
+            }
+            endpoint = endpoint.tls_config(c).map_err(|e| bad(chain(&e)))?;
+        }
+        (None, false) => {}
+    }
+    Ok(endpoint)
+}
+
+/// An error with its causes ("transport error" alone says nothing), and a hint when the
+/// cause is the coordinator's certificate.
+pub fn chain(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut parts: Vec<String> = vec![e.to_string()];
+    let mut cur = e.source();
+    while let Some(s) = cur {
+        let t = s.to_string();
+        if !parts.iter().any(|p| p.contains(&t)) {
+            parts.push(t);
+        }
+        cur = s.source();
+    }
+    let mut text = parts.join(": ");
+    if text.contains("UnknownIssuer") || text.contains("invalid peer certificate") {
+        text.push_str(" (the coordinator's certificate is not signed by a CA this worker trusts: pass that CA with --tls-ca)");
+    } else if text.contains("CertificateRequired") || text.contains("certificate required") {
+        text.push_str(" (the coordinator wants a client certificate: pass --tls-cert and --tls-key)");
+    }
+    text
+}
