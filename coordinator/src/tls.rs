@@ -17,7 +17,7 @@ use std::net::SocketAddr;
 use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
-use tokio::io::AsyncWriteExt;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 use tokio_rustls::TlsAcceptor;
 use tokio_rustls::server::TlsStream;
@@ -180,9 +180,14 @@ async fn refuse_plain(mut tcp: TcpStream, port: Port) {
         "HTTP/1.1 400 Bad Request\r\ncontent-type: application/json\r\ncontent-length: {}\r\nconnection: close\r\n\r\n{body}",
         body.len()
     );
+    // Read the request first and drain after: closing a socket with unread bytes resets it,
+    // and the client would see the reset instead of the answer.
+    let mut buf = [0u8; 8192];
+    let _ = tokio::time::timeout(Duration::from_millis(500), tcp.read(&mut buf)).await;
     let _ = tokio::time::timeout(Duration::from_secs(2), async {
         let _ = tcp.write_all(resp.as_bytes()).await;
         let _ = tcp.shutdown().await;
+        while matches!(tcp.read(&mut buf).await, Ok(n) if n > 0) {}
     })
     .await;
 }
@@ -196,7 +201,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let ca = rcgen::CertifiedIssuer::self_signed(ca_params(), rcgen::KeyPair::generate().unwrap()).unwrap();
         let key = rcgen::KeyPair::generate().unwrap();
-        let leaf = rcgen::CertificateParams::new(vec!["localhost".into()]).unwrap().signed_by(&key, &ca).unwrap();
+        let leaf = rcgen::CertificateParams::new(vec!["localhost".into()]).unwrap().signed_by(&key, &*ca).unwrap();
         let (c, k, a) = (dir.path().join("c.pem"), dir.path().join("k.pem"), dir.path().join("ca.pem"));
         std::fs::write(&c, leaf.pem()).unwrap();
         std::fs::write(&k, key.serialize_pem()).unwrap();

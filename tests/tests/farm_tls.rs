@@ -32,11 +32,11 @@ fn pki(dir: &Path) -> Pki {
     let (issuer, ca_pem) = ca("hemifarm test CA");
     let key = rcgen::KeyPair::generate().unwrap();
     let server =
-        rcgen::CertificateParams::new(vec!["localhost".to_string(), "127.0.0.1".to_string()]).unwrap().signed_by(&key, &issuer).unwrap();
+        rcgen::CertificateParams::new(vec!["localhost".to_string(), "127.0.0.1".to_string()]).unwrap().signed_by(&key, &*issuer).unwrap();
     let ckey = rcgen::KeyPair::generate().unwrap();
     let mut cp = rcgen::CertificateParams::new(vec!["worker-1".to_string()]).unwrap();
     cp.distinguished_name.push(rcgen::DnType::CommonName, "worker-1");
-    let client = cp.signed_by(&ckey, &issuer).unwrap();
+    let client = cp.signed_by(&ckey, &*issuer).unwrap();
     let (_, other_pem) = ca("some other CA");
     let w = |name: &str, text: String| {
         let p = dir.join(name);
@@ -210,7 +210,7 @@ fn a_tls_farm_with_its_embedded_worker_renders_bit_identical_and_refuses_plain_t
         std::thread::sleep(Duration::from_millis(100));
     }
     assert!(farm.proc.log().contains("gRPC port"), "{}", farm.proc.log());
-    plain.wait_log("cannot connect to the coordinator", Duration::from_secs(15));
+    plain.wait_log("retrying in", Duration::from_secs(15));
 
     // A worker that does not trust the farm's CA fails with a message naming the fix.
     let stranger = Proc::start(
@@ -240,7 +240,7 @@ fn under_mutual_tls_only_a_worker_with_a_certificate_from_the_client_ca_gets_in(
         dir.path().join("no-cert.log"),
     );
     farm.proc.wait_log("the TLS handshake failed", Duration::from_secs(15));
-    no_cert.wait_log("cannot connect to the coordinator", Duration::from_secs(15));
+    no_cert.wait_log("retrying in", Duration::from_secs(15));
 
     // With its certificate it connects and renders.
     let good = Proc::start(

@@ -182,6 +182,7 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
 fn spawn_grpc<IO, E>(farm: Arc<Farm>, incoming: impl futures::Stream<Item = Result<IO, E>> + Send + 'static)
 where
     IO: tokio::io::AsyncRead + tokio::io::AsyncWrite + tonic::transport::server::Connected + Unpin + Send + 'static,
+    IO::ConnectInfo: Clone + Send + Sync + 'static,
     E: Into<Box<dyn std::error::Error + Send + Sync>> + Send + 'static,
 {
     let service = crate::grpc::service(farm);

@@ -19,7 +19,7 @@ use axum::extract::{MatchedPath, Request, State};
 use axum::http::{HeaderValue, Method, header};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
-use governor::clock::{Clock, DefaultClock};
+use governor::clock::Clock;
 use governor::{DefaultKeyedRateLimiter, Quota};
 use http_body_util::BodyExt;
 use std::collections::HashMap;
@@ -139,7 +139,7 @@ impl UploadLimiter {
                 rate.retain_recent();
             }
             if let Err(not_until) = rate.check_key(&ip) {
-                let wait = not_until.wait_time_from(DefaultClock::default().now());
+                let wait = not_until.wait_time_from(rate.clock().now());
                 let secs = wait.as_secs() + u64::from(wait.subsec_nanos() > 0);
                 return Err((format!("{ip} started more uploads than this farm takes per client and minute"), secs.max(1)));
             }
