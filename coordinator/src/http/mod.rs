@@ -86,7 +86,7 @@ pub fn router_with(farm: Arc<Farm>, http_limits: limits::HttpLimits) -> Router {
     let (api, _) = api_routes().split_for_parts();
     let (public, _) = public_routes().split_for_parts();
     // The upload limits run before the token check (the last route layer runs first), so
-    // guessing tokens is rate limited too.
+    // uploads with a wrong token count against their client's limits too.
     let api = api
         .layer(DefaultBodyLimit::max(body_limit))
         .route_layer(middleware::from_fn_with_state(farm.clone(), require_token))
