@@ -14,6 +14,7 @@
 //! - [`denoise`]: a `denoise` job's stitched frame through OIDN; the submission check.
 //! - [`job`]: a job's run-time state and its status view.
 //! - [`metrics`]: the farm's Prometheus counters.
+//! - [`tls`]: rustls configs for both ports and the TLS accept step (plain text refused).
 //! - [`farm`]: all of it opened from a data dir, the value every handler shares.
 //! - [`bench`]: `hemifarm bench` (speed against accuracy, peers, sweeps) and `bench-farm`.
 //!
@@ -33,3 +34,4 @@ pub mod metrics;
 pub mod scheduler;
 pub mod stitch;
 pub mod store;
+pub mod tls;

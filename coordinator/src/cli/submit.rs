@@ -40,6 +40,9 @@ pub struct SubmitCmd {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// PEM CA that signed an https:// farm's certificate (default: the public web roots).
+    #[arg(long, env = "HEMIFARM_TLS_CA")]
+    pub tls_ca: Option<PathBuf>,
 }
 
 pub fn run(cmd: SubmitCmd) -> Result<()> {
@@ -55,7 +58,7 @@ async fn submit(cmd: SubmitCmd) -> Result<()> {
     if let Some(f) = &cmd.frames {
         settings["frames"] = f.clone().into();
     }
-    let client = Client::new(&cmd.server, cmd.token.clone())?;
+    let client = Client::with_tls(&cmd.server, cmd.token.clone(), cmd.tls_ca.as_deref())?;
     let name = cmd.scene.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "scene.gltf".into());
     let job = client.submit(bytes, name, &settings).await?;
     let id = job["id"].as_str().context("the farm returned no job id")?.to_string();
