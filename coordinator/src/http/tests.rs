@@ -14,7 +14,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// The routes the API had before the document was generated (method, path); none may go.
-const ROUTES: [(&str, &str); 16] = [
+const ROUTES: [(&str, &str); 18] = [
     ("get", "/healthz"),
     ("post", "/v1/jobs"),
     ("get", "/v1/jobs"),
@@ -23,6 +23,8 @@ const ROUTES: [(&str, &str); 16] = [
     ("get", "/v1/jobs/{id}/events"),
     ("get", "/v1/jobs/{id}/result"),
     ("get", "/v1/jobs/{id}/preview.png"),
+    ("get", "/v1/jobs/{id}/frames/{n}/result"),
+    ("get", "/v1/jobs/{id}/frames/{n}/preview.png"),
     ("post", "/v1/jobs/{id}/cancel"),
     ("post", "/v1/jobs/{id}/priority"),
     ("get", "/v1/workers"),
@@ -275,6 +277,9 @@ fn the_schemas_refuse_what_the_api_never_sends() {
         "settings": serde_json::to_value(RenderSettings::default()).unwrap(),
         "scene": {"hash": "9b1e", "triangles": 150, "warnings": []},
         "attempts": {"retries": 0, "leases_expired": 0, "leases_lost": 0, "results_fenced": 0},
+        "frames": {"total": 1, "done": 0, "list": [
+            {"frame": null, "state": "running", "tiles_done": 16, "tiles_total": 64, "passes_done": 0}]},
+        "passes_done": 0, "estimated_relmse": null,
     });
     assert_eq!(errors(&doc, &s, &good), Vec::<String>::new());
     serde_json::from_value::<crate::http::types::JobStatus>(good.clone()).unwrap();
@@ -406,8 +411,15 @@ async fn a_real_farm_answers_as_its_openapi_document_and_metrics_say() {
         if method != "get" {
             continue;
         }
-        let url = format!("{base}{}", path.replace("{id}", a_id).replace("{file}", "app.js"));
+        let url = format!("{base}{}", path.replace("{id}", a_id).replace("{file}", "app.js").replace("{n}", "1"));
         let resp = tokio::time::timeout(Duration::from_secs(5), c.get(&url).send()).await.unwrap().unwrap();
+        if path.contains("{n}") {
+            // The job is a still: it has no frame 1, and says so as documented.
+            let (s, e) = json_of(resp).await;
+            assert_eq!(s, 404, "GET {path}");
+            check(&doc, "get", &path, s, &e);
+            continue;
+        }
         assert_eq!(resp.status().as_u16(), 200, "GET {path}");
         let ct = resp.headers()[reqwest::header::CONTENT_TYPE].to_str().unwrap().to_string();
         let content = &doc["paths"][&path]["get"]["responses"]["200"]["content"];

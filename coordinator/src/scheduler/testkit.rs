@@ -88,10 +88,11 @@ impl Fixture {
     /// The stored bytes of each done tile of job `id`, by tile index, read back (and checked
     /// against their checksums) from `tiles.bin`.
     pub fn stored_tiles(&self, id: &str) -> Vec<(u32, Vec<u8>)> {
-        let input = self.farm.sched.stitch_input(id).unwrap();
+        // The (one) frame's done tiles, without taking them for stitching.
+        let input = self.farm.sched.preview_input(id, Some(0)).unwrap();
         let file = std::fs::File::open(&input.tiles_path).unwrap();
         let len = file.metadata().unwrap().len();
-        input.tiles.iter().map(|&(idx, off, n, crc)| (idx, crate::store::check_tile(&file, len, off, n, crc).unwrap())).collect()
+        input.frames[0].tiles.iter().map(|t| (t.idx, crate::store::check_tile(&file, len, t.offset, t.len, t.crc).unwrap())).collect()
     }
 
     pub fn status(&self, id: &str) -> JobStatus {

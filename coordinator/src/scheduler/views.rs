@@ -96,11 +96,14 @@ mod tests {
             "created_at",
             "elapsed",
             "error",
+            "estimated_relmse",
             "eta",
             "finished_at",
+            "frames",
             "height",
             "id",
             "method",
+            "passes_done",
             "priority",
             "progress",
             "rays",
@@ -117,6 +120,8 @@ mod tests {
         assert_eq!(keys(&s["tiles"]), ["done", "failed", "queued", "resumed", "running", "total"]);
         assert_eq!(keys(&s["scene"]), ["hash", "triangles", "warnings"]);
         assert_eq!(keys(&s["attempts"]), ["leases_expired", "leases_lost", "results_fenced", "retries"]);
+        assert_eq!(keys(&s["frames"]), ["done", "list", "total"]);
+        assert_eq!(keys(&s["frames"]["list"][0]), ["frame", "passes_done", "state", "tiles_done", "tiles_total"]);
         assert_eq!((s["state"].as_str(), s["method"].as_str(), s["priority"].as_i64()), (Some("running"), Some("path"), Some(3)));
         assert!(s["error"].is_null() && s["finished_at"].is_null(), "{s}");
         let w = serde_json::to_value(&f.farm.sched.workers()[0]).unwrap();
