@@ -98,7 +98,9 @@ fn padded_gltf(len: usize) -> Vec<u8> {
 #[test]
 fn twenty_concurrent_uploads_of_one_scene_all_succeed_and_store_it_once() {
     let dir = TempDir::new("upload-concurrent");
-    let c = Coordinator::start(dir.path(), &["--local-workers", "0"]);
+    // One client, twenty uploads at once: above the per-client in-flight limit (16 by
+    // default), which is not what this test is about.
+    let c = Coordinator::start(dir.path(), &["--local-workers", "0", "--uploads-per-client", "32"]);
     let bytes = std::fs::read(scene("room.gltf")).unwrap();
     let settings = r#"{"width":16,"height":16,"spp":1}"#;
     let answers: Vec<(u16, Value)> = std::thread::scope(|s| {

@@ -92,6 +92,9 @@ pub fn api(a: ApiArgs) -> Result<()> {
             .arg(format!("127.0.0.1:{}", free_port()?))
             .arg("--data-dir")
             .arg(tmp.path().join("data"))
+            // Every request comes from one loopback client: the per-client upload rate limit
+            // (a defence against one client, not a capacity limit) would cap the measurement.
+            .args(["--upload-rate", "0", "--uploads-per-client", "0"])
             .env("HEMIFARM_TOKEN", token)
             .env("RUST_LOG", "warn")
             .stdout(Stdio::null())

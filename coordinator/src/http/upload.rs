@@ -67,7 +67,15 @@ pub async fn read_form(mut form: Multipart, dir: &Path, limit: usize) -> ApiResu
 }
 
 async fn stage_scene(field: &mut axum::extract::multipart::Field<'_>, dir: &Path, limit: usize) -> ApiResult<StagedScene> {
-    let storage = |what: &str, e: std::io::Error| ApiError::from(RequestError::Storage(format!("cannot {what} the upload: {e}")));
+    // A full data dir is a 507 (the client can retry elsewhere or later), anything else a 500.
+    let storage = |what: &str, e: std::io::Error| {
+        let full = matches!(e.kind(), std::io::ErrorKind::StorageFull | std::io::ErrorKind::QuotaExceeded);
+        ApiError::from(if full {
+            RequestError::InsufficientStorage(format!("cannot {what} the upload: the data dir is full ({e}); free space there and retry"))
+        } else {
+            RequestError::Storage(format!("cannot {what} the upload: {e}"))
+        })
+    };
     let file = tempfile::Builder::new().prefix(".upload-").suffix(".tmp").tempfile_in(dir).map_err(|e| storage("stage", e))?;
     let mut out = tokio::io::BufWriter::with_capacity(1 << 20, tokio::fs::File::from_std(file.reopen().map_err(|e| storage("stage", e))?));
     let mut hasher = Sha256::new();
