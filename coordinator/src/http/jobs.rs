@@ -24,8 +24,7 @@ use std::time::Duration;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
-// The frame routes, in a file of their own; part of this module (the job routes).
-#[path = "frames.rs"]
+// The frame routes: a child of the job routes (they share its file streaming).
 mod frames;
 
 /// Routes behind the token check.

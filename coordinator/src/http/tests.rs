@@ -210,10 +210,17 @@ fn every_route_the_api_has_is_documented_and_nothing_else() {
 /// plain axum `.route(` in the HTTP sources would be served but undocumented.
 #[test]
 fn no_route_bypasses_the_document() {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("src/http");
+    // Every source file under src/http, child modules' folders included.
+    let mut files = Vec::new();
+    let mut dirs = vec![std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("src/http")];
+    while let Some(dir) = dirs.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let p = entry.unwrap().path();
+            if p.is_dir() { dirs.push(p) } else { files.push(p) }
+        }
+    }
     let mut seen = 0;
-    for entry in std::fs::read_dir(&dir).unwrap() {
-        let p = entry.unwrap().path();
+    for p in files {
         if p.extension().is_some_and(|e| e == "rs") && p.file_name().is_some_and(|n| n != "tests.rs") {
             let src = std::fs::read_to_string(&p).unwrap();
             for needle in [".route(", ".route_service(", ".nest(", ".nest_service("] {
