@@ -109,6 +109,21 @@ fn three_animated_frames_match_local_renders_and_come_as_a_tar() {
         assert_identical(&out.join(format!("frame_{f:04}.exr")), &dir.path().join(format!("local_{f}.exr")));
     }
     assert_eq!(std::fs::read_dir(&out).unwrap().count(), 3, "only the frames are left in the directory");
+
+    // A torn frame file is never served: 500 in the API's error shape, then the job stitches
+    // it again from its tiles and serves the same bytes as before.
+    let frame_file = c.data_dir.join("jobs").join(&id).join("frame_0012.exr");
+    let good = std::fs::read(&frame_file).unwrap();
+    std::fs::write(&frame_file, &good[..good.len() / 2]).unwrap();
+    let r = c.http.raw_get(&format!("/v1/jobs/{id}/frames/12/result")).unwrap();
+    assert_eq!(r.status().as_u16(), 500);
+    let e: serde_json::Value = r.json().unwrap();
+    assert!(e["error"]["message"].as_str().unwrap().contains("damaged"), "{e}");
+    let job = c.http.wait_terminal(&id, Duration::from_secs(60));
+    assert_eq!(job["state"], "done", "{job}");
+    let r = c.http.raw_get(&format!("/v1/jobs/{id}/frames/12/result")).unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    assert_eq!(r.bytes().unwrap().to_vec(), good, "frame 12 stitched again is the same file");
 }
 
 #[test]

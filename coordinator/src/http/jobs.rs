@@ -292,6 +292,22 @@ async fn events(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Ss
     Ok(Sse::new(stream).keep_alive(KeepAlive::default()))
 }
 
+/// Never a 200 with bad bytes: a stored result (or frame) of job `id` that fails its checksum
+/// is refused with a 500 naming the problem, and the job runs again to stitch it anew.
+async fn verify_stored(farm: &Farm, id: &str, path: &std::path::Path) -> ApiResult<()> {
+    let checked = path.to_path_buf();
+    let verdict = tokio::task::spawn_blocking(move || crate::store::verify_result(&checked))
+        .await
+        .map_err(|_| RequestError::Internal("result verification panicked".into()))?;
+    verdict.map_err(|why| {
+        farm.sched.result_damaged(id, &why);
+        RequestError::Storage(format!(
+            "the stored result of job {id} is damaged ({why}); the job is running again to stitch it anew from its tiles"
+        ))
+        .into()
+    })
+}
+
 /// The finished frame: a linear EXR with the same channels `hemifarm render` writes. A job of
 /// several frames answers with a tar of their EXRs, named `frame_####.exr`.
 #[utoipa::path(get, path = "/v1/jobs/{id}/result", operation_id = "getResult", tag = "jobs",
@@ -310,21 +326,13 @@ async fn result(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Re
     }
     let outputs = farm.sched.frame_outputs(&id).ok_or_else(|| RequestError::JobNotFound(id.clone()))?;
     if outputs.len() > 1 {
+        for (_, path) in &outputs {
+            verify_stored(&farm, &id, path).await?;
+        }
         return Ok(frames::tar_response(&id, outputs));
     }
     let path = farm.store.result_path(&id);
-    // Never a 200 with bad bytes: a result that fails its checksum is stitched again.
-    let checked = path.clone();
-    let verdict = tokio::task::spawn_blocking(move || crate::store::verify_result(&checked))
-        .await
-        .map_err(|_| RequestError::Internal("result verification panicked".into()))?;
-    if let Err(why) = verdict {
-        farm.sched.result_damaged(&id, &why);
-        return Err(RequestError::Storage(format!(
-            "the stored result of job {id} is damaged ({why}); the job is running again to stitch it anew from its tiles"
-        ))
-        .into());
-    }
+    verify_stored(&farm, &id, &path).await?;
     let file = tokio::fs::File::open(&path).await.map_err(|e| RequestError::Storage(format!("cannot read the result: {e}")))?;
     let len = file.metadata().await.map(|m| m.len()).unwrap_or(0);
     let body = Body::from_stream(file_chunks(file));

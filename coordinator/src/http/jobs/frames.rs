@@ -47,12 +47,14 @@ fn lookup(farm: &Farm, id: &str, n: &str) -> ApiResult<(usize, bool, &'static st
         (status = 401, description = "Missing or wrong token.", body = ErrorBody),
         (status = 404, description = "No such job, or the job does not render this frame.", body = ErrorBody),
         (status = 409, description = "The frame is not finished yet.", body = ErrorBody),
+        (status = 500, description = "The stored frame fails its checksum: the job runs again to stitch it anew.", body = ErrorBody),
     ))]
 async fn frame_result(State(farm): State<Arc<Farm>>, Path((id, n)): Path<(String, String)>) -> ApiResult<Response> {
     let (_, written, state, out) = lookup(&farm, &id, &n)?;
     if !written {
         return Err(RequestError::FrameNotDone { id, frame: n.parse().unwrap_or(0), state: state.to_string() }.into());
     }
+    super::verify_stored(&farm, &id, &out).await?;
     let file = tokio::fs::File::open(&out).await.map_err(|e| RequestError::Storage(format!("cannot read frame {n}: {e}")))?;
     let len = file.metadata().await.map(|m| m.len()).unwrap_or(0);
     let name = out.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
