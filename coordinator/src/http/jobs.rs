@@ -308,6 +308,21 @@ async fn verify_stored(farm: &Farm, id: &str, path: &std::path::Path) -> ApiResu
     })
 }
 
+/// A stored EXR streamed as a download named `name` (its checksum already checked).
+async fn exr_download(path: &std::path::Path, name: &str) -> ApiResult<Response> {
+    let file = tokio::fs::File::open(path).await.map_err(|e| RequestError::Storage(format!("cannot read {}: {e}", path.display())))?;
+    let len = file.metadata().await.map(|m| m.len()).unwrap_or(0);
+    Ok((
+        [
+            (header::CONTENT_TYPE, "image/x-exr".to_string()),
+            (header::CONTENT_LENGTH, len.to_string()),
+            (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{name}\"")),
+        ],
+        Body::from_stream(file_chunks(file)),
+    )
+        .into_response())
+}
+
 /// The finished frame: a linear EXR with the same channels `hemifarm render` writes. A job of
 /// several frames answers with a tar of their EXRs, named `frame_####.exr`.
 #[utoipa::path(get, path = "/v1/jobs/{id}/result", operation_id = "getResult", tag = "jobs",
@@ -333,18 +348,7 @@ async fn result(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Re
     }
     let path = farm.store.result_path(&id);
     verify_stored(&farm, &id, &path).await?;
-    let file = tokio::fs::File::open(&path).await.map_err(|e| RequestError::Storage(format!("cannot read the result: {e}")))?;
-    let len = file.metadata().await.map(|m| m.len()).unwrap_or(0);
-    let body = Body::from_stream(file_chunks(file));
-    Ok((
-        [
-            (header::CONTENT_TYPE, "image/x-exr".to_string()),
-            (header::CONTENT_LENGTH, len.to_string()),
-            (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{id}.exr\"")),
-        ],
-        body,
-    )
-        .into_response())
+    exr_download(&path, &format!("{id}.exr")).await
 }
 
 /// A file as a stream of chunks, so a large EXR is not read into memory at once.

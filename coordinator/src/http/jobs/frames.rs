@@ -38,6 +38,15 @@ fn lookup(farm: &Farm, id: &str, n: &str) -> ApiResult<(usize, bool, &'static st
     }
 }
 
+/// Frame `n` of job `id` once it is written: (slot, file); else the 404 or the 409.
+fn written_frame(farm: &Farm, id: &str, n: &str) -> ApiResult<(usize, PathBuf)> {
+    let (slot, written, state, out) = lookup(farm, id, n)?;
+    if !written {
+        return Err(RequestError::FrameNotDone { id: id.to_string(), frame: n.parse().unwrap_or(0), state: state.to_string() }.into());
+    }
+    Ok((slot, out))
+}
+
 /// One finished frame: the linear EXR `hemifarm render --frame N` writes with the same settings.
 #[utoipa::path(get, path = "/v1/jobs/{id}/frames/{n}/result", operation_id = "getFrameResult", tag = "jobs",
     params(("id" = String, Path, description = "The job id returned by POST /v1/jobs."),
@@ -50,23 +59,10 @@ fn lookup(farm: &Farm, id: &str, n: &str) -> ApiResult<(usize, bool, &'static st
         (status = 500, description = "The stored frame fails its checksum: the job runs again to stitch it anew.", body = ErrorBody),
     ))]
 async fn frame_result(State(farm): State<Arc<Farm>>, Path((id, n)): Path<(String, String)>) -> ApiResult<Response> {
-    let (_, written, state, out) = lookup(&farm, &id, &n)?;
-    if !written {
-        return Err(RequestError::FrameNotDone { id, frame: n.parse().unwrap_or(0), state: state.to_string() }.into());
-    }
+    let (_, out) = written_frame(&farm, &id, &n)?;
     super::verify_stored(&farm, &id, &out).await?;
-    let file = tokio::fs::File::open(&out).await.map_err(|e| RequestError::Storage(format!("cannot read frame {n}: {e}")))?;
-    let len = file.metadata().await.map(|m| m.len()).unwrap_or(0);
     let name = out.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
-    Ok((
-        [
-            (header::CONTENT_TYPE, "image/x-exr".to_string()),
-            (header::CONTENT_LENGTH, len.to_string()),
-            (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{id}_{name}\"")),
-        ],
-        Body::from_stream(super::file_chunks(file)),
-    )
-        .into_response())
+    super::exr_download(&out, &format!("{id}_{name}")).await
 }
 
 /// One finished frame, tone-mapped to sRGB.
@@ -80,10 +76,7 @@ async fn frame_result(State(farm): State<Arc<Farm>>, Path((id, n)): Path<(String
         (status = 409, description = "The frame is not finished yet.", body = ErrorBody),
     ))]
 async fn frame_preview(State(farm): State<Arc<Farm>>, Path((id, n)): Path<(String, String)>) -> ApiResult<Response> {
-    let (slot, written, state, _) = lookup(&farm, &id, &n)?;
-    if !written {
-        return Err(RequestError::FrameNotDone { id, frame: n.parse().unwrap_or(0), state: state.to_string() }.into());
-    }
+    let (slot, _) = written_frame(&farm, &id, &n)?;
     let input = farm.sched.preview_input(&id, Some(slot)).ok_or_else(|| RequestError::JobNotFound(id.clone()))?;
     // A denoised frame is previewed from its file (its R, G, B are the denoised beauty).
     let from_file = input.settings.denoise;
