@@ -311,13 +311,7 @@ fn scheduler(a: SchedulerArgs) -> Result<()> {
         let sched = farm.sched.clone();
         for i in 0..a.workers {
             let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
-            let info = WorkerInfo {
-                worker_id: format!("fake-{i}"),
-                hostname: "bench".into(),
-                version: "bench".into(),
-                slots: 1,
-                peer: "in-process".into(),
-            };
+            let info = WorkerInfo::in_process(format!("fake-{i}"));
             let session = sched.connect(info, tx, &[]);
             let sched = sched.clone();
             let names = names.clone();

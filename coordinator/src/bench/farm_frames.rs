@@ -83,13 +83,7 @@ fn run(a: &FramesArgs, bytes: Arc<Vec<u8>>, locality: bool) -> Result<Run> {
     let mut sessions = Vec::new();
     for i in 0..a.workers {
         let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
-        let info = WorkerInfo {
-            worker_id: format!("bench-{i}"),
-            hostname: "bench".into(),
-            version: "bench".into(),
-            slots: 1,
-            peer: "in-process".into(),
-        };
+        let info = WorkerInfo::in_process(format!("bench-{i}"));
         let session = farm.sched.connect(info, tx, &[]);
         sessions.push(session);
         let sched = farm.sched.clone();

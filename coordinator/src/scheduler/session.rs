@@ -23,6 +23,13 @@ pub struct WorkerInfo {
     pub peer: String,
 }
 
+impl WorkerInfo {
+    /// A one-slot session inside this process (the benchmarks' workers): named `id`, no peer.
+    pub fn in_process(id: String) -> WorkerInfo {
+        WorkerInfo { worker_id: id, hostname: "bench".into(), version: "bench".into(), slots: 1, peer: "in-process".into() }
+    }
+}
+
 impl Scheduler {
     /// Opens a worker session; `tx` carries everything the coordinator sends it. `unacked`
     /// are attempts whose finished tiles the worker is about to resend (it reconnected): those
