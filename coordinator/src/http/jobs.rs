@@ -6,17 +6,20 @@ use crate::farm::{Farm, NewJob};
 use crate::http::JobId;
 use crate::http::error::{ApiError, ApiResult, RequestError};
 use crate::http::types::{
-    Binary, DEFAULT_TILE_SIZE, ErrorBody, Health, HealthStatus, JobList, JobStatus, PRIORITY_RANGE, SubmitForm, TILE_SIZE_RANGE, WorkerList,
+    Binary, DEFAULT_TILE_SIZE, ErrorBody, Health, HealthStatus, JobList, JobState, JobStatus, PRIORITY_RANGE, SubmitForm, TILE_SIZE_RANGE,
+    WorkerList,
 };
 use axum::Json;
 use axum::body::Body;
 use axum::extract::multipart::MultipartRejection;
-use axum::extract::{Multipart, State};
+use axum::extract::rejection::QueryRejection;
+use axum::extract::{Multipart, Query, State};
 use axum::http::{StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use hemifarm_render::frames::FrameList;
 use hemifarm_render::{FrameTime, LoadOptions, RenderSettings, Scene};
+use serde::Deserialize;
 use serde_json::{Value, json};
 use std::convert::Infallible;
 use std::sync::Arc;
@@ -228,15 +231,50 @@ async fn submit(State(farm): State<Arc<Farm>>, form: Result<Multipart, Multipart
     Ok((StatusCode::CREATED, Json(status(&farm, &id)?)))
 }
 
-/// Every job, newest first.
+/// Which jobs `GET /v1/jobs` lists: a state filter and a page (a farm keeps every job it has
+/// not deleted, so a client that polls wants a page, not the whole history).
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+#[serde(deny_unknown_fields)]
+pub struct ListQuery {
+    /// Only jobs in this state (`queued`, `running`, `done`, `failed`, `canceled`).
+    #[param(value_type = Option<JobState>)]
+    pub state: Option<JobState>,
+    /// At most this many jobs (1 to 10000; default all).
+    pub limit: Option<usize>,
+    /// Skip this many of the matching jobs first (default 0).
+    #[serde(default)]
+    pub offset: usize,
+}
+
+/// The largest page `GET /v1/jobs?limit=` serves.
+const MAX_LIST_LIMIT: usize = 10_000;
+
+/// The jobs, newest first: all of them, or a page of those in one state.
 #[utoipa::path(get, path = "/v1/jobs", operation_id = "listJobs", tag = "jobs",
+    params(ListQuery),
     responses(
-        (status = 200, description = "The jobs.", body = JobList),
+        (status = 200, description = "The jobs; `total` counts every job matching `state`.", body = JobList),
+        (status = 400, description = "An unknown query parameter, state or a limit out of range.", body = ErrorBody),
         (status = 401, description = "Missing or wrong token.", body = ErrorBody),
     ))]
-async fn list_jobs(State(farm): State<Arc<Farm>>) -> ApiResult<Json<JobList>> {
-    let jobs = farm.sched.list_jobs();
-    Ok(Json(JobList { jobs }))
+async fn list_jobs(State(farm): State<Arc<Farm>>, query: Result<Query<ListQuery>, QueryRejection>) -> ApiResult<Json<JobList>> {
+    let Query(q) = query.map_err(|e| {
+        RequestError::BadRequest(format!(
+            "{}; the parameters are state (queued, running, done, failed, canceled), limit and offset",
+            e.body_text()
+        ))
+    })?;
+    if q.limit.is_some_and(|l| l == 0 || l > MAX_LIST_LIMIT) {
+        return Err(RequestError::BadRequest(format!("limit must be 1 to {MAX_LIST_LIMIT}")).into());
+    }
+    let mut jobs = farm.sched.list_jobs();
+    if let Some(state) = q.state {
+        jobs.retain(|j| j.state == state);
+    }
+    let total = jobs.len();
+    let jobs = jobs.into_iter().skip(q.offset).take(q.limit.unwrap_or(usize::MAX)).collect();
+    Ok(Json(JobList { jobs, total }))
 }
 
 /// A job's status.
@@ -336,7 +374,7 @@ async fn exr_download(path: &std::path::Path, name: &str) -> ApiResult<Response>
     ))]
 async fn result(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Response> {
     let st = status(&farm, &id)?;
-    if st.state != crate::job::JobState::Done {
+    if st.state != JobState::Done {
         return Err(RequestError::NotDone { id, state: st.state.name().to_string(), progress: st.progress }.into());
     }
     let outputs = farm.sched.frame_outputs(&id).ok_or_else(|| RequestError::JobNotFound(id.clone()))?;

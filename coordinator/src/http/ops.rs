@@ -81,7 +81,7 @@ async fn set_priority(State(farm): State<Arc<Farm>>, JobId(id): JobId, body: Res
 }
 
 /// The whole farm as Server-Sent Events, for the dashboard. On connect: `jobs` (`{"jobs":
-/// […]}`, as `GET /v1/jobs`) and `workers` (as `GET /v1/workers`). Then, at most every 250 ms:
+/// […], "total"}`, as `GET /v1/jobs`) and `workers` (as `GET /v1/workers`). Then, at most every 250 ms:
 /// `job` (one job's status, as `GET /v1/jobs/{id}`) for each job that changed, `deleted`
 /// (`{"id"}`) for each job that is gone, and `workers` when the workers changed. Only changes
 /// travel, so a farm with a long history costs a dashboard little.
@@ -131,7 +131,7 @@ impl FeedDiff {
         let workers = json!({ "workers": workers }).to_string();
         if !self.started {
             self.started = true;
-            out.push(("jobs", json!({ "jobs": jobs }).to_string()));
+            out.push(("jobs", json!({ "total": jobs.len(), "jobs": jobs }).to_string()));
             out.push(("workers", workers.clone()));
         } else {
             for (id, text) in &texts {

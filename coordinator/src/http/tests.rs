@@ -388,6 +388,19 @@ async fn a_real_farm_answers_as_its_openapi_document_and_metrics_say() {
     assert_eq!(s, 200);
     check(&doc, "get", "/v1/jobs", s, &list);
     assert_eq!(list["jobs"].as_array().unwrap().len(), 2);
+    assert_eq!(list["total"], 2);
+    // A page and a state filter: newest first, `total` counts every match.
+    let (s, page) = get_json(&c, &format!("{base}/v1/jobs?state=done&limit=1&offset=1")).await;
+    check(&doc, "get", "/v1/jobs", s, &page);
+    assert_eq!((page["total"].as_u64(), page["jobs"].as_array().unwrap().len()), (Some(2), 1), "{page}");
+    assert_eq!(page["jobs"][0]["id"], list["jobs"][1]["id"]);
+    let (_, none) = get_json(&c, &format!("{base}/v1/jobs?state=queued")).await;
+    assert_eq!((none["total"].as_u64(), none["jobs"].as_array().unwrap().len()), (Some(0), 0), "{none}");
+    for bad in ["state=sleeping", "limit=0", "limit=10001", "offset=-1", "page=2"] {
+        let (s, e) = get_json(&c, &format!("{base}/v1/jobs?{bad}")).await;
+        assert_eq!(s, 400, "?{bad}: {e}");
+        check(&doc, "get", "/v1/jobs", s, &e);
+    }
     let (s, workers) = get_json(&c, &format!("{base}/v1/workers")).await;
     assert_eq!(s, 200);
     check(&doc, "get", "/v1/workers", s, &workers);

@@ -65,8 +65,10 @@ pub use crate::scheduler::WorkerStatus as Worker;
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct JobList {
-    /// Newest first.
+    /// Newest first: the page asked for (all by default).
     pub jobs: Vec<JobStatus>,
+    /// Jobs matching the query's `state` (all jobs without one), whatever the page.
+    pub total: usize,
 }
 
 /// `GET /v1/workers`.
