@@ -310,32 +310,38 @@ fn render_frames(name: &str, frames: &[u32], s: &RenderSettings) -> (Vec<Film>, 
 #[ignore = "a measurement: cargo test --release -p hemifarm-render --test animation -- --ignored flicker --nocapture"]
 fn flicker_table() {
     let frames: Vec<u32> = (12..16).collect();
-    let size = 32;
     let ref_spp = 1024;
-    println!("| scene | method | spp | s/frame | difference relMSE | static pixels | static temporal variance |");
-    println!("|---|---|---|---|---|---|---|");
-    for name in ["room_camera_move.gltf", "room_moving_cube.gltf"] {
-        let base = RenderSettings { width: Some(size), height: Some(size), ..Default::default() };
-        let (reference, _) = render_frames(name, &frames, &RenderSettings { spp: Some(ref_spp), ..base.clone() });
-        let stat = static_pixels(&reference);
-        let hemi = RenderSettings { method: Method::Hemicache, ..base.clone() };
-        let (h, h_time) = render_frames(name, &frames, &hemi);
-        // Equal time: path's spp from a calibration run at 16 spp, scaled to hemicache's time.
-        let (_, t16) = render_frames(name, &frames[..2], &RenderSettings { spp: Some(16), ..base.clone() });
-        let path_spp = ((16.0 * h_time / t16).round() as u32).max(1);
-        let (p, p_time) = render_frames(name, &frames, &RenderSettings { spp: Some(path_spp), ..base.clone() });
-        let scene = name.trim_end_matches(".gltf");
-        let pct = 100.0 * stat.len() as f64 / (size * size) as f64;
-        for (label, films, spp, t) in [("path", &p, path_spp, p_time), ("hemicache", &h, hemi.spp(), h_time)] {
+    println!("| scene | size | method | spp | s/frame | difference relMSE | static pixels | static temporal variance |");
+    println!("|---|---|---|---|---|---|---|---|");
+    // 32² is one tile (the hemicache's worst case: any change reshuffles the whole frame's
+    // walk); 128² is 16 tiles, where a frame's still tiles are walked as before.
+    for size in [32, 128] {
+        for name in ["room_camera_move.gltf", "room_moving_cube.gltf"] {
+            let base = RenderSettings { width: Some(size), height: Some(size), ..Default::default() };
+            // The reference's own seed: with the candidates' seed 0 its first samples would be
+            // path's own, which would flatter path's error against it.
+            let reference_settings = RenderSettings { spp: Some(ref_spp), seed: 1_000_003, ..base.clone() };
+            let (reference, _) = render_frames(name, &frames, &reference_settings);
+            let stat = static_pixels(&reference);
+            let hemi = RenderSettings { method: Method::Hemicache, ..base.clone() };
+            let (h, h_time) = render_frames(name, &frames, &hemi);
+            // Equal time: path's spp from a calibration run at 16 spp, scaled to hemicache's time.
+            let (_, t16) = render_frames(name, &frames[..2], &RenderSettings { spp: Some(16), ..base.clone() });
+            let path_spp = ((16.0 * h_time / t16).round() as u32).max(1);
+            let (p, p_time) = render_frames(name, &frames, &RenderSettings { spp: Some(path_spp), ..base.clone() });
+            let scene = name.trim_end_matches(".gltf");
+            let pct = 100.0 * stat.len() as f64 / (size * size) as f64;
+            for (label, films, spp, t) in [("path", &p, path_spp, p_time), ("hemicache", &h, hemi.spp(), h_time)] {
+                println!(
+                    "| {scene} | {size}² | {label} | {spp} | {t:.2} | {:.4} | {pct:.0}% | {:.2e} |",
+                    difference_relmse(films, &reference),
+                    static_temporal_variance(films, &reference, &stat)
+                );
+            }
             println!(
-                "| {scene} | {label} | {spp} | {t:.2} | {:.4} | {pct:.0}% | {:.2e} |",
-                difference_relmse(films, &reference),
-                static_temporal_variance(films, &reference, &stat)
+                "| {scene} | {size}² | reference path | {ref_spp} | | 0 | {pct:.0}% | {:.2e} |",
+                static_temporal_variance(&reference, &reference, &stat)
             );
         }
-        println!(
-            "| {scene} | reference path | {ref_spp} | | 0 | {pct:.0}% | {:.2e} |",
-            static_temporal_variance(&reference, &reference, &stat)
-        );
     }
 }
