@@ -65,7 +65,8 @@ def _node_matrix(n):
 
 def load_gltf(path):
     """Returns dict: meshes=[(positions (N,3) world, tri indices (M,3), material dict, name)], attrs=[per mesh:
-    dict count, NORMAL (world, unit), TEXCOORD_0/1, COLOR_0 as float arrays when present], gltf/buffers/dir,
+    dict count, NORMAL (world, unit), TANGENT (world xyz unit, w = handedness), TEXCOORD_0/1, COLOR_0 as float
+    arrays when present], gltf/buffers/dir,
     camera=(4x4 world matrix, yfov, aspect), lights=[(light dict, 4x4)], extras=scene extras."""
     if path.endswith(".glb"):
         data = open(path, "rb").read()
@@ -128,12 +129,17 @@ def load_gltf(path):
                 out["meshes"].append((pos, idx, mat, g["meshes"][n["mesh"]].get("name", "mesh")))
                 # Vertex attributes for textures and smooth shading (world-space normals).
                 at = {"count": len(pos)}
-                for k in ("NORMAL", "TEXCOORD_0", "TEXCOORD_1", "COLOR_0"):
+                for k in ("NORMAL", "TANGENT", "TEXCOORD_0", "TEXCOORD_1", "COLOR_0"):
                     if k in p["attributes"]:
                         at[k] = acc_float(p["attributes"][k])
                 if "NORMAL" in at:
                     nw = at["NORMAL"] @ np.linalg.inv(m[:3, :3])  # inverse transpose, applied to rows
                     at["NORMAL"] = nw / np.maximum(np.linalg.norm(nw, axis=1, keepdims=True), 1e-30)
+                if "TANGENT" in at:  # a direction on the surface; a mirroring transform flips the handedness w
+                    tw = at["TANGENT"][:, :3] @ m[:3, :3].T
+                    tw /= np.maximum(np.linalg.norm(tw, axis=1, keepdims=True), 1e-30)
+                    w = np.where(at["TANGENT"][:, 3] < 0, -1.0, 1.0) * np.sign(np.linalg.det(m[:3, :3]))
+                    at["TANGENT"] = np.concatenate([tw, w[:, None]], 1)
                 out["attrs"].append(at)
         if "camera" in n and out["camera"] is None:
             c = g["cameras"][n["camera"]]["perspective"]
@@ -226,13 +232,20 @@ def mitsuba_scene_dict(path, res=None, spp=64, max_depth=MAX_DEPTH, tmpdir=None)
         uv, vcol, refl, rad, op = gt.convert_material(tx, mat, at)
         if op is False:  # fully cut out (alpha below the cutoff everywhere)
             continue
+        nmap = gt.convert_normal_map(tx, mat, pos, idx, at, uv)
         ply = os.path.join(tmpdir, "m%03d.ply" % i)
         _write_ply(ply, pos, idx, at.get("NORMAL"), uv, vcol)
         if kind == "mirror":
             bsdf = {"type": "conductor", "material": "none", "specular_reflectance": refl}
         else:
             bsdf = {"type": "diffuse", "reflectance": refl}
-        bsdf = {"type": "twosided", "bsdf": bsdf}
+        if nmap is not None:  # front and back: the same bumps seen from either side (gltf_textures.py)
+            # No shadowing term: Mitsuba's default multiplies light from directions grazing the geometric
+            # surface by Chiang et al.'s (2019) bump-terminator factor, which glTF does not have.
+            bsdf = {"type": "twosided", **{k: {"type": "normalmap", "normalmap": m, "use_shadowing_function": False,
+                                               "bsdf": dict(bsdf)} for k, m in zip(("bsdf_front", "bsdf_back"), nmap)}}
+        else:
+            bsdf = {"type": "twosided", "bsdf": bsdf}
         if op is not None:
             bsdf = {"type": "mask", "opacity": op, "bsdf": bsdf}
         sh = {"type": "ply", "filename": ply, "face_normals": "NORMAL" not in at, "bsdf": bsdf}

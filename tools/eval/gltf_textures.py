@@ -19,7 +19,15 @@ Used by evalcommon.mitsuba_scene_dict. The glTF 2.0 spec decides every conventio
   exact; with a bilinear one the interpolated alpha is thresholded on a grid 8x finer than the
   image. BLEND: opacity = alpha, unthresholded (the mask BSDF is then a stochastic cut-out, as
   hemifarm renders BLEND).
-normalTexture (normal maps) is not converted: a scene using one raises NotImplementedError.
+* normalTexture (tangent space, glTF: +X along TANGENT, +Y along cross(NORMAL, TANGENT) * TANGENT.w,
+  which points toward decreasing v, the image's top): Mitsuba's `normalmap` BSDF around the
+  diffuse one. Mitsuba builds its tangent frame per triangle from the UVs (s = dp/du made orthogonal
+  to the shading normal n, t = n x s) and ignores TANGENT, so the converter checks that the file's
+  TANGENTs are that frame (within TANGENT_TOL) and bakes the rest into the raw float map: the
+  normalTexture scale into X and Y, and the green channel flipped where w = -1 (mirrored UVs; one
+  w per mesh). Without TANGENT the glTF frame is the UVs' own: the same s, w from the UVs'
+  handedness. The back face gets its own map (X and Y negated: Mitsuba's twosided mirrors the
+  directions through the shading plane, so the back then sees -n', the bumps of a thin sheet).
 """
 import io
 import math
@@ -29,6 +37,7 @@ import numpy as np
 WRAP = {10497: "repeat", 33071: "clamp", 33648: "mirror"}
 NEAREST = 9728
 ALPHA_SUPERSAMPLE = 8
+TANGENT_TOL = math.radians(5.0)  # largest angle between a TANGENT and Mitsuba's UV tangent dp/du
 
 
 def srgb_to_linear(c):
@@ -140,10 +149,8 @@ def convert_material(tx, mat, attrs):
     bcf = np.array(pbr.get("baseColorFactor", [1, 1, 1, 1]), float)
     em = np.array(mat.get("emissiveFactor", [0, 0, 0]), float)
     em *= mat.get("extensions", {}).get("KHR_materials_emissive_strength", {}).get("emissiveStrength", 1.0)
-    if "normalTexture" in mat:
-        raise NotImplementedError("material %r: normalTexture is not converted" % mat.get("name"))
     bc, et = tx.ref(pbr.get("baseColorTexture")), tx.ref(mat.get("emissiveTexture"))
-    refs = [r for r in (bc, et) if r is not None]
+    refs = [r for r in (bc, et, tx.ref(mat.get("normalTexture"))) if r is not None]
     uv = None
     if refs:
         if any(r["set"] != refs[0]["set"] or not np.allclose(r["matrix"], refs[0]["matrix"]) for r in refs):
@@ -185,3 +192,54 @@ def convert_material(tx, mat, attrs):
         else:
             op = None if af >= cutoff else False
     return uv, vcol, refl, rad, op
+
+
+def uv_frames(pos, idx, uv):
+    """Per triangle: (dp/du, dp/dv, geometric normal of the counter-clockwise winding)."""
+    p0, p1, p2 = pos[idx[:, 0]], pos[idx[:, 1]], pos[idx[:, 2]]
+    t0, t1, t2 = uv[idx[:, 0]], uv[idx[:, 1]], uv[idx[:, 2]]
+    e1, e2, d1, d2 = p1 - p0, p2 - p0, t1 - t0, t2 - t0
+    det = d1[:, 0] * d2[:, 1] - d2[:, 0] * d1[:, 1]
+    if np.any(np.abs(det) < 1e-12):
+        raise NotImplementedError("normal map on triangles with degenerate UVs")
+    dpdu = (e1 * d2[:, 1:2] - e2 * d1[:, 1:2]) / det[:, None]
+    dpdv = (e2 * d1[:, 0:1] - e1 * d2[:, 0:1]) / det[:, None]
+    return dpdu, dpdv, np.cross(e1, e2)
+
+
+def convert_normal_map(tx, mat, pos, idx, at, uv):
+    """-> None, or (front, back) raw bitmaps for Mitsuba's normalmap BSDF (see the module doc)."""
+    info = mat.get("normalTexture")
+    if info is None:
+        return None
+    name = mat.get("name")
+    ref = tx.ref(info)
+    dpdu, dpdv, ng = uv_frames(pos, idx, uv)
+    # The shading normal at each corner (NORMAL, else the face's): Mitsuba's s is dp/du minus
+    # its component along it, and so is glTF's tangent once made orthogonal to the normal.
+    nrm = at.get("NORMAL")
+    corners = nrm[idx] if nrm is not None else np.repeat((ng / np.linalg.norm(ng, axis=1, keepdims=True))[:, None], 3, 1)
+    s = dpdu[:, None, :] - corners * np.sum(corners * dpdu[:, None, :], -1, keepdims=True)
+    s /= np.linalg.norm(s, axis=-1, keepdims=True)
+    # glTF's bitangent points up the image (decreasing v): its sign from the UVs' handedness.
+    w_uv = np.where(np.sum(np.cross(corners, s) * -dpdv[:, None, :], -1) < 0, -1.0, 1.0)
+    tan = at.get("TANGENT")
+    if tan is not None:
+        t = tan[idx][..., :3]
+        t = t - corners * np.sum(corners * t, -1, keepdims=True)
+        t /= np.maximum(np.linalg.norm(t, axis=-1, keepdims=True), 1e-30)
+        worst = float(np.degrees(np.arccos(np.clip(np.sum(t * s, -1), -1, 1)).max()))
+        if worst > math.degrees(TANGENT_TOL):
+            raise NotImplementedError("material %r: a TANGENT is %.1f deg from the UVs' dp/du (Mitsuba's tangent)"
+                                      % (name, worst))
+        w = tan[idx][..., 3]
+        if np.any(w != w_uv):
+            raise NotImplementedError("material %r: TANGENT.w disagrees with the UVs' handedness" % name)
+    if np.any(w_uv != w_uv.flat[0]):
+        raise NotImplementedError("material %r: mirrored and unmirrored UVs in one normal-mapped mesh" % name)
+    n = tx.image(ref["image"])[..., :3].astype(np.float64) / 255.0 * 2 - 1
+    n[..., :2] *= info.get("scale", 1.0)
+    if w_uv.flat[0] < 0:
+        n[..., 1] = -n[..., 1]
+    back = n * np.array([-1.0, -1.0, 1.0])
+    return (bitmap((n + 1) / 2, ref["wrap"], ref["nearest"]), bitmap((back + 1) / 2, ref["wrap"], ref["nearest"]))
