@@ -1,17 +1,32 @@
-//! The shipped Blender example, `tests/scenes/blender/blender_room.glb`, exported by Blender's
-//! own glTF exporter (bpy 5.0, `tools/blender/make_blender_room.py`, options as in
-//! docs/blender.md): it loads with the lights and triangles the file holds, Blender's watts
-//! come back as the radiant intensities docs/blender.md promises, what hemifarm does not
-//! support is named in the warnings, and it renders to a finite, positive image.
+//! The shipped Blender examples, exported by Blender's own glTF exporter (bpy 5.0, options as
+//! in docs/blender.md).
+//!
+//! `tests/scenes/blender/blender_room.glb` (`tools/blender/make_blender_room.py`): it loads
+//! with the lights and triangles the file holds, Blender's watts come back as the radiant
+//! intensities docs/blender.md promises, what hemifarm does not support is named in the
+//! warnings, and it renders to a finite, positive image.
+//!
+//! `tests/scenes/blender/blender_textured.glb` (`tools/blender/make_blender_textured.py`):
+//! PNG and JPEG base-colour textures, a tangent-space normal map with Blender's TANGENTs, a
+//! Shade Smooth torus, an Alpha Clip fence card. It loads with no warning at all, and renders
+//! like its Mitsuba reference `tests/ref/blender_textured.exr` (converted by tools/eval with the
+//! same texture, UV, normal, normal-map and alpha conventions): the path tracer within 1% of
+//! the mean luminance with at most 1.3× Mitsuba's relMSE at 16 spp
+//! (`tests/ref/peers/peer_blender_textured_mitsuba.csv`), the hemicache within 2%.
 
-use hemifarm_render::scene::{Light, MaterialKind};
-use hemifarm_render::{FrameOptions, LoadOptions, RenderSettings, Scene, render_frame};
+mod common;
+use common::{mitsuba_relmse, scenes_dir, score};
+use hemifarm_render::scene::{ATTR_NORMAL, ATTR_TANGENT, ATTR_UV0, AlphaMode, Light, MaterialKind};
+use hemifarm_render::{FrameOptions, LoadOptions, Method, RenderSettings, Scene, render_frame};
 use std::f32::consts::PI;
-use std::path::PathBuf;
+
+fn read_glb(name: &str) -> Vec<u8> {
+    let p = scenes_dir().join("blender").join(name);
+    std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
 
 fn glb() -> Vec<u8> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/scenes/blender/blender_room.glb");
-    std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+    read_glb("blender_room.glb")
 }
 
 /// The GLB's JSON chunk (header 12 bytes, then chunk length, type, data).
@@ -108,4 +123,81 @@ fn blender_export_renders_to_a_finite_positive_image() {
     assert!(mean.is_finite() && mean > 0.0, "mean radiance {mean}");
     // A closed room lit from inside: every pixel sees a lit surface.
     assert!(lit as f64 > 0.95 * n as f64, "only {lit}/{n} pixels received light");
+}
+
+fn textured_scene() -> (serde_json::Value, Scene) {
+    let bytes = read_glb("blender_textured.glb");
+    let scene = Scene::from_gltf_slice(&bytes, None, &LoadOptions::default()).expect("the Blender export must load");
+    (glb_json(&bytes), scene)
+}
+
+#[test]
+fn blender_textured_export_loads_its_textures_normals_and_mask_without_warnings() {
+    let (json, scene) = textured_scene();
+    assert!(json["asset"]["generator"].as_str().unwrap().starts_with("Khronos glTF Blender I/O"), "{}", json["asset"]);
+    // Nothing is left out: every texture, the normal map, the tangents and the mask are rendered.
+    assert!(scene.warnings.is_empty(), "blender_textured.glb must load without warnings:\n{}", scene.warnings.join("\n"));
+
+    // The images Blender wrote (a JPEG among the PNGs) all decoded.
+    let mimes: Vec<&str> = json["images"].as_array().unwrap().iter().map(|i| i["mimeType"].as_str().unwrap()).collect();
+    assert!(mimes.contains(&"image/jpeg") && mimes.contains(&"image/png"), "{mimes:?}");
+    assert_eq!(scene.textures.images.len(), mimes.len());
+    assert!(scene.textures.images.iter().all(|i| i.width > 0), "an image did not decode");
+
+    let mat = |name: &str| scene.materials.iter().position(|m| m.name == name).unwrap_or_else(|| panic!("no material {name}"));
+    for name in ["CheckerFloor", "PlankWall", "Fence"] {
+        assert!(scene.materials[mat(name)].base_color_texture.is_some(), "{name} has no base colour texture");
+    }
+    let (_, nscale) = scene.materials[mat("Clapboards")].normal_texture.expect("Clapboards has no normal map");
+    assert_eq!(nscale, 1.0);
+    assert_eq!(scene.materials[mat("Fence")].alpha_mode, AlphaMode::Mask { cutoff: 0.5 });
+
+    // The normal-mapped wall has Blender's TANGENTs (and UVs); the torus is smooth: its vertex
+    // normals are not its faces' normals.
+    let tris = |m: usize| scene.triangles.iter().filter(move |t| t.material == m as u32);
+    let clap = mat("Clapboards");
+    assert!(tris(clap).count() > 0 && tris(clap).all(|t| t.attrs & (ATTR_TANGENT | ATTR_UV0) == ATTR_TANGENT | ATTR_UV0));
+    let torus = mat("BlueGlaze");
+    let bent = tris(torus)
+        .filter(|t| {
+            assert!(t.attrs & ATTR_NORMAL != 0);
+            t.verts.iter().any(|&v| glam::Vec3A::from(scene.vertices[v as usize].normal).dot(t.normal) < 0.99)
+        })
+        .count();
+    assert!(bent * 2 > tris(torus).count(), "the torus is not smooth-shaded ({bent} of {} triangles)", tris(torus).count());
+
+    // Lit by the emissive panel and the 60 W point lamp; the custom property's resolution.
+    assert_eq!(scene.lights.len(), 2);
+    assert_eq!(scene.resolution, Some((256, 256)));
+}
+
+#[test]
+fn blender_textured_path_matches_mitsuba() {
+    let spp = 16;
+    let (_, scene) = textured_scene();
+    let m =
+        score(&scene, "blender_textured", &RenderSettings { width: Some(256), height: Some(256), spp: Some(spp), ..Default::default() });
+    // Mitsuba's row: nice -n 10 python tools/eval/peer_mitsuba.py tests/scenes/blender/blender_textured.glb
+    //     --spp 16 --out /tmp/peer --seed 1000 --score > tests/ref/peers/peer_blender_textured_mitsuba.csv
+    let peer = mitsuba_relmse("peer_blender_textured_mitsuba.csv", "blender_textured", spp);
+    eprintln!(
+        "blender_textured path {spp} spp: relMSE {:.5} (Mitsuba {peer:.5}, ratio {:.3}), mean-lum ratio {:.4}",
+        m.relmse,
+        m.relmse / peer,
+        m.mean_lum_ratio
+    );
+    assert!((m.mean_lum_ratio - 1.0).abs() < 0.01, "blender_textured: mean-luminance ratio {}", m.mean_lum_ratio);
+    assert!(m.relmse <= 1.3 * peer, "blender_textured: relMSE {} > 1.3 × Mitsuba's {peer}", m.relmse);
+}
+
+#[test]
+fn blender_textured_hemicache_is_unbiased() {
+    let (_, scene) = textured_scene();
+    let m = score(
+        &scene,
+        "blender_textured",
+        &RenderSettings { width: Some(256), height: Some(256), method: Method::Hemicache, ..Default::default() },
+    );
+    eprintln!("blender_textured hemicache: relMSE {:.5}, mean-lum ratio {:.4}", m.relmse, m.mean_lum_ratio);
+    assert!((m.mean_lum_ratio - 1.0).abs() < 0.02, "blender_textured: hemicache mean-luminance ratio {}", m.mean_lum_ratio);
 }

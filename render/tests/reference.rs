@@ -5,20 +5,15 @@
 mod common;
 use common::*;
 use hemifarm_render::RenderSettings;
-use hemifarm_render::film::Film;
-use hemifarm_render::image_metrics::compare;
 
 fn against_mitsuba(name: &str, peers: &str, spp: u32) {
     let scene = load(name);
     let s = RenderSettings { width: Some(256), height: Some(256), spp: Some(spp), ..Default::default() };
-    let film = render(&scene, &s, 0, 32);
-    let reference = Film::read_exr(&ref_dir().join(format!("{name}.exr"))).unwrap();
-    let m = compare(&film, &reference).unwrap();
+    let m = score(&scene, name, &s);
     let peer = mitsuba_relmse(peers, name, spp);
     eprintln!("{name}: relMSE {:.5} (Mitsuba {peer:.5}, ratio {:.3}), mean-lum ratio {:.4}", m.relmse, m.relmse / peer, m.mean_lum_ratio);
     assert!((m.mean_lum_ratio - 1.0).abs() < 0.01, "{name}: mean-luminance ratio {}", m.mean_lum_ratio);
     assert!(m.relmse <= 1.3 * peer, "{name}: relMSE {} > 1.3 × Mitsuba's {peer}", m.relmse);
-    assert_eq!(m.nonfinite_pixels, 0);
 }
 
 #[test]

@@ -7,24 +7,19 @@
 
 mod common;
 use common::*;
-use hemifarm_render::film::Film;
-use hemifarm_render::image_metrics::{Metrics, compare};
+use hemifarm_render::image_metrics::Metrics;
 use hemifarm_render::{Method, RenderSettings};
 
-fn score(s: &RenderSettings) -> Metrics {
+fn textured(s: &RenderSettings) -> Metrics {
     let scene = load("textured");
     assert!(scene.warnings.is_empty(), "textured.gltf must load without warnings: {:?}", scene.warnings);
-    let film = render(&scene, s, 0, 32);
-    let reference = Film::read_exr(&ref_dir().join("textured.exr")).unwrap();
-    let m = compare(&film, &reference).unwrap();
-    assert_eq!(m.nonfinite_pixels, 0);
-    m
+    score(&scene, "textured", s)
 }
 
 #[test]
 fn textured_path_matches_mitsuba() {
     let spp = 16;
-    let m = score(&RenderSettings { width: Some(256), height: Some(256), spp: Some(spp), ..Default::default() });
+    let m = textured(&RenderSettings { width: Some(256), height: Some(256), spp: Some(spp), ..Default::default() });
     let peer = mitsuba_relmse("peer_textured_mitsuba.csv", "textured", spp);
     eprintln!(
         "textured path {spp} spp: relMSE {:.5} (Mitsuba {peer:.5}, ratio {:.3}), mean-lum ratio {:.4}",
@@ -38,7 +33,7 @@ fn textured_path_matches_mitsuba() {
 
 #[test]
 fn textured_hemicache_is_unbiased() {
-    let m = score(&RenderSettings { width: Some(256), height: Some(256), method: Method::Hemicache, ..Default::default() });
+    let m = textured(&RenderSettings { width: Some(256), height: Some(256), method: Method::Hemicache, ..Default::default() });
     eprintln!("textured hemicache: relMSE {:.5}, mean-lum ratio {:.4}", m.relmse, m.mean_lum_ratio);
     assert!((m.mean_lum_ratio - 1.0).abs() < 0.02, "textured: hemicache mean-luminance ratio {}", m.mean_lum_ratio);
 }

@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 
 use hemifarm_render::film::Film;
+use hemifarm_render::image_metrics::{Metrics, compare};
 use hemifarm_render::{FrameOptions, LoadOptions, RenderSettings, Scene, render_frame};
 use std::path::PathBuf;
 
@@ -19,6 +20,16 @@ pub fn load(name: &str) -> Scene {
 
 pub fn render(scene: &Scene, settings: &RenderSettings, threads: usize, tile: u32) -> Film {
     render_frame(scene, settings, &FrameOptions { threads, tile_size: tile, reverse_order: false }, &|_, _| {}).unwrap().film
+}
+
+/// `scene` rendered with `settings` (all cores, 32-pixel tiles) against the Mitsuba reference
+/// `tests/ref/{reference}.exr`; no pixel may be non-finite.
+pub fn score(scene: &Scene, reference: &str, settings: &RenderSettings) -> Metrics {
+    let film = render(scene, settings, 0, 32);
+    let r = Film::read_exr(&ref_dir().join(format!("{reference}.exr"))).unwrap_or_else(|e| panic!("{reference}.exr: {e}"));
+    let m = compare(&film, &r).unwrap();
+    assert_eq!(m.nonfinite_pixels, 0, "{reference}: non-finite pixels");
+    m
 }
 
 pub fn expected_mean(name: &str) -> f64 {
