@@ -15,7 +15,9 @@
 //! (`tests/ref/peers/peer_blender_textured_mitsuba.csv`), the hemicache within 2%.
 
 mod common;
-use common::{mitsuba_relmse, scenes_dir, score};
+use common::{mitsuba_relmse, reference_film, render, scenes_dir, score};
+use hemifarm_render::film::{Film, luminance};
+use hemifarm_render::image_metrics::compare;
 use hemifarm_render::scene::{ATTR_NORMAL, ATTR_TANGENT, ATTR_UV0, AlphaMode, Light, MaterialKind};
 use hemifarm_render::{FrameOptions, LoadOptions, Method, RenderSettings, Scene, render_frame};
 use std::f32::consts::PI;
@@ -171,23 +173,43 @@ fn blender_textured_export_loads_its_textures_normals_and_mask_without_warnings(
     assert_eq!(scene.resolution, Some((256, 256)));
 }
 
+/// Mean luminance of the pixels x in `x0..x1`, y in `y0..y1` of a 256-pixel-wide film.
+fn block_luminance(film: &Film, (x0, x1): (usize, usize), (y0, y1): (usize, usize)) -> f64 {
+    let mut sum = 0.0;
+    for y in y0..y1 {
+        for x in x0..x1 {
+            sum += luminance(film.rgb(y * 256 + x)) as f64;
+        }
+    }
+    sum / ((x1 - x0) * (y1 - y0)) as f64
+}
+
 #[test]
 fn blender_textured_path_matches_mitsuba() {
     let spp = 16;
     let (_, scene) = textured_scene();
-    let m =
-        score(&scene, "blender_textured", &RenderSettings { width: Some(256), height: Some(256), spp: Some(spp), ..Default::default() });
+    let film = render(&scene, &RenderSettings { width: Some(256), height: Some(256), spp: Some(spp), ..Default::default() }, 0, 32);
+    let reference = reference_film("blender_textured");
+    let m = compare(&film, &reference).unwrap();
+    assert_eq!(m.nonfinite_pixels, 0);
     // Mitsuba's row: nice -n 10 python tools/eval/peer_mitsuba.py tests/scenes/blender/blender_textured.glb
     //     --spp 16 --out /tmp/peer --seed 1000 --score > tests/ref/peers/peer_blender_textured_mitsuba.csv
     let peer = mitsuba_relmse("peer_blender_textured_mitsuba.csv", "blender_textured", spp);
+    // The middle of the normal-mapped back wall (x 32..224, y 32..160): its boards tilt up toward
+    // the lights, so a misread normal map (green flipped: 2.1% darker here) shows. It is 0.8%
+    // brighter than the reference when right: bounce directions below the geometric surface
+    // are mirrored back by hemifarm and lost by Mitsuba's normalmap (docs/BENCHMARKS.md).
+    let wall = (32, 224);
+    let wall_ratio = block_luminance(&film, wall, (32, 160)) / block_luminance(&reference, wall, (32, 160));
     eprintln!(
-        "blender_textured path {spp} spp: relMSE {:.5} (Mitsuba {peer:.5}, ratio {:.3}), mean-lum ratio {:.4}",
+        "blender_textured path {spp} spp: relMSE {:.5} (Mitsuba {peer:.5}, ratio {:.3}), mean-lum ratio {:.4}, normal-mapped wall {wall_ratio:.4}",
         m.relmse,
         m.relmse / peer,
         m.mean_lum_ratio
     );
     assert!((m.mean_lum_ratio - 1.0).abs() < 0.01, "blender_textured: mean-luminance ratio {}", m.mean_lum_ratio);
     assert!(m.relmse <= 1.3 * peer, "blender_textured: relMSE {} > 1.3 × Mitsuba's {peer}", m.relmse);
+    assert!((wall_ratio - 1.0).abs() < 0.015, "blender_textured: the normal-mapped wall's mean luminance ratio {wall_ratio}");
 }
 
 #[test]

@@ -22,12 +22,16 @@ pub fn render(scene: &Scene, settings: &RenderSettings, threads: usize, tile: u3
     render_frame(scene, settings, &FrameOptions { threads, tile_size: tile, reverse_order: false }, &|_, _| {}).unwrap().film
 }
 
+/// The Mitsuba reference `tests/ref/{name}.exr`.
+pub fn reference_film(name: &str) -> Film {
+    Film::read_exr(&ref_dir().join(format!("{name}.exr"))).unwrap_or_else(|e| panic!("{name}.exr: {e}"))
+}
+
 /// `scene` rendered with `settings` (all cores, 32-pixel tiles) against the Mitsuba reference
 /// `tests/ref/{reference}.exr`; no pixel may be non-finite.
 pub fn score(scene: &Scene, reference: &str, settings: &RenderSettings) -> Metrics {
     let film = render(scene, settings, 0, 32);
-    let r = Film::read_exr(&ref_dir().join(format!("{reference}.exr"))).unwrap_or_else(|e| panic!("{reference}.exr: {e}"));
-    let m = compare(&film, &r).unwrap();
+    let m = compare(&film, &reference_film(reference)).unwrap();
     assert_eq!(m.nonfinite_pixels, 0, "{reference}: non-finite pixels");
     m
 }
