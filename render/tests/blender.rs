@@ -12,15 +12,18 @@
 //! like its Mitsuba reference `tests/ref/blender_textured.exr` (converted by tools/eval with the
 //! same texture, UV, normal, normal-map and alpha conventions): the path tracer within 1% of
 //! the mean luminance with at most 1.3× Mitsuba's relMSE at 16 spp
-//! (`tests/ref/peers/peer_blender_textured_mitsuba.csv`), the hemicache within 2%.
+//! (`tests/ref/peers/peer_blender_textured_mitsuba.csv`) and the normal-mapped wall within 1.5%
+//! (which a flipped green channel is not), the hemicache within 2%.
 
 mod common;
 use common::{mitsuba_relmse, reference_film, render, scenes_dir, score};
 use hemifarm_render::film::{Film, luminance};
-use hemifarm_render::image_metrics::compare;
+use hemifarm_render::image_metrics::{Metrics, compare};
+use hemifarm_render::scene::texture::TextureSet;
 use hemifarm_render::scene::{ATTR_NORMAL, ATTR_TANGENT, ATTR_UV0, AlphaMode, Light, MaterialKind};
 use hemifarm_render::{FrameOptions, LoadOptions, Method, RenderSettings, Scene, render_frame};
 use std::f32::consts::PI;
+use std::sync::Arc;
 
 fn read_glb(name: &str) -> Vec<u8> {
     let p = scenes_dir().join("blender").join(name);
@@ -184,32 +187,57 @@ fn block_luminance(film: &Film, (x0, x1): (usize, usize), (y0, y1): (usize, usiz
     sum / ((x1 - x0) * (y1 - y0)) as f64
 }
 
+/// The path tracer at `spp` against the reference: the metrics, and the mean-luminance ratio of
+/// the middle of the normal-mapped back wall (x 32..224, y 32..160), whose boards tilt up toward
+/// the lights, so a misread normal map shows there.
+fn path_against_reference(scene: &Scene, spp: u32) -> (Metrics, f64) {
+    let film = render(scene, &RenderSettings { width: Some(256), height: Some(256), spp: Some(spp), ..Default::default() }, 0, 32);
+    let reference = reference_film("blender_textured");
+    let m = compare(&film, &reference).unwrap();
+    assert_eq!(m.nonfinite_pixels, 0);
+    let wall = |f: &Film| block_luminance(f, (32, 224), (32, 160));
+    (m, wall(&film) / wall(&reference))
+}
+
+/// Right, the wall is 0.8% brighter than the reference: bounce directions below the geometric
+/// surface are mirrored back above it by hemifarm and lost by Mitsuba's normalmap
+/// (docs/BENCHMARKS.md); `blender_textured_flipped_normal_map_is_caught` shows what a wrong
+/// green does.
+const WALL_TOLERANCE: f64 = 0.015;
+
 #[test]
 fn blender_textured_path_matches_mitsuba() {
     let spp = 16;
     let (_, scene) = textured_scene();
-    let film = render(&scene, &RenderSettings { width: Some(256), height: Some(256), spp: Some(spp), ..Default::default() }, 0, 32);
-    let reference = reference_film("blender_textured");
-    let m = compare(&film, &reference).unwrap();
-    assert_eq!(m.nonfinite_pixels, 0);
+    let (m, wall) = path_against_reference(&scene, spp);
     // Mitsuba's row: nice -n 10 python tools/eval/peer_mitsuba.py tests/scenes/blender/blender_textured.glb
     //     --spp 16 --out /tmp/peer --seed 1000 --score > tests/ref/peers/peer_blender_textured_mitsuba.csv
     let peer = mitsuba_relmse("peer_blender_textured_mitsuba.csv", "blender_textured", spp);
-    // The middle of the normal-mapped back wall (x 32..224, y 32..160): its boards tilt up toward
-    // the lights, so a misread normal map (green flipped: 2.1% darker here) shows. It is 0.8%
-    // brighter than the reference when right: bounce directions below the geometric surface
-    // are mirrored back by hemifarm and lost by Mitsuba's normalmap (docs/BENCHMARKS.md).
-    let wall = (32, 224);
-    let wall_ratio = block_luminance(&film, wall, (32, 160)) / block_luminance(&reference, wall, (32, 160));
     eprintln!(
-        "blender_textured path {spp} spp: relMSE {:.5} (Mitsuba {peer:.5}, ratio {:.3}), mean-lum ratio {:.4}, normal-mapped wall {wall_ratio:.4}",
+        "blender_textured path {spp} spp: relMSE {:.5} (Mitsuba {peer:.5}, ratio {:.3}), mean-lum ratio {:.4}, normal-mapped wall {wall:.4}",
         m.relmse,
         m.relmse / peer,
         m.mean_lum_ratio
     );
     assert!((m.mean_lum_ratio - 1.0).abs() < 0.01, "blender_textured: mean-luminance ratio {}", m.mean_lum_ratio);
     assert!(m.relmse <= 1.3 * peer, "blender_textured: relMSE {} > 1.3 × Mitsuba's {peer}", m.relmse);
-    assert!((wall_ratio - 1.0).abs() < 0.015, "blender_textured: the normal-mapped wall's mean luminance ratio {wall_ratio}");
+    assert!((wall - 1.0).abs() < WALL_TOLERANCE, "blender_textured: the normal-mapped wall's mean-luminance ratio {wall}");
+}
+
+/// The wall check can fail: the same scene with the normal map's green channel flipped (a
+/// DirectX-style map: the boards now tilt down) is caught.
+#[test]
+fn blender_textured_flipped_normal_map_is_caught() {
+    let (_, mut scene) = textured_scene();
+    let clap = scene.materials.iter().find(|m| m.name == "Clapboards").unwrap();
+    let image = scene.textures.textures[clap.normal_texture.unwrap().0.texture as usize].image as usize;
+    let mut images = scene.textures.images.clone();
+    let flipped: Vec<u8> = images[image].rgba.chunks(4).flat_map(|p| [p[0], 255 - p[1], p[2], p[3]]).collect();
+    images[image].rgba = Arc::from(flipped);
+    scene.textures = Arc::new(TextureSet { images, textures: scene.textures.textures.clone() });
+    let (m, wall) = path_against_reference(&scene, 16);
+    eprintln!("blender_textured with the green flipped: mean-lum ratio {:.4}, normal-mapped wall {wall:.4}", m.mean_lum_ratio);
+    assert!((wall - 1.0).abs() > WALL_TOLERANCE, "a flipped normal map passed the wall check ({wall})");
 }
 
 #[test]
