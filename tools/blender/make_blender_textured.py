@@ -21,6 +21,7 @@ embedded byte for byte by the exporter. Exporter options as docs/blender.md reco
 """
 
 import math
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -246,4 +247,5 @@ bpy.ops.export_scene.gltf(
     export_tangents=True,                             # the normal map uses Blender's MikkTSpace tangents
     export_animations=False,
 )
+shutil.rmtree(TMP)  # the images were packed: the exporter embedded them from memory
 print(f"wrote {OUT} ({OUT.stat().st_size} bytes) with Blender {bpy.app.version_string}")
