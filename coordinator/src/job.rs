@@ -185,10 +185,22 @@ pub struct JobRt {
     /// Failures per worker id, and workers kept off this job until an instant.
     pub worker_failures: HashMap<String, u32>,
     pub barred: HashMap<String, Instant>,
-    /// The frame slot each worker id works on (locality, see `scheduler::locality`).
-    pub affinity: HashMap<String, u32>,
+    /// Where each worker id works in this job (locality, see `scheduler::locality`).
+    pub affinity: HashMap<String, Hold>,
     /// A stitcher thread is writing frames of this job (one at a time per job).
     pub stitching: bool,
+}
+
+/// A worker's place in a job: the frame slot and tile region (pass, tile position in that
+/// pass's grid) of the last item it was handed, and whether its session is still open. A
+/// closed session's place is kept, so a worker that reconnects carries on where it was, but no
+/// longer keeps other workers off it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Hold {
+    pub slot: u32,
+    pub pass: u32,
+    pub pos: u32,
+    pub live: bool,
 }
 
 /// One frame of a job in the scheduler.

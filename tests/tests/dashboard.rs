@@ -3,7 +3,8 @@
 //! calls). The test submits `tests/scenes/room.gltf` from the page's form, watches the job's
 //! progress bar reach 100% from the event stream, checks the preview image and the EXR
 //! download link, re-prioritises and cancels a second job with the page's buttons, and saves a
-//! screenshot.
+//! screenshot. A job of several frames gets a frame strip: each frame's progress and thumbnail,
+//! and a click makes the big preview and the download follow that frame.
 //!
 //! Needs Debian's `chromium` and `chromium-driver` (or `HEMIFARM_CHROMIUM` /
 //! `HEMIFARM_CHROMEDRIVER`); without them the tests fail, unless `HEMIFARM_SKIP_BROWSER_TESTS=1`
@@ -366,6 +367,121 @@ fn dashboard_submits_watches_previews_downloads_reprioritises_and_cancels() {
     );
     assert_eq!(c.http.job(&long)["state"], "canceled");
     b.screenshot(&PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("dashboard-canceled.png"));
+}
+
+/// The pixels of the `<img>` `expr` names, as the page decodes them (JS returning an array).
+fn pixels_js(expr: &str) -> String {
+    format!(
+        "const i = {expr}; const c = document.createElement('canvas'); c.width = i.naturalWidth; c.height = i.naturalHeight; \
+         const g = c.getContext('2d'); g.drawImage(i, 0, 0); return Array.from(g.getImageData(0, 0, c.width, c.height).data)"
+    )
+}
+
+#[test]
+fn dashboard_frame_strip_shows_each_frame_and_follows_the_clicked_one() {
+    let Some((chromium, chromedriver)) = browser_tools() else {
+        return;
+    };
+    let dir = TempDir::new("dashboard-frames");
+    let c = Coordinator::start(dir.path(), &["--local-workers", "2"]);
+    let profile = dir.path().join("chromium-profile");
+    std::fs::create_dir_all(&profile).unwrap();
+    let b = Browser::start(&chromium, &chromedriver, &profile, &dir.path().join("chromedriver.log"));
+    let page = format!("http://127.0.0.1:{}/", c.http_port);
+    b.goto(&page);
+    b.wait_js("the event stream", Duration::from_secs(20), "return document.getElementById('conn').textContent === 'live'");
+    // Four frames of the moving cube, 48×32 in 16-pixel tiles: 6 tiles a frame.
+    let id = c.http.submit_ok(&scene("room_moving_cube.gltf"), r#"{"width":48,"height":32,"spp":16,"tile_size":16,"frames":"0-36:12"}"#);
+    let frames = [0u32, 12, 24, 36];
+    b.wait_js("the job's row", Duration::from_secs(20), &format!("return !!document.querySelector('tr.job[data-id=\"{id}\"]')"));
+    b.click(&format!("tr.job[data-id=\"{id}\"]"));
+    let cells = b.wait_js(
+        "the frame strip",
+        Duration::from_secs(20),
+        "const s = document.querySelectorAll('#frame-strip .frame-cell'); \
+         return !document.getElementById('frames-box').hidden && s.length ? [...s].map((c) => Number(c.dataset.frame)) : null",
+    );
+    assert_eq!(cells, json!(frames));
+
+    // Watch every cell until each says done with a full bar, noting what they showed; cells are
+    // looked up anew on each poll (the strip updates on every event).
+    let mut seen: std::collections::BTreeMap<u64, Vec<(String, f64)>> = Default::default();
+    let t = Instant::now();
+    loop {
+        let v = b.js("return [...document.querySelectorAll('#frame-strip .frame-cell')].map((c) => \
+             [Number(c.dataset.frame), c.dataset.state, Number(c.querySelector('.bar').dataset.progress)])");
+        let cells = v.as_array().cloned().unwrap_or_default();
+        for cell in &cells {
+            let (f, st, p) = (cell[0].as_u64().unwrap(), cell[1].as_str().unwrap().to_string(), cell[2].as_f64().unwrap());
+            let log = seen.entry(f).or_default();
+            if log.last() != Some(&(st.clone(), p)) {
+                log.push((st, p));
+            }
+        }
+        if cells.len() == frames.len() && cells.iter().all(|c| c[1] == "done") {
+            break;
+        }
+        assert!(c.http.job(&id)["state"] != "failed", "the job failed: {}", c.http.job(&id));
+        assert!(t.elapsed() < Duration::from_secs(180), "the strip never showed every frame done: {seen:?}; {}", c.http.job(&id));
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    eprintln!("the strip showed: {seen:?}");
+    for (f, log) in &seen {
+        assert_eq!(log.last(), Some(&("done".to_string(), 1.0)), "frame {f}: {log:?}");
+        assert!(log.windows(2).all(|w| w[0].1 <= w[1].1), "frame {f}'s progress went backwards: {log:?}");
+        assert!(log.iter().all(|(st, _)| ["queued", "rendering", "done"].contains(&st.as_str())), "frame {f}: {log:?}");
+    }
+    // Each thumbnail shows its finished frame, at the job's size.
+    let thumbs = b.wait_js(
+        "the finished thumbnails",
+        Duration::from_secs(30),
+        "const t = [...document.querySelectorAll('#frame-strip img.thumb')]; \
+         return t.length === 4 && t.every((i) => i.complete && i.naturalWidth > 0 && i.dataset.state === 'done') \
+           ? t.map((i) => [i.naturalWidth, i.naturalHeight]) : null",
+    );
+    assert_eq!(thumbs, json!([[48, 32], [48, 32], [48, 32], [48, 32]]));
+    let thumb = |f: u32| b.js(&pixels_js(&format!("document.querySelector('#frame-strip .frame-cell[data-frame=\"{f}\"] img.thumb')")));
+    assert_ne!(thumb(0), thumb(36), "the first and the last frame look the same: the cube moves between them");
+    // Without a followed frame the download is the job's tar of every frame.
+    let href = b.wait_js(
+        "the download link",
+        Duration::from_secs(10),
+        "const a = document.getElementById('download'); return a.hidden ? null : a.href",
+    );
+    assert_eq!(href, json!(format!("{page}v1/jobs/{id}/result")));
+
+    // Clicking a frame: the big preview and the download link follow it; again: back to the job.
+    for f in [24u32, 0] {
+        b.click(&format!("#frame-strip .frame-cell[data-frame=\"{f}\"]"));
+        let shown = b.wait_js(
+            &format!("the preview of frame {f}"),
+            Duration::from_secs(20),
+            &format!(
+                "const i = document.getElementById('preview'), a = document.getElementById('download'); \
+                 const c = document.querySelector('#frame-strip .frame-cell.selected'); \
+                 return i.complete && i.dataset.frame === '{f}' && !a.hidden && c && c.dataset.frame === '{f}' \
+                   ? [i.naturalWidth, i.naturalHeight, a.href] : null"
+            ),
+        );
+        assert_eq!(shown, json!([48, 32, format!("{page}v1/jobs/{id}/frames/{f}/result")]));
+        assert_eq!(b.js(&pixels_js("document.getElementById('preview')")), thumb(f), "the big preview is not frame {f}");
+        let got = b.js_async(
+            "const done = arguments[arguments.length - 1]; const a = document.getElementById('download'); \
+             fetch(a.href).then(r => r.arrayBuffer().then(buf => done([r.status, r.headers.get('content-type'), buf.byteLength, \
+             a.getAttribute('download')]))).catch(e => done(String(e)))",
+        );
+        let exr = c.http.raw_get(&format!("/v1/jobs/{id}/frames/{f}/result")).unwrap().bytes().unwrap();
+        assert_eq!(got, json!([200, "image/x-exr", exr.len(), format!("{id}_frame_{f:04}.exr")]));
+    }
+    b.screenshot(&PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("dashboard-frames.png"));
+    b.click("#frame-strip .frame-cell[data-frame=\"0\"]");
+    let back = b.wait_js(
+        "the job's own preview and result",
+        Duration::from_secs(20),
+        "const i = document.getElementById('preview'), a = document.getElementById('download'); \
+         return !i.dataset.frame && !document.querySelector('#frame-strip .frame-cell.selected') ? a.href : null",
+    );
+    assert_eq!(back, json!(format!("{page}v1/jobs/{id}/result")));
 }
 
 #[test]

@@ -43,7 +43,9 @@ fn assert_frames_match(c: &Coordinator, id: &str, dir: &Path, scene_name: &str, 
 fn three_animated_frames_match_local_renders_and_come_as_a_tar() {
     let _g = serial();
     let dir = TempDir::new("frames3");
-    let c = Coordinator::start(dir.path(), &["--local-workers", "0"]);
+    // The three frames are one chunk (scheduler::locality): both workers sweep tile regions
+    // across all of them, and each frame must still be the bits `render --frame N` writes.
+    let c = Coordinator::start(dir.path(), &["--local-workers", "0", "--frame-chunk", "3"]);
     let _a = c.start_worker(dir.path(), "worker-a", &["--slots", "1"]);
     let _b = c.start_worker(dir.path(), "worker-b", &["--slots", "1"]);
     c.wait_workers(2);

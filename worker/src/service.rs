@@ -29,8 +29,9 @@ use tonic::service::Interceptor;
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Channel as GrpcChannel, Endpoint};
 
-/// Scenes kept per worker; the least recently loaded one goes first.
-const SCENE_CACHE_ENTRIES: usize = 8;
+/// Scenes kept per worker; the least recently loaded one goes first. (A frame posed is its own
+/// scene, so this also bounds the frames a coordinator may chunk onto one worker.)
+pub const SCENE_CACHE_ENTRIES: usize = 8;
 /// Backoff between connection attempts: doubling from the first to the cap.
 const BACKOFF_FIRST: Duration = Duration::from_millis(100);
 const BACKOFF_CAP: Duration = Duration::from_secs(5);

@@ -6,7 +6,7 @@
 //! - `scheduler`: the coordinator's real scheduler, store (SQLite + tile file) and stitching,
 //!   driven in-process by many fake workers that return each tile the moment they get it;
 //!   tile completions per second (durable and acknowledged) and peak memory.
-//! - `frames`: locality-aware dispatch against frame-major order on a 48-frame job
+//! - `frames`: frame-major order, per-frame locality and chunked dispatch on a 48-frame job
 //!   ([`frames`], in `farm_frames.rs`).
 
 use crate::cli::client::Client;

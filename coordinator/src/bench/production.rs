@@ -60,6 +60,53 @@ fn reset_peak() {
 /// as an exporter writes it) with a `tex`×`tex` base-colour texture, a camera and a constant
 /// background as the light; written as a `.glb`.
 pub fn write_mesh_glb(path: &Path, triangles: usize, tex: u32) -> Result<u64> {
+    let (doc, bin) = mesh_gltf(triangles, tex)?;
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?);
+    let total = write_glb(&mut f, &doc, &bin)?;
+    f.flush()?;
+    Ok(total)
+}
+
+/// [`write_mesh_glb`]'s sphere (a 64×64 texture) moving over 2 s at 24 fps (frames 0–48):
+/// LINEAR translation keys at 0, 1 and 2 s on its node, so every frame poses all its triangles
+/// anew and builds a new BVH, as a moving mesh in an exported animation does. As `.glb` bytes.
+pub fn moving_mesh_glb(triangles: usize) -> Result<Vec<u8>> {
+    let (mut doc, mut bin) = mesh_gltf(triangles, 64)?;
+    let times = [0.0f32, 1.0, 2.0];
+    let moves = [[-0.3f32, 0.0, 0.0], [0.3, 0.15, -0.2], [0.0, -0.1, 0.3]];
+    let mut view = |bytes: Vec<u8>| {
+        while bin.len() % 4 != 0 {
+            bin.push(0);
+        }
+        let views = doc["bufferViews"].as_array_mut().expect("the mesh has buffer views");
+        views.push(serde_json::json!({"buffer": 0, "byteOffset": bin.len(), "byteLength": bytes.len()}));
+        bin.extend_from_slice(&bytes);
+        views.len() - 1
+    };
+    let t = view(times.iter().flat_map(|x| x.to_le_bytes()).collect());
+    let v = view(moves.iter().flatten().flat_map(|x| x.to_le_bytes()).collect());
+    while bin.len() % 4 != 0 {
+        bin.push(0);
+    }
+    let accessors = doc["accessors"].as_array_mut().expect("the mesh has accessors");
+    accessors.push(serde_json::json!({"bufferView": t, "componentType": 5126, "count": 3, "type": "SCALAR", "min": [0.0], "max": [2.0]}));
+    accessors.push(serde_json::json!({"bufferView": v, "componentType": 5126, "count": 3, "type": "VEC3"}));
+    let (ta, va) = (accessors.len() - 2, accessors.len() - 1);
+    doc["animations"] = serde_json::json!([{
+        "name": "move",
+        "samplers": [{"input": ta, "output": va, "interpolation": "LINEAR"}],
+        "channels": [{"sampler": 0, "target": {"node": 0, "path": "translation"}}],
+    }]);
+    doc["scenes"][0]["extras"]["fps"] = serde_json::json!(24);
+    doc["buffers"][0]["byteLength"] = serde_json::json!(bin.len());
+    doc["asset"]["generator"] = serde_json::json!("hemifarm bench (moving mesh)");
+    let mut out = Vec::new();
+    write_glb(&mut out, &doc, &bin)?;
+    Ok(out)
+}
+
+/// The sphere's glTF document and its binary chunk (see [`write_mesh_glb`]).
+fn mesh_gltf(triangles: usize, tex: u32) -> Result<(serde_json::Value, Vec<u8>)> {
     let nphi = ((triangles as f64).sqrt().ceil() as u32).max(4);
     let nth = (nphi / 2).max(2);
     let (cols, rows) = (nphi + 1, nth + 1);
@@ -127,12 +174,16 @@ pub fn write_mesh_glb(path: &Path, triangles: usize, tex: u32) -> Result<u64> {
         "bufferViews": views,
         "buffers": [{"byteLength": bin.len()}],
     });
-    let mut json = serde_json::to_vec(&doc)?;
+    Ok((doc, bin))
+}
+
+/// `doc` and `bin` as a `.glb` (header, JSON chunk, BIN chunk) into `f`; the bytes written.
+fn write_glb(f: &mut impl Write, doc: &serde_json::Value, bin: &[u8]) -> Result<u64> {
+    let mut json = serde_json::to_vec(doc)?;
     while json.len() % 4 != 0 {
         json.push(b' ');
     }
     let total = 12 + 8 + json.len() + 8 + bin.len();
-    let mut f = std::io::BufWriter::new(std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?);
     f.write_all(b"glTF")?;
     f.write_all(&2u32.to_le_bytes())?;
     f.write_all(&(total as u32).to_le_bytes())?;
@@ -141,8 +192,7 @@ pub fn write_mesh_glb(path: &Path, triangles: usize, tex: u32) -> Result<u64> {
     f.write_all(&json)?;
     f.write_all(&(bin.len() as u32).to_le_bytes())?;
     f.write_all(b"BIN\0")?;
-    f.write_all(&bin)?;
-    f.flush()?;
+    f.write_all(bin)?;
     Ok(total as u64)
 }
 

@@ -69,6 +69,11 @@ pub struct ServeCmd {
     /// Uploads one client IP may start at once above --upload-rate.
     #[arg(long, default_value_t = 100)]
     pub upload_burst: u32,
+    /// Neighbouring frames a worker is handed the same tile region of, one after another, on a
+    /// job of several frames (1: it keeps to one frame; docs/FARM_BENCHMARKS.md §3). At most
+    /// the frames a worker keeps loaded.
+    #[arg(long, default_value_t = crate::scheduler::DEFAULT_FRAME_CHUNK)]
+    pub frame_chunk: u32,
 }
 
 pub fn run(cmd: ServeCmd) -> Result<()> {
@@ -78,6 +83,13 @@ pub fn run(cmd: ServeCmd) -> Result<()> {
     }
     if !(cmd.body_timeout > 0.0 && cmd.body_timeout <= 3600.0) {
         bail!("--body-timeout {} must be within (0, 3600] seconds", cmd.body_timeout);
+    }
+    if !(1..=crate::scheduler::MAX_FRAME_CHUNK).contains(&cmd.frame_chunk) {
+        bail!(
+            "--frame-chunk {} must be within 1..={} (the frames a worker keeps loaded)",
+            cmd.frame_chunk,
+            crate::scheduler::MAX_FRAME_CHUNK
+        );
     }
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     rt.block_on(serve(cmd))
@@ -96,6 +108,7 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
     let farm = tokio::task::spawn_blocking(move || Farm::open(&data_dir, lease_timeout, limits, token))
         .await?
         .with_context(|| format!("cannot open the data dir {}", cmd.data_dir.display()))?;
+    farm.sched.set_frame_chunk(cmd.frame_chunk);
 
     let grpc = tokio::net::TcpListener::bind(cmd.grpc_listen)
         .await

@@ -48,6 +48,8 @@ pub enum RequestError {
     FrameNotFound { id: String, frame: String, frames: String },
     #[error("frame {frame} of job {id} is {state}; its result exists once it is done")]
     FrameNotDone { id: String, frame: u32, state: String },
+    #[error("frame {frame} of job {id} has no finished tile yet; its preview exists once one is")]
+    FrameNotStarted { id: String, frame: u32 },
     #[error("{0}")]
     Storage(String),
     /// The data dir is full (ENOSPC, EDQUOT, SQLITE_FULL): 507, so clients can tell it from a bug.
@@ -76,7 +78,7 @@ impl RequestError {
             HeadersTooLarge(_) => (StatusCode::REQUEST_HEADER_FIELDS_TOO_LARGE, "headers_too_large"),
             TooManyRequests(_) => (StatusCode::TOO_MANY_REQUESTS, "too_many_requests"),
             AlreadyFinished { .. } => (StatusCode::CONFLICT, "already_finished"),
-            NotDone { .. } | FrameNotDone { .. } => (StatusCode::CONFLICT, "not_done"),
+            NotDone { .. } | FrameNotDone { .. } | FrameNotStarted { .. } => (StatusCode::CONFLICT, "not_done"),
             Storage(_) => (StatusCode::INTERNAL_SERVER_ERROR, "storage"),
             InsufficientStorage(_) => (StatusCode::INSUFFICIENT_STORAGE, "insufficient_storage"),
             Preview(_) => (StatusCode::INTERNAL_SERVER_ERROR, "preview"),

@@ -42,7 +42,7 @@ impl Scheduler {
                 continue;
             };
             let job = st.jobs.get_mut(&key.2).unwrap();
-            let picked = super::locality::pick(job, &worker_id, self.locality.load(std::sync::atomic::Ordering::Relaxed));
+            let picked = super::locality::pick(job, &worker_id, self.order());
             if job.queue.is_empty() {
                 exhausted.push(key.clone());
             }

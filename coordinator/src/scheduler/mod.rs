@@ -49,6 +49,7 @@ mod views;
 
 pub use failure::{BAR_AFTER, BAR_DURATION, MAX_DISTINCT_FAILURES, MAX_TILE_FAILURES};
 pub use gauges::Gauges;
+pub use locality::{DEFAULT_FRAME_CHUNK, MAX_FRAME_CHUNK};
 pub use session::WorkerInfo;
 pub use stitching::FrameLookup;
 pub use views::WorkerStatus;
@@ -112,6 +113,8 @@ pub struct Scheduler {
     next_session: AtomicU64,
     /// Locality-aware dispatch (see [`locality`]); off only for the frame-major baseline.
     locality: std::sync::atomic::AtomicBool,
+    /// Frame slots per chunk of locality-aware dispatch (`serve --frame-chunk`).
+    frame_chunk: std::sync::atomic::AtomicU32,
     /// Called (on a fresh thread) to stitch a job whose last tile is durable.
     stitcher: Box<dyn Fn(Arc<Scheduler>, String) + Send + Sync>,
     /// The farm's counters, bumped where the events happen.
@@ -153,6 +156,7 @@ impl Scheduler {
             next_attempt: AtomicU64::new(1),
             next_session: AtomicU64::new(1),
             locality: std::sync::atomic::AtomicBool::new(true),
+            frame_chunk: std::sync::atomic::AtomicU32::new(locality::DEFAULT_FRAME_CHUNK),
             stitcher,
             metrics,
             me: me.clone(),

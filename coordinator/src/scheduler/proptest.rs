@@ -1,8 +1,10 @@
 //! A property test of the scheduler and the store together: random interleavings of leases,
 //! results (on time, late, resent after a reconnect), disconnects, lease expiries and
 //! coordinator restarts over the same data dir, from a seeded generator so a failing case can
-//! be replayed (`HEMIFARM_PROP_SEED`, `HEMIFARM_PROP_CASES`). After each case the job is driven
-//! to the end by one fresh worker and the properties are checked:
+//! be replayed (`HEMIFARM_PROP_SEED`, `HEMIFARM_PROP_CASES`). Every other case is a job of four
+//! frames dispatched in chunks of two (`scheduler::locality`), so the chunk rule meets the same
+//! faults. After each case the job is driven to the end by one fresh worker and the properties
+//! are checked:
 //!
 //! 1. the job ends `done`: no tile is lost;
 //! 2. every tile is acknowledged as accepted at most once over the whole case (done exactly
@@ -81,11 +83,15 @@ fn connect(f: &Fixture, w: &mut FakeWorker, resend: bool) {
     w.rx = Some(rx);
 }
 
-/// One case of `steps` random operations; panics with the seed if a property fails.
-fn run_case(seed: u64, steps: usize) -> (usize, usize) {
+/// One case of `steps` random operations on a one-frame job, or (`chunked`) a job of four frames
+/// in chunks of two; panics with the seed if a property fails.
+fn run_case(seed: u64, steps: usize, chunked: bool) -> (usize, usize) {
     let mut rng = Rng(seed);
     let mut f = fixture("prop", Duration::from_millis(1));
-    let id = f.job(0, 32);
+    let chunk = if chunked { 2 } else { 1 };
+    f.farm.sched.set_frame_chunk(chunk);
+    // 16 items either way: 32×32 in 8×8 tiles, or four frames of 16×16.
+    let id = if chunked { f.frames_job(&[0, 1, 2, 3], 16) } else { f.job(0, 32) };
     let mut log = Log::default();
     let mut workers: Vec<FakeWorker> =
         (0..3).map(|i| FakeWorker { name: format!("w{i}"), session: None, rx: None, held: Vec::new() }).collect();
@@ -143,6 +149,7 @@ fn run_case(seed: u64, steps: usize) -> (usize, usize) {
                     s.tiles.done == s.tiles.total && s.state != JobState::Done
                 } {}
                 f.restart();
+                f.farm.sched.set_frame_chunk(chunk);
                 restarts += 1;
             }
             _ => std::thread::sleep(Duration::from_millis(1)),
@@ -200,7 +207,7 @@ fn random_interleavings_end_with_every_tile_done_once_with_its_first_accepted_by
     let cases: u64 = std::env::var("HEMIFARM_PROP_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(24);
     let (mut restarts, mut results) = (0, 0);
     for case in 0..cases {
-        let (r, n) = run_case(seed.wrapping_mul(1_000_003).wrapping_add(case), 150);
+        let (r, n) = run_case(seed.wrapping_mul(1_000_003).wrapping_add(case), 150, case % 2 == 1);
         restarts += r;
         results += n;
     }

@@ -120,6 +120,7 @@ impl Scheduler {
             }
             self.record(&lease, attempt, now, "lost", None);
         }
+        Scheduler::release_holds(&mut st, &w.info.worker_id);
         self.dispatch(&mut st);
     }
     pub fn on_progress(&self, session: u64, attempt: u64) {

@@ -85,14 +85,20 @@ impl Fixture {
         self.farm = Farm::open(self._dir.path(), lease_timeout, Limits::default(), None).unwrap();
     }
 
-    /// The stored bytes of each done tile of job `id`, by tile index, read back (and checked
-    /// against their checksums) from `tiles.bin`.
+    /// The stored bytes of each done tile of job `id` (every frame), by tile index, read back
+    /// (and checked against their checksums) from `tiles.bin`.
     pub fn stored_tiles(&self, id: &str) -> Vec<(u32, Vec<u8>)> {
-        // The (one) frame's done tiles, without taking them for stitching.
-        let input = self.farm.sched.preview_input(id, Some(0)).unwrap();
-        let file = std::fs::File::open(&input.tiles_path).unwrap();
-        let len = file.metadata().unwrap().len();
-        input.frames[0].tiles.iter().map(|t| (t.idx, crate::store::check_tile(&file, len, t.offset, t.len, t.crc).unwrap())).collect()
+        let mut out = Vec::new();
+        // Each frame's done tiles, without taking them for stitching.
+        for slot in 0.. {
+            let Some(input) = self.farm.sched.preview_input(id, Some(slot)) else { break };
+            let file = std::fs::File::open(&input.tiles_path).unwrap();
+            let len = file.metadata().unwrap().len();
+            out.extend(
+                input.frames[0].tiles.iter().map(|t| (t.idx, crate::store::check_tile(&file, len, t.offset, t.len, t.crc).unwrap())),
+            );
+        }
+        out
     }
 
     pub fn status(&self, id: &str) -> JobStatus {

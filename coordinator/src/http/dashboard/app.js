@@ -13,6 +13,12 @@ const state = {
   samples: new Map(),
   failures: new Map(),
   preview: { id: null, done: -1, busy: false, again: false, url: null },
+  // The frame (number) of a job of several frames the big preview and the download follow;
+  // null: the job's preview (the frame in progress) and its whole result.
+  frame: null,
+  frameJob: null,
+  // The frame strip's thumbnails, by frame number (see refreshThumbs).
+  thumbs: { id: null, frames: new Map(), busy: false, timer: null },
   // The priority field is being edited: events must not overwrite it.
   prioDirty: false,
 };
@@ -210,7 +216,12 @@ function renderJobs() {
       el("td", {}, `${j.width}×${j.height} ${j.method} ${j.spp}spp`),
       el("td", {}, j.priority),
       el("td", {}, j.state === "running" ? fmtSecs(j.eta) : j.state === "done" ? "done" : "—"));
-    tr.addEventListener("click", () => { state.selected = j.id; state.prioDirty = false; renderJobs(); renderDetail(); });
+    tr.addEventListener("click", () => {
+      state.selected = j.id;
+      state.prioDirty = false;
+      renderJobs();
+      renderDetail();
+    });
     body.append(tr);
   }
 }
@@ -255,11 +266,165 @@ function renderDetail() {
   $("cancel-btn").disabled = terminal;
   $("prio-btn").disabled = terminal;
   if (!state.prioDirty) $("prio-input").value = j.priority;
+  renderFrames(j);
+  const f = followedFrame(j);
   const dl = $("download");
-  dl.hidden = j.state !== "done";
-  dl.href = "/v1/jobs/" + j.id + "/result";
-  dl.setAttribute("download", j.id + ".exr");
+  if (f) {
+    dl.hidden = f.state !== "done";
+    dl.href = "/v1/jobs/" + j.id + "/frames/" + f.frame + "/result";
+    dl.setAttribute("download", j.id + "_frame_" + String(f.frame).padStart(4, "0") + ".exr");
+    dl.textContent = "Download frame " + f.frame + " (EXR)";
+  } else {
+    const many = j.frames && j.frames.total > 1;
+    dl.hidden = j.state !== "done";
+    dl.href = "/v1/jobs/" + j.id + "/result";
+    dl.setAttribute("download", j.id + (many ? ".tar" : ".exr"));
+    dl.textContent = many ? "Download all frames (tar of EXRs)" : "Download EXR";
+  }
   refreshPreview(j);
+}
+
+// --- the frame strip (jobs of several frames) --------------------------------------------------
+// One cell per frame: a thumbnail (the frame's preview.png once it has a finished tile), a
+// progress bar (its tiles done of all) and its state. Clicking a cell makes the big preview
+// and the download follow that frame; clicking it again goes back to the frame in progress.
+
+function multiFrame(j) {
+  return !!(j && j.frames && j.frames.total > 1 && j.frames.list.every((f) => f.frame != null));
+}
+
+// The frame the big preview follows: the clicked one, if this job renders it.
+function followedFrame(j) {
+  if (!multiFrame(j) || state.frame == null || state.frameJob !== j.id) return null;
+  return j.frames.list.find((f) => f.frame === state.frame) || null;
+}
+
+// What the strip says a frame is: queued, rendering, done, or failed/canceled with its job.
+function frameState(j, f) {
+  if (f.state === "done") return "done";
+  if (j.state === "failed" || j.state === "canceled") return j.state;
+  return f.state === "queued" ? "queued" : "rendering";
+}
+
+function renderFrames(j) {
+  const box = $("frames-box");
+  const strip = $("frame-strip");
+  if (!multiFrame(j)) {
+    box.hidden = true;
+    strip.replaceChildren();
+    strip.dataset.job = "";
+    return;
+  }
+  box.hidden = false;
+  const list = j.frames.list;
+  $("frames-summary").textContent = `${j.frames.done}/${j.frames.total} done`;
+  const followed = followedFrame(j);
+  $("frames-view").textContent = !followed
+    ? "showing the frame in progress; click a frame to follow it"
+    : `following frame ${followed.frame}; click it again for the frame in progress`;
+  // Cells are kept across updates (their thumbnails with them) and rebuilt for another job.
+  if (strip.dataset.job !== j.id || strip.children.length !== list.length) {
+    strip.replaceChildren();
+    strip.dataset.job = j.id;
+    strip.style.setProperty("--aspect", j.width + " / " + j.height);
+    for (const f of list) {
+      const cell = el("button", { type: "button", class: "frame-cell", "data-frame": String(f.frame), role: "option" },
+        el("div", { class: "thumb-box" }, el("img", { class: "thumb", alt: "frame " + f.frame })),
+        el("div", { class: "bar" }, el("div", { class: "fill" })),
+        el("div", { class: "label" }, el("span", { class: "num" }, String(f.frame)), el("span", { class: "st" }, "")));
+      cell.addEventListener("click", () => {
+        const again = state.frame === f.frame && state.frameJob === j.id;
+        state.frame = again ? null : f.frame;
+        state.frameJob = j.id;
+        const cur = selectedJob();
+        if (cur) renderDetail();
+      });
+      strip.append(cell);
+    }
+  }
+  list.forEach((f, i) => {
+    const cell = strip.children[i];
+    const st = frameState(j, f);
+    const progress = f.tiles_total ? f.tiles_done / f.tiles_total : 0;
+    cell.dataset.state = st;
+    cell.dataset.tilesDone = String(f.tiles_done);
+    cell.dataset.tilesTotal = String(f.tiles_total);
+    const sel = !!followed && followed.frame === f.frame;
+    cell.classList.toggle("selected", sel);
+    cell.setAttribute("aria-selected", String(sel));
+    cell.title = `frame ${f.frame}: ${st}, ${f.tiles_done}/${f.tiles_total} tiles`;
+    const b = cell.querySelector(".bar");
+    b.dataset.progress = String(progress);
+    b.classList.toggle("done", st === "done");
+    b.firstChild.style.width = Math.floor(progress * 1000) / 10 + "%";
+    cell.querySelector(".st").textContent = st;
+  });
+  refreshThumbs(j);
+}
+
+// Thumbnails: a frame's is fetched once it has a finished tile, again when it has more, and
+// once more when it is done. One request at a time for the whole strip, and a frame at most
+// every 2 s while it renders (a preview is a stitch on the coordinator); the finished image
+// is fetched as soon as its turn comes.
+const THUMB_GAP_MS = 2000;
+
+function refreshThumbs(j) {
+  const t = state.thumbs;
+  if (t.id !== j.id) {
+    for (const v of t.frames.values()) if (v.url) URL.revokeObjectURL(v.url);
+    t.frames = new Map();
+    t.id = j.id;
+  }
+  if (t.busy) return;
+  const now = performance.now();
+  let next = null, wait = Infinity;
+  for (const f of j.frames.list) {
+    if (f.tiles_done === 0) continue;
+    const v = t.frames.get(f.frame) || { done: -1, state: null, at: -Infinity, url: null };
+    t.frames.set(f.frame, v);
+    if (v.done === f.tiles_done && v.state === f.state) continue;
+    const final = f.state === "done";
+    const due = final ? 0 : v.at + THUMB_GAP_MS - now;
+    if (due <= 0) {
+      // Finished frames first, then the one waiting longest.
+      if (!next || (final && next.state !== "done")) next = f;
+      if (final) break;
+    } else {
+      wait = Math.min(wait, due);
+    }
+  }
+  if (!next) {
+    if (wait < Infinity && !t.timer) {
+      t.timer = setTimeout(() => { t.timer = null; const cur = selectedJob(); if (multiFrame(cur)) refreshThumbs(cur); }, wait);
+    }
+    return;
+  }
+  const f = next;
+  const v = t.frames.get(f.frame);
+  t.busy = true;
+  v.at = now;
+  const want = { done: f.tiles_done, state: f.state };
+  fetch("/v1/jobs/" + j.id + "/frames/" + f.frame + "/preview.png", { headers: headers() })
+    .then(async (resp) => {
+      if (!resp.ok || t.id !== j.id) return;
+      const url = URL.createObjectURL(await resp.blob());
+      const cell = document.querySelector(`#frame-strip .frame-cell[data-frame="${f.frame}"]`);
+      const img = cell && cell.querySelector("img.thumb");
+      if (img) {
+        await new Promise((res) => { img.onload = res; img.onerror = res; img.src = url; });
+        img.dataset.tiles = String(want.done);
+        img.dataset.state = want.state;
+      }
+      if (v.url) URL.revokeObjectURL(v.url);
+      v.url = url;
+      Object.assign(v, want);
+    })
+    .catch(() => { /* the next update retries */ })
+    .finally(() => {
+      t.busy = false;
+      const cur = selectedJob();
+      if (multiFrame(cur)) refreshThumbs(cur);
+    });
 }
 
 // The preview is fetched (so the token can be sent) whenever the job has new tiles; at most
@@ -268,12 +433,15 @@ function renderDetail() {
 // except the one that shows the finished frame.
 async function refreshPreview(j) {
   const p = state.preview;
-  if (p.id === j.id && p.done === j.tiles.done && p.state === j.state) return;
+  const f = followedFrame(j);
+  // The big preview's subject: the job (its frame in progress) or one followed frame.
+  const subject = f ? { frame: f.frame, done: f.tiles_done, state: f.state } : { frame: null, done: j.tiles.done, state: j.state };
+  if (p.id === j.id && p.frame === subject.frame && p.done === subject.done && p.state === subject.state) return;
   if (p.busy) { p.again = true; return; }
   const now = performance.now();
   const gap = Math.max(500, 4 * (p.lastMs || 0));
-  const final = j.state === "done" || j.tiles.done === j.tiles.total;
-  if (p.id === j.id && !final && p.startedAt && now - p.startedAt < gap) {
+  const final = f ? f.state === "done" : j.state === "done" || j.tiles.done === j.tiles.total;
+  if (p.id === j.id && p.frame === subject.frame && !final && p.startedAt && now - p.startedAt < gap) {
     if (!p.timer) {
       p.timer = setTimeout(() => { p.timer = null; const cur = selectedJob(); if (cur) refreshPreview(cur); },
         gap - (now - p.startedAt));
@@ -282,20 +450,28 @@ async function refreshPreview(j) {
   }
   p.busy = true;
   p.startedAt = now;
-  const want = { id: j.id, done: j.tiles.done, state: j.state };
+  const want = { id: j.id, frame: subject.frame, done: subject.done, state: subject.state };
   // A finished `denoise` job has two images: the denoised beauty and, next to it, the raw
   // one (preview.png?layer=noisy, the result's noisy.R/G/B). Until it is done the beauty is
   // the raw frame so far.
+  // A followed frame shows its own preview (denoised once written, for a `denoise` job).
   const denoise = !!(j.settings && j.settings.denoise);
-  const both = denoise && j.state === "done";
+  const both = denoise && j.state === "done" && !f;
   try {
-    const base = "/v1/jobs/" + j.id + "/preview.png";
-    if (await showPng("preview", base, want, p, "url")) {
+    const base = f ? "/v1/jobs/" + j.id + "/frames/" + f.frame + "/preview.png" : "/v1/jobs/" + j.id + "/preview.png";
+    if (f && f.tiles_done === 0) {
+      // Nothing to show yet (the route answers 409): keep the last image, but say whose it is not.
+      $("preview").removeAttribute("data-frame");
+      $("preview-caption").textContent = "Frame " + f.frame + ": no tile finished yet";
+      $("preview-caption").hidden = false;
+    } else if (await showPng("preview", base, want, p, "url")) {
       if (both) await showPng("preview-noisy", base + "?layer=noisy", want, p, "noisyUrl");
       $("preview-noisy-fig").hidden = !both;
-      $("preview-caption").textContent = both ? "Denoised" : denoise ? "Raw so far (denoised when done)" : "";
-      $("preview-caption").hidden = !denoise;
+      const frameNote = f ? "Frame " + f.frame + (f.state === "done" ? "" : " so far") : "";
+      $("preview-caption").textContent = f ? frameNote : both ? "Denoised" : denoise ? "Raw so far (denoised when done)" : "";
+      $("preview-caption").hidden = !denoise && !f;
       $("preview").dataset.layer = both ? "denoised" : "beauty";
+      if (f) $("preview").dataset.frame = String(f.frame); else $("preview").removeAttribute("data-frame");
       Object.assign(p, want);
     }
   } catch (_) { /* the next event retries */ }
@@ -403,11 +579,15 @@ $("download").addEventListener("click", async (e) => {
   e.preventDefault();
   const j = selectedJob();
   if (!j) return;
+  // The link says what to fetch: the job's result or a followed frame's.
+  const dl = $("download");
+  const path = dl.getAttribute("href");
+  const name = dl.getAttribute("download");
   act("download", async () => {
-    const resp = await fetch("/v1/jobs/" + j.id + "/result", { headers: headers() });
+    const resp = await fetch(path, { headers: headers() });
     if (!resp.ok) throw new Error("status " + resp.status);
     const url = URL.createObjectURL(await resp.blob());
-    const a = el("a", { href: url, download: j.id + ".exr" });
+    const a = el("a", { href: url, download: name });
     document.body.append(a);
     a.click();
     a.remove();

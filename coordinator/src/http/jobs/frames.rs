@@ -1,5 +1,6 @@
-//! The frame routes of a job of several frames: one frame's EXR and preview, and the tar of
-//! every frame that `GET /v1/jobs/{id}/result` answers with for such a job.
+//! The frame routes of a job of several frames: one frame's EXR and its preview (so far, like
+//! the job's), and the tar of every frame that `GET /v1/jobs/{id}/result` answers with for
+//! such a job.
 //!
 //! The tar is written by the `tar` crate (ustar headers, names, sizes, padding) on a blocking
 //! thread into a channel that the response streams from, so frames are never all in memory.
@@ -65,7 +66,9 @@ async fn frame_result(State(farm): State<Arc<Farm>>, Path((id, n)): Path<(String
     super::exr_download(&out, &format!("{id}_{name}")).await
 }
 
-/// One finished frame, tone-mapped to sRGB.
+/// One frame tone-mapped to sRGB, as far as it is: its finished tiles stitched in place (the
+/// rest black), the written frame once it is done (denoised, for a `denoise` job) — what the
+/// job's preview is for its current frame, so the dashboard's frame strip can show every frame.
 #[utoipa::path(get, path = "/v1/jobs/{id}/frames/{n}/preview.png", operation_id = "getFramePreview", tag = "jobs",
     params(("id" = String, Path, description = "The job id returned by POST /v1/jobs."),
            ("n" = u32, Path, description = "A frame number of the job's frames.")),
@@ -73,18 +76,15 @@ async fn frame_result(State(farm): State<Arc<Farm>>, Path((id, n)): Path<(String
         (status = 200, description = "A PNG.", content_type = "image/png", body = Binary),
         (status = 401, description = "Missing or wrong token.", body = ErrorBody),
         (status = 404, description = "No such job, or the job does not render this frame.", body = ErrorBody),
-        (status = 409, description = "The frame is not finished yet.", body = ErrorBody),
+        (status = 409, description = "The frame has no finished tile yet.", body = ErrorBody),
     ))]
 async fn frame_preview(State(farm): State<Arc<Farm>>, Path((id, n)): Path<(String, String)>) -> ApiResult<Response> {
-    let (slot, _) = written_frame(&farm, &id, &n)?;
+    let (slot, _, state, _) = lookup(&farm, &id, &n)?;
+    if state == "queued" {
+        return Err(RequestError::FrameNotStarted { id, frame: n.parse().unwrap_or(0) }.into());
+    }
     let input = farm.sched.preview_input(&id, Some(slot)).ok_or_else(|| RequestError::JobNotFound(id.clone()))?;
-    // A denoised frame is previewed from its file (its R, G, B are the denoised beauty).
-    let from_file = input.settings.denoise;
-    let png = tokio::task::spawn_blocking(move || crate::stitch::preview_png(&input, from_file))
-        .await
-        .map_err(|_| RequestError::Internal("preview panicked".into()))?
-        .map_err(RequestError::Preview)?;
-    Ok(([(header::CONTENT_TYPE, "image/png")], png).into_response())
+    crate::http::preview::frame_png(input, crate::http::preview::PreviewLayer::Beauty).await
 }
 
 /// Chunks written by the tar builder, sent to the response as they fill.
