@@ -14,6 +14,7 @@
 //!
 //! Each result's pixels encode its attempt id, so any two deliveries have different bytes.
 
+use crate::job::FrameState;
 use crate::scheduler::testkit::*;
 use std::collections::HashMap;
 use tokio::sync::mpsc::UnboundedReceiver;
@@ -145,8 +146,10 @@ fn run_case(seed: u64, steps: usize, chunked: bool) -> (usize, usize) {
                 let t = Instant::now();
                 while t.elapsed() < Duration::from_secs(5) && {
                     std::thread::sleep(Duration::from_millis(2));
+                    // Frames whose tiles are all durable but which are not written yet (with
+                    // several frames, a frame is stitched while the job still runs).
                     let s = f.status(&id);
-                    s.tiles.done == s.tiles.total && s.state != JobState::Done
+                    s.frames.list.iter().any(|fr| fr.state == FrameState::Stitching) && !s.state.is_terminal()
                 } {}
                 f.restart();
                 f.farm.sched.set_frame_chunk(chunk);
