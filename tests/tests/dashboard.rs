@@ -390,8 +390,9 @@ fn dashboard_frame_strip_shows_each_frame_and_follows_the_clicked_one() {
     let page = format!("http://127.0.0.1:{}/", c.http_port);
     b.goto(&page);
     b.wait_js("the event stream", Duration::from_secs(20), "return document.getElementById('conn').textContent === 'live'");
-    // Four frames of the moving cube, 48×32 in 16-pixel tiles: 6 tiles a frame.
-    let id = c.http.submit_ok(&scene("room_moving_cube.gltf"), r#"{"width":48,"height":32,"spp":16,"tile_size":16,"frames":"0-36:12"}"#);
+    // Four frames of the moving cube, 48×32 in 16-pixel tiles: 6 tiles a frame, enough samples
+    // that the page sees the frames on their way (a few seconds in all).
+    let id = c.http.submit_ok(&scene("room_moving_cube.gltf"), r#"{"width":48,"height":32,"spp":512,"tile_size":16,"frames":"0-36:12"}"#);
     let frames = [0u32, 12, 24, 36];
     b.wait_js("the job's row", Duration::from_secs(20), &format!("return !!document.querySelector('tr.job[data-id=\"{id}\"]')"));
     b.click(&format!("tr.job[data-id=\"{id}\"]"));
@@ -426,6 +427,7 @@ fn dashboard_frame_strip_shows_each_frame_and_follows_the_clicked_one() {
         std::thread::sleep(Duration::from_millis(50));
     }
     eprintln!("the strip showed: {seen:?}");
+    assert!(seen.values().any(|log| log.len() > 1), "the strip never showed a frame before it was done: {seen:?}");
     for (f, log) in &seen {
         assert_eq!(log.last(), Some(&("done".to_string(), 1.0)), "frame {f}: {log:?}");
         assert!(log.windows(2).all(|w| w[0].1 <= w[1].1), "frame {f}'s progress went backwards: {log:?}");
