@@ -510,6 +510,30 @@ async fn the_router_s_own_refusals_are_json_errors() {
     drop(r.farm);
 }
 
+/// A frame's preview is the frame so far once it has a tile; before that a 409 that says so
+/// (no worker here, so no frame ever gets one).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_frame_without_a_finished_tile_has_no_preview_yet() {
+    let r = start(Limits::default(), None).await;
+    let doc = doc();
+    let c = reqwest::Client::new();
+    let base = r.http.clone();
+    let (s, job) =
+        json_of(submit(&c, &base, "room_moving_cube.gltf", json!({"width": 16, "height": 16, "spp": 1, "frames": "0-2"})).await).await;
+    assert_eq!(s, 201, "{job}");
+    let id = job["id"].as_str().unwrap();
+    let (s, e) = get_json(&c, &format!("{base}/v1/jobs/{id}/frames/1/preview.png")).await;
+    assert_eq!(s, 409);
+    check(&doc, "get", "/v1/jobs/{id}/frames/{n}/preview.png", s, &e);
+    assert_eq!(e["error"]["code"], "not_done");
+    assert!(
+        e["error"]["message"].as_str().unwrap().contains("frame 1 of job")
+            && e["error"]["message"].as_str().unwrap().contains("no finished tile yet"),
+        "{e}"
+    );
+    drop(r.farm);
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn with_a_token_the_api_refuses_strangers_and_the_page_stays_public() {
     let r = start(Limits::default(), Some("s3cret")).await;
