@@ -4,9 +4,9 @@
 use crate::job::{BadRecord, JobRt, JobState, now_unix};
 use crate::metrics::Metrics;
 use crate::scheduler::Scheduler;
-use crate::stitch;
 use crate::store::JobRecord;
 use crate::store::{Store, StoreError};
+use crate::{stitch, waves};
 use hemifarm_render::RenderSettings;
 use sha2::{Digest, Sha256};
 use std::path::Path;
@@ -60,8 +60,8 @@ impl Farm {
         let (store, loaded, durable) = Store::open(data_dir)?;
         let store = Arc::new(store);
         let mut jobs = Vec::new();
-        for (rec, tiles) in &loaded.jobs {
-            match JobRt::from_record(rec, tiles) {
+        for (rec, waves, tiles) in &loaded.jobs {
+            match JobRt::from_record(rec, waves, tiles) {
                 Ok(j) => {
                     if !j.state.is_terminal() {
                         tracing::info!(job = %j.id, done = j.done, total = j.total(), "resuming job");
@@ -83,8 +83,22 @@ impl Farm {
                 sched.on_stitched(&id, result);
             });
         });
+        let wave_store = store.clone();
+        let waver = Box::new(move |sched: Arc<Scheduler>, id: String| {
+            let store = wave_store.clone();
+            std::thread::spawn(move || {
+                let Some(input) = sched.wave_input(&id) else {
+                    return;
+                };
+                let result = waves::decide_and_store(&store, &id, input, now_unix());
+                if let Err(e) = &result {
+                    tracing::error!(job = %id, "deciding the next pass failed: {e}");
+                }
+                sched.on_waves(&id, result);
+            });
+        });
         let metrics = Arc::new(Metrics::new());
-        let sched = Scheduler::new(store.clone(), jobs, loaded.epoch, durable, lease_timeout, stitcher, metrics.clone());
+        let sched = Scheduler::new(store.clone(), jobs, loaded.epoch, durable, lease_timeout, stitcher, waver, metrics.clone());
         Ok(Arc::new(Farm { sched, store, metrics, limits, token }))
     }
 }
@@ -128,7 +142,7 @@ impl Farm {
             triangles: new.triangles,
             warnings_json: serde_json::to_string(&new.warnings).unwrap_or_default(),
         };
-        let job = JobRt::from_record(&rec, &[])?;
+        let job = JobRt::from_record(&rec, &[], &[])?;
         self.store.insert_job(rec).await?;
         tracing::info!(job = %id, width = new.width, height = new.height, tiles = job.total(), priority = new.priority, "job submitted");
         self.sched.add_job(job);

@@ -3,6 +3,7 @@
 //! API reports it ([`JobStatus`], the body of `GET /v1/jobs/{id}`). The store and the scheduler
 //! both import this module and it imports neither, so neither depends on the other through it.
 
+use hemifarm_render::passes::{PassAccumulator, PassRule};
 use hemifarm_render::settings::{Method, RenderSettings};
 use hemifarm_render::stats::RenderStats;
 use serde::{Deserialize, Serialize};
@@ -12,7 +13,7 @@ use std::time::Instant;
 use utoipa::ToSchema;
 
 mod plan;
-pub use plan::{Plan, WorkItem};
+pub use plan::{Plan, WaveMismatch, WorkItem};
 
 /// A job's state; the JSON and the store's `jobs.state` column hold it lowercase.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
@@ -115,12 +116,24 @@ pub struct TileRecord {
     pub stats: RenderStats,
 }
 
+/// A wave as stored (one row of `waves`): the tiles of pass `pass` of frame slot `slot`
+/// appended to an open plan at work index `start` (see [`Plan::append_wave`]).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct WaveRecord {
+    pub slot: u32,
+    pub pass: u32,
+    pub start: u32,
+    /// Positions in the pass's grid (`plan_pass_tiles`), ascending; `None` for every tile.
+    pub tiles: Option<Vec<u32>>,
+}
+
 /// A stored job that cannot be loaded.
 #[derive(Debug, thiserror::Error)]
-#[error("job {id}: stored settings: {source}")]
-pub struct BadRecord {
-    pub id: String,
-    pub source: serde_json::Error,
+pub enum BadRecord {
+    #[error("job {id}: stored settings: {source}")]
+    Settings { id: String, source: serde_json::Error },
+    #[error("job {id}: stored waves: {source}")]
+    Waves { id: String, source: WaveMismatch },
 }
 
 #[derive(Clone, Debug)]
@@ -189,6 +202,8 @@ pub struct JobRt {
     pub affinity: HashMap<String, u32>,
     /// A stitcher thread is writing frames of this job (one at a time per job).
     pub stitching: bool,
+    /// A wave thread is deciding the next passes of this job's frames (one at a time per job).
+    pub waving: bool,
 }
 
 /// One frame of a job in the scheduler.
@@ -202,8 +217,24 @@ pub struct FrameRt {
     pub stitched: bool,
     /// In the stitcher's hands right now.
     pub stitching: bool,
-    /// The stitched frame's estimated relMSE (progressive frames only).
+    /// The frame's estimated relMSE (progressive frames only): after each wave of an open
+    /// plan, and of the stitched frame.
     pub estimated_relmse: Option<f64>,
+    /// An open frame's R, G, B passes so far, the state the next wave is decided from (kept
+    /// between waves: rebuilt from `tiles.bin` after a restart), and how many passes it holds.
+    pub acc: Option<PassAccumulator>,
+    pub acc_passes: u32,
+}
+
+/// What counting a durable item did to its frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Counted {
+    /// Nothing to do yet.
+    Item,
+    /// Every item of the frame is durable and it gets no more passes: stitch it.
+    FrameComplete,
+    /// The frame's last planned pass is durable and its plan is open: decide the next wave.
+    WaveComplete,
 }
 
 /// The stored settings text: the render settings, plus `frames` (the frame numbers) when the
@@ -229,24 +260,31 @@ fn split_settings(text: &str) -> Result<(RenderSettings, Option<Vec<u32>>, Arc<s
     Ok((settings, frames, json))
 }
 
-/// Whether frames are a mean over passes (the `hemifarm render` rule, see `render_frame`).
-pub fn is_progressive(s: &RenderSettings) -> bool {
-    s.passes.unwrap_or(1) > 1 || s.target_error.is_some() || s.time_limit.is_some()
-}
-
 impl JobRt {
-    /// A job from its stored record; `done` lists the tiles already durable.
-    pub fn from_record(rec: &JobRecord, done: &[TileRecord]) -> Result<JobRt, BadRecord> {
+    /// A job from its stored record; `waves` are its plan's appended waves (in any order),
+    /// `done` lists the tiles already durable.
+    pub fn from_record(rec: &JobRecord, waves: &[WaveRecord], done: &[TileRecord]) -> Result<JobRt, BadRecord> {
         let (settings, frame_list, settings_json) =
-            split_settings(&rec.settings_json).map_err(|source| BadRecord { id: rec.id.clone(), source })?;
+            split_settings(&rec.settings_json).map_err(|source| BadRecord::Settings { id: rec.id.clone(), source })?;
         let state = rec.state;
         let frame_slots: Vec<Option<u32>> = match frame_list {
             Some(list) => list.into_iter().map(Some).collect(),
             None => vec![settings.frame],
         };
-        let plan = Plan::new(rec.width, rec.height, rec.tile_size, frame_slots, settings.passes.unwrap_or(1), is_progressive(&settings));
+        let mut plan = Plan::new(rec.width, rec.height, rec.tile_size, frame_slots, &PassRule::new(&settings));
+        let mut waves = waves.to_vec();
+        waves.sort_by_key(|w| w.start);
+        for w in &waves {
+            plan.append_wave(w).map_err(|source| BadRecord::Waves { id: rec.id.clone(), source })?;
+        }
+        if state.is_terminal() {
+            // A finished job gets no more waves (a frame's end is not stored: it is decided
+            // again, the same way, when an unfinished job resumes).
+            (0..plan.frames.len()).for_each(|s| plan.close(s));
+        }
         let mut tiles = vec![TileRt::new(); plan.len()];
-        let mut frames = vec![FrameRt { pass_done: vec![0; plan.passes as usize], ..Default::default() }; plan.frames.len()];
+        let mut frames: Vec<FrameRt> =
+            (0..plan.frames.len()).map(|s| FrameRt { pass_done: vec![0; plan.passes(s) as usize], ..Default::default() }).collect();
         let mut stats = RenderStats::default();
         let mut n_done = 0;
         for t in done {
@@ -303,6 +341,7 @@ impl JobRt {
             barred: HashMap::new(),
             affinity: HashMap::new(),
             stitching: false,
+            waving: false,
         })
     }
 
@@ -310,15 +349,22 @@ impl JobRt {
         self.tiles.len()
     }
 
-    /// Counts work item `idx` durable in its frame; true when that completes the frame.
-    pub fn count_frame_item(&mut self, idx: u32) -> bool {
+    /// Counts work item `idx` durable in its frame.
+    pub fn count_frame_item(&mut self, idx: u32) -> Counted {
         let Some(item) = self.plan.item(idx).copied() else {
-            return false;
+            return Counted::Item;
         };
-        let f = &mut self.frames[item.slot as usize];
+        let slot = item.slot as usize;
+        let f = &mut self.frames[slot];
         f.done += 1;
         f.pass_done[item.pass as usize] += 1;
-        f.done == self.plan.frame_range(item.slot as usize).len()
+        if f.done != self.plan.frame_len(slot) {
+            Counted::Item
+        } else if self.plan.open[slot] {
+            Counted::WaveComplete
+        } else {
+            Counted::FrameComplete
+        }
     }
 
     /// Undoes [`JobRt::count_frame_item`] for an item that must be rendered again (its stored
@@ -333,9 +379,23 @@ impl JobRt {
         f.stitched = false;
     }
 
-    /// Whether every item of frame slot `slot` is durable.
+    /// Whether every item of frame slot `slot` is durable and it gets no more passes.
     pub fn frame_complete(&self, slot: usize) -> bool {
-        self.frames[slot].done == self.plan.frame_range(slot).len()
+        !self.plan.open[slot] && self.frames[slot].done == self.plan.frame_len(slot)
+    }
+
+    /// Open frames whose planned passes are all durable: their next wave is to be decided.
+    pub fn frames_to_decide(&self) -> Vec<usize> {
+        (0..self.frames.len()).filter(|&s| self.plan.open[s] && self.frames[s].done == self.plan.frame_len(s)).collect()
+    }
+
+    /// Appends a decided wave to the plan and queues its tiles.
+    pub fn append_wave(&mut self, w: &WaveRecord) -> Result<(), WaveMismatch> {
+        let range = Arc::make_mut(&mut self.plan).append_wave(w)?;
+        self.tiles.resize(self.plan.len(), TileRt::new());
+        self.frames[w.slot as usize].pass_done.push(0);
+        self.queue.extend(range);
+        Ok(())
     }
 
     /// Frames whose items are all durable and that are neither stitched nor being stitched.
@@ -355,10 +415,10 @@ impl JobRt {
         let list: Vec<FrameStatus> = (0..self.frames.len())
             .map(|s| {
                 let f = &self.frames[s];
-                let total = self.plan.frame_range(s).len() as u64;
+                let total = self.plan.frame_len(s) as u64;
                 let state = if f.stitched {
                     FrameState::Done
-                } else if f.done as u64 == total {
+                } else if self.frame_complete(s) {
                     FrameState::Stitching
                 } else if f.done > 0 {
                     FrameState::Running
@@ -377,16 +437,51 @@ impl JobRt {
         FrameCounts { total: list.len() as u64, done: self.frames.iter().filter(|f| f.stitched).count() as u64, list }
     }
 
-    pub fn progress(&self) -> f64 {
-        if self.total() == 0 { 1.0 } else { self.done as f64 / self.total() as f64 }
+    /// Fraction of the job done, 0..=1. For a fixed plan, the fraction of its items durable.
+    /// An open plan's total is unknown until its last frame closes, so each open frame counts
+    /// by the closest of its stopping conditions, assuming the estimated relMSE falls as 1 /
+    /// passes: passes / `passes`, target / estimate (`target_error`), elapsed / `time_limit`;
+    /// at most 0.99 until the frame closes.
+    pub fn progress(&self, now: f64) -> f64 {
+        if self.total() == 0 || self.state == JobState::Done {
+            return 1.0;
+        }
+        if !self.plan.open.iter().any(|&o| o) {
+            return self.done as f64 / self.total() as f64;
+        }
+        let rule = PassRule::new(&self.settings);
+        let elapsed = self.started_at.map_or(0.0, |s| (now - s).max(0.0));
+        let frame = |s: usize| -> f64 {
+            let f = &self.frames[s];
+            if !self.plan.open[s] {
+                return f.done as f64 / self.plan.frame_len(s).max(1) as f64;
+            }
+            // Passes done, with the share of the wave under way.
+            let planned = self.plan.passes(s);
+            let last = self.plan.pass_ranges[s].last().map_or(1, |r| r.len().max(1));
+            let passes = (planned - 1) as f64 + f.pass_done.last().map_or(0, |&d| d) as f64 / last as f64;
+            let mut p = passes / rule.max_passes as f64;
+            if let (Some(target), Some(est)) = (rule.target_error, f.estimated_relmse) {
+                // The estimate is of the passes before the wave under way.
+                p = p.max(passes / (planned - 1).max(1) as f64 * target / est);
+            }
+            if let Some(t) = rule.time_limit {
+                p = p.max(elapsed / t);
+            }
+            p.min(0.99)
+        };
+        (0..self.frames.len()).map(frame).sum::<f64>() / self.frames.len() as f64
     }
 
     /// The status document of `GET /v1/jobs/{id}` (and of each SSE event).
     pub fn status(&self, now: f64) -> JobStatus {
         let elapsed = self.started_at.map(|s| (self.finished_at.unwrap_or(now) - s).max(0.0));
-        let p = self.progress();
+        let p = self.progress(now);
+        let open = self.plan.open.iter().any(|&o| o);
         let eta = match (self.state, elapsed) {
             (JobState::Done, _) => Some(0.0),
+            // An open plan: at the rate of its progress so far (resumed tiles not told apart).
+            (JobState::Running, Some(e)) if open && p > 0.0 => Some(e * (1.0 - p) / p),
             (JobState::Running, Some(e)) if p > 0.0 && self.done > self.resumed => {
                 // Rate over the tiles this coordinator rendered, so resumed ones don't flatter it.
                 let fresh = (self.done - self.resumed) as f64 / self.total() as f64;
@@ -448,7 +543,9 @@ pub struct JobStatus {
     pub state: JobState,
     /// Higher first; FIFO within a priority.
     pub priority: i64,
-    /// Fraction of tiles done, 0..=1.
+    /// Fraction done, 0..=1: of the tiles, or for a `target_error`/`time_limit` job, whose
+    /// passes are decided as they go, of each frame's closest stopping condition (at most
+    /// 0.99 per frame until it stops; see `JobRt::progress`).
     #[schema(minimum = 0, maximum = 1)]
     pub progress: f64,
     pub tiles: TileCounts,
@@ -482,8 +579,9 @@ pub struct JobStatus {
     pub frames: FrameCounts,
     /// Passes finished on every frame (leading passes whose tiles are all durable).
     pub passes_done: u32,
-    /// The worst estimated relMSE of the mean over the finished frames; `null` when unknown
-    /// (single-pass frames, or no frame finished yet).
+    /// The worst estimated relMSE of the mean over the frames that have one: each frame's
+    /// after its last finished pass (from its second pass of a `target_error`/`time_limit`
+    /// job, once written for `passes` N); `null` when unknown (single-pass frames, or none yet).
     #[schema(required = true)]
     pub estimated_relmse: Option<f64>,
 }
@@ -506,7 +604,8 @@ pub struct FrameStatus {
     #[schema(required = true)]
     pub frame: Option<u32>,
     pub state: FrameState,
-    /// Work items (tiles of every pass) durable, and in all.
+    /// Work items (tiles of every pass) durable, and planned (for a `target_error`/`time_limit`
+    /// job, the passes decided so far: the total grows with each wave).
     pub tiles_done: u64,
     pub tiles_total: u64,
     pub passes_done: u32,
@@ -522,10 +621,12 @@ pub enum FrameState {
     Done,
 }
 
-/// A job's tiles by state.
+/// A job's tiles (work items: tiles of every pass) by state.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TileCounts {
+    /// Work items planned: every pass of every frame, or for a `target_error`/`time_limit`
+    /// job the passes decided so far (it grows by one wave as each frame's pass finishes).
     pub total: u64,
     pub done: u64,
     pub running: u64,

@@ -11,6 +11,7 @@
 //! - [`limits`]: every limit a request is checked against.
 //! - [`store`]: SQLite (jobs, tiles, attempts) and the data dir's files; durable before acked.
 //! - [`stitch`]: finished tiles → the frame's film, EXR and preview.
+//! - [`waves`]: the next pass of a `target_error`/`time_limit` job's frames, by the renderer's rule.
 //! - [`denoise`]: a `denoise` job's stitched frame through OIDN; the submission check.
 //! - [`job`]: a job's run-time state and its status view.
 //! - [`metrics`]: the farm's Prometheus counters.
@@ -35,3 +36,4 @@ pub mod scheduler;
 pub mod stitch;
 pub mod store;
 pub mod tls;
+pub mod waves;

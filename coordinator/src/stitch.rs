@@ -92,43 +92,48 @@ pub fn assemble_frame(input: &StitchInput, frame: &FrameInput) -> Result<(Film, 
     let full = Rect { x: 0, y: 0, w: input.width, h: input.height };
     let mut acc = input.progressive.then(|| PassAccumulator::new(full, &names));
     let mut film = Film::new(full, &names);
-    if !frame.tiles.is_empty() {
-        let owned: Vec<String> = names.iter().map(|s| s.to_string()).collect();
-        let path = input.tiles_path.display().to_string();
-        // A missing file loses every tile in it: all of them are rendered again.
-        let file = std::fs::File::open(&input.tiles_path).map_err(|e| StitchError::Damaged {
-            path: path.clone(),
-            tiles: frame.tiles.iter().map(|t| t.idx).collect(),
-            first: format!("cannot open the file: {e}"),
-        })?;
-        let file_len = file.metadata().map_err(io(&input.tiles_path))?.len();
-        // Pass by pass, as `render_frame` adds them: each pixel sees its passes in order.
-        let mut tiles = frame.tiles.clone();
-        tiles.sort_by_key(|t| (t.pass, t.idx));
-        let (mut bad, mut first) = (Vec::new(), None);
-        for t in &tiles {
-            match check_tile(&file, file_len, t.offset, t.len, t.crc) {
-                Ok(bytes) => {
-                    let tile = decode_film(t.rect, &owned, &bytes).map_err(|message| StitchError::Decode { idx: t.idx, message })?;
-                    match &mut acc {
-                        Some(acc) => acc.add(&tile),
-                        None => film.blit(&tile),
-                    }
-                }
-                Err(why) => {
-                    first.get_or_insert(why);
-                    bad.push(t.idx);
-                }
-            }
-        }
-        if let Some(first) = first {
-            return Err(StitchError::Damaged { path, tiles: bad, first });
-        }
-    }
+    read_tiles(&input.tiles_path, input.method, &frame.tiles, |tile| match &mut acc {
+        Some(acc) => acc.add(&tile),
+        None => film.blit(&tile),
+    })?;
     Ok(match acc {
         Some(acc) => (acc.film(), acc.estimated_relmse()),
         None => (film, None),
     })
+}
+
+/// Reads, checks and decodes each of `tiles` from `tiles_path` and hands it to `each`, pass
+/// by pass as `render_frame` adds them (each pixel sees its passes in order). Tiles that fail
+/// verification are all reported in one [`StitchError::Damaged`].
+pub fn read_tiles(tiles_path: &Path, method: Method, tiles: &[StitchTile], mut each: impl FnMut(Film)) -> Result<(), StitchError> {
+    if tiles.is_empty() {
+        return Ok(());
+    }
+    let owned: Vec<String> = channel_names(method).iter().map(|s| s.to_string()).collect();
+    let path = tiles_path.display().to_string();
+    // A missing file loses every tile in it: all of them are rendered again.
+    let file = std::fs::File::open(tiles_path).map_err(|e| StitchError::Damaged {
+        path: path.clone(),
+        tiles: tiles.iter().map(|t| t.idx).collect(),
+        first: format!("cannot open the file: {e}"),
+    })?;
+    let file_len = file.metadata().map_err(io(tiles_path))?.len();
+    let mut tiles = tiles.to_vec();
+    tiles.sort_by_key(|t| (t.pass, t.idx));
+    let (mut bad, mut first) = (Vec::new(), None);
+    for t in &tiles {
+        match check_tile(&file, file_len, t.offset, t.len, t.crc) {
+            Ok(bytes) => each(decode_film(t.rect, &owned, &bytes).map_err(|message| StitchError::Decode { idx: t.idx, message })?),
+            Err(why) => {
+                first.get_or_insert(why);
+                bad.push(t.idx);
+            }
+        }
+    }
+    match first {
+        Some(first) => Err(StitchError::Damaged { path, tiles: bad, first }),
+        None => Ok(()),
+    }
 }
 
 /// Assembles each listed frame and writes it to its `out` via a temporary file and a rename,

@@ -26,6 +26,7 @@ use crate::rect::Rect;
 use crate::sampling::mix64;
 use crate::scene::Scene;
 use crate::settings::RenderSettings;
+use crate::settings::limits::MAX_PASSES;
 use crate::tile::render_tile;
 
 /// The seed of pass `pass`: the settings' seed for pass 0, a hash of (seed, pass) after it.
@@ -193,6 +194,88 @@ impl PassAccumulator {
         f.channels[k].data = (0..self.rect.area()).map(|i| ((0..3).map(|c| self.var_of_mean(c, i)).sum::<f64>() / 3.0) as f32).collect();
         f.channels[k + 1].data = self.count.iter().map(|&n| n as f32).collect();
         f
+    }
+}
+
+/// Passes rendered on every tile before adaptive passes start skipping tiles whose estimate
+/// is already below the target (a few passes, so a tile's estimate is not itself too noisy to
+/// trust, the role of Cycles' minimum sample count).
+pub const ADAPTIVE_MIN_PASSES: u32 = 4;
+
+/// Which passes a frame gets: the one rule `render_frame` and the farm's waves both apply, so
+/// a farm render stops where a local one does and renders the same tiles in every pass.
+///
+/// - `passes` N alone: passes 0..N, every tile.
+/// - `target_error` E: passes until the estimated relMSE of the mean is ≤ E (at most `passes`
+///   if given, else [`MAX_PASSES`]); with `adaptive`, passes from [`ADAPTIVE_MIN_PASSES`] on
+///   render only the tiles whose own estimate is above E, and the frame stops when none is.
+/// - `time_limit` S: no pass starts once S seconds have passed since the first one started (at
+///   most `passes` if given, else [`MAX_PASSES`]). The only input that is not deterministic.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PassRule {
+    pub max_passes: u32,
+    pub target_error: Option<f64>,
+    pub adaptive: bool,
+    pub time_limit: Option<f64>,
+}
+
+impl PassRule {
+    pub fn new(settings: &RenderSettings) -> PassRule {
+        let open = settings.target_error.is_some() || settings.time_limit.is_some();
+        PassRule {
+            max_passes: settings.passes.unwrap_or(if open { MAX_PASSES } else { 1 }),
+            target_error: settings.target_error,
+            adaptive: settings.adaptive,
+            time_limit: settings.time_limit,
+        }
+    }
+
+    /// Whether the frame is the passes' mean with `variance` and `passes` channels rather than
+    /// one pass as it always was.
+    pub fn progressive(&self) -> bool {
+        self.max_passes > 1 || self.is_open()
+    }
+
+    /// Whether the passes are decided as they go (`target_error`, `time_limit`) rather than
+    /// known before the first one.
+    pub fn is_open(&self) -> bool {
+        self.target_error.is_some() || self.time_limit.is_some()
+    }
+
+    /// The tiles pass `pass` renders, as (position in [`plan_pass_tiles`]' grid, rectangle),
+    /// given `acc` holding passes `0..pass` and `elapsed` seconds since pass 0 started; `None`
+    /// when the frame is finished.
+    pub fn next_pass(
+        &self,
+        acc: &PassAccumulator,
+        width: u32,
+        height: u32,
+        tile: u32,
+        pass: u32,
+        elapsed: f64,
+    ) -> Option<Vec<(u32, Rect)>> {
+        if pass >= self.max_passes {
+            return None;
+        }
+        if pass > 0 {
+            if self.time_limit.is_some_and(|t| elapsed >= t) {
+                return None;
+            }
+            if let (Some(target), Some(est)) = (self.target_error, acc.estimated_relmse()) {
+                if est <= target {
+                    return None;
+                }
+            }
+        }
+        let grid = plan_pass_tiles(width, height, tile, pass);
+        let select = self.target_error.filter(|_| self.adaptive && pass >= ADAPTIVE_MIN_PASSES);
+        let tiles: Vec<(u32, Rect)> = grid
+            .into_iter()
+            .enumerate()
+            .map(|(i, r)| (i as u32, r))
+            .filter(|&(_, r)| select.is_none_or(|target| acc.estimated_relmse_in(r).is_none_or(|e| e > target)))
+            .collect();
+        (!tiles.is_empty()).then_some(tiles)
     }
 }
 

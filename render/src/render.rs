@@ -4,11 +4,10 @@
 
 use crate::film::Film;
 use crate::integrator::TileOutput;
-use crate::passes::{PassAccumulator, plan_pass_tiles, render_tile_pass};
+use crate::passes::{PassAccumulator, PassRule, plan_pass_tiles, render_tile_pass};
 use crate::rect::Rect;
 use crate::scene::Scene;
 use crate::settings::RenderSettings;
-use crate::settings::limits;
 use crate::stats::RenderStats;
 use crate::tile::channel_names;
 use rayon::prelude::*;
@@ -49,22 +48,16 @@ pub enum RenderError {
     Pool(String),
 }
 
-/// Passes rendered on every tile before adaptive passes start skipping tiles whose estimate
-/// is already below the target (a few passes, so a tile's estimate is not itself too noisy to
-/// trust, the role of Cycles' minimum sample count).
-pub const ADAPTIVE_MIN_PASSES: u32 = 4;
+pub use crate::passes::ADAPTIVE_MIN_PASSES;
 
 /// Renders the frame; `progress(done, total)` is called after each tile (counted within the
 /// pass under way).
 ///
 /// One pass (the default) is the frame as it always was. With `settings.passes` > 1,
 /// `target_error` or `time_limit`, passes are rendered one after another ([`crate::passes`])
-/// and the film is their mean with `variance` and `passes` channels: `passes` passes, or with
-/// `target_error` as many as it takes for the estimated relMSE of the mean to reach the target
-/// (at most `passes`, if given), stopping early at `time_limit` seconds. With
-/// `target_error` and `adaptive`, passes after the first [`ADAPTIVE_MIN_PASSES`] render only
-/// the tiles whose own estimate is above the target. The time limit is the only input that is
-/// not deterministic.
+/// and the film is their mean with `variance` and `passes` channels; which passes, and which
+/// tiles of each, is [`PassRule`]'s decision (the farm applies the same rule). The time limit
+/// counts from the start of this call and is the only input that is not deterministic.
 pub fn render_frame(
     scene: &Scene,
     settings: &RenderSettings,
@@ -73,50 +66,33 @@ pub fn render_frame(
 ) -> Result<Frame, RenderError> {
     settings.validate().map_err(RenderError::Settings)?;
     let start = Instant::now();
-    let progressive = settings.passes.unwrap_or(1) > 1 || settings.target_error.is_some() || settings.time_limit.is_some();
-    if !progressive {
-        let (film, stats) = render_pass_tiles(scene, settings, opts, 0, None, progress)?;
+    let rule = PassRule::new(settings);
+    if !rule.progressive() {
+        let (film, stats) = render_pass_tiles(scene, settings, opts, 0, progress)?;
         return Ok(Frame { film, stats, seconds: start.elapsed().as_secs_f64(), passes: 1, estimated_relmse: None });
     }
     let (width, height) = settings.resolve_size(scene);
-    let max_passes = settings.passes.unwrap_or(if settings.target_error.is_some() { limits::MAX_PASSES } else { 1 });
     let mut acc = PassAccumulator::new(Rect { x: 0, y: 0, w: width, h: height }, &channel_names(settings.method));
     let mut stats = RenderStats::default();
-    let mut passes = 0;
-    for pass in 0..max_passes {
-        if pass > 0 && settings.time_limit.is_some_and(|t| start.elapsed().as_secs_f64() >= t) {
-            break;
+    let mut pass = 0;
+    while let Some(selected) = rule.next_pass(&acc, width, height, opts.tile_size, pass, start.elapsed().as_secs_f64()) {
+        let mut tiles: Vec<Rect> = selected.into_iter().map(|(_, r)| r).collect();
+        if opts.reverse_order {
+            tiles.reverse();
         }
-        let select = match settings.target_error {
-            Some(target) if settings.adaptive && pass >= ADAPTIVE_MIN_PASSES => Some(target),
-            _ => None,
-        };
-        let tiles = pass_tiles(width, height, opts, pass, select.map(|t| (&acc, t)));
-        if tiles.is_empty() {
-            break;
-        }
-        let outputs = render_tiles(scene, settings, opts, pass, &tiles, progress)?;
-        for out in &outputs {
+        // The tiles of one pass are disjoint, so the order they are added in does not matter.
+        for out in &render_tiles(scene, settings, opts, pass, &tiles, progress)? {
             acc.add(&out.film);
             stats.add(&out.stats);
         }
-        passes = pass + 1;
-        if let (Some(target), Some(est)) = (settings.target_error, acc.estimated_relmse()) {
-            if est <= target {
-                break;
-            }
-        }
+        pass += 1;
     }
-    Ok(Frame { film: acc.film(), stats, seconds: start.elapsed().as_secs_f64(), passes, estimated_relmse: acc.estimated_relmse() })
+    Ok(Frame { film: acc.film(), stats, seconds: start.elapsed().as_secs_f64(), passes: pass, estimated_relmse: acc.estimated_relmse() })
 }
 
-/// The tiles of `pass`, in the order given by `opts`; with `select = (acc, target)`, only
-/// those whose estimated relMSE so far is above `target`.
-fn pass_tiles(width: u32, height: u32, opts: &FrameOptions, pass: u32, select: Option<(&PassAccumulator, f64)>) -> Vec<Rect> {
+/// Every tile of pass `pass`'s grid, in the order given by `opts`.
+fn pass_tiles(width: u32, height: u32, opts: &FrameOptions, pass: u32) -> Vec<Rect> {
     let mut tiles = plan_pass_tiles(width, height, opts.tile_size, pass);
-    if let Some((acc, target)) = select {
-        tiles.retain(|&r| acc.estimated_relmse_in(r).is_none_or(|e| e > target));
-    }
     if opts.reverse_order {
         tiles.reverse();
     }
@@ -156,7 +132,7 @@ pub fn render_pass(
 ) -> Result<Frame, RenderError> {
     settings.validate().map_err(RenderError::Settings)?;
     let start = Instant::now();
-    let (film, stats) = render_pass_tiles(scene, settings, opts, pass, None, progress)?;
+    let (film, stats) = render_pass_tiles(scene, settings, opts, pass, progress)?;
     Ok(Frame { film, stats, seconds: start.elapsed().as_secs_f64(), passes: 1, estimated_relmse: None })
 }
 
@@ -165,11 +141,10 @@ fn render_pass_tiles(
     settings: &RenderSettings,
     opts: &FrameOptions,
     pass: u32,
-    select: Option<(&PassAccumulator, f64)>,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<(Film, RenderStats), RenderError> {
     let (width, height) = settings.resolve_size(scene);
-    let tiles = pass_tiles(width, height, opts, pass, select);
+    let tiles = pass_tiles(width, height, opts, pass);
     let outputs = render_tiles(scene, settings, opts, pass, &tiles, progress)?;
     let mut film = Film::new(Rect { x: 0, y: 0, w: width, h: height }, &channel_names(settings.method));
     let mut stats = RenderStats::default();

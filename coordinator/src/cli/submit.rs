@@ -51,6 +51,8 @@ pub fn run(cmd: SubmitCmd) -> Result<()> {
 }
 
 async fn submit(cmd: SubmitCmd) -> Result<()> {
+    // Checked here too: a NaN would reach the farm as `null` (JSON has no NaN), i.e. unset.
+    cmd.render.validate().map_err(|e| anyhow::anyhow!("invalid settings: {e}"))?;
     let bytes = std::fs::read(&cmd.scene).with_context(|| format!("cannot read {}", cmd.scene.display()))?;
     let mut settings = serde_json::to_value(cmd.render.clone())?;
     settings["tile_size"] = cmd.tile.into();
@@ -77,8 +79,12 @@ async fn submit(cmd: SubmitCmd) -> Result<()> {
     bar.set_message(id.clone());
     let last = client
         .follow(&id, |_, s| {
+            // A target_error/time_limit job's total grows by a wave per pass.
             bar.set_length(s["tiles"]["total"].as_u64().unwrap_or(0));
             bar.set_position(s["tiles"]["done"].as_u64().unwrap_or(0));
+            if let Some(e) = s["estimated_relmse"].as_f64() {
+                bar.set_message(format!("{id} pass {} relMSE {e:.2e}", s["passes_done"]));
+            }
         })
         .await?;
     bar.finish_and_clear();

@@ -104,11 +104,9 @@ pub fn parse_submit_settings(bytes: Option<&[u8]>) -> ApiResult<SubmitParts> {
         Some(Value::Number(n)) => Some(FrameList::parse(&n.to_string()).map_err(|e| invalid(format!("settings: frames: {e}")))?),
         Some(other) => return Err(invalid(format!("settings: frames {other} must be a string such as \"1-48\", \"1-48:2\" or \"1,5,9\""))),
     };
-    let mut settings: RenderSettings = serde_json::from_value(v).map_err(|e| invalid(format!("settings: {e}")))?;
+    let mut settings: RenderSettings =
+        serde_json::from_value(v.clone()).map_err(|e| invalid(format!("settings: {}", name_the_field(&v, e))))?;
     settings.validate().map_err(|e| invalid(format!("settings: {e}")))?;
-    if let Some(name) = farm_unsupported(&settings) {
-        return Err(invalid(format!("settings: {name} is not rendered by the farm yet (only by `hemifarm render`); submit without it")));
-    }
     if let Some(refusal) = crate::denoise::check_available(&settings) {
         return Err(invalid(refusal));
     }
@@ -126,17 +124,20 @@ pub fn parse_submit_settings(bytes: Option<&[u8]>) -> ApiResult<SubmitParts> {
     Ok(SubmitParts { settings, tile_size, priority, frames })
 }
 
-/// Settings the renderer has but the farm does not schedule yet: refused at submission rather
-/// than rendered as something else (`target_error` and `time_limit` would render a fixed
-/// number of passes).
-fn farm_unsupported(s: &RenderSettings) -> Option<&'static str> {
-    if s.target_error.is_some() {
-        Some("target_error")
-    } else if s.time_limit.is_some() {
-        Some("time_limit")
-    } else {
-        None
+/// A settings object's deserialisation error, prefixed with the field it is about: serde's
+/// type errors ("invalid type: string \"NaN\", expected f64") do not say, so each field is
+/// tried alone and the first one that fails by itself is named.
+fn name_the_field(v: &Value, e: serde_json::Error) -> String {
+    let Some(obj) = v.as_object() else {
+        return e.to_string();
+    };
+    for (k, x) in obj {
+        let alone = Value::Object([(k.clone(), x.clone())].into_iter().collect());
+        if let Err(e) = serde_json::from_value::<RenderSettings>(alone) {
+            return if e.to_string().contains(&format!("`{k}`")) { e.to_string() } else { format!("{k}: {e}") };
+        }
     }
+    e.to_string()
 }
 
 /// Submit a scene with settings.

@@ -544,17 +544,24 @@ async fn with_a_token_the_api_refuses_strangers_and_the_page_stays_public() {
     drop(r.farm);
 }
 
-/// Settings the renderer has but the farm does not schedule yet are refused by name, never
-/// rendered as something else.
+/// The passes' settings are accepted (`target_error` and `time_limit` render in waves) and a
+/// bad value of one is refused 422 naming the field: zero, negative, not a number.
 #[test]
-fn settings_the_farm_does_not_render_yet_are_refused_by_name() {
-    for (body, name) in [(json!({"target_error": 0.01}), "target_error"), (json!({"time_limit": 5.0}), "time_limit")] {
-        let e = crate::http::jobs::parse_settings(Some(body.to_string().as_bytes())).unwrap_err();
-        let msg = format!("{e:?}");
-        assert!(msg.contains(name) && msg.contains("farm"), "{body}: {msg}");
+fn pass_settings_are_accepted_and_bad_values_refused_by_name() {
+    for ok in [json!({"target_error": 0.01}), json!({"time_limit": 5.0}), json!({"target_error": 0.01, "adaptive": false, "passes": 8})] {
+        let (s, _, _) =
+            crate::http::jobs::parse_settings(Some(ok.to_string().as_bytes())).unwrap_or_else(|e| panic!("{ok}: {}", e.message));
+        assert!(s.target_error.is_some() || s.time_limit.is_some(), "{ok}");
+    }
+    for name in ["target_error", "time_limit", "passes"] {
+        for bad in [json!(0), json!(-1.0), json!("NaN"), json!("fast")] {
+            let body = json!({ name: bad });
+            let e = crate::http::jobs::parse_settings(Some(body.to_string().as_bytes())).unwrap_err();
+            assert!(e.status == axum::http::StatusCode::UNPROCESSABLE_ENTITY && e.message.contains(name), "{body}: {}", e.message);
+        }
     }
     assert!(crate::http::jobs::parse_settings(Some(br#"{"passes": 1, "interleave": 2}"#)).is_ok());
-    // What the farm renders now: passes, one frame, a frame list.
+    // One frame, a frame list.
     assert!(crate::http::jobs::parse_settings(Some(br#"{"passes": 4, "frame": 3}"#)).is_ok());
     let p = crate::http::jobs::parse_submit_settings(Some(br#"{"frames": "1-9:4"}"#)).unwrap();
     assert_eq!(p.frames.unwrap().frames(), &[1, 5, 9]);

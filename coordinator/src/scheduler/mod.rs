@@ -12,7 +12,8 @@
 //!
 //! One file per concern: [`session`] (streams opening and breaking), [`dispatch`] (tiles to
 //! free slots), [`locality`] (which of a job's items a worker gets), [`results`] (fencing, durable-before-acked), [`failure`] (retries and bars),
-//! [`expiry`] (stalled leases), [`lifecycle`] (cancel, delete), [`stitching`], [`priority`],
+//! [`expiry`] (stalled leases), [`lifecycle`] (cancel, delete), [`stitching`], [`waves`] (an open
+//! plan's next passes), [`priority`],
 //! [`views`] (the API's typed statuses) and [`gauges`] (the `/metrics` snapshot). This file
 //! holds the shared state and the constructor.
 //!
@@ -46,6 +47,7 @@ mod stitching;
 #[cfg(test)]
 mod testkit;
 mod views;
+mod waves;
 
 pub use failure::{BAR_AFTER, BAR_DURATION, MAX_DISTINCT_FAILURES, MAX_TILE_FAILURES};
 pub use gauges::Gauges;
@@ -114,6 +116,8 @@ pub struct Scheduler {
     locality: std::sync::atomic::AtomicBool,
     /// Called (on a fresh thread) to stitch a job whose last tile is durable.
     stitcher: Box<dyn Fn(Arc<Scheduler>, String) + Send + Sync>,
+    /// Called (on a fresh thread) to decide the next waves of a job's open frames.
+    waver: Box<dyn Fn(Arc<Scheduler>, String) + Send + Sync>,
     /// The farm's counters, bumped where the events happen.
     metrics: Arc<Metrics>,
     me: std::sync::Weak<Scheduler>,
@@ -128,6 +132,7 @@ fn ready_key(j: &JobRt) -> ReadyKey {
 }
 impl Scheduler {
     /// The scheduler over the store's jobs; `durable` is the store's report channel.
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         store: Arc<Store>,
         jobs: Vec<JobRt>,
@@ -135,6 +140,7 @@ impl Scheduler {
         durable: std::sync::mpsc::Receiver<Vec<Durable>>,
         lease_timeout: Duration,
         stitcher: Box<dyn Fn(Arc<Scheduler>, String) + Send + Sync>,
+        waver: Box<dyn Fn(Arc<Scheduler>, String) + Send + Sync>,
         metrics: Arc<Metrics>,
     ) -> Arc<Scheduler> {
         let mut st = State::default();
@@ -154,6 +160,7 @@ impl Scheduler {
             next_session: AtomicU64::new(1),
             locality: std::sync::atomic::AtomicBool::new(true),
             stitcher,
+            waver,
             metrics,
             me: me.clone(),
         });
@@ -174,6 +181,15 @@ impl Scheduler {
         };
         for id in finished {
             sched.start_stitch(&id);
+        }
+        // Open frames whose last planned pass was durable: their next wave is decided again
+        // (the same rule on the same tiles; a wave committed before the stop was replayed).
+        let deciding: Vec<String> = {
+            let st = sched.lock();
+            st.jobs.values().filter(|j| !j.state.is_terminal() && !j.frames_to_decide().is_empty()).map(|j| j.id.clone()).collect()
+        };
+        for id in deciding {
+            sched.start_waves(&id);
         }
         sched
     }

@@ -1,6 +1,7 @@
 //! Results and acknowledgements: a delivered tile is accepted only under its latest attempt
 //! (fencing), checked for shape, handed to the store, and acknowledged to the worker only once
-//! the store reports it durable ([`Scheduler::on_durable`]). Apart from dispatch and failure
+//! the store reports it durable ([`Scheduler::on_durable`]), which also starts a frame's
+//! stitching or its next wave. Apart from dispatch and failure
 //! because this is where the farm's "durable before acknowledged" rule is kept.
 //!
 //! Also what happens when stored bytes turn out bad: tiles that fail verification when
@@ -9,7 +10,7 @@
 //! full, I/O error) fails its job with the store's error.
 
 use super::{Scheduler, State, msg, ready_key};
-use crate::job::{JobState, TileState, now_unix};
+use crate::job::{Counted, JobState, TileState, now_unix};
 use crate::store::crash;
 use crate::store::{Durable, TileWrite};
 use hemifarm_proto::v1::{Ack, TileResult, coordinator_message};
@@ -105,7 +106,7 @@ impl Scheduler {
     /// The store made tiles durable: count them, acknowledge them, stitch finished jobs.
     pub(super) fn on_durable(&self, batch: Vec<Durable>) {
         let mut st = self.lock();
-        let mut to_stitch = Vec::new();
+        let (mut to_stitch, mut to_wave) = (Vec::new(), Vec::new());
         for d in batch {
             let st = &mut *st;
             if let Some(w) = st.workers.get_mut(&d.session) {
@@ -152,8 +153,10 @@ impl Scheduler {
             job.stats.add(&d.stats);
             self.metrics.tile_completed(d.stats.rays.total());
             tracing::debug!(job = %d.job_id, tile = d.idx, attempt = d.attempt, worker = %d.worker_id, "tile stored");
-            if job.count_frame_item(d.idx) && job.state == JobState::Running {
-                to_stitch.push(job.id.clone());
+            match job.count_frame_item(d.idx) {
+                Counted::FrameComplete if job.state == JobState::Running => to_stitch.push(job.id.clone()),
+                Counted::WaveComplete if job.state == JobState::Running => to_wave.push(job.id.clone()),
+                _ => {}
             }
             if let Some(w) = st.workers.get_mut(&d.session) {
                 w.tiles_done += 1;
@@ -166,6 +169,10 @@ impl Scheduler {
         to_stitch.dedup();
         for id in to_stitch {
             self.start_stitch(&id);
+        }
+        to_wave.dedup();
+        for id in to_wave {
+            self.start_waves(&id);
         }
     }
 }

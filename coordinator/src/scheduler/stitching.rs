@@ -109,16 +109,17 @@ impl Scheduler {
         let frames = slots
             .iter()
             .map(|&slot| {
-                let range = j.plan.frame_range(slot);
-                let tiles = range
-                    .clone()
+                let tiles = j
+                    .plan
+                    .frame_items(slot)
                     .filter(|&i| j.tiles[i as usize].state == TileState::Done)
                     .map(|i| {
                         let (item, t) = (j.plan.items[i as usize], &j.tiles[i as usize]);
                         StitchTile { idx: i, pass: item.pass, rect: item.rect, offset: t.offset, len: t.len, crc: t.crc }
                     })
                     .collect();
-                FrameInput { slot: slot as u32, frame: j.plan.frames[slot], tiles, total: range.len(), out: self.frame_output(j, slot) }
+                let total = j.plan.frame_len(slot);
+                FrameInput { slot: slot as u32, frame: j.plan.frames[slot], tiles, total, out: self.frame_output(j, slot) }
             })
             .collect();
         StitchInput {

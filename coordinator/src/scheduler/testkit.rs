@@ -33,7 +33,12 @@ pub(crate) fn fixture(tag: &str, lease_timeout: Duration) -> Fixture {
 impl Fixture {
     /// A job of `size`×`size` pixels in 8×8 tiles.
     pub fn job(&self, priority: i64, size: u32) -> String {
-        let settings = RenderSettings { width: Some(size), height: Some(size), spp: Some(1), ..Default::default() };
+        self.job_with(priority, size, RenderSettings::default())
+    }
+
+    /// [`Fixture::job`] with `settings` (its size and spp set by the fixture).
+    pub fn job_with(&self, priority: i64, size: u32, settings: RenderSettings) -> String {
+        let settings = RenderSettings { width: Some(size), height: Some(size), spp: Some(1), ..settings };
         self.rt
             .block_on(self.farm.create_job(NewJob {
                 scene_hash: self.hash.clone(),

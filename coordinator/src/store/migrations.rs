@@ -30,6 +30,12 @@ const STEPS: &[&str] = &[
     //    they cannot be verified, so an unfinished job re-renders those tiles (see
     //    `store::verify`), which costs a little work once and never stitches a torn tile.
     "ALTER TABLE tiles ADD COLUMN crc INTEGER;",
+    // 3: the waves of open plans (`target_error`, `time_limit`): the passes a job appended as
+    //    it went, so a restart rebuilds the same work indices (`store::waves`). `tiles` is a
+    //    JSON array of positions in the pass's grid, NULL for all of them.
+    "CREATE TABLE waves (
+         job_id TEXT NOT NULL, start INTEGER NOT NULL, slot INTEGER NOT NULL, pass INTEGER NOT NULL,
+         tiles TEXT, PRIMARY KEY (job_id, start)) WITHOUT ROWID;",
 ];
 
 /// The schema version this build writes.

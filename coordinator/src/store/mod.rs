@@ -2,7 +2,7 @@
 //! and tile pixels, all under the data dir.
 //!
 //! ```text
-//! DATA_DIR/hemifarm.sqlite       jobs, tiles (finished only), attempts, meta(epoch)
+//! DATA_DIR/hemifarm.sqlite       jobs, waves (open plans' passes), tiles (finished only), attempts, meta(epoch)
 //! DATA_DIR/scenes/<sha256>       submitted scenes, by content hash
 //! DATA_DIR/jobs/<id>/tiles.bin   finished tiles' pixels, appended (offset/len in `tiles`)
 //! DATA_DIR/jobs/<id>/result.exr  the stitched frame
@@ -15,7 +15,7 @@
 //! Grouping is what lets one SQLite file keep up with a thousand workers.
 //!
 //! The schema is built by numbered steps in [`migrations`] (`PRAGMA user_version`); the
-//! `tiles.bin` files' writing and reading are in [`tiles`]; checksums and what is checked when
+//! `tiles.bin` files' writing and reading are in [`tiles`]; open plans' waves in [`waves`]; checksums and what is checked when
 //! (open, stitching, serving a result) in [`verify`]; fault injection for the crash tests in
 //! [`crash`].
 
@@ -34,11 +34,12 @@ mod migrations;
 mod priority;
 mod tiles;
 pub mod verify;
+mod waves;
 use tiles::write_all_vectored;
 pub use tiles::{read_tile, sync_dir};
 pub use verify::{check_tile, verify_result, write_result_sum};
 
-pub use crate::job::{JobRecord, TileRecord};
+pub use crate::job::{JobRecord, TileRecord, WaveRecord};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
@@ -145,7 +146,8 @@ enum Cmd {
 /// What a restarted coordinator finds.
 #[derive(Debug, Default)]
 pub struct Loaded {
-    pub jobs: Vec<(JobRecord, Vec<TileRecord>)>,
+    /// Every job, with its plan's appended waves and its finished tiles.
+    pub jobs: Vec<(JobRecord, Vec<WaveRecord>, Vec<TileRecord>)>,
     /// Incremented at every open; the high bits of attempt ids, so no id is ever reused.
     pub epoch: u64,
 }
@@ -321,7 +323,7 @@ impl Store {
     }
 }
 
-fn load_jobs(conn: &mut Connection) -> Result<Vec<(JobRecord, Vec<TileRecord>)>, StoreError> {
+fn load_jobs(conn: &mut Connection) -> Result<Vec<(JobRecord, Vec<WaveRecord>, Vec<TileRecord>)>, StoreError> {
     let mut stmt = conn.prepare(
         "SELECT id, seq, state, priority, scene_hash, settings, tile_size, width, height,
                 created_at, started_at, finished_at, error, triangles, warnings
@@ -366,7 +368,8 @@ fn load_jobs(conn: &mut Connection) -> Result<Vec<(JobRecord, Vec<TileRecord>)>,
                 })
             })?
             .collect::<Result<_, _>>()?;
-        out.push((job, tiles));
+        let waves = waves::load_waves(conn, &job.id)?;
+        out.push((job, waves, tiles));
     }
     Ok(out)
 }
@@ -570,6 +573,7 @@ impl Writer {
                         }
                         Cmd::DeleteJob(id, _) => {
                             tx.execute("DELETE FROM tiles WHERE job_id = ?1", params![id])?;
+                            tx.execute("DELETE FROM waves WHERE job_id = ?1", params![id])?;
                             tx.execute("DELETE FROM attempts WHERE job_id = ?1", params![id])?;
                             tx.execute("DELETE FROM jobs WHERE id = ?1", params![id])?;
                             deleted.push(id.clone());

@@ -235,7 +235,11 @@ function renderDetail() {
   $("detail").dataset.progress = String(j.progress);
   const t = j.tiles;
   $("st-tiles").textContent = `${t.done}/${t.total} done, ${t.running} running, ${t.queued} queued` +
-    (t.failed ? `, ${t.failed} failed once` : "") + (t.resumed ? `, ${t.resumed} resumed` : "");
+    (t.failed ? `, ${t.failed} failed once` : "") + (t.resumed ? `, ${t.resumed} resumed` : "") +
+    // Progressive jobs: passes finished on every frame and the worst frame's estimate (a
+    // target_error/time_limit job's total grows by a wave per pass).
+    (j.passes_done > 1 || j.estimated_relmse != null ? `; ${j.passes_done} passes done` : "") +
+    (j.estimated_relmse != null ? `, estimated relMSE ${j.estimated_relmse.toPrecision(3)}` : "");
   $("st-rays").textContent = fmtCount(j.rays) +
     (j.elapsed > 0 && j.rays ? ` (${fmtCount(j.rays / j.elapsed)}/s)` : "");
   $("st-cache").textContent = j.method === "hemicache" ? (j.cache_hit_ratio * 100).toFixed(1) + "%" : "— (path)";
