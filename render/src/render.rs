@@ -48,8 +48,6 @@ pub enum RenderError {
     Pool(String),
 }
 
-pub use crate::passes::ADAPTIVE_MIN_PASSES;
-
 /// Renders the frame; `progress(done, total)` is called after each tile (counted within the
 /// pass under way).
 ///

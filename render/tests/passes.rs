@@ -6,7 +6,7 @@ mod common;
 use common::*;
 use hemifarm_render::film::Film;
 use hemifarm_render::image_metrics::{box_downsample, compare};
-use hemifarm_render::passes::{PassAccumulator, plan_pass_tiles};
+use hemifarm_render::passes::{PassAccumulator, PassRule, plan_pass_tiles};
 use hemifarm_render::tile::channel_names;
 use hemifarm_render::{FrameOptions, Method, Rect, RenderSettings, render_frame, render_pass, render_tile, render_tile_pass};
 
@@ -165,4 +165,56 @@ fn target_error_stops_at_the_target_and_adaptive_passes_skip_quiet_tiles() {
         render_frame(&scene, &RenderSettings { target_error: Some(1e-12), time_limit: Some(1e-6), ..s.clone() }, &opts, &|_, _| {})
             .unwrap();
     assert_eq!(limited.passes, 1, "a time limit already passed after the first pass stops there");
+}
+
+/// The farm's way of applying [`PassRule`]: a pass's tiles rendered one by one, fed into an
+/// accumulator of R, G, B only (all the rule reads), the next pass decided from it. The same
+/// passes, tiles and film as `render_frame`, adaptive on and off.
+#[test]
+fn the_pass_rule_applied_tile_by_tile_from_rgb_alone_is_render_frame() {
+    let scene = load("cornell");
+    let base = RenderSettings {
+        width: Some(48),
+        height: Some(48),
+        method: Method::Hemicache,
+        cells_z: 8,
+        cells_phi: 16,
+        spp: Some(1),
+        ..Default::default()
+    };
+    let opts = FrameOptions { threads: 0, tile_size: 16, reverse_order: false };
+    let e6 =
+        render_frame(&scene, &RenderSettings { passes: Some(6), ..base.clone() }, &opts, &|_, _| {}).unwrap().estimated_relmse.unwrap();
+    for adaptive in [true, false] {
+        let s = RenderSettings { target_error: Some(e6), adaptive, ..base.clone() };
+        let local = render_frame(&scene, &s, &opts, &|_, _| {}).unwrap();
+        let rule = PassRule::new(&s);
+        let full = Rect { x: 0, y: 0, w: 48, h: 48 };
+        let mut rgb = PassAccumulator::new(full, &["R", "G", "B"]);
+        let mut all = PassAccumulator::new(full, &channel_names(s.method));
+        let mut pass = 0;
+        while let Some(tiles) = rule.next_pass(&rgb, 48, 48, 16, pass, 0.0) {
+            let grid = plan_pass_tiles(48, 48, 16, pass);
+            for (i, r) in tiles {
+                assert_eq!(grid[i as usize], r);
+                let out = render_tile_pass(&scene, &s, r, pass);
+                rgb.add(&out.film);
+                all.add(&out.film);
+            }
+            pass += 1;
+        }
+        assert_eq!(pass, local.passes, "adaptive {adaptive}");
+        assert!(pass > 4, "the target should need the adaptive passes: {pass}");
+        assert_eq!(rgb.estimated_relmse(), local.estimated_relmse, "adaptive {adaptive}");
+        assert_eq!(all.film(), local.film, "adaptive {adaptive}");
+    }
+    // A time limit stops before pass 1, never before pass 0; the pass cap stops at the cap.
+    let timed = PassRule::new(&RenderSettings { time_limit: Some(1.0), ..base.clone() });
+    let empty = PassAccumulator::new(Rect { x: 0, y: 0, w: 48, h: 48 }, &["R", "G", "B"]);
+    assert!(timed.next_pass(&empty, 48, 48, 16, 0, 5.0).is_some());
+    assert!(timed.next_pass(&empty, 48, 48, 16, 1, 5.0).is_none());
+    assert!(timed.next_pass(&empty, 48, 48, 16, 1, 0.5).is_some());
+    assert_eq!(timed.max_passes, hemifarm_render::settings::limits::MAX_PASSES, "a time limit alone renders as many passes as fit");
+    let capped = PassRule::new(&RenderSettings { passes: Some(3), time_limit: Some(1.0), ..base });
+    assert!(capped.next_pass(&empty, 48, 48, 16, 3, 0.0).is_none());
 }

@@ -45,7 +45,7 @@ pub(super) fn load_waves(conn: &Connection, id: &str) -> Result<Vec<WaveRecord>,
         };
         Ok(WaveRecord { start: r.get(0)?, slot: r.get(1)?, pass: r.get(2)?, tiles })
     })?;
-    Ok(rows.collect::<Result<_, _>>()?)
+    Ok(rows.collect::<Result<Vec<WaveRecord>, rusqlite::Error>>()?)
 }
 
 #[cfg(test)]
