@@ -85,6 +85,7 @@ fn target_error_matches_local_render_with_adaptive_passes_on_and_off() {
     // The plan grew by a wave per pass; fewer tiles than every pass on every tile.
     assert_eq!(job["frames"]["list"][0]["passes_done"], passes, "{job}");
     assert_eq!(job["tiles"]["done"], job["tiles"]["total"], "{job}");
+    eprintln!("adaptive: target {t}, {passes} passes, {} work items", job["tiles"]["total"]);
 
     // Uniform passes, through `hemifarm submit --target-error --no-adaptive --wait`.
     let out = dir.path().join("uniform_submit.exr");
@@ -104,6 +105,7 @@ fn target_error_matches_local_render_with_adaptive_passes_on_and_off() {
     let stats = assert_matches_local(&c, dir.path(), &id, &job, "uniform", &["--target-error", &t, "--no-adaptive"]);
     assert_identical(&out, &dir.path().join("uniform.exr"));
     assert!(stats["passes"].as_u64().unwrap() <= 7, "uniform passes stop where 7 passes are: {stats}");
+    eprintln!("uniform: {} passes, {} work items", stats["passes"], job["tiles"]["total"]);
 }
 
 #[test]
@@ -120,6 +122,10 @@ fn coordinator_restart_between_waves_ends_bit_identical() {
         (j["passes_done"].as_u64().unwrap() >= 2).then_some(j)
     });
     assert_eq!(before["state"], "running", "the job finished before the kill: {before}");
+    eprintln!(
+        "restart: killed at {} passes, {} of {} work items",
+        before["passes_done"], before["tiles"]["done"], before["tiles"]["total"]
+    );
     c.kill_and_restart();
     let after = c.http.job(&id);
     assert!(after["tiles"]["resumed"].as_u64().unwrap() >= 8, "the finished passes' tiles were kept: {after}");
@@ -138,6 +144,7 @@ fn a_time_limit_job_ends_with_its_passes_and_equals_that_many_passes_locally() {
     assert_eq!(job["state"], "done", "{job}");
     let k = job["passes_done"].as_u64().unwrap();
     assert!(k >= 2, "1.5 s should give this small frame several passes: {job}");
+    eprintln!("time_limit 1.5 s: {k} passes in {:.2} s", job["elapsed"].as_f64().unwrap());
     // No pass starts after the limit: the job ran at least that long.
     assert!(job["elapsed"].as_f64().unwrap() >= 1.5, "{job}");
     let args = ["--spp", "1", "--passes", &k.to_string()];
