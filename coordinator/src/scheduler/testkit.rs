@@ -57,7 +57,12 @@ impl Fixture {
     /// A job of `size`×`size` pixels in 8×8 tiles over `frames` (the scene is not animated:
     /// the scheduler does not look).
     pub fn frames_job(&self, frames: &[u32], size: u32) -> String {
-        let settings = RenderSettings { width: Some(size), height: Some(size), spp: Some(1), ..Default::default() };
+        self.frames_job_with(frames, size, RenderSettings::default())
+    }
+
+    /// [`Fixture::frames_job`] with `settings` (its size and spp set by the fixture).
+    pub fn frames_job_with(&self, frames: &[u32], size: u32, settings: RenderSettings) -> String {
+        let settings = RenderSettings { width: Some(size), height: Some(size), spp: Some(1), ..settings };
         self.rt
             .block_on(self.farm.create_job(NewJob {
                 scene_hash: self.hash.clone(),

@@ -187,6 +187,37 @@ mod tests {
         assert_eq!(s.tiles.total, grid(0) + grid(1));
     }
 
+    /// Frames advance by their own waves: each of three frames gets its pass 1 and stops,
+    /// every frame's result written, whatever order two workers finish their tiles in.
+    #[test]
+    fn each_frame_of_a_job_grows_by_its_own_waves() {
+        let f = fixture("waves-frames", Duration::from_secs(60));
+        let id = f.frames_job_with(&[1, 2, 3], 16, RenderSettings { target_error: Some(0.01), ..Default::default() });
+        let mut ws = [f.worker("w1"), f.worker("w2")];
+        let mut seen = std::collections::HashMap::new();
+        let t = Instant::now();
+        while f.status(&id).state != JobState::Done {
+            assert!(t.elapsed() < Duration::from_secs(10), "{:?}", f.status(&id));
+            for (w, rx) in ws.iter_mut() {
+                while let Ok(m) = rx.try_recv() {
+                    if let Some(coordinator_message::Msg::Assignment(a)) = m.msg {
+                        *seen.entry((a.frame, a.pass)).or_insert(0u64) += 1;
+                        f.farm.sched.on_result(*w, result_for(&a));
+                    }
+                }
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let s = f.status(&id);
+        let grid = |p| plan_pass_tiles(16, 16, 8, p).len() as u64;
+        for frame in [1, 2, 3] {
+            assert_eq!((seen[&(Some(frame), 0)], seen[&(Some(frame), 1)]), (grid(0), grid(1)), "frame {frame}: {seen:?}");
+        }
+        assert_eq!(seen.len(), 6, "no pass 2 anywhere: {seen:?}");
+        assert!(s.frames.list.iter().all(|fr| fr.passes_done == 2 && fr.tiles_total == grid(0) + grid(1)), "{s:?}");
+        assert_eq!((s.frames.done, s.tiles.total), (3, 3 * (grid(0) + grid(1))));
+    }
+
     #[test]
     fn a_time_limit_already_passed_stops_a_frame_after_its_first_pass() {
         let f = fixture("waves-time", Duration::from_secs(60));
