@@ -198,13 +198,14 @@ pub struct RenderSettings {
 
     // --- progressive passes (frame level; a tile is rendered for one pass at a time) --------
     /// Independent passes (own seed, own tile-grid offset) averaged into the image (default 1;
-    /// with `target_error`, the most passes to render).
+    /// with `target_error` or `time_limit`, the most passes to render).
     #[cfg_attr(feature = "cli", arg(long))]
     pub passes: Option<u32>,
     /// Keep adding passes until the estimated relMSE of their mean is at most this.
     #[cfg_attr(feature = "cli", arg(long))]
     pub target_error: Option<f64>,
-    /// Stop adding passes after this many seconds (the pass under way is finished).
+    /// Stop adding passes after this many seconds (the pass under way is finished; on a farm,
+    /// counted from the job's first lease).
     #[cfg_attr(feature = "cli", arg(long))]
     pub time_limit: Option<f64>,
     /// With `target_error`: after the first passes, render further passes only on tiles whose
