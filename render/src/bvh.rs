@@ -10,18 +10,19 @@
 //! alpha) inside traversal and skipped where it is transparent, for closest hits and shadow
 //! rays alike. Scenes without cut-outs take the plain traversal.
 
+mod build;
+mod chunks;
+mod ties;
+
+pub use build::{BuildOptions, BuildProfile, MAX_CHUNKS};
+
 use crate::scene::texture::{TexRef, TextureSet};
 use glam::{Vec2, Vec3A};
-use obvhs::aabb::Aabb;
-use obvhs::bvh2::reinsertion::ReinsertionOptimizer;
 use obvhs::cwbvh::CwBvh;
-use obvhs::cwbvh::bvh2_to_cwbvh::bvh2_to_cwbvh;
-use obvhs::ploc::PlocBuilder;
 use obvhs::ray::{Ray, RayHit};
 use obvhs::rt_triangle::RtTriangle;
 use obvhs::triangle::Triangle;
-use std::collections::HashMap;
-use std::time::Duration;
+use rayon::prelude::*;
 
 pub struct Bvh {
     pub cwbvh: CwBvh,
@@ -122,16 +123,31 @@ const OFFSET_SCALE: f32 = 2e-5;
 impl Bvh {
     /// Builds the BVH; returns it with `order[i]` = input index of the triangle now at i.
     pub fn build(verts: &[[Vec3A; 3]]) -> (Bvh, Vec<u32>) {
-        let tris: Vec<Triangle> = verts.iter().map(|v| Triangle { v0: v[0], v1: v[1], v2: v[2] }).collect();
-        let params = obvhs::BvhBuildParams::medium_build();
-        let cwbvh = if has_tie_prone_boxes(&tris) {
-            build_on_jittered_boxes(&tris, params)
-        } else {
-            obvhs::cwbvh::builder::build_cwbvh_from_tris(&tris, params, &mut Duration::default())
-        };
+        let (bvh, order, _) = Self::build_profiled(verts);
+        (bvh, order)
+    }
+
+    /// [`Bvh::build`], with the time each step took.
+    pub fn build_profiled(verts: &[[Vec3A; 3]]) -> (Bvh, Vec<u32>, BuildProfile) {
+        Self::build_with(verts, &BuildOptions::default())
+    }
+
+    /// [`Bvh::build_profiled`] with other build settings (for comparing them; scenes use the
+    /// defaults).
+    pub fn build_with(verts: &[[Vec3A; 3]], opts: &BuildOptions) -> (Bvh, Vec<u32>, BuildProfile) {
+        let mut profile = BuildProfile::default();
+        let cwbvh = build::build_cwbvh(verts, opts, &mut profile);
         let order = cwbvh.primitive_indices.clone();
-        let rt = order.iter().map(|&i| RtTriangle::from(&tris[i as usize])).collect();
-        (Bvh { cwbvh, tris: rt, cutouts: None }, order)
+        let tris = build::timed(&mut profile.reorder, || {
+            order
+                .par_iter()
+                .map(|&i| {
+                    let [v0, v1, v2] = verts[i as usize];
+                    RtTriangle::from(&Triangle { v0, v1, v2 })
+                })
+                .collect()
+        });
+        (Bvh { cwbvh, tris, cutouts: None }, order, profile)
     }
 
     /// Closest hit along `dir` from `origin` within (0, tmax).
@@ -194,69 +210,6 @@ impl Bvh {
     }
 }
 
-/// At least this many triangles in groups of [`TIE_GROUP`] or more that share one box size
-/// switch the build to [`build_on_jittered_boxes`].
-const TIE_TRIANGLES: usize = 1024;
-const TIE_GROUP: usize = 16;
-
-/// True if many triangles have bitwise-equal bounding-box extents: coincident copies, or equal
-/// copies in a row. obvhs's PLOC pairs each node with its cheapest neighbour and breaks equal
-/// costs towards the farthest one (`cost <= best_cost`), so in a run of equally spaced or
-/// coincident equal boxes nodes seldom choose each other and each pass merges O(1) pairs: the
-/// build is quadratic (20,000 coincident triangles: 12 s; 20,000 in an evenly spaced row: 52 s).
-fn has_tie_prone_boxes(tris: &[Triangle]) -> bool {
-    if tris.len() < TIE_TRIANGLES {
-        return false;
-    }
-    let mut groups: HashMap<[u32; 3], usize> = HashMap::new();
-    for t in tris {
-        let b = t.aabb();
-        *groups.entry((b.max - b.min).to_array().map(f32::to_bits)).or_default() += 1;
-    }
-    groups.values().filter(|&&n| n >= TIE_GROUP).sum::<usize>() >= TIE_TRIANGLES
-}
-
-/// A deterministic value in [-0.5, 0.5) from a triangle index and an axis (splitmix64).
-fn jitter(i: u64, axis: u64) -> f32 {
-    let mut z = i.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ axis.wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^= z >> 31;
-    (z >> 40) as f32 / (1u64 << 24) as f32 - 0.5
-}
-
-/// The same build as `build_cwbvh_from_tris` (PLOC, reinsertion, CWBVH conversion), but PLOC
-/// chooses the tree on boxes moved by a deterministic jitter of up to 5% of their size, so no
-/// two costs tie; the leaves then get the exact boxes back and every node is refit before
-/// reinsertion and conversion. The tree is exact — only its shape comes from the jittered boxes —
-/// so hits are the same as with any other tree, and the same scene always builds the same tree.
-fn build_on_jittered_boxes(tris: &[Triangle], params: obvhs::BvhBuildParams) -> CwBvh {
-    let exact: Vec<Aabb> = tris.iter().map(|t| t.aabb()).collect();
-    let moved: Vec<Aabb> = exact
-        .iter()
-        .enumerate()
-        .map(|(i, b)| {
-            let s = 0.05 * (b.max - b.min).max_element();
-            let o = Vec3A::new(jitter(i as u64, 0), jitter(i as u64, 1), jitter(i as u64, 2)) * s;
-            Aabb::new(b.min + o, b.max + o)
-        })
-        .collect();
-    let mut bvh2 = PlocBuilder::with_capacity(tris.len()).build(
-        params.ploc_search_distance,
-        &moved,
-        (0..tris.len() as u32).collect(),
-        params.sort_precision,
-        params.search_depth_threshold,
-    );
-    for node in bvh2.nodes.iter_mut().filter(|n| n.is_leaf()) {
-        let prims = &bvh2.primitive_indices[node.first_index as usize..(node.first_index + node.prim_count) as usize];
-        node.set_aabb(prims.iter().fold(Aabb::empty(), |acc, &p| acc.union(&exact[p as usize])));
-    }
-    bvh2.refit_all();
-    ReinsertionOptimizer::default().run(&mut bvh2, params.reinsertion_batch_ratio, None);
-    bvh2_to_cwbvh(&bvh2, params.max_prims_per_leaf.clamp(1, 3), true, false)
-}
-
 /// Pushes `p` off its surface (unit normal `n`) to the side `toward` points to, so a ray leaving
 /// p does not hit the surface it starts on.
 #[inline]
@@ -293,24 +246,83 @@ mod tests {
         assert!((p - Vec3A::new(0.3, 0.2, -1.0)).length() < 1e-5, "{p}");
     }
 
-    /// Coincident copies and an evenly spaced row take the jittered build; its tree must give
-    /// the same closest hits as brute force over the triangles.
-    #[test]
-    fn jittered_build_is_exact_on_tie_prone_input() {
-        let tri = |x: f32, z: f32| [Vec3A::new(x, 0.0, z), Vec3A::new(x + 0.5, 0.0, z), Vec3A::new(x, 1.0, z)];
-        let mut v: Vec<[Vec3A; 3]> = (0..3000).map(|i| tri(i as f32, -1.0)).collect();
-        v.extend((0..3000).map(|_| tri(7.0, -2.0)));
-        let tris: Vec<Triangle> = v.iter().map(|t| Triangle { v0: t[0], v1: t[1], v2: t[2] }).collect();
-        assert!(has_tie_prone_boxes(&tris));
-        let (bvh, order) = Bvh::build(&v);
-        assert_eq!(order.len(), v.len());
+    /// Closest hits of `bvh` against brute force over `v`, on 400 downward rays over x ∈ [0, 3000).
+    fn assert_hits_are_brute_force(v: &[[Vec3A; 3]], bvh: &Bvh) {
+        let tris: Vec<RtTriangle> = v.iter().map(|t| RtTriangle::from(&Triangle { v0: t[0], v1: t[1], v2: t[2] })).collect();
         for k in 0..400 {
             let o = Vec3A::new(k as f32 * 7.53 % 3000.0, 0.2 + (k % 7) as f32 * 0.1, 1.0);
             let d = Vec3A::new(0.001 * (k % 5) as f32, 0.0, -1.0).normalize();
-            let brute =
-                tris.iter().map(|t| RtTriangle::from(t).intersect(&Ray::new(o, d, 0.0, f32::INFINITY))).fold(f32::INFINITY, f32::min);
+            let brute = tris.iter().map(|t| t.intersect(&Ray::new(o, d, 0.0, f32::INFINITY))).fold(f32::INFINITY, f32::min);
             let hit = bvh.intersect(o, d, f32::INFINITY).map(|h| h.t).unwrap_or(f32::INFINITY);
             assert_eq!(hit, brute, "ray {k} from {o}");
+        }
+    }
+
+    /// Coincident copies and an evenly spaced row.
+    fn tie_prone() -> Vec<[Vec3A; 3]> {
+        let tri = |x: f32, z: f32| [Vec3A::new(x, 0.0, z), Vec3A::new(x + 0.5, 0.0, z), Vec3A::new(x, 1.0, z)];
+        let mut v: Vec<[Vec3A; 3]> = (0..3000).map(|i| tri(i as f32, -1.0)).collect();
+        v.extend((0..3000).map(|_| tri(7.0, -2.0)));
+        v
+    }
+
+    /// Triangles of varied sizes and depths along x ∈ [0, 3000): no two boxes alike.
+    fn varied(n: usize) -> Vec<[Vec3A; 3]> {
+        (0..n)
+            .map(|i| {
+                let r = |k: u64| (crate::sampling::mix64(i as u64 * 4 + k) >> 40) as f32 / (1u64 << 24) as f32;
+                let (x, z, s) = (3000.0 * r(0), -1.0 - 3.0 * r(1), 0.2 + r(2));
+                [Vec3A::new(x, -0.5, z), Vec3A::new(x + s, -0.5, z - 0.1 * r(3)), Vec3A::new(x, 1.0 + s, z)]
+            })
+            .collect()
+    }
+
+    /// Tie-prone input takes the jittered build; its tree must give the same closest hits as
+    /// brute force over the triangles, whole or in chunks.
+    #[test]
+    fn jittered_build_is_exact_on_tie_prone_input() {
+        let v = tie_prone();
+        for chunk_triangles in [0, 512] {
+            let (bvh, order, profile) = Bvh::build_with(&v, &BuildOptions { chunk_triangles, ..Default::default() });
+            assert!(profile.jittered);
+            assert_eq!(profile.chunk_count, if chunk_triangles == 0 { 1 } else { 8 });
+            assert_eq!(order.len(), v.len());
+            let mut seen = order.clone();
+            seen.sort_unstable();
+            assert!(seen.iter().enumerate().all(|(i, &o)| o as usize == i), "every triangle once");
+            assert_hits_are_brute_force(&v, &bvh);
+        }
+    }
+
+    /// A build cut into chunks (at most `MAX_CHUNKS`) finds the same closest hits as brute force.
+    #[test]
+    fn chunked_build_is_exact() {
+        let v = varied(20_000);
+        for (chunk_triangles, chunks) in [(0, 1), (1000, MAX_CHUNKS), (5000, 4)] {
+            let (bvh, order, profile) = Bvh::build_with(&v, &BuildOptions { chunk_triangles, ..Default::default() });
+            assert!(!profile.jittered);
+            assert_eq!(profile.chunk_count, chunks);
+            assert_eq!(order.len(), v.len());
+            assert_hits_are_brute_force(&v, &bvh);
+        }
+    }
+
+    /// The tree is the same on any number of threads (ARCHITECTURE.md invariant 1: a worker with
+    /// more cores must build the tree another worker built).
+    #[test]
+    fn the_tree_does_not_depend_on_the_thread_count() {
+        for (v, chunk_triangles) in [(varied(20_000), 1000), (tie_prone(), 512)] {
+            let opts = BuildOptions { chunk_triangles, ..Default::default() };
+            let build = |threads| {
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+                pool.install(|| Bvh::build_with(&v, &opts))
+            };
+            let (one, order_one, _) = build(1);
+            for threads in [2, 3, 8] {
+                let (other, order, _) = build(threads);
+                assert!(one.cwbvh == other.cwbvh, "{threads} threads built another tree");
+                assert_eq!(order_one, order);
+            }
         }
     }
 

@@ -15,7 +15,7 @@ use super::plan::Plan;
 use super::traversal::{TraversalRow, make_rays, measure};
 use anyhow::{Context, Result};
 use glam::Vec3A;
-use hemifarm_render::bvh::Bvh;
+use hemifarm_render::bvh::{BuildProfile, Bvh};
 use hemifarm_render::settings::RenderSettings;
 use hemifarm_render::{LoadOptions, Rect, Scene, render_tile};
 use std::io::Write;
@@ -29,6 +29,8 @@ pub struct ProductionRow {
     pub file_bytes: u64,
     pub load_seconds: f64,
     pub bvh_seconds: f64,
+    /// The steps of that build.
+    pub bvh_profile: BuildProfile,
     pub rss_before: u64,
     pub rss_after: u64,
     pub peak_rss: u64,
@@ -179,8 +181,9 @@ fn measure_one(dir: &Path, triangles: usize, tex: u32, traversal_size: u32, repe
     // The BVH build alone, on the same triangles (the share of load + BVH that is the tree).
     let verts: Vec<[Vec3A; 3]> = (0..n as u32).map(|p| scene.bvh.vertices(p)).collect();
     let t = Instant::now();
-    drop(Bvh::build(&verts));
+    let (bvh, _, bvh_profile) = Bvh::build_profiled(&verts);
     let bvh_seconds = t.elapsed().as_secs_f64();
+    drop(bvh);
     drop(verts);
     let settings = RenderSettings { width: Some(64), height: Some(64), spp: Some(1), ..Default::default() };
     let t = Instant::now();
@@ -197,6 +200,7 @@ fn measure_one(dir: &Path, triangles: usize, tex: u32, traversal_size: u32, repe
         file_bytes,
         load_seconds,
         bvh_seconds,
+        bvh_profile,
         rss_before,
         rss_after,
         peak_rss,
@@ -218,15 +222,16 @@ pub fn write_csv(path: &Path, rows: &[ProductionRow]) -> Result<()> {
     let mut f = std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?;
     writeln!(
         f,
-        "triangles,texels,file_bytes,load_seconds,bvh_seconds,rss_before,rss_after,peak_rss,bytes_per_triangle,bytes_per_texel,render_seconds,closest_overhead,occluded_overhead,closest_mrays_renderer,closest_mrays_bare"
+        "triangles,texels,file_bytes,load_seconds,bvh_seconds,rss_before,rss_after,peak_rss,bytes_per_triangle,bytes_per_texel,render_seconds,closest_overhead,occluded_overhead,closest_mrays_renderer,closest_mrays_bare,bvh_boxes_seconds,bvh_tie_check_seconds,bvh_partition_seconds,bvh_chunks_seconds,bvh_ploc_thread_seconds,bvh_reinsertion_thread_seconds,bvh_cwbvh_thread_seconds,bvh_reorder_seconds,bvh_chunk_count,bvh_jittered"
     )?;
     for r in rows {
         let get = |q: &str, imp: &str| r.traversal.iter().find(|t| t.query == q && t.implementation == imp);
         let over = |q: &str| get(q, "renderer").map_or(f64::NAN, |t| t.overhead);
         let mrays = |imp: &str| get("closest", imp).map_or(f64::NAN, |t| t.rays_per_second / 1e6);
+        let p = &r.bvh_profile;
         writeln!(
             f,
-            "{},{},{},{:.3},{:.3},{},{},{},{:.1},{:.2},{:.3},{:.3},{:.3},{:.3},{:.3}",
+            "{},{},{},{:.3},{:.3},{},{},{},{:.1},{:.2},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{},{}",
             r.triangles,
             r.texels,
             r.file_bytes,
@@ -242,6 +247,16 @@ pub fn write_csv(path: &Path, rows: &[ProductionRow]) -> Result<()> {
             over("occluded"),
             mrays("renderer"),
             mrays("bare-obvhs"),
+            p.boxes.as_secs_f64(),
+            p.tie_check.as_secs_f64(),
+            p.partition.as_secs_f64(),
+            p.chunks.as_secs_f64(),
+            p.ploc.as_secs_f64(),
+            p.reinsertion.as_secs_f64(),
+            p.cwbvh.as_secs_f64(),
+            p.reorder.as_secs_f64(),
+            p.chunk_count,
+            p.jittered,
         )?;
     }
     Ok(())
@@ -273,6 +288,26 @@ pub fn markdown(rows: &[ProductionRow], command: &str) -> String {
             mr("bare-obvhs"),
             over("closest"),
             over("occluded"),
+        );
+    }
+    s += "\nThe BVH build alone, by step (wall seconds; PLOC, reinsertion and CWBVH conversion are thread seconds summed over the chunks, which run side by side; `render/src/bvh/build.rs`):\n\n| triangles | chunks | boxes | tie check | partition | chunks (wall) | PLOC (thread) | reinsertion (thread) | CWBVH (thread) | reorder | total |\n|---|---|---|---|---|---|---|---|---|---|---|\n";
+    for r in rows {
+        let p = &r.bvh_profile;
+        let f = |d: std::time::Duration| format!("{:.2}", d.as_secs_f64());
+        s += &format!(
+            "| {}{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            r.triangles,
+            if p.jittered { " (jittered)" } else { "" },
+            p.chunk_count,
+            f(p.boxes),
+            f(p.tie_check),
+            f(p.partition),
+            f(p.chunks),
+            f(p.ploc),
+            f(p.reinsertion),
+            f(p.cwbvh),
+            f(p.reorder),
+            f(p.total()),
         );
     }
     s
