@@ -9,10 +9,11 @@
 //! cargo run --release -p hemifarm-render --example bvh_build -- --only=1 5000000   # one variant
 //! ```
 
+use glam::UVec2;
 use glam::Vec3A;
 use hemifarm_render::bvh::{BuildOptions, Bvh};
 use obvhs::BvhBuildParams;
-use obvhs::ray::{Ray, RayHit};
+use obvhs::ray::Ray;
 use std::time::Instant;
 
 /// An indexed `nphi`×`nphi/2` grid on a displaced unit sphere, two triangles per cell.
@@ -36,10 +37,10 @@ fn sphere(triangles: usize) -> Vec<[Vec3A; 3]> {
     out
 }
 
-/// Closest-hit rays per second (millions) and triangle tests per ray (the tree's quality, free of
-/// the machine's load): a 512² pinhole view of the sphere, then one deterministic bounce from
+/// Closest-hit rays per second (millions), and node and triangle tests per ray (the tree's
+/// quality, free of the machine's load): a 512² pinhole view of the sphere, then one deterministic bounce from
 /// each hit.
-fn traversal(bvh: &Bvh) -> (f64, f64) {
+fn traversal(bvh: &Bvh) -> (f64, f64, f64) {
     let eye = Vec3A::new(0.0, 0.3, 2.6);
     let size = 512;
     let mut rays = Vec::new();
@@ -57,13 +58,28 @@ fn traversal(bvh: &Bvh) -> (f64, f64) {
             }
         }
     }
-    let mut tests = 0u64;
+    // Node and triangle tests of each closest-hit query, through obvhs's own traversal loop.
+    let (mut nodes, mut tests) = (0u64, 0u64);
     for &(o, d) in &rays {
-        let mut hit = RayHit::none();
-        bvh.cwbvh.ray_traverse(Ray::new(o, d, 0.0, f32::INFINITY), &mut hit, |r, id| {
-            tests += 1;
-            bvh.tris[id].intersect(r)
-        });
+        let mut ray = Ray::new(o, d, 0.0, f32::INFINITY);
+        let mut state = bvh.cwbvh.new_traversal(ray.direction);
+        let mut node;
+        obvhs::traverse!(
+            bvh.cwbvh,
+            node,
+            state,
+            {
+                nodes += 1;
+                node.intersect_ray(&ray, state.oct_inv4)
+            },
+            {
+                tests += 1;
+                let t = bvh.tris[state.primitive_id as usize].intersect(&ray);
+                if t < ray.tmax {
+                    ray.tmax = t;
+                }
+            }
+        );
     }
     let mut best = f64::INFINITY;
     for _ in 0..3 {
@@ -75,7 +91,8 @@ fn traversal(bvh: &Bvh) -> (f64, f64) {
         std::hint::black_box(acc);
         best = best.min(t.elapsed().as_secs_f64());
     }
-    (rays.len() as f64 / best / 1e6, tests as f64 / rays.len() as f64)
+    let per_ray = |k: u64| k as f64 / rays.len() as f64;
+    (rays.len() as f64 / best / 1e6, per_ray(nodes), per_ray(tests))
 }
 
 /// The tie guard as it was before `render/src/bvh/build.rs` sorted the sizes: a `HashMap`
@@ -97,13 +114,14 @@ fn main() {
     let sizes = if sizes.is_empty() { vec![1_000_000] } else { sizes };
     let default = BuildOptions::default();
     let variants = [
-        ("medium, 1 chunk", BuildOptions { chunk_triangles: 0, ..default }),
-        ("medium, chunked (default)", default),
+        ("medium, 1 chunk (default)", default),
+        ("medium, chunks of 2^17", BuildOptions { chunk_triangles: 1 << 17, ..default }),
         ("medium, chunks of 2^18", BuildOptions { chunk_triangles: 1 << 18, ..default }),
-        ("fast, chunked", BuildOptions { params: BvhBuildParams::fast_build(), ..default }),
+        ("fast, chunks of 2^17", BuildOptions { params: BvhBuildParams::fast_build(), chunk_triangles: 1 << 17 }),
+        ("fast, 1 chunk", BuildOptions { params: BvhBuildParams::fast_build(), ..default }),
     ];
     println!(
-        "triangles,variant,chunks,boxes_s,tie_check_s,partition_s,chunks_s,ploc_thread_s,reinsertion_thread_s,cwbvh_thread_s,reorder_s,total_s,jittered,closest_mrays,tests_per_ray,hashmap_tie_check_s"
+        "triangles,variant,chunks,boxes_s,tie_check_s,partition_s,chunks_s,ploc_thread_s,reinsertion_thread_s,cwbvh_thread_s,reorder_s,total_s,jittered,closest_mrays,nodes_per_ray,tests_per_ray,hashmap_tie_check_s"
     );
     for n in sizes {
         let verts = sphere(n);
@@ -120,9 +138,9 @@ fn main() {
             }
             let (bvh, _, p) = Bvh::build_with(&verts, opts);
             let s = |d: std::time::Duration| d.as_secs_f64();
-            let (mrays, tests) = traversal(&bvh);
+            let (mrays, nodes, tests) = traversal(&bvh);
             println!(
-                "{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{},{:.3},{:.2},{:.3}",
+                "{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{},{:.3},{:.2},{:.2},{:.3}",
                 verts.len(),
                 name,
                 p.chunk_count,
@@ -137,6 +155,7 @@ fn main() {
                 s(p.total()),
                 p.jittered,
                 mrays,
+                nodes,
                 tests,
                 hashmap_s,
             );

@@ -294,6 +294,18 @@ mod tests {
         }
     }
 
+    /// The whole-scene build is obvhs's own `build_cwbvh_from_tris` (medium), node for node: the
+    /// pipeline's steps change nothing in the tree.
+    #[test]
+    fn the_default_build_is_obvhs_medium_build() {
+        let v = varied(20_000);
+        let tris: Vec<Triangle> = v.iter().map(|t| Triangle { v0: t[0], v1: t[1], v2: t[2] }).collect();
+        let theirs = obvhs::cwbvh::builder::build_cwbvh_from_tris(&tris, obvhs::BvhBuildParams::medium_build(), &mut Default::default());
+        let (ours, order) = Bvh::build(&v);
+        assert!(ours.cwbvh == theirs, "another tree");
+        assert_eq!(order, theirs.primitive_indices);
+    }
+
     /// A build cut into chunks (at most `MAX_CHUNKS`) finds the same closest hits as brute force.
     #[test]
     fn chunked_build_is_exact() {

@@ -69,13 +69,18 @@ pub struct BuildOptions {
     pub params: BvhBuildParams,
     /// Scenes of at least twice this many triangles are cut into Morton-ordered chunks of
     /// about this size (a power of two of them, at most [`MAX_CHUNKS`]), each built on its own
-    /// and all side by side, then stitched under one root; 0: one chunk.
+    /// and all side by side, then stitched under one root; 0 (the default): one chunk.
+    ///
+    /// Off by default: on the production meshes chunks cut the build's wall time on 2 cores but
+    /// cost the tree 9–17% more node visits per closest-hit ray (`bvh_build` example,
+    /// docs/BENCHMARKS.md "Production-sized scenes"), and the whole build already meets its
+    /// time goal.
     pub chunk_triangles: usize,
 }
 
 impl Default for BuildOptions {
     fn default() -> Self {
-        BuildOptions { params: BvhBuildParams::medium_build(), chunk_triangles: 1 << 17 }
+        BuildOptions { params: BvhBuildParams::medium_build(), chunk_triangles: 0 }
     }
 }
 
