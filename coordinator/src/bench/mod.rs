@@ -11,7 +11,7 @@
 //! - [`score`]: metrics glue — relMSE/RMSE/luminance (the worker's), FLIP, seam bands, CSV rows.
 //! - [`peers`]: peer CSVs and the same-run Mitsuba script.
 //! - [`traversal`]: the renderer's BVH queries against bare obvhs on the same rays.
-//! - [`production`]: generated 1M/5M-triangle textured scenes: load + BVH time, memory per
+//! - [`production`]: generated 1M/5M-triangle textured scenes: load + BVH time (and the build's steps), memory per
 //!   triangle and texel, peak RSS, traversal against bare obvhs.
 //! - [`charts`]: plotters SVG and PNG charts.
 //! - [`report`]: `BENCHMARKS.md`, every number from this run's rows.
