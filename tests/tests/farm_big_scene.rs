@@ -165,9 +165,25 @@ fn bench_production_quick_writes_consistent_measurements() {
     assert!(col("file_bytes") > col("triangles") * 4.0, "{text}");
     assert!(col("peak_rss") >= col("rss_after") && col("rss_after") > 0.0, "{text}");
     assert!(col("bytes_per_triangle") > 0.0, "{text}");
-    for c in ["load_seconds", "bvh_seconds", "render_seconds", "closest_overhead", "occluded_overhead"] {
+    for c in [
+        "load_seconds",
+        "bvh_seconds",
+        "render_seconds",
+        "closest_overhead",
+        "occluded_overhead",
+        "bvh_ploc_thread_seconds",
+        "bvh_cwbvh_thread_seconds",
+    ] {
         assert!(col(c).is_finite() && col(c) > 0.0, "{c}: {text}");
     }
+    // The build's steps are timed inside the timed build, one chunk at this size, no tie guard.
+    let steps: f64 = ["bvh_boxes_seconds", "bvh_tie_check_seconds", "bvh_partition_seconds", "bvh_chunks_seconds", "bvh_reorder_seconds"]
+        .iter()
+        .map(|c| col(c))
+        .sum();
+    assert!(steps <= col("bvh_seconds") + 5e-3, "{text}");
+    assert!(col("bvh_ploc_thread_seconds") <= col("bvh_chunks_seconds") + 5e-3, "{text}");
+    assert_eq!((col("bvh_chunk_count"), col("bvh_jittered")), (1.0, 0.0), "{text}");
     let md = std::fs::read_to_string(out.join("production.md")).unwrap();
     assert!(md.contains("## Production-sized scenes") && md.contains("hemifarm bench --only-production --quick"), "{md}");
 }

@@ -256,7 +256,7 @@ pub fn write_csv(path: &Path, rows: &[ProductionRow]) -> Result<()> {
             p.cwbvh.as_secs_f64(),
             p.reorder.as_secs_f64(),
             p.chunk_count,
-            p.jittered,
+            u8::from(p.jittered),
         )?;
     }
     Ok(())
