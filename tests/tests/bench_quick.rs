@@ -1,6 +1,9 @@
 //! `hemifarm bench --quick` end to end: every stage runs, the CSVs are well-formed (the
 //! columns, finite numbers, one row per planned run), and the charts and report are written.
 //! Uses the release binary the CI script builds first (`cargo build --release --workspace`).
+//! The denoised series need OIDN (CI installs it; `HEMIFARM_SKIP_OIDN_TESTS=1` opts out, as
+//! for the denoise tests); Cycles is given a Python without bpy, so the bench must say
+//! "Cycles not run: bpy missing" and carry on.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -33,7 +36,12 @@ fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
 fn bench_quick_runs_every_stage_and_writes_well_formed_results() {
     let out = std::env::temp_dir().join(format!("hemifarm-bench-quick-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
-    let o = Command::new(hemifarm()).current_dir(repo_root()).args(["bench", "--quick", "--out"]).arg(&out).output().unwrap();
+    let o = Command::new(hemifarm())
+        .current_dir(repo_root())
+        .args(["bench", "--quick", "--cycles-python", "/nonexistent/python-without-bpy", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "bench --quick failed:\n{}", String::from_utf8_lossy(&o.stderr));
 
     // Every stage is recorded; none failed; the ones that need nothing optional ran.
@@ -44,6 +52,13 @@ fn bench_quick_runs_every_stage_and_writes_well_formed_results() {
     }
     for name in ["peers-mitsuba", "farm"] {
         assert!(matches!(status.get(name), Some(&"ok") | Some(&"skipped")), "stage {name}: {stages:?}");
+    }
+    let note = |name: &str| stages.iter().find(|s| s["name"] == name).and_then(|s| s["note"].as_str()).unwrap_or("").to_string();
+    assert_eq!(status.get("peers-cycles"), Some(&"skipped"), "{stages:?}");
+    assert!(note("peers-cycles").starts_with("Cycles not run: bpy missing"), "{}", note("peers-cycles"));
+    let oidn = std::env::var_os("HEMIFARM_SKIP_OIDN_TESTS").is_none_or(|v| v != "1");
+    if oidn {
+        assert_eq!(status.get("denoise"), Some(&"ok"), "the denoised series need OIDN (HEMIFARM_OIDN_LIB): {}", note("denoise"));
     }
 
     // runs.csv: the columns, finite numbers, one row per planned run.
@@ -73,6 +88,8 @@ fn bench_quick_runs_every_stage_and_writes_well_formed_results() {
         "interior_relmse",
         "threads",
         "tile",
+        "relmse_8x8",
+        "denoise_seconds",
     ] {
         assert!(header.iter().any(|h| h == col), "runs.csv has no column {col}: {header:?}");
     }
@@ -100,6 +117,14 @@ fn bench_quick_runs_every_stage_and_writes_well_formed_results() {
     for stage in ["curve", "paper", "capacity", "tile", "cells", "projection", "guard", "resolution"] {
         assert!(rows.iter().any(|r| r[col("stage")] == stage), "no {stage} runs");
     }
+    if oidn {
+        // Both denoised series, with the denoise inside their time.
+        for series in ["path + OIDN", "hemicache + OIDN"] {
+            let r = rows.iter().find(|r| r[col("setting")] == series).unwrap_or_else(|| panic!("no {series} run"));
+            let (s, d): (f64, f64) = (r[col("seconds")].parse().unwrap(), r[col("denoise_seconds")].parse().unwrap());
+            assert!(d > 0.0 && d < s, "{series}: denoise {d} s of {s} s");
+        }
+    }
 
     // traversal.csv: both implementations, finite rates.
     let (th, trows) = read_csv(&out.join("traversal.csv"));
@@ -108,14 +133,14 @@ fn bench_quick_runs_every_stage_and_writes_well_formed_results() {
     assert!(trows.iter().all(|r| r[rps].parse::<f64>().unwrap().is_finite()));
 
     // Charts as SVG and PNG, and the report embedding the PNGs.
-    for chart in ["hit_vs_tile", "cells_vs_resolution", "projection_vs_capacity", "seams", "curve_room"] {
+    for chart in ["hit_vs_tile", "cells_vs_resolution", "projection_vs_capacity", "seams", "curve_room", "curve8_room", "lum_room"] {
         let png = std::fs::read(out.join(format!("{chart}.png"))).unwrap_or_else(|e| panic!("{chart}.png: {e}"));
         assert!(png.starts_with(b"\x89PNG"), "{chart}.png is not a PNG");
         let svg = std::fs::read_to_string(out.join(format!("{chart}.svg"))).unwrap();
         assert!(svg.contains("<svg"), "{chart}.svg");
     }
     let report = std::fs::read_to_string(out.join("BENCHMARKS.md")).unwrap();
-    for section in ["## Machine", "## Headline", "## Goals", "## Traversal", "](curve_room.png)"] {
+    for section in ["## Machine", "## Headline", "## Goals", "## Against Cycles + OIDN", "## Traversal", "](curve_room.png)"] {
         assert!(report.contains(section), "BENCHMARKS.md lacks {section}");
     }
     let _ = std::fs::remove_dir_all(&out);

@@ -173,25 +173,38 @@ pub fn plan_charts(rows: &[Row], peers: &[PeerRow], farm: Option<&[(u32, f64)]>)
     for scene in scenes {
         let mine: Vec<&Row> = rows.iter().filter(|r| r.stage == "curve" && r.scene == scene).collect();
         let width = mine.first().map(|r| r.width).unwrap_or(256);
-        // Curve points join in order of budget (spp), not of measured time, so a noisy timing
-        // shows as a kink instead of reordering the curve.
-        let mut series = series_by(mine.iter().copied(), |r| r.series(), |r| (r.spp as f64, r.seconds, r.relmse));
-        let mut pm: BTreeMap<String, Vec<(f64, f64, f64)>> = BTreeMap::new();
-        for p in peers.iter().filter(|p| p.scene == scene && p.width == width) {
-            pm.entry(p.series()).or_default().push((p.spp as f64, p.seconds, p.relmse));
+        let theirs: Vec<&PeerRow> = peers.iter().filter(|p| p.scene == scene && p.width == width).collect();
+        // Full-resolution error, the 8×8 error (what a denoiser cannot remove) and the mean
+        // luminance (its bias), each against time.
+        type Metric = (&'static str, &'static str, &'static str, bool, fn(&Row) -> f64, fn(&PeerRow) -> f64);
+        let metrics: [Metric; 3] = [
+            ("curve", "relMSE", "relMSE", true, |r| r.relmse, |p| p.relmse),
+            ("curve8", "8×8 relMSE", "relMSE after an 8×8 box downsample", true, |r| r.relmse_8x8, |p| p.relmse_8x8),
+            ("lum", "mean luminance", "mean luminance / reference's", false, |r| r.mean_lum_ratio, |p| p.mean_lum_ratio),
+        ];
+        for (stem, what, ylabel, logy, mine_y, peer_y) in metrics {
+            // Curve points join in order of budget (spp), not of measured time, so a noisy
+            // timing shows as a kink instead of reordering the curve.
+            let mut series = series_by(mine.iter().copied(), |r| r.series(), |r| (r.spp as f64, r.seconds, mine_y(r)));
+            let mut pm: BTreeMap<String, Vec<(f64, f64, f64)>> = BTreeMap::new();
+            for p in &theirs {
+                pm.entry(p.series()).or_default().push((p.spp as f64, p.seconds, peer_y(p)));
+            }
+            for (label, points) in pm {
+                series.push(Series { label, points: by_budget(points), dashed: true });
+            }
+            // A series without this metric (a peer CSV of another day has no 8×8 column) is left out.
+            series.retain(|s| s.points.iter().any(|p| p.1.is_finite()));
+            charts.push(Chart {
+                name: format!("{stem}_{scene}"),
+                title: format!("{scene}: {what} against render time ({width}²)"),
+                xlabel: "seconds (wall)".into(),
+                ylabel: ylabel.into(),
+                logx: true,
+                logy,
+                series,
+            });
         }
-        for (label, points) in pm {
-            series.push(Series { label, points: by_budget(points), dashed: true });
-        }
-        charts.push(Chart {
-            name: format!("curve_{scene}"),
-            title: format!("{scene}: relMSE against render time ({width}²)"),
-            xlabel: "seconds (wall)".into(),
-            ylabel: "relMSE".into(),
-            logx: true,
-            logy: true,
-            series,
-        });
     }
     let stage = |s: &'static str| rows.iter().filter(move |r| r.stage == s);
     if stage("tile").next().is_some() {

@@ -15,6 +15,8 @@
 //!   triangle and texel, peak RSS, traversal against bare obvhs.
 //! - [`charts`]: plotters SVG and PNG charts.
 //! - [`report`]: `BENCHMARKS.md`, every number from this run's rows.
+//! - [`goals`]: the denoised methods against Cycles + OIDN: time to each relMSE target, 8×8
+//!   error at equal time, mean luminance (issue 14's goals table).
 //! - [`farm`] and [`api_load`]: `hemifarm bench-farm` (the farm over loopback, the scheduler
 //!   with fake workers, the HTTP API with a deep queue).
 //!
@@ -23,6 +25,7 @@
 pub mod api_load;
 pub mod charts;
 pub mod farm;
+pub mod goals;
 pub mod peers;
 pub mod plan;
 pub mod production;
@@ -68,6 +71,15 @@ pub struct BenchCmd {
     /// with tools/eval/peer_mitsuba.py.
     #[arg(long)]
     pub mitsuba_python: Option<PathBuf>,
+    /// A Python with Blender as a module (pip `bpy`, e.g. /opt/bpyenv/bin/python): time Cycles,
+    /// plain and + OIDN, in this same run with tools/eval/peer_cycles.py. Without bpy the bench
+    /// says "Cycles not run: bpy missing" and goes on.
+    #[arg(long)]
+    pub cycles_python: Option<PathBuf>,
+    /// Only the speed/accuracy curves and their peers, each timed once: no paper comparison,
+    /// sweeps, traversal or production stages (the short same-run comparison of docs/DENOISE.md).
+    #[arg(long)]
+    pub curves_only: bool,
     /// A farm benchmark CSV (workers, seconds) to chart wall time and efficiency against workers.
     #[arg(long)]
     pub farm_csv: Option<PathBuf>,
@@ -91,6 +103,10 @@ pub struct StageRecord {
 }
 
 pub struct Stages(pub Vec<StageRecord>);
+
+/// A same-run peer's tally: (seconds, renders, the error that stopped it, whether it never
+/// started); `None` when no Python was given for it.
+type Peer = Option<(f64, usize, Option<String>, bool)>;
 
 impl Stages {
     fn record<T>(&mut self, name: &str, f: impl FnOnce() -> Result<(T, String)>) -> Option<T> {
@@ -130,7 +146,20 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
     let machine_before = report::Machine::probe();
     let mut stages = Stages(Vec::new());
 
-    let plan = plan::Plan::new(&cmd);
+    let mut plan = plan::Plan::new(&cmd);
+    // The denoised series need OIDN; without it they are left out and the stage says why.
+    match hemifarm_render::denoise::check_available() {
+        Ok(_) => stages.0.push(StageRecord {
+            name: "denoise".into(),
+            status: "ok".into(),
+            note: format!("{} denoised runs (OIDN found)", plan.runs.iter().filter(|r| r.settings.denoise).count()),
+            seconds: 0.0,
+        }),
+        Err(e) => {
+            plan.runs.retain(|r| !r.settings.denoise);
+            stages.skip("denoise", &format!("denoised series not run: {e}"));
+        }
+    }
     let planned: Vec<serde_json::Value> = plan
         .runs
         .iter()
@@ -149,6 +178,11 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
         Some(_) => Some((0.0f64, 0usize, None::<String>)),
         None => None,
     };
+    // Cycles without bpy is reported as not run, not as a failed bench (CI has no bpy).
+    let mut cycles: Peer = cmd.cycles_python.as_ref().map(|py| match peers::bpy_missing(py) {
+        Some(why) => (0.0, 0, Some(format!("Cycles not run: bpy missing ({why})")), true),
+        None => (0.0, 0, None, false),
+    });
     let mut render_error = None;
     for scene in &plan.curve_scenes {
         let runs: Vec<plan::Run> = plan.runs.iter().filter(|r| r.stage == "curve" && &r.scene == scene).cloned().collect();
@@ -162,6 +196,19 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
             if err.is_none() {
                 let t = Instant::now();
                 match peers::run_mitsuba(py, &plan, scene, &mut ctx) {
+                    Ok(v) => {
+                        *n += v.len();
+                        peer_rows.extend(v);
+                    }
+                    Err(e) => *err = Some(format!("{e:#}")),
+                }
+                *secs += t.elapsed().as_secs_f64();
+            }
+        }
+        if let (Some(py), Some((secs, n, err, _))) = (&cmd.cycles_python, cycles.as_mut()) {
+            if err.is_none() {
+                let t = Instant::now();
+                match peers::run_cycles(py, &plan, scene, &mut ctx) {
                     Ok(v) => {
                         *n += v.len();
                         peer_rows.extend(v);
@@ -197,6 +244,16 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
         }),
         None => stages.skip("peers-mitsuba", "no --mitsuba-python given; peer curves come from the CSVs only"),
     }
+    match cycles {
+        Some((_, _, Some(why), true)) => stages.skip("peers-cycles", &why),
+        Some((secs, n, err, _)) => stages.0.push(StageRecord {
+            name: "peers-cycles".into(),
+            status: if err.is_some() { "failed" } else { "ok" }.into(),
+            note: err.unwrap_or_else(|| format!("{n} Cycles renders (plain and + OIDN) timed in this run, each scene right after our curve runs on it")),
+            seconds: secs,
+        }),
+        None => stages.skip("peers-cycles", "Cycles not run: no --cycles-python given"),
+    }
 
     // 2. Peer curves from CSVs (another day's timings: context, not ratios).
     if let Some(v) = stages.record("peers-csv", || {
@@ -209,24 +266,34 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
     peers::write_csv(&cmd.out.join("peers.csv"), &peer_rows)?;
 
     // 3. Traversal: the renderer's BVH wrapper against bare obvhs, single-threaded.
-    let trav = stages
+    let trav = if cmd.curves_only {
+        stages.skip("traversal", "--curves-only");
+        Vec::new()
+    } else {
+        stages
         .record("traversal", || {
             let t = traversal::run(&plan, &cmd.scene_dir)?;
             traversal::write_csv(&cmd.out.join("traversal.csv"), &t)?;
             let n = t.len();
             Ok((t, format!("{n} measurements → traversal.csv")))
         })
-        .unwrap_or_default();
+        .unwrap_or_default()
+    };
 
     // 3b. Production-sized scenes: generated 1M/5M-triangle textured meshes.
-    let production = stages
+    let production = if cmd.curves_only {
+        stages.skip("production", "--curves-only");
+        Vec::new()
+    } else {
+        stages
         .record("production", || {
             let p = production::run(&plan)?;
             production::write_csv(&cmd.out.join("production.csv"), &p)?;
             let n = p.len();
             Ok((p, format!("{n} sizes → production.csv")))
         })
-        .unwrap_or_default();
+        .unwrap_or_default()
+    };
 
     // 4. Charts.
     let farm = match &cmd.farm_csv {

@@ -1,6 +1,7 @@
 //! Peers: curves from the eval kit's CSVs (measured on another day: context, not ratios), and
-//! Mitsuba timed in this same run by `tools/eval/peer_mitsuba.py`, its images scored by our
-//! own metric code so both renderers are judged alike.
+//! Mitsuba and Cycles (plain and + OIDN) timed in this same run by `tools/eval/peer_mitsuba.py`
+//! and `tools/eval/peer_cycles.py`, their images scored by our own metric code so every
+//! renderer is judged alike.
 
 use super::plan::Plan;
 use super::runner::Context;
@@ -25,6 +26,8 @@ pub struct PeerRow {
     pub relmse: f64,
     pub flip: f64,
     pub mean_lum_ratio: f64,
+    /// relMSE after an 8×8 box downsample (NaN where a CSV lacks the column).
+    pub relmse_8x8: f64,
     /// `same-run` or `csv:<file>`.
     pub source: String,
 }
@@ -103,6 +106,7 @@ pub fn read_csvs(paths: &[PathBuf], scenes: &[String]) -> Result<Vec<PeerRow>> {
                 relmse: num(&r, "relmse", p)?,
                 flip: num(&r, "flip_ldr", p).unwrap_or(f64::NAN),
                 mean_lum_ratio: num(&r, "mean_lum_ratio", p)?,
+                relmse_8x8: num(&r, "relmse_8x8", p).unwrap_or(f64::NAN),
                 source: format!("csv:{}", p.file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_default()),
             });
         }
@@ -110,77 +114,105 @@ pub fn read_csvs(paths: &[PathBuf], scenes: &[String]) -> Result<Vec<PeerRow>> {
     Ok(out)
 }
 
-/// Where our Mitsuba driver lives: beside the working directory's tools/, else the source tree's.
-fn script_path() -> Result<PathBuf> {
-    let here = PathBuf::from("tools/eval/peer_mitsuba.py");
+/// Where a peer driver of the eval kit lives: beside the working directory's tools/, else the
+/// source tree's.
+fn script_path(name: &str) -> Result<PathBuf> {
+    let here = Path::new("tools/eval").join(name);
     if here.exists() {
         return Ok(here);
     }
-    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tools/eval/peer_mitsuba.py");
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tools/eval").join(name);
     if src.exists() {
         return Ok(src);
     }
-    bail!("tools/eval/peer_mitsuba.py not found: run the bench from the repository root")
+    bail!("tools/eval/{name} not found: run the bench from the repository root")
 }
 
 /// Times Mitsuba on `scene` now, and scores its images with our metric code.
 pub fn run_mitsuba(python: &Path, plan: &Plan, scene: &String, ctx: &mut Context) -> Result<Vec<PeerRow>> {
-    let script = script_path()?;
-    let spp = plan.mitsuba_spp.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(",");
-    let mut out = Vec::new();
-    {
-        let dir = std::env::temp_dir().join(format!("hemifarm-bench-mitsuba-{}", std::process::id()));
-        let res = if plan.quick { vec!["--res".to_string(), "64".to_string()] } else { vec![] };
-        let o = Command::new(python)
-            .arg(&script)
-            .arg(ctx.scene_path(scene))
-            .args(["--spp", &spp, "--out"])
-            .arg(&dir)
-            .args(res)
-            .output()
-            .with_context(|| format!("cannot run {} {}", python.display(), script.display()))?;
-        if !o.status.success() {
-            bail!("{} failed on {scene}: {}", script.display(), String::from_utf8_lossy(&o.stderr).lines().last().unwrap_or(""));
-        }
-        let text = String::from_utf8_lossy(&o.stdout);
-        let mut lines = text.lines().skip_while(|l| !l.starts_with("renderer,"));
-        let header = split_csv(lines.next().context("peer_mitsuba.py printed no CSV header")?);
-        ctx.reference(scene)?;
-        for l in lines {
-            let r: HashMap<String, String> = header.iter().cloned().zip(split_csv(l)).collect();
-            let exr = PathBuf::from(r.get("exr").context("no exr column")?);
-            let film = Film::read_exr(&exr).with_context(|| format!("Mitsuba image {}", exr.display()))?;
-            let reference = &ctx.refs()[scene];
-            let s = ctx.score(&film, reference, plan.tile)?;
-            let p = Path::new("peer_mitsuba.py output");
-            out.push(PeerRow {
-                renderer: "mitsuba".into(),
-                variant: r.get("variant").cloned().unwrap_or_default(),
-                scene: scene.clone(),
-                width: num(&r, "width", p)?,
-                height: num(&r, "height", p)?,
-                spp: num(&r, "spp", p)?,
-                seconds: num(&r, "seconds", p)?,
-                rmse: s.rmse,
-                relmse: s.relmse,
-                flip: s.flip,
-                mean_lum_ratio: s.mean_lum_ratio,
-                source: "same-run".into(),
-            });
-            let _ = std::fs::remove_file(&exr);
-        }
-        let _ = std::fs::remove_dir(&dir);
+    run_script(python, "peer_mitsuba.py", &[("--spp", join(&plan.mitsuba_spp))], plan, scene, ctx)
+}
+
+/// Times Cycles on `scene` now, plain and + OIDN, with the peers' threads, and scores its
+/// images with our metric code.
+pub fn run_cycles(python: &Path, plan: &Plan, scene: &String, ctx: &mut Context) -> Result<Vec<PeerRow>> {
+    let args = [("--spp", join(&plan.cycles_spp)), ("--threads", plan.peer_threads.to_string()), ("--variants", "plain,oidn".into())];
+    run_script(python, "peer_cycles.py", &args, plan, scene, ctx)
+}
+
+/// Why Cycles cannot run with `python`, if it cannot: `None` when `import bpy` works.
+pub fn bpy_missing(python: &Path) -> Option<String> {
+    match Command::new(python).args(["-c", "import bpy"]).output() {
+        Ok(o) if o.status.success() => None,
+        Ok(o) => Some(format!(
+            "{} -c 'import bpy' failed: {}",
+            python.display(),
+            String::from_utf8_lossy(&o.stderr).lines().last().unwrap_or("").trim()
+        )),
+        Err(e) => Some(format!("cannot run {}: {e}", python.display())),
     }
+}
+
+fn join(spp: &[u32]) -> String {
+    spp.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(",")
+}
+
+/// Runs a peer driver on `scene` (its stdout: a CSV of renderer, variant, scene, width, height,
+/// spp, seconds, …, exr) and scores each image it wrote against the scene's reference.
+fn run_script(python: &Path, name: &str, args: &[(&str, String)], plan: &Plan, scene: &String, ctx: &mut Context) -> Result<Vec<PeerRow>> {
+    let script = script_path(name)?;
+    let dir = std::env::temp_dir().join(format!("hemifarm-bench-{}-{}", name.trim_end_matches(".py"), std::process::id()));
+    let mut cmd = Command::new(python);
+    cmd.arg(&script).arg(ctx.scene_path(scene)).arg("--out").arg(&dir);
+    for (k, v) in args {
+        cmd.args([k, v.as_str()]);
+    }
+    if plan.quick {
+        cmd.args(["--res", "64"]);
+    }
+    let o = cmd.output().with_context(|| format!("cannot run {} {}", python.display(), script.display()))?;
+    if !o.status.success() {
+        bail!("{} failed on {scene}: {}", script.display(), String::from_utf8_lossy(&o.stderr).lines().last().unwrap_or(""));
+    }
+    let text = String::from_utf8_lossy(&o.stdout);
+    let mut lines = text.lines().skip_while(|l| !l.starts_with("renderer,"));
+    let header = split_csv(lines.next().with_context(|| format!("{name} printed no CSV header"))?);
+    ctx.reference(scene)?;
+    let p = Path::new(name);
+    let mut out = Vec::new();
+    for l in lines.filter(|l| !l.trim().is_empty()) {
+        let r: HashMap<String, String> = header.iter().cloned().zip(split_csv(l)).collect();
+        let exr = PathBuf::from(r.get("exr").with_context(|| format!("{name}: no exr column"))?);
+        let film = Film::read_exr(&exr).with_context(|| format!("{name} image {}", exr.display()))?;
+        let s = ctx.score(&film, &ctx.refs()[scene], plan.tile)?;
+        out.push(PeerRow {
+            renderer: r.get("renderer").cloned().unwrap_or_default(),
+            variant: r.get("variant").cloned().unwrap_or_default(),
+            scene: scene.clone(),
+            width: num(&r, "width", p)?,
+            height: num(&r, "height", p)?,
+            spp: num(&r, "spp", p)?,
+            seconds: num(&r, "seconds", p)?,
+            rmse: s.rmse,
+            relmse: s.relmse,
+            flip: s.flip,
+            mean_lum_ratio: s.mean_lum_ratio,
+            relmse_8x8: s.relmse_8x8,
+            source: "same-run".into(),
+        });
+        let _ = std::fs::remove_file(&exr);
+    }
+    let _ = std::fs::remove_dir(&dir);
     Ok(out)
 }
 
 pub fn write_csv(path: &Path, rows: &[PeerRow]) -> Result<()> {
     let mut f = std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?;
-    writeln!(f, "renderer,variant,scene,width,height,spp,seconds,rmse,relmse,flip_ldr,mean_lum_ratio,source")?;
+    writeln!(f, "renderer,variant,scene,width,height,spp,seconds,rmse,relmse,flip_ldr,mean_lum_ratio,source,relmse_8x8")?;
     for r in rows {
         writeln!(
             f,
-            "{},{},{},{},{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{}",
+            "{},{},{},{},{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{},{:.6e}",
             csv_field(&r.renderer),
             csv_field(&r.variant),
             csv_field(&r.scene),
@@ -192,7 +224,8 @@ pub fn write_csv(path: &Path, rows: &[PeerRow]) -> Result<()> {
             r.relmse,
             r.flip,
             r.mean_lum_ratio,
-            csv_field(&r.source)
+            csv_field(&r.source),
+            r.relmse_8x8
         )?;
     }
     Ok(())

@@ -30,6 +30,10 @@ pub struct Plan {
     pub curve_scenes: Vec<String>,
     /// Mitsuba spp list for same-run peers.
     pub mitsuba_spp: Vec<u32>,
+    /// Cycles spp list for same-run peers (each plain and + OIDN).
+    pub cycles_spp: Vec<u32>,
+    /// Render threads for the peers: ours when given, else every core.
+    pub peer_threads: usize,
     pub peer_csvs: Vec<PathBuf>,
     /// Our own reference's spp where no EXR is given.
     pub own_ref_spp: u32,
@@ -65,7 +69,8 @@ impl Plan {
         let mut add = |stage: &'static str, scene: &str, label: String, settings: RenderSettings, tile: u32| {
             // The speed/accuracy curves and the paper's comparison carry the headline ratios:
             // best of two against load spikes. Sweeps are compared on CPU time instead.
-            let repeats = if !quick && (stage == "curve" || stage == "paper") { 2 } else { 1 };
+            // `--curves-only` is the short same-run comparison: one timing each.
+            let repeats = if !quick && !cmd.curves_only && (stage == "curve" || stage == "paper") { 2 } else { 1 };
             runs.push(Run { stage, scene: scene.to_string(), label, settings, tile, repeats });
         };
 
@@ -99,7 +104,17 @@ impl Plan {
                 let spp = if spp == dspp { None } else { Some(spp) };
                 add("curve", scene, "hemicache default".into(), small(RenderSettings { spp, ..hemi(res) }), tile);
             }
-            if !quick {
+            // Both methods denoised by OIDN (the time includes the denoise), against Cycles + OIDN.
+            for &spp in if quick { &[1u32][..] } else { &[1, 4, 16][..] } {
+                add("curve", scene, "path + OIDN".into(), RenderSettings { denoise: true, ..path(res, spp, 64) }, tile);
+            }
+            // One point past the default: the goal's targets go down to relMSE 0.001.
+            let hemi_oidn_spp = if quick { hemi_spp.clone() } else { hemi_spp.iter().copied().chain([2 * dspp]).collect() };
+            for &spp in &hemi_oidn_spp {
+                let s = small(RenderSettings { spp: Some(spp), denoise: true, ..hemi(res) });
+                add("curve", scene, "hemicache + OIDN".into(), s, tile);
+            }
+            if !quick && !cmd.curves_only {
                 // A coarser and a finer hemisphere than the default, as their own curves.
                 for (z, p, spps) in [(8, 16, &[1u32, dspp][..]), (32, 64, &[dspp][..])] {
                     for &spp in spps {
@@ -109,6 +124,13 @@ impl Plan {
                 }
             }
         }
+
+        let curves_only = cmd.curves_only;
+        let mut add = |stage: &'static str, scene: &str, label: String, settings: RenderSettings, tile: u32| {
+            if !curves_only {
+                add(stage, scene, label, settings, tile)
+            }
+        };
 
         // --- the paper's comparison: hemicache vs path --spp 40 --max-depth 5 at 512² ----------
         let (paper_res, paper_scenes): (u32, Vec<&str>) = if quick { (64, vec!["room"]) } else { (512, vec!["room", "cornell"]) };
@@ -168,6 +190,8 @@ impl Plan {
             runs,
             curve_scenes,
             mitsuba_spp: if quick { vec![1, 4] } else { vec![4, 16, 64] },
+            cycles_spp: if quick { vec![1, 4] } else { vec![1, 4, 16, 64] },
+            peer_threads: if cmd.threads == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { cmd.threads },
             peer_csvs,
             own_ref_spp: cmd.own_ref_spp.unwrap_or(if quick { 16 } else { 512 }),
             traversal_size: if quick { 32 } else { 512 },

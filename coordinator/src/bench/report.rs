@@ -68,7 +68,7 @@ pub struct Read {
 }
 
 impl Read {
-    fn show(&self, digits: usize) -> String {
+    pub fn show(&self, digits: usize) -> String {
         if !self.value.is_finite() {
             return "–".into();
         }
@@ -83,7 +83,7 @@ impl Read {
     }
 }
 
-fn sig(v: f64, digits: usize) -> String {
+pub fn sig(v: f64, digits: usize) -> String {
     if !v.is_finite() {
         return "–".into();
     }
@@ -460,6 +460,9 @@ renders (ours and Mitsuba's) are each timed twice and the faster time kept. Othe
          count a verdict within ~30% of its threshold can flip from one run of this command to the next. Ray counts,\n\
          cells traced, relMSE and luminance are deterministic and do not.\n",
     );
+
+    s.push_str("\n## Against Cycles + OIDN (issue 14)\n\n");
+    s.push_str(&super::goals::markdown(rows, i.peers, &plan.curve_scenes));
 
     // --- charts -------------------------------------------------------------------------------
     s.push_str("\n## Charts\n\n");

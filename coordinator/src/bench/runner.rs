@@ -10,6 +10,7 @@ use hemifarm_render::film::Film;
 use hemifarm_render::{FrameOptions, LoadOptions, RenderSettings, Scene, render_frame};
 use std::collections::HashMap;
 use std::path::PathBuf;
+use std::time::Instant;
 
 /// A reference image and where it came from.
 pub struct Reference {
@@ -138,16 +139,25 @@ impl Context {
         let opts = FrameOptions { threads, tile_size: run.tile, reverse_order: false };
         // Renders are deterministic, so a repeat changes only the timing: keep the fastest,
         // the one least disturbed by other processes.
-        let mut best: Option<(hemifarm_render::Frame, f64)> = None;
+        // A denoised run's time includes OIDN (as Cycles + OIDN's does): the denoiser's cost is
+        // part of what a time-to-target comparison measures.
+        let mut best: Option<(hemifarm_render::Frame, f64, f64)> = None;
         for _ in 0..run.repeats.max(1) {
             let cpu0 = process_cpu_seconds();
-            let frame = render_frame(scene, &run.settings, &opts, &|_, _| {})?;
+            let mut frame = render_frame(scene, &run.settings, &opts, &|_, _| {})?;
+            let mut denoise = 0.0;
+            if run.settings.denoise {
+                let t = Instant::now();
+                hemifarm_render::denoise::denoise_film(&mut frame.film, threads).context("denoise")?;
+                denoise = t.elapsed().as_secs_f64();
+                frame.seconds += denoise;
+            }
             let cpu = process_cpu_seconds() - cpu0;
             if best.as_ref().is_none_or(|b| frame.seconds < b.0.seconds) {
-                best = Some((frame, cpu));
+                best = Some((frame, cpu, denoise));
             }
         }
-        let (frame, cpu) = best.expect("at least one render");
+        let (frame, cpu, denoise) = best.expect("at least one render");
         let reference = &self.refs[&run.scene];
         let s = &run.settings;
         let (w, h) = (frame.film.rect.w, frame.film.rect.h);
@@ -168,6 +178,7 @@ impl Context {
         row.cache_capacity = s.cache_capacity();
         row.seconds = frame.seconds;
         row.cpu_seconds = cpu;
+        row.denoise_seconds = denoise;
         row.rays_camera = st.rays.camera;
         row.rays_hemisphere = st.rays.hemisphere;
         row.rays_path = st.rays.path;
@@ -197,6 +208,7 @@ impl Context {
             flip: score::flip(film, &r),
             seam_relmse: seam,
             interior_relmse: interior,
+            relmse_8x8: score::relmse_blocks(film, &r),
             reference: reference.source.clone(),
             ..Default::default()
         })

@@ -51,6 +51,11 @@ pub struct Row {
     pub shared: u32,
     /// `mitsuba:<file>` or `own-path:<spp>spp`.
     pub reference: String,
+    /// relMSE after an 8×8 box downsample of both images: the structured (low-frequency) error
+    /// a denoiser cannot tell from signal.
+    pub relmse_8x8: f64,
+    /// Of `seconds`, the time OIDN took (0 for runs that are not denoised).
+    pub denoise_seconds: f64,
 }
 
 pub const COLUMNS: &[&str] = &[
@@ -89,6 +94,8 @@ pub const COLUMNS: &[&str] = &[
     "tile",
     "shared",
     "reference",
+    "relmse_8x8",
+    "denoise_seconds",
 ];
 
 impl Row {
@@ -130,6 +137,8 @@ impl Row {
             self.tile.to_string(),
             self.shared.to_string(),
             self.reference.clone(),
+            f(self.relmse_8x8),
+            f(self.denoise_seconds),
         ]
     }
 
@@ -165,6 +174,20 @@ pub fn reference_for(candidate: &Film, reference: &Film) -> Result<Film> {
         bail!("candidate {cw}x{ch} and reference {rw}x{rh} are not integer multiples");
     }
     Ok(box_downsample(reference, rw / cw))
+}
+
+/// The edge of the blocks averaged for the low-frequency error (`relmse_8x8`).
+pub const BLOCK: u32 = 8;
+
+/// relMSE after a `BLOCK`×`BLOCK` box downsample of both images (NaN when the size is not a
+/// multiple of it).
+pub fn relmse_blocks(candidate: &Film, reference: &Film) -> f64 {
+    if candidate.rect.w % BLOCK != 0 || candidate.rect.h % BLOCK != 0 {
+        return f64::NAN;
+    }
+    hemifarm_render::image_metrics::compare(&box_downsample(candidate, BLOCK), &box_downsample(reference, BLOCK))
+        .map(|m| m.relmse)
+        .unwrap_or(f64::NAN)
 }
 
 /// relMSE in the bands along interior tile edges and in the tile interiors, at the reference's

@@ -1,0 +1,222 @@
+//! The denoised methods against Cycles + OIDN, as issue 14's goals put it: on each curve scene,
+//! hemicache + OIDN reaches each relMSE target in ≤ 0.5× the time of Cycles + OIDN, with an
+//! 8×8 error no worse than Cycles + OIDN's at equal time and the mean luminance within 1%.
+//! Every number is read off this run's curves (ours in runs.csv, the peers' in peers.csv) with
+//! the report's log-log readings, so a verdict compares renders timed minutes apart.
+
+use super::peers::PeerRow;
+use super::report::{Read, error_at, sig, time_to};
+use super::score::Row;
+use std::fmt::Write as _;
+
+/// The relMSE targets of the goal.
+pub const TARGETS: [f64; 3] = [0.01, 0.003, 0.001];
+/// Hemicache + OIDN's time as a fraction of Cycles + OIDN's.
+pub const TIME_RATIO: f64 = 0.5;
+/// The largest mean-luminance deviation from the reference.
+pub const LUM_TOLERANCE: f64 = 0.01;
+
+pub const HEMICACHE: &str = "hemicache + OIDN";
+pub const PATH: &str = "path + OIDN";
+pub const CYCLES_OIDN: &str = "cycles + oidn";
+pub const CYCLES: &str = "cycles";
+
+/// One (scene, target) row of the table.
+#[derive(Clone, Debug)]
+pub struct Verdict {
+    pub scene: String,
+    pub target: f64,
+    pub hemicache: Read,
+    pub cycles_oidn: Read,
+    /// hemicache + OIDN's 8×8 relMSE at its time to the target, and Cycles + OIDN's at that time.
+    pub hemicache_8x8: f64,
+    pub cycles_8x8: Read,
+    /// The mean-luminance ratio of the first hemicache + OIDN run at or below the target (else
+    /// of its most expensive run).
+    pub lum: f64,
+    pub time_ok: bool,
+    pub block_ok: bool,
+    pub lum_ok: bool,
+}
+
+impl Verdict {
+    pub fn met(&self) -> bool {
+        self.time_ok && self.block_ok && self.lum_ok
+    }
+}
+
+/// (seconds, metric) points of one of our curve series on a scene.
+fn ours(rows: &[Row], scene: &str, series: &str, y: fn(&Row) -> f64) -> Vec<(f64, f64)> {
+    rows.iter().filter(|r| r.stage == "curve" && r.scene == scene && r.series() == series).map(|r| (r.seconds, y(r))).collect()
+}
+
+/// (seconds, metric) points of a peer timed in this run.
+fn theirs(peers: &[PeerRow], scene: &str, renderer: &str, y: fn(&PeerRow) -> f64) -> Vec<(f64, f64)> {
+    peers.iter().filter(|p| p.same_run() && p.scene == scene && p.renderer == renderer).map(|p| (p.seconds, y(p))).collect()
+}
+
+/// The goal's verdicts for every scene with both denoised curves in this run.
+pub fn verdicts(rows: &[Row], peers: &[PeerRow], scenes: &[String]) -> Vec<Verdict> {
+    let mut out = Vec::new();
+    for scene in scenes {
+        let h = ours(rows, scene, HEMICACHE, |r| r.relmse);
+        let c = theirs(peers, scene, CYCLES_OIDN, |p| p.relmse);
+        if h.is_empty() || c.is_empty() {
+            continue;
+        }
+        let h8 = ours(rows, scene, HEMICACHE, |r| r.relmse_8x8);
+        let c8 = theirs(peers, scene, CYCLES_OIDN, |p| p.relmse_8x8);
+        let mut runs: Vec<&Row> = rows.iter().filter(|r| r.stage == "curve" && &r.scene == scene && r.series() == HEMICACHE).collect();
+        runs.sort_by_key(|r| r.spp);
+        for target in TARGETS {
+            let th = time_to(&h, target);
+            let tc = time_to(&c, target);
+            // The 8×8 comparison at the time hemicache + OIDN reaches the target (its most
+            // expensive run when it never does).
+            let t = if th.extrapolated { h.iter().map(|p| p.0).fold(0.0, f64::max) } else { th.value };
+            let hemicache_8x8 = error_at(&h8, t).value;
+            let cycles_8x8 = error_at(&c8, t);
+            let lum = runs.iter().find(|r| r.relmse <= target).or(runs.last()).map(|r| r.mean_lum_ratio).unwrap_or(f64::NAN);
+            out.push(Verdict {
+                scene: scene.clone(),
+                target,
+                hemicache: th,
+                cycles_oidn: tc,
+                hemicache_8x8,
+                cycles_8x8,
+                lum,
+                // A target the hemicache never reached is missed, whatever the extrapolation says.
+                time_ok: !th.extrapolated && th.value <= TIME_RATIO * tc.value,
+                block_ok: hemicache_8x8 <= cycles_8x8.value,
+                lum_ok: (lum - 1.0).abs() <= LUM_TOLERANCE,
+            });
+        }
+    }
+    out
+}
+
+/// The Markdown section: the table, then what its marks mean.
+pub fn markdown(rows: &[Row], peers: &[PeerRow], scenes: &[String]) -> String {
+    let mut s = String::new();
+    let v = verdicts(rows, peers, scenes);
+    if v.is_empty() {
+        s.push_str(
+            "Not measured in this run: it needs the denoised series (OIDN) and Cycles + OIDN timed in the same run \
+             (`--cycles-python` with pip `bpy`; see the stages `denoise` and `peers-cycles`).\n",
+        );
+        return s;
+    }
+    let _ = writeln!(
+        s,
+        "Time to each relMSE target (seconds, wall, denoise included; log-log interpolation of each curve, `~` extrapolated with slope −1, \
+         `≤` reached by the curve's cheapest run). Goal: hemicache + OIDN in ≤ {TIME_RATIO}× Cycles + OIDN's time, its 8×8 relMSE at that \
+         time no worse than Cycles + OIDN's there, and its mean luminance within {:.0}%.\n",
+        100.0 * LUM_TOLERANCE
+    );
+    s.push_str(
+        "| scene | target | hemicache + OIDN | path + OIDN | Cycles + OIDN | Cycles | hemicache + OIDN / Cycles + OIDN | 8×8 relMSE hemicache + OIDN / Cycles + OIDN | lum ratio | verdict |\n",
+    );
+    s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---|\n");
+    for g in &v {
+        let p = time_to(&ours(rows, &g.scene, PATH, |r| r.relmse), g.target);
+        let c = time_to(&theirs(peers, &g.scene, CYCLES, |p| p.relmse), g.target);
+        let mut missed = Vec::new();
+        if !g.time_ok {
+            missed.push(if g.hemicache.extrapolated {
+                "target not reached".to_string()
+            } else {
+                format!("time {}× the goal", sig(g.hemicache.value / (TIME_RATIO * g.cycles_oidn.value), 2))
+            });
+        }
+        if !g.block_ok {
+            missed.push(format!("8×8 {}× Cycles + OIDN's", sig(g.hemicache_8x8 / g.cycles_8x8.value, 2)));
+        }
+        if !g.lum_ok {
+            missed.push(format!("lum off by {:+.1}%", 100.0 * (g.lum - 1.0)));
+        }
+        let verdict = if g.met() { "**met**".to_string() } else { format!("**not met**: {}", missed.join("; ")) };
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} | {} / {} | {} | {verdict} |",
+            g.scene,
+            g.target,
+            g.hemicache.show(3),
+            p.show(3),
+            g.cycles_oidn.show(3),
+            c.show(3),
+            sig(g.hemicache.value / g.cycles_oidn.value, 2),
+            sig(g.hemicache_8x8, 2),
+            g.cycles_8x8.show(2),
+            sig(g.lum, 4),
+        );
+    }
+    let met = v.iter().filter(|g| g.met()).count();
+    let _ = writeln!(s, "\n{met} of {} (scene, target) pairs met.", v.len());
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(series: &str, spp: u32, seconds: f64, relmse: f64, relmse_8x8: f64, lum: f64) -> Row {
+        let method = if series.starts_with("path") { "path" } else { "hemicache" };
+        Row {
+            stage: "curve".into(),
+            scene: "room".into(),
+            method: method.into(),
+            setting: series.into(),
+            spp,
+            seconds,
+            relmse,
+            relmse_8x8,
+            mean_lum_ratio: lum,
+            ..Default::default()
+        }
+    }
+
+    fn peer(renderer: &str, spp: u32, seconds: f64, relmse: f64, relmse_8x8: f64) -> PeerRow {
+        PeerRow {
+            renderer: renderer.into(),
+            variant: String::new(),
+            scene: "room".into(),
+            width: 256,
+            height: 256,
+            spp,
+            seconds,
+            rmse: 0.0,
+            relmse,
+            flip: 0.0,
+            mean_lum_ratio: 1.0,
+            relmse_8x8,
+            source: "same-run".into(),
+        }
+    }
+
+    #[test]
+    fn a_target_reached_in_half_the_time_is_met_and_an_unreached_one_is_not() {
+        // Hemicache + OIDN reaches 0.01 at 1 s and 0.003 at 2 s, never 0.001; Cycles + OIDN
+        // reaches 0.01 at 4 s, 0.003 at 8 s, 0.001 at 16 s, with a larger 8×8 error throughout.
+        let rows = vec![row(HEMICACHE, 1, 1.0, 0.01, 0.001, 1.002), row(HEMICACHE, 2, 2.0, 0.003, 0.0008, 0.999)];
+        let peers = vec![peer(CYCLES_OIDN, 1, 4.0, 0.01, 0.01), peer(CYCLES_OIDN, 4, 8.0, 0.003, 0.01), peer(CYCLES_OIDN, 16, 16.0, 0.001, 0.01)];
+        let v = verdicts(&rows, &peers, &["room".into()]);
+        assert_eq!(v.len(), 3);
+        assert!(v[0].met() && v[1].met(), "{v:?}");
+        assert!((v[0].hemicache.value - 1.0).abs() < 1e-9 && (v[1].cycles_oidn.value - 8.0).abs() < 1e-9);
+        assert!(!v[2].time_ok && v[2].hemicache.extrapolated && !v[2].met(), "{v:?}");
+        // Slower than half of Cycles + OIDN's time: missed, and the table says by how much.
+        let slow = vec![row(HEMICACHE, 1, 3.0, 0.01, 0.001, 1.0), row(HEMICACHE, 2, 6.0, 0.003, 0.001, 1.0)];
+        let v = verdicts(&slow, &peers, &["room".into()]);
+        assert!(!v[0].time_ok && v[0].block_ok && v[0].lum_ok);
+        let md = markdown(&slow, &peers, &["room".into()]);
+        assert!(md.contains("time 1.5× the goal"), "{md}");
+        assert!(md.contains("target not reached"), "{md}");
+        // Biased luminance and a worse 8×8 error are missed on their own.
+        let biased = vec![row(HEMICACHE, 1, 1.0, 0.01, 0.05, 1.02), row(HEMICACHE, 2, 2.0, 0.003, 0.05, 1.02)];
+        let v = verdicts(&biased, &peers, &["room".into()]);
+        assert!(v[0].time_ok && !v[0].block_ok && !v[0].lum_ok);
+        // No Cycles in the run: no verdicts, and the section says why.
+        assert!(verdicts(&rows, &[], &["room".into()]).is_empty());
+        assert!(markdown(&rows, &[], &["room".into()]).starts_with("Not measured in this run"));
+    }
+}
