@@ -198,7 +198,8 @@ mod tests {
         // Hemicache + OIDN reaches 0.01 at 1 s and 0.003 at 2 s, never 0.001; Cycles + OIDN
         // reaches 0.01 at 4 s, 0.003 at 8 s, 0.001 at 16 s, with a larger 8×8 error throughout.
         let rows = vec![row(HEMICACHE, 1, 1.0, 0.01, 0.001, 1.002), row(HEMICACHE, 2, 2.0, 0.003, 0.0008, 0.999)];
-        let peers = vec![peer(CYCLES_OIDN, 1, 4.0, 0.01, 0.01), peer(CYCLES_OIDN, 4, 8.0, 0.003, 0.01), peer(CYCLES_OIDN, 16, 16.0, 0.001, 0.01)];
+        let peers =
+            vec![peer(CYCLES_OIDN, 1, 4.0, 0.01, 0.01), peer(CYCLES_OIDN, 4, 8.0, 0.003, 0.01), peer(CYCLES_OIDN, 16, 16.0, 0.001, 0.01)];
         let v = verdicts(&rows, &peers, &["room".into()]);
         assert_eq!(v.len(), 3);
         assert!(v[0].met() && v[1].met(), "{v:?}");

@@ -249,7 +249,9 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
         Some((secs, n, err, _)) => stages.0.push(StageRecord {
             name: "peers-cycles".into(),
             status: if err.is_some() { "failed" } else { "ok" }.into(),
-            note: err.unwrap_or_else(|| format!("{n} Cycles renders (plain and + OIDN) timed in this run, each scene right after our curve runs on it")),
+            note: err.unwrap_or_else(|| {
+                format!("{n} Cycles renders (plain and + OIDN) timed in this run, each scene right after our curve runs on it")
+            }),
             seconds: secs,
         }),
         None => stages.skip("peers-cycles", "Cycles not run: no --cycles-python given"),
@@ -271,13 +273,13 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
         Vec::new()
     } else {
         stages
-        .record("traversal", || {
-            let t = traversal::run(&plan, &cmd.scene_dir)?;
-            traversal::write_csv(&cmd.out.join("traversal.csv"), &t)?;
-            let n = t.len();
-            Ok((t, format!("{n} measurements → traversal.csv")))
-        })
-        .unwrap_or_default()
+            .record("traversal", || {
+                let t = traversal::run(&plan, &cmd.scene_dir)?;
+                traversal::write_csv(&cmd.out.join("traversal.csv"), &t)?;
+                let n = t.len();
+                Ok((t, format!("{n} measurements → traversal.csv")))
+            })
+            .unwrap_or_default()
     };
 
     // 3b. Production-sized scenes: generated 1M/5M-triangle textured meshes.
@@ -286,13 +288,13 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
         Vec::new()
     } else {
         stages
-        .record("production", || {
-            let p = production::run(&plan)?;
-            production::write_csv(&cmd.out.join("production.csv"), &p)?;
-            let n = p.len();
-            Ok((p, format!("{n} sizes → production.csv")))
-        })
-        .unwrap_or_default()
+            .record("production", || {
+                let p = production::run(&plan)?;
+                production::write_csv(&cmd.out.join("production.csv"), &p)?;
+                let n = p.len();
+                Ok((p, format!("{n} sizes → production.csv")))
+            })
+            .unwrap_or_default()
     };
 
     // 4. Charts.
