@@ -201,7 +201,7 @@ fn path_against_reference(scene: &Scene, spp: u32) -> (Metrics, f64) {
 
 /// Right, the wall is 0.8% brighter than the reference: bounce directions below the geometric
 /// surface are mirrored back above it by hemifarm and lost by Mitsuba's normalmap
-/// (docs/BENCHMARKS.md); `blender_textured_flipped_normal_map_is_caught` shows what a wrong
+/// (docs/REAL_SCENES.md); `blender_textured_flipped_normal_map_is_caught` shows what a wrong
 /// green does.
 const WALL_TOLERANCE: f64 = 0.015;
 

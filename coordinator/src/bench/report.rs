@@ -15,6 +15,9 @@ use std::path::{Path, PathBuf};
 
 /// The machine as the run saw it.
 #[derive(Clone, Debug)]
+/// Where the measurements made by hand are, said right under the generated header.
+const HAND_MEASURED: &str = "Measurements made by hand, outside this generated file: real scenes (production sizes, textured and Blender scenes) in `docs/REAL_SCENES.md`, the farm in `docs/FARM_BENCHMARKS.md`, denoising against Cycles + OIDN in `docs/DENOISE.md`.\n\n";
+
 pub struct Machine {
     pub nproc: usize,
     pub cpu: String,
@@ -242,8 +245,10 @@ pub fn write(i: &Input) -> Result<()> {
     );
     let _ = writeln!(
         s,
-        "Every number below is read from `{out_rel}/runs.csv`, `{out_rel}/peers.csv` and `{out_rel}/traversal.csv` of that run; nothing is typed in by hand.\n"
+        "Every number below is read from `{out_rel}/runs.csv`, `{out_rel}/peers.csv` and `{out_rel}/traversal.csv` of that run; nothing is typed in by hand."
     );
+    // Hand measurements live in their own files, so regenerating this one loses none of them.
+    s.push_str(HAND_MEASURED);
 
     // --- machine ------------------------------------------------------------------------------
     s.push_str("## Machine\n\n");
@@ -640,7 +645,7 @@ renders (ours and Mitsuba's) are each timed twice and the faster time kept. Othe
         );
     }
 
-    // --- production-sized scenes ----------------------------------------------------------------
+    // --- production-sized scenes (this run's; the hand-measured ones are in docs/REAL_SCENES.md) ----------------------------------------------------------------
     if !i.production.is_empty() {
         s.push('\n');
         s.push_str(&super::production::markdown(i.production, "this run's production stage"));

@@ -73,7 +73,7 @@ pub struct BuildOptions {
     ///
     /// Off by default: on the production meshes chunks cut the build's wall time on 2 cores but
     /// cost the tree 9–17% more node visits per closest-hit ray (`bvh_build` example,
-    /// docs/BENCHMARKS.md "Production-sized scenes"), and the whole build already meets its
+    /// docs/REAL_SCENES.md "Production-sized scenes"), and the whole build already meets its
     /// time goal.
     pub chunk_triangles: usize,
 }
