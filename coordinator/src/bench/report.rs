@@ -13,11 +13,11 @@ use anyhow::{Context, Result};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-/// The machine as the run saw it.
-#[derive(Clone, Debug)]
 /// Where the measurements made by hand are, said right under the generated header.
 const HAND_MEASURED: &str = "Measurements made by hand, outside this generated file: real scenes (production sizes, textured and Blender scenes) in `docs/REAL_SCENES.md`, the farm in `docs/FARM_BENCHMARKS.md`, denoising against Cycles + OIDN in `docs/DENOISE.md`.\n\n";
 
+/// The machine as the run saw it.
+#[derive(Clone, Debug)]
 pub struct Machine {
     pub nproc: usize,
     pub cpu: String,
