@@ -26,6 +26,7 @@ pub mod api_load;
 pub mod charts;
 pub mod farm;
 pub mod goals;
+pub mod goals_hemicache;
 pub mod peers;
 pub mod plan;
 pub mod production;
@@ -76,6 +77,10 @@ pub struct BenchCmd {
     /// says "Cycles not run: bpy missing" and goes on.
     #[arg(long)]
     pub cycles_python: Option<PathBuf>,
+    /// Mitsuba's spp for the same-run curves (default 4,16,64; 1,4 with --quick). Its curve must
+    /// go as low as the targets you read off it: 256 or 1024 for relMSE 0.001.
+    #[arg(long, value_delimiter = ',')]
+    pub mitsuba_spp: Option<Vec<u32>>,
     /// Only the speed/accuracy curves and their peers, each timed once: no paper comparison,
     /// sweeps, traversal or production stages (the short same-run comparison of docs/DENOISE.md).
     #[arg(long)]

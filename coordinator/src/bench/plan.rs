@@ -104,6 +104,17 @@ impl Plan {
                 let spp = if spp == dspp { None } else { Some(spp) };
                 add("curve", scene, "hemicache default".into(), small(RenderSettings { spp, ..hemi(res) }), tile);
             }
+            // Progressive passes of the default (each its own seed and shifted tile grid): the
+            // hemicache's curve below one pass's error, down to issue 10's relMSE 0.001.
+            for &passes in if quick { &[2u32][..] } else { &[2, 4, 8, 16][..] } {
+                add(
+                    "curve",
+                    scene,
+                    crate::bench::goals_hemicache::PASSES.into(),
+                    small(RenderSettings { passes: Some(passes), ..hemi(res) }),
+                    tile,
+                );
+            }
             // Both methods denoised by OIDN (the time includes the denoise), against Cycles + OIDN.
             for &spp in if quick { &[1u32][..] } else { &[1, 4, 16][..] } {
                 add("curve", scene, "path + OIDN".into(), RenderSettings { denoise: true, ..path(res, spp, 64) }, tile);
@@ -189,7 +200,7 @@ impl Plan {
             quick,
             runs,
             curve_scenes,
-            mitsuba_spp: if quick { vec![1, 4] } else { vec![4, 16, 64] },
+            mitsuba_spp: cmd.mitsuba_spp.clone().unwrap_or_else(|| if quick { vec![1, 4] } else { vec![4, 16, 64] }),
             cycles_spp: if quick { vec![1, 4] } else { vec![1, 4, 16, 64] },
             peer_threads: if cmd.threads == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { cmd.threads },
             peer_csvs,

@@ -466,6 +466,8 @@ renders (ours and Mitsuba's) are each timed twice and the faster time kept. Othe
          cells traced, relMSE and luminance are deterministic and do not.\n",
     );
 
+    s.push_str("\n## The hemicache against Mitsuba, targets 0.03 to 0.001 (issue 10)\n\n");
+    s.push_str(&super::goals_hemicache::markdown(rows, i.peers, &plan.curve_scenes));
     s.push_str("\n## Against Cycles + OIDN (issue 14)\n\n");
     s.push_str(&super::goals::markdown(rows, i.peers, &plan.curve_scenes));
 
