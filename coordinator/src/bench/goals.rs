@@ -21,18 +21,20 @@ pub const PATH: &str = "path + OIDN";
 pub const CYCLES_OIDN: &str = "cycles + oidn";
 pub const CYCLES: &str = "cycles";
 
-/// One (scene, target) row of the table.
+/// One (scene, target) row of a goal table: our curve against a peer's (this module's and
+/// [`super::goals_hemicache`]'s).
 #[derive(Clone, Debug)]
 pub struct Verdict {
     pub scene: String,
     pub target: f64,
-    pub hemicache: Read,
-    pub cycles_oidn: Read,
-    /// hemicache + OIDN's 8×8 relMSE at its time to the target, and Cycles + OIDN's at that time.
-    pub hemicache_8x8: f64,
-    pub cycles_8x8: Read,
-    /// The mean-luminance ratio of the first hemicache + OIDN run at or below the target (else
-    /// of its most expensive run).
+    /// Our time to the target, and the peer's.
+    pub ours: Read,
+    pub peer: Read,
+    /// Our 8×8 relMSE at our time to the target, and the peer's at that time.
+    pub ours_8x8: f64,
+    pub peer_8x8: Read,
+    /// The mean-luminance ratio of our cheapest run at or below the target (else of our most
+    /// expensive run).
     pub lum: f64,
     pub time_ok: bool,
     pub block_ok: bool,
@@ -42,6 +44,72 @@ pub struct Verdict {
 impl Verdict {
     pub fn met(&self) -> bool {
         self.time_ok && self.block_ok && self.lum_ok
+    }
+
+    /// The verdict cell: met, or each missed part with by how much.
+    pub fn cell(&self, time_ratio: f64, peer: &str) -> String {
+        if self.met() {
+            return "**met**".into();
+        }
+        let mut missed = Vec::new();
+        if !self.time_ok {
+            missed.push(if self.ours.extrapolated {
+                "target not reached".to_string()
+            } else {
+                format!("time {}× the goal", sig(self.ours.value / (time_ratio * self.peer.value), 2))
+            });
+        }
+        if !self.block_ok {
+            missed.push(format!("8×8 {}× {peer}'s", sig(self.ours_8x8 / self.peer_8x8.value, 2)));
+        }
+        if !self.lum_ok {
+            missed.push(format!("lum off by {:+.1}%", 100.0 * (self.lum - 1.0)));
+        }
+        format!("**not met**: {}", missed.join("; "))
+    }
+}
+
+/// What a goal asks at one target: our time ≤ `time_ratio` × the peer's, and (where
+/// `lum_checked`) the mean luminance within `lum_tolerance`.
+#[derive(Clone, Copy, Debug)]
+pub struct Rule {
+    pub time_ratio: f64,
+    pub lum_checked: bool,
+    pub lum_tolerance: f64,
+}
+
+/// Judges one (scene, target): `ours`/`ours_8x8` are our curve's (seconds, relMSE) points,
+/// `runs` our runs behind them sorted by cost, `peer`/`peer_8x8` the peer's points.
+#[allow(clippy::too_many_arguments)]
+pub fn judge(
+    scene: &str,
+    target: f64,
+    ours: &[(f64, f64)],
+    ours_8x8: &[(f64, f64)],
+    runs: &[&Row],
+    peer: &[(f64, f64)],
+    peer_8x8: &[(f64, f64)],
+    rule: Rule,
+) -> Verdict {
+    let to = time_to(ours, target);
+    let tp = time_to(peer, target);
+    // The 8×8 comparison at the time we reach the target (our most expensive run when we never do).
+    let t = if to.extrapolated { ours.iter().map(|p| p.0).fold(0.0, f64::max) } else { to.value };
+    let o8 = error_at(ours_8x8, t).value;
+    let p8 = error_at(peer_8x8, t);
+    let lum = runs.iter().find(|r| r.relmse <= target).or(runs.last()).map(|r| r.mean_lum_ratio).unwrap_or(f64::NAN);
+    Verdict {
+        scene: scene.to_string(),
+        target,
+        ours: to,
+        peer: tp,
+        ours_8x8: o8,
+        peer_8x8: p8,
+        lum,
+        // A target we never reached is missed, whatever the extrapolation says.
+        time_ok: !to.extrapolated && to.value <= rule.time_ratio * tp.value,
+        block_ok: o8 <= p8.value,
+        lum_ok: !rule.lum_checked || (lum - 1.0).abs() <= rule.lum_tolerance,
     }
 }
 
@@ -68,28 +136,9 @@ pub fn verdicts(rows: &[Row], peers: &[PeerRow], scenes: &[String]) -> Vec<Verdi
         let c8 = theirs(peers, scene, CYCLES_OIDN, |p| p.relmse_8x8);
         let mut runs: Vec<&Row> = rows.iter().filter(|r| r.stage == "curve" && &r.scene == scene && r.series() == HEMICACHE).collect();
         runs.sort_by_key(|r| r.spp);
+        let rule = Rule { time_ratio: TIME_RATIO, lum_checked: true, lum_tolerance: LUM_TOLERANCE };
         for target in TARGETS {
-            let th = time_to(&h, target);
-            let tc = time_to(&c, target);
-            // The 8×8 comparison at the time hemicache + OIDN reaches the target (its most
-            // expensive run when it never does).
-            let t = if th.extrapolated { h.iter().map(|p| p.0).fold(0.0, f64::max) } else { th.value };
-            let hemicache_8x8 = error_at(&h8, t).value;
-            let cycles_8x8 = error_at(&c8, t);
-            let lum = runs.iter().find(|r| r.relmse <= target).or(runs.last()).map(|r| r.mean_lum_ratio).unwrap_or(f64::NAN);
-            out.push(Verdict {
-                scene: scene.clone(),
-                target,
-                hemicache: th,
-                cycles_oidn: tc,
-                hemicache_8x8,
-                cycles_8x8,
-                lum,
-                // A target the hemicache never reached is missed, whatever the extrapolation says.
-                time_ok: !th.extrapolated && th.value <= TIME_RATIO * tc.value,
-                block_ok: hemicache_8x8 <= cycles_8x8.value,
-                lum_ok: (lum - 1.0).abs() <= LUM_TOLERANCE,
-            });
+            out.push(judge(scene, target, &h, &h8, &runs, &c, &c8, rule));
         }
     }
     out
@@ -120,33 +169,19 @@ pub fn markdown(rows: &[Row], peers: &[PeerRow], scenes: &[String]) -> String {
     for g in &v {
         let p = time_to(&ours(rows, &g.scene, PATH, |r| r.relmse), g.target);
         let c = time_to(&theirs(peers, &g.scene, CYCLES, |p| p.relmse), g.target);
-        let mut missed = Vec::new();
-        if !g.time_ok {
-            missed.push(if g.hemicache.extrapolated {
-                "target not reached".to_string()
-            } else {
-                format!("time {}× the goal", sig(g.hemicache.value / (TIME_RATIO * g.cycles_oidn.value), 2))
-            });
-        }
-        if !g.block_ok {
-            missed.push(format!("8×8 {}× Cycles + OIDN's", sig(g.hemicache_8x8 / g.cycles_8x8.value, 2)));
-        }
-        if !g.lum_ok {
-            missed.push(format!("lum off by {:+.1}%", 100.0 * (g.lum - 1.0)));
-        }
-        let verdict = if g.met() { "**met**".to_string() } else { format!("**not met**: {}", missed.join("; ")) };
+        let verdict = g.cell(TIME_RATIO, "Cycles + OIDN");
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} | {} | {} | {} | {} / {} | {} | {verdict} |",
             g.scene,
             g.target,
-            g.hemicache.show(3),
+            g.ours.show(3),
             p.show(3),
-            g.cycles_oidn.show(3),
+            g.peer.show(3),
             c.show(3),
-            sig(g.hemicache.value / g.cycles_oidn.value, 2),
-            sig(g.hemicache_8x8, 2),
-            g.cycles_8x8.show(2),
+            sig(g.ours.value / g.peer.value, 2),
+            sig(g.ours_8x8, 2),
+            g.peer_8x8.show(2),
             sig(g.lum, 4),
         );
     }
@@ -203,8 +238,8 @@ mod tests {
         let v = verdicts(&rows, &peers, &["room".into()]);
         assert_eq!(v.len(), 3);
         assert!(v[0].met() && v[1].met(), "{v:?}");
-        assert!((v[0].hemicache.value - 1.0).abs() < 1e-9 && (v[1].cycles_oidn.value - 8.0).abs() < 1e-9);
-        assert!(!v[2].time_ok && v[2].hemicache.extrapolated && !v[2].met(), "{v:?}");
+        assert!((v[0].ours.value - 1.0).abs() < 1e-9 && (v[1].peer.value - 8.0).abs() < 1e-9);
+        assert!(!v[2].time_ok && v[2].ours.extrapolated && !v[2].met(), "{v:?}");
         // Slower than half of Cycles + OIDN's time: missed, and the table says by how much.
         let slow = vec![row(HEMICACHE, 1, 3.0, 0.01, 0.001, 1.0), row(HEMICACHE, 2, 6.0, 0.003, 0.001, 1.0)];
         let v = verdicts(&slow, &peers, &["room".into()]);

@@ -5,8 +5,9 @@
 //! Mitsuba's there, and its mean luminance is within 1% at every target ≤ 0.01. Read off this
 //! run's curves with the report's log-log readings, as [`super::goals`] does for denoising.
 
+use super::goals::{Rule, Verdict, judge};
 use super::peers::PeerRow;
-use super::report::{Read, error_at, sig, time_to};
+use super::report::sig;
 use super::score::Row;
 use std::fmt::Write as _;
 
@@ -24,30 +25,6 @@ const LUM_FROM: f64 = 0.01;
 /// The goal's time ratio for a scene: the two hardest scenes get 0.5×.
 pub fn time_ratio(scene: &str) -> f64 {
     if scene == "thin_wall" || scene == "mirror" { 0.5 } else { 0.33 }
-}
-
-/// One (scene, target) row.
-#[derive(Clone, Debug)]
-pub struct Verdict {
-    pub scene: String,
-    pub target: f64,
-    pub hemicache: Read,
-    pub mitsuba: Read,
-    /// The hemicache's 8×8 relMSE at its time to the target, and Mitsuba's at that time.
-    pub hemicache_8x8: f64,
-    pub mitsuba_8x8: Read,
-    /// The mean-luminance ratio of the cheapest hemicache run at or below the target (else of
-    /// its most expensive run).
-    pub lum: f64,
-    pub time_ok: bool,
-    pub block_ok: bool,
-    pub lum_ok: bool,
-}
-
-impl Verdict {
-    pub fn met(&self) -> bool {
-        self.time_ok && self.block_ok && self.lum_ok
-    }
 }
 
 /// The hemicache's raw runs on a scene: one pass and progressive passes, one curve.
@@ -75,24 +52,8 @@ pub fn verdicts(rows: &[Row], peers: &[PeerRow], scenes: &[String]) -> Vec<Verdi
         let h8: Vec<(f64, f64)> = runs.iter().map(|r| (r.seconds, r.relmse_8x8)).collect();
         let m8 = mitsuba(peers, scene, |p| p.relmse_8x8);
         for target in TARGETS {
-            let th = time_to(&h, target);
-            let tm = time_to(&m, target);
-            let t = if th.extrapolated { h.iter().map(|p| p.0).fold(0.0, f64::max) } else { th.value };
-            let hemicache_8x8 = error_at(&h8, t).value;
-            let mitsuba_8x8 = error_at(&m8, t);
-            let lum = runs.iter().find(|r| r.relmse <= target).or(runs.last()).map(|r| r.mean_lum_ratio).unwrap_or(f64::NAN);
-            out.push(Verdict {
-                scene: scene.clone(),
-                target,
-                hemicache: th,
-                mitsuba: tm,
-                hemicache_8x8,
-                mitsuba_8x8,
-                lum,
-                time_ok: !th.extrapolated && th.value <= time_ratio(scene) * tm.value,
-                block_ok: hemicache_8x8 <= mitsuba_8x8.value,
-                lum_ok: target > LUM_FROM || (lum - 1.0).abs() <= LUM_TOLERANCE,
-            });
+            let rule = Rule { time_ratio: time_ratio(scene), lum_checked: target <= LUM_FROM, lum_tolerance: LUM_TOLERANCE };
+            out.push(judge(scene, target, &h, &h8, &runs, &m, &m8, rule));
         }
     }
     out
@@ -115,31 +76,17 @@ pub fn markdown(rows: &[Row], peers: &[PeerRow], scenes: &[String]) -> String {
     s.push_str("| scene | target | hemicache | Mitsuba | hemicache / Mitsuba | 8×8 relMSE hemicache / Mitsuba | lum ratio | verdict |\n");
     s.push_str("|---|---:|---:|---:|---:|---:|---:|---|\n");
     for g in &v {
-        let mut missed = Vec::new();
-        if !g.time_ok {
-            missed.push(if g.hemicache.extrapolated {
-                "target not reached".to_string()
-            } else {
-                format!("time {}× the goal", sig(g.hemicache.value / (time_ratio(&g.scene) * g.mitsuba.value), 2))
-            });
-        }
-        if !g.block_ok {
-            missed.push(format!("8×8 {}× Mitsuba's", sig(g.hemicache_8x8 / g.mitsuba_8x8.value, 2)));
-        }
-        if !g.lum_ok {
-            missed.push(format!("lum off by {:+.1}%", 100.0 * (g.lum - 1.0)));
-        }
-        let verdict = if g.met() { "**met**".to_string() } else { format!("**not met**: {}", missed.join("; ")) };
+        let verdict = g.cell(time_ratio(&g.scene), "Mitsuba");
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} | {} | {} / {} | {} | {verdict} |",
             g.scene,
             g.target,
-            g.hemicache.show(3),
-            g.mitsuba.show(3),
-            sig(g.hemicache.value / g.mitsuba.value, 2),
-            sig(g.hemicache_8x8, 2),
-            g.mitsuba_8x8.show(2),
+            g.ours.show(3),
+            g.peer.show(3),
+            sig(g.ours.value / g.peer.value, 2),
+            sig(g.ours_8x8, 2),
+            g.peer_8x8.show(2),
             sig(g.lum, 4),
         );
     }
@@ -194,12 +141,12 @@ mod tests {
         let v = verdicts(&rows, &peers, &["room".into()]);
         assert_eq!(v.iter().map(|g| g.target).collect::<Vec<_>>(), TARGETS);
         // 0.03: reached by the cheapest run (≤ 1 s) against Mitsuba's 1 s: not in 0.33×.
-        assert!(v[0].hemicache.at_most && !v[0].time_ok);
+        assert!(v[0].ours.at_most && !v[0].time_ok);
         // 0.01 at 1 s against 3 s: 1 s > 0.33 × 3 s, missed by a hair.
         assert!(!v[1].time_ok);
         // 0.003 at 4 s against 10 s: 0.4× — missed; and its luminance (1.02) is off by 2%.
         assert!(!v[2].time_ok && !v[2].lum_ok && v[2].block_ok, "{:?}", v[2]);
-        assert!(v[3].hemicache.extrapolated && !v[3].met());
+        assert!(v[3].ours.extrapolated && !v[3].met());
         let md = markdown(&rows, &peers, &["room".into()]);
         assert!(md.contains("lum off by +2.0%") && md.contains("target not reached"), "{md}");
         // A fast hemicache meets it; without Mitsuba nothing is judged.
