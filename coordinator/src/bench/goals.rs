@@ -185,16 +185,21 @@ pub fn markdown(rows: &[Row], peers: &[PeerRow], scenes: &[String]) -> String {
             sig(g.lum, 4),
         );
     }
-    let met = v.iter().filter(|g| g.met()).count();
-    let _ = writeln!(s, "\n{met} of {} (scene, target) pairs met.", v.len());
+    s.push_str(&tally(&v));
     s
 }
 
+/// The line under a goal table: how many (scene, target) pairs met every part.
+pub fn tally(v: &[Verdict]) -> String {
+    format!("\n{} of {} (scene, target) pairs met.\n", v.iter().filter(|g| g.met()).count(), v.len())
+}
+
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
 
-    fn row(series: &str, spp: u32, seconds: f64, relmse: f64, relmse_8x8: f64, lum: f64) -> Row {
+    /// A curve run of `series` on room (also for goals_hemicache's tests).
+    pub(in crate::bench) fn row(series: &str, spp: u32, seconds: f64, relmse: f64, relmse_8x8: f64, lum: f64) -> Row {
         let method = if series.starts_with("path") { "path" } else { "hemicache" };
         Row {
             stage: "curve".into(),
@@ -210,7 +215,8 @@ mod tests {
         }
     }
 
-    fn peer(renderer: &str, spp: u32, seconds: f64, relmse: f64, relmse_8x8: f64) -> PeerRow {
+    /// A same-run peer point on room.
+    pub(in crate::bench) fn peer(renderer: &str, spp: u32, seconds: f64, relmse: f64, relmse_8x8: f64) -> PeerRow {
         PeerRow {
             renderer: renderer.into(),
             variant: String::new(),

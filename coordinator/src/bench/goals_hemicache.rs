@@ -5,7 +5,7 @@
 //! Mitsuba's there, and its mean luminance is within 1% at every target ≤ 0.01. Read off this
 //! run's curves with the report's log-log readings, as [`super::goals`] does for denoising.
 
-use super::goals::{Rule, Verdict, judge};
+use super::goals::{Rule, Verdict, judge, tally};
 use super::peers::PeerRow;
 use super::report::sig;
 use super::score::Row;
@@ -90,8 +90,7 @@ pub fn markdown(rows: &[Row], peers: &[PeerRow], scenes: &[String]) -> String {
             sig(g.lum, 4),
         );
     }
-    let met = v.iter().filter(|g| g.met()).count();
-    let _ = writeln!(s, "\n{met} of {} (scene, target) pairs met.", v.len());
+    s.push_str(&tally(&v));
     s
 }
 
@@ -100,36 +99,11 @@ mod tests {
     use super::*;
 
     fn row(series: &str, seconds: f64, relmse: f64, relmse_8x8: f64, lum: f64) -> Row {
-        Row {
-            stage: "curve".into(),
-            scene: "room".into(),
-            method: "hemicache".into(),
-            setting: series.into(),
-            spp: 8,
-            seconds,
-            relmse,
-            relmse_8x8,
-            mean_lum_ratio: lum,
-            ..Default::default()
-        }
+        super::super::goals::tests::row(series, 8, seconds, relmse, relmse_8x8, lum)
     }
 
     fn peer(seconds: f64, relmse: f64, relmse_8x8: f64) -> PeerRow {
-        PeerRow {
-            renderer: MITSUBA.into(),
-            variant: String::new(),
-            scene: "room".into(),
-            width: 256,
-            height: 256,
-            spp: 16,
-            seconds,
-            rmse: 0.0,
-            relmse,
-            flip: 0.0,
-            mean_lum_ratio: 1.0,
-            relmse_8x8,
-            source: "same-run".into(),
-        }
+        super::super::goals::tests::peer(MITSUBA, 16, seconds, relmse, relmse_8x8)
     }
 
     #[test]
