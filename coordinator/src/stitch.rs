@@ -6,7 +6,7 @@
 use crate::store::check_tile;
 use hemifarm_render::Rect;
 use hemifarm_render::film::{Film, FilmError};
-use hemifarm_render::passes::PassAccumulator;
+use hemifarm_render::passes::{BIAS_CHANNELS, PassAccumulator};
 use hemifarm_render::settings::{Method, RenderSettings};
 use hemifarm_render::tile::channel_names;
 use hemifarm_render::wire::decode_film;
@@ -98,7 +98,7 @@ pub fn assemble_frame(input: &StitchInput, frame: &FrameInput) -> Result<(Film, 
     })?;
     Ok(match acc {
         Some(acc) => (acc.film(), acc.estimated_relmse()),
-        None => (film, None),
+        None => (film.without(&BIAS_CHANNELS), None),
     })
 }
 

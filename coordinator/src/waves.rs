@@ -17,7 +17,7 @@ use crate::job::WaveRecord;
 use crate::stitch::{StitchError, StitchTile, read_tiles};
 use crate::store::Store;
 use hemifarm_render::Rect;
-use hemifarm_render::passes::{PassAccumulator, PassRule, plan_pass_tiles};
+use hemifarm_render::passes::{BIAS_CHANNELS, PassAccumulator, PassRule, plan_pass_tiles};
 use hemifarm_render::settings::Method;
 use std::path::PathBuf;
 
@@ -62,8 +62,8 @@ pub struct Decided {
     pub wave: Option<WaveRecord>,
 }
 
-/// The channels the rule looks at.
-const RGB: [&str; 3] = ["R", "G", "B"];
+/// The channels the rule looks at: the mean and its variance, and the bias probes' term.
+const RULE_CHANNELS: [&str; 7] = ["R", "G", "B", BIAS_CHANNELS[0], BIAS_CHANNELS[1], BIAS_CHANNELS[2], BIAS_CHANNELS[3]];
 
 /// Feeds each frame's new tiles into its accumulator and applies the rule, `now` being the
 /// Unix time of the decision. New waves are numbered from `plan_len`, in the frames' order.
@@ -73,7 +73,7 @@ pub fn decide(input: WaveInput, now: f64) -> Result<Vec<Decided>, StitchError> {
     let mut start = input.plan_len;
     let mut out = Vec::with_capacity(input.frames.len());
     for f in input.frames {
-        let mut acc = f.acc.unwrap_or_else(|| PassAccumulator::new(full, &RGB));
+        let mut acc = f.acc.unwrap_or_else(|| PassAccumulator::new(full, &RULE_CHANNELS));
         read_tiles(&input.tiles_path, input.method, &f.tiles, |tile| acc.add(&tile))?;
         let wave = input.rule.next_pass(&acc, input.width, input.height, input.tile, f.passes, elapsed).map(|selected| {
             let grid = plan_pass_tiles(input.width, input.height, input.tile, f.passes).len();

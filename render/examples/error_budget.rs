@@ -8,8 +8,12 @@
 //! SCENES is comma-separated (room,hall,...), SEEDS the number of independent seeds, and each
 //! VARIANT a comma-separated list of key=value over the defaults of `--method hemicache` at
 //! 256×256: method=path|hemicache, spp, shadow (shadow rays), cellpaths, cap (cache capacity),
-//! tile, cz, cphi, interleave, refresh, refine (refine_every), strat=0|1 (stratify_interleave), guard=none|visibility, pass (a pass index instead of
-//! seeds: the seeds then become passes 0..SEEDS of seed 0). `default` is the defaults.
+//! tile, cz, cphi, interleave, refresh, refine (refine_every), strat=0|1 (stratify_interleave),
+//! guard=none|plane|visibility|occlusion, supercell, share=0|1 (shared hemispheres), pass (a pass
+//! index instead of seeds: the seeds then become passes 0..SEEDS of seed 0). `default` is the
+//! defaults. The last column, `var_of_mean`, is the variance of the seeds' mean from their
+//! scatter, normalised like relMSE: `relmse_of_mean` minus it minus the reference's own noise
+//! (`tests/ref/meta.json`, halves_relmse / 4) is the method's squared bias.
 
 use hemifarm_render::film::Film;
 use hemifarm_render::image_metrics::{box_downsample, compare};
@@ -27,7 +31,7 @@ fn main() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
     let seeds: u32 = args[1].parse().expect("SEEDS must be a number");
     println!(
-        "scene,variant,seconds_per_render,cpu_seconds_per_render,rays_per_px,points_per_px,relmse_mean_of_renders,relmse8_mean_of_renders,lum_ratio_min,lum_ratio_max,relmse_of_mean,relmse8_of_mean"
+        "scene,variant,seconds_per_render,cpu_seconds_per_render,rays_per_px,points_per_px,relmse_mean_of_renders,relmse8_mean_of_renders,lum_ratio_min,lum_ratio_max,relmse_of_mean,relmse8_of_mean,var_of_mean"
     );
     for name in args[0].split(',') {
         let scene = Scene::load(&root.join(format!("tests/scenes/{name}.gltf")), &LoadOptions::default()).expect("scene");
@@ -36,6 +40,7 @@ fn main() {
         for variant in &args[2..] {
             let (settings, tile, by_pass) = parse(variant);
             let mut sum: Option<Film> = None;
+            let mut sum_sq: Vec<Vec<f64>> = vec![Vec::new(); 3];
             let (mut cpu, mut rays, mut points) = (0.0, 0.0, 0.0);
             let (mut secs, mut rel, mut rel8, mut lmin, mut lmax) = (0.0, 0.0, 0.0, f64::MAX, f64::MIN);
             for k in 0..seeds {
@@ -60,6 +65,15 @@ fn main() {
                 lmin = lmin.min(m.mean_lum_ratio);
                 lmax = lmax.max(m.mean_lum_ratio);
                 let rgb = box_downsample(&frame.film, 1);
+                for c in 0..3 {
+                    let d = &rgb.channels[c].data;
+                    if sum_sq[c].is_empty() {
+                        sum_sq[c] = vec![0.0; d.len()];
+                    }
+                    for (a, b) in sum_sq[c].iter_mut().zip(d) {
+                        *a += (*b as f64) * (*b as f64);
+                    }
+                }
                 match &mut sum {
                     None => sum = Some(rgb),
                     Some(acc) => {
@@ -76,10 +90,23 @@ fn main() {
                 c.data.iter_mut().for_each(|v| *v /= seeds as f32);
             }
             let mm = compare(&mean, &reference).unwrap();
+            // The variance of the mean, normalised as relMSE is, from the seeds' scatter: what
+            // relmse_of_mean would be without bias (and without the reference's own noise).
+            let n_seeds = seeds as f64;
+            let mut var_norm = 0.0;
+            for c in 0..3 {
+                for (i, m) in mean.channels[c].data.iter().enumerate() {
+                    let m = *m as f64;
+                    let var = ((sum_sq[c][i] / n_seeds - m * m) * n_seeds / (n_seeds - 1.0).max(1.0)).max(0.0);
+                    let r = reference.channels[c].data[i] as f64;
+                    var_norm += var / n_seeds / (r * r + 0.01);
+                }
+            }
+            let var_norm = var_norm / (3 * mean.channels[0].data.len()) as f64;
             let mm8 = compare(&box_downsample(&mean, 8), &ref8).unwrap();
             let n = seeds as f64;
             println!(
-                "{name},{variant},{:.3},{:.3},{:.1},{:.0},{:.5},{:.6},{lmin:.4},{lmax:.4},{:.5},{:.6}",
+                "{name},{variant},{:.3},{:.3},{:.1},{:.0},{:.5},{:.6},{lmin:.4},{lmax:.4},{:.5},{:.6},{var_norm:.6}",
                 secs / n,
                 cpu / n,
                 rays / n,
@@ -113,7 +140,16 @@ fn parse(variant: &str) -> (RenderSettings, u32, bool) {
             "refresh" => s.refresh = v.parse().unwrap(),
             "refine" => s.refine_every = n(),
             "strat" => s.stratify_interleave = v == "1",
-            "guard" => s.reuse_guard = if v == "none" { ReuseGuard::None } else { ReuseGuard::Visibility },
+            "guard" => {
+                s.reuse_guard = match v {
+                    "none" => ReuseGuard::None,
+                    "plane" => ReuseGuard::Plane,
+                    "occlusion" => ReuseGuard::Occlusion,
+                    _ => ReuseGuard::Visibility,
+                }
+            }
+            "supercell" => s.supercell = n(),
+            "share" => s.share_hemispheres = v == "1",
             "pass" => by_pass = v == "1",
             _ => panic!("unknown key {k}"),
         }

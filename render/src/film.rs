@@ -46,6 +46,12 @@ impl Film {
 
     /// Writes pixel (x, y) (frame coordinates) of channel `c`.
     #[inline]
+    /// The film without the channels named in `names`.
+    pub fn without(mut self, names: &[&str]) -> Film {
+        self.channels.retain(|c| !names.contains(&c.name.as_str()));
+        self
+    }
+
     pub fn set(&mut self, c: usize, x: u32, y: u32, v: f32) {
         let i = ((y - self.rect.y) * self.rect.w + (x - self.rect.x)) as usize;
         self.channels[c].data[i] = v;

@@ -17,8 +17,16 @@
 //! average, but subtracting it lets a pixel whose few passes disagree wildly (one hits a
 //! small emitter, one misses) divide by almost nothing (measured: 5× over the truth on the
 //! Cornell box's light edge at 2 passes). Uncorrected, each term is below 1, since for
-//! non-negative radiance var_of_mean ≤ mean². The estimate sees variance only: a biased method's
-//! bias is invisible to it.
+//! non-negative radiance var_of_mean ≤ mean².
+//!
+//! Variance alone cannot see a biased method's bias, which does not fall with passes: the
+//! hemicache's reuse leaves one (docs/HEMICACHE.md "What the estimate does not see"). So its
+//! films carry *bias probes* ([`BIAS_CHANNELS`]): at a fixed sparse set of pixels each pass
+//! also shades the pixel without the cache (unbiased) and stores the difference D. The mean
+//! of D over passes estimates the pixel's bias b, and D̄² − s²_D/n is an unbiased estimate of
+//! b²; averaged over the probes and normalised like the variance, it is the bias term
+//!
+//!   estimated relMSE = variance term + max(0, mean over probes of (D̄² − s²_D/n) / (mean² + 0.01))
 
 use crate::film::Film;
 use crate::integrator::TileOutput;
@@ -28,6 +36,10 @@ use crate::scene::Scene;
 use crate::settings::RenderSettings;
 use crate::settings::limits::MAX_PASSES;
 use crate::tile::render_tile;
+
+/// The bias-probe channels of a film (the hemicache's; a film without them has no bias term):
+/// D = cached − cache-free value per colour at probe pixels, and 1 there (0 elsewhere).
+pub const BIAS_CHANNELS: [&str; 4] = ["bias.R", "bias.G", "bias.B", "bias_probe"];
 
 /// The seed of pass `pass`: the settings' seed for pass 0, a hash of (seed, pass) after it.
 pub fn pass_seed(seed: u64, pass: u32) -> u64 {
@@ -88,27 +100,43 @@ pub struct PassAccumulator {
     names: Vec<String>,
     /// Passes that covered each pixel.
     count: Vec<u32>,
-    /// Running mean of every channel, and Σ (x − mean)² of R, G, B (Welford).
+    /// Running mean of every channel, and Σ (x − mean)² (Welford) of R, G, B and, when the
+    /// films carry bias probes, of the probes' differences.
     mean: Vec<Vec<f64>>,
-    m2: [Vec<f64>; 3],
+    m2: Vec<Vec<f64>>,
+    /// Indices of [`BIAS_CHANNELS`] in `names`, when present.
+    bias: Option<[usize; 4]>,
 }
 
 impl PassAccumulator {
     pub fn new(rect: Rect, names: &[&str]) -> Self {
         let n = rect.area();
+        let bias = BIAS_CHANNELS.map(|b| names.iter().position(|n| *n == b));
+        let bias = bias.iter().all(Option::is_some).then(|| bias.map(Option::unwrap));
+        let tracked = if bias.is_some() { 6 } else { 3 };
         PassAccumulator {
             rect,
             names: names.iter().map(|s| s.to_string()).collect(),
             count: vec![0; n],
             mean: vec![vec![0.0; n]; names.len()],
-            m2: [vec![0.0; n], vec![0.0; n], vec![0.0; n]],
+            m2: vec![vec![0.0; n]; tracked],
+            bias,
         }
+    }
+
+    /// Which Welford slot channel `c` has (R, G, B: 0..3; the probes' differences: 3..6).
+    fn m2_slot(&self, c: usize) -> Option<usize> {
+        if c < 3 {
+            return Some(c);
+        }
+        self.bias.and_then(|b| b[..3].iter().position(|&i| i == c)).map(|k| 3 + k)
     }
 
     /// Adds one pass's film of a tile (any rectangle inside the frame; channels by name).
     pub fn add(&mut self, tile: &Film) {
         let r = self.rect.intersect(&tile.rect);
         let src: Vec<Option<&[f32]>> = self.names.iter().map(|n| tile.channel(n)).collect();
+        let slots: Vec<Option<usize>> = (0..self.names.len()).map(|c| self.m2_slot(c)).collect();
         for y in r.y..r.y + r.h {
             for x in r.x..r.x + r.w {
                 let i = ((y - self.rect.y) * self.rect.w + (x - self.rect.x)) as usize;
@@ -121,8 +149,8 @@ impl PassAccumulator {
                     let v = if v.is_finite() { v } else { 0.0 };
                     let d = v - self.mean[c][i];
                     self.mean[c][i] += d / n;
-                    if c < 3 {
-                        self.m2[c][i] += d * (v - self.mean[c][i]);
+                    if let Some(k) = slots[c] {
+                        self.m2[k][i] += d * (v - self.mean[c][i]);
                     }
                 }
             }
@@ -160,8 +188,33 @@ impl PassAccumulator {
         v / (m * m + 0.01)
     }
 
-    /// Estimated relMSE of the mean over the pixels of `r` (None if a pixel has < 2 passes).
-    pub fn estimated_relmse_in(&self, r: Rect) -> Option<f64> {
+    /// The bias term of the estimated relMSE (see the module doc): None without probes or
+    /// before every probe has two passes, else ≥ 0.
+    pub fn estimated_bias(&self) -> Option<f64> {
+        let b = self.bias?;
+        let (mut sum, mut terms) = (0.0, 0usize);
+        for i in 0..self.rect.area() {
+            if self.mean[b[3]][i] <= 0.0 {
+                continue;
+            }
+            let n = self.count[i] as f64;
+            if n < 2.0 {
+                return None;
+            }
+            for c in 0..3 {
+                let d = self.mean[b[c]][i];
+                let var_of_mean = self.m2[3 + c][i] / (n - 1.0) / n;
+                let m = self.mean[c][i];
+                sum += (d * d - var_of_mean) / (m * m + 0.01);
+                terms += 1;
+            }
+        }
+        (terms > 0).then(|| (sum / terms as f64).max(0.0))
+    }
+
+    /// Estimated relMSE of the mean's variance over the pixels of `r` (None if a pixel has
+    /// < 2 passes); the frame's bias term is [`Self::estimated_bias`].
+    pub fn estimated_variance_in(&self, r: Rect) -> Option<f64> {
         let r = self.rect.intersect(&r);
         if r.area() == 0 || self.min_count(r) < 2 {
             return None;
@@ -176,20 +229,23 @@ impl PassAccumulator {
         Some(sum / (3 * r.area()) as f64)
     }
 
-    /// Estimated relMSE of the mean over the whole frame.
+    /// Estimated relMSE of the mean over the whole frame: variance plus, with probes, bias.
     pub fn estimated_relmse(&self) -> Option<f64> {
-        self.estimated_relmse_in(self.rect)
+        let v = self.estimated_variance_in(self.rect)?;
+        Some(v + self.estimated_bias().unwrap_or(0.0))
     }
 
-    /// The mean as a film: the passes' channels, then `variance` (the variance of the mean,
-    /// averaged over R, G, B) and `passes` (passes that covered the pixel).
+    /// The mean as a film: the passes' channels but the bias probes (they are in
+    /// [`Self::estimated_bias`]), then `variance` (the variance of the mean, averaged over R,
+    /// G, B) and `passes` (passes that covered the pixel).
     pub fn film(&self) -> Film {
-        let mut names: Vec<&str> = self.names.iter().map(|s| s.as_str()).collect();
+        let kept: Vec<usize> = (0..self.names.len()).filter(|c| !BIAS_CHANNELS.contains(&self.names[*c].as_str())).collect();
+        let mut names: Vec<&str> = kept.iter().map(|&c| self.names[c].as_str()).collect();
         names.extend(["variance", "passes"]);
         let mut f = Film::new(self.rect, &names);
-        let k = self.names.len();
-        for (c, m) in self.mean.iter().enumerate() {
-            f.channels[c].data = m.iter().map(|&v| v as f32).collect();
+        let k = kept.len();
+        for (j, &c) in kept.iter().enumerate() {
+            f.channels[j].data = self.mean[c].iter().map(|&v| v as f32).collect();
         }
         f.channels[k].data = (0..self.rect.area()).map(|i| ((0..3).map(|c| self.var_of_mean(c, i)).sum::<f64>() / 3.0) as f32).collect();
         f.channels[k + 1].data = self.count.iter().map(|&n| n as f32).collect();
@@ -206,9 +262,12 @@ pub const ADAPTIVE_MIN_PASSES: u32 = 4;
 /// a farm render stops where a local one does and renders the same tiles in every pass.
 ///
 /// - `passes` N alone: passes 0..N, every tile.
-/// - `target_error` E: passes until the estimated relMSE of the mean is ≤ E (at most `passes`
-///   if given, else [`MAX_PASSES`]); with `adaptive`, passes from [`ADAPTIVE_MIN_PASSES`] on
-///   render only the tiles whose own estimate is above E, and the frame stops when none is.
+/// - `target_error` E: passes until the estimated relMSE of the mean (variance + bias) is ≤ E
+///   (at most `passes` if given, else [`MAX_PASSES`]); with `adaptive`, passes from
+///   [`ADAPTIVE_MIN_PASSES`] on render only the tiles whose own variance is above E minus the
+///   bias term, and the frame stops when none is. From [`ADAPTIVE_MIN_PASSES`] on, a bias term
+///   ≥ E also stops it: passes do not reduce bias, so E is out of reach
+///   ([`PassRule::bias_floor_reached`]).
 /// - `time_limit` S: no pass starts once S seconds have passed since the first one started (at
 ///   most `passes` if given, else [`MAX_PASSES`]). The only input that is not deterministic.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -262,20 +321,30 @@ impl PassRule {
                 return None;
             }
             if let (Some(target), Some(est)) = (self.target_error, acc.estimated_relmse()) {
-                if est <= target {
+                if est <= target || self.bias_floor_reached(acc, pass) {
                     return None;
                 }
             }
         }
         let grid = plan_pass_tiles(width, height, tile, pass);
-        let select = self.target_error.filter(|_| self.adaptive && pass >= ADAPTIVE_MIN_PASSES);
+        let bias = acc.estimated_bias().unwrap_or(0.0);
+        let select = self.target_error.filter(|_| self.adaptive && pass >= ADAPTIVE_MIN_PASSES).map(|t| t - bias);
         let tiles: Vec<(u32, Rect)> = grid
             .into_iter()
             .enumerate()
             .map(|(i, r)| (i as u32, r))
-            .filter(|&(_, r)| select.is_none_or(|target| acc.estimated_relmse_in(r).is_none_or(|e| e > target)))
+            .filter(|&(_, r)| select.is_none_or(|target| acc.estimated_variance_in(r).is_none_or(|e| e > target)))
             .collect();
         (!tiles.is_empty()).then_some(tiles)
+    }
+
+    /// Whether `target_error` is out of reach because the bias term alone is at or above it,
+    /// after `passes` passes (trusted from [`ADAPTIVE_MIN_PASSES`] on, as the tiles' estimates).
+    pub fn bias_floor_reached(&self, acc: &PassAccumulator, passes: u32) -> bool {
+        match (self.target_error, acc.estimated_bias()) {
+            (Some(target), Some(bias)) => passes >= ADAPTIVE_MIN_PASSES && bias >= target,
+            _ => false,
+        }
     }
 }
 
@@ -327,5 +396,51 @@ mod tests {
         let v = s2 / 4.0;
         let expected = (v / (16.0 + 0.01)) / 2.0;
         assert!((acc.estimated_relmse().unwrap() - expected).abs() < 1e-12);
+    }
+
+    /// The bias term: D̄² − s²_D/n per probe pixel and colour, normalised by mean² + 0.01,
+    /// averaged over the probes only, and clamped at zero; it is added to the variance term,
+    /// the film leaves the probes out, and a target the bias alone exceeds stops the passes.
+    #[test]
+    fn bias_term_matches_the_textbook_formula_and_stops_an_unreachable_target() {
+        let rect = Rect { x: 0, y: 0, w: 2, h: 1 };
+        let names: Vec<&str> = ["R", "G", "B"].into_iter().chain(BIAS_CHANNELS).collect();
+        let mut acc = PassAccumulator::new(rect, &names);
+        let d = [0.1f32, 0.3, 0.2, 0.2];
+        for &dv in &d {
+            let mut f = Film::new(rect, &names);
+            for c in 0..3 {
+                f.channels[c].data = vec![1.0, 1.0];
+                f.channels[3 + c].data = vec![dv, 0.0];
+            }
+            f.channels[6].data = vec![1.0, 0.0];
+            acc.add(&f);
+        }
+        let mean = 0.2f64;
+        let s2 = d.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / 3.0;
+        let expected = (mean * mean - s2 / 4.0) / (1.0 + 0.01);
+        assert!((acc.estimated_bias().unwrap() - expected).abs() < 1e-6, "{:?} vs {expected}", acc.estimated_bias());
+        assert_eq!(acc.estimated_relmse(), Some(0.0 + acc.estimated_bias().unwrap()), "no variance here: R, G, B are constant");
+        let film = acc.film();
+        assert!(BIAS_CHANNELS.iter().all(|b| film.channel(b).is_none()), "the mean film leaves the probes out");
+        let rule = PassRule { max_passes: 100, target_error: Some(expected * 0.5), adaptive: true, time_limit: None };
+        assert!(rule.bias_floor_reached(&acc, 4));
+        assert!(rule.next_pass(&acc, 2, 1, 16, 4, 0.0).is_none(), "a target below the bias is out of reach");
+        assert!(!rule.bias_floor_reached(&acc, 3), "not trusted before ADAPTIVE_MIN_PASSES");
+        let reachable = PassRule { target_error: Some(expected * 2.0), ..rule };
+        assert!(reachable.next_pass(&acc, 2, 1, 16, 4, 0.0).is_none(), "the estimate is below this target: done");
+    }
+
+    #[test]
+    fn settings_and_rule_agree_on_progressive() {
+        for s in [
+            RenderSettings::default(),
+            RenderSettings { passes: Some(1), ..Default::default() },
+            RenderSettings { passes: Some(2), ..Default::default() },
+            RenderSettings { passes: Some(1), target_error: Some(0.1), ..Default::default() },
+            RenderSettings { time_limit: Some(1.0), ..Default::default() },
+        ] {
+            assert_eq!(s.progressive(), PassRule::new(&s).progressive(), "{s:?}");
+        }
     }
 }

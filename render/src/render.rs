@@ -4,7 +4,7 @@
 
 use crate::film::Film;
 use crate::integrator::TileOutput;
-use crate::passes::{PassAccumulator, PassRule, plan_pass_tiles, render_tile_pass};
+use crate::passes::{BIAS_CHANNELS, PassAccumulator, PassRule, plan_pass_tiles, render_tile_pass};
 use crate::rect::Rect;
 use crate::scene::Scene;
 use crate::settings::RenderSettings;
@@ -36,8 +36,10 @@ pub struct Frame {
     pub seconds: f64,
     /// Passes rendered (the most any pixel got, with adaptive passes).
     pub passes: u32,
-    /// Estimated relMSE of the mean over the passes (None for a single pass).
+    /// Estimated relMSE of the mean over the passes (None for a single pass), bias included.
     pub estimated_relmse: Option<f64>,
+    /// Its bias term (None without bias probes: a single pass, the path tracer).
+    pub estimated_bias: Option<f64>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -67,7 +69,9 @@ pub fn render_frame(
     let rule = PassRule::new(settings);
     if !rule.progressive() {
         let (film, stats) = render_pass_tiles(scene, settings, opts, 0, progress)?;
-        return Ok(Frame { film, stats, seconds: start.elapsed().as_secs_f64(), passes: 1, estimated_relmse: None });
+        // One pass has no bias term (and takes no probes): its film is what it always was.
+        let film = film.without(&BIAS_CHANNELS);
+        return Ok(Frame { film, stats, seconds: start.elapsed().as_secs_f64(), passes: 1, estimated_relmse: None, estimated_bias: None });
     }
     let (width, height) = settings.resolve_size(scene);
     let mut acc = PassAccumulator::new(Rect { x: 0, y: 0, w: width, h: height }, &channel_names(settings.method));
@@ -85,7 +89,14 @@ pub fn render_frame(
         }
         pass += 1;
     }
-    Ok(Frame { film: acc.film(), stats, seconds: start.elapsed().as_secs_f64(), passes: pass, estimated_relmse: acc.estimated_relmse() })
+    Ok(Frame {
+        film: acc.film(),
+        stats,
+        seconds: start.elapsed().as_secs_f64(),
+        passes: pass,
+        estimated_relmse: acc.estimated_relmse(),
+        estimated_bias: acc.estimated_bias(),
+    })
 }
 
 /// Every tile of pass `pass`'s grid, in the order given by `opts`.
@@ -131,7 +142,7 @@ pub fn render_pass(
     settings.validate().map_err(RenderError::Settings)?;
     let start = Instant::now();
     let (film, stats) = render_pass_tiles(scene, settings, opts, pass, progress)?;
-    Ok(Frame { film, stats, seconds: start.elapsed().as_secs_f64(), passes: 1, estimated_relmse: None })
+    Ok(Frame { film, stats, seconds: start.elapsed().as_secs_f64(), passes: 1, estimated_relmse: None, estimated_bias: None })
 }
 
 fn render_pass_tiles(

@@ -195,6 +195,12 @@ pub struct RenderSettings {
     /// the independent caches of before).
     #[cfg_attr(feature = "cli", arg(long, default_value_t = DEFAULT_SETTINGS.stratify_interleave, action = clap::ArgAction::Set))]
     pub stratify_interleave: bool,
+    /// Hemicache with passes: about this many pixels of the frame are also shaded without the
+    /// cache (every super-cell traced, an unbiased estimate), and the passes' mean difference
+    /// there estimates the cache's bias, which `estimated_relmse` then includes (0: none, and
+    /// the estimate sees variance only). Costs about 4 pixels' work per probe and pass.
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = DEFAULT_SETTINGS.bias_probes))]
+    pub bias_probes: u32,
 
     // --- progressive passes (frame level; a tile is rendered for one pass at a time) --------
     /// Independent passes (own seed, own tile-grid offset) averaged into the image (default 1;
@@ -266,6 +272,7 @@ pub const DEFAULT_SETTINGS: RenderSettings = RenderSettings {
     refresh: 0.0,
     refine_every: 0,
     stratify_interleave: true,
+    bias_probes: 1024,
     passes: None,
     target_error: None,
     time_limit: None,
@@ -312,10 +319,19 @@ pub mod limits {
     pub const MAX_INTERLEAVE: u32 = 16;
     pub const MAX_REFINE_EVERY: u32 = 1 << 20;
     pub const MAX_PASSES: u32 = 65_536;
+    /// A probe per pixel of the largest frame is the most there can be.
+    pub const MAX_BIAS_PROBES: u32 = MAX_DIMENSION * MAX_DIMENSION;
 }
 use limits::*;
 
 impl RenderSettings {
+    /// Whether the frame is a mean of passes (more than one pass, or passes decided as they
+    /// go) rather than one pass: `crate::passes::PassRule` and the tile renderer's bias probes
+    /// both ask this.
+    pub fn progressive(&self) -> bool {
+        self.passes.unwrap_or(1) > 1 || self.target_error.is_some() || self.time_limit.is_some()
+    }
+
     pub fn spp(&self) -> u32 {
         self.spp.unwrap_or(match self.method {
             Method::Path => 64,
@@ -389,6 +405,9 @@ impl RenderSettings {
         }
         if self.interleave == 0 || self.interleave > MAX_INTERLEAVE {
             return Err(format!("interleave {} must be within 1..={MAX_INTERLEAVE}", self.interleave));
+        }
+        if self.bias_probes > MAX_BIAS_PROBES {
+            return Err(format!("bias_probes {} must be within 0..={MAX_BIAS_PROBES}", self.bias_probes));
         }
         if self.refine_every > MAX_REFINE_EVERY {
             return Err(format!("refine_every {} must be within 0..={MAX_REFINE_EVERY}", self.refine_every));

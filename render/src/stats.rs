@@ -36,6 +36,10 @@ pub struct RenderStats {
     pub samples: u64,
     /// Hemispheres evaluated (first diffuse hits; hemicache only).
     pub hemispheres: u64,
+    /// Cache-free hemispheres of bias probes (not in `hemispheres` or the cell counts; their
+    /// rays are in `rays`).
+    #[serde(default)]
+    pub probe_hemispheres: u64,
     /// Cells per hemisphere × hemispheres.
     pub cells_total: u64,
     /// Cells that got a freshly traced ray.
@@ -57,6 +61,7 @@ impl RenderStats {
         self.pixels += o.pixels;
         self.samples += o.samples;
         self.hemispheres += o.hemispheres;
+        self.probe_hemispheres += o.probe_hemispheres;
         self.cells_total += o.cells_total;
         self.cells_traced += o.cells_traced;
         self.supercells_total += o.supercells_total;
@@ -102,6 +107,7 @@ impl RenderStats {
             "pixels": self.pixels,
             "samples": self.samples,
             "hemispheres": self.hemispheres,
+            "bias_probe_hemispheres": self.probe_hemispheres,
             "cells_traced_fraction": self.cells_traced_fraction(),
             "cells_traced_per_pixel": ratio(self.cells_traced, self.pixels),
             "cache_hit_ratio": self.cache_hit_ratio(),

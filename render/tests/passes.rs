@@ -1,75 +1,66 @@
-//! Progressive passes (issue 10): the per-pixel variance the passes give must be an honest
-//! estimate of the error of their mean, and `render_frame`'s pass loop (fixed count, target
+//! Progressive passes (issue 10): the estimate the passes give (variance plus the bias
+//! probes' term) must be an honest estimate of the error of their mean, and `render_frame`'s pass loop (fixed count, target
 //! error, adaptive tiles) must be the accumulation of independent, deterministic passes.
 
 mod common;
 use common::*;
 use hemifarm_render::film::Film;
 use hemifarm_render::image_metrics::{box_downsample, compare};
-use hemifarm_render::passes::{PassAccumulator, PassRule, plan_pass_tiles};
+use hemifarm_render::passes::{BIAS_CHANNELS, PassAccumulator, PassRule, plan_pass_tiles};
 use hemifarm_render::tile::channel_names;
 use hemifarm_render::{FrameOptions, Method, Rect, RenderSettings, render_frame, render_pass, render_tile, render_tile_pass};
 
-/// relMSE-normalised squared difference of two films' R, G, B, over `reference`'s pixels.
-fn relmse_between(a: &Film, b: &Film, reference: &Film) -> f64 {
-    let mut sum = 0.0;
-    for c in 0..3 {
-        for ((x, y), r) in a.channels[c].data.iter().zip(&b.channels[c].data).zip(&reference.channels[c].data) {
-            let (d, r) = (*x as f64 - *y as f64, *r as f64);
-            sum += d * d / (r * r + 0.01);
-        }
-    }
-    sum / (3 * a.rect.area()) as f64
-}
-
 /// Every scene with a reference: the estimated relMSE of the mean of 2, 4 and 16 default
-/// hemicache passes is within a factor 1.5 of the true variance part of its relMSE.
+/// hemicache passes is within a factor 1.5 of its true relMSE against the reference.
 ///
-/// The truth is measured without the method's bias (which no estimate from the passes can
-/// see, see docs/HEMICACHE.md): two independent N-pass means A (passes 2iN..(2i+1)N) and B
-/// (the next N) differ by E|A − B|² = 2 Var(mean of N), so half their relMSE-normalised
-/// squared difference is the true relMSE of an N-pass mean less its bias². One pair is a
-/// noisy truth where a few pixels carry the error (the Cornell box's light edge: a single pair
-/// at 16 passes came out at 0.61 of the estimate, the next pair at 1.00), so truth and
-/// estimate are both averaged over every disjoint pair of the 64 passes (16 pairs at 2
-/// passes, 8 at 4, 2 at 16). The relMSE against the reference is printed beside it. Rendered
-/// at a quarter of the reference's size (64×64).
+/// The truth is the relMSE against the Mitsuba reference less what hemifarm's path tracer,
+/// converged, still differs from that reference by: the reference's own noise and any
+/// difference in how the two renderers read the scene (the textured scene's is measurable), a
+/// floor no hemicache estimate can see. The floor is measured here, as the relMSE of a
+/// 1024-spp path render against the reference less that render's own estimated variance. The
+/// truth includes the hemicache's bias, which the estimate sees through its bias probes. Truth and estimate are
+/// averaged over the disjoint groups of 32 passes (16 groups of 2 passes, 8 of 4, 2 of 16): a
+/// single group's truth is noisy where a few pixels carry the error (the Cornell box's light
+/// edge). Rendered at half the reference's size (128×128, the reference box-downsampled).
 #[test]
-#[ignore = "about 30 minutes on a loaded 2-core machine (64 passes of 10 scenes): run with --ignored; see docs/HEMICACHE.md"]
-fn estimated_relmse_is_within_a_factor_1_5_of_the_true_variance_at_2_4_and_16_passes() {
+#[ignore = "about 6 minutes on a quiet 2-core machine (32 passes of 10 scenes at 128x128): run with --ignored; see docs/HEMICACHE.md"]
+fn estimated_relmse_is_within_a_factor_1_5_of_the_true_relmse_at_2_4_and_16_passes() {
     let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(ref_dir().join("meta.json")).unwrap()).unwrap();
+    let only = std::env::var("HEMIFARM_HONESTY_SCENES").ok();
     let mut failures = Vec::new();
     let mut names: Vec<&str> = meta.as_object().unwrap().keys().map(|k| k.as_str()).collect();
     names.sort();
     for name in names {
-        if !scenes_dir().join(format!("{name}.gltf")).exists() {
+        if !scenes_dir().join(format!("{name}.gltf")).exists() || only.as_ref().is_some_and(|o| !o.split(',').any(|n| n == name)) {
             continue;
         }
         let scene = load(name);
         let reference = Film::read_exr(&ref_dir().join(format!("{name}.exr"))).unwrap();
-        let factor = (reference.rect.w / 64).max(1);
+        let factor = (reference.rect.w / 128).max(1);
         let reference = box_downsample(&reference, factor);
         let (w, h) = (reference.rect.w, reference.rect.h);
-        let s = RenderSettings { width: Some(w), height: Some(h), method: Method::Hemicache, ..Default::default() };
         let opts = FrameOptions { threads: 0, tile_size: 32, reverse_order: false };
-        let passes: Vec<Film> = (0..64).map(|p| render_pass(&scene, &s, &opts, p, &|_, _| {}).unwrap().film).collect();
+        let path =
+            RenderSettings { width: Some(w), height: Some(h), method: Method::Path, spp: Some(256), passes: Some(4), ..Default::default() };
+        let converged = render_frame(&scene, &path, &opts, &|_, _| {}).unwrap();
+        let floor = compare(&converged.film, &reference).unwrap().relmse - converged.estimated_relmse.unwrap();
+        // Progressive settings (so the passes carry bias probes), rendered pass by pass.
+        let s = RenderSettings { width: Some(w), height: Some(h), method: Method::Hemicache, passes: Some(32), ..Default::default() };
+        let passes: Vec<Film> = (0..32).map(|p| render_pass(&scene, &s, &opts, p, &|_, _| {}).unwrap().film).collect();
         for n in [2usize, 4, 16] {
-            let mean = |range: std::ops::Range<usize>| {
+            let groups = passes.len() / n;
+            let (mut est, mut bias, mut truth) = (0.0, 0.0, 0.0);
+            for g in 0..groups {
                 let mut acc = PassAccumulator::new(Rect { x: 0, y: 0, w, h }, &channel_names(s.method));
-                passes[range].iter().for_each(|f| acc.add(f));
-                acc
-            };
-            let pairs = passes.len() / (2 * n);
-            let (mut est, mut truth, mut against_reference) = (0.0, 0.0, 0.0);
-            for i in 0..pairs {
-                let (a, b) = (mean(2 * i * n..(2 * i + 1) * n), mean((2 * i + 1) * n..(2 * i + 2) * n));
-                est += (a.estimated_relmse().unwrap() + b.estimated_relmse().unwrap()) / (2 * pairs) as f64;
-                truth += relmse_between(&a.film(), &b.film(), &reference) / (2 * pairs) as f64;
-                against_reference += compare(&a.film(), &reference).unwrap().relmse / pairs as f64;
+                passes[g * n..(g + 1) * n].iter().for_each(|f| acc.add(f));
+                est += acc.estimated_relmse().unwrap() / groups as f64;
+                bias += acc.estimated_bias().unwrap() / groups as f64;
+                truth += (compare(&acc.film(), &reference).unwrap().relmse - floor) / groups as f64;
             }
             let ratio = est / truth;
             eprintln!(
-                "{name:14} {n:2} passes ({pairs} pairs): estimated {est:.6} true variance {truth:.6} ratio {ratio:.3} (relMSE against the reference {against_reference:.6})"
+                "{name:14} {n:2} passes ({groups} groups): estimated {est:.6} (bias term {bias:.6}) true {truth:.6} ratio {ratio:.3} (floor {floor:.6}; reference noise {:.6})",
+                meta[name]["halves_relmse"].as_f64().unwrap() / 4.0 / (factor * factor) as f64
             );
             if !(1.0 / 1.5..=1.5).contains(&ratio) {
                 failures.push(format!("{name} at {n} passes: estimate {est:.6} vs true {truth:.6} (ratio {ratio:.3})"));
@@ -98,7 +89,7 @@ fn passes_are_deterministic_and_render_frame_is_their_mean() {
     let single = render_frame(&scene, &s, &one(1), &|_, _| {}).unwrap();
     assert_eq!(single.passes, 1);
     assert_eq!(single.estimated_relmse, None);
-    assert_eq!(single.film, render_pass(&scene, &s, &one(2), 0, &|_, _| {}).unwrap().film);
+    assert_eq!(single.film, render_pass(&scene, &s, &one(2), 0, &|_, _| {}).unwrap().film.without(&BIAS_CHANNELS));
     let rect = Rect { x: 16, y: 16, w: 16, h: 16 };
     assert_eq!(render_tile_pass(&scene, &s, rect, 0).film, render_tile(&scene, &s, rect).film);
     assert_ne!(render_tile_pass(&scene, &s, rect, 1).film, render_tile_pass(&scene, &s, rect, 2).film);
@@ -119,6 +110,27 @@ fn passes_are_deterministic_and_render_frame_is_their_mean() {
     assert_eq!(a.estimated_relmse, acc.estimated_relmse());
     assert!(a.film.channel("variance").unwrap().iter().any(|&v| v > 0.0));
     assert!(a.film.channel("passes").unwrap().iter().all(|&v| v == 3.0));
+}
+
+/// Bias probes read the frame without changing it: with and without them the film is the same
+/// bits; their term is positive where the cache is biased (corners at 64×64, where reuse spans
+/// far more of the scene per pixel than at full size) and there is none for the path tracer,
+/// which has no probes.
+#[test]
+fn bias_probes_leave_the_image_alone_and_see_the_cache_bias() {
+    let scene = load("corners");
+    let s = RenderSettings { width: Some(64), height: Some(64), method: Method::Hemicache, passes: Some(4), ..Default::default() };
+    let opts = FrameOptions { threads: 0, tile_size: 32, reverse_order: false };
+    let probed = render_frame(&scene, &s, &opts, &|_, _| {}).unwrap();
+    let plain = render_frame(&scene, &RenderSettings { bias_probes: 0, ..s.clone() }, &opts, &|_, _| {}).unwrap();
+    assert_eq!(probed.film, plain.film, "probes must not change the image");
+    assert!(probed.stats.probe_hemispheres > 0 && plain.stats.probe_hemispheres == 0);
+    let bias = probed.estimated_bias.expect("a bias term");
+    assert!(bias > 0.0, "corners at 64x64 has a bias the probes should see: {bias}");
+    assert_eq!(plain.estimated_bias, None);
+    assert!((probed.estimated_relmse.unwrap() - plain.estimated_relmse.unwrap() - bias).abs() < 1e-12);
+    let path = render_frame(&scene, &RenderSettings { method: Method::Path, spp: Some(4), ..s }, &opts, &|_, _| {}).unwrap();
+    assert_eq!(path.estimated_bias, None);
 }
 
 /// `target_error` stops as soon as the estimate reaches the target; adaptive passes then leave
@@ -168,10 +180,10 @@ fn target_error_stops_at_the_target_and_adaptive_passes_skip_quiet_tiles() {
 }
 
 /// The farm's way of applying [`PassRule`]: a pass's tiles rendered one by one, fed into an
-/// accumulator of R, G, B only (all the rule reads), the next pass decided from it. The same
-/// passes, tiles and film as `render_frame`, adaptive on and off.
+/// accumulator of R, G, B and the bias probes only (all the rule reads), the next pass decided
+/// from it. The same passes, tiles and film as `render_frame`, adaptive on and off.
 #[test]
-fn the_pass_rule_applied_tile_by_tile_from_rgb_alone_is_render_frame() {
+fn the_pass_rule_applied_tile_by_tile_from_rgb_and_probes_alone_is_render_frame() {
     let scene = load("cornell");
     let base = RenderSettings {
         width: Some(48),
@@ -190,7 +202,8 @@ fn the_pass_rule_applied_tile_by_tile_from_rgb_alone_is_render_frame() {
         let local = render_frame(&scene, &s, &opts, &|_, _| {}).unwrap();
         let rule = PassRule::new(&s);
         let full = Rect { x: 0, y: 0, w: 48, h: 48 };
-        let mut rgb = PassAccumulator::new(full, &["R", "G", "B"]);
+        let rule_channels: Vec<&str> = ["R", "G", "B"].into_iter().chain(BIAS_CHANNELS).collect();
+        let mut rgb = PassAccumulator::new(full, &rule_channels);
         let mut all = PassAccumulator::new(full, &channel_names(s.method));
         let mut pass = 0;
         while let Some(tiles) = rule.next_pass(&rgb, 48, 48, 16, pass, 0.0) {

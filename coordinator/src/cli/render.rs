@@ -141,7 +141,17 @@ fn render_one(
         j["settings"] = serde_json::to_value(settings)?;
         j["passes"] = serde_json::json!(frame.passes);
         j["estimated_relmse"] = serde_json::json!(frame.estimated_relmse);
+        j["estimated_bias"] = serde_json::json!(frame.estimated_bias);
         std::fs::write(p, serde_json::to_string_pretty(&j)?).with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    if let (Some(target), Some(bias)) = (settings.target_error, frame.estimated_bias) {
+        if bias >= target {
+            eprintln!(
+                "warning: the hemicache's estimated bias {bias:.5} is at or above --target-error {target}; more passes \
+                 cannot reach it, so the render stopped at {} passes (--method path has no bias)",
+                frame.passes
+            );
+        }
     }
     if !cmd.quiet {
         eprintln!(
@@ -151,9 +161,10 @@ fn render_one(
             h,
             settings.method.name(),
             settings.spp(),
-            match frame.estimated_relmse {
-                Some(e) => format!(" passes={} estimated relMSE {e:.5}", frame.passes),
-                None => String::new(),
+            match (frame.estimated_relmse, frame.estimated_bias) {
+                (Some(e), Some(b)) => format!(" passes={} estimated relMSE {e:.5} (bias {b:.5})", frame.passes),
+                (Some(e), None) => format!(" passes={} estimated relMSE {e:.5}", frame.passes),
+                (None, _) => String::new(),
             },
             frame.seconds,
             frame.stats.rays.total() as f64 / frame.seconds.max(1e-9) / 1e6,

@@ -48,11 +48,45 @@ use std::time::Instant;
 
 /// The hemicache's film: radiance, the fraction of super-cells the cache filled, and the cells traced
 /// per pixel (averaged over the pixel's samples), then the denoiser's features
-/// ([`crate::denoise::aux::AUX_CHANNELS`], from channel [`AUX_FIRST`] on).
-pub const CHANNELS: [&str; 11] =
-    ["R", "G", "B", "cache_hit", "cells_traced", "albedo.R", "albedo.G", "albedo.B", "normal.X", "normal.Y", "normal.Z"];
+/// ([`crate::denoise::aux::AUX_CHANNELS`], from channel [`AUX_FIRST`] on), then the bias
+/// probes ([`crate::passes::BIAS_CHANNELS`], from [`BIAS_FIRST`] on: zero but at probe pixels).
+pub const CHANNELS: [&str; 15] = [
+    "R",
+    "G",
+    "B",
+    "cache_hit",
+    "cells_traced",
+    "albedo.R",
+    "albedo.G",
+    "albedo.B",
+    "normal.X",
+    "normal.Y",
+    "normal.Z",
+    "bias.R",
+    "bias.G",
+    "bias.B",
+    "bias_probe",
+];
 /// Index of the first auxiliary (denoiser feature) channel.
 pub const AUX_FIRST: usize = 5;
+/// Index of the first bias-probe channel.
+pub const BIAS_FIRST: usize = 11;
+
+/// Whether pixel (x, y) of a `pixels`-pixel frame is one of about `probes` bias probes: one
+/// pixel at a hashed position in every k×k block of the frame (k² ≈ pixels / probes), so the
+/// probes are a stratified sample of the frame (the bias sits along edges; stratified, the
+/// probes meet each edge in proportion to its length, not by luck), the same pixels in every
+/// pass and tile grid.
+pub fn is_bias_probe(x: u32, y: u32, pixels: u64, probes: u32) -> bool {
+    if probes == 0 {
+        return false;
+    }
+    let k = ((pixels as f64 / probes as f64).sqrt().round() as u32).max(1);
+    let (bx, by) = (x / k, y / k);
+    let h = crate::sampling::mix64(((bx as u64) << 32 | by as u64) ^ 0x9e6c_63d0_676a_9a99);
+    let at = (h % (k as u64 * k as u64)) as u32;
+    (x % k, y % k) == (at % k, at / k)
+}
 
 /// Per-tile state: the cache and the hemisphere scratch buffers (pbrt's ImageTileIntegrator
 /// level — the cache belongs to the tile, never to a thread or a global).
@@ -95,6 +129,14 @@ struct TileState<'a> {
     tile_salt: u64,
     pool: Vec<(u32, f32)>,
     hemis: Vec<refine::HemiTerms>,
+    /// Bias probes: the frame's pixel count and the probes wanted in it (0: none; only
+    /// progressive renders probe), and whether the sample being shaded is a probe's, which
+    /// ignores the cache and leaves it, the clusters and the deferred terms untouched.
+    frame_pixels: u64,
+    bias_probes: u32,
+    probing: bool,
+    /// The probe sample's part of the super-cells: (parts, which).
+    probe_part: (u32, u32),
 }
 
 /// Two camera samples of one pixel share a hemisphere when their hits are on the same
@@ -152,6 +194,10 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
         points: refine::Points::new(settings.refine_every, settings.light_removal == LightRemoval::Clip),
         pool: Vec::new(),
         hemis: Vec::new(),
+        frame_pixels: width as u64 * height as u64,
+        bias_probes: if settings.progressive() { settings.bias_probes } else { 0 },
+        probing: false,
+        probe_part: (1, 0),
     };
     let spp = settings.spp();
     let mut film = Film::new(rect, &CHANNELS);
@@ -186,6 +232,15 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
         }
         st.stats.tracing_seconds += t.elapsed().as_secs_f64();
     }
+    // A probe pixel holds its cache-free value so far; it becomes the difference (cached −
+    // cache-free), now that the cached value is final.
+    for i in 0..rect.area() {
+        if film.channels[BIAS_FIRST + 3].data[i] > 0.0 {
+            for c in 0..3 {
+                film.channels[BIAS_FIRST + c].data[i] = film.channels[c].data[i] - film.channels[BIAS_FIRST + c].data[i];
+            }
+        }
+    }
     let mut stats = st.stats;
     stats.pixels = rect.area() as u64;
     stats.samples = stats.pixels * spp as u64;
@@ -218,6 +273,32 @@ impl TileState<'_> {
             aux.add(r.aux);
         }
         let inv = 1.0 / spp as f64;
+        if is_bias_probe(x, y, self.frame_pixels, self.bias_probes) {
+            // The same camera samples and direct light, each sample with its own hemisphere
+            // and no cache: an unbiased value of the pixel, so the difference from the cached
+            // one is the error of reuse, hemisphere sharing's included. To cost one hemisphere
+            // per pixel rather than one per sample, sample s traces only the super-cells of
+            // part (s + r) mod spp of a partition into spp parts (r random per pixel and pass),
+            // weighted by spp: each super-cell is in with probability 1/spp, so still unbiased.
+            self.probing = true;
+            let r = (crate::sampling::mix64(settings.seed ^ ((x as u64) << 32 | y as u64) ^ 0x2545_f491_4f6c_dd1d) % spp as u64) as u32;
+            let mut probe = DVec3::ZERO;
+            for s in 0..spp {
+                self.probe_part = (spp, (s + r) % spp);
+                let mut sampler = Sampler::new(settings.seed, x, y, s, Stream::Pixel);
+                let j = sampler.next_2d();
+                let (o, d) = camera.ray(width, height, x as f32 + j.x, y as f32 + j.y);
+                let r = self.sample(o, d, (x, y, s));
+                if r.radiance.is_finite() {
+                    probe += DVec3::new(r.radiance.x as f64, r.radiance.y as f64, r.radiance.z as f64);
+                }
+            }
+            self.probing = false;
+            for (c, v) in probe.to_array().into_iter().enumerate() {
+                film.set(BIAS_FIRST + c, x, y, (v * inv) as f32);
+            }
+            film.set(BIAS_FIRST + 3, x, y, 1.0);
+        }
         film.set(0, x, y, (sum.x * inv) as f32);
         film.set(1, x, y, (sum.y * inv) as f32);
         film.set(2, x, y, (sum.z * inv) as f32);
@@ -263,7 +344,7 @@ impl TileState<'_> {
                     let mut ds = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Direct);
                     let direct = direct_at(scene, &si, self.settings.shadow_rays_per_sample(), &mut ds, &mut self.stats.rays);
                     self.stats.tracing_seconds += t0.elapsed().as_secs_f64();
-                    let shared = self.settings.share_hemispheres.then(|| {
+                    let shared = (self.settings.share_hemispheres && !self.probing).then(|| {
                         self.pixel_hemispheres.iter().find(|(p, n, m, _, _)| {
                             *m == si.material && n.dot(si.n) > 0.999 && (*p - si.p).length() < SHARE_DISTANCE * travelled
                         })
@@ -275,7 +356,7 @@ impl TileState<'_> {
                             let start = self.pool.len() as u32;
                             let r = self.hemisphere(&si, hs);
                             let h = self.hemis.len();
-                            if self.deferred {
+                            if self.deferred && !self.probing {
                                 let pixel = (key.1 - self.film_origin.1) * self.film_width + (key.0 - self.film_origin.0);
                                 let end = self.pool.len() as u32;
                                 self.hemis.push(refine::HemiTerms { pixel, weight: Vec3A::ZERO, start, end });
@@ -285,7 +366,7 @@ impl TileState<'_> {
                         }
                     };
                     l += beta * si.albedo * (direct * FRAC_1_PI + indirect);
-                    let deferred = self.deferred.then_some((h, beta * si.albedo));
+                    let deferred = (self.deferred && !self.probing).then_some((h, beta * si.albedo));
                     return SampleResult { radiance: l, cells_traced: traced, hit_fraction, aux, deferred };
                 }
             }
@@ -300,17 +381,30 @@ impl TileState<'_> {
         let frame = Frame::new(si.ns);
         let x = si.p;
 
-        let cluster = if self.settings.reuse_guard == ReuseGuard::Visibility { self.join_cluster(si) } else { 0 };
+        // A bias probe's hemisphere sees an empty cache and changes no state.
+        let probing = self.probing;
+        let deferred = self.deferred && !probing;
+        let cluster = if self.settings.reuse_guard == ReuseGuard::Visibility && !probing { self.join_cluster(si) } else { 0 };
 
         // 1. Project the cache (paper §2).
         let t0 = Instant::now();
         self.buf.reset();
-        self.stats.points_projected +=
-            projection::project(&self.cache, x, &frame, &g, self.settings.reuse_guard, cluster, self.settings.projection, &mut self.buf);
+        if !probing {
+            self.stats.points_projected += projection::project(
+                &self.cache,
+                x,
+                &frame,
+                &g,
+                self.settings.reuse_guard,
+                cluster,
+                self.settings.projection,
+                &mut self.buf,
+            );
+        }
         self.stats.projection_seconds += t0.elapsed().as_secs_f64();
 
         let t1 = Instant::now();
-        if self.settings.reuse_guard == ReuseGuard::Occlusion {
+        if self.settings.reuse_guard == ReuseGuard::Occlusion && !probing {
             self.occlusion_guard(si);
         }
         // 2. Sum filled cells per super-cell.
@@ -326,7 +420,7 @@ impl TileState<'_> {
         // probability `refresh`, so no cached path lights an unbounded run of pixels and new
         // independent paths keep entering the cache. The fresh value replaces the cached ones
         // for this pixel (either is an estimate of the same cells).
-        if self.settings.refresh > 0.0 {
+        if self.settings.refresh > 0.0 && !probing {
             let mut rs = sampler.fork(u64::MAX);
             for c in self.sc_count.iter_mut() {
                 if *c > 0 && rs.next_f32() < self.settings.refresh {
@@ -343,7 +437,7 @@ impl TileState<'_> {
         let scale = 2.0 / n_sc as f32;
         // Deferred resolution: each cached cell is a term (point, z_c / filled cells of its
         // super-cell), and every use counts toward the point's refinement.
-        if self.deferred {
+        if deferred {
             for &c in &self.buf.touched {
                 let n = self.sc_count[self.cell_supercell[c as usize] as usize];
                 if n == 0 {
@@ -359,8 +453,9 @@ impl TileState<'_> {
 
         // 3. Trace one jittered ray through every wholly empty super-cell.
         let mut traced = 0u32;
+        let (parts, part) = self.probe_part;
         for sc in 0..n_sc {
-            if self.sc_count[sc] > 0 {
+            if self.sc_count[sc] > 0 || (probing && sc as u32 % parts != part) {
                 continue;
             }
             let mut cs = sampler.fork(sc as u64);
@@ -401,12 +496,13 @@ impl TileState<'_> {
             // nearer one. Without it, super-cells straddling an opening are averaged over
             // their cached (lit) cells only and come out too bright.
             let cached = match t.first_hit {
+                _ if probing => None,
                 Some(h) if h.material(self.scene).kind == MaterialKind::Diffuse => Some((h.p, h.n)),
                 Some(_) => None,
                 None => Some((x + dir * self.far, -dir)),
             };
             match cached {
-                Some((p, n)) if self.deferred => {
+                Some((p, n)) if deferred => {
                     let id = self.points.add(origin, dir, hit, cs, finite_sum, k);
                     self.cache.insert(p, n, lc, x, cluster, id);
                     self.pool.push((id, local.z * scale));
@@ -416,7 +512,12 @@ impl TileState<'_> {
             }
         }
         let mut sum = Vec3A::ZERO;
-        if self.deferred {
+        if probing {
+            for sc in (part as usize..n_sc).step_by(parts as usize) {
+                sum += self.sc_sum[sc];
+            }
+            sum *= parts as f32;
+        } else if deferred {
             sum = own;
         } else {
             for sc in 0..n_sc {
@@ -424,6 +525,10 @@ impl TileState<'_> {
             }
         }
         self.stats.tracing_seconds += t1.elapsed().as_secs_f64();
+        if probing {
+            self.stats.probe_hemispheres += 1;
+            return (sum * scale, traced, 0.0);
+        }
         self.stats.hemispheres += 1;
         self.stats.cells_total += g.cells() as u64;
         self.stats.cells_traced += traced as u64;
