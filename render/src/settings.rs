@@ -198,7 +198,7 @@ pub struct RenderSettings {
     /// Hemicache with passes: about this many pixels of the frame are also shaded without the
     /// cache (every super-cell traced, an unbiased estimate), and the passes' mean difference
     /// there estimates the cache's bias, which `estimated_relmse` then includes (0: none, and
-    /// the estimate sees variance only). Costs about 4 pixels' work per probe and pass.
+    /// the estimate sees variance only). A probe costs about 7 pixels' work per pass (docs/HEMICACHE.md).
     #[cfg_attr(feature = "cli", arg(long, default_value_t = DEFAULT_SETTINGS.bias_probes))]
     pub bias_probes: u32,
 

@@ -281,10 +281,10 @@ impl TileState<'_> {
             // part (s + r) mod spp of a partition into spp parts (r random per pixel and pass),
             // weighted by spp: each super-cell is in with probability 1/spp, so still unbiased.
             self.probing = true;
-            let r = (crate::sampling::mix64(settings.seed ^ ((x as u64) << 32 | y as u64) ^ 0x2545_f491_4f6c_dd1d) % spp as u64) as u32;
+            let rot = (crate::sampling::mix64(settings.seed ^ ((x as u64) << 32 | y as u64) ^ 0x2545_f491_4f6c_dd1d) % spp as u64) as u32;
             let mut probe = DVec3::ZERO;
             for s in 0..spp {
-                self.probe_part = (spp, (s + r) % spp);
+                self.probe_part = (spp, (s + rot) % spp);
                 let mut sampler = Sampler::new(settings.seed, x, y, s, Stream::Pixel);
                 let j = sampler.next_2d();
                 let (o, d) = camera.ray(width, height, x as f32 + j.x, y as f32 + j.y);
