@@ -250,6 +250,14 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
 }
 
 impl TileState<'_> {
+    /// Camera sample `s` of pixel (x, y): its jittered ray, shaded.
+    fn camera_sample(&mut self, camera: &Camera, x: u32, y: u32, s: u32, width: u32, height: u32) -> SampleResult {
+        let mut sampler = Sampler::new(self.settings.seed, x, y, s, Stream::Pixel);
+        let j = sampler.next_2d();
+        let (o, d) = camera.ray(width, height, x as f32 + j.x, y as f32 + j.y);
+        self.sample(o, d, (x, y, s))
+    }
+
     /// All camera samples of pixel (x, y), averaged into the film.
     fn shade_pixel(&mut self, film: &mut Film, camera: &Camera, x: u32, y: u32, spp: u32, width: u32, height: u32) {
         let settings = self.settings;
@@ -258,12 +266,9 @@ impl TileState<'_> {
         let mut aux = AuxSum::default();
         self.pixel_hemispheres.clear();
         for s in 0..spp {
-            let mut sampler = Sampler::new(settings.seed, x, y, s, Stream::Pixel);
-            let j = sampler.next_2d();
-            let (o, d) = camera.ray(width, height, x as f32 + j.x, y as f32 + j.y);
-            let r = self.sample(o, d, (x, y, s));
+            let r = self.camera_sample(camera, x, y, s, width, height);
             if r.radiance.is_finite() {
-                sum += DVec3::new(r.radiance.x as f64, r.radiance.y as f64, r.radiance.z as f64);
+                sum += r.radiance.as_dvec3();
                 if let Some((h, w)) = r.deferred {
                     self.hemis[h].weight += w / spp as f32;
                 }
@@ -285,12 +290,9 @@ impl TileState<'_> {
             let mut probe = DVec3::ZERO;
             for s in 0..spp {
                 self.probe_part = (spp, (s + rot) % spp);
-                let mut sampler = Sampler::new(settings.seed, x, y, s, Stream::Pixel);
-                let j = sampler.next_2d();
-                let (o, d) = camera.ray(width, height, x as f32 + j.x, y as f32 + j.y);
-                let r = self.sample(o, d, (x, y, s));
+                let r = self.camera_sample(camera, x, y, s, width, height);
                 if r.radiance.is_finite() {
-                    probe += DVec3::new(r.radiance.x as f64, r.radiance.y as f64, r.radiance.z as f64);
+                    probe += r.radiance.as_dvec3();
                 }
             }
             self.probing = false;
