@@ -231,8 +231,12 @@ impl PassAccumulator {
 
     /// Estimated relMSE of the mean over the whole frame: variance plus, with probes, bias.
     pub fn estimated_relmse(&self) -> Option<f64> {
-        let v = self.estimated_variance_in(self.rect)?;
-        Some(v + self.estimated_bias().unwrap_or(0.0))
+        self.relmse_with(self.estimated_bias())
+    }
+
+    /// The frame's variance term plus `bias` (the bias term, computed once by the caller).
+    pub fn relmse_with(&self, bias: Option<f64>) -> Option<f64> {
+        Some(self.estimated_variance_in(self.rect)? + bias.unwrap_or(0.0))
     }
 
     /// The mean as a film: the passes' channels but the bias probes (they are in
@@ -316,18 +320,20 @@ impl PassRule {
         if pass >= self.max_passes {
             return None;
         }
+        // One scan of the probes serves the stopping test and the tiles' threshold.
+        let bias = acc.estimated_bias();
         if pass > 0 {
             if self.time_limit.is_some_and(|t| elapsed >= t) {
                 return None;
             }
-            if let (Some(target), Some(est)) = (self.target_error, acc.estimated_relmse()) {
-                if est <= target || self.bias_floor_reached(acc, pass) {
+            if let (Some(target), Some(est)) = (self.target_error, acc.relmse_with(bias)) {
+                if est <= target || self.bias_floor_reached(bias, pass) {
                     return None;
                 }
             }
         }
         let grid = plan_pass_tiles(width, height, tile, pass);
-        let bias = acc.estimated_bias().unwrap_or(0.0);
+        let bias = bias.unwrap_or(0.0);
         let select = self.target_error.filter(|_| self.adaptive && pass >= ADAPTIVE_MIN_PASSES).map(|t| t - bias);
         let tiles: Vec<(u32, Rect)> = grid
             .into_iter()
@@ -338,10 +344,11 @@ impl PassRule {
         (!tiles.is_empty()).then_some(tiles)
     }
 
-    /// Whether `target_error` is out of reach because the bias term alone is at or above it,
-    /// after `passes` passes (trusted from [`ADAPTIVE_MIN_PASSES`] on, as the tiles' estimates).
-    pub fn bias_floor_reached(&self, acc: &PassAccumulator, passes: u32) -> bool {
-        match (self.target_error, acc.estimated_bias()) {
+    /// Whether `target_error` is out of reach because the bias term (an accumulator's
+    /// [`PassAccumulator::estimated_bias`]) alone is at or above it, after `passes` passes
+    /// (trusted from [`ADAPTIVE_MIN_PASSES`] on, as the tiles' estimates).
+    pub fn bias_floor_reached(&self, bias: Option<f64>, passes: u32) -> bool {
+        match (self.target_error, bias) {
             (Some(target), Some(bias)) => passes >= ADAPTIVE_MIN_PASSES && bias >= target,
             _ => false,
         }
@@ -424,9 +431,9 @@ mod tests {
         let film = acc.film();
         assert!(BIAS_CHANNELS.iter().all(|b| film.channel(b).is_none()), "the mean film leaves the probes out");
         let rule = PassRule { max_passes: 100, target_error: Some(expected * 0.5), adaptive: true, time_limit: None };
-        assert!(rule.bias_floor_reached(&acc, 4));
+        assert!(rule.bias_floor_reached(acc.estimated_bias(), 4));
         assert!(rule.next_pass(&acc, 2, 1, 16, 4, 0.0).is_none(), "a target below the bias is out of reach");
-        assert!(!rule.bias_floor_reached(&acc, 3), "not trusted before ADAPTIVE_MIN_PASSES");
+        assert!(!rule.bias_floor_reached(acc.estimated_bias(), 3), "not trusted before ADAPTIVE_MIN_PASSES");
         let reachable = PassRule { target_error: Some(expected * 2.0), ..rule };
         assert!(reachable.next_pass(&acc, 2, 1, 16, 4, 0.0).is_none(), "the estimate is below this target: done");
     }

@@ -234,10 +234,12 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
     }
     // A probe pixel holds its cache-free value so far; it becomes the difference (cached −
     // cache-free), now that the cached value is final.
-    for i in 0..rect.area() {
-        if film.channels[BIAS_FIRST + 3].data[i] > 0.0 {
-            for c in 0..3 {
-                film.channels[BIAS_FIRST + c].data[i] = film.channels[c].data[i] - film.channels[BIAS_FIRST + c].data[i];
+    if st.bias_probes > 0 {
+        for i in 0..rect.area() {
+            if film.channels[BIAS_FIRST + 3].data[i] > 0.0 {
+                for c in 0..3 {
+                    film.channels[BIAS_FIRST + c].data[i] = film.channels[c].data[i] - film.channels[BIAS_FIRST + c].data[i];
+                }
             }
         }
     }
