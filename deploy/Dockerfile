@@ -1,6 +1,8 @@
 # syntax=docker/dockerfile:1
 #
 # hemifarm: one image with both binaries (`hemifarm` = coordinator/CLI, `hemifarm-worker`).
+# The benchmarks' binary (`hemifarm-bench`, which `hemifarm bench` runs) is left out: a farm
+# does not need it, and without it the image has no chart library or FLIP build.
 #
 #   docker build -f deploy/Dockerfile -t hemifarm .
 #   docker run -p 8080:8080 -p 50051:50051 -v hemifarm-data:/var/lib/hemifarm hemifarm

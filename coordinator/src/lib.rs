@@ -1,8 +1,9 @@
 //! The hemifarm coordinator, as a library; `src/main.rs` is the thin `hemifarm` binary.
 //!
 //! # Layout
-//! - [`cli`]: one file per subcommand (`render`, `compare`, `serve`, `submit`, `status`) and
-//!   the HTTP [`cli::client`] that `submit`/`status` use.
+//! - [`cli`]: one file per subcommand (`render`, `compare`, `serve`, `submit`, `status`), the
+//!   HTTP [`cli::client`] that `submit`/`status` use, and [`cli::external`], which runs
+//!   `bench`/`bench-farm` as the `hemifarm-bench` binary (crate `hemifarm-bench`).
 //! - [`http`]: the axum router, the jobs API, ops routes (metrics, events, priority), the
 //!   dashboard's embedded assets, the OpenAPI document, the one `ApiError` mapping.
 //! - [`grpc`]: the worker-facing `Coordinator` service (sessions, scene download).
@@ -17,12 +18,10 @@
 //! - [`metrics`]: the farm's Prometheus counters.
 //! - [`tls`]: rustls configs for both ports and the TLS accept step (plain text refused).
 //! - [`farm`]: all of it opened from a data dir, the value every handler shares.
-//! - [`bench`]: `hemifarm bench` (speed against accuracy, peers, sweeps) and `bench-farm`.
 //!
-//! Not here: the renderer (crate `hemifarm-render`) and the worker session (`hemifarm-worker`),
-//! which the embedded default runs in-process.
+//! Not here: the renderer (crate `hemifarm-render`), the worker session (`hemifarm-worker`),
+//! which the embedded default runs in-process, and the benchmarks (`hemifarm-bench`).
 
-pub mod bench;
 pub mod cli;
 pub mod denoise;
 pub mod farm;

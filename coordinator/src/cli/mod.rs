@@ -1,7 +1,9 @@
-//! The `hemifarm` command line: one module per subcommand.
+//! The `hemifarm` command line: one module per subcommand; `bench` and `bench-farm` run the
+//! `hemifarm-bench` binary ([`external`]).
 
 pub mod client;
 pub mod compare;
+pub mod external;
 pub mod render;
 pub mod serve;
 pub mod status;
@@ -23,7 +25,7 @@ pub enum Command {
     /// Score an EXR against a reference: relMSE, RMSE, mean-luminance ratio.
     Compare(compare::CompareCmd),
     /// Speed against accuracy: render, time and score every method and peer; CSV, charts, report.
-    Bench(crate::bench::BenchCmd),
+    Bench(external::PassThrough),
     /// Run the coordinator (HTTP API, worker endpoint, job store) with in-process workers.
     Serve(serve::ServeCmd),
     /// Submit a scene to a farm; optionally wait for it and download the EXR.
@@ -31,17 +33,17 @@ pub enum Command {
     /// Show a farm's jobs, or one job.
     Status(status::StatusCmd),
     /// Benchmark the farm: loopback overhead against a local render, and the scheduler alone.
-    BenchFarm(crate::bench::farm::BenchFarmCmd),
+    BenchFarm(external::PassThrough),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Render(c) => render::run(c),
         Command::Compare(c) => compare::run(c),
-        Command::Bench(c) => crate::bench::run(c),
+        Command::Bench(c) => external::run("bench", c),
         Command::Serve(c) => serve::run(c),
         Command::Submit(c) => submit::run(c),
         Command::Status(c) => status::run(c),
-        Command::BenchFarm(c) => crate::bench::farm::run(c),
+        Command::BenchFarm(c) => external::run("bench-farm", c),
     }
 }

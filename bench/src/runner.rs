@@ -2,9 +2,9 @@
 //! own high-spp path render cached in OUT/refs), renders each planned run in this process,
 //! times it (wall clock around `render_frame`, scene loading excluded) and scores it.
 
-use super::BenchCmd;
-use super::plan::{Plan, Run};
-use super::score::{self, Row};
+use crate::cmd::BenchCmd;
+use crate::plan::{Plan, Run};
+use crate::score::{self, Row};
 use anyhow::{Context as _, Result};
 use hemifarm_render::film::Film;
 use hemifarm_render::{FrameOptions, LoadOptions, RenderSettings, Scene, render_frame};
@@ -219,13 +219,7 @@ impl Context {
     }
 }
 
-/// User + system CPU seconds of this process so far (`/proc/self/stat`, clock ticks of 1/100 s);
-/// 0 where /proc is not available.
+/// User + system CPU seconds of this process so far; 0 where /proc is not available.
 pub fn process_cpu_seconds() -> f64 {
-    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else { return 0.0 };
-    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
-    let rest = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let tick = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
-    (tick(11) + tick(12)) / 100.0
+    crate::procfs::cpu_seconds(crate::procfs::Who::Me)
 }

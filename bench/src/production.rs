@@ -9,10 +9,11 @@
 //! RSS growth minus the decoded texels) and bytes per texel (the decoded images' bytes over
 //! their texels); the peak RSS through loading and rendering a small frame; and the
 //! traversal's rays per second against bare obvhs on the scene's own tree and rays (the
-//! [`super::traversal`] harness). Goals: peak < 8 GiB, load + BVH < 10 s, traversal ≤ 1.3×.
+//! [`crate::traversal`] harness). Goals: peak < 8 GiB, load + BVH < 10 s, traversal ≤ 1.3×.
 
-use super::plan::Plan;
-use super::traversal::{TraversalRow, make_rays, measure};
+use crate::plan::Plan;
+use crate::procfs::{self, Who};
+use crate::traversal::{TraversalRow, make_rays, measure};
 use anyhow::{Context, Result};
 use glam::Vec3A;
 use hemifarm_render::bvh::{BuildProfile, Bvh};
@@ -42,20 +43,8 @@ pub struct ProductionRow {
 
 /// (VmRSS, VmHWM) in bytes; zeros where `/proc` is not there.
 fn rss() -> (u64, u64) {
-    let text = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    let field = |name: &str| {
-        text.lines()
-            .find_map(|l| l.strip_prefix(name))
-            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
-            .unwrap_or(0)
-            * 1024
-    };
-    (field("VmRSS:"), field("VmHWM:"))
-}
-
-/// Resets VmHWM to the current RSS (Linux ≥ 4.0; ignored elsewhere).
-fn reset_peak() {
-    let _ = std::fs::write("/proc/self/clear_refs", "5");
+    let (rss, hwm) = procfs::memory(Who::Me);
+    (rss.unwrap_or(0), hwm.unwrap_or(0))
 }
 
 /// A displaced sphere of about `triangles` triangles (an indexed grid with normals and UVs,
@@ -218,7 +207,7 @@ fn checker_png(size: u32) -> Result<Vec<u8>> {
 fn measure_one(dir: &Path, triangles: usize, tex: u32, traversal_size: u32, repeats: usize) -> Result<ProductionRow> {
     let path = dir.join(format!("mesh_{triangles}.glb"));
     let file_bytes = write_mesh_glb(&path, triangles, tex)?;
-    reset_peak();
+    procfs::reset_peak();
     let (rss_before, _) = rss();
     let t = Instant::now();
     let opts = LoadOptions { max_triangles: usize::MAX, ..Default::default() };

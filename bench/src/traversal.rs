@@ -9,7 +9,7 @@
 //! fastest repeat, which filters out preemption by other processes on a loaded machine. Scenes: `room`, and a displaced sphere of ≥ 100k triangles
 //! inside a box (made here, so it needs no file).
 
-use super::plan::Plan;
+use crate::plan::Plan;
 use anyhow::{Context, Result};
 use glam::{Mat4, Vec3, Vec3A};
 use hemifarm_render::bvh::Bvh;

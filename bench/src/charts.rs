@@ -2,8 +2,8 @@
 //! binary (`docs/assets/DejaVuSans.ttf`, see its license note there), so no system font is
 //! looked up. Log axes are drawn as log10 values with 10^x tick labels.
 
-use super::peers::PeerRow;
-use super::score::Row;
+use crate::peers::PeerRow;
+use crate::score::Row;
 use anyhow::{Context, Result, anyhow};
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Once;
 
-static FONT: &[u8] = include_bytes!("../../../docs/assets/DejaVuSans.ttf");
+static FONT: &[u8] = include_bytes!("../../docs/assets/DejaVuSans.ttf");
 
 #[derive(Clone, Debug)]
 pub struct Series {
@@ -38,7 +38,7 @@ pub type FarmPoints = Vec<(u32, f64)>;
 
 /// Reads a farm CSV with columns `workers` and `seconds`.
 pub fn read_farm_csv(path: &Path) -> Result<FarmPoints> {
-    let recs = super::peers::read_records(path)?;
+    let recs = crate::peers::read_records(path)?;
     let mut v = Vec::new();
     for r in recs {
         let w = r.get("workers").context("farm CSV needs a workers column")?.trim().parse()?;

@@ -10,9 +10,9 @@
 //! from submission to the last frame written. `--mesh-triangles N` renders a generated moving
 //! mesh of about N triangles instead of `--scene`, so that a load costs something.
 
-use crate::farm::{Farm, Limits, NewJob};
-use crate::job::JobState;
-use crate::scheduler::WorkerInfo;
+use hemifarm_coordinator::farm::{Farm, Limits, NewJob};
+use hemifarm_coordinator::job::JobState;
+use hemifarm_coordinator::scheduler::WorkerInfo;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use hemifarm_proto::v1::coordinator_message;
@@ -76,11 +76,11 @@ struct Run {
 }
 
 pub fn frames(a: FramesArgs) -> Result<()> {
-    if let Some(&k) = a.chunk.iter().find(|&&k| !(1..=crate::scheduler::MAX_FRAME_CHUNK).contains(&k)) {
-        bail!("--chunk {k} must be within 1..={}", crate::scheduler::MAX_FRAME_CHUNK);
+    if let Some(&k) = a.chunk.iter().find(|&&k| !(1..=hemifarm_coordinator::scheduler::MAX_FRAME_CHUNK).contains(&k)) {
+        bail!("--chunk {k} must be within 1..={}", hemifarm_coordinator::scheduler::MAX_FRAME_CHUNK);
     }
     let bytes = Arc::new(match a.mesh_triangles {
-        Some(n) => crate::bench::production::moving_mesh_glb(n)?,
+        Some(n) => crate::production::moving_mesh_glb(n)?,
         None => std::fs::read(&a.scene).with_context(|| format!("cannot read {}", a.scene.display()))?,
     });
     let mut orders = vec![Order::FrameMajor, Order::Chunks(1)];

@@ -8,8 +8,8 @@
 //! What it measures is the coordinator's request path (auth, scene validation, the store's
 //! commit per submission, the scheduler lock, JSON), not rendering.
 
-use super::farm::{Killed, free_port, sibling_binary, wait_until_healthy};
-use crate::cli::client::Client;
+use super::procs::{Killed, free_port, sibling_binary, wait_until_healthy};
+use hemifarm_coordinator::cli::client::Client;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use std::path::PathBuf;
@@ -48,18 +48,11 @@ fn quantile_ms(sorted: &[f64], q: f64) -> f64 {
     sorted[i] * 1e3
 }
 
-/// (VmRSS, VmHWM) of a process in MiB.
+/// (VmRSS, VmHWM) of a process in MiB; NaN where `/proc` does not say.
 fn memory_mib(pid: u32) -> (f64, f64) {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
-    let field = |name: &str| {
-        status
-            .lines()
-            .find(|l| l.starts_with(name))
-            .and_then(|l| l.split_whitespace().nth(1))
-            .and_then(|v| v.parse::<f64>().ok())
-            .map_or(f64::NAN, |kb| kb / 1024.0)
-    };
-    (field("VmRSS:"), field("VmHWM:"))
+    let mib = |b: Option<u64>| b.map_or(f64::NAN, |b| b as f64 / (1024.0 * 1024.0));
+    let (rss, hwm) = crate::procfs::memory(crate::procfs::Who::Pid(pid));
+    (mib(rss), mib(hwm))
 }
 
 /// One row of the report: label, requests, p50, p99, max (ms).
@@ -78,8 +71,7 @@ pub fn api(a: ApiArgs) -> Result<()> {
     if a.jobs == 0 || a.submitters == 0 {
         bail!("--jobs and --submitters must be at least 1");
     }
-    let me = std::env::current_exe()?;
-    sibling_binary("hemifarm")?;
+    let me = sibling_binary("hemifarm")?;
     let tmp = tempfile::Builder::new().prefix("hemifarm-bench-api-").tempdir()?;
     let port = free_port()?;
     let token = "bench-api-token";

@@ -1,137 +1,18 @@
-//! `hemifarm bench`: speed against accuracy, every method and its peers on the same scenes.
+//! `hemifarm bench`: one run of every stage, in order, each recorded in [`Stages`].
 //!
-//! One invocation plans a list of renders (scene × method × setting × budget), renders each
-//! in this process, times it, scores it against a reference, and writes a CSV row per run.
-//! Peers (Mitsuba, same run via our script; or a peer CSV) and the traversal benchmark run in
-//! the same process, so every speed claim is a ratio measured side by side.
-//!
-//! # Layout
-//! - [`plan`]: which runs, with which settings (default set and `--quick`).
-//! - [`runner`]: renders one planned run and scores it; finds or renders references.
-//! - [`score`]: metrics glue — relMSE/RMSE/luminance (the worker's), FLIP, seam bands, CSV rows.
-//! - [`peers`]: peer CSVs and the same-run Mitsuba script.
-//! - [`traversal`]: the renderer's BVH queries against bare obvhs on the same rays.
-//! - [`production`]: generated 1M/5M-triangle textured scenes: load + BVH time (and the build's steps), memory per
-//!   triangle and texel, peak RSS, traversal against bare obvhs.
-//! - [`charts`]: plotters SVG and PNG charts.
-//! - [`report`]: `BENCHMARKS.md`, every number from this run's rows.
-//! - [`goals`]: the denoised methods against Cycles + OIDN: time to each relMSE target, 8×8
-//!   error at equal time, mean luminance (issue 14's goals table).
-//! - [`farm`] and [`api_load`]: `hemifarm bench-farm` (the farm over loopback, the scheduler
-//!   with fake workers, the HTTP API with a deep queue).
-//!
-//! Not here: correctness tests (those live in `render`, `coordinator` and `tests`).
+//! Renders (with each scene's same-run peers right after its curve runs), peer CSVs,
+//! traversal, production-sized scenes, charts, the report; `--only-production` runs the
+//! production stage alone.
 
-pub mod api_load;
-pub mod charts;
-pub mod farm;
-pub mod goals;
-pub mod goals_hemicache;
-pub mod peers;
-pub mod plan;
-pub mod production;
-pub mod report;
-pub mod runner;
-pub mod score;
-pub mod traversal;
-
+use crate::cmd::BenchCmd;
+use crate::stages::{StageRecord, Stages};
+use crate::{charts, peers, plan, production, report, runner, score, traversal};
 use anyhow::{Context, Result, bail};
-use clap::Args;
-use serde::Serialize;
-use std::path::PathBuf;
 use std::time::Instant;
-
-#[derive(Args, Debug)]
-pub struct BenchCmd {
-    /// A small set that finishes in under a minute (CI): tiny images, two points per sweep.
-    #[arg(long)]
-    pub quick: bool,
-    /// Output folder: runs.csv, peers.csv, traversal.csv, charts (SVG and PNG), stages.json.
-    #[arg(long, default_value = "bench-out")]
-    pub out: PathBuf,
-    /// Where to write the Markdown report (default: OUT/BENCHMARKS.md). Chart links are relative to it.
-    #[arg(long)]
-    pub report: Option<PathBuf>,
-    /// Scenes for the speed/accuracy curves (names in --scene-dir, comma separated).
-    #[arg(long, value_delimiter = ',')]
-    pub scenes: Option<Vec<String>>,
-    /// Folder of the scenes.
-    #[arg(long, default_value = "tests/scenes")]
-    pub scene_dir: PathBuf,
-    /// Folder of reference EXRs (<scene>.exr); scenes without one are scored against our own
-    /// high-spp path render, cached in OUT/refs.
-    #[arg(long, default_value = "tests/ref")]
-    pub ref_dir: PathBuf,
-    /// Samples per pixel of our own reference where no EXR is given.
-    #[arg(long)]
-    pub own_ref_spp: Option<u32>,
-    /// Peer curves in the eval kit's format (repeatable).
-    #[arg(long = "peer-csv")]
-    pub peer_csv: Vec<PathBuf>,
-    /// A Python with Mitsuba 3 (e.g. /opt/evalenv/bin/python): time Mitsuba in this same run
-    /// with tools/eval/peer_mitsuba.py.
-    #[arg(long)]
-    pub mitsuba_python: Option<PathBuf>,
-    /// A Python with Blender as a module (pip `bpy`, e.g. /opt/bpyenv/bin/python): time Cycles,
-    /// plain and + OIDN, in this same run with tools/eval/peer_cycles.py. Without bpy the bench
-    /// says "Cycles not run: bpy missing" and goes on.
-    #[arg(long)]
-    pub cycles_python: Option<PathBuf>,
-    /// Mitsuba's spp for the same-run curves (default 4,16,64; 1,4 with --quick). Its curve must
-    /// go as low as the targets you read off it: 256 or 1024 for relMSE 0.001.
-    #[arg(long, value_delimiter = ',')]
-    pub mitsuba_spp: Option<Vec<u32>>,
-    /// Only the speed/accuracy curves and their peers, each timed once: no paper comparison,
-    /// sweeps, traversal or production stages (the short same-run comparison of docs/DENOISE.md).
-    #[arg(long)]
-    pub curves_only: bool,
-    /// A farm benchmark CSV (workers, seconds) to chart wall time and efficiency against workers.
-    #[arg(long)]
-    pub farm_csv: Option<PathBuf>,
-    /// Render threads (0: all cores).
-    #[arg(long, default_value_t = 0)]
-    pub threads: usize,
-    /// Run only the production-sized scenes stage (1M and 5M triangles; 20k with --quick):
-    /// OUT/production.csv and OUT/production.md.
-    #[arg(long)]
-    pub only_production: bool,
-}
-
-/// What each stage did; written to OUT/stages.json so CI can check every stage ran.
-#[derive(Debug, Serialize, Clone)]
-pub struct StageRecord {
-    pub name: String,
-    /// "ok", "skipped" or "failed".
-    pub status: String,
-    pub note: String,
-    pub seconds: f64,
-}
-
-pub struct Stages(pub Vec<StageRecord>);
 
 /// A same-run peer's tally: (seconds, renders, the error that stopped it, whether it never
 /// started); `None` when no Python was given for it.
 type Peer = Option<(f64, usize, Option<String>, bool)>;
-
-impl Stages {
-    fn record<T>(&mut self, name: &str, f: impl FnOnce() -> Result<(T, String)>) -> Option<T> {
-        let start = Instant::now();
-        eprintln!("bench: stage {name} …");
-        let (status, note, v) = match f() {
-            Ok((v, note)) => ("ok", note, Some(v)),
-            Err(e) => ("failed", format!("{e:#}"), None),
-        };
-        let seconds = start.elapsed().as_secs_f64();
-        eprintln!("bench: stage {name} {status} in {seconds:.1} s {note}");
-        self.0.push(StageRecord { name: name.into(), status: status.into(), note, seconds });
-        v
-    }
-
-    fn skip(&mut self, name: &str, note: &str) {
-        eprintln!("bench: stage {name} skipped: {note}");
-        self.0.push(StageRecord { name: name.into(), status: "skipped".into(), note: note.into(), seconds: 0.0 });
-    }
-}
 
 pub fn run(cmd: BenchCmd) -> Result<()> {
     let started = Instant::now();

@@ -3,9 +3,9 @@
 //! and `tools/eval/peer_cycles.py`, their images scored by our own metric code so every
 //! renderer is judged alike.
 
-use super::plan::Plan;
-use super::runner::Context;
-use super::score::csv_field;
+use crate::plan::Plan;
+use crate::runner::Context;
+use crate::score::csv_field;
 use anyhow::{Context as _, Result, bail};
 use hemifarm_render::film::Film;
 use std::collections::HashMap;

@@ -4,9 +4,9 @@
 //! Every number is read off this run's curves (ours in runs.csv, the peers' in peers.csv) with
 //! the report's log-log readings, so a verdict compares renders timed minutes apart.
 
-use super::peers::PeerRow;
-use super::report::{Read, error_at, sig, time_to};
-use super::score::Row;
+use crate::peers::PeerRow;
+use crate::readings::{Read, error_at, sig, time_to};
+use crate::score::Row;
 use std::fmt::Write as _;
 
 /// The relMSE targets of the goal.
@@ -22,7 +22,7 @@ pub const CYCLES_OIDN: &str = "cycles + oidn";
 pub const CYCLES: &str = "cycles";
 
 /// One (scene, target) row of a goal table: our curve against a peer's (this module's and
-/// [`super::goals_hemicache`]'s).
+/// [`crate::goals_hemicache`]'s).
 #[derive(Clone, Debug)]
 pub struct Verdict {
     pub scene: String,
@@ -195,11 +195,11 @@ pub fn tally(v: &[Verdict]) -> String {
 }
 
 #[cfg(test)]
-pub(super) mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// A curve run of `series` on room (also for goals_hemicache's tests).
-    pub(in crate::bench) fn row(series: &str, spp: u32, seconds: f64, relmse: f64, relmse_8x8: f64, lum: f64) -> Row {
+    pub(crate) fn row(series: &str, spp: u32, seconds: f64, relmse: f64, relmse_8x8: f64, lum: f64) -> Row {
         let method = if series.starts_with("path") { "path" } else { "hemicache" };
         Row {
             stage: "curve".into(),
@@ -216,7 +216,7 @@ pub(super) mod tests {
     }
 
     /// A same-run peer point on room.
-    pub(in crate::bench) fn peer(renderer: &str, spp: u32, seconds: f64, relmse: f64, relmse_8x8: f64) -> PeerRow {
+    pub(crate) fn peer(renderer: &str, spp: u32, seconds: f64, relmse: f64, relmse_8x8: f64) -> PeerRow {
         PeerRow {
             renderer: renderer.into(),
             variant: String::new(),

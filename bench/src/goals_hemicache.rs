@@ -3,18 +3,17 @@
 //! progressive passes of the default — reaches the target in ≤ 0.33× Mitsuba's time (≤ 0.5× on
 //! thin_wall and mirror), its relMSE after an 8×8 box downsample at that time is no worse than
 //! Mitsuba's there, and its mean luminance is within 1% at every target ≤ 0.01. Read off this
-//! run's curves with the report's log-log readings, as [`super::goals`] does for denoising.
+//! run's curves with the report's log-log readings, as [`crate::goals`] does for denoising.
 
-use super::goals::{Rule, Verdict, judge, tally};
-use super::peers::PeerRow;
-use super::report::sig;
-use super::score::Row;
+use crate::goals::{Rule, Verdict, judge, tally};
+use crate::peers::PeerRow;
+use crate::plan::PASSES;
+use crate::readings::sig;
+use crate::score::Row;
 use std::fmt::Write as _;
 
 /// The relMSE targets of the goal.
 pub const TARGETS: [f64; 4] = [0.03, 0.01, 0.003, 0.001];
-/// The series of progressive passes of the default hemicache (the plan's label).
-pub const PASSES: &str = "hemicache passes";
 /// The one-pass series.
 const ONE_PASS: &str = "hemicache default";
 const MITSUBA: &str = "mitsuba";
@@ -99,11 +98,11 @@ mod tests {
     use super::*;
 
     fn row(series: &str, seconds: f64, relmse: f64, relmse_8x8: f64, lum: f64) -> Row {
-        super::super::goals::tests::row(series, 8, seconds, relmse, relmse_8x8, lum)
+        crate::goals::tests::row(series, 8, seconds, relmse, relmse_8x8, lum)
     }
 
     fn peer(seconds: f64, relmse: f64, relmse_8x8: f64) -> PeerRow {
-        super::super::goals::tests::peer(MITSUBA, 16, seconds, relmse, relmse_8x8)
+        crate::goals::tests::peer(MITSUBA, 16, seconds, relmse, relmse_8x8)
     }
 
     #[test]

@@ -2,12 +2,16 @@
 //! (chart or sweep) it feeds. `--quick` keeps the same stages with tiny images and two points
 //! per sweep, so CI exercises every code path in seconds.
 
-use super::BenchCmd;
+use crate::cmd::BenchCmd;
 use hemifarm_render::RenderSettings;
 use hemifarm_render::settings::{Method, Projection, ReuseGuard};
 use std::path::PathBuf;
 
 /// One planned render.
+/// The series of progressive passes of the default hemicache (its label in the plan and the
+/// goal table of [`crate::goals_hemicache`]).
+pub const PASSES: &str = "hemicache passes";
+
 #[derive(Clone, Debug)]
 pub struct Run {
     /// The stage it belongs to: `curve`, `paper`, `capacity`, `tile`, `cells`, `projection`,
@@ -110,7 +114,7 @@ impl Plan {
                 add(
                     "curve",
                     scene,
-                    crate::bench::goals_hemicache::PASSES.into(),
+                    PASSES.into(),
                     small(RenderSettings { passes: Some(passes), ..hemi(res) }),
                     tile,
                 );
