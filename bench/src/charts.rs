@@ -38,7 +38,7 @@ pub type FarmPoints = Vec<(u32, f64)>;
 
 /// Reads a farm CSV with columns `workers` and `seconds`.
 pub fn read_farm_csv(path: &Path) -> Result<FarmPoints> {
-    let recs = crate::peers::read_records(path)?;
+    let recs = crate::csvfile::read_records(path)?;
     let mut v = Vec::new();
     for r in recs {
         let w = r.get("workers").context("farm CSV needs a workers column")?.trim().parse()?;

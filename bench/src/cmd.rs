@@ -57,4 +57,8 @@ pub struct BenchCmd {
     /// OUT/production.csv and OUT/production.md.
     #[arg(long)]
     pub only_production: bool,
+    /// Run only the flicker measurement on the animated scenes in --scene-dir (docs/ANIMATION.md):
+    /// OUT/flicker.md.
+    #[arg(long)]
+    pub only_flicker: bool,
 }

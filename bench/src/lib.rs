@@ -19,7 +19,8 @@
 //! - [`traversal`]: the renderer's BVH queries against bare obvhs on the same rays.
 //! - [`production`]: generated 1M/5M-triangle textured scenes: load + BVH time (and the
 //!   build's steps), memory per triangle and texel, peak RSS, traversal against bare obvhs.
-//! - [`charts`]: plotters SVG and PNG charts.
+//! - [`charts`]: plotters SVG and PNG charts; [`csvfile`]: the CSV files, through `csv` + serde.
+//! - [`flicker`]: `--only-flicker`, how much each integrator flickers on the animated scenes.
 //! - [`procfs`]: memory and CPU seconds of a process, from `/proc`.
 //! - [`readings`]: values read off a log-log curve (error at a time, time to an error).
 //! - [`report`]: `BENCHMARKS.md`, every number from this run's rows.
@@ -35,7 +36,9 @@
 
 pub mod charts;
 pub mod cmd;
+pub mod csvfile;
 pub mod farm;
+pub mod flicker;
 pub mod goals;
 pub mod goals_hemicache;
 pub mod peers;

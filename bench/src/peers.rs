@@ -5,15 +5,13 @@
 
 use crate::plan::Plan;
 use crate::runner::Context;
-use crate::score::csv_field;
 use anyhow::{Context as _, Result, bail};
 use hemifarm_render::film::Film;
 use std::collections::HashMap;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize)]
 pub struct PeerRow {
     pub renderer: String,
     pub variant: String,
@@ -24,12 +22,13 @@ pub struct PeerRow {
     pub seconds: f64,
     pub rmse: f64,
     pub relmse: f64,
+    #[serde(rename = "flip_ldr")]
     pub flip: f64,
     pub mean_lum_ratio: f64,
-    /// relMSE after an 8×8 box downsample (NaN where a CSV lacks the column).
-    pub relmse_8x8: f64,
     /// `same-run` or `csv:<file>`.
     pub source: String,
+    /// relMSE after an 8×8 box downsample (NaN where a CSV lacks the column).
+    pub relmse_8x8: f64,
 }
 
 impl PeerRow {
@@ -43,43 +42,6 @@ impl PeerRow {
     }
 }
 
-/// Splits one CSV line (fields may be double-quoted).
-pub fn split_csv(line: &str) -> Vec<String> {
-    let mut out = Vec::new();
-    let mut cur = String::new();
-    let mut quoted = false;
-    let mut chars = line.chars().peekable();
-    while let Some(c) = chars.next() {
-        match (c, quoted) {
-            ('"', true) if chars.peek() == Some(&'"') => {
-                cur.push('"');
-                chars.next();
-            }
-            ('"', _) => quoted = !quoted,
-            (',', false) => out.push(std::mem::take(&mut cur)),
-            _ => cur.push(c),
-        }
-    }
-    out.push(cur);
-    out
-}
-
-/// Reads a CSV into header-keyed records.
-pub fn read_records(path: &Path) -> Result<Vec<HashMap<String, String>>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut lines = text.lines().filter(|l| !l.trim().is_empty());
-    let header = split_csv(lines.next().with_context(|| format!("{} is empty", path.display()))?);
-    let mut out = Vec::new();
-    for (n, l) in lines.enumerate() {
-        let f = split_csv(l);
-        if f.len() != header.len() {
-            bail!("{} line {}: {} fields, header has {}", path.display(), n + 2, f.len(), header.len());
-        }
-        out.push(header.iter().cloned().zip(f).collect());
-    }
-    Ok(out)
-}
-
 fn num<T: std::str::FromStr>(r: &HashMap<String, String>, k: &str, path: &Path) -> Result<T> {
     let v = r.get(k).with_context(|| format!("{}: no column {k}", path.display()))?;
     v.trim().parse().map_err(|_| anyhow::anyhow!("{}: column {k}: cannot parse {v:?}", path.display()))
@@ -89,7 +51,7 @@ fn num<T: std::str::FromStr>(r: &HashMap<String, String>, k: &str, path: &Path) 
 pub fn read_csvs(paths: &[PathBuf], scenes: &[String]) -> Result<Vec<PeerRow>> {
     let mut out = Vec::new();
     for p in paths {
-        for r in read_records(p)? {
+        for r in crate::csvfile::read_records(p)? {
             let scene = r.get("scene").cloned().unwrap_or_default();
             if !scenes.contains(&scene) {
                 continue;
@@ -175,13 +137,12 @@ fn run_script(python: &Path, name: &str, args: &[(&str, String)], plan: &Plan, s
         bail!("{} failed on {scene}: {}", script.display(), String::from_utf8_lossy(&o.stderr).lines().last().unwrap_or(""));
     }
     let text = String::from_utf8_lossy(&o.stdout);
-    let mut lines = text.lines().skip_while(|l| !l.starts_with("renderer,"));
-    let header = split_csv(lines.next().with_context(|| format!("{name} printed no CSV header"))?);
+    let Some(start) = text.find("renderer,") else { bail!("{name} printed no CSV header") };
+    let records = crate::csvfile::parse_records(&text[start..], name)?;
     ctx.reference(scene)?;
     let p = Path::new(name);
     let mut out = Vec::new();
-    for l in lines.filter(|l| !l.trim().is_empty()) {
-        let r: HashMap<String, String> = header.iter().cloned().zip(split_csv(l)).collect();
+    for r in records {
         let exr = PathBuf::from(r.get("exr").with_context(|| format!("{name}: no exr column"))?);
         let film = Film::read_exr(&exr).with_context(|| format!("{name} image {}", exr.display()))?;
         let s = ctx.score(&film, &ctx.refs()[scene], plan.tile)?;
@@ -206,27 +167,7 @@ fn run_script(python: &Path, name: &str, args: &[(&str, String)], plan: &Plan, s
     Ok(out)
 }
 
+/// The peer rows as OUT/peers.csv (one column per [`PeerRow`] field, in order).
 pub fn write_csv(path: &Path, rows: &[PeerRow]) -> Result<()> {
-    let mut f = std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?;
-    writeln!(f, "renderer,variant,scene,width,height,spp,seconds,rmse,relmse,flip_ldr,mean_lum_ratio,source,relmse_8x8")?;
-    for r in rows {
-        writeln!(
-            f,
-            "{},{},{},{},{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{},{:.6e}",
-            csv_field(&r.renderer),
-            csv_field(&r.variant),
-            csv_field(&r.scene),
-            r.width,
-            r.height,
-            r.spp,
-            r.seconds,
-            r.rmse,
-            r.relmse,
-            r.flip,
-            r.mean_lum_ratio,
-            csv_field(&r.source),
-            r.relmse_8x8
-        )?;
-    }
-    Ok(())
+    crate::csvfile::write(path, rows)
 }

@@ -111,13 +111,7 @@ impl Plan {
             // Progressive passes of the default (each its own seed and shifted tile grid): the
             // hemicache's curve below one pass's error, down to issue 10's relMSE 0.001.
             for &passes in if quick { &[2u32][..] } else { &[2, 4, 8, 16][..] } {
-                add(
-                    "curve",
-                    scene,
-                    PASSES.into(),
-                    small(RenderSettings { passes: Some(passes), ..hemi(res) }),
-                    tile,
-                );
+                add("curve", scene, PASSES.into(), small(RenderSettings { passes: Some(passes), ..hemi(res) }), tile);
             }
             // Both methods denoised by OIDN (the time includes the denoise), against Cycles + OIDN.
             for &spp in if quick { &[1u32][..] } else { &[1, 4, 16][..] } {

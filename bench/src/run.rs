@@ -6,7 +6,7 @@
 
 use crate::cmd::BenchCmd;
 use crate::stages::{StageRecord, Stages};
-use crate::{charts, peers, plan, production, report, runner, score, traversal};
+use crate::{charts, flicker, peers, plan, production, report, runner, score, traversal};
 use anyhow::{Context, Result, bail};
 use std::time::Instant;
 
@@ -17,6 +17,13 @@ type Peer = Option<(f64, usize, Option<String>, bool)>;
 pub fn run(cmd: BenchCmd) -> Result<()> {
     let started = Instant::now();
     std::fs::create_dir_all(&cmd.out).with_context(|| format!("cannot create {}", cmd.out.display()))?;
+    if cmd.only_flicker {
+        let table = flicker::table(&cmd.scene_dir)?;
+        std::fs::write(cmd.out.join("flicker.md"), &table)?;
+        print!("{table}");
+        eprintln!("bench: flicker done in {:.1} s; results in {}", started.elapsed().as_secs_f64(), cmd.out.display());
+        return Ok(());
+    }
     if cmd.only_production {
         let plan = plan::Plan::new(&cmd);
         let rows = production::run(&plan)?;

@@ -3,14 +3,13 @@
 //! (`nv-flip`) after the eval kit's fixed tone map; the seam split is ours: relMSE in 4-pixel
 //! bands along interior tile edges (2 pixels each side) against the rest of the image.
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use hemifarm_render::film::{Film, luminance};
 use hemifarm_render::image_metrics::{box_downsample, relmse_term};
-use std::io::Write;
 use std::path::Path;
 
 /// Everything the bench records about one render. Field order is the CSV's column order.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct Row {
     pub stage: String,
     pub scene: String,
@@ -58,109 +57,16 @@ pub struct Row {
     pub denoise_seconds: f64,
 }
 
-pub const COLUMNS: &[&str] = &[
-    "stage",
-    "scene",
-    "method",
-    "setting",
-    "width",
-    "height",
-    "spp",
-    "max_depth",
-    "cells_z",
-    "cells_phi",
-    "cache_capacity",
-    "seconds",
-    "cpu_seconds",
-    "relmse",
-    "rmse",
-    "mean_lum_ratio",
-    "flip",
-    "seam_relmse",
-    "interior_relmse",
-    "rays_camera",
-    "rays_hemisphere",
-    "rays_path",
-    "rays_shadow",
-    "rays_total",
-    "rays_per_pixel",
-    "cells_traced_per_pixel",
-    "cells_traced_fraction",
-    "cache_hit_ratio",
-    "points_projected_per_pixel",
-    "projection_share",
-    "tracing_share",
-    "threads",
-    "tile",
-    "shared",
-    "reference",
-    "relmse_8x8",
-    "denoise_seconds",
-];
-
 impl Row {
-    fn fields(&self) -> Vec<String> {
-        let f = |x: f64| format!("{x:.6e}");
-        vec![
-            self.stage.clone(),
-            self.scene.clone(),
-            self.method.clone(),
-            self.setting.clone(),
-            self.width.to_string(),
-            self.height.to_string(),
-            self.spp.to_string(),
-            self.max_depth.to_string(),
-            self.cells_z.to_string(),
-            self.cells_phi.to_string(),
-            self.cache_capacity.to_string(),
-            f(self.seconds),
-            f(self.cpu_seconds),
-            f(self.relmse),
-            f(self.rmse),
-            f(self.mean_lum_ratio),
-            f(self.flip),
-            f(self.seam_relmse),
-            f(self.interior_relmse),
-            self.rays_camera.to_string(),
-            self.rays_hemisphere.to_string(),
-            self.rays_path.to_string(),
-            self.rays_shadow.to_string(),
-            self.rays_total.to_string(),
-            f(self.rays_per_pixel),
-            f(self.cells_traced_per_pixel),
-            f(self.cells_traced_fraction),
-            f(self.cache_hit_ratio),
-            f(self.points_projected_per_pixel),
-            f(self.projection_share),
-            f(self.tracing_share),
-            self.threads.to_string(),
-            self.tile.to_string(),
-            self.shared.to_string(),
-            self.reference.clone(),
-            f(self.relmse_8x8),
-            f(self.denoise_seconds),
-        ]
-    }
-
     /// The series a run belongs to in charts: method and setting.
     pub fn series(&self) -> String {
         if self.setting == self.method { self.method.clone() } else { self.setting.clone() }
     }
 }
 
+/// The runs as OUT/runs.csv (one column per [`Row`] field, in order).
 pub fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
-    let mut f = std::io::BufWriter::new(std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?);
-    writeln!(f, "{}", COLUMNS.join(","))?;
-    for r in rows {
-        let fields = r.fields();
-        debug_assert_eq!(fields.len(), COLUMNS.len());
-        writeln!(f, "{}", fields.iter().map(|s| csv_field(s)).collect::<Vec<_>>().join(","))?;
-    }
-    Ok(())
-}
-
-pub fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s.to_string() }
+    crate::csvfile::write(path, rows)
 }
 
 /// The reference at the candidate's size: box-downsampled when the candidate is an integer

@@ -18,11 +18,10 @@ use hemifarm_render::sampling::{Frame, cosine_hemisphere, mix64};
 use hemifarm_render::{LoadOptions, Scene};
 use obvhs::ray::{Ray, RayHit};
 use std::hint::black_box;
-use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
 
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize)]
 pub struct TraversalRow {
     pub scene: String,
     pub triangles: usize,
@@ -226,24 +225,7 @@ pub fn run(plan: &Plan, scene_dir: &Path) -> Result<Vec<TraversalRow>> {
     Ok(out)
 }
 
+/// The measurements as OUT/traversal.csv (one column per [`TraversalRow`] field, in order).
 pub fn write_csv(path: &Path, rows: &[TraversalRow]) -> Result<()> {
-    let mut f = std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?;
-    writeln!(f, "scene,triangles,rays,query,implementation,best_seconds,median_seconds,rays_per_second,overhead,repeats")?;
-    for r in rows {
-        writeln!(
-            f,
-            "{},{},{},{},{},{:.6e},{:.6e},{:.6e},{:.6e},{}",
-            r.scene,
-            r.triangles,
-            r.rays,
-            r.query,
-            r.implementation,
-            r.best_seconds,
-            r.median_seconds,
-            r.rays_per_second,
-            r.overhead,
-            r.repeats
-        )?;
-    }
-    Ok(())
+    crate::csvfile::write(path, rows)
 }

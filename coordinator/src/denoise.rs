@@ -8,9 +8,8 @@
 //! `denoise` job with a 422 saying how to install it, rather than rendering it and failing at
 //! the end.
 
-use crate::stitch::StitchError;
 use hemifarm_render::RenderSettings;
-use hemifarm_render::denoise;
+use hemifarm_render::denoise::{self, DenoiseError};
 use hemifarm_render::film::Film;
 
 /// OIDN's thread count on the coordinator: 0 lets OIDN use every core, like the default of
@@ -31,8 +30,8 @@ pub fn check_available(settings: &RenderSettings) -> Option<String> {
 }
 
 /// The last step before a stitched frame is written: denoise it when `settings` ask for it.
-/// A failure fails the job with OIDN's error.
-pub fn finish_film(film: &mut Film, settings: &RenderSettings) -> Result<(), StitchError> {
+/// A failure fails the job with OIDN's error (the stitcher's `StitchError::Denoise`).
+pub fn finish_film(film: &mut Film, settings: &RenderSettings) -> Result<(), DenoiseError> {
     if !settings.denoise {
         return Ok(());
     }
@@ -67,7 +66,7 @@ mod tests {
         // the search list, with it with the missing channel.
         let mut f = Film::new(Rect { x: 0, y: 0, w: 4, h: 4 }, &["R", "G", "B"]);
         let s = RenderSettings { denoise: true, ..RenderSettings::default() };
-        let e = finish_film(&mut f, &s).unwrap_err().to_string();
+        let e = crate::stitch::StitchError::from(finish_film(&mut f, &s).unwrap_err()).to_string();
         assert!(e.starts_with("denoise: "), "{e}");
         assert!(e.contains("albedo.R") || e.contains("tools/oidn/install.sh"), "{e}");
     }

@@ -10,8 +10,8 @@
 use crate::scene::AnimationInfo;
 use std::path::{Path, PathBuf};
 
-/// The highest frame number accepted (about 11.5 hours at 24 fps).
-pub const MAX_FRAME: u32 = 1_000_000;
+/// The highest frame number accepted (defined with the settings' limits).
+pub use crate::settings::limits::MAX_FRAME;
 /// The most frames one list may hold.
 pub const MAX_FRAMES: usize = 10_000;
 

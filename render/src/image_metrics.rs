@@ -49,6 +49,18 @@ pub fn relmse_term(x: f64, reference: f64) -> f64 {
     d * d / (reference * reference + 0.01)
 }
 
+/// The one box filter of this module: calls `add(block, pixel)` for every pixel of the whole
+/// `k`×`k` blocks of a `w`×`h` row-major grid, in row-major order, with the index of its block
+/// in the (`w`/`k`)×(`h`/`k`) result (edge pixels beyond a multiple of `k` are dropped).
+fn for_each_in_blocks(w: u32, h: u32, k: u32, mut add: impl FnMut(usize, usize)) {
+    let (bw, bh) = (w / k, h / k);
+    for y in 0..bh * k {
+        for x in 0..bw * k {
+            add(((y / k) * bw + x / k) as usize, (y * w + x) as usize);
+        }
+    }
+}
+
 /// Box-downsamples R, G, B by an integer factor `k` (edge pixels beyond a multiple of `k` are
 /// dropped). Exact for box-filtered pixels; also the "8×8" view of structured error.
 pub fn box_downsample(f: &Film, k: u32) -> Film {
@@ -57,13 +69,8 @@ pub fn box_downsample(f: &Film, k: u32) -> Film {
     let mut out = Film::new(Rect { x: 0, y: 0, w, h }, &["R", "G", "B"]);
     let norm = 1.0 / (k * k) as f32;
     for c in 0..3 {
-        let src = &f.channels[c].data;
-        let dst = &mut out.channels[c].data;
-        for y in 0..h * k {
-            for x in 0..w * k {
-                dst[((y / k) * w + x / k) as usize] += src[(y * f.rect.w + x) as usize] * norm;
-            }
-        }
+        let (src, dst) = (&f.channels[c].data, &mut out.channels[c].data);
+        for_each_in_blocks(f.rect.w, f.rect.h, k, |d, s| dst[d] += src[s] * norm);
     }
     out
 }
@@ -78,15 +85,11 @@ pub fn compare(candidate: &Film, reference: &Film) -> Result<Metrics, SizeMismat
     let (c, bad) = rgb_planes(candidate);
     let (r, _) = rgb_planes(reference);
     let mut x = vec![[0.0f64; 3]; r.len()];
-    for y in 0..ch as usize {
-        for xx in 0..cw as usize {
-            let d = &mut x[(y / f) * rw as usize + xx / f];
-            let s = c[y * cw as usize + xx];
-            for k in 0..3 {
-                d[k] += s[k] / (f * f) as f64;
-            }
+    for_each_in_blocks(cw, ch, f as u32, |d, s| {
+        for k in 0..3 {
+            x[d][k] += c[s][k] / (f * f) as f64;
         }
-    }
+    });
     let n = (r.len() * 3) as f64;
     let (mut se, mut rel, mut lx, mut lr) = (0.0, 0.0, 0.0, 0.0);
     for (a, b) in x.iter().zip(&r) {

@@ -26,7 +26,7 @@ pub struct FrameOptions {
 
 impl Default for FrameOptions {
     fn default() -> Self {
-        Self { threads: 0, tile_size: 32, reverse_order: false }
+        Self { threads: 0, tile_size: crate::settings::limits::DEFAULT_TILE_SIZE, reverse_order: false }
     }
 }
 

@@ -306,22 +306,7 @@ pub fn parse_vec3(s: &str) -> Result<[f32; 3], String> {
 
 /// Hard limits that keep a single request from exhausting a machine (the coordinator may set
 /// tighter ones with its flags). Every check of a setting's range uses these.
-pub mod limits {
-    pub const MAX_DIMENSION: u32 = 16_384;
-    pub const MAX_SPP: u32 = 65_536;
-    pub const MAX_DEPTH: u32 = 1024;
-    pub const MAX_CELLS_Z: u32 = 1024;
-    pub const MAX_CELLS_PHI: u32 = 4096;
-    pub const MAX_CELLS: u32 = 1 << 20;
-    pub const MAX_CACHE_CAPACITY: u32 = 1 << 22;
-    pub const MAX_SHADOW_RAYS: u32 = 4096;
-    pub const MAX_CELL_PATHS: u32 = 1024;
-    pub const MAX_INTERLEAVE: u32 = 16;
-    pub const MAX_REFINE_EVERY: u32 = 1 << 20;
-    pub const MAX_PASSES: u32 = 65_536;
-    /// A probe per pixel of the largest frame is the most there can be.
-    pub const MAX_BIAS_PROBES: u32 = MAX_DIMENSION * MAX_DIMENSION;
-}
+pub mod limits;
 use limits::*;
 
 impl RenderSettings {
@@ -447,25 +432,13 @@ impl RenderSettings {
                 return Err(format!("fov {fov} must be within (0, 180) degrees"));
             }
         }
-        if let Some(f) = self.frame.filter(|&f| f > crate::frames::MAX_FRAME) {
-            return Err(format!("frame {f} exceeds {}", crate::frames::MAX_FRAME));
+        if let Some(f) = self.frame.filter(|&f| f > MAX_FRAME) {
+            return Err(format!("frame {f} exceeds {MAX_FRAME}"));
         }
         if let Some(fps) = self.fps {
-            let max = crate::scene::animation::MAX_FPS;
-            if !(fps.is_finite() && fps > 0.0 && fps <= max) {
-                return Err(format!("fps {fps} must be within (0, {max}]"));
-            }
+            check_fps(fps)?;
         }
         Ok(())
-    }
-
-    /// The image size for `scene`: explicit width/height, else the scene's extras, else 512
-    /// wide at the camera's aspect ratio.
-    pub fn resolve_size(&self, scene: &crate::scene::Scene) -> (u32, u32) {
-        match (self.width, self.height, scene.resolution) {
-            (None, None, Some(r)) => r,
-            (w, h, _) => scene.camera.default_resolution(w, h),
-        }
     }
 }
 

@@ -10,7 +10,6 @@ use base64::Engine;
 use common::*;
 use glam::Vec3A;
 use hemifarm_render::film::Film;
-use hemifarm_render::image_metrics::relmse_term;
 use hemifarm_render::scene::MaterialKind;
 use hemifarm_render::{FrameTime, LoadOptions, Method, RenderSettings, Scene};
 use serde_json::{Value, json};
@@ -251,97 +250,3 @@ fn bvh_rebuild_time_of_a_moving_262k_triangle_mesh() {
 }
 
 // --- flicker -------------------------------------------------------------------------------
-
-/// relMSE of the candidate's frame-to-frame difference against the reference's, over
-/// pixels × channels and consecutive pairs: mean((ΔF − ΔR)² / (ΔR² + 0.01)).
-fn difference_relmse(cand: &[Film], reference: &[Film]) -> f64 {
-    let (mut sum, mut n) = (0.0, 0usize);
-    for k in 1..cand.len() {
-        for c in 0..3 {
-            let (f0, f1) = (&cand[k - 1].channels[c].data, &cand[k].channels[c].data);
-            let (r0, r1) = (&reference[k - 1].channels[c].data, &reference[k].channels[c].data);
-            for i in 0..f0.len() {
-                sum += relmse_term((f1[i] - f0[i]) as f64, (r1[i] - r0[i]) as f64);
-                n += 1;
-            }
-        }
-    }
-    sum / n as f64
-}
-
-/// Pixels whose reference value stays within 2% (+0.002 absolute) of its mean over the frames:
-/// nothing moves in them, so any change there is noise.
-fn static_pixels(reference: &[Film]) -> Vec<usize> {
-    let px = reference[0].rect.area();
-    (0..px)
-        .filter(|&i| {
-            (0..3).all(|c| {
-                let v: Vec<f64> = reference.iter().map(|f| f.channels[c].data[i] as f64).collect();
-                let m = v.iter().sum::<f64>() / v.len() as f64;
-                v.iter().all(|x| (x - m).abs() <= 0.02 * m + 0.002)
-            })
-        })
-        .collect()
-}
-
-/// Temporal variance of the static pixels relative to the reference's mean there:
-/// mean over pixels × channels of var_k(F) / (mean_k(R)² + 0.01).
-fn static_temporal_variance(cand: &[Film], reference: &[Film], pixels: &[usize]) -> f64 {
-    let mut sum = 0.0;
-    for &i in pixels {
-        for c in 0..3 {
-            let v: Vec<f64> = cand.iter().map(|f| f.channels[c].data[i] as f64).collect();
-            let m = v.iter().sum::<f64>() / v.len() as f64;
-            let var = v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (v.len() - 1) as f64;
-            let r = reference.iter().map(|f| f.channels[c].data[i] as f64).sum::<f64>() / reference.len() as f64;
-            sum += var / (r * r + 0.01);
-        }
-    }
-    sum / (3 * pixels.len()).max(1) as f64
-}
-
-fn render_frames(name: &str, frames: &[u32], s: &RenderSettings) -> (Vec<Film>, f64) {
-    let t0 = Instant::now();
-    let films = frames.iter().map(|&f| render(&frame(name, f), s, 0, 32)).collect();
-    (films, t0.elapsed().as_secs_f64() / frames.len() as f64)
-}
-
-#[test]
-#[ignore = "a measurement: cargo test --release -p hemifarm-render --test animation -- --ignored flicker --nocapture"]
-fn flicker_table() {
-    let frames: Vec<u32> = (12..16).collect();
-    let ref_spp = 1024;
-    println!("| scene | size | method | spp | s/frame | difference relMSE | static pixels | static temporal variance |");
-    println!("|---|---|---|---|---|---|---|---|");
-    // 32² is one tile (the hemicache's worst case: any change reshuffles the whole frame's
-    // walk); 128² is 16 tiles, where a frame's still tiles are walked as before.
-    for size in [32, 128] {
-        for name in ["room_camera_move.gltf", "room_moving_cube.gltf"] {
-            let base = RenderSettings { width: Some(size), height: Some(size), ..Default::default() };
-            // The reference's own seed: with the candidates' seed 0 its first samples would be
-            // path's own, which would flatter path's error against it.
-            let reference_settings = RenderSettings { spp: Some(ref_spp), seed: 1_000_003, ..base.clone() };
-            let (reference, _) = render_frames(name, &frames, &reference_settings);
-            let stat = static_pixels(&reference);
-            let hemi = RenderSettings { method: Method::Hemicache, ..base.clone() };
-            let (h, h_time) = render_frames(name, &frames, &hemi);
-            // Equal time: path's spp from a calibration run at 16 spp, scaled to hemicache's time.
-            let (_, t16) = render_frames(name, &frames[..2], &RenderSettings { spp: Some(16), ..base.clone() });
-            let path_spp = ((16.0 * h_time / t16).round() as u32).max(1);
-            let (p, p_time) = render_frames(name, &frames, &RenderSettings { spp: Some(path_spp), ..base.clone() });
-            let scene = name.trim_end_matches(".gltf");
-            let pct = 100.0 * stat.len() as f64 / (size * size) as f64;
-            for (label, films, spp, t) in [("path", &p, path_spp, p_time), ("hemicache", &h, hemi.spp(), h_time)] {
-                println!(
-                    "| {scene} | {size}² | {label} | {spp} | {t:.2} | {:.4} | {pct:.0}% | {:.2e} |",
-                    difference_relmse(films, &reference),
-                    static_temporal_variance(films, &reference, &stat)
-                );
-            }
-            println!(
-                "| {scene} | {size}² | reference path | {ref_spp} | | 0 | {pct:.0}% | {:.2e} |",
-                static_temporal_variance(&reference, &reference, &stat)
-            );
-        }
-    }
-}

@@ -11,7 +11,8 @@ use hemifarm_render::tile::channel_names;
 use hemifarm_render::{FrameOptions, Method, Rect, RenderSettings, render_frame, render_pass, render_tile, render_tile_pass};
 
 /// Every scene with a reference: the estimated relMSE of the mean of 2, 4 and 16 default
-/// hemicache passes is within a factor 1.5 of its true relMSE against the reference.
+/// hemicache passes is within a factor 1.5 of its true relMSE against the reference (the
+/// normal suite runs a reduced case: [`the_estimate_is_honest_on_a_small_room`]).
 ///
 /// The truth is the relMSE against the Mitsuba reference less what hemifarm's path tracer,
 /// converged, still differs from that reference by: the reference's own noise and any
@@ -19,24 +20,24 @@ use hemifarm_render::{FrameOptions, Method, Rect, RenderSettings, render_frame, 
 /// floor no hemicache estimate can see. The floor is measured here, as the relMSE of a
 /// 1024-spp path render against the reference less that render's own estimated variance. The
 /// truth includes the hemicache's bias, which the estimate sees through its bias probes. Truth and estimate are
-/// averaged over the disjoint groups of 32 passes (16 groups of 2 passes, 8 of 4, 2 of 16): a
+/// averaged over the disjoint groups of `total` passes (with 32: 16 groups of 2 passes, 8 of 4, 2 of 16): a
 /// single group's truth is noisy where a few pixels carry the error (the Cornell box's light
-/// edge). Rendered at half the reference's size (128×128, the reference box-downsampled).
-#[test]
-#[ignore = "about 6 minutes on a quiet 2-core machine (32 passes of 10 scenes at 128x128): run with --ignored; see docs/HEMICACHE.md"]
-fn estimated_relmse_is_within_a_factor_1_5_of_the_true_relmse_at_2_4_and_16_passes() {
+/// edge). Rendered at `size` (128: half the reference's), the reference box-downsampled to it.
+/// Returns the scenes and pass counts whose ratio is outside [1/1.5, 1.5].
+fn honesty_failures(only: Option<&[&str]>, size: u32, total: usize, counts: &[usize]) -> Vec<String> {
     let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(ref_dir().join("meta.json")).unwrap()).unwrap();
-    let only = std::env::var("HEMIFARM_HONESTY_SCENES").ok();
     let mut failures = Vec::new();
     let mut names: Vec<&str> = meta.as_object().unwrap().keys().map(|k| k.as_str()).collect();
     names.sort();
+    let mut tested = 0;
     for name in names {
-        if !scenes_dir().join(format!("{name}.gltf")).exists() || only.as_ref().is_some_and(|o| !o.split(',').any(|n| n == name)) {
+        if !scenes_dir().join(format!("{name}.gltf")).exists() || only.is_some_and(|o| !o.contains(&name)) {
             continue;
         }
+        tested += 1;
         let scene = load(name);
         let reference = Film::read_exr(&ref_dir().join(format!("{name}.exr"))).unwrap();
-        let factor = (reference.rect.w / 128).max(1);
+        let factor = (reference.rect.w / size).max(1);
         let reference = box_downsample(&reference, factor);
         let (w, h) = (reference.rect.w, reference.rect.h);
         let opts = FrameOptions { threads: 0, tile_size: 32, reverse_order: false };
@@ -45,9 +46,10 @@ fn estimated_relmse_is_within_a_factor_1_5_of_the_true_relmse_at_2_4_and_16_pass
         let converged = render_frame(&scene, &path, &opts, &|_, _| {}).unwrap();
         let floor = compare(&converged.film, &reference).unwrap().relmse - converged.estimated_relmse.unwrap();
         // Progressive settings (so the passes carry bias probes), rendered pass by pass.
-        let s = RenderSettings { width: Some(w), height: Some(h), method: Method::Hemicache, passes: Some(32), ..Default::default() };
-        let passes: Vec<Film> = (0..32).map(|p| render_pass(&scene, &s, &opts, p, &|_, _| {}).unwrap().film).collect();
-        for n in [2usize, 4, 16] {
+        let s =
+            RenderSettings { width: Some(w), height: Some(h), method: Method::Hemicache, passes: Some(total as u32), ..Default::default() };
+        let passes: Vec<Film> = (0..total as u32).map(|p| render_pass(&scene, &s, &opts, p, &|_, _| {}).unwrap().film).collect();
+        for &n in counts {
             let groups = passes.len() / n;
             let (mut est, mut bias, mut truth) = (0.0, 0.0, 0.0);
             for g in 0..groups {
@@ -67,6 +69,26 @@ fn estimated_relmse_is_within_a_factor_1_5_of_the_true_relmse_at_2_4_and_16_pass
             }
         }
     }
+    if tested == 0 {
+        failures.push(format!("no scene with a reference was tested (asked for {only:?})"));
+    }
+    failures
+}
+
+#[test]
+#[ignore = "about 6 minutes on a quiet 2-core machine (32 passes of 10 scenes at 128x128): run with --ignored; see docs/HEMICACHE.md"]
+fn estimated_relmse_is_within_a_factor_1_5_of_the_true_relmse_at_2_4_and_16_passes() {
+    let only = std::env::var("HEMIFARM_HONESTY_SCENES").ok();
+    let only: Option<Vec<&str>> = only.as_deref().map(|o| o.split(',').collect());
+    let failures = honesty_failures(only.as_deref(), 128, 32, &[2, 4, 16]);
+    assert!(failures.is_empty(), "estimates off by more than 1.5x:\n{}", failures.join("\n"));
+}
+
+/// The same check, reduced so the normal suite runs it (seconds, not minutes): the room at
+/// 64×64, 8 passes in groups of 2 and 4.
+#[test]
+fn the_estimate_is_honest_on_a_small_room() {
+    let failures = honesty_failures(Some(&["room"]), 64, 8, &[2, 4]);
     assert!(failures.is_empty(), "estimates off by more than 1.5x:\n{}", failures.join("\n"));
 }
 

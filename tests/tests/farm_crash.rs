@@ -324,7 +324,9 @@ fn a_lost_database_beside_job_files_is_refused_with_what_to_do() {
 }
 
 /// A tmpfs of a few MiB under /tmp, unmounted when dropped; None where mounting is not
-/// allowed (not root), so the test says it was skipped rather than failing for the machine.
+/// allowed (not root): the full-disk test then fails, unless `HEMIFARM_SKIP_FULL_DISK_TESTS=1`
+/// says to skip it on purpose (as the browser and OIDN tests do; CI runs as root and never
+/// sets it).
 struct SmallFs(PathBuf);
 
 impl SmallFs {
@@ -380,8 +382,14 @@ fn a_full_disk_answers_507_fails_the_job_with_the_error_and_deletes_only_durably
     let _g = serial();
     reference();
     let Some(fs) = SmallFs::mount("disk", 24) else {
-        eprintln!("SKIPPED: cannot mount a tmpfs here (needs root)");
-        return;
+        if std::env::var("HEMIFARM_SKIP_FULL_DISK_TESTS").is_ok_and(|v| v == "1") {
+            eprintln!("SKIPPED full-disk test: cannot mount a tmpfs here and HEMIFARM_SKIP_FULL_DISK_TESTS=1");
+            return;
+        }
+        panic!(
+            "the full-disk test mounts a small tmpfs, which needs root (`mount -t tmpfs` failed); \
+             run as root, or set HEMIFARM_SKIP_FULL_DISK_TESTS=1 to skip it on purpose"
+        );
     };
     let mut f = Farm::new("crash-full");
     // The data dir lives on the small file system: a symlink keeps Farm's layout.

@@ -278,7 +278,7 @@ async fn execute(shared: &Arc<Shared>, client: &mut Client, a: &Assignment) -> R
     }
     let pass = a.pass;
     let rect = a.rect.ok_or("assignment without a rectangle")?;
-    let rect = Rect { x: rect.x, y: rect.y, w: rect.w, h: rect.h };
+    let rect = Rect::from(rect);
     // The heartbeat: the lease stays alive while the scene loads and the tile renders.
     let hb_shared = shared.clone();
     let attempt = a.attempt_id;
@@ -340,7 +340,7 @@ pub fn tile_result(attempt_id: u64, job_id: &str, tile_index: u32, out: &TileOut
         attempt_id,
         job_id: job_id.to_string(),
         tile_index,
-        rect: Some(hemifarm_proto::v1::Rect { x: r.x, y: r.y, w: r.w, h: r.h }),
+        rect: Some(r.into()),
         channels,
         pixels,
         stats_json: serde_json::to_string(&out.stats).unwrap_or_default(),

@@ -9,9 +9,9 @@
 //! commit per submission, the scheduler lock, JSON), not rendering.
 
 use super::procs::{Killed, free_port, sibling_binary, wait_until_healthy};
-use hemifarm_coordinator::cli::client::Client;
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use hemifarm_coordinator::cli::client::Client;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::sync::Arc;
@@ -119,7 +119,7 @@ pub fn api(a: ApiArgs) -> Result<()> {
                         let t = Instant::now();
                         let st = client.submit(scene.clone(), name.clone(), &settings).await?;
                         lat.push(t.elapsed().as_secs_f64());
-                        ids.push(st["id"].as_str().context("a submission answered without an id")?.to_string());
+                        ids.push(st.id);
                     }
                 })
             })
@@ -149,7 +149,7 @@ pub fn api(a: ApiArgs) -> Result<()> {
                         x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
                         let id = &ids[(x >> 33) as usize % ids.len()];
                         let t = Instant::now();
-                        client.get(&format!("/v1/jobs/{id}")).await?;
+                        client.job(id).await?;
                         lat.push(t.elapsed().as_secs_f64());
                     }
                     Ok::<_, anyhow::Error>(lat)
@@ -162,11 +162,8 @@ pub fn api(a: ApiArgs) -> Result<()> {
                 let mut lat = Vec::new();
                 while Instant::now() < deadline {
                     let t = Instant::now();
-                    let list = client.get("/v1/jobs").await?;
+                    client.jobs().await?;
                     lat.push(t.elapsed().as_secs_f64());
-                    if !list["jobs"].is_array() {
-                        bail!("GET /v1/jobs answered without a jobs array");
-                    }
                 }
                 Ok::<_, anyhow::Error>(lat)
             })
@@ -196,7 +193,7 @@ pub fn api(a: ApiArgs) -> Result<()> {
     })?;
     let (rss_end, hwm) = memory_mib(pid);
 
-    let queued = rt.block_on(client.get("/v1/jobs"))?["jobs"].as_array().map_or(0, |j| j.iter().filter(|j| j["state"] == "queued").count());
+    let queued = rt.block_on(client.jobs())?.jobs.iter().filter(|j| j.state == hemifarm_coordinator::job::JobState::Queued).count();
     if queued != a.jobs as usize {
         bail!("{queued} of {} jobs are queued after the run", a.jobs);
     }

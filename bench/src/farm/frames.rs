@@ -10,11 +10,11 @@
 //! from submission to the last frame written. `--mesh-triangles N` renders a generated moving
 //! mesh of about N triangles instead of `--scene`, so that a load costs something.
 
+use anyhow::{Context, Result, bail};
+use clap::Args;
 use hemifarm_coordinator::farm::{Farm, Limits, NewJob};
 use hemifarm_coordinator::job::JobState;
 use hemifarm_coordinator::scheduler::WorkerInfo;
-use anyhow::{Context, Result, bail};
-use clap::Args;
 use hemifarm_proto::v1::coordinator_message;
 use hemifarm_render::passes::render_tile_pass;
 use hemifarm_render::{FrameTime, LoadOptions, RenderSettings, Scene};
@@ -164,7 +164,7 @@ fn run(a: &FramesArgs, bytes: Arc<Vec<u8>>, order: Order) -> Result<Run> {
                     }
                 };
                 let r = asg.rect.unwrap_or_default();
-                let out = render_tile_pass(&scene, &s, hemifarm_render::Rect { x: r.x, y: r.y, w: r.w, h: r.h }, asg.pass);
+                let out = render_tile_pass(&scene, &s, r.into(), asg.pass);
                 let mut result = hemifarm_worker::service::tile_result(asg.attempt_id, &asg.job_id, asg.tile_index, &out, 0.0);
                 (result.frame, result.pass) = (asg.frame, asg.pass);
                 sched.on_result(session, result);

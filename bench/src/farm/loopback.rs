@@ -8,6 +8,7 @@ use crate::procfs::{self, Who};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use hemifarm_coordinator::cli::client::Client;
+use hemifarm_coordinator::job::JobState;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -24,7 +25,7 @@ pub struct LoopbackArgs {
     pub spp: u32,
     #[arg(long, default_value = "path")]
     pub method: String,
-    #[arg(long, default_value_t = 32)]
+    #[arg(long, default_value_t = hemifarm_render::settings::limits::DEFAULT_TILE_SIZE)]
     pub tile: u32,
     /// Worker processes (their slots split the cores between them).
     #[arg(long, default_value_t = 2)]
@@ -123,20 +124,21 @@ pub fn loopback(a: LoopbackArgs) -> Result<()> {
                 tokio::time::sleep(Duration::from_millis(25)).await;
             }
             let t = Instant::now();
-            let job = client.submit(scene_bytes.clone(), "scene.gltf".into(), &settings).await?;
-            let id = job["id"].as_str().context("no job id")?.to_string();
+            let id = client.submit(scene_bytes.clone(), "scene.gltf".into(), &settings).await?.id;
             loop {
-                let s = client.get(&format!("/v1/jobs/{id}")).await?;
-                match s["state"].as_str() {
-                    Some("done") => break,
-                    Some("failed" | "canceled") => bail!("job {id}: {s}"),
+                let s = client.job(&id).await?;
+                match s.state {
+                    JobState::Done => break,
+                    JobState::Failed | JobState::Canceled => bail!("job {id}: {}", s.error.as_deref().unwrap_or(s.state.name())),
                     _ => tokio::time::sleep(Duration::from_millis(10)).await,
                 }
             }
             client.download(&id, &farm_out).await?;
             Ok::<_, anyhow::Error>(t.elapsed().as_secs_f64())
         })?;
-        let cpu = workers.iter().map(|w| procfs::cpu_seconds(Who::Pid(w.0.id()))).sum::<f64>() + procfs::cpu_seconds(Who::Pid(coord.0.id())) - coord_cpu0;
+        let cpu = workers.iter().map(|w| procfs::cpu_seconds(Who::Pid(w.0.id()))).sum::<f64>()
+            + procfs::cpu_seconds(Who::Pid(coord.0.id()))
+            - coord_cpu0;
         drop(workers);
         farm_t.push(secs);
         farm_cpu.push(cpu);

@@ -6,7 +6,6 @@
 //! - [`api_load`]: the HTTP API with a deep queue.
 //! - [`procs`]: the binaries beside this one, loopback ports, a child killed when dropped.
 
-
 pub mod api_load;
 pub mod frames;
 pub mod loopback;
@@ -42,4 +41,3 @@ pub fn run(cmd: BenchFarmCmd) -> Result<()> {
         Which::Frames(a) => frames::frames(a),
     }
 }
-

@@ -21,7 +21,7 @@ pub struct SchedulerArgs {
     /// Frame edge in pixels.
     #[arg(long, default_value_t = 8192)]
     pub size: u32,
-    #[arg(long, default_value_t = 32)]
+    #[arg(long, default_value_t = hemifarm_render::settings::limits::DEFAULT_TILE_SIZE)]
     pub tile: u32,
     /// Data dir for the run (default: a fresh temporary one, removed afterwards).
     #[arg(long)]

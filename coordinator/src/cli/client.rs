@@ -1,6 +1,9 @@
 //! The HTTP client behind `hemifarm submit` and `hemifarm status`: http:// or https://
-//! (rustls; the public web roots, or only the private CA of `--tls-ca`).
+//! (rustls; the public web roots, or only the private CA of `--tls-ca`). Job documents are
+//! read as the API's own types ([`JobStatus`], [`JobList`]), so a field the client needs is
+//! one the server sends.
 
+use crate::http::types::{JobList, JobStatus};
 use anyhow::{Context, Result, bail};
 use eventsource_stream::Eventsource;
 use futures::StreamExt;
@@ -69,16 +72,30 @@ impl Client {
         bail!("the farm answered {status}: {} ({})", e["message"].as_str().unwrap_or("no message"), e["code"].as_str().unwrap_or("?"))
     }
 
-    pub async fn submit(&self, scene: Vec<u8>, file_name: String, settings: &Value) -> Result<Value> {
+    /// `POST /v1/jobs`: the scene and its `settings` part (a `JobSpec::to_json`); the new
+    /// job's status.
+    pub async fn submit(&self, scene: Vec<u8>, file_name: String, settings: &Value) -> Result<JobStatus> {
         let form = reqwest::multipart::Form::new()
             .part("scene", reqwest::multipart::Part::bytes(scene).file_name(file_name))
             .text("settings", settings.to_string());
         let r = self.req(reqwest::Method::POST, "/v1/jobs").multipart(form);
-        Ok(self.send(r).await?.json().await?)
+        Ok(self.send(r).await?.json().await.context("the farm's answer to a submission is not a job status")?)
     }
 
+    /// Any JSON route, untyped (ops routes, health).
     pub async fn get(&self, path: &str) -> Result<Value> {
         Ok(self.send(self.req(reqwest::Method::GET, path)).await?.json().await?)
+    }
+
+    /// `GET /v1/jobs/{id}`.
+    pub async fn job(&self, id: &str) -> Result<JobStatus> {
+        let r = self.send(self.req(reqwest::Method::GET, &format!("/v1/jobs/{id}"))).await?;
+        Ok(r.json().await.with_context(|| format!("the farm's status of job {id} is not a job status"))?)
+    }
+
+    /// `GET /v1/jobs`: every job, newest first.
+    pub async fn jobs(&self) -> Result<JobList> {
+        Ok(self.send(self.req(reqwest::Method::GET, "/v1/jobs")).await?.json().await.context("the farm's job list is not a job list")?)
     }
 
     /// Streams the result EXR into `out` (via a temporary name, then a rename).
@@ -100,20 +117,21 @@ impl Client {
     }
 
     /// Follows `/v1/jobs/{id}/events`, calling `on` for each (event, status); returns the
-    /// last status when the stream ends. The stream is parsed by `eventsource-stream`.
-    pub async fn follow(&self, id: &str, mut on: impl FnMut(&str, &Value)) -> Result<Value> {
+    /// last status when the stream ends (None if none came: a `deleted` event carries no
+    /// status). The stream is parsed by `eventsource-stream`.
+    pub async fn follow(&self, id: &str, mut on: impl FnMut(&str, &JobStatus)) -> Result<Option<JobStatus>> {
         let resp = self.send(self.req(reqwest::Method::GET, &format!("/v1/jobs/{id}/events"))).await?;
         let mut events = resp.bytes_stream().eventsource();
-        let mut last = Value::Null;
+        let mut last = None;
         while let Some(ev) = events.next().await {
             let ev = ev.with_context(|| format!("the event stream of job {id} broke"))?;
-            if ev.data.is_empty() {
+            if ev.data.is_empty() || ev.event == "deleted" {
                 continue;
             }
-            if let Ok(v) = serde_json::from_str::<Value>(&ev.data) {
-                on(&ev.event, &v);
-                last = v;
-            }
+            let st: JobStatus =
+                serde_json::from_str(&ev.data).with_context(|| format!("job {id}'s {} event is not a job status", ev.event))?;
+            on(&ev.event, &st);
+            last = Some(st);
         }
         Ok(last)
     }

@@ -29,7 +29,7 @@ pub struct RenderCmd {
     pub threads: usize,
     /// Tile edge in pixels. The path tracer's image does not depend on it; the hemicache's
     /// cache lives per tile, so its image does.
-    #[arg(long, default_value_t = 32)]
+    #[arg(long, default_value_t = crate::limits::DEFAULT_TILE_SIZE)]
     pub tile: u32,
     /// Write render statistics (rays by kind, cache behaviour, time split) as JSON.
     #[arg(long)]
@@ -44,8 +44,8 @@ pub struct RenderCmd {
 
 pub fn run(cmd: RenderCmd) -> Result<()> {
     cmd.render.validate().map_err(|e| anyhow::anyhow!("invalid settings: {e}"))?;
-    if !(crate::limits::MIN_TILE_SIZE..=crate::limits::MAX_TILE_SIZE).contains(&cmd.tile) {
-        bail!("--tile {} must be within {}..={}", cmd.tile, crate::limits::MIN_TILE_SIZE, crate::limits::MAX_TILE_SIZE);
+    if !crate::limits::TILE_SIZE_RANGE.contains(&cmd.tile) {
+        bail!("--tile {} must be within {:?}", cmd.tile, crate::limits::TILE_SIZE_RANGE);
     }
     // --denoise: find OIDN before rendering, so a missing library costs no render time.
     if cmd.render.denoise {

@@ -58,16 +58,16 @@ pub struct ServeCmd {
     #[arg(long, requires = "tls_cert")]
     pub tls_client_ca: Option<PathBuf>,
     /// Seconds a request body may stall before it is cut (408).
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = crate::limits::DEFAULT_BODY_TIMEOUT_SECS)]
     pub body_timeout: f64,
     /// Uploads (POST /v1/jobs) one client IP may have in flight (0: no limit; 429 above it).
-    #[arg(long, default_value_t = 16)]
+    #[arg(long, default_value_t = crate::limits::DEFAULT_UPLOADS_PER_CLIENT)]
     pub uploads_per_client: u32,
     /// Uploads one client IP may start per minute, sustained (0: no limit; 429 above it).
-    #[arg(long, default_value_t = 600)]
+    #[arg(long, default_value_t = crate::limits::DEFAULT_UPLOAD_RATE)]
     pub upload_rate: u32,
     /// Uploads one client IP may start at once above --upload-rate.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = crate::limits::DEFAULT_UPLOAD_BURST)]
     pub upload_burst: u32,
     /// Neighbouring frames a worker is handed the same tile region of, one after another, on a
     /// job of several frames (1: it keeps to one frame; docs/FARM_BENCHMARKS.md §3). At most

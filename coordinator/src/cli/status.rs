@@ -25,27 +25,27 @@ pub fn run(cmd: StatusCmd) -> Result<()> {
     rt.block_on(async move {
         let client = Client::with_tls(&cmd.server, cmd.token.clone(), cmd.tls_ca.as_deref())?;
         if let Some(id) = &cmd.id {
-            let job = client.get(&format!("/v1/jobs/{id}")).await?;
+            let job = client.job(id).await?;
             println!("{}", serde_json::to_string_pretty(&job)?);
             return Ok(());
         }
-        let jobs = client.get("/v1/jobs").await?;
+        let jobs = client.jobs().await?;
         if cmd.json {
             println!("{}", serde_json::to_string_pretty(&jobs)?);
             return Ok(());
         }
         println!("{:<16}  {:<8}  {:>6}  {:>13}  {:>4}  {:>9}  error", "id", "state", "done", "tiles", "prio", "elapsed");
-        for j in jobs["jobs"].as_array().into_iter().flatten() {
+        for j in &jobs.jobs {
             println!(
                 "{:<16}  {:<8}  {:>5.1}%  {:>6}/{:<6}  {:>4}  {:>8.1}s  {}",
-                j["id"].as_str().unwrap_or(""),
-                j["state"].as_str().unwrap_or(""),
-                j["progress"].as_f64().unwrap_or(0.0) * 100.0,
-                j["tiles"]["done"].as_u64().unwrap_or(0),
-                j["tiles"]["total"].as_u64().unwrap_or(0),
-                j["priority"].as_i64().unwrap_or(0),
-                j["elapsed"].as_f64().unwrap_or(0.0),
-                j["error"].as_str().unwrap_or("")
+                j.id,
+                j.state.name(),
+                j.progress * 100.0,
+                j.tiles.done,
+                j.tiles.total,
+                j.priority,
+                j.elapsed.unwrap_or(0.0),
+                j.error.as_deref().unwrap_or("")
             );
         }
         Ok(())

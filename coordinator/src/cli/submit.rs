@@ -3,6 +3,9 @@
 //! unpacked from the result's tar).
 
 use crate::cli::client::Client;
+use crate::http::types::{JobState, JobStatus};
+use crate::job::{JobFields, JobSpec};
+use crate::limits::DEFAULT_TILE_SIZE;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use hemifarm_render::RenderSettings;
@@ -24,7 +27,7 @@ pub struct SubmitCmd {
     #[command(flatten)]
     pub render: RenderSettings,
     /// Tile edge in pixels (the hemicache's image depends on it; match `hemifarm render --tile`).
-    #[arg(long, default_value_t = 32)]
+    #[arg(long, default_value_t = DEFAULT_TILE_SIZE)]
     pub tile: u32,
     /// Higher runs first; FIFO within a priority.
     #[arg(long, default_value_t = 0)]
@@ -51,28 +54,24 @@ pub fn run(cmd: SubmitCmd) -> Result<()> {
 }
 
 async fn submit(cmd: SubmitCmd) -> Result<()> {
-    // Checked here too: a NaN would reach the farm as `null` (JSON has no NaN), i.e. unset.
-    cmd.render.validate().map_err(|e| anyhow::anyhow!("invalid settings: {e}"))?;
+    // The spec the farm will read, checked here first with the farm's own parser (a NaN, for
+    // one, would reach the farm as `null`: JSON has no NaN).
+    let fields = JobFields { tile_size: Some(cmd.tile), priority: Some(cmd.priority), frames: cmd.frames.clone() };
+    let spec = JobSpec::new(cmd.render.clone(), fields).map_err(|e| anyhow::anyhow!("invalid settings: {e}"))?;
     let bytes = std::fs::read(&cmd.scene).with_context(|| format!("cannot read {}", cmd.scene.display()))?;
-    let mut settings = serde_json::to_value(cmd.render.clone())?;
-    settings["tile_size"] = cmd.tile.into();
-    settings["priority"] = cmd.priority.into();
-    if let Some(f) = &cmd.frames {
-        settings["frames"] = f.clone().into();
-    }
     let client = Client::with_tls(&cmd.server, cmd.token.clone(), cmd.tls_ca.as_deref())?;
     let name = cmd.scene.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "scene.gltf".into());
-    let job = client.submit(bytes, name, &settings).await?;
-    let id = job["id"].as_str().context("the farm returned no job id")?.to_string();
-    for w in job["scene"]["warnings"].as_array().into_iter().flatten() {
-        eprintln!("warning: {}: {}", cmd.scene.display(), w.as_str().unwrap_or(""));
+    let job = client.submit(bytes, name, &spec.to_json()?).await?;
+    let id = job.id.clone();
+    for w in &job.scene.warnings {
+        eprintln!("warning: {}: {w}", cmd.scene.display());
     }
     if !(cmd.wait || cmd.output.is_some()) {
         println!("{id}");
         return Ok(());
     }
-    eprintln!("submitted {id} ({} tiles)", job["tiles"]["total"]);
-    let bar = if cmd.quiet { ProgressBar::hidden() } else { ProgressBar::new(job["tiles"]["total"].as_u64().unwrap_or(0)) };
+    eprintln!("submitted {id} ({} tiles)", job.tiles.total);
+    let bar = if cmd.quiet { ProgressBar::hidden() } else { ProgressBar::new(job.tiles.total) };
     bar.set_style(
         ProgressStyle::with_template("{spinner} {msg} [{bar:40}] {pos}/{len} tiles, {elapsed} elapsed, eta {eta}")?.progress_chars("=> "),
     );
@@ -80,48 +79,53 @@ async fn submit(cmd: SubmitCmd) -> Result<()> {
     let last = client
         .follow(&id, |_, s| {
             // A target_error/time_limit job's total grows by a wave per pass.
-            bar.set_length(s["tiles"]["total"].as_u64().unwrap_or(0));
-            bar.set_position(s["tiles"]["done"].as_u64().unwrap_or(0));
-            if let Some(e) = s["estimated_relmse"].as_f64() {
-                bar.set_message(format!("{id} pass {} relMSE {e:.2e}", s["passes_done"]));
+            bar.set_length(s.tiles.total);
+            bar.set_position(s.tiles.done);
+            if let Some(e) = s.estimated_relmse {
+                bar.set_message(format!("{id} pass {} relMSE {e:.2e}", s.passes_done));
             }
         })
         .await?;
     bar.finish_and_clear();
     // The stream can end early (a coordinator restart): fall back to asking.
-    let mut status = last;
+    let mut status = match last {
+        Some(s) => s,
+        None => client.job(&id).await?,
+    };
     loop {
-        match status["state"].as_str() {
-            Some("done") => break,
-            Some("failed") => bail!("job {id} failed: {}", status["error"].as_str().unwrap_or("no error recorded")),
-            Some("canceled") => bail!("job {id} was canceled"),
+        match status.state {
+            JobState::Done => break,
+            JobState::Failed => bail!("job {id} failed: {}", status.error.as_deref().unwrap_or("no error recorded")),
+            JobState::Canceled => bail!("job {id} was canceled"),
             _ => {
                 tokio::time::sleep(std::time::Duration::from_millis(500)).await;
-                status = client.get(&format!("/v1/jobs/{id}")).await?;
+                status = client.job(&id).await?;
             }
         }
     }
+    let elapsed = status.elapsed.unwrap_or(0.0);
     if cmd.frames.is_some() {
         let dir = cmd.output.unwrap_or_else(|| PathBuf::from(&id));
-        let names = download_frames(&client, &id, &status, &dir).await?;
-        eprintln!("{id}: done in {:.2}s, {} frames -> {}", status["elapsed"].as_f64().unwrap_or(0.0), names.len(), dir.display());
+        let names = download_frames(&client, &status, &dir).await?;
+        eprintln!("{id}: done in {elapsed:.2}s, {} frames -> {}", names.len(), dir.display());
         println!("{id}");
         return Ok(());
     }
     let out = cmd.output.unwrap_or_else(|| PathBuf::from(format!("{id}.exr")));
     let n = client.download(&id, &out).await?;
-    eprintln!("{id}: done in {:.2}s, {} rays, {n} bytes -> {}", status["elapsed"].as_f64().unwrap_or(0.0), status["rays"], out.display());
+    eprintln!("{id}: done in {elapsed:.2}s, {} rays, {n} bytes -> {}", status.rays, out.display());
     println!("{id}");
     Ok(())
 }
 
 /// Writes every frame of job `id` into `dir` as `frame_####.exr`: a job of several frames
 /// answers with a tar of them, unpacked here; a job of one frame with its EXR.
-async fn download_frames(client: &Client, id: &str, status: &serde_json::Value, dir: &Path) -> Result<Vec<PathBuf>> {
+async fn download_frames(client: &Client, status: &JobStatus, dir: &Path) -> Result<Vec<PathBuf>> {
+    let id = status.id.as_str();
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let frames: Vec<u64> = status["frames"]["list"].as_array().into_iter().flatten().filter_map(|f| f["frame"].as_u64()).collect();
+    let frames: Vec<u32> = status.frames.list.iter().filter_map(|f| f.frame).collect();
     if frames.len() == 1 {
-        let out = dir.join(frame_path(Path::new(crate::store::FRAME_FILE_PATTERN), frames[0] as u32));
+        let out = dir.join(frame_path(Path::new(crate::store::FRAME_FILE_PATTERN), frames[0]));
         client.download(id, &out).await?;
         return Ok(vec![out]);
     }

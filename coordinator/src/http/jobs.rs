@@ -4,11 +4,9 @@
 
 use crate::farm::{Farm, NewJob};
 use crate::http::JobId;
-use crate::http::error::{ApiError, ApiResult, RequestError};
-use crate::http::types::{
-    Binary, DEFAULT_TILE_SIZE, ErrorBody, Health, HealthStatus, JobList, JobState, JobStatus, PRIORITY_RANGE, SubmitForm, TILE_SIZE_RANGE,
-    WorkerList,
-};
+use crate::http::error::{ApiResult, RequestError};
+use crate::http::types::{Binary, ErrorBody, Health, HealthStatus, JobList, JobState, JobStatus, SubmitForm, WorkerList};
+use crate::job::JobSpec;
 use axum::Json;
 use axum::body::Body;
 use axum::extract::multipart::MultipartRejection;
@@ -17,10 +15,9 @@ use axum::extract::{Multipart, Query, State};
 use axum::http::{StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
-use hemifarm_render::frames::FrameList;
-use hemifarm_render::{FrameTime, LoadOptions, RenderSettings, Scene};
+use hemifarm_render::{FrameTime, LoadOptions, Scene, SceneError};
 use serde::Deserialize;
-use serde_json::{Value, json};
+use serde_json::json;
 use std::convert::Infallible;
 use std::sync::Arc;
 use std::time::Duration;
@@ -59,88 +56,14 @@ async fn healthz() -> Json<Health> {
     Json(Health { status: HealthStatus::Ok, version: env!("CARGO_PKG_VERSION").to_string() })
 }
 
-/// The `settings` part: render settings plus the job's own `tile_size` and `priority`.
-pub fn parse_settings(bytes: Option<&[u8]>) -> ApiResult<(RenderSettings, u32, i64)> {
-    let p = parse_submit_settings(bytes)?;
-    Ok((p.settings, p.tile_size, p.priority))
-}
-
-/// A submission's `settings` part, split into what the renderer and the job take.
-#[derive(Debug)]
-pub struct SubmitParts {
-    pub settings: RenderSettings,
-    pub tile_size: u32,
-    pub priority: i64,
-    /// `frames` when it lists more than one frame (one frame becomes the settings' `frame`).
-    pub frames: Option<FrameList>,
-}
-
-/// [`parse_settings`] plus the job's `frames` ("1-48", "1-48:2", "1,5,9"; `frame` N is one).
-pub fn parse_submit_settings(bytes: Option<&[u8]>) -> ApiResult<SubmitParts> {
-    let invalid = |m: String| ApiError::from(RequestError::InvalidSettings(m));
-    let mut v: Value = match bytes {
-        None => json!({}),
-        Some(b) if b.iter().all(|c| c.is_ascii_whitespace()) => json!({}),
-        Some(b) => serde_json::from_slice(b).map_err(|e| invalid(format!("settings is not valid JSON: {e}")))?,
-    };
-    let Some(obj) = v.as_object_mut() else {
-        return Err(invalid("settings must be a JSON object".into()));
-    };
-    let tile_size = match obj.remove("tile_size") {
-        None | Some(Value::Null) => DEFAULT_TILE_SIZE,
-        Some(t) => t
-            .as_u64()
-            .and_then(|t| u32::try_from(t).ok())
-            .filter(|t| TILE_SIZE_RANGE.contains(t))
-            .ok_or_else(|| invalid(format!("tile_size {t} must be an integer in {TILE_SIZE_RANGE:?}")))?,
-    };
-    let priority = match obj.remove("priority") {
-        None | Some(Value::Null) => 0,
-        Some(p) => p
-            .as_i64()
-            .filter(|p| PRIORITY_RANGE.contains(p))
-            .ok_or_else(|| invalid(format!("priority {p} must be an integer in {PRIORITY_RANGE:?}")))?,
-    };
-    let frames = match obj.remove("frames") {
-        None | Some(Value::Null) => None,
-        Some(Value::String(f)) => Some(FrameList::parse(&f).map_err(|e| invalid(format!("settings: frames: {e}")))?),
-        Some(Value::Number(n)) => Some(FrameList::parse(&n.to_string()).map_err(|e| invalid(format!("settings: frames: {e}")))?),
-        Some(other) => return Err(invalid(format!("settings: frames {other} must be a string such as \"1-48\", \"1-48:2\" or \"1,5,9\""))),
-    };
-    let mut settings: RenderSettings =
-        serde_json::from_value(v.clone()).map_err(|e| invalid(format!("settings: {}", name_the_field(&v, e))))?;
-    settings.validate().map_err(|e| invalid(format!("settings: {e}")))?;
-    if let Some(refusal) = crate::denoise::check_available(&settings) {
-        return Err(invalid(refusal));
+/// A submission's `settings` part as a [`JobSpec`] (parsed once, there), refused with a 422
+/// naming the field; a `denoise` job also needs OIDN on this coordinator.
+pub fn parse_spec(bytes: Option<&[u8]>) -> ApiResult<JobSpec> {
+    let spec = JobSpec::parse(bytes).map_err(RequestError::InvalidSettings)?;
+    if let Some(refusal) = crate::denoise::check_available(&spec.render) {
+        return Err(RequestError::InvalidSettings(refusal).into());
     }
-    let frames = match frames {
-        Some(_) if settings.frame.is_some() => {
-            return Err(invalid("settings: frames and frame both given; give frames (a list) or frame (one frame)".into()));
-        }
-        // One frame is a job of one frame, exactly as `frame` N.
-        Some(list) if list.len() == 1 => {
-            settings.frame = Some(list.frames()[0]);
-            None
-        }
-        other => other,
-    };
-    Ok(SubmitParts { settings, tile_size, priority, frames })
-}
-
-/// A settings object's deserialisation error, prefixed with the field it is about: serde's
-/// type errors ("invalid type: string \"NaN\", expected f64") do not say, so each field is
-/// tried alone and the first one that fails by itself is named.
-fn name_the_field(v: &Value, e: serde_json::Error) -> String {
-    let Some(obj) = v.as_object() else {
-        return e.to_string();
-    };
-    for (k, x) in obj {
-        let alone = Value::Object([(k.clone(), x.clone())].into_iter().collect());
-        if let Err(e) = serde_json::from_value::<RenderSettings>(alone) {
-            return if e.to_string().contains(&format!("`{k}`")) { e.to_string() } else { format!("{k}: {e}") };
-        }
-    }
-    e.to_string()
+    Ok(spec)
 }
 
 /// Submit a scene with settings.
@@ -163,7 +86,8 @@ async fn submit(State(farm): State<Arc<Farm>>, form: Result<Multipart, Multipart
     let Some(staged) = upload.scene else {
         return Err(RequestError::BadRequest("the 'scene' part (a .gltf or .glb file) is missing".into()).into());
     };
-    let SubmitParts { settings, tile_size, priority, frames } = parse_submit_settings(settings.as_deref())?;
+    let spec = parse_spec(settings.as_deref())?;
+    let settings = &spec.render;
     if settings.spp() > farm.limits.max_spp {
         return Err(RequestError::InvalidSettings(format!(
             "spp {} exceeds this farm's limit of {} (--max-spp)",
@@ -174,28 +98,27 @@ async fn submit(State(farm): State<Arc<Farm>>, form: Result<Multipart, Multipart
     }
 
     // Validate the scene the way a worker will load it: no base dir, so buffers must be
-    // embedded; then store it by content hash.
+    // embedded; then store it by content hash. It is built at the job's first frame (the
+    // rest pose for a still job), as `hemifarm render` probes it, so its warnings are the
+    // job's own; a frame the animation does not have is refused naming `frames`/`frame`.
     let opts = LoadOptions { camera: settings.camera.map(|c| c as usize), max_triangles: farm.limits.max_triangles };
     let store = farm.store.clone();
-    // The rest pose, with the settings' fps: it knows the animation's extent, and a frame past
-    // the end is refused below naming `frames`/`frame` rather than failing to load.
-    let at = FrameTime { frame: None, fps: settings.fps };
+    let frame_list = spec.frame_list();
+    let field = if spec.frames.is_some() { "frames" } else { "frame" };
+    let at = FrameTime { frame: frame_list.as_ref().map(|l| l.frames()[0]), fps: settings.fps };
     let checked = tokio::task::spawn_blocking(move || {
         let bytes = std::fs::read(staged.file.path()).map_err(|e| RequestError::Storage(format!("cannot read the staged upload: {e}")))?;
-        let scene = Scene::from_gltf_slice_frame(&bytes, None, &opts, at).map_err(|e| RequestError::InvalidScene(e.to_string()))?;
+        let scene = Scene::from_gltf_slice_frame(&bytes, None, &opts, at).map_err(|e| match e {
+            SceneError::Frame(m) => RequestError::InvalidSettings(format!("settings: {field}: {m}")),
+            e => RequestError::InvalidScene(e.to_string()),
+        })?;
         Ok::<_, RequestError>((scene, staged))
     })
     .await
     .map_err(|_| RequestError::InvalidScene("the scene loader failed on this file".into()))?;
     let (scene, staged) = checked?;
-    match (&frames, settings.frame) {
-        (Some(list), _) => {
-            list.check_animation(scene.animation.as_ref()).map_err(|e| RequestError::InvalidSettings(format!("settings: frames: {e}")))?
-        }
-        (None, Some(f)) => FrameList::single(f)
-            .check_animation(scene.animation.as_ref())
-            .map_err(|e| RequestError::InvalidSettings(format!("settings: frame: {e}")))?,
-        (None, None) => {}
+    if let Some(list) = &frame_list {
+        list.check_animation(scene.animation.as_ref()).map_err(|e| RequestError::InvalidSettings(format!("settings: {field}: {e}")))?;
     }
     let (width, height) = settings.resolve_size(&scene);
     let pixels = width as u64 * height as u64;
@@ -217,12 +140,12 @@ async fn submit(State(farm): State<Arc<Farm>>, form: Result<Multipart, Multipart
             scene_hash: hash,
             triangles: scene.triangle_count as u64,
             warnings: scene.warnings.clone(),
-            settings,
-            tile_size,
-            priority,
+            settings: spec.render.clone(),
+            tile_size: spec.tile_size,
+            priority: spec.priority,
             width,
             height,
-            frames: frames.map(|f| f.frames().to_vec()),
+            frames: spec.frames.as_ref().map(|f| f.frames().to_vec()),
         })
         .await
         .map_err(|e| match e {
@@ -447,26 +370,4 @@ async fn delete_job(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResul
 async fn workers(State(farm): State<Arc<Farm>>) -> ApiResult<Json<WorkerList>> {
     let workers = farm.sched.workers();
     Ok(Json(WorkerList { workers }))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn settings_take_job_fields_and_refuse_unknown_ones() {
-        let (s, t, p) = parse_settings(Some(br#"{"width":64,"spp":2,"tile_size":16,"priority":5}"#)).unwrap();
-        assert_eq!((s.width, s.spp(), t, p), (Some(64), 2, 16, 5));
-        let e = parse_settings(Some(br#"{"sppp":2}"#)).unwrap_err();
-        assert_eq!(e.status, StatusCode::UNPROCESSABLE_ENTITY);
-        assert!(e.message.contains("sppp"), "{}", e.message);
-        assert!(parse_settings(Some(br#"{"tile_size":0}"#)).is_err());
-        assert!(parse_settings(Some(br#"{"tile_size":4294967312}"#)).is_err());
-        assert!(parse_settings(Some(br#"{"priority":1001}"#)).is_err());
-        assert!(parse_settings(Some(b"[1]")).is_err());
-        assert!(parse_settings(Some(b"{")).is_err());
-        assert!(parse_settings(Some(br#"{"spp":0}"#)).is_err());
-        let (d, t, p) = parse_settings(None).unwrap();
-        assert_eq!((d, t, p), (RenderSettings::default(), 32, 0));
-    }
 }

@@ -14,6 +14,7 @@
 //!   without bound.
 
 use crate::http::error::RequestError;
+use crate::limits;
 use axum::body::Body;
 use axum::extract::{MatchedPath, Request, State};
 use axum::http::{HeaderValue, Method, header};
@@ -58,10 +59,10 @@ impl Default for HttpLimits {
             max_uri_bytes: 8 * 1024,
             max_header_bytes: 64 * 1024,
             max_headers: 128,
-            body_timeout: Duration::from_secs(30),
-            uploads_per_client: 16,
-            upload_rate: 600,
-            upload_burst: 100,
+            body_timeout: Duration::from_secs_f64(limits::DEFAULT_BODY_TIMEOUT_SECS),
+            uploads_per_client: limits::DEFAULT_UPLOADS_PER_CLIENT,
+            upload_rate: limits::DEFAULT_UPLOAD_RATE,
+            upload_burst: limits::DEFAULT_UPLOAD_BURST,
         }
     }
 }

@@ -28,6 +28,8 @@ pub mod server;
 mod tests;
 #[cfg(test)]
 mod tests_limits;
+#[cfg(test)]
+mod tests_settings;
 pub mod types;
 pub mod upload;
 

@@ -7,21 +7,17 @@
 //! [`crate::scheduler::WorkerStatus`]), re-exported here, so the document is generated from
 //! the very structs the handlers serialise.
 //!
-//! The job-level limits the API checks (tile size, priority) live here too, beside the types
-//! that carry them.
+//! The job-level limits the API checks (tile size, priority) are re-exported here from
+//! [`crate::limits`], beside the types that carry them.
 
+use crate::job::JobFields;
 use hemifarm_render::RenderSettings;
 use serde::{Deserialize, Serialize};
 use utoipa::openapi::RefOr;
-use utoipa::openapi::schema::{Object, ObjectBuilder, Schema, SchemaType, Type};
+use utoipa::openapi::schema::Schema;
 use utoipa::{PartialSchema, ToSchema};
 
-/// A submission's `priority` and the body of `POST /v1/jobs/{id}/priority`: within this range.
-/// (The numbers live in [`crate::limits`].)
-pub const PRIORITY_RANGE: std::ops::RangeInclusive<i64> = crate::limits::MIN_PRIORITY..=crate::limits::MAX_PRIORITY;
-/// A job's `tile_size` (and `hemifarm render --tile`): within this range.
-pub const TILE_SIZE_RANGE: std::ops::RangeInclusive<u32> = crate::limits::MIN_TILE_SIZE..=crate::limits::MAX_TILE_SIZE;
-pub use crate::limits::DEFAULT_TILE_SIZE;
+pub use crate::limits::{DEFAULT_TILE_SIZE, PRIORITY_RANGE, TILE_SIZE_RANGE};
 
 /// Every error: a 4xx/5xx status and this body.
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
@@ -94,31 +90,25 @@ pub struct DeletedEvent {
     pub id: String,
 }
 
-/// The `settings` part of a submission: [`RenderSettings`]' fields plus the job's
-/// `tile_size` and `priority`. Read by `jobs::parse_settings`; its schema is
-/// `RenderSettings`' generated one with those two properties added, so the settings are
-/// still described once.
+/// The `settings` part of a submission: [`RenderSettings`]' fields and the job's own
+/// ([`JobFields`]: `tile_size`, `priority`, `frames`), read by [`crate::job::JobSpec::parse`].
+/// Its schema is the two derived schemas' properties in one object (a flat JSON object with
+/// unknown fields refused, which an `allOf` of two closed schemas cannot say), so every field
+/// is still described once, by its struct.
 #[derive(Debug)]
 pub struct SubmitSettings;
 
 impl PartialSchema for SubmitSettings {
     fn schema() -> RefOr<Schema> {
-        let RefOr::T(Schema::Object(mut obj)) = RenderSettings::schema() else { unreachable!("RenderSettings derives an object schema") };
-        let int = |min: i64, max: i64, description: &str| -> Object {
-            ObjectBuilder::new()
-                .schema_type(SchemaType::from_iter([Type::Integer, Type::Null]))
-                .minimum(Some(min as f64))
-                .maximum(Some(max as f64))
-                .description(Some(description))
-                .build()
+        let object = |s: RefOr<Schema>| match s {
+            RefOr::T(Schema::Object(o)) => o,
+            _ => unreachable!("RenderSettings and JobFields derive object schemas"),
         };
-        let (t0, t1) = (*TILE_SIZE_RANGE.start() as i64, *TILE_SIZE_RANGE.end() as i64);
-        let tile = int(t0, t1, &format!("Tile edge in pixels (default {DEFAULT_TILE_SIZE})."));
-        obj.properties.insert("tile_size".into(), RefOr::T(Schema::Object(tile)));
-        let priority = int(*PRIORITY_RANGE.start(), *PRIORITY_RANGE.end(), "Higher first; FIFO within a priority (default 0).");
-        obj.properties.insert("priority".into(), RefOr::T(Schema::Object(priority)));
+        let mut obj = object(RenderSettings::schema());
+        obj.properties.extend(object(JobFields::schema()).properties);
         obj.description = Some(
-            "Render settings plus the job's tile_size and priority; every field is optional and unknown fields are refused (422).".into(),
+            "Render settings plus the job's tile_size, priority and frames; every field is optional and unknown fields are refused (422)."
+                .into(),
         );
         RefOr::T(Schema::Object(obj))
     }
@@ -128,6 +118,7 @@ impl ToSchema for SubmitSettings {
     fn schemas(schemas: &mut Vec<(String, RefOr<Schema>)>) {
         schemas.push((RenderSettings::name().into_owned(), RenderSettings::schema()));
         RenderSettings::schemas(schemas);
+        JobFields::schemas(schemas);
     }
 }
 

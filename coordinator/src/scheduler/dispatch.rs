@@ -80,7 +80,7 @@ impl Scheduler {
                 tile_index: idx,
                 scene_hash: job.scene_hash.clone(),
                 settings_json: job.settings_json.to_string(),
-                rect: Some(hemifarm_proto::v1::Rect { x: rect.x, y: rect.y, w: rect.w, h: rect.h }),
+                rect: Some(rect.into()),
                 frame: job.plan.frames[item.slot as usize],
                 pass: item.pass,
             };

@@ -18,8 +18,9 @@ use gltf::animation::{Interpolation, Property};
 
 /// Frames per second when neither the settings nor the scene give one.
 pub const DEFAULT_FPS: f32 = 24.0;
-/// The highest frame rate accepted (anything above is a typo, not a film).
-pub const MAX_FPS: f32 = 1000.0;
+/// The highest frame rate accepted (defined with the settings' limits).
+pub use crate::settings::limits::MAX_FPS;
+use crate::settings::limits::check_fps;
 
 /// Which moment of the animation to build a scene at.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -290,7 +291,7 @@ pub fn extras_fps(scene: &gltf::Scene) -> Result<Option<f32>, SceneError> {
     let Some(f) = v.get("fps") else {
         return Ok(None);
     };
-    let fps = f.as_f64().map(|x| x as f32).filter(|x| x.is_finite() && *x > 0.0 && *x <= MAX_FPS);
+    let fps = f.as_f64().and_then(|x| check_fps(x as f32).ok());
     fps.map(Some).ok_or_else(|| SceneError::Extras(format!("fps {f} must be a number in (0, {MAX_FPS}]")))
 }
 
@@ -303,9 +304,7 @@ pub fn resolve(
     warnings: &mut Vec<String>,
 ) -> Result<Option<AnimationInfo>, SceneError> {
     let fps = at.fps.or(scene_fps).unwrap_or(DEFAULT_FPS);
-    if !(fps.is_finite() && fps > 0.0 && fps <= MAX_FPS) {
-        return Err(SceneError::Frame(format!("fps {fps} must be within (0, {MAX_FPS}]")));
-    }
+    check_fps(fps).map_err(SceneError::Frame)?;
     let Some(anim) = anim else {
         return match at.frame {
             Some(f) => Err(SceneError::Frame(format!("frame {f} requested, but the scene has no animation"))),

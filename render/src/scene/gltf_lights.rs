@@ -1,8 +1,10 @@
 //! KHR_lights_punctual: a glTF point or spot light placed by its node's world transform.
 
-use super::gltf_load::LUMENS_PER_WATT;
 use super::{Light, SceneError};
 use glam::{Mat4, Vec3A};
+
+/// KHR_lights_punctual intensities are photometric (candela); radiometric W/sr = cd / 683.
+pub const LUMENS_PER_WATT: f32 = 683.0;
 
 pub(super) fn convert_light(
     light: &gltf::khr_lights_punctual::Light,

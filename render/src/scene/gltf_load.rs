@@ -8,28 +8,26 @@
 //! texture or accessor index out of range (the glTF validator's message), an attribute
 //! accessor of the wrong type, an image larger than the texel limits (before decoding).
 
-use super::accessor::{read_floats, read_indices, read_vec3};
+use super::accessor::{read_indices, read_vec3};
 use super::animation::{self, Animations, FrameTime};
+use super::gltf_extras::parse_extras;
 use super::gltf_lights::convert_light;
 use super::gltf_materials::{load_materials, load_textures};
+use super::gltf_vertices::read_vertex_attributes;
 use super::limits::{At, Budget, Limits, check_expansion};
 use super::texture::TextureSet;
+use super::uri::read_uri;
 use super::{
-    ATTR_COLOR, ATTR_NORMAL, ATTR_TANGENT, ATTR_UV0, ATTR_UV1, AlphaMode, Light, LightSelection, Material, MaterialKind, NO_LIGHT, Scene,
-    SceneError, TriangleInfo, Vertex,
+    ATTR_COLOR, ATTR_NORMAL, ATTR_UV0, ATTR_UV1, AlphaMode, Light, LightSelection, Material, MaterialKind, NO_LIGHT, Scene, SceneError,
+    TriangleInfo, Vertex, name,
 };
 use crate::bvh::{Bvh, CutoutMaterial, CutoutTriangle, Cutouts};
 use crate::camera::Camera;
-use base64::Engine;
-use glam::{Mat3, Mat4, Vec2, Vec3, Vec3A};
-use gltf::accessor::Dimensions;
+use glam::{Mat4, Vec2, Vec3A};
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::Path;
 use std::rc::Rc;
 use std::sync::Arc;
-
-/// KHR_lights_punctual intensities are photometric (candela); radiometric W/sr = cd / 683.
-pub const LUMENS_PER_WATT: f32 = 683.0;
 
 /// Extensions whose content the renderer honours.
 const SUPPORTED_EXTENSIONS: &[&str] = &["KHR_lights_punctual", "KHR_materials_emissive_strength", "KHR_texture_transform"];
@@ -41,13 +39,14 @@ const AUTO_YFOV_DEG: f32 = 45.0;
 pub struct LoadOptions {
     /// Which camera node to render (depth-first order over the scene's nodes); default the first.
     pub camera: Option<usize>,
-    /// Refuse scenes with more triangles than this.
+    /// Refuse scenes with more triangles than this (summed over every mesh instance, counted
+    /// before zero-area ones are dropped): the load's [`Limits::max_triangles`].
     pub max_triangles: usize,
 }
 
 impl Default for LoadOptions {
     fn default() -> Self {
-        Self { camera: None, max_triangles: 20_000_000 }
+        Self { camera: None, max_triangles: super::limits::DEFAULT_MAX_TRIANGLES as usize }
     }
 }
 
@@ -269,9 +268,6 @@ pub(super) fn load(
                     let verts = if attrs != 0 { t.map(|i| base + i) } else { [0; 3] };
                     tris.push(RawTriangle { v, material, emitter_group: group, verts, attrs });
                 }
-                if tris.len() > opts.max_triangles {
-                    return Err(SceneError::TooLarge(format!("more than {} triangles", opts.max_triangles)));
-                }
             }
         }
         if let Some(cam) = node.camera() {
@@ -373,10 +369,6 @@ pub(super) fn load(
     })
 }
 
-pub(super) fn name(n: Option<&str>) -> &str {
-    n.unwrap_or("unnamed")
-}
-
 fn node_err(node: &gltf::Node, msg: &str) -> SceneError {
     SceneError::Node { node: node.index(), name: name(node.name()).to_string(), msg: msg.to_string() }
 }
@@ -398,35 +390,6 @@ fn load_buffers(doc: &gltf::Document, blob: Option<Vec<u8>>, base_dir: Option<&P
     Ok(out)
 }
 
-/// The bytes of a buffer's or image's URI: a base64 data URI, or (with `base_dir`) a file
-/// inside the scene's folder.
-pub(super) fn read_uri(uri: &str, base_dir: Option<&Path>) -> Result<Vec<u8>, String> {
-    if uri.starts_with("data:") {
-        let (head, payload) = uri.split_once(',').ok_or("malformed data URI (no comma)")?;
-        if !head.ends_with(";base64") {
-            return Err("data URI is not base64-encoded".into());
-        }
-        return base64::engine::general_purpose::STANDARD.decode(payload.trim()).map_err(|e| format!("data URI is not valid base64: {e}"));
-    }
-    let dir = base_dir.ok_or_else(|| {
-        format!("refers to the external file '{uri}', which was not supplied (submit a .glb or a .gltf with embedded buffers and images)")
-    })?;
-    let rel = percent_decode(uri);
-    let rel_path = Path::new(&rel);
-    // Relative paths inside the scene's folder only: a scene must not read arbitrary files of
-    // the machine that renders it.
-    if rel_path.is_absolute() || rel_path.components().any(|c| matches!(c, std::path::Component::ParentDir)) {
-        return Err(format!("external file '{uri}' is outside the scene's folder"));
-    }
-    let p = dir.join(rel_path);
-    std::fs::read(&p).map_err(|e| format!("cannot read '{}': {e}", p.display()))
-}
-
-/// A URI's `%XX` escapes decoded (`percent-encoding`); invalid UTF-8 becomes U+FFFD.
-fn percent_decode(s: &str) -> String {
-    percent_encoding::percent_decode_str(s).decode_utf8_lossy().into_owned()
-}
-
 fn warn_unsupported(doc: &gltf::Document, warnings: &mut Vec<String>) {
     let used: BTreeSet<&str> = doc.extensions_used().collect();
     for ext in used {
@@ -437,126 +400,6 @@ fn warn_unsupported(doc: &gltf::Document, warnings: &mut Vec<String>) {
     if doc.skins().count() > 0 {
         warnings.push("skins are ignored".into());
     }
-}
-
-struct Extras {
-    background: Vec3A,
-    resolution: Option<(u32, u32)>,
-}
-
-fn parse_extras(scene: &gltf::Scene) -> Result<Extras, SceneError> {
-    let mut out = Extras { background: Vec3A::ZERO, resolution: None };
-    let Some(raw) = scene.extras() else {
-        return Ok(out);
-    };
-    let v: serde_json::Value = serde_json::from_str(raw.get()).map_err(|e| SceneError::Extras(e.to_string()))?;
-    if let Some(bg) = v.get("background_radiance") {
-        let a = bg
-            .as_array()
-            .filter(|a| a.len() == 3)
-            .and_then(|a| a.iter().map(|x| x.as_f64().map(|f| f as f32)).collect::<Option<Vec<f32>>>())
-            .ok_or_else(|| SceneError::Extras("background_radiance must be an array of 3 numbers".into()))?;
-        if a.iter().any(|x| !x.is_finite() || *x < 0.0) {
-            return Err(SceneError::Extras(format!("background_radiance {a:?} must be finite and non-negative")));
-        }
-        out.background = Vec3A::new(a[0], a[1], a[2]);
-    }
-    if let Some(r) = v.get("resolution") {
-        let a = r
-            .as_array()
-            .filter(|a| a.len() == 2)
-            .and_then(|a| a.iter().map(|x| x.as_u64()).collect::<Option<Vec<u64>>>())
-            .ok_or_else(|| SceneError::Extras("resolution must be [width, height] as positive integers".into()))?;
-        if a.iter().any(|&x| x == 0 || x > 65_536) {
-            return Err(SceneError::Extras(format!("resolution {a:?} must be within 1..=65536")));
-        }
-        out.resolution = Some((a[0] as u32, a[1] as u32));
-    }
-    Ok(out)
-}
-
-/// Reads NORMAL, TANGENT, TEXCOORD_0/1 and COLOR_0 of a primitive into world-space
-/// [`Vertex`]es appended to `out`; returns which it had (0: none, nothing appended) and the
-/// index of its first vertex. Non-finite values drop that attribute with a warning.
-fn read_vertex_attributes(
-    prim: &gltf::Primitive,
-    mesh: &gltf::Mesh,
-    buffers: &[Vec<u8>],
-    world: Mat4,
-    count: usize,
-    out: &mut Vec<Vertex>,
-    warnings: &mut Vec<String>,
-) -> Result<(u8, u32), SceneError> {
-    use gltf::Semantic;
-    let where_ = format!("mesh {} ({}) primitive {}", mesh.index(), name(mesh.name()), prim.index());
-    let mut read = |sem: Semantic, what: &str, dims: &[Dimensions], normalized: bool| -> Result<Option<Vec<[f32; 4]>>, SceneError> {
-        let Some(acc) = prim.get(&sem) else {
-            return Ok(None);
-        };
-        let v = read_floats(&acc, buffers, what, dims, normalized)?;
-        if v.len() != count {
-            return Err(SceneError::Accessor {
-                accessor: acc.index(),
-                msg: format!("{what} has {} elements but POSITION has {count}", v.len()),
-            });
-        }
-        if v.iter().any(|e| !e.iter().all(|c| c.is_finite())) {
-            warnings.push(format!("{where_}: {what} (accessor {}) has non-finite values; the attribute is ignored", acc.index()));
-            return Ok(None);
-        }
-        Ok(Some(v))
-    };
-    let normals = read(Semantic::Normals, "NORMAL", &[Dimensions::Vec3], false)?;
-    let tangents = read(Semantic::Tangents, "TANGENT", &[Dimensions::Vec4], false)?;
-    let uv0 = read(Semantic::TexCoords(0), "TEXCOORD_0", &[Dimensions::Vec2], true)?;
-    let uv1 = read(Semantic::TexCoords(1), "TEXCOORD_1", &[Dimensions::Vec2], true)?;
-    let colors = read(Semantic::Colors(0), "COLOR_0", &[Dimensions::Vec3, Dimensions::Vec4], true)?;
-    let is_vec4_color = prim.get(&Semantic::Colors(0)).is_some_and(|a| a.dimensions() == Dimensions::Vec4);
-    let mut attrs = 0u8;
-    for (present, bit) in [
-        (normals.is_some(), ATTR_NORMAL),
-        (tangents.is_some(), ATTR_TANGENT),
-        (uv0.is_some(), ATTR_UV0),
-        (uv1.is_some(), ATTR_UV1),
-        (colors.is_some(), ATTR_COLOR),
-    ] {
-        if present {
-            attrs |= bit;
-        }
-    }
-    if attrs == 0 {
-        return Ok((0, 0));
-    }
-    let base = out.len();
-    if base + count > u32::MAX as usize {
-        return Err(SceneError::TooLarge("more than 2³² vertices with attributes".into()));
-    }
-    // Normals transform by the inverse transpose; tangents are directions on the surface.
-    let normal_m = Mat3::from_mat4(world).inverse().transpose();
-    let linear = Mat3::from_mat4(world);
-    // A mirroring transform flips the handedness of the tangent frame.
-    let w_sign = if world.determinant() < 0.0 { -1.0 } else { 1.0 };
-    for i in 0..count {
-        let mut v = Vertex::default();
-        if let Some(n) = &normals {
-            v.normal = (normal_m * Vec3::new(n[i][0], n[i][1], n[i][2])).normalize_or_zero().to_array();
-        }
-        if let Some(t) = &tangents {
-            let d = (linear * Vec3::new(t[i][0], t[i][1], t[i][2])).normalize_or_zero();
-            v.tangent = [d.x, d.y, d.z, if t[i][3] < 0.0 { -w_sign } else { w_sign }];
-        }
-        if let Some(u) = &uv0 {
-            v.uv[0] = [u[i][0], u[i][1]];
-        }
-        if let Some(u) = &uv1 {
-            v.uv[1] = [u[i][0], u[i][1]];
-        }
-        if let Some(c) = &colors {
-            v.color = [c[i][0], c[i][1], c[i][2], if is_vec4_color { c[i][3] } else { 1.0 }];
-        }
-        out.push(v);
-    }
-    Ok((attrs, base as u32))
 }
 
 /// The alpha test for the triangles whose material is MASK or BLEND (None when there are none).
@@ -646,21 +489,4 @@ fn pick_camera(cameras: &[CameraNode], opts: &LoadOptions, tris: &[RawTriangle],
     };
     Camera::from_world(chosen.world, yfov, aspect)
         .ok_or_else(|| SceneError::Camera(format!("camera node {}: its transform is degenerate", chosen.node)))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::percent_decode;
-
-    #[test]
-    fn percent_decode_handles_escapes_and_multibyte_text() {
-        assert_eq!(percent_decode("my%20scene.bin"), "my scene.bin");
-        assert_eq!(percent_decode("caf%C3%A9.bin"), "café.bin");
-        // A multi-byte character within two bytes after % used to be sliced mid-character (a panic).
-        assert_eq!(percent_decode("a%é.bin"), "a%é.bin");
-        assert_eq!(percent_decode("%é"), "%é");
-        assert_eq!(percent_decode("x%aé.bin"), "x%aé.bin");
-        assert_eq!(percent_decode("50%"), "50%");
-        assert_eq!(percent_decode("%zz"), "%zz");
-    }
 }

@@ -1,9 +1,9 @@
 //! glTF materials and textures: what `gltf_load` reads from a file's `materials`, `textures`,
 //! `images` and `samplers` (base colour, emission, normal maps, alpha, texture transforms).
 
-use super::gltf_load::{name, read_uri};
 use super::texture::{self, IDENTITY_TRANSFORM, TexRef, Texture, TextureSet};
-use super::{AlphaMode, Material, MaterialKind, SceneError};
+use super::uri::read_uri;
+use super::{AlphaMode, Material, MaterialKind, SceneError, name};
 use glam::Vec3A;
 use std::collections::BTreeSet;
 use std::path::Path;

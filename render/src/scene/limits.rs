@@ -15,6 +15,11 @@
 use super::SceneError;
 use std::time::{Duration, Instant};
 
+/// The most triangles a scene may have by default (summed over every mesh instance): the one
+/// definition behind [`Limits::default`], `LoadOptions::default` and the coordinator's
+/// submission limit.
+pub const DEFAULT_MAX_TRIANGLES: u64 = 20_000_000;
+
 /// The limits checked while a scene loads. [`Limits::default`] is generous for real scenes
 /// (a million node instances, twenty million triangles) and refuses amplification in well
 /// under a second.
@@ -43,7 +48,7 @@ impl Default for Limits {
             max_node_instances: 1_000_000,
             max_lights: 65_536,
             max_cameras: 4_096,
-            max_triangles: 20_000_000,
+            max_triangles: DEFAULT_MAX_TRIANGLES,
             max_accessor_bytes: 2 << 30,
             max_depth: 256,
             max_load_time: Some(Duration::from_secs(120)),

@@ -10,12 +10,15 @@
 
 mod accessor;
 pub mod animation;
+mod gltf_extras;
 mod gltf_lights;
 mod gltf_load;
 mod gltf_materials;
+mod gltf_vertices;
 mod limits;
 mod surface;
 pub mod texture;
+mod uri;
 
 use crate::bvh::Bvh;
 use crate::camera::Camera;
@@ -26,7 +29,7 @@ use texture::{TexRef, TextureSet};
 
 pub use animation::{AnimationInfo, FrameTime};
 pub use gltf_load::LoadOptions;
-pub use limits::Limits;
+pub use limits::{DEFAULT_MAX_TRIANGLES, Limits};
 pub use surface::SurfacePoint;
 
 /// How a surface scatters light.
@@ -259,14 +262,17 @@ impl Scene {
         Self::parse(bytes, base_dir, opts, &limits, at)
     }
 
-    /// [`Scene::from_gltf_slice`] under explicit [`Limits`] on the work the file may ask for.
+    /// [`Scene::from_gltf_slice`] under explicit [`Limits`] on the work the file may ask for
+    /// (the triangle cap is the lower of `limits.max_triangles` and `opts.max_triangles`: one
+    /// check, in the load's budget).
     pub fn from_gltf_slice_with_limits(
         bytes: &[u8],
         base_dir: Option<&Path>,
         opts: &LoadOptions,
         limits: &Limits,
     ) -> Result<Scene, SceneError> {
-        Self::parse(bytes, base_dir, opts, limits, FrameTime::default())
+        let limits = Limits { max_triangles: limits.max_triangles.min(opts.max_triangles as u64), ..limits.clone() };
+        Self::parse(bytes, base_dir, opts, &limits, FrameTime::default())
     }
 
     fn parse(bytes: &[u8], base_dir: Option<&Path>, opts: &LoadOptions, limits: &Limits, at: FrameTime) -> Result<Scene, SceneError> {
@@ -350,5 +356,22 @@ impl LightSelection {
         }
         let (sampled, cdf) = if total > 0.0 { (sampled, cdf) } else { (Vec::new(), Vec::new()) };
         LightSelection { sampled, cdf, pmf, always }
+    }
+}
+
+/// A glTF object's name for an error message ("unnamed" when it has none).
+fn name(n: Option<&str>) -> &str {
+    n.unwrap_or("unnamed")
+}
+
+/// The image size needs the scene, so it is here and `settings` stays a leaf module.
+impl crate::settings::RenderSettings {
+    /// The image size for `scene`: explicit width/height, else the scene's extras, else 512
+    /// wide at the camera's aspect ratio.
+    pub fn resolve_size(&self, scene: &Scene) -> (u32, u32) {
+        match (self.width, self.height, scene.resolution) {
+            (None, None, Some(r)) => r,
+            (w, h, _) => scene.camera.default_resolution(w, h),
+        }
     }
 }
