@@ -1,5 +1,6 @@
 //! `hemifarm render --frames / --frame` on the real binary: `#`-padded names, one frame writing
-//! exactly `-o`, frame N of a range bit-identical to `--frame N`, bad ranges refused before
+//! exactly `-o`, frame N of a range (posed within a `--frame-chunk`) bit-identical to
+//! `--frame N`, bad ranges refused before
 //! anything is written.
 
 use std::path::PathBuf;
@@ -28,6 +29,8 @@ fn a_range_writes_numbered_frames_equal_to_single_frames() {
     let pattern = d.join("out_####.exr");
     let out = bin()
         .args(["render", &scene("room_moving_cube.gltf"), "--frames", "3-7:2", "-o", pattern.to_str().unwrap(), "--method", "hemicache"])
+        // One chunk: frames 5 and 7 are posed from frame 3's scene, not loaded.
+        .args(["--frame-chunk", "3"])
         .args(SMALL)
         .output()
         .unwrap();
@@ -69,6 +72,12 @@ fn bad_ranges_are_refused_before_rendering() {
         .output()
         .unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("needs a # run"), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = bin()
+        .args(["render", &scene("room_camera_move.gltf"), "--frames", "1-2", "--frame-chunk", "0", "-o", pattern.to_str().unwrap()])
+        .args(SMALL)
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--frame-chunk must be at least 1"), "{}", String::from_utf8_lossy(&out.stderr));
     let out =
         bin().args(["render", &scene("room.gltf"), "--frame", "2", "-o", d.join("x.exr").to_str().unwrap()]).args(SMALL).output().unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("no animation"), "{}", String::from_utf8_lossy(&out.stderr));

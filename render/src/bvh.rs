@@ -6,59 +6,56 @@
 //! `RtTriangle::compute_barycentric` (the plain `Triangle` one returns scaled values).
 //!
 //! Alpha cut-outs (glTF `alphaMode` MASK, and BLEND rendered as a stochastic cut-out) are part
-//! of the BVH: a candidate hit on a cut-out triangle is evaluated (UV, alpha texture, vertex
-//! alpha) inside traversal and skipped where it is transparent, for closest hits and shadow
-//! rays alike. Scenes without cut-outs take the plain traversal.
+//! of the BVH: a candidate hit on a cut-out triangle is evaluated inside traversal and skipped
+//! where it is transparent, for closest hits and shadow rays alike. The test itself (UV, alpha
+//! texture, vertex alpha) is the scene's, handed in as an [`AlphaTest`], as pbrt-v4 keeps the
+//! alpha texture on the primitive rather than in the aggregate; scenes without cut-outs take the
+//! plain traversal.
+//!
+//! A scene with rigidly moving meshes traverses two levels ([`Bvh::two_level`],
+//! `two_level.rs`): instances with bottom-level trees built once, a top level per frame.
 
 mod build;
 mod chunks;
 mod ties;
+mod two_level;
 
 pub use build::{BuildOptions, BuildProfile, MAX_CHUNKS};
+pub use two_level::{Blas, PAD, Placement};
 
-use crate::scene::texture::{TexRef, TextureSet};
 use glam::{Vec2, Vec3A};
 use obvhs::cwbvh::CwBvh;
 use obvhs::ray::{Ray, RayHit};
 use obvhs::rt_triangle::RtTriangle;
 use obvhs::triangle::Triangle;
 use rayon::prelude::*;
+use std::sync::Arc;
+use two_level::TwoLevel;
 
 pub struct Bvh {
+    /// The flat tree over `tris`, or, for a two-level BVH, the top level over the instances;
+    /// either way its `total_aabb` is the bounds of the triangles.
     pub cwbvh: CwBvh,
-    /// Triangles in BVH primitive order.
+    /// Triangles in BVH primitive order, in world space.
     pub tris: Vec<RtTriangle>,
     /// The alpha test, when any triangle is a cut-out.
     pub cutouts: Option<Cutouts>,
+    two_level: Option<TwoLevel>,
 }
 
-/// How a cut-out material decides where it is transparent.
-#[derive(Clone, Copy, Debug)]
-pub struct CutoutMaterial {
-    /// baseColorFactor's alpha.
-    pub alpha: f32,
-    pub texture: Option<TexRef>,
-    /// MASK: opaque where alpha ≥ cutoff. `None`: BLEND, opaque with probability alpha.
-    pub cutoff: Option<f32>,
+/// A scene's alpha test of its cut-out triangles.
+pub trait AlphaTest: Send + Sync + std::fmt::Debug {
+    /// Is cut-out `cutout` (a value of [`Cutouts::index`]) opaque at barycentrics `b` (weights
+    /// of vertices 1 and 2)? `coin` draws the stochastic choice of a BLEND material.
+    fn opaque(&self, cutout: u32, b: Vec2, coin: &dyn Fn() -> f32) -> bool;
 }
 
-/// One cut-out triangle: its material and per-vertex UVs (of the alpha texture's set) and
-/// vertex alpha (COLOR_0's, 1 without it).
-#[derive(Clone, Copy, Debug)]
-pub struct CutoutTriangle {
-    pub material: u32,
-    pub uv: [Vec2; 3],
-    pub alpha: [f32; 3],
-}
-
-/// The alpha test of the cut-out triangles.
-#[derive(Debug)]
+/// Which triangles are cut-outs, and the scene's test of them.
+#[derive(Clone, Debug)]
 pub struct Cutouts {
-    /// Per triangle (BVH order): index into `triangles`, or `u32::MAX` for opaque ones.
+    /// Per triangle (BVH order): the alpha test's index of it, or `u32::MAX` for opaque ones.
     pub index: Vec<u32>,
-    pub triangles: Vec<CutoutTriangle>,
-    pub materials: Vec<CutoutMaterial>,
-    pub textures: std::sync::Arc<TextureSet>,
+    pub test: Arc<dyn AlphaTest>,
 }
 
 impl Cutouts {
@@ -69,9 +66,8 @@ impl Cutouts {
         if i == u32::MAX {
             return true;
         }
-        let c = &self.triangles[i as usize];
         let b = tri.compute_barycentric(ray);
-        self.opaque_at(c, b, || {
+        self.test.opaque(i, b, &|| {
             // BLEND: a hash of the ray and the triangle, so the choice is deterministic per ray
             // and independent between rays (a pure function of the inputs keeps tiles
             // reproducible).
@@ -83,22 +79,6 @@ impl Cutouts {
             }
             (h >> 40) as f32 * (1.0 / (1u64 << 24) as f32)
         })
-    }
-
-    /// The alpha test at barycentrics `b` (weights of vertices 1 and 2); `u` draws the BLEND
-    /// coin.
-    pub fn opaque_at(&self, c: &CutoutTriangle, b: Vec2, u: impl FnOnce() -> f32) -> bool {
-        let m = &self.materials[c.material as usize];
-        let w0 = 1.0 - b.x - b.y;
-        let mut alpha = m.alpha * (c.alpha[0] * w0 + c.alpha[1] * b.x + c.alpha[2] * b.y);
-        if let Some(t) = &m.texture {
-            let uv = c.uv[0] * w0 + c.uv[1] * b.x + c.uv[2] * b.y;
-            alpha *= self.textures.sample(t.texture, t.uv(uv), false).w;
-        }
-        match m.cutoff {
-            Some(cut) => alpha >= cut,
-            None => u() < alpha,
-        }
     }
 }
 
@@ -147,13 +127,34 @@ impl Bvh {
                 })
                 .collect()
         });
-        (Bvh { cwbvh, tris, cutouts: None }, order, profile)
+        (Bvh { cwbvh, tris, cutouts: None, two_level: None }, order, profile)
+    }
+
+    /// The two-level BVH over `instances` (their triangles at `first..first + blas.len()` of
+    /// `tris`, world space, each in its bottom level's primitive order): the top level is built
+    /// here, the bottom levels are the instances' own.
+    pub fn two_level(tris: Vec<RtTriangle>, instances: Vec<Placement>) -> Bvh {
+        debug_assert_eq!(instances.iter().map(|p| p.blas.len()).sum::<usize>(), tris.len());
+        let cwbvh = TwoLevel::top(&instances);
+        Bvh { cwbvh, tris, cutouts: None, two_level: Some(TwoLevel { instances }) }
+    }
+
+    /// Whether this is a two-level BVH (`cwbvh` then holds only the top level).
+    pub fn is_two_level(&self) -> bool {
+        self.two_level.is_some()
     }
 
     /// Closest hit along `dir` from `origin` within (0, tmax).
     #[inline]
     pub fn intersect(&self, origin: Vec3A, dir: Vec3A, tmax: f32) -> Option<Hit> {
         let ray = Ray::new(origin, dir, 0.0, tmax);
+        if let Some(tl) = &self.two_level {
+            let hit = match &self.cutouts {
+                None => tl.intersect(&self.cwbvh, ray, |r, id| self.tris[id].intersect(r)),
+                Some(c) => tl.intersect(&self.cwbvh, ray, |r, id| self.cutout_intersect(c, r, id)),
+            };
+            return hit.map(|(t, prim)| Hit { t, prim });
+        }
         let mut hit = RayHit::none();
         let found = match &self.cutouts {
             None => self.cwbvh.ray_traverse(ray, &mut hit, |r, id| self.tris[id].intersect(r)),
@@ -166,6 +167,12 @@ impl Bvh {
     #[inline]
     pub fn occluded(&self, origin: Vec3A, dir: Vec3A, tmax: f32) -> bool {
         let ray = Ray::new(origin, dir, 0.0, tmax);
+        if let Some(tl) = &self.two_level {
+            return match &self.cutouts {
+                None => tl.occluded(&self.cwbvh, ray, |r, id| self.tris[id].intersect(r)),
+                Some(c) => tl.occluded(&self.cwbvh, ray, |r, id| self.cutout_intersect(c, r, id)),
+            };
+        }
         match &self.cutouts {
             None => !self.cwbvh.ray_traverse_miss(ray, |r, id| self.tris[id].intersect(r)),
             Some(c) => !self.cwbvh.ray_traverse_miss(ray, |r, id| self.cutout_intersect(c, r, id)),

@@ -22,6 +22,11 @@ pub struct RenderCmd {
     /// Frames of the scene's animation to render, one EXR each: "1-48", "1-48:2", "1,5,9".
     #[arg(long, conflicts_with = "frame")]
     pub frames: Option<String>,
+    /// With --frames: load the scene once per chunk of this many frames of the list and pose
+    /// the chunk's other frames from it, rebuilding only what moves (the static geometry's BVH
+    /// and each moving mesh's are reused). Changes only the work, never the pixels.
+    #[arg(long = "frame-chunk", default_value_t = 1)]
+    pub frame_chunk: u32,
     #[command(flatten)]
     pub render: RenderSettings,
     /// Render threads (default: all cores). The image does not depend on it.
@@ -51,10 +56,15 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
     if cmd.render.denoise {
         hemifarm_render::denoise::check_available().context("--denoise")?;
     }
+    let opts = LoadOptions { camera: cmd.render.camera.map(|c| c as usize), ..Default::default() };
     let Some(list) = &cmd.frames else {
         // One frame (--frame N, or the rest pose) writes exactly -o.
-        return render_one(&cmd, &cmd.render, &cmd.output, cmd.preview.as_deref(), cmd.stats.as_deref(), true);
+        let (scene, load_seconds) = timed(&cmd.scene, || Scene::load_frame(&cmd.scene, &opts, FrameTime::from_settings(&cmd.render)))?;
+        return render_one(&cmd, &scene, load_seconds, &cmd.render, &cmd.output, cmd.preview.as_deref(), cmd.stats.as_deref(), true);
     };
+    if cmd.frame_chunk == 0 {
+        bail!("--frame-chunk must be at least 1");
+    }
     let list = FrameList::parse(list).map_err(|e| anyhow::anyhow!("--frames: {e}"))?;
     let outputs = [Some(&cmd.output), cmd.preview.as_ref(), cmd.stats.as_ref()];
     if list.len() > 1 {
@@ -62,41 +72,59 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
             bail!("--frames renders {} frames: {} needs a # run for the frame number (e.g. out_####.exr)", list.len(), p.display());
         }
     }
-    // Check every frame against the animation before rendering any.
+    // Check every frame against the animation before rendering any; the first frame's scene
+    // is then the first one rendered.
     let first = FrameTime { frame: Some(list.frames()[0]), fps: cmd.render.fps };
-    let opts = LoadOptions { camera: cmd.render.camera.map(|c| c as usize), ..Default::default() };
-    let probe = Scene::load_frame(&cmd.scene, &opts, first).with_context(|| format!("cannot render {}", cmd.scene.display()))?;
+    let (probe, probe_seconds) = timed(&cmd.scene, || Scene::load_frame(&cmd.scene, &opts, first))?;
     list.check_animation(probe.animation.as_ref()).map_err(|e| anyhow::anyhow!("--frames {}: {e}", cmd.frames.as_deref().unwrap_or("")))?;
-    drop(probe);
+    let mut scene = probe;
     for (i, &f) in list.frames().iter().enumerate() {
         // Each frame is rendered exactly as `--frame f` would render it.
         let settings = hemifarm_render::RenderSettings { frame: Some(f), ..cmd.render.clone() };
+        let at = FrameTime::from_settings(&settings);
+        let load_seconds = if i == 0 {
+            probe_seconds
+        } else {
+            // A chunk's first frame is loaded from the file, the others posed from the frame before.
+            let in_chunk = i % cmd.frame_chunk as usize != 0;
+            let (next, seconds) = timed(&cmd.scene, || match in_chunk.then(|| scene.repose(at)).flatten() {
+                Some(posed) => posed,
+                None => Scene::load_frame(&cmd.scene, &opts, at),
+            })?;
+            scene = next;
+            seconds
+        };
         let preview = cmd.preview.as_ref().map(|p| frame_path(p, f));
         let stats = cmd.stats.as_ref().map(|p| frame_path(p, f));
-        render_one(&cmd, &settings, &frame_path(&cmd.output, f), preview.as_deref(), stats.as_deref(), i == 0)?;
+        render_one(&cmd, &scene, load_seconds, &settings, &frame_path(&cmd.output, f), preview.as_deref(), stats.as_deref(), i == 0)?;
     }
     Ok(())
 }
 
+/// `load()` and the seconds it took; a failed load names the scene at `path`.
+fn timed(path: &std::path::Path, load: impl FnOnce() -> Result<Scene, hemifarm_render::scene::SceneError>) -> Result<(Scene, f64)> {
+    let t = Instant::now();
+    let scene = load().with_context(|| format!("cannot render {}", path.display()))?;
+    Ok((scene, t.elapsed().as_secs_f64()))
+}
+
 /// Renders one frame of `settings` to `output` (and the optional preview and statistics).
+#[allow(clippy::too_many_arguments)]
 fn render_one(
     cmd: &RenderCmd,
+    scene: &Scene,
+    load_seconds: f64,
     settings: &hemifarm_render::RenderSettings,
     output: &std::path::Path,
     preview: Option<&std::path::Path>,
     stats: Option<&std::path::Path>,
     show_warnings: bool,
 ) -> Result<()> {
-    let load_start = Instant::now();
-    let opts = LoadOptions { camera: settings.camera.map(|c| c as usize), ..Default::default() };
-    let scene = Scene::load_frame(&cmd.scene, &opts, FrameTime::from_settings(settings))
-        .with_context(|| format!("cannot render {}", cmd.scene.display()))?;
     if show_warnings {
         for w in &scene.warnings {
             eprintln!("warning: {}: {w}", cmd.scene.display());
         }
     }
-    let load_seconds = load_start.elapsed().as_secs_f64();
 
     let bar = ProgressBar::with_draw_target(None, ProgressDrawTarget::hidden());
     bar.set_style(
@@ -115,7 +143,7 @@ fn render_one(
         }
     };
     let frame_opts = FrameOptions { threads: cmd.threads, tile_size: cmd.tile, reverse_order: false };
-    let mut frame = render_frame(&scene, settings, &frame_opts, &progress)?;
+    let mut frame = render_frame(scene, settings, &frame_opts, &progress)?;
     bar.finish_and_clear();
     let mut denoise_seconds = None;
     if settings.denoise {

@@ -90,10 +90,15 @@ pub const MAX_CHUNKS: usize = 8;
 
 /// The CWBVH over `verts`, with the times of its steps (all but `reorder`).
 pub(super) fn build_cwbvh(verts: &[[Vec3A; 3]], opts: &BuildOptions, profile: &mut BuildProfile) -> CwBvh {
-    let params = opts.params;
     let exact: Vec<Aabb> = timed(&mut profile.boxes, || verts.par_iter().map(triangle_box).collect());
-    profile.jittered = timed(&mut profile.tie_check, || has_tie_prone_boxes(&exact));
-    let chunks = timed(&mut profile.partition, || morton_chunks(&exact, chunk_count(exact.len(), opts.chunk_triangles)));
+    build_cwbvh_over_boxes(&exact, opts, profile)
+}
+
+/// The CWBVH over primitives with boxes `exact` (triangles, or the instances of a top level).
+pub(super) fn build_cwbvh_over_boxes(exact: &[Aabb], opts: &BuildOptions, profile: &mut BuildProfile) -> CwBvh {
+    let params = opts.params;
+    profile.jittered = timed(&mut profile.tie_check, || has_tie_prone_boxes(exact));
+    let chunks = timed(&mut profile.partition, || morton_chunks(exact, chunk_count(exact.len(), opts.chunk_triangles)));
     profile.chunk_count = chunks.len();
     let jittered = profile.jittered;
     let (parts, times): (Vec<CwBvh>, Vec<[Duration; 3]>) = timed(&mut profile.chunks, || {
@@ -101,7 +106,7 @@ pub(super) fn build_cwbvh(verts: &[[Vec3A; 3]], opts: &BuildOptions, profile: &m
             .par_iter()
             .map(|ids| {
                 let mut t = [Duration::ZERO; 3];
-                let mut bvh2 = timed(&mut t[0], || chunk_tree(&exact, ids.as_deref(), jittered, &params));
+                let mut bvh2 = timed(&mut t[0], || chunk_tree(exact, ids.as_deref(), jittered, &params));
                 timed(&mut t[1], || ReinsertionOptimizer::default().run(&mut bvh2, params.reinsertion_batch_ratio, None));
                 let cwbvh = timed(&mut t[2], || bvh2_to_cwbvh(&bvh2, params.max_prims_per_leaf.clamp(1, 3), true, false));
                 (cwbvh, t)
@@ -144,6 +149,6 @@ fn chunk_tree(exact: &[Aabb], ids: Option<&[u32]>, jittered: bool, params: &BvhB
 }
 
 /// A triangle's bounding box (as obvhs's `Triangle::aabb`).
-fn triangle_box(v: &[Vec3A; 3]) -> Aabb {
+pub(super) fn triangle_box(v: &[Vec3A; 3]) -> Aabb {
     Aabb::from_points(v)
 }

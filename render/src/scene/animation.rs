@@ -265,8 +265,18 @@ impl Animations {
     /// caller then keeps the file's matrix, so unanimated nodes are bit-for-bit as before).
     /// Animated properties replace the node's own; the others keep the node's values.
     pub fn local(&self, node: &gltf::Node, t: f32) -> Option<Mat4> {
-        let tracks = self.by_node.get(node.index())?.as_ref()?;
-        let (mut tr, r, mut sc) = node.transform().decomposed();
+        self.local_of(node.index(), node.transform().decomposed(), t)
+    }
+
+    /// Whether any channel targets node `node`.
+    pub fn animates(&self, node: usize) -> bool {
+        self.by_node.get(node).is_some_and(Option::is_some)
+    }
+
+    /// [`Animations::local`] of node `node`, whose own translation, rotation and scale are `rest`.
+    pub fn local_of(&self, node: usize, rest: ([f32; 3], [f32; 4], [f32; 3]), t: f32) -> Option<Mat4> {
+        let tracks = self.by_node.get(node)?.as_ref()?;
+        let (mut tr, r, mut sc) = rest;
         let mut rot = Vec4::from_array(r);
         if let Some(track) = &tracks.translation {
             tr = track.sample(t).truncate().to_array();
@@ -280,6 +290,7 @@ impl Animations {
         Some(Mat4::from_scale_rotation_translation(Vec3::from(sc), Quat::from_vec4(rot).normalize(), Vec3::from(tr)))
     }
 }
+
 
 /// The frame rate of `scenes[0].extras.fps`, if given; refuses one that is not a positive number.
 pub fn extras_fps(scene: &gltf::Scene) -> Result<Option<f32>, SceneError> {

@@ -2,7 +2,8 @@
 //! renderer needs (ARCHITECTURE.md "The scene model").
 //!
 //! [`Scene::from_gltf_slice`] turns a `.gltf`/`.glb` into world-space triangles with a BVH over
-//! them. Whatever the model does not support is reported in [`Scene::warnings`], never silently
+//! them; [`Scene::load_frame`] poses it at a frame of its animation, and [`Scene::repose`]
+//! poses another frame from a loaded one, rebuilding only what moved (`rig.rs`). Whatever the model does not support is reported in [`Scene::warnings`], never silently
 //! misrendered; whatever cannot be rendered at all is a [`SceneError`] that names the fault.
 //!
 //! Surfaces carry what real scenes use: textures ([`texture`]), interpolated vertex normals,
@@ -10,10 +11,15 @@
 
 mod accessor;
 pub mod animation;
+mod attributes;
+pub mod cutouts;
 mod gltf_lights;
 mod gltf_load;
 mod gltf_materials;
+mod gltf_walk;
+mod layout;
 mod limits;
+mod rig;
 mod surface;
 pub mod texture;
 
@@ -172,10 +178,11 @@ pub fn luminance(c: Vec3A) -> f32 {
 /// A loaded, render-ready scene.
 #[derive(Debug)]
 pub struct Scene {
-    pub bvh: Bvh,
-    pub triangles: Vec<TriangleInfo>,
+    /// Shared by the frames of a scene in which nothing moves.
+    pub bvh: Arc<Bvh>,
+    pub triangles: Arc<Vec<TriangleInfo>>,
     /// Shading attributes of the triangles that have any.
-    pub vertices: Vec<Vertex>,
+    pub vertices: Arc<Vec<Vertex>>,
     pub materials: Vec<Material>,
     /// Decoded images and samplers (shared with the BVH's alpha test).
     pub textures: Arc<TextureSet>,
@@ -194,6 +201,8 @@ pub struct Scene {
     /// The animation's extent and the time this scene was built at; `None` when the file has
     /// no node animation.
     pub animation: Option<AnimationInfo>,
+    /// What posing another frame reuses.
+    rig: Arc<rig::Rig>,
 }
 
 /// Why a scene cannot be rendered. Each variant names the part of the file at fault.
@@ -276,6 +285,21 @@ impl Scene {
             Ok(r) => r,
             Err(_) => Err(SceneError::Parse("the glTF parser failed on this file".into())),
         }
+    }
+
+    /// This scene posed at frame `at` of its animation, reusing everything that does not move:
+    /// the static geometry and its tree, each moving mesh's bottom-level tree, the textures;
+    /// only the moving meshes are transformed and the top level is built anew. Bit for bit the
+    /// scene [`Scene::load_frame`] builds at `at` with this scene's [`LoadOptions`].
+    ///
+    /// `None` when this scene cannot pose frames (it was loaded at its rest pose, without a
+    /// frame, while animated) or `at` asks for the rest pose: load that from the file.
+    pub fn repose(&self, at: FrameTime) -> Option<Result<Scene, SceneError>> {
+        let r = &self.rig;
+        if at.frame.is_none() || (r.animations.is_some() && !r.at_frame) {
+            return None;
+        }
+        Some(r.pose(at))
     }
 
     /// The camera to render with: `look_from`/`look_at`/`fov` of the settings, when given,
