@@ -136,6 +136,8 @@ impl Bvh {
     pub fn two_level(tris: Vec<RtTriangle>, instances: Vec<Placement>) -> Bvh {
         debug_assert_eq!(instances.iter().map(|p| p.blas.len()).sum::<usize>(), tris.len());
         let cwbvh = TwoLevel::top(&instances);
+        // The top level's primitive ids index its `primitive_indices`: the instances in that order.
+        let instances = cwbvh.primitive_indices.iter().map(|&i| instances[i as usize].clone()).collect();
         Bvh { cwbvh, tris, cutouts: None, two_level: Some(TwoLevel { instances }) }
     }
 

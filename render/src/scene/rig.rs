@@ -68,7 +68,6 @@ pub(super) struct Instance {
 }
 
 /// The scene's triangles.
-#[derive(Debug)]
 pub(super) enum Geometry {
     /// Nothing moves: one flat tree, the same in every frame.
     Still { bvh: Arc<Bvh>, triangles: Arc<Vec<TriangleInfo>>, vertices: Arc<Vec<Vertex>>, bounds: Aabb },
