@@ -6,7 +6,6 @@
 //! time of a 262k-triangle moving mesh, and the flicker table of docs/ANIMATION.md.
 
 mod common;
-use base64::Engine;
 use common::*;
 use glam::Vec3A;
 use hemifarm_render::film::Film;
@@ -126,24 +125,16 @@ fn a_frame_renders_the_same_in_any_sequence() {
 
 /// Adds a one-channel animation of node 8 (the cube) to `g`, with raw key times and values.
 fn with_animation(mut g: Value, times: &[f32], values: &[[f32; 3]], interp: &str) -> Value {
-    let mut bytes: Vec<u8> = times.iter().flat_map(|t| t.to_le_bytes()).collect();
-    let split = bytes.len();
-    bytes.extend(values.iter().flatten().flat_map(|v| v.to_le_bytes()));
-    let b = g["buffers"].as_array().unwrap().len();
-    g["buffers"].as_array_mut().unwrap().push(json!({
-        "byteLength": bytes.len(),
-        "uri": format!("data:application/octet-stream;base64,{}", base64::engine::general_purpose::STANDARD.encode(&bytes)),
-    }));
-    let v = g["bufferViews"].as_array().unwrap().len();
-    g["bufferViews"].as_array_mut().unwrap().extend([
-        json!({"buffer": b, "byteOffset": 0, "byteLength": split}),
-        json!({"buffer": b, "byteOffset": split, "byteLength": bytes.len() - split}),
-    ]);
-    let a = g["accessors"].as_array().unwrap().len();
-    g["accessors"].as_array_mut().unwrap().extend([
-        json!({"bufferView": v, "componentType": 5126, "count": times.len(), "type": "SCALAR"}),
-        json!({"bufferView": v + 1, "componentType": 5126, "count": values.len(), "type": "VEC3"}),
-    ]);
+    let a = embed_accessors(
+        &mut g,
+        vec![
+            (times.iter().flat_map(|t| t.to_le_bytes()).collect(), json!({"componentType": 5126, "count": times.len(), "type": "SCALAR"})),
+            (
+                values.iter().flatten().flat_map(|v| v.to_le_bytes()).collect(),
+                json!({"componentType": 5126, "count": values.len(), "type": "VEC3"}),
+            ),
+        ],
+    );
     g["animations"] = json!([{
         "name": "broken",
         "channels": [{"sampler": 0, "target": {"node": 8, "path": "translation"}}],

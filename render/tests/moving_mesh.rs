@@ -6,7 +6,6 @@
 //! 2·n² triangles: it slides, turns and shrinks with the cube's animation.
 
 mod common;
-use base64::Engine;
 use common::*;
 use glam::Vec3A;
 use hemifarm_render::bvh::Bvh;
@@ -18,38 +17,30 @@ use std::time::Instant;
 /// with bumps of a few cm, instead of the cube.
 fn moving_sheet(n: usize) -> Vec<u8> {
     let mut g: Value = serde_json::from_slice(&std::fs::read(scenes_dir().join("room_moving_cube.gltf")).unwrap()).unwrap();
-    let mut bytes: Vec<u8> = Vec::new();
+    let mut positions: Vec<u8> = Vec::new();
     for i in 0..=n {
         for j in 0..=n {
             let (x, z) = (i as f32 / n as f32 - 0.5, j as f32 / n as f32 - 0.5);
             let y = 0.03 * ((i * 7 + j * 13) % 11) as f32 / 11.0 + 0.1 * (x * 9.0).sin() * (z * 7.0).cos();
-            bytes.extend([0.8 * x, y, 0.8 * z].iter().flat_map(|v| v.to_le_bytes()));
+            positions.extend([0.8 * x, y, 0.8 * z].iter().flat_map(|v| v.to_le_bytes()));
         }
     }
-    let split = bytes.len();
+    let mut indices: Vec<u8> = Vec::new();
     let at = |i: usize, j: usize| (i * (n + 1) + j) as u32;
     for i in 0..n {
         for j in 0..n {
             let q = [at(i, j), at(i, j + 1), at(i + 1, j + 1), at(i, j), at(i + 1, j + 1), at(i + 1, j)];
-            bytes.extend(q.iter().flat_map(|v| v.to_le_bytes()));
+            indices.extend(q.iter().flat_map(|v| v.to_le_bytes()));
         }
     }
-    let b = g["buffers"].as_array().unwrap().len();
-    g["buffers"].as_array_mut().unwrap().push(json!({
-        "byteLength": bytes.len(),
-        "uri": format!("data:application/octet-stream;base64,{}", base64::engine::general_purpose::STANDARD.encode(&bytes)),
-    }));
-    let v = g["bufferViews"].as_array().unwrap().len();
-    g["bufferViews"].as_array_mut().unwrap().extend([
-        json!({"buffer": b, "byteOffset": 0, "byteLength": split}),
-        json!({"buffer": b, "byteOffset": split, "byteLength": bytes.len() - split}),
-    ]);
-    let a = g["accessors"].as_array().unwrap().len();
     let count = (n + 1) * (n + 1);
-    g["accessors"].as_array_mut().unwrap().extend([
-        json!({"bufferView": v, "componentType": 5126, "count": count, "type": "VEC3", "min": [-0.4, -0.2, -0.4], "max": [0.4, 0.2, 0.4]}),
-        json!({"bufferView": v + 1, "componentType": 5125, "count": 6 * n * n, "type": "SCALAR"}),
-    ]);
+    let a = embed_accessors(
+        &mut g,
+        vec![
+            (positions, json!({"componentType": 5126, "count": count, "type": "VEC3", "min": [-0.4, -0.2, -0.4], "max": [0.4, 0.2, 0.4]})),
+            (indices, json!({"componentType": 5125, "count": 6 * n * n, "type": "SCALAR"})),
+        ],
+    );
     g["meshes"][8]["primitives"] = json!([{"attributes": {"POSITION": a}, "indices": a + 1, "material": 1, "mode": 4}]);
     serde_json::to_vec(&g).unwrap()
 }
@@ -66,31 +57,46 @@ fn rnd(i: u64, k: u64) -> f32 {
     ((z ^ (z >> 31)) >> 40) as f32 / (1u64 << 24) as f32
 }
 
+/// Ray `i`: from a random point in the room, in a random direction or (even `i`) at a random
+/// point of a random triangle of `moving`.
+fn random_ray(s: &Scene, moving: &[u32], i: u64) -> (Vec3A, Vec3A) {
+    let o = Vec3A::new(-1.9 + 3.8 * rnd(i, 0), 0.05 + 2.4 * rnd(i, 1), -1.9 + 3.8 * rnd(i, 2));
+    if i % 2 == 0 {
+        let v = s.bvh.vertices(moving[(rnd(i, 3) * moving.len() as f32) as usize % moving.len()]);
+        let (a, b) = (rnd(i, 4), rnd(i, 5));
+        let (a, b) = if a + b > 1.0 { (1.0 - a, 1.0 - b) } else { (a, b) };
+        return (o, (v[0] + (v[1] - v[0]) * a + (v[2] - v[0]) * b - o).normalize());
+    }
+    let (z, phi) = (2.0 * rnd(i, 3) - 1.0, std::f32::consts::TAU * rnd(i, 4));
+    let r = (1.0 - z * z).sqrt();
+    (o, Vec3A::new(r * phi.cos(), z, r * phi.sin()))
+}
+
+/// A flat BVH over `s`'s triangles (the scene's own, in the flat tree's order).
+fn flat_bvh(s: &Scene) -> Bvh {
+    let world: Vec<[Vec3A; 3]> = (0..s.bvh.tris.len() as u32).map(|p| s.bvh.vertices(p)).collect();
+    // The tree is built over the corners; the triangles tested are the scene's own (corners
+    // rebuilt from obvhs's edges need not give its edges back bit for bit).
+    let (mut flat, order) = Bvh::build(&world);
+    flat.tris = order.iter().map(|&i| s.bvh.tris[i as usize]).collect();
+    flat
+}
+
+fn moving_triangles(s: &Scene) -> Vec<u32> {
+    (0..s.triangles.len() as u32).filter(|&p| s.triangles[p as usize].material == 1).collect()
+}
+
 /// Closest hits and occlusion of `s`'s two-level BVH against a flat BVH built over the same
 /// world-space triangles, on `rays` random rays inside the room, half of them aimed at the
 /// moving mesh: the same distance bit for bit, and the same triangle unless two triangles are
 /// hit at exactly that distance. Returns the number of such ties.
 fn assert_two_level_is_flat(s: &Scene, rays: u64) -> usize {
     assert!(s.bvh.is_two_level());
-    let world: Vec<[Vec3A; 3]> = (0..s.bvh.tris.len() as u32).map(|p| s.bvh.vertices(p)).collect();
-    // The tree is built over the corners; the triangles tested are the scene's own (corners
-    // rebuilt from obvhs's edges need not give its edges back bit for bit).
-    let (mut flat, order) = Bvh::build(&world);
-    flat.tris = order.iter().map(|&i| s.bvh.tris[i as usize]).collect();
-    let moving: Vec<u32> = (0..s.triangles.len() as u32).filter(|&p| s.triangles[p as usize].material == 1).collect();
+    let flat = flat_bvh(s);
+    let moving = moving_triangles(s);
     let mut ties = 0;
     for i in 0..rays {
-        let o = Vec3A::new(-1.9 + 3.8 * rnd(i, 0), 0.05 + 2.4 * rnd(i, 1), -1.9 + 3.8 * rnd(i, 2));
-        let d = if i % 2 == 0 {
-            let v = s.bvh.vertices(moving[(rnd(i, 3) * moving.len() as f32) as usize % moving.len()]);
-            let (a, b) = (rnd(i, 4), rnd(i, 5));
-            let (a, b) = if a + b > 1.0 { (1.0 - a, 1.0 - b) } else { (a, b) };
-            (v[0] + (v[1] - v[0]) * a + (v[2] - v[0]) * b - o).normalize()
-        } else {
-            let (z, phi) = (2.0 * rnd(i, 3) - 1.0, std::f32::consts::TAU * rnd(i, 4));
-            let r = (1.0 - z * z).sqrt();
-            Vec3A::new(r * phi.cos(), z, r * phi.sin())
-        };
+        let (o, d) = random_ray(s, &moving, i);
         let (a, b) = (s.bvh.intersect(o, d, f32::INFINITY), flat.intersect(o, d, f32::INFINITY));
         assert_eq!(a.map(|h| h.t.to_bits()), b.map(|h| h.t.to_bits()), "ray {i}: distance");
         if let (Some(a), Some(b)) = (a, b) {
@@ -177,4 +183,23 @@ fn scene_update_of_a_moving_262k_triangle_mesh() {
         scene.triangle_count,
         load / pose
     );
+    // What the two levels cost a ray: closest hits of the same rays through the scene's BVH and
+    // a flat one over the same triangles, alternating, 5 rounds of 200k rays.
+    let (flat, moving) = (flat_bvh(&scene), moving_triangles(&scene));
+    let rays: Vec<(Vec3A, Vec3A)> = (0..200_000).map(|i| random_ray(&scene, &moving, i)).collect();
+    let time = |bvh: &Bvh| {
+        let t = Instant::now();
+        let hits = rays.iter().filter(|(o, d)| bvh.intersect(*o, *d, f32::INFINITY).is_some()).count();
+        (t.elapsed().as_secs_f64(), hits)
+    };
+    let (mut two, mut one) = (Vec::new(), Vec::new());
+    for _ in 0..5 {
+        let (a, ha) = time(&scene.bvh);
+        let (b, hb) = time(&flat);
+        assert_eq!(ha, hb);
+        two.push(a);
+        one.push(b);
+    }
+    let (two, one) = (median(two), median(one));
+    println!("closest hits of 200k rays: two-level {two:.4} s, flat {one:.4} s (median of 5); two-level / flat {:.2}", two / one);
 }

@@ -24,8 +24,9 @@ pub struct RenderCmd {
     pub frames: Option<String>,
     /// With --frames: load the scene once per chunk of this many frames of the list and pose
     /// the chunk's other frames from it, rebuilding only what moves (the static geometry's BVH
-    /// and each moving mesh's are reused). Changes only the work, never the pixels.
-    #[arg(long = "frame-chunk", default_value_t = 1)]
+    /// and each moving mesh's are reused). Changes only the work, never the pixels; 1 loads
+    /// every frame (the default 16 is measured in docs/ANIMATION.md).
+    #[arg(long = "frame-chunk", default_value_t = 16)]
     pub frame_chunk: u32,
     #[command(flatten)]
     pub render: RenderSettings,

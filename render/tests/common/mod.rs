@@ -55,3 +55,26 @@ pub fn mitsuba_relmse(file: &str, scene: &str, spp: u32) -> f64 {
     }
     panic!("no Mitsuba row for {scene} at {spp} spp")
 }
+
+/// Appends `parts` to the glTF JSON `g` as one embedded (base64) buffer, each part's bytes in a
+/// buffer view of its own with its accessor (`parts[i].1`, given all but `bufferView`); returns
+/// the index of the first accessor added.
+pub fn embed_accessors(g: &mut serde_json::Value, parts: Vec<(Vec<u8>, serde_json::Value)>) -> usize {
+    use base64::Engine;
+    let bytes: Vec<u8> = parts.iter().flat_map(|(b, _)| b.iter().copied()).collect();
+    let buffer = g["buffers"].as_array().unwrap().len();
+    g["buffers"].as_array_mut().unwrap().push(serde_json::json!({
+        "byteLength": bytes.len(),
+        "uri": format!("data:application/octet-stream;base64,{}", base64::engine::general_purpose::STANDARD.encode(&bytes)),
+    }));
+    let first = g["accessors"].as_array().unwrap().len();
+    let mut offset = 0;
+    for (data, mut accessor) in parts {
+        let view = g["bufferViews"].as_array().unwrap().len();
+        g["bufferViews"].as_array_mut().unwrap().push(serde_json::json!({"buffer": buffer, "byteOffset": offset, "byteLength": data.len()}));
+        accessor["bufferView"] = serde_json::json!(view);
+        g["accessors"].as_array_mut().unwrap().push(accessor);
+        offset += data.len();
+    }
+    first
+}
