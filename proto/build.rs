@@ -3,6 +3,9 @@
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!("cargo:rerun-if-changed=hemifarm.proto");
     let fds = protox::compile(["hemifarm.proto"], ["."])?;
-    tonic_prost_build::configure().build_server(true).build_client(true).compile_fds(fds)?;
+    // A tile's pixels as `bytes::Bytes`: decoded as a view of the received buffer, not a copy,
+    // so a result costs its size once on the coordinator, and a worker's resend is a clone of
+    // a handle.
+    tonic_prost_build::configure().build_server(true).build_client(true).bytes(".hemifarm.v1.TileResult.pixels").compile_fds(fds)?;
     Ok(())
 }

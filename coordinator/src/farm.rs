@@ -1,6 +1,7 @@
 //! The farm as one value: store, scheduler and limits, opened from a data dir. `hemifarm
 //! serve` puts it behind HTTP and gRPC; the scheduler benchmark drives it directly.
 
+use crate::credentials::Credentials;
 use crate::job::{BadRecord, JobRt, JobState, now_unix};
 use crate::metrics::Metrics;
 use crate::scheduler::Scheduler;
@@ -51,12 +52,21 @@ pub struct Farm {
     /// This farm's counters and histograms (not shared with any other farm in the process).
     pub metrics: Arc<Metrics>,
     pub limits: Limits,
+    /// The API token (`--token`).
     pub token: Option<String>,
+    /// The API token and the worker credentials, apart (`crate::credentials`).
+    pub credentials: Credentials,
 }
 
 impl Farm {
     /// Opens the data dir; every unfinished job resumes with its durable tiles kept.
     pub fn open(data_dir: &Path, lease_timeout: Duration, limits: Limits, token: Option<String>) -> Result<Arc<Farm>, StoreError> {
+        Farm::open_with(data_dir, lease_timeout, limits, Credentials::new(token, &[]))
+    }
+
+    /// [`Farm::open`] with worker credentials apart from the API token.
+    pub fn open_with(data_dir: &Path, lease_timeout: Duration, limits: Limits, credentials: Credentials) -> Result<Arc<Farm>, StoreError> {
+        let token = credentials.api().map(String::from);
         let (store, loaded, durable) = Store::open(data_dir)?;
         let store = Arc::new(store);
         let mut jobs = Vec::new();
@@ -99,7 +109,7 @@ impl Farm {
         });
         let metrics = Arc::new(Metrics::new());
         let sched = Scheduler::new(store.clone(), jobs, loaded.epoch, durable, lease_timeout, stitcher, waver, metrics.clone());
-        Ok(Arc::new(Farm { sched, store, metrics, limits, token }))
+        Ok(Arc::new(Farm { sched, store, metrics, limits, token, credentials }))
     }
 }
 

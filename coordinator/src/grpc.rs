@@ -4,8 +4,10 @@
 //! that predate the stream and refuses scenes over the message limit). It only translates
 //! messages; what they mean is the [`Scheduler`]'s business.
 
+use crate::credentials::{Credential, bearer};
 use crate::farm::Farm;
-use crate::http::auth::{bearer, token_matches};
+use crate::inflight::{Budget, Budgeted, Held};
+use crate::logsafe::{Short, Throttle};
 use crate::scheduler::WorkerInfo;
 use futures::{Stream, StreamExt};
 use hemifarm_proto::v1::coordinator_server::{Coordinator, CoordinatorServer};
@@ -25,6 +27,28 @@ type SceneStream = Pin<Box<dyn Stream<Item = Result<SceneChunk, Status>> + Send>
 
 /// Chunks read ahead of the worker: enough to keep the connection busy, little memory.
 const CHUNKS_AHEAD: usize = 4;
+/// The longest worker id, hostname and version a hello may carry (they are shown and logged).
+const MAX_HELLO_TEXT: usize = 256;
+
+/// One line a second about refused sessions, and one about streams that ended badly.
+static SESSION_LOG: Throttle = Throttle::new(Duration::from_secs(1));
+static STREAM_LOG: Throttle = Throttle::new(Duration::from_secs(1));
+
+/// Why a hello is refused, before the scheduler sees it.
+fn check_hello(h: &hemifarm_proto::v1::Hello) -> Result<(), String> {
+    if h.slots == 0 || h.slots > 1024 {
+        return Err(format!("slots {} must be within 1..=1024", h.slots));
+    }
+    for (name, v) in [("worker_id", &h.worker_id), ("hostname", &h.hostname), ("version", &h.version)] {
+        if v.len() > MAX_HELLO_TEXT {
+            return Err(format!("{name} is {} bytes, more than {MAX_HELLO_TEXT}", v.len()));
+        }
+    }
+    if h.worker_id.is_empty() {
+        return Err("worker_id is empty".into());
+    }
+    Ok(())
+}
 
 impl WorkerLink {
     /// The stored scene's file, opened, and its size; NOT_FOUND names the hash.
@@ -46,30 +70,60 @@ impl Coordinator for WorkerLink {
 
     async fn work(&self, req: Request<Streaming<WorkerMessage>>) -> Result<Response<WorkStream>, Status> {
         let peer = req.remote_addr().map(|a| a.to_string()).unwrap_or_default();
+        let cred = req.extensions().get::<Credential>().cloned().ok_or_else(|| Status::unauthenticated("no worker credential"))?;
+        // Each message's share of the result budget, given back once it is handled.
+        let held = req.extensions().get::<Held>().cloned().unwrap_or_default();
+        let metrics = self.farm.metrics.clone();
+        let refuse = |status: Status| {
+            metrics.worker_sessions_refused.inc();
+            if let Some(suppressed) = SESSION_LOG.allow() {
+                tracing::warn!(credential = %cred.id, %peer, suppressed, "worker session refused: {}", status.message());
+            }
+            status
+        };
         let mut inbound = req.into_inner();
         let first = tokio::time::timeout(Duration::from_secs(10), inbound.message())
             .await
-            .map_err(|_| Status::deadline_exceeded("no hello within 10 s"))??;
+            .map_err(|_| refuse(Status::deadline_exceeded("no hello within 10 s")))?
+            .map_err(|e| refuse(e))?;
+        held.release_one();
         let Some(worker_message::Msg::Hello(hello)) = first.and_then(|m| m.msg) else {
-            return Err(Status::invalid_argument("the first message must be a hello"));
+            return Err(refuse(Status::invalid_argument("the first message must be a hello")));
         };
-        if hello.slots == 0 || hello.slots > 1024 {
-            return Err(Status::invalid_argument(format!("slots {} must be within 1..=1024", hello.slots)));
-        }
-        let info = WorkerInfo { worker_id: hello.worker_id, hostname: hello.hostname, version: hello.version, slots: hello.slots, peer };
+        check_hello(&hello).map_err(|e| refuse(Status::invalid_argument(e)))?;
+        let info = WorkerInfo { worker_id: hello.worker_id, hostname: hello.hostname, version: hello.version, slots: hello.slots, peer: peer.clone() };
         let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
         let sched = self.farm.sched.clone();
-        let span = tracing::info_span!("session", worker = %info.worker_id, peer = %info.peer);
-        let session = span.in_scope(|| sched.connect(info, tx, &hello.unacked_attempts));
+        let span = tracing::info_span!("session", worker = %Short(&info.worker_id), credential = %cred.id, peer = %info.peer);
+        let session = span
+            .in_scope(|| sched.connect_as(info, cred.clone(), tx, &hello.unacked_attempts))
+            .map_err(|e| refuse(Status::resource_exhausted(e.to_string())))?;
         let task = async move {
             // The open stream is the heartbeat: when it ends, so does the session.
-            while let Ok(Some(m)) = inbound.message().await {
+            loop {
+                let m = match inbound.message().await {
+                    Ok(Some(m)) => m,
+                    Ok(None) => break,
+                    Err(status) => {
+                        // Over the size limit or not a message: say so, with the limit.
+                        let malformed = matches!(status.code(), tonic::Code::OutOfRange | tonic::Code::Internal | tonic::Code::ResourceExhausted);
+                        if malformed {
+                            metrics.worker_messages_malformed.inc();
+                        }
+                        if let Some(suppressed) = STREAM_LOG.allow() {
+                            let limit = hemifarm_proto::MAX_MESSAGE_BYTES;
+                            tracing::warn!(session, suppressed, "worker stream ended: {} (message limit {limit} bytes)", Short(status.message()));
+                        }
+                        break;
+                    }
+                };
                 match m.msg {
                     Some(worker_message::Msg::Result(r)) => sched.on_result(session, r),
                     Some(worker_message::Msg::Progress(p)) => sched.on_progress(session, p.attempt_id),
                     Some(worker_message::Msg::Error(e)) => sched.on_error(session, e.attempt_id, e.message, None),
                     Some(worker_message::Msg::Hello(_)) | None => {}
                 }
+                held.release_one();
             }
             sched.disconnect(session);
         };
@@ -128,20 +182,41 @@ impl Coordinator for WorkerLink {
     }
 }
 
-/// The service with message limits and, when the farm has a token, the token check.
-pub fn service(
-    farm: Arc<Farm>,
-) -> tonic::service::interceptor::InterceptedService<CoordinatorServer<WorkerLink>, impl tonic::service::Interceptor + Clone> {
-    let token = farm.token.clone();
+/// [`service_with`] with a budget of its own at the default size.
+pub fn service(farm: Arc<Farm>) -> Budgeted<Intercepted<impl tonic::service::Interceptor + Clone>> {
+    service_with(farm, Budget::new(crate::inflight::DEFAULT_BUDGET_MB << 20))
+}
+
+type Intercepted<I> = tonic::service::interceptor::InterceptedService<CoordinatorServer<WorkerLink>, I>;
+
+/// The service with message limits, the farm's result `budget` (shared by every listener:
+/// [`crate::inflight`]) and the worker credential check: every call needs a worker credential
+/// (or, in a one-token farm, the token); the credential, or under mutual TLS the client
+/// certificate, is the worker's identity ([`crate::credentials`]).
+pub fn service_with(farm: Arc<Farm>, budget: Budget) -> Budgeted<Intercepted<impl tonic::service::Interceptor + Clone>> {
+    let creds = Arc::new(farm.credentials.clone());
+    let metrics = farm.metrics.clone();
     let server = CoordinatorServer::new(WorkerLink { farm })
         .max_decoding_message_size(hemifarm_proto::MAX_MESSAGE_BYTES)
         .max_encoding_message_size(hemifarm_proto::MAX_MESSAGE_BYTES);
-    let check = move |req: Request<()>| -> Result<Request<()>, Status> {
-        let Some(t) = &token else {
-            return Ok(req);
-        };
-        let given = bearer(req.metadata().get("authorization").and_then(|v| v.to_str().ok())).unwrap_or("");
-        if token_matches(t, given) { Ok(req) } else { Err(Status::unauthenticated("a valid farm token is required")) }
+    let check = move |mut req: Request<()>| -> Result<Request<()>, Status> {
+        let given = bearer(req.metadata().get("authorization").and_then(|v| v.to_str().ok()));
+        let certs = req.peer_certs();
+        let leaf = certs.as_ref().and_then(|c| c.first()).map(|c| c.as_ref());
+        match creds.worker(given, leaf) {
+            Ok(c) => {
+                req.extensions_mut().insert(c);
+                Ok(req)
+            }
+            Err(e) => {
+                metrics.worker_sessions_refused.inc();
+                if let Some(suppressed) = SESSION_LOG.allow() {
+                    let peer = req.remote_addr().map(|a| a.to_string()).unwrap_or_default();
+                    tracing::warn!(%peer, suppressed, "worker call refused: {e}");
+                }
+                Err(Status::unauthenticated(e.to_string()))
+            }
+        }
     };
-    tonic::service::interceptor::InterceptedService::new(server, check)
+    Budgeted::new(tonic::service::interceptor::InterceptedService::new(server, check), budget)
 }

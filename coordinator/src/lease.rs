@@ -1,11 +1,13 @@
 //! The lease: a tile handed to one worker session under an attempt id.
 //!
 //! The attempt id is the fencing token. A lease ends one of four ways: the result arrives
-//! (accepted only if its attempt is still the tile's latest), the worker reports an error,
+//! (accepted only if its attempt is still the tile's latest and it comes on the lease's
+//! session), the worker reports an error,
 //! the worker's stream breaks (the tile is requeued at once, the lease kept as *lost* so a
 //! result resent after a reconnect can still be used if nobody else took the tile), or the
-//! lease sees no progress for the lease timeout (the tile is requeued and the lease marked
-//! *expired*: whatever it delivers later is rejected).
+//! lease sees no progress for the lease timeout or outlives its `deadline` (the maximum lease,
+//! heartbeats or not: `scheduler::trust`), and the tile is requeued and the lease marked
+//! *expired*: whatever it delivers later is rejected.
 
 use std::time::{Duration, Instant};
 
@@ -15,7 +17,12 @@ pub struct Lease {
     pub tile: u32,
     pub session: u64,
     pub worker_id: String,
+    /// The identity the failure policy counts the lease's worker under (`Credential::key`).
+    pub key: String,
     pub started_unix: f64,
+    pub leased_at: Instant,
+    /// The lease ends here even if its worker keeps sending progress.
+    pub deadline: Instant,
     pub last_progress: Instant,
     pub expired: bool,
     pub lost: bool,
@@ -29,7 +36,7 @@ impl Lease {
     }
 
     pub fn is_overdue(&self, now: Instant, timeout: Duration) -> bool {
-        self.is_live() && now.duration_since(self.last_progress) > timeout
+        self.is_live() && (now.duration_since(self.last_progress) > timeout || now >= self.deadline)
     }
 }
 

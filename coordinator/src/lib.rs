@@ -6,8 +6,11 @@
 //! - [`http`]: the axum router, the jobs API, ops routes (metrics, events, priority), the
 //!   dashboard's embedded assets, the OpenAPI document, the one `ApiError` mapping.
 //! - [`grpc`]: the worker-facing `Coordinator` service (sessions, scene download).
+//! - [`inflight`]: the farm-wide budget of worker message bytes in flight (backpressure).
 //! - [`scheduler`]: who renders which tile: dispatch by priority, leases, fencing, failure policy.
 //! - [`lease`]: lease timing.
+//! - [`credentials`]: the API token and the worker credentials, apart; who a worker is.
+//! - [`logsafe`]: untrusted strings escaped and cut in logs; repeated lines throttled.
 //! - [`limits`]: every limit a request is checked against.
 //! - [`store`]: SQLite (jobs, tiles, attempts) and the data dir's files; durable before acked.
 //! - [`stitch`]: finished tiles → the frame's film, EXR and preview.
@@ -24,13 +27,16 @@
 
 pub mod bench;
 pub mod cli;
+pub mod credentials;
 pub mod denoise;
 pub mod farm;
 pub mod grpc;
 pub mod http;
+pub mod inflight;
 pub mod job;
 pub mod lease;
 pub mod limits;
+pub mod logsafe;
 pub mod metrics;
 pub mod scheduler;
 pub mod stitch;

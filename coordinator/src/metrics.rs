@@ -79,6 +79,12 @@ pub struct Metrics {
     pub leases_lost: Counter,
     pub tile_retries: Counter,
     pub results_fenced: Counter,
+    /// Results, progress and errors about attempts the sending session does not hold.
+    pub worker_messages_refused: Counter,
+    /// Worker sessions refused: bad credential, malformed hello, per-credential caps.
+    pub worker_sessions_refused: Counter,
+    /// Worker streams ended by a message over the size limit or one that does not decode.
+    pub worker_messages_malformed: Counter,
     jobs: Family<StateLabels, Gauge>,
     queue_depth: Gauge,
     tiles_running: Gauge,
@@ -122,6 +128,18 @@ impl Metrics {
         let tile_retries = counter(&mut registry, "tile_retries", "Tiles requeued after a worker reported an error rendering them.");
         let results_fenced =
             counter(&mut registry, "results_fenced", "Tile results refused as stale (superseded, expired or canceled attempts).");
+        let worker_messages_refused = counter(
+            &mut registry,
+            "worker_messages_refused",
+            "Worker results, progress and errors refused because the session does not hold the attempt's lease.",
+        );
+        let worker_sessions_refused =
+            counter(&mut registry, "worker_sessions_refused", "Worker sessions refused (credential, hello, per-credential caps).");
+        let worker_messages_malformed = counter(
+            &mut registry,
+            "worker_messages_malformed",
+            "Worker streams ended by a message over the size limit or one that does not decode.",
+        );
         let requests: LatencyFamily = Family::new_with_constructor(latency_histogram as fn() -> Histogram);
         registry.register(
             "http_request_duration_seconds",
@@ -136,6 +154,9 @@ impl Metrics {
             leases_lost,
             tile_retries,
             results_fenced,
+            worker_messages_refused,
+            worker_sessions_refused,
+            worker_messages_malformed,
             jobs,
             queue_depth,
             tiles_running,

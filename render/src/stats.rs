@@ -16,15 +16,17 @@ pub struct RayCounts {
 }
 
 impl RayCounts {
+    /// Saturating, like every sum here: statistics arrive from workers, and a sum that
+    /// wrapped would read as a small plausible number.
     pub fn total(&self) -> u64 {
-        self.camera + self.hemisphere + self.path + self.shadow
+        self.camera.saturating_add(self.hemisphere).saturating_add(self.path).saturating_add(self.shadow)
     }
 
     pub fn add(&mut self, o: &RayCounts) {
-        self.camera += o.camera;
-        self.hemisphere += o.hemisphere;
-        self.path += o.path;
-        self.shadow += o.shadow;
+        self.camera = self.camera.saturating_add(o.camera);
+        self.hemisphere = self.hemisphere.saturating_add(o.hemisphere);
+        self.path = self.path.saturating_add(o.path);
+        self.shadow = self.shadow.saturating_add(o.shadow);
     }
 }
 
@@ -58,15 +60,15 @@ pub struct RenderStats {
 impl RenderStats {
     pub fn add(&mut self, o: &RenderStats) {
         self.rays.add(&o.rays);
-        self.pixels += o.pixels;
-        self.samples += o.samples;
-        self.hemispheres += o.hemispheres;
-        self.probe_hemispheres += o.probe_hemispheres;
-        self.cells_total += o.cells_total;
-        self.cells_traced += o.cells_traced;
-        self.supercells_total += o.supercells_total;
-        self.supercells_from_cache += o.supercells_from_cache;
-        self.points_projected += o.points_projected;
+        self.pixels = self.pixels.saturating_add(o.pixels);
+        self.samples = self.samples.saturating_add(o.samples);
+        self.hemispheres = self.hemispheres.saturating_add(o.hemispheres);
+        self.probe_hemispheres = self.probe_hemispheres.saturating_add(o.probe_hemispheres);
+        self.cells_total = self.cells_total.saturating_add(o.cells_total);
+        self.cells_traced = self.cells_traced.saturating_add(o.cells_traced);
+        self.supercells_total = self.supercells_total.saturating_add(o.supercells_total);
+        self.supercells_from_cache = self.supercells_from_cache.saturating_add(o.supercells_from_cache);
+        self.points_projected = self.points_projected.saturating_add(o.points_projected);
         self.projection_seconds += o.projection_seconds;
         self.tracing_seconds += o.tracing_seconds;
         self.other_seconds += o.other_seconds;

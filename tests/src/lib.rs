@@ -7,11 +7,14 @@
 //! - [`Coordinator`], [`Worker`]: child processes, killed on drop; logs under their dir.
 //! - [`Http`]: a tiny blocking JSON client for the API.
 //! - [`local_render`], [`assert_identical`]: the reference and the comparison.
+//! - [`fake_worker`]: a hostile worker speaking the real protocol.
 //!
 //! The binaries must be built in the same profile first. `cargo test --release --workspace`
 //! does that by itself (coordinator and worker have integration tests of their own, so cargo
 //! builds their binaries before running any test); `.ci/run` also runs
 //! `cargo build --release --workspace` first.
+
+pub mod fake_worker;
 
 use hemifarm_render::film::Film;
 use serde_json::Value;

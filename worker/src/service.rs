@@ -342,7 +342,7 @@ pub fn tile_result(attempt_id: u64, job_id: &str, tile_index: u32, out: &TileOut
         tile_index,
         rect: Some(hemifarm_proto::v1::Rect { x: r.x, y: r.y, w: r.w, h: r.h }),
         channels,
-        pixels,
+        pixels: pixels.into(),
         stats_json: serde_json::to_string(&out.stats).unwrap_or_default(),
         seconds,
         frame: None,

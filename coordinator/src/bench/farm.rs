@@ -334,7 +334,7 @@ fn scheduler(a: SchedulerArgs) -> Result<()> {
                                 tile_index: asg.tile_index,
                                 rect: Some(r),
                                 channels: names.clone(),
-                                pixels,
+                                pixels: pixels.into(),
                                 stats_json: stats_json.clone(),
                                 seconds: 0.0,
                                 frame: asg.frame,

@@ -4,9 +4,11 @@
 //! With `--tls-cert/--tls-key` both ports speak TLS only ([`crate::tls`]); `--tls-client-ca`
 //! also makes workers show a certificate that CA signed. The embedded worker then reaches the
 //! gRPC service through a second, plain listener bound to loopback (it holds neither the CA
-//! nor a client certificate); it still needs the token.
+//! nor a client certificate); it has a random credential of its own (`crate::credentials`).
 
+use crate::credentials::Credentials;
 use crate::farm::{Farm, Limits};
+use crate::scheduler::TrustLimits;
 use crate::tls::{self, Port};
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -30,9 +32,32 @@ pub struct ServeCmd {
     /// Tile slots of the in-process worker (default: all cores; 0: a pure coordinator).
     #[arg(long)]
     pub local_workers: Option<u32>,
-    /// Shared secret for the API (Bearer) and for workers.
+    /// Secret for the HTTP API (Bearer). Without --worker-token it also admits workers: a
+    /// one-token setup, which keeps working, but then every worker shares one identity (the
+    /// failure policy tells them apart only by the ids they declare) and a worker holds a key
+    /// to the whole API. Give workers their own --worker-token.
     #[arg(long, env = "HEMIFARM_TOKEN", hide_env_values = true)]
     pub token: Option<String>,
+    /// A worker credential (repeat it, or comma-separate in the env, one per host or pool):
+    /// it admits workers (`hemifarm-worker --token`) and is refused by the HTTP API; with any
+    /// given, --token no longer admits workers. Failures, bars and the per-credential caps
+    /// count credentials (under --tls-client-ca, client certificates), not worker ids.
+    #[arg(long, env = "HEMIFARM_WORKER_TOKENS", hide_env_values = true, value_delimiter = ',')]
+    pub worker_token: Vec<String>,
+    /// Worker sessions one credential may hold open at once (more are refused).
+    #[arg(long, default_value_t = crate::scheduler::DEFAULT_MAX_SESSIONS_PER_CREDENTIAL)]
+    pub max_sessions_per_credential: u32,
+    /// Tile slots one credential's sessions may declare in all (more are refused).
+    #[arg(long, default_value_t = crate::scheduler::DEFAULT_MAX_SLOTS_PER_CREDENTIAL)]
+    pub max_slots_per_credential: u32,
+    /// The shortest maximum lease, seconds: a lease ends after the longer of this and 8 times
+    /// the job's slowest measured tile, heartbeats or not (the tile goes to another worker).
+    #[arg(long, default_value_t = crate::scheduler::DEFAULT_MAX_LEASE_SECS)]
+    pub max_lease_secs: f64,
+    /// MiB of worker messages (tile results) the coordinator holds at once, over every worker:
+    /// a worker whose result does not fit waits (its stream is not read) until one is handled.
+    #[arg(long, default_value_t = crate::inflight::DEFAULT_BUDGET_MB)]
+    pub result_budget_mb: usize,
     /// Seconds a lease may go without progress before its tile is given to another worker.
     #[arg(long, default_value_t = 30.0)]
     pub lease_timeout: f64,
@@ -84,6 +109,15 @@ pub fn run(cmd: ServeCmd) -> Result<()> {
     if !(cmd.body_timeout > 0.0 && cmd.body_timeout <= 3600.0) {
         bail!("--body-timeout {} must be within (0, 3600] seconds", cmd.body_timeout);
     }
+    if !(cmd.max_lease_secs > 0.0 && cmd.max_lease_secs <= 7.0 * 86_400.0) {
+        bail!("--max-lease-secs {} must be within (0, 604800] seconds", cmd.max_lease_secs);
+    }
+    if cmd.result_budget_mb == 0 || cmd.result_budget_mb > 1 << 20 {
+        bail!("--result-budget-mb {} must be within 1..=1048576", cmd.result_budget_mb);
+    }
+    if cmd.max_sessions_per_credential == 0 || cmd.max_slots_per_credential == 0 {
+        bail!("--max-sessions-per-credential and --max-slots-per-credential must be at least 1");
+    }
     if !(1..=crate::scheduler::MAX_FRAME_CHUNK).contains(&cmd.frame_chunk) {
         bail!(
             "--frame-chunk {} must be within 1..={} (the frames a worker keeps loaded)",
@@ -102,13 +136,20 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
         max_spp: cmd.max_spp,
         ..Limits::default()
     };
-    let token = cmd.token.clone().filter(|t| !t.is_empty());
+    let mut credentials = Credentials::new(cmd.token.clone(), &cmd.worker_token);
+    // The embedded worker's own credential: never the API token, never a remote worker's.
+    let local_secret = credentials.add_local();
     let lease_timeout = Duration::from_secs_f64(cmd.lease_timeout);
     let data_dir = cmd.data_dir.clone();
-    let farm = tokio::task::spawn_blocking(move || Farm::open(&data_dir, lease_timeout, limits, token))
+    let farm = tokio::task::spawn_blocking(move || Farm::open_with(&data_dir, lease_timeout, limits, credentials))
         .await?
         .with_context(|| format!("cannot open the data dir {}", cmd.data_dir.display()))?;
     farm.sched.set_frame_chunk(cmd.frame_chunk);
+    farm.sched.set_trust_limits(TrustLimits {
+        max_sessions_per_credential: cmd.max_sessions_per_credential,
+        max_slots_per_credential: cmd.max_slots_per_credential,
+        max_lease_floor: Duration::from_secs_f64(cmd.max_lease_secs),
+    });
 
     let grpc = tokio::net::TcpListener::bind(cmd.grpc_listen)
         .await
@@ -128,16 +169,17 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
     // The embedded worker's way in: the public port itself, or a loopback one when that
     // speaks TLS.
     let mut local_grpc = grpc_addr;
+    let budget = crate::inflight::Budget::new(cmd.result_budget_mb << 20);
     match &tls {
-        None => spawn_grpc(farm.clone(), tokio_stream::wrappers::TcpListenerStream::new(grpc)),
+        None => spawn_grpc(farm.clone(), budget, tokio_stream::wrappers::TcpListenerStream::new(grpc)),
         Some((_, grpc_tls)) => {
-            spawn_grpc(farm.clone(), tls::incoming(grpc, TlsAcceptor::from(grpc_tls.clone()), Port::Grpc));
+            spawn_grpc(farm.clone(), budget.clone(), tls::incoming(grpc, TlsAcceptor::from(grpc_tls.clone()), Port::Grpc));
             let ip: std::net::IpAddr =
                 if grpc_addr.is_ipv6() { std::net::Ipv6Addr::LOCALHOST.into() } else { std::net::Ipv4Addr::LOCALHOST.into() };
             let local =
                 tokio::net::TcpListener::bind(SocketAddr::new(ip, 0)).await.context("cannot listen on loopback for the local worker")?;
             local_grpc = local.local_addr()?;
-            spawn_grpc(farm.clone(), tokio_stream::wrappers::TcpListenerStream::new(local));
+            spawn_grpc(farm.clone(), budget, tokio_stream::wrappers::TcpListenerStream::new(local));
         }
     }
     let http_limits = crate::http::limits::HttpLimits {
@@ -169,7 +211,7 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
         }
         let mut cfg = hemifarm_worker::service::WorkerConfig::new(format!("http://{}", SocketAddr::new(ip, local_grpc.port())));
         cfg.slots = slots.min(1024);
-        cfg.token = farm.token.clone();
+        cfg.token = Some(local_secret);
         cfg.worker_id = format!("local-{}", cfg.hostname);
         tokio::spawn(async move {
             if let Err(e) = hemifarm_worker::service::run(cfg).await {
@@ -192,13 +234,13 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
 }
 
 /// Runs the gRPC service on `incoming` (plain TCP or TLS streams) until the process ends.
-fn spawn_grpc<IO, E>(farm: Arc<Farm>, incoming: impl futures::Stream<Item = Result<IO, E>> + Send + 'static)
+fn spawn_grpc<IO, E>(farm: Arc<Farm>, budget: crate::inflight::Budget, incoming: impl futures::Stream<Item = Result<IO, E>> + Send + 'static)
 where
     IO: tokio::io::AsyncRead + tokio::io::AsyncWrite + tonic::transport::server::Connected + Unpin + Send + 'static,
     IO::ConnectInfo: Clone + Send + Sync + 'static,
     E: Into<Box<dyn std::error::Error + Send + Sync>> + Send + 'static,
 {
-    let service = crate::grpc::service(farm);
+    let service = crate::grpc::service_with(farm, budget);
     tokio::spawn(async move {
         let r = tonic::transport::Server::builder().tcp_nodelay(true).add_service(service).serve_with_incoming(incoming).await;
         if let Err(e) = r {

@@ -2,7 +2,7 @@
 //!
 //! - [`error`]: the one [`error::ApiError`] every handler fails with.
 //! - [`types`]: the request and response bodies, from which the OpenAPI schemas are derived.
-//! - [`auth`]: the farm token check (also used by the gRPC endpoint).
+//! - [`auth`]: the API token check (the comparison is `crate::credentials`', shared with gRPC).
 //! - [`jobs`]: submit, watch, fetch and manage jobs (and their frames); list workers.
 //! - [`ops`]: `/metrics`, farm-wide events, re-prioritising.
 //! - [`preview`]: a job's preview PNG, beauty (denoised when the job is) or raw.
@@ -119,8 +119,13 @@ impl<S: Send + Sync> FromRequestParts<S> for JobId {
     }
 }
 
-/// With a farm token, every API route needs `Authorization: Bearer <token>`.
+/// With a farm token, every API route needs `Authorization: Bearer <token>`; a worker
+/// credential is refused whatever the farm's token (it opens the worker endpoint only).
 async fn require_token(State(farm): State<Arc<Farm>>, req: Request, next: Next) -> Response {
+    let given = auth::bearer(req.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()));
+    if given.is_some_and(|g| farm.credentials.is_worker_secret(g)) {
+        return RequestError::Unauthorized("that is a worker credential; the API needs the API token (--token)").into_response();
+    }
     if let Some(t) = &farm.token {
         match auth::bearer(req.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok())) {
             Some(g) if auth::token_matches(t, g) => {}

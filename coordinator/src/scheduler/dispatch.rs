@@ -26,12 +26,13 @@ impl Scheduler {
                 continue;
             }
             let worker_id = w.info.worker_id.clone();
+            let w_key = w.key.clone();
             // The first job in service order this worker is not barred from.
             let mut chosen = None;
             let mut exhausted = Vec::new();
             for key in st.ready.iter() {
                 let job = &st.jobs[&key.2];
-                if job.barred.get(&worker_id).is_some_and(|&t| now < t) {
+                if job.barred.get(&w_key).is_some_and(|&t| now < t) {
                     continue;
                 }
                 chosen = Some(key.clone());
@@ -49,6 +50,8 @@ impl Scheduler {
             for k in exhausted {
                 st.ready.remove(&k);
             }
+            let attempt = super::trust::new_attempt(st);
+            let deadline = now + st.trust.max_lease(st.slowest.get(&key.2).copied());
             let job = st.jobs.get_mut(&key.2).unwrap();
             let Some(idx) = picked else {
                 // Only stale entries were left; the worker tries the next job.
@@ -56,7 +59,6 @@ impl Scheduler {
                 st.workers.get_mut(&session).unwrap().in_free = true;
                 continue;
             };
-            let attempt = self.new_attempt();
             let tile = &mut job.tiles[idx as usize];
             if st.leases.get(&tile.attempt).is_some_and(|l| l.lost) {
                 // The previous lease's stream is gone and this one supersedes it. (An expired
@@ -91,7 +93,10 @@ impl Scheduler {
                     tile: idx,
                     session,
                     worker_id: worker_id.clone(),
+                    key: w_key.clone(),
                     started_unix: now_unix(),
+                    leased_at: now,
+                    deadline,
                     last_progress: now,
                     expired: false,
                     lost: false,

@@ -1,11 +1,14 @@
-//! Lease expiry: a lease with no progress for the lease timeout is requeued and marked expired,
-//! so whatever its worker delivers later is fenced. Called by the sweeper that `hemifarm serve`
-//! runs every [`crate::lease::sweep_period`]; it is not a failure (a slow or partitioned worker
-//! is not a broken one), which is why it lives apart from the failure policy.
+//! Lease expiry: a lease with no progress for the lease timeout, or past its maximum duration
+//! (heartbeats or not, `trust`), is requeued and marked expired, so whatever its worker
+//! delivers later is fenced. Called by the sweeper that `hemifarm serve` runs every
+//! [`crate::lease::sweep_period`]; it is not a failure (a slow or partitioned worker is not a
+//! broken one), which is why it lives apart from the failure policy, but it is a strike: a
+//! worker whose leases of a job keep running out is kept off that job like one that fails it.
 
 use super::Scheduler;
 use super::ready_key;
 use crate::job::{TileState, now_unix};
+use crate::logsafe::Short;
 use std::time::Instant;
 
 impl Scheduler {
@@ -21,12 +24,14 @@ impl Scheduler {
             // The slot stays taken: the worker is presumably still (slowly) on it.
             lease.expired = true;
             let lease = lease.clone();
-            tracing::warn!(job = %lease.job_id, tile = lease.tile, worker = %lease.worker_id, attempt, "lease expired");
+            let why = if now >= lease.deadline { "past the maximum lease" } else { "no progress" };
+            tracing::warn!(job = %lease.job_id, tile = lease.tile, worker = %Short(&lease.key), attempt, "lease expired: {why}");
             if let Some(w) = st.workers.get_mut(&lease.session) {
                 w.leases_expired += 1;
             }
             if let Some(job) = st.jobs.get_mut(&lease.job_id) {
                 job.leases_expired += 1;
+                Scheduler::strike(job, &lease.key);
                 self.metrics.lease_expiries.inc();
                 let tile = &mut job.tiles[lease.tile as usize];
                 if tile.attempt == attempt && tile.state == TileState::Leased {
@@ -75,5 +80,37 @@ mod tests {
         assert_eq!(s.attempts.results_fenced, 1);
         assert_eq!(s.attempts.retries, 0, "an expiry is not a failure");
         assert!(f.farm.store.result_path(&id).exists());
+    }
+
+    #[test]
+    fn a_lease_ends_at_its_maximum_even_with_heartbeats_and_repeat_offenders_are_kept_off() {
+        let f = fixture("maxlease", Duration::from_secs(60));
+        f.farm.sched.set_trust_limits(TrustLimits { max_lease_floor: Duration::from_millis(30), ..TrustLimits::default() });
+        let id = f.job(0, 16); // 4 tiles
+        let (w1, mut rx1) = f.worker("w1");
+        for round in 0..BAR_AFTER {
+            let a = assignment(&mut rx1);
+            let t = Instant::now();
+            while f.farm.sched.expire_leases() == 0 {
+                // Heartbeats keep coming: only the maximum can end the lease.
+                f.farm.sched.on_progress(w1, a.attempt_id);
+                assert!(t.elapsed() < Duration::from_secs(5), "round {round}: the lease never ended");
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            assert!(t.elapsed() >= Duration::from_millis(30));
+            // The worker still holds the slot; it answers late and is fenced.
+            f.farm.sched.on_result(w1, result_for(&a));
+            assert!(!ack(&mut rx1).accepted);
+        }
+        // Twice out of time: w1 is kept off the job, a healthy worker finishes it.
+        std::thread::sleep(Duration::from_millis(20));
+        assert!(!std::iter::from_fn(|| rx1.try_recv().ok()).any(|m| matches!(m.msg, Some(coordinator_message::Msg::Assignment(_)))));
+        let (w2, mut rx2) = f.worker("w2");
+        for _ in 0..4 {
+            let a = assignment(&mut rx2);
+            f.farm.sched.on_result(w2, result_for(&a));
+        }
+        f.wait_done(&id);
+        assert_eq!(f.status(&id).attempts.leases_expired, BAR_AFTER as u64);
     }
 }

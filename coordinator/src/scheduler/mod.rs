@@ -1,18 +1,22 @@
 //! The tile scheduler: which worker renders which tile, and what happens when things fail.
 //!
 //! - Jobs are served by priority (higher first), FIFO within a priority.
-//! - Each tile goes out as a [`Lease`] under a fresh attempt id (epoch << 32 | counter, so ids
-//!   are never reused across restarts). Only the tile's latest attempt may deliver it.
+//! - Each tile goes out as a [`Lease`] under a fresh attempt id (64 random bits, so ids are
+//!   neither reused across restarts nor guessable). Only the tile's latest attempt may deliver
+//!   it, and only on the session that holds its lease ([`trust`]).
 //! - A broken stream requeues its worker's tiles at once; a lease without progress for the
 //!   lease timeout is requeued by [`Scheduler::expire_leases`]. Neither counts as a failure.
 //! - A tile that fails on 3 distinct workers (or 6 times in all) fails the job with that
-//!   error; a worker that fails a job twice is kept off it for [`BAR_DURATION`].
+//!   error; a worker that fails a job twice (or whose leases of it run out twice) is kept off
+//!   it for [`BAR_DURATION`]. "Distinct workers" are distinct credentials, never self-declared
+//!   ids ([`crate::credentials`]); a result whose values are impossible ([`checks`]) is a failure.
 //! - Accepted results go to the [`Store`]; only once durable are they acknowledged, counted
 //!   done and, when the last one lands, stitched.
 //!
 //! One file per concern: [`session`] (streams opening and breaking), [`dispatch`] (tiles to
 //! free slots), [`locality`] (which of a job's items a worker gets), [`results`] (fencing, durable-before-acked), [`failure`] (retries and bars),
-//! [`expiry`] (stalled leases), [`lifecycle`] (cancel, delete), [`stitching`], [`waves`] (an open
+//! [`expiry`] (stalled and overlong leases), [`trust`] (lease binding, per-credential caps, the
+//! maximum lease), [`checks`] (a result's values), [`lifecycle`] (cancel, delete), [`stitching`], [`waves`] (an open
 //! plan's next passes), [`priority`],
 //! [`views`] (the API's typed statuses) and [`gauges`] (the `/metrics` snapshot). This file
 //! holds the shared state and the constructor.
@@ -20,6 +24,7 @@
 //! All state sits behind one mutex: every operation is a few hash lookups, so one lock is
 //! simpler than finer ones and fast enough (see docs/FARM_BENCHMARKS.md).
 
+use crate::credentials::Credential;
 use crate::job::{JobRt, JobState};
 use crate::lease::Lease;
 use crate::metrics::Metrics;
@@ -27,11 +32,12 @@ use crate::store::{AttemptRecord, Durable, Store};
 use hemifarm_proto::v1::{CoordinatorMessage, coordinator_message};
 use std::cmp::Reverse;
 use std::collections::{BTreeSet, HashMap, HashSet, VecDeque};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::AtomicU64;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 use tokio::sync::mpsc::UnboundedSender;
 
+mod checks;
 mod dispatch;
 mod expiry;
 mod failure;
@@ -46,6 +52,7 @@ mod session;
 mod stitching;
 #[cfg(test)]
 mod testkit;
+mod trust;
 mod views;
 mod waves;
 
@@ -54,6 +61,10 @@ pub use gauges::Gauges;
 pub use locality::{DEFAULT_FRAME_CHUNK, MAX_FRAME_CHUNK};
 pub use session::WorkerInfo;
 pub use stitching::FrameLookup;
+pub use trust::{
+    ConnectRefused, DEFAULT_MAX_LEASE_SECS, DEFAULT_MAX_SESSIONS_PER_CREDENTIAL, DEFAULT_MAX_SLOTS_PER_CREDENTIAL, LEASE_TIME_FACTOR,
+    TrustLimits,
+};
 pub use views::WorkerStatus;
 
 /// Results per slot that may wait for the store before the session gets no new tiles: deep
@@ -71,6 +82,10 @@ pub enum SchedulerError {
 
 struct WorkerRt {
     info: WorkerInfo,
+    /// Who the worker is (its credential, not its hello).
+    cred: Credential,
+    /// What the failure policy and bars count this session under ([`Credential::key`]).
+    key: String,
     tx: UnboundedSender<CoordinatorMessage>,
     busy: HashSet<u64>,
     /// Results accepted from this session and not yet durable.
@@ -104,14 +119,17 @@ struct State {
     free: VecDeque<u64>,
     leases: HashMap<u64, Lease>,
     next_job_seq: i64,
+    /// Sessions and slots by credential id.
+    credentials: HashMap<String, trust::CredentialUse>,
+    trust: TrustLimits,
+    /// The slowest accepted tile of each job, lease to result (the maximum lease's measure).
+    slowest: HashMap<String, Duration>,
 }
 
 pub struct Scheduler {
     state: Mutex<State>,
     store: Arc<Store>,
     pub lease_timeout: Duration,
-    epoch: u64,
-    next_attempt: AtomicU64,
     next_session: AtomicU64,
     /// Locality-aware dispatch (see [`locality`]); off only for the frame-major baseline.
     locality: std::sync::atomic::AtomicBool,
@@ -139,7 +157,7 @@ impl Scheduler {
     pub fn new(
         store: Arc<Store>,
         jobs: Vec<JobRt>,
-        epoch: u64,
+        _epoch: u64,
         durable: std::sync::mpsc::Receiver<Vec<Durable>>,
         lease_timeout: Duration,
         stitcher: Box<dyn Fn(Arc<Scheduler>, String) + Send + Sync>,
@@ -158,8 +176,6 @@ impl Scheduler {
             state: Mutex::new(st),
             store,
             lease_timeout,
-            epoch,
-            next_attempt: AtomicU64::new(1),
             next_session: AtomicU64::new(1),
             locality: std::sync::atomic::AtomicBool::new(true),
             frame_chunk: std::sync::atomic::AtomicU32::new(locality::DEFAULT_FRAME_CHUNK),
@@ -201,9 +217,6 @@ impl Scheduler {
         // A panic while holding the lock must not take the whole farm down with poisoning:
         // the state is updated in small steps that stay consistent.
         self.state.lock().unwrap_or_else(|e| e.into_inner())
-    }
-    fn new_attempt(&self) -> u64 {
-        (self.epoch << 32) | self.next_attempt.fetch_add(1, Ordering::Relaxed)
     }
     pub fn next_job_seq(&self) -> i64 {
         let mut st = self.lock();

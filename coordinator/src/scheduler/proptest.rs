@@ -56,9 +56,7 @@ struct Log {
 fn result_of(a: &Assignment) -> TileResult {
     let mut r = result_for(a);
     let v = ((a.attempt_id % 100_003) as f32 + 1.0).to_le_bytes();
-    for px in r.pixels.chunks_exact_mut(4) {
-        px.copy_from_slice(&v);
-    }
+    r.pixels = v.repeat(r.pixels.len() / 4).into();
     r
 }
 
@@ -113,7 +111,7 @@ fn run_case(seed: u64, steps: usize, chunked: bool) -> (usize, usize) {
             0..=54 if !wk.held.is_empty() => {
                 let a = wk.held.remove(rng.below(wk.held.len()));
                 let r = result_of(&a);
-                log.delivered.insert(a.attempt_id, (a.tile_index, r.pixels.clone()));
+                log.delivered.insert(a.attempt_id, (a.tile_index, r.pixels.to_vec()));
                 if let Some(s) = wk.session {
                     f.farm.sched.on_result(s, r);
                 } else {
@@ -175,7 +173,7 @@ fn run_case(seed: u64, steps: usize, chunked: bool) -> (usize, usize) {
         drain(fin.rx.as_mut().unwrap(), &mut fin.held, &mut log);
         for a in std::mem::take(&mut fin.held) {
             let r = result_of(&a);
-            log.delivered.insert(a.attempt_id, (a.tile_index, r.pixels.clone()));
+            log.delivered.insert(a.attempt_id, (a.tile_index, r.pixels.to_vec()));
             f.farm.sched.on_result(fin.session.unwrap(), r);
         }
         std::thread::sleep(Duration::from_millis(1));

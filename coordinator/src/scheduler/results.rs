@@ -16,6 +16,12 @@ use crate::store::{Durable, TileWrite};
 use hemifarm_proto::v1::{Ack, TileResult, coordinator_message};
 use hemifarm_render::stats::RenderStats;
 use hemifarm_render::tile::channel_names;
+use crate::logsafe::{Short, Throttle};
+use super::checks::{check_pixels, check_stats};
+use std::time::Duration;
+
+/// One line a second about fenced results (a flood of junk results costs counters, not log).
+static FENCED_LOG: Throttle = Throttle::new(Duration::from_secs(1));
 
 impl Scheduler {
     pub(super) fn fence(&self, st: &mut State, session: u64, attempt: u64, job_id: &str, reason: &str) {
@@ -26,17 +32,39 @@ impl Scheduler {
         if let Some(w) = st.workers.get_mut(&session) {
             w.results_fenced += 1;
         }
-        tracing::info!(attempt, job = %job_id, session, "result rejected: {reason}");
+        if let Some(suppressed) = FENCED_LOG.allow() {
+            tracing::info!(attempt, job = %Short(job_id), session, suppressed, "result rejected: {reason}");
+        }
         self.send(
             st,
             session,
             msg(coordinator_message::Msg::Ack(Ack { attempt_id: attempt, accepted: false, reason: reason.to_string() })),
         );
+        // The fenced attempt's slot is free now (it was kept while the worker was on it).
+        self.dispatch(st);
     }
-    /// A worker delivered a tile. Accepted only under the tile's latest attempt (fencing).
+    /// A worker delivered a tile. Accepted only on the session holding its lease, under the
+    /// tile's latest attempt (fencing), in the tile's shape and with possible values.
     pub fn on_result(&self, session: u64, r: TileResult) {
         let attempt = r.attempt_id;
+        {
+            let mut st = self.lock();
+            if let Some(l) = st.leases.get(&attempt) {
+                if !Scheduler::holds(&st, session, l) {
+                    return self.refuse(&mut st, session, attempt, "a result", true);
+                }
+            }
+        }
+        // Outside the lock: a scan of every value (up to a message's size).
+        if let Some(area) = r.rect.map(|q| q.w as usize * q.h as usize) {
+            if let Err(why) = check_pixels(&r.channels, &r.pixels, area) {
+                return self.on_error(session, attempt, format!("result refused: {why}"), None);
+            }
+        }
         let mut st = self.lock();
+        if st.leases.get(&attempt).is_some_and(|l| !Scheduler::holds(&st, session, l)) {
+            return self.refuse(&mut st, session, attempt, "a result", true);
+        }
         let lease = st.leases.remove(&attempt);
         if let Some(l) = &lease {
             self.free_slot(&mut st, l.session, attempt);
@@ -80,6 +108,18 @@ impl Scheduler {
             drop(st);
             return self.on_error(session, attempt, "the worker returned a tile of the wrong shape".into(), Some(lease));
         };
+        if let Err(why) = check_stats(&stats, r.seconds) {
+            drop(st);
+            return self.on_error(session, attempt, format!("result refused: {why}"), Some(lease));
+        }
+        // The maximum lease's measure: lease to accepted result, on this clock.
+        let took = lease.leased_at.elapsed();
+        let slowest = st.slowest.entry(lease.job_id.clone()).or_default();
+        *slowest = (*slowest).max(took);
+        let Some(job) = st.jobs.get_mut(&lease.job_id) else {
+            return;
+        };
+        let tile = &job.tiles[idx];
         let was_lost = tile.state == TileState::Queued;
         job.tiles[idx].state = TileState::Persisting;
         if was_lost {
@@ -257,5 +297,31 @@ mod tests {
         let w1b = f.farm.sched.connect(info, tx, &[a1.attempt_id]);
         f.farm.sched.on_result(w1b, result_for(&a1));
         assert!(!ack(&mut rx).accepted);
+    }
+
+    #[test]
+    fn impossible_values_are_a_failed_attempt() {
+        let f = fixture("values", Duration::from_secs(60));
+        let id = f.job(0, 8);
+        let (w, mut rx) = f.worker("w");
+        let a = assignment(&mut rx);
+        let mut nan = result_for(&a);
+        let mut p = nan.pixels.to_vec();
+        p[4..8].copy_from_slice(&f32::NAN.to_le_bytes());
+        nan.pixels = p.into();
+        f.farm.sched.on_result(w, nan);
+        let a = assignment(&mut rx);
+        let mut huge = result_for(&a);
+        let mut stats = hemifarm_render::stats::RenderStats::default();
+        stats.rays.camera = u64::MAX;
+        huge.stats_json = serde_json::to_string(&stats).unwrap();
+        f.farm.sched.on_result(w, huge);
+        let s = f.status(&id);
+        assert_eq!(s.attempts.retries, 2, "{s:?}");
+        // Barred after two failures: a second worker delivers a good tile.
+        let (w2, mut rx2) = f.worker("w2");
+        let a = assignment(&mut rx2);
+        f.farm.sched.on_result(w2, result_for(&a));
+        f.wait_done(&id);
     }
 }

@@ -5,8 +5,11 @@
 //! instead of the tiles being rendered twice. Kept apart from dispatch because it is the only
 //! place a session's slots appear and disappear.
 
+use super::trust::ConnectRefused;
 use super::{Scheduler, State, WorkerRt, msg, ready_key};
+use crate::credentials::Credential;
 use crate::job::{TileState, now_unix};
+use crate::logsafe::Short;
 use hemifarm_proto::v1::{CoordinatorMessage, Welcome, coordinator_message};
 use std::collections::HashSet;
 use std::sync::atomic::Ordering;
@@ -31,20 +34,42 @@ impl WorkerInfo {
 }
 
 impl Scheduler {
-    /// Opens a worker session; `tx` carries everything the coordinator sends it. `unacked`
-    /// are attempts whose finished tiles the worker is about to resend (it reconnected): those
-    /// lost leases move to the new session, so the tiles are not leased to anyone else.
+    /// Opens a session of a worker inside this process (benchmarks, unit tests): its own
+    /// credential per worker id, so the per-credential caps do not bind.
     pub fn connect(&self, info: WorkerInfo, tx: UnboundedSender<CoordinatorMessage>, unacked: &[u64]) -> u64 {
+        let cred = Credential::in_process(&info.worker_id);
+        self.connect_as(info, cred, tx, unacked).expect("an in-process worker within its caps")
+    }
+
+    /// Opens a session of a worker holding `cred`; `tx` carries everything the coordinator
+    /// sends it. `unacked` are attempts whose finished tiles the worker is about to resend (it
+    /// reconnected): those lost leases move to the new session, so the tiles are not leased to
+    /// anyone else, if the session is the same worker under the same identity. Refused when
+    /// the credential is at its caps (sessions, slots).
+    pub fn connect_as(
+        &self,
+        info: WorkerInfo,
+        cred: Credential,
+        tx: UnboundedSender<CoordinatorMessage>,
+        unacked: &[u64],
+    ) -> Result<u64, ConnectRefused> {
+        let mut st = self.lock();
+        Scheduler::admit(&st, &cred, info.slots)?;
+        let used = st.credentials.entry(cred.id.clone()).or_default();
+        used.sessions += 1;
+        used.slots += info.slots;
         let session = self.next_session.fetch_add(1, Ordering::Relaxed);
         let _ = tx.send(msg(coordinator_message::Msg::Welcome(Welcome {
             heartbeat_ms: crate::lease::heartbeat_period(self.lease_timeout).as_millis() as u32,
         })));
-        tracing::info!(worker = %info.worker_id, session, slots = info.slots, peer = %info.peer, "worker connected");
-        let mut st = self.lock();
+        let key = cred.key(&info.worker_id);
+        tracing::info!(worker = %Short(&info.worker_id), credential = %cred.id, session, slots = info.slots, peer = %info.peer, "worker connected");
         st.workers.insert(
             session,
             WorkerRt {
                 info,
+                cred,
+                key,
                 tx,
                 busy: HashSet::new(),
                 persisting: 0,
@@ -65,7 +90,7 @@ impl Scheduler {
                 continue;
             };
             let tile = &mut job.tiles[lease.tile as usize];
-            let same_worker = st_ref.workers.get(&session).is_some_and(|w| w.info.worker_id == lease.worker_id);
+            let same_worker = st_ref.workers.get(&session).is_some_and(|w| w.info.worker_id == lease.worker_id && w.key == lease.key);
             if lease.lost && same_worker && tile.attempt == attempt && tile.state == TileState::Queued && !job.state.is_terminal() {
                 lease.lost = false;
                 lease.session = session;
@@ -84,7 +109,7 @@ impl Scheduler {
             }
         }
         self.dispatch(&mut st);
-        session
+        Ok(session)
     }
     /// The session's stream ended: its live leases are requeued now (not a failure).
     pub fn disconnect(&self, session: u64) {
@@ -92,7 +117,14 @@ impl Scheduler {
         let Some(w) = st.workers.remove(&session) else {
             return;
         };
-        tracing::info!(worker = %w.info.worker_id, session, busy = w.busy.len(), "worker disconnected");
+        tracing::info!(worker = %Short(&w.info.worker_id), session, busy = w.busy.len(), "worker disconnected");
+        if let Some(used) = st.credentials.get_mut(&w.cred.id) {
+            used.sessions = used.sessions.saturating_sub(1);
+            used.slots = used.slots.saturating_sub(w.info.slots);
+            if used.sessions == 0 {
+                st.credentials.remove(&w.cred.id);
+            }
+        }
         let now = now_unix();
         for attempt in w.busy {
             let Some(lease) = st.leases.get_mut(&attempt) else {

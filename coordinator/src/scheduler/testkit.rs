@@ -4,7 +4,8 @@
 
 use crate::farm::{Farm, Limits, NewJob};
 pub(crate) use crate::job::{JobState, JobStatus};
-pub(crate) use crate::scheduler::{BAR_AFTER, WorkerInfo};
+pub(crate) use crate::credentials::Credential;
+pub(crate) use crate::scheduler::{BAR_AFTER, TrustLimits, WorkerInfo};
 pub(crate) use hemifarm_proto::v1::{Ack, Assignment, CoordinatorMessage, TileResult, coordinator_message};
 use hemifarm_render::RenderSettings;
 use hemifarm_render::stats::RenderStats;
@@ -79,8 +80,12 @@ impl Fixture {
     }
 
     pub fn worker(&self, name: &str) -> (u64, UnboundedReceiver<CoordinatorMessage>) {
+        self.worker_with_slots(name, 1)
+    }
+
+    pub fn worker_with_slots(&self, name: &str, slots: u32) -> (u64, UnboundedReceiver<CoordinatorMessage>) {
         let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
-        let info = WorkerInfo { worker_id: name.into(), hostname: "test".into(), version: "test".into(), slots: 1, peer: "test".into() };
+        let info = WorkerInfo { worker_id: name.into(), hostname: "test".into(), version: "test".into(), slots, peer: "test".into() };
         (self.farm.sched.connect(info, tx, &[]), rx)
     }
 
@@ -181,7 +186,7 @@ pub(crate) fn result_for(a: &Assignment) -> TileResult {
         job_id: a.job_id.clone(),
         tile_index: a.tile_index,
         rect: Some(r),
-        pixels: vec![0; (r.w * r.h) as usize * names.len() * 4],
+        pixels: vec![0; (r.w * r.h) as usize * names.len() * 4].into(),
         channels: names,
         stats_json: serde_json::to_string(&RenderStats::default()).unwrap(),
         seconds: 0.0,

@@ -97,7 +97,7 @@ pub struct TileWrite {
     pub attempt: u64,
     pub session: u64,
     pub worker_id: String,
-    pub pixels: Vec<u8>,
+    pub pixels: bytes::Bytes,
     pub stats: RenderStats,
 }
 
