@@ -113,7 +113,7 @@ fn a_result_for_another_sessions_lease_is_refused() {
     let a = rt.block_on(holder.assignment(Duration::from_secs(10))).expect("the fake got no lease");
     // Another session, even of the same credential, knows the attempt id and sends a
     // plausible (finite, positive) tile for it, and guesses at its neighbours.
-    let mut other = rt.block_on(Fake::connect(&f.url(), FAKE, "other", 1)).unwrap();
+    let other = rt.block_on(Fake::connect(&f.url(), FAKE, "other", 1)).unwrap();
     rt.block_on(other.send(Msg::Result(result_filled(&a, 0.5))));
     for d in 1..=16u64 {
         let mut guess = result_filled(&a, 0.5);
