@@ -85,7 +85,7 @@ impl Coordinator for WorkerLink {
         let first = tokio::time::timeout(Duration::from_secs(10), inbound.message())
             .await
             .map_err(|_| refuse(Status::deadline_exceeded("no hello within 10 s")))?
-            .map_err(|e| refuse(e))?;
+            .map_err(&refuse)?;
         held.release_one();
         let Some(worker_message::Msg::Hello(hello)) = first.and_then(|m| m.msg) else {
             return Err(refuse(Status::invalid_argument("the first message must be a hello")));

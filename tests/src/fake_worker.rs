@@ -64,6 +64,17 @@ impl Fake {
         }
     }
 
+    /// The next acknowledgement within `wait`, skipping other messages.
+    pub async fn ack(&mut self, wait: Duration) -> Option<hemifarm_proto::v1::Ack> {
+        let deadline = tokio::time::Instant::now() + wait;
+        loop {
+            let m = tokio::time::timeout_at(deadline, self.rx.message()).await.ok()?.ok()??;
+            if let Some(coordinator_message::Msg::Ack(a)) = m.msg {
+                return Some(a);
+            }
+        }
+    }
+
     /// Sends one message; false once the stream is gone.
     pub async fn send(&self, m: worker_message::Msg) -> bool {
         self.tx.send(WorkerMessage { msg: Some(m) }).await.is_ok()
