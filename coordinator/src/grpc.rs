@@ -91,7 +91,13 @@ impl Coordinator for WorkerLink {
             return Err(refuse(Status::invalid_argument("the first message must be a hello")));
         };
         check_hello(&hello).map_err(|e| refuse(Status::invalid_argument(e)))?;
-        let info = WorkerInfo { worker_id: hello.worker_id, hostname: hello.hostname, version: hello.version, slots: hello.slots, peer: peer.clone() };
+        let info = WorkerInfo {
+            worker_id: hello.worker_id,
+            hostname: hello.hostname,
+            version: hello.version,
+            slots: hello.slots,
+            peer: peer.clone(),
+        };
         let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
         let sched = self.farm.sched.clone();
         let span = tracing::info_span!("session", worker = %Short(&info.worker_id), credential = %cred.id, peer = %info.peer);
@@ -106,24 +112,32 @@ impl Coordinator for WorkerLink {
                     Ok(None) => break,
                     Err(status) => {
                         // Over the size limit or not a message: say so, with the limit.
-                        let malformed = matches!(status.code(), tonic::Code::OutOfRange | tonic::Code::Internal | tonic::Code::ResourceExhausted);
+                        let malformed =
+                            matches!(status.code(), tonic::Code::OutOfRange | tonic::Code::Internal | tonic::Code::ResourceExhausted);
                         if malformed {
                             metrics.worker_messages_malformed.inc();
                         }
                         if let Some(suppressed) = STREAM_LOG.allow() {
                             let limit = hemifarm_proto::MAX_MESSAGE_BYTES;
-                            tracing::warn!(session, suppressed, "worker stream ended: {} (message limit {limit} bytes)", Short(status.message()));
+                            tracing::warn!(
+                                session,
+                                suppressed,
+                                "worker stream ended: {} (message limit {limit} bytes)",
+                                Short(status.message())
+                            );
                         }
                         break;
                     }
                 };
+                // This message's share of the budget: a result's stays taken until the tile
+                // is durable, any other's is given back once handled.
+                let permit = held.take_one();
                 match m.msg {
-                    Some(worker_message::Msg::Result(r)) => sched.on_result(session, r),
+                    Some(worker_message::Msg::Result(r)) => sched.on_result_held(session, r, permit),
                     Some(worker_message::Msg::Progress(p)) => sched.on_progress(session, p.attempt_id),
                     Some(worker_message::Msg::Error(e)) => sched.on_error(session, e.attempt_id, e.message, None),
                     Some(worker_message::Msg::Hello(_)) | None => {}
                 }
-                held.release_one();
             }
             sched.disconnect(session);
         };

@@ -8,8 +8,9 @@
 //! workers sending 200 MB results at once are taken one or two at a time, not buffered all at
 //! once. A message larger than the whole budget waits for the whole budget.
 //!
-//! The permit is held until the session's handler is done with the message ([`Held::release_one`],
-//! one per message, oldest first) or the stream ends. A stream that holds a permit must finish
+//! The permit is held until the session's handler is done with the message ([`Held::take_one`],
+//! one per message, oldest first; a tile result's permit goes on to the scheduler, which holds it
+//! until the tile is durable, since until then the store holds its pixels) or the stream ends. A stream that holds a permit must finish
 //! its message at [`MIN_RATE`] (after a grace of [`GRACE`]), or it is cut, so no worker can sit on
 //! the budget by announcing a large message and trickling it.
 
@@ -58,14 +59,21 @@ impl Budget {
 pub struct Held(Arc<Mutex<VecDeque<OwnedSemaphorePermit>>>);
 
 impl Held {
-    /// The handler is done with the oldest message: its bytes go back to the budget.
+    /// The oldest message's permit: dropping it gives its bytes back to the budget.
+    pub fn take_one(&self) -> Option<Permit> {
+        self.0.lock().unwrap_or_else(|e| e.into_inner()).pop_front()
+    }
+    /// The handler is done with the oldest message.
     pub fn release_one(&self) {
-        self.0.lock().unwrap_or_else(|e| e.into_inner()).pop_front();
+        drop(self.take_one());
     }
     fn push(&self, p: OwnedSemaphorePermit) {
         self.0.lock().unwrap_or_else(|e| e.into_inner()).push_back(p);
     }
 }
+
+/// One message's share of the budget, given back when dropped.
+pub type Permit = OwnedSemaphorePermit;
 
 type Acquire = Pin<Box<dyn Future<Output = Option<OwnedSemaphorePermit>> + Send>>;
 

@@ -48,6 +48,16 @@ fn memory_once(budget_mb: Option<&str>) -> (f64, f64) {
     c.http.submit_ok(&scene("room.gltf"), settings);
     let before = vm_kib(pid, "VmRSS:") as f64 / 1024.0;
     let t = Instant::now();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stop2 = stop.clone();
+    let sampler = std::thread::spawn(move || {
+        let mut trace = Vec::new();
+        while !stop2.load(std::sync::atomic::Ordering::Relaxed) {
+            trace.push(vm_kib(pid, "VmRSS:") / 1024);
+            std::thread::sleep(Duration::from_millis(250));
+        }
+        trace
+    });
     rt.block_on(async {
         let mut sends = Vec::new();
         for mut f in fakes.drain(..) {
@@ -64,6 +74,11 @@ fn memory_once(budget_mb: Option<&str>) -> (f64, f64) {
         }
     });
     let took = t.elapsed().as_secs_f64();
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let trace = sampler.join().unwrap();
+    if std::env::var_os("TRUST_BENCH_TRACE").is_some() {
+        eprintln!("  RSS MiB every 250 ms: {trace:?}");
+    }
     let peak = vm_kib(pid, "VmHWM:") as f64 / 1024.0;
     eprintln!("  budget {budget_mb:?}: RSS before {before:.0} MiB, peak {peak:.0} MiB, 4 results stored in {took:.1} s");
     (peak, took)
@@ -119,7 +134,10 @@ fn flood() {
     for round in 0..2 {
         let (alone, ..) = flood_once(&c, 0);
         let (flooded, sent, admitted) = flood_once(&c, 10_000);
-        println!("  round {round}: alone {alone:.2} s, flooded {flooded:.2} s ({sent} hellos, {admitted} admitted): {:.2}x", flooded / alone);
+        println!(
+            "  round {round}: alone {alone:.2} s, flooded {flooded:.2} s ({sent} hellos, {admitted} admitted): {:.2}x",
+            flooded / alone
+        );
         ratios.push(flooded / alone);
     }
     println!("  slowdown: {:?}", ratios.iter().map(|r| format!("{r:.2}x")).collect::<Vec<_>>());

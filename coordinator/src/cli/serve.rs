@@ -234,8 +234,11 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
 }
 
 /// Runs the gRPC service on `incoming` (plain TCP or TLS streams) until the process ends.
-fn spawn_grpc<IO, E>(farm: Arc<Farm>, budget: crate::inflight::Budget, incoming: impl futures::Stream<Item = Result<IO, E>> + Send + 'static)
-where
+fn spawn_grpc<IO, E>(
+    farm: Arc<Farm>,
+    budget: crate::inflight::Budget,
+    incoming: impl futures::Stream<Item = Result<IO, E>> + Send + 'static,
+) where
     IO: tokio::io::AsyncRead + tokio::io::AsyncWrite + tonic::transport::server::Connected + Unpin + Send + 'static,
     IO::ConnectInfo: Clone + Send + Sync + 'static,
     E: Into<Box<dyn std::error::Error + Send + Sync>> + Send + 'static,

@@ -124,6 +124,8 @@ struct State {
     trust: TrustLimits,
     /// The slowest accepted tile of each job, lease to result (the maximum lease's measure).
     slowest: HashMap<String, Duration>,
+    /// The result budget held by tiles on their way to the store, by attempt.
+    budget_held: HashMap<u64, crate::inflight::Permit>,
 }
 
 pub struct Scheduler {

@@ -9,15 +9,16 @@
 //! stitched again ([`Scheduler::result_damaged`]), and a tile the store cannot write (disk
 //! full, I/O error) fails its job with the store's error.
 
+use super::checks::{check_pixels, check_stats};
 use super::{Scheduler, State, msg, ready_key};
+use crate::inflight::Permit;
 use crate::job::{Counted, JobState, TileState, now_unix};
+use crate::logsafe::{Short, Throttle};
 use crate::store::crash;
 use crate::store::{Durable, TileWrite};
 use hemifarm_proto::v1::{Ack, TileResult, coordinator_message};
 use hemifarm_render::stats::RenderStats;
 use hemifarm_render::tile::channel_names;
-use crate::logsafe::{Short, Throttle};
-use super::checks::{check_pixels, check_stats};
 use std::time::Duration;
 
 /// One line a second about fenced results (a flood of junk results costs counters, not log).
@@ -46,6 +47,13 @@ impl Scheduler {
     /// A worker delivered a tile. Accepted only on the session holding its lease, under the
     /// tile's latest attempt (fencing), in the tile's shape and with possible values.
     pub fn on_result(&self, session: u64, r: TileResult) {
+        self.on_result_held(session, r, None)
+    }
+
+    /// [`Scheduler::on_result`] for a result holding `permit`, its share of the farm's result
+    /// budget ([`crate::inflight`]): kept until the tile is durable (the store holds its pixels
+    /// until then), dropped at once if the result is refused.
+    pub fn on_result_held(&self, session: u64, r: TileResult, permit: Option<Permit>) {
         let attempt = r.attempt_id;
         {
             let mut st = self.lock();
@@ -132,6 +140,9 @@ impl Scheduler {
         if let Some(w) = st.workers.get_mut(&session) {
             w.persisting += 1;
         }
+        if let Some(p) = permit {
+            st.budget_held.insert(attempt, p);
+        }
         self.store.persist_tile(TileWrite {
             job_id: lease.job_id.clone(),
             idx: lease.tile,
@@ -149,6 +160,7 @@ impl Scheduler {
         let (mut to_stitch, mut to_wave) = (Vec::new(), Vec::new());
         for d in batch {
             let st = &mut *st;
+            st.budget_held.remove(&d.attempt);
             if let Some(w) = st.workers.get_mut(&d.session) {
                 w.persisting = w.persisting.saturating_sub(1);
                 if !w.in_free && w.has_free_slot() {

@@ -2,9 +2,9 @@
 //! stored, fake worker sessions, helpers that wait for the messages a worker would get, and a
 //! coordinator restart over the same data dir ([`Fixture::restart`]).
 
+pub(crate) use crate::credentials::Credential;
 use crate::farm::{Farm, Limits, NewJob};
 pub(crate) use crate::job::{JobState, JobStatus};
-pub(crate) use crate::credentials::Credential;
 pub(crate) use crate::scheduler::{BAR_AFTER, TrustLimits, WorkerInfo};
 pub(crate) use hemifarm_proto::v1::{Ack, Assignment, CoordinatorMessage, TileResult, coordinator_message};
 use hemifarm_render::RenderSettings;
