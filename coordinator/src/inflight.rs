@@ -131,6 +131,14 @@ impl<B> BudgetedBody<B> {
                 let len = u32::from_be_bytes([self.header[1], self.header[2], self.header[3], self.header[4]]) as usize;
                 self.remaining = len;
                 self.announced = len;
+                if len == 0 {
+                    // An empty message is decoded from its prefix alone, before this body is
+                    // polled again: its (empty) permit must be there already, in order.
+                    if let Ok(p) = self.budget.sem.clone().try_acquire_many_owned(0) {
+                        self.held.push(p);
+                    }
+                    continue;
+                }
                 let sem = self.budget.sem.clone();
                 let units = self.budget.units_for(len);
                 self.acquiring = Some(Box::pin(async move { sem.acquire_many_owned(units).await.ok() }));

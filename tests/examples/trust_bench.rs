@@ -4,8 +4,8 @@
 //! - `memory`: four fake workers send a ~212 MB tile result each, all at once; the
 //!   coordinator's peak RSS (VmHWM), with the default `--result-budget-mb` and with the budget
 //!   lifted (`--result-budget-mb 4096`), in one run.
-//! - `flood`: a real worker's job (room.gltf) timed alone and while 10,000 hellos of 1,024
-//!   slots arrive under another credential, alternating, in one run.
+//! - `flood`: a real worker's job (room.gltf) timed alone and while hellos of 1,024 slots keep
+//!   arriving under another credential (their count printed), alternating, in one run.
 //!
 //! `cargo build --release -p hemifarm-coordinator -p hemifarm-worker --bins &&
 //!  cargo run --release -p hemifarm-e2e --example trust_bench -- memory|flood|all`
@@ -84,18 +84,20 @@ fn memory_once(budget_mb: Option<&str>) -> (f64, f64) {
     (peak, took)
 }
 
-/// Seconds for the real worker to finish one room.gltf job, with `flood` hellos arriving.
-fn flood_once(c: &Coordinator, flood: usize) -> (f64, usize, usize) {
-    let settings = r#"{"width":96,"height":96,"spp":16,"tile_size":16}"#;
+/// Seconds the real worker's room.gltf job took (the coordinator's created_at to finished_at),
+/// with hellos of 1,024 slots arriving all the while if `flood`, 500 at a time (each session
+/// dropped once welcomed); and the hellos sent and admitted during the job.
+fn flood_once(c: &Coordinator, flood: bool) -> (f64, usize, usize) {
+    let settings = r#"{"width":128,"height":128,"spp":32,"tile_size":16}"#;
     let rt = runtime();
     let url = c.grpc_url();
-    let id = c.http.submit_ok(&scene("room.gltf"), settings);
-    let t = Instant::now();
-    let (sent, admitted) = rt.block_on(async {
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(!flood));
+    let stop2 = stop.clone();
+    let flooder = rt.spawn(async move {
         let (mut sent, mut admitted) = (0, 0);
-        while sent < flood {
+        while !stop2.load(std::sync::atomic::Ordering::Relaxed) {
             let mut batch = Vec::new();
-            for _ in 0..500.min(flood - sent) {
+            for _ in 0..500 {
                 let url = url.clone();
                 let n = sent;
                 sent += 1;
@@ -107,9 +109,13 @@ fn flood_once(c: &Coordinator, flood: usize) -> (f64, usize, usize) {
         }
         (sent, admitted)
     });
+    let id = c.http.submit_ok(&scene("room.gltf"), settings);
     let job = c.http.wait_terminal(&id, Duration::from_secs(600));
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let (sent, admitted) = rt.block_on(flooder).unwrap();
     assert_eq!(job["state"], "done", "{job}");
-    (t.elapsed().as_secs_f64(), sent, admitted)
+    let secs = job["finished_at"].as_f64().unwrap() - job["created_at"].as_f64().unwrap();
+    (secs, sent, admitted)
 }
 
 fn memory() {
@@ -123,17 +129,17 @@ fn memory() {
 }
 
 fn flood() {
-    println!("flood: a real worker's job alone and under 10,000 hellos (1,024 slots each, another credential)");
+    println!("flood: a real worker's job alone and under a hello flood (1,024 slots each, another credential)");
     let dir = TempDir::new("bench-flood");
     let c = Coordinator::start(dir.path(), &["--local-workers", "0", "--token", API, "--worker-token", REAL, "--worker-token", FAKE]);
     let _w = c.start_worker(dir.path(), "real", &["--slots", "2", "--token", REAL]);
     c.wait_workers(1);
     // Warm the worker's scene cache first so neither timing pays for it.
-    flood_once(&c, 0);
+    flood_once(&c, false);
     let mut ratios = Vec::new();
     for round in 0..2 {
-        let (alone, ..) = flood_once(&c, 0);
-        let (flooded, sent, admitted) = flood_once(&c, 10_000);
+        let (alone, ..) = flood_once(&c, false);
+        let (flooded, sent, admitted) = flood_once(&c, true);
         println!(
             "  round {round}: alone {alone:.2} s, flooded {flooded:.2} s ({sent} hellos, {admitted} admitted): {:.2}x",
             flooded / alone
