@@ -83,7 +83,7 @@ pub fn scheduler(a: SchedulerArgs) -> Result<()> {
                                 tile_index: asg.tile_index,
                                 rect: Some(r),
                                 channels: names.clone(),
-                                pixels,
+                                pixels: pixels.into(),
                                 stats_json: stats_json.clone(),
                                 seconds: 0.0,
                                 frame: asg.frame,
