@@ -272,14 +272,19 @@ pub const ADAPTIVE_MIN_PASSES: u32 = 4;
 ///   bias term, and the frame stops when none is. From [`ADAPTIVE_MIN_PASSES`] on, a bias term
 ///   ≥ E also stops it: passes do not reduce bias, so E is out of reach
 ///   ([`PassRule::bias_floor_reached`]).
-/// - `time_limit` S: no pass starts once S seconds have passed since the first one started (at
-///   most `passes` if given, else [`MAX_PASSES`]). The only input that is not deterministic.
+/// - `time_limit` S: no pass starts that would end after S seconds since the first one started,
+///   less the denoise step's reserve with `denoise` ([`crate::denoise::reserve_seconds`]): a
+///   pass is predicted to take the mean of the passes so far, so the frame ends within S even
+///   though the pass under way always finishes (at most `passes` if given, else
+///   [`MAX_PASSES`]). The only input that is not deterministic.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PassRule {
     pub max_passes: u32,
     pub target_error: Option<f64>,
     pub adaptive: bool,
     pub time_limit: Option<f64>,
+    /// The frame is denoised after its last pass: `time_limit` holds that step's time back.
+    pub denoise: bool,
 }
 
 impl PassRule {
@@ -290,7 +295,20 @@ impl PassRule {
             target_error: settings.target_error,
             adaptive: settings.adaptive,
             time_limit: settings.time_limit,
+            denoise: settings.denoise,
         }
+    }
+
+    /// Whether pass `pass` (≥ 1) may start `elapsed` seconds after pass 0 started without the
+    /// frame overrunning `time_limit`: the passes so far took `elapsed / pass` each on average,
+    /// so the next one is predicted to end at `elapsed · (pass + 1) / pass`, and a denoised
+    /// frame of `pixels` pixels still needs [`crate::denoise::reserve_seconds`] after it.
+    pub fn time_allows(&self, elapsed: f64, pass: u32, pixels: u64) -> bool {
+        let Some(limit) = self.time_limit else {
+            return true;
+        };
+        let reserve = if self.denoise { crate::denoise::reserve_seconds(pixels) } else { 0.0 };
+        pass == 0 || elapsed + elapsed / pass as f64 <= limit - reserve
     }
 
     /// Whether the frame is the passes' mean with `variance` and `passes` channels rather than
@@ -323,7 +341,7 @@ impl PassRule {
         // One scan of the probes serves the stopping test and the tiles' threshold.
         let bias = acc.estimated_bias();
         if pass > 0 {
-            if self.time_limit.is_some_and(|t| elapsed >= t) {
+            if !self.time_allows(elapsed, pass, width as u64 * height as u64) {
                 return None;
             }
             if let (Some(target), Some(est)) = (self.target_error, acc.relmse_with(bias)) {
@@ -430,12 +448,43 @@ mod tests {
         assert_eq!(acc.estimated_relmse(), Some(0.0 + acc.estimated_bias().unwrap()), "no variance here: R, G, B are constant");
         let film = acc.film();
         assert!(BIAS_CHANNELS.iter().all(|b| film.channel(b).is_none()), "the mean film leaves the probes out");
-        let rule = PassRule { max_passes: 100, target_error: Some(expected * 0.5), adaptive: true, time_limit: None };
+        let rule = PassRule { max_passes: 100, target_error: Some(expected * 0.5), adaptive: true, time_limit: None, denoise: false };
         assert!(rule.bias_floor_reached(acc.estimated_bias(), 4));
         assert!(rule.next_pass(&acc, 2, 1, 16, 4, 0.0).is_none(), "a target below the bias is out of reach");
         assert!(!rule.bias_floor_reached(acc.estimated_bias(), 3), "not trusted before ADAPTIVE_MIN_PASSES");
         let reachable = PassRule { target_error: Some(expected * 2.0), ..rule };
         assert!(reachable.next_pass(&acc, 2, 1, 16, 4, 0.0).is_none(), "the estimate is below this target: done");
+    }
+
+    /// `time_limit` with and without `denoise`: a pass starts only if, at the mean duration of
+    /// the passes so far, it ends by the limit less the denoise reserve; so with passes of
+    /// equal length the frame (passes, then the denoise) ends within the limit unless pass 0
+    /// alone overruns it.
+    #[test]
+    fn a_time_limit_holds_back_the_next_pass_and_the_denoise_step() {
+        let plain = PassRule::new(&RenderSettings { time_limit: Some(10.0), ..Default::default() });
+        assert!(plain.time_allows(99.0, 0, 1), "pass 0 always renders");
+        assert!(plain.time_allows(5.0, 1, 1) && !plain.time_allows(5.1, 1, 1));
+        assert!(plain.time_allows(9.0, 9, 1) && !plain.time_allows(9.01, 9, 1));
+        let px = 256 * 256;
+        let reserve = crate::denoise::reserve_seconds(px);
+        assert!((reserve - (0.1 + 3.2e-5 * px as f64)).abs() < 1e-12);
+        let denoised = PassRule::new(&RenderSettings { time_limit: Some(10.0), denoise: true, ..Default::default() });
+        let at = (10.0 - reserve) / 2.0;
+        assert!(denoised.time_allows(at, 1, px) && !denoised.time_allows(at + 0.01, 1, px));
+        assert!(plain.time_allows(at + 0.01, 1, px), "without --denoise nothing is held back");
+        assert!(PassRule::new(&RenderSettings::default()).time_allows(1e9, 5, px), "no limit, no stop");
+        for (rule, held) in [(plain, 0.0), (denoised, reserve)] {
+            for d in [0.05, 0.3, 1.7, 2.9, 7.0] {
+                let mut passes = 1u32;
+                while rule.time_allows(passes as f64 * d, passes, px) {
+                    passes += 1;
+                }
+                let end = passes as f64 * d + held;
+                assert!(end <= 10.0 + 1e-9 || passes == 1, "pass length {d}: {passes} passes end at {end}");
+                assert!(end + d > 10.0 - 1e-9, "pass length {d}: one more pass would have fit ({passes} passes, end {end})");
+            }
+        }
     }
 
     #[test]

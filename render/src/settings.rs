@@ -75,6 +75,22 @@ pub enum ReuseGuard {
     Occlusion,
 }
 
+/// How the hemicache uses its cached points (docs/HEMICACHE.md "Control-variate reuse").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
+#[serde(rename_all = "lowercase")]
+pub enum Reuse {
+    /// The paper: cached points fill cells in place of traced rays (biased where x cannot see
+    /// them; error correlated between neighbouring pixels).
+    #[default]
+    Paper,
+    /// The cache as a control variate: H(x) + ρ (L(ω) − g(ω)), g the cache's radiance over the
+    /// super-cells, H its exact cosine integral, ω one cosine-sampled path per sample. Unbiased
+    /// whatever the cache holds; neighbouring pixels' errors are uncorrelated.
+    Control,
+}
+
 /// How a cache point is mapped to its cell (the paper's future work: table lookup etc.).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
@@ -141,7 +157,7 @@ pub struct RenderSettings {
     /// Hemicache: path segments traced from each cell ray's hit (default max_depth − 1).
     #[cfg_attr(feature = "cli", arg(long))]
     pub hemi_depth: Option<u32>,
-    /// Hemicache: cache points kept per tile (default 2 × cells, the paper).
+    /// Hemicache: cache points kept per tile (default 2 × cells, the paper; 128 with `reuse control`).
     #[cfg_attr(feature = "cli", arg(long))]
     pub cache_capacity: Option<u32>,
     /// Hemicache: super-cell edge in cells (2 → the paper's 2×2 super-cells; 1 disables them).
@@ -201,6 +217,12 @@ pub struct RenderSettings {
     /// the estimate sees variance only). A probe costs about 7 pixels' work per pass (docs/HEMICACHE.md).
     #[cfg_attr(feature = "cli", arg(long, default_value_t = DEFAULT_SETTINGS.bias_probes))]
     pub bias_probes: u32,
+    /// Hemicache: how cached points are used (paper = the paper's rule; control = as a control
+    /// variate for one path-traced direction per sample, unbiased). Left out of JSON when
+    /// `paper`, so settings written before it existed stay the same.
+    #[cfg_attr(feature = "cli", arg(long, value_enum, default_value_t = DEFAULT_SETTINGS.reuse))]
+    #[serde(skip_serializing_if = "Reuse::is_paper")]
+    pub reuse: Reuse,
 
     // --- progressive passes (frame level; a tile is rendered for one pass at a time) --------
     /// Independent passes (own seed, own tile-grid offset) averaged into the image (default 1;
@@ -244,6 +266,12 @@ fn is_false(b: &bool) -> bool {
     !*b
 }
 
+impl Reuse {
+    fn is_paper(&self) -> bool {
+        *self == Reuse::Paper
+    }
+}
+
 /// The defaults of every setting (what `RenderSettings::default()` and the flags start from).
 pub const DEFAULT_SETTINGS: RenderSettings = RenderSettings {
     width: None,
@@ -273,6 +301,7 @@ pub const DEFAULT_SETTINGS: RenderSettings = RenderSettings {
     refine_every: 0,
     stratify_interleave: true,
     bias_probes: 1024,
+    reuse: Reuse::Paper,
     passes: None,
     target_error: None,
     time_limit: None,
@@ -353,7 +382,11 @@ impl RenderSettings {
     }
 
     pub fn cache_capacity(&self) -> u32 {
-        self.cache_capacity.unwrap_or(2 * self.cells())
+        let default = match self.reuse {
+            Reuse::Paper => 2 * self.cells(),
+            Reuse::Control => crate::integrator::hemicache::control::DEFAULT_CAPACITY,
+        };
+        self.cache_capacity.unwrap_or(default)
     }
 
     /// Checks every field's range; the message names the field.
@@ -411,6 +444,9 @@ impl RenderSettings {
         }
         if self.refine_every > MAX_REFINE_EVERY {
             return Err(format!("refine_every {} must be within 0..={MAX_REFINE_EVERY}", self.refine_every));
+        }
+        if self.reuse == Reuse::Control && self.light_removal == LightRemoval::Clip {
+            return Err("reuse control needs light_removal exact (clip is the paper's biased rule)".into());
         }
         if !(0.0..=1.0).contains(&self.refresh) {
             return Err(format!("refresh {} must be within 0..=1", self.refresh));

@@ -34,6 +34,21 @@ pub enum DenoiseError {
     MissingChannel(String),
 }
 
+/// OIDN's fixed cost per denoise (library, device and filter set-up) and its cost per pixel, in
+/// seconds: the slowest of three denoises with 2 threads on the 2-core development machine at a
+/// load average of 4 (docs/DENOISE.md "Time limits that hold": 0.29 s at 64×64, 2.15 s at
+/// 256×256, 28.8 s at 1280×720), rounded up. A faster machine denoises sooner and its frame
+/// simply ends early.
+const DENOISE_FIXED_SECONDS: f64 = 0.1;
+const DENOISE_SECONDS_PER_PIXEL: f64 = 3.2e-5;
+
+/// Seconds to hold back for denoising a `pixels`-pixel frame, so a `time_limit` counts the
+/// denoise step ([`crate::passes::PassRule::time_allows`]): a conservative estimate, not a
+/// measurement of this machine.
+pub fn reserve_seconds(pixels: u64) -> f64 {
+    DENOISE_FIXED_SECONDS + DENOISE_SECONDS_PER_PIXEL * pixels as f64
+}
+
 /// Loads OIDN now (once per process), so a caller can refuse a denoise before rendering.
 pub fn check_available() -> Result<&'static oidn::Library, DenoiseError> {
     oidn::library()

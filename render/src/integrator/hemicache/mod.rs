@@ -16,10 +16,12 @@
 //! - [`projection`]: cache points → cells, with the reuse guards.
 //! - [`walk`]: the pixel order within a tile.
 //! - [`refine`]: reuse-driven refinement of cached points, resolved at the tile's end.
+//! - [`control`]: `--reuse control`, the cache as a control variate (unbiased).
 //!
 //! Where this departs from the paper, and why, is in `docs/HEMICACHE.md`.
 
 pub mod cache;
+pub mod control;
 pub mod hemisphere;
 pub mod projection;
 pub mod refine;
@@ -37,7 +39,7 @@ use crate::integrator::reflect;
 use crate::rect::Rect;
 use crate::sampling::{Frame, Sampler, Stream};
 use crate::scene::{MaterialKind, Scene};
-use crate::settings::{LightRemoval, RenderSettings, ReuseGuard};
+use crate::settings::{LightRemoval, RenderSettings, Reuse, ReuseGuard};
 use crate::stats::RenderStats;
 use cache::Cache;
 use glam::{DVec3, Vec3A};
@@ -166,6 +168,9 @@ struct SampleResult {
 }
 
 pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> TileOutput {
+    if settings.reuse == Reuse::Control {
+        return control::render_tile(scene, settings, rect);
+    }
     let start = Instant::now();
     let (width, height) = settings.resolve_size(scene);
     let camera = scene.view(settings);
