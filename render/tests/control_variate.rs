@@ -51,8 +51,97 @@ fn control_reuse_is_deterministic_per_tile_and_stitches_to_the_local_render() {
     let json = serde_json::to_string(&s).unwrap();
     assert!(json.contains(r#""reuse":"control""#), "{json}");
     assert_eq!(serde_json::from_str::<RenderSettings>(&json).unwrap(), s);
-    assert!(!serde_json::to_string(&paper).unwrap().contains("reuse"));
+    assert!(!serde_json::to_string(&paper).unwrap().contains(r#""reuse":"#));
     assert_eq!(serde_json::from_str::<RenderSettings>("{}").unwrap().reuse, Reuse::Paper);
     let clip = RenderSettings { light_removal: hemifarm_render::settings::LightRemoval::Clip, ..s.clone() };
     assert!(clip.validate().unwrap_err().contains("reuse control"));
+}
+
+/// Mean luminance of R, G, B (Rec. 709 weights, as `compare`'s luminance ratio).
+fn mean_lum(f: &Film) -> f64 {
+    let (r, g, b) = (f.channel("R").unwrap(), f.channel("G").unwrap(), f.channel("B").unwrap());
+    let sum: f64 = (0..r.len()).map(|i| 0.2126 * r[i] as f64 + 0.7152 * g[i] as f64 + 0.0722 * b[i] as f64).sum();
+    sum / r.len() as f64
+}
+
+/// `passes` passes of `s` at the size of `reference`: the mean luminance of their mean, its
+/// standard error from the passes' scatter, and the accumulator.
+fn pass_means(name: &str, s: &RenderSettings, passes: u32) -> (f64, f64, PassAccumulator) {
+    let scene = load(name);
+    let opts = FrameOptions { threads: 0, tile_size: 32, reverse_order: false };
+    let s = RenderSettings { passes: Some(passes), ..s.clone() };
+    let (w, h) = (s.width.unwrap(), s.height.unwrap());
+    let mut acc = PassAccumulator::new(Rect { x: 0, y: 0, w, h }, &channel_names(s.method));
+    let lums: Vec<f64> = (0..passes)
+        .map(|p| {
+            let f = render_pass(&scene, &s, &opts, p, &|_, _| {}).unwrap().film;
+            acc.add(&f);
+            mean_lum(&f)
+        })
+        .collect();
+    let n = lums.len() as f64;
+    let mean = lums.iter().sum::<f64>() / n;
+    let sd = (lums.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    (mean, sd / n.sqrt(), acc)
+}
+
+/// Issue 20 goal 3, reduced: on the scenes where the paper's rule is most biased (a wall
+/// mirror, a dark room lit through a doorway), the mean luminance of 16 control passes at
+/// 64×64 matches the reference (box-downsampled) within four standard errors of the passes'
+/// scatter plus 0.5% (what our converged path tracer and Mitsuba may differ by). The paper's
+/// rule, same passes, is printed beside it (measured: thin_wall 0.9805 ± 0.0055 against
+/// control's 1.0034 ± 0.0084); this bound is too loose to fail it, so it is not asserted. The
+/// full version (64 passes, every scene, relMSE) is the ignored test below.
+#[test]
+fn the_mean_of_control_passes_matches_the_reference_luminance() {
+    let mut report = Vec::new();
+    for name in ["mirror", "thin_wall"] {
+        let reference = box_downsample(&reference_film(name), 4);
+        let target = mean_lum(&reference);
+        let s = RenderSettings { spp: Some(4), ..control(64, 64) };
+        let (lum, se, _) = pass_means(name, &s, 16);
+        let (paper, paper_se, _) = pass_means(name, &RenderSettings { reuse: Reuse::Paper, ..s.clone() }, 16);
+        report.push(format!(
+            "{name}: control {:.4} ± {:.4}, paper {:.4} ± {:.4} (of the reference)",
+            lum / target,
+            se / target,
+            paper / target,
+            paper_se / target
+        ));
+        assert!((lum - target).abs() <= 4.0 * se + 0.005 * target, "{}", report.join("\n"));
+    }
+    eprintln!("{}", report.join("\n"));
+}
+
+/// Issue 20 goal 3, full: on every scene with a reference, at 128×128 (tiny at its 16×16), the
+/// mean of 64 default control passes is no farther from the reference than its own estimated
+/// variance plus twice the floor. The floor is what our converged path tracer still differs
+/// from the reference by, measured as in the honesty test in `passes.rs`: the reference's noise
+/// plus any difference in how the two renderers read the scene.
+#[test]
+#[ignore = "about 15 minutes on a quiet 2-core machine: run with --ignored; see docs/HEMICACHE.md"]
+fn the_mean_of_64_control_passes_is_within_twice_the_floor_on_every_scene() {
+    let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(ref_dir().join("meta.json")).unwrap()).unwrap();
+    let mut names: Vec<&str> = meta.as_object().unwrap().keys().map(|k| k.as_str()).collect();
+    names.sort();
+    let mut failures = Vec::new();
+    for name in names.into_iter().filter(|n| scenes_dir().join(format!("{n}.gltf")).exists()) {
+        let full = reference_film(name);
+        let reference = box_downsample(&full, (full.rect.w / 128).max(1));
+        let (w, h) = (reference.rect.w, reference.rect.h);
+        let scene = load(name);
+        let opts = FrameOptions { threads: 0, tile_size: 32, reverse_order: false };
+        let path = RenderSettings { width: Some(w), height: Some(h), spp: Some(256), passes: Some(4), ..Default::default() };
+        let converged = render_frame(&scene, &path, &opts, &|_, _| {}).unwrap();
+        let floor = compare(&converged.film, &reference).unwrap().relmse - converged.estimated_relmse.unwrap();
+        let (_, _, acc) = pass_means(name, &control(w, h), 64);
+        let relmse = compare(&acc.film(), &reference).unwrap().relmse;
+        let var = acc.estimated_relmse().unwrap();
+        let excess = relmse - var;
+        eprintln!("{name:14} 64 passes: relMSE {relmse:.6} = variance {var:.6} + {excess:.6} (floor {floor:.6})");
+        if excess > 2.0 * floor.max(0.0) + 1e-5 {
+            failures.push(format!("{name}: relMSE {relmse:.6} - variance {var:.6} = {excess:.6} > 2 x floor {floor:.6}"));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
