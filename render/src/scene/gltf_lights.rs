@@ -1,9 +1,11 @@
 //! KHR_lights_punctual: a glTF point or spot light, checked once ([`PunctualLight::new`]) and
 //! placed by its node's world transform at each frame ([`PunctualLight::place`]).
 
-use super::gltf_load::LUMENS_PER_WATT;
 use super::{Light, SceneError};
 use glam::{Mat4, Vec3A};
+
+/// KHR_lights_punctual intensities are photometric (candela); radiometric W/sr = cd / 683.
+pub const LUMENS_PER_WATT: f32 = 683.0;
 
 /// A checked punctual light, not yet placed.
 #[derive(Clone, Debug)]

@@ -9,22 +9,20 @@
 //! accessor of the wrong type, an image larger than the texel limits (before decoding).
 
 use super::animation::{self, Animations, FrameTime};
+use super::gltf_extras::parse_extras;
 use super::gltf_materials::{load_materials, load_textures};
 use super::gltf_walk::{CameraNode, WalkInput, walk};
 use super::layout::lay_out;
 use super::limits::Limits;
 use super::rig::{CameraPlan, Rig};
+use super::uri::read_uri;
 use super::{Material, MaterialKind, Scene, SceneError};
 use crate::camera::Camera;
-use base64::Engine;
 use glam::Vec3A;
 use obvhs::aabb::Aabb;
 use std::collections::BTreeSet;
 use std::path::Path;
 use std::sync::Arc;
-
-/// KHR_lights_punctual intensities are photometric (candela); radiometric W/sr = cd / 683.
-pub const LUMENS_PER_WATT: f32 = 683.0;
 
 /// Extensions whose content the renderer honours.
 const SUPPORTED_EXTENSIONS: &[&str] = &["KHR_lights_punctual", "KHR_materials_emissive_strength", "KHR_texture_transform"];
@@ -36,13 +34,14 @@ const AUTO_YFOV_DEG: f32 = 45.0;
 pub struct LoadOptions {
     /// Which camera node to render (depth-first order over the scene's nodes); default the first.
     pub camera: Option<usize>,
-    /// Refuse scenes with more triangles than this.
+    /// Refuse scenes with more triangles than this (summed over every mesh instance, counted
+    /// before zero-area ones are dropped): the load's [`Limits::max_triangles`].
     pub max_triangles: usize,
 }
 
 impl Default for LoadOptions {
     fn default() -> Self {
-        Self { camera: None, max_triangles: 20_000_000 }
+        Self { camera: None, max_triangles: super::limits::DEFAULT_MAX_TRIANGLES as usize }
     }
 }
 
@@ -81,7 +80,6 @@ pub(super) fn load(
         materials: &materials,
         default_material,
         limits,
-        max_triangles: opts.max_triangles,
         moving: animations.as_ref().filter(|_| at_frame),
     };
     let mut walked = walk(&doc, &scene, &input, &mut warnings)?;
@@ -115,11 +113,6 @@ pub(super) fn load(
     rig.pose(frame_time)
 }
 
-pub(super) fn name(n: Option<&str>) -> &str {
-    n.unwrap_or("unnamed")
-}
-
-
 fn load_buffers(doc: &gltf::Document, blob: Option<Vec<u8>>, base_dir: Option<&Path>) -> Result<Vec<Vec<u8>>, SceneError> {
     let mut blob = blob;
     let mut out = Vec::new();
@@ -137,35 +130,6 @@ fn load_buffers(doc: &gltf::Document, blob: Option<Vec<u8>>, base_dir: Option<&P
     Ok(out)
 }
 
-/// The bytes of a buffer's or image's URI: a base64 data URI, or (with `base_dir`) a file
-/// inside the scene's folder.
-pub(super) fn read_uri(uri: &str, base_dir: Option<&Path>) -> Result<Vec<u8>, String> {
-    if uri.starts_with("data:") {
-        let (head, payload) = uri.split_once(',').ok_or("malformed data URI (no comma)")?;
-        if !head.ends_with(";base64") {
-            return Err("data URI is not base64-encoded".into());
-        }
-        return base64::engine::general_purpose::STANDARD.decode(payload.trim()).map_err(|e| format!("data URI is not valid base64: {e}"));
-    }
-    let dir = base_dir.ok_or_else(|| {
-        format!("refers to the external file '{uri}', which was not supplied (submit a .glb or a .gltf with embedded buffers and images)")
-    })?;
-    let rel = percent_decode(uri);
-    let rel_path = Path::new(&rel);
-    // Relative paths inside the scene's folder only: a scene must not read arbitrary files of
-    // the machine that renders it.
-    if rel_path.is_absolute() || rel_path.components().any(|c| matches!(c, std::path::Component::ParentDir)) {
-        return Err(format!("external file '{uri}' is outside the scene's folder"));
-    }
-    let p = dir.join(rel_path);
-    std::fs::read(&p).map_err(|e| format!("cannot read '{}': {e}", p.display()))
-}
-
-/// A URI's `%XX` escapes decoded (`percent-encoding`); invalid UTF-8 becomes U+FFFD.
-fn percent_decode(s: &str) -> String {
-    percent_encoding::percent_decode_str(s).decode_utf8_lossy().into_owned()
-}
-
 fn warn_unsupported(doc: &gltf::Document, warnings: &mut Vec<String>) {
     let used: BTreeSet<&str> = doc.extensions_used().collect();
     for ext in used {
@@ -176,42 +140,6 @@ fn warn_unsupported(doc: &gltf::Document, warnings: &mut Vec<String>) {
     if doc.skins().count() > 0 {
         warnings.push("skins are ignored".into());
     }
-}
-
-struct Extras {
-    background: Vec3A,
-    resolution: Option<(u32, u32)>,
-}
-
-fn parse_extras(scene: &gltf::Scene) -> Result<Extras, SceneError> {
-    let mut out = Extras { background: Vec3A::ZERO, resolution: None };
-    let Some(raw) = scene.extras() else {
-        return Ok(out);
-    };
-    let v: serde_json::Value = serde_json::from_str(raw.get()).map_err(|e| SceneError::Extras(e.to_string()))?;
-    if let Some(bg) = v.get("background_radiance") {
-        let a = bg
-            .as_array()
-            .filter(|a| a.len() == 3)
-            .and_then(|a| a.iter().map(|x| x.as_f64().map(|f| f as f32)).collect::<Option<Vec<f32>>>())
-            .ok_or_else(|| SceneError::Extras("background_radiance must be an array of 3 numbers".into()))?;
-        if a.iter().any(|x| !x.is_finite() || *x < 0.0) {
-            return Err(SceneError::Extras(format!("background_radiance {a:?} must be finite and non-negative")));
-        }
-        out.background = Vec3A::new(a[0], a[1], a[2]);
-    }
-    if let Some(r) = v.get("resolution") {
-        let a = r
-            .as_array()
-            .filter(|a| a.len() == 2)
-            .and_then(|a| a.iter().map(|x| x.as_u64()).collect::<Option<Vec<u64>>>())
-            .ok_or_else(|| SceneError::Extras("resolution must be [width, height] as positive integers".into()))?;
-        if a.iter().any(|&x| x == 0 || x > 65_536) {
-            return Err(SceneError::Extras(format!("resolution {a:?} must be within 1..=65536")));
-        }
-        out.resolution = Some((a[0] as u32, a[1] as u32));
-    }
-    Ok(out)
 }
 
 /// A camera framing the scene's bounds `b`: from the front (+Z) and a little above, far enough
@@ -267,21 +195,4 @@ fn pick_camera(cameras: &[CameraNode], opts: &LoadOptions, warnings: &mut Vec<St
         None => None,
     };
     Ok(CameraPlan::Node { visit: chosen.visit, node: chosen.node, yfov, aspect })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::percent_decode;
-
-    #[test]
-    fn percent_decode_handles_escapes_and_multibyte_text() {
-        assert_eq!(percent_decode("my%20scene.bin"), "my scene.bin");
-        assert_eq!(percent_decode("caf%C3%A9.bin"), "café.bin");
-        // A multi-byte character within two bytes after % used to be sliced mid-character (a panic).
-        assert_eq!(percent_decode("a%é.bin"), "a%é.bin");
-        assert_eq!(percent_decode("%é"), "%é");
-        assert_eq!(percent_decode("x%aé.bin"), "x%aé.bin");
-        assert_eq!(percent_decode("50%"), "50%");
-        assert_eq!(percent_decode("%zz"), "%zz");
-    }
 }

@@ -8,10 +8,10 @@
 //! What it measures is the coordinator's request path (auth, scene validation, the store's
 //! commit per submission, the scheduler lock, JSON), not rendering.
 
-use super::farm::{Killed, free_port, sibling_binary, wait_until_healthy};
-use crate::cli::client::Client;
+use super::procs::{Killed, free_port, sibling_binary, wait_until_healthy};
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use hemifarm_coordinator::cli::client::Client;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::sync::Arc;
@@ -48,18 +48,11 @@ fn quantile_ms(sorted: &[f64], q: f64) -> f64 {
     sorted[i] * 1e3
 }
 
-/// (VmRSS, VmHWM) of a process in MiB.
+/// (VmRSS, VmHWM) of a process in MiB; NaN where `/proc` does not say.
 fn memory_mib(pid: u32) -> (f64, f64) {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
-    let field = |name: &str| {
-        status
-            .lines()
-            .find(|l| l.starts_with(name))
-            .and_then(|l| l.split_whitespace().nth(1))
-            .and_then(|v| v.parse::<f64>().ok())
-            .map_or(f64::NAN, |kb| kb / 1024.0)
-    };
-    (field("VmRSS:"), field("VmHWM:"))
+    let mib = |b: Option<u64>| b.map_or(f64::NAN, |b| b as f64 / (1024.0 * 1024.0));
+    let (rss, hwm) = crate::procfs::memory(crate::procfs::Who::Pid(pid));
+    (mib(rss), mib(hwm))
 }
 
 /// One row of the report: label, requests, p50, p99, max (ms).
@@ -78,8 +71,7 @@ pub fn api(a: ApiArgs) -> Result<()> {
     if a.jobs == 0 || a.submitters == 0 {
         bail!("--jobs and --submitters must be at least 1");
     }
-    let me = std::env::current_exe()?;
-    sibling_binary("hemifarm")?;
+    let me = sibling_binary("hemifarm")?;
     let tmp = tempfile::Builder::new().prefix("hemifarm-bench-api-").tempdir()?;
     let port = free_port()?;
     let token = "bench-api-token";
@@ -127,7 +119,7 @@ pub fn api(a: ApiArgs) -> Result<()> {
                         let t = Instant::now();
                         let st = client.submit(scene.clone(), name.clone(), &settings).await?;
                         lat.push(t.elapsed().as_secs_f64());
-                        ids.push(st["id"].as_str().context("a submission answered without an id")?.to_string());
+                        ids.push(st.id);
                     }
                 })
             })
@@ -157,7 +149,7 @@ pub fn api(a: ApiArgs) -> Result<()> {
                         x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
                         let id = &ids[(x >> 33) as usize % ids.len()];
                         let t = Instant::now();
-                        client.get(&format!("/v1/jobs/{id}")).await?;
+                        client.job(id).await?;
                         lat.push(t.elapsed().as_secs_f64());
                     }
                     Ok::<_, anyhow::Error>(lat)
@@ -170,11 +162,8 @@ pub fn api(a: ApiArgs) -> Result<()> {
                 let mut lat = Vec::new();
                 while Instant::now() < deadline {
                     let t = Instant::now();
-                    let list = client.get("/v1/jobs").await?;
+                    client.jobs().await?;
                     lat.push(t.elapsed().as_secs_f64());
-                    if !list["jobs"].is_array() {
-                        bail!("GET /v1/jobs answered without a jobs array");
-                    }
                 }
                 Ok::<_, anyhow::Error>(lat)
             })
@@ -204,7 +193,7 @@ pub fn api(a: ApiArgs) -> Result<()> {
     })?;
     let (rss_end, hwm) = memory_mib(pid);
 
-    let queued = rt.block_on(client.get("/v1/jobs"))?["jobs"].as_array().map_or(0, |j| j.iter().filter(|j| j["state"] == "queued").count());
+    let queued = rt.block_on(client.jobs())?.jobs.iter().filter(|j| j.state == hemifarm_coordinator::job::JobState::Queued).count();
     if queued != a.jobs as usize {
         bail!("{queued} of {} jobs are queued after the run", a.jobs);
     }
