@@ -4,8 +4,7 @@
 //! a moving mesh.
 
 use super::accessor::read_floats;
-use super::name;
-use super::{ATTR_COLOR, ATTR_NORMAL, ATTR_TANGENT, ATTR_UV0, ATTR_UV1, SceneError, Vertex};
+use super::{ATTR_COLOR, ATTR_NORMAL, ATTR_TANGENT, ATTR_UV0, ATTR_UV1, SceneError, Vertex, name};
 use glam::{Mat3, Mat4, Vec3};
 use gltf::accessor::Dimensions;
 

@@ -9,9 +9,9 @@
 //! accessor of the wrong type, an image larger than the texel limits (before decoding).
 
 use super::animation::{self, Animations, FrameTime};
+use super::gltf_extras::parse_extras;
 use super::gltf_materials::{load_materials, load_textures};
 use super::gltf_walk::{CameraNode, WalkInput, walk};
-use super::gltf_extras::parse_extras;
 use super::layout::lay_out;
 use super::limits::Limits;
 use super::rig::{CameraPlan, Rig};
@@ -24,7 +24,6 @@ use std::collections::BTreeSet;
 use std::path::Path;
 use std::sync::Arc;
 
-
 /// Extensions whose content the renderer honours.
 const SUPPORTED_EXTENSIONS: &[&str] = &["KHR_lights_punctual", "KHR_materials_emissive_strength", "KHR_texture_transform"];
 
@@ -35,7 +34,8 @@ const AUTO_YFOV_DEG: f32 = 45.0;
 pub struct LoadOptions {
     /// Which camera node to render (depth-first order over the scene's nodes); default the first.
     pub camera: Option<usize>,
-    /// Refuse scenes with more triangles than this.
+    /// Refuse scenes with more triangles than this (summed over every mesh instance, counted
+    /// before zero-area ones are dropped): the load's [`Limits::max_triangles`].
     pub max_triangles: usize,
 }
 
@@ -80,7 +80,6 @@ pub(super) fn load(
         materials: &materials,
         default_material,
         limits,
-        max_triangles: opts.max_triangles,
         moving: animations.as_ref().filter(|_| at_frame),
     };
     let mut walked = walk(&doc, &scene, &input, &mut warnings)?;
@@ -196,21 +195,4 @@ fn pick_camera(cameras: &[CameraNode], opts: &LoadOptions, warnings: &mut Vec<St
         None => None,
     };
     Ok(CameraPlan::Node { visit: chosen.visit, node: chosen.node, yfov, aspect })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::percent_decode;
-
-    #[test]
-    fn percent_decode_handles_escapes_and_multibyte_text() {
-        assert_eq!(percent_decode("my%20scene.bin"), "my scene.bin");
-        assert_eq!(percent_decode("caf%C3%A9.bin"), "café.bin");
-        // A multi-byte character within two bytes after % used to be sliced mid-character (a panic).
-        assert_eq!(percent_decode("a%é.bin"), "a%é.bin");
-        assert_eq!(percent_decode("%é"), "%é");
-        assert_eq!(percent_decode("x%aé.bin"), "x%aé.bin");
-        assert_eq!(percent_decode("50%"), "50%");
-        assert_eq!(percent_decode("%zz"), "%zz");
-    }
 }

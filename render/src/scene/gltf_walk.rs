@@ -7,10 +7,9 @@ use super::accessor::{read_indices, read_vec3};
 use super::animation::Animations;
 use super::attributes::RawAttributes;
 use super::gltf_lights::PunctualLight;
-use super::name;
 use super::limits::{At, Budget, Limits, check_expansion};
 use super::rig::{ObjectTriangle, Visit};
-use super::{Material, NO_LIGHT, SceneError, Vertex};
+use super::{Material, NO_LIGHT, SceneError, Vertex, name};
 use glam::{Mat4, Vec3, Vec3A};
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -126,7 +125,6 @@ pub(super) struct WalkInput<'a> {
     pub materials: &'a [Material],
     pub default_material: u32,
     pub limits: &'a Limits,
-    pub max_triangles: usize,
     /// The animations, when the scene is loaded at a frame: meshes under their targets move.
     pub moving: Option<&'a Animations>,
 }
@@ -242,9 +240,6 @@ pub(super) fn walk(doc: &gltf::Document, scene: &gltf::Scene, input: &WalkInput,
                 match &mut mesh_out {
                     Some(mm) => object_triangles(positions, indices, material, group, attrs, base, mm, &mut out.degenerate, &perr)?,
                     None => world_triangles(positions, indices, world, material, group, attrs, base, &mut out, &perr)?,
-                }
-                if out.triangle_count() > input.max_triangles {
-                    return Err(SceneError::TooLarge(format!("more than {} triangles", input.max_triangles)));
                 }
             }
             out.moving.extend(mesh_out);

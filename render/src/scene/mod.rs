@@ -3,8 +3,8 @@
 //!
 //! [`Scene::from_gltf_slice`] turns a `.gltf`/`.glb` into world-space triangles with a BVH over
 //! them; [`Scene::load_frame`] poses it at a frame of its animation, and [`Scene::repose`]
-//! poses another frame from a loaded one, rebuilding only what moved (`rig.rs`). Whatever the model does not support is reported in [`Scene::warnings`], never silently
-//! misrendered; whatever cannot be rendered at all is a [`SceneError`] that names the fault.
+//! poses another frame from a loaded one, rebuilding only what moved (`rig.rs`). Whatever the
+//! model does not support is reported in [`Scene::warnings`], never silently misrendered; whatever cannot be rendered at all is a [`SceneError`] that names the fault.
 //!
 //! Surfaces carry what real scenes use: textures ([`texture`]), interpolated vertex normals,
 //! normal maps, vertex colours and alpha cut-outs; [`Scene::surface`] evaluates them at a hit.
@@ -12,8 +12,8 @@
 mod accessor;
 pub mod animation;
 mod attributes;
-mod gltf_extras;
 pub mod cutouts;
+mod gltf_extras;
 mod gltf_lights;
 mod gltf_load;
 mod gltf_materials;
