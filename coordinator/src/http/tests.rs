@@ -6,7 +6,6 @@
 //! happened, and re-prioritising changes the service order.
 
 use crate::farm::{Farm, Limits};
-use hemifarm_render::RenderSettings;
 use serde_json::{Value, json};
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::{Read, Write};

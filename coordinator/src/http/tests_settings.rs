@@ -6,7 +6,7 @@
 use super::tests::{check, doc, errors, get_json, json_of, named, start, submit};
 use crate::farm::Limits;
 use hemifarm_render::RenderSettings;
-use serde_json::{Value, json};
+use serde_json::json;
 use std::collections::BTreeSet;
 
 #[test]
