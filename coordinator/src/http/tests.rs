@@ -235,8 +235,14 @@ fn no_route_bypasses_the_document() {
 #[test]
 fn the_settings_schemas_are_render_settings_own() {
     let doc = doc();
-    // Fields left out of JSON at their defaults (frame, fps, denoise) are set, so every field shows.
-    let every = RenderSettings { frame: Some(1), fps: Some(24.0), denoise: true, ..RenderSettings::default() };
+    // Fields left out of JSON at their defaults (frame, fps, denoise, reuse) are set, so every field shows.
+    let every = RenderSettings {
+        frame: Some(1),
+        fps: Some(24.0),
+        denoise: true,
+        reuse: hemifarm_render::settings::Reuse::Control,
+        ..RenderSettings::default()
+    };
     let fields: BTreeSet<String> = serde_json::to_value(every).unwrap().as_object().unwrap().keys().cloned().collect();
     let schema = &doc["components"]["schemas"]["RenderSettings"];
     let props: BTreeSet<String> = schema["properties"].as_object().unwrap().keys().cloned().collect();
