@@ -52,6 +52,9 @@ pub struct Farm {
     pub metrics: Arc<Metrics>,
     pub limits: Limits,
     pub token: Option<String>,
+    /// This process runs workers (`serve --local-workers`): scenes loaded to validate a
+    /// submission are handed to them (`hemifarm_worker::shared_scenes`).
+    pub local_workers: std::sync::atomic::AtomicBool,
 }
 
 impl Farm {
@@ -99,7 +102,21 @@ impl Farm {
         });
         let metrics = Arc::new(Metrics::new());
         let sched = Scheduler::new(store.clone(), jobs, loaded.epoch, durable, lease_timeout, stitcher, waver, metrics.clone());
-        Ok(Arc::new(Farm { sched, store, metrics, limits, token }))
+        Ok(Arc::new(Farm { sched, store, metrics, limits, token, local_workers: Default::default() }))
+    }
+}
+
+impl Farm {
+    /// Hands `scene`, loaded from the stored scene `hash` at the rest pose with `settings`'
+    /// camera and fps to validate a submission, to this process's workers, when there are
+    /// any and the job renders that very scene (one frame, no `frame` set): they render it
+    /// without fetching and loading it again.
+    pub fn offer_scene(&self, hash: &str, settings: &RenderSettings, one_frame: bool, scene: hemifarm_render::Scene) {
+        if !self.local_workers.load(std::sync::atomic::Ordering::Relaxed) || !one_frame || settings.frame.is_some() {
+            return;
+        }
+        let at = hemifarm_render::FrameTime::from_settings(settings);
+        hemifarm_worker::shared_scenes::offer(hemifarm_worker::shared_scenes::key(hash, settings.camera, at), Arc::new(scene));
     }
 }
 

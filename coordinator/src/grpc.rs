@@ -61,6 +61,9 @@ impl Coordinator for WorkerLink {
         let sched = self.farm.sched.clone();
         let span = tracing::info_span!("session", worker = %info.worker_id, peer = %info.peer);
         let session = span.in_scope(|| sched.connect(info, tx, &hello.unacked_attempts));
+        if hello.queued > 0 {
+            sched.set_queued(session, hello.queued);
+        }
         let task = async move {
             // The open stream is the heartbeat: when it ends, so does the session.
             while let Ok(Some(m)) = inbound.message().await {

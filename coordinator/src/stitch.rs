@@ -2,10 +2,20 @@
 //! `hemifarm render --frame N [--passes P]` builds — one pass blitted ([`Film::blit`] over the
 //! same channels), or with passes the [`PassAccumulator`] fed pass by pass, giving the mean
 //! and its `variance` and `passes` channels — written as EXR atomically, one file per frame.
+//!
+//! A one-pass frame without `denoise` is never whole in memory: [`FrameBands`] reads its tiles
+//! band by band (a row of tiles at a time, in `tiles.bin` order of rows) and
+//! [`write_exr_bands`] compresses each 16-line block as soon as its rows are there, so an
+//! 8192×8192 frame stitches in a few tens of MB (docs/FARM_BENCHMARKS.md, "Memory"). Previews
+//! come from the same bands, box-downsampled to at most `film::PREVIEW_MAX_EDGE` pixels a side.
+//! Progressive frames (the passes' mean) and denoised ones (OIDN needs the whole frame) are
+//! still assembled whole.
 
 use crate::store::check_tile;
 use hemifarm_render::Rect;
-use hemifarm_render::film::{Film, FilmError};
+use hemifarm_render::exr_stream::{BandError, write_exr_bands};
+use hemifarm_render::film::{Film, FilmError, preview_factor};
+use hemifarm_render::image_metrics::box_downsample;
 use hemifarm_render::passes::{BIAS_CHANNELS, PassAccumulator};
 use hemifarm_render::settings::{Method, RenderSettings};
 use hemifarm_render::tile::channel_names;
@@ -144,11 +154,28 @@ pub fn write_frames(input: &StitchInput) -> Result<Vec<Stitched>, StitchError> {
         if frame.tiles.len() != frame.total {
             return Err(StitchError::Unfinished { done: frame.tiles.len(), total: frame.total });
         }
-        let (mut film, estimated_relmse) = assemble_frame(input, frame)?;
-        crate::denoise::finish_film(&mut film, &input.settings)?;
         let out = &frame.out;
         let tmp = out.with_extension("partial.exr");
-        film.write_exr(&tmp).map_err(|source| StitchError::Exr { path: tmp.display().to_string(), source })?;
+        let exr_error = |source| StitchError::Exr { path: tmp.display().to_string(), source };
+        let mut estimated_relmse = None;
+        if input.progressive || input.settings.denoise {
+            let (mut film, relmse) = assemble_frame(input, frame)?;
+            estimated_relmse = relmse;
+            crate::denoise::finish_film(&mut film, &input.settings)?;
+            film.write_exr(&tmp).map_err(exr_error)?;
+        } else {
+            let mut bands = FrameBands::open(input, frame, 1)?;
+            let names = bands.names.clone();
+            let full = Rect { x: 0, y: 0, w: input.width, h: input.height };
+            write_exr_bands(&tmp, full, &names, |y| bands.band(y)).map_err(|e| match e {
+                BandError::Source(e) => e,
+                BandError::Exr(source) => exr_error(source),
+            })?;
+            if let Err(e) = bands.finish() {
+                let _ = std::fs::remove_file(&tmp);
+                return Err(e);
+            }
+        }
         std::fs::File::open(&tmp).and_then(|f| f.sync_all()).map_err(io(&tmp))?;
         // The checksum first: a crash before the rename leaves a checksum the old file fails.
         crate::store::write_result_sum(&tmp, out)?;
@@ -161,15 +188,122 @@ pub fn write_frames(input: &StitchInput) -> Result<Vec<Stitched>, StitchError> {
     Ok(done)
 }
 
-/// The preview PNG of the (first) frame of `input`, tone-mapped to sRGB. With `from_file` it
-/// is the R, G, B of the frame's written file (a denoised frame: denoising again per request
-/// would cost seconds); otherwise the frame assembled from its tiles so far (the rest black).
+/// The preview PNG of the (first) frame of `input`, tone-mapped to sRGB, box-downsampled by
+/// [`preview_factor`]. With `from_file` it is the R, G, B of the frame's written file (a
+/// denoised frame: denoising again per request would cost seconds); otherwise the frame
+/// assembled from its tiles so far (the rest black), band by band for a one-pass frame.
 pub fn preview_png(input: &StitchInput, from_file: bool) -> Result<Vec<u8>, String> {
     let frame = input.frames.first().ok_or("the job has no frame")?;
+    let k = preview_factor(input.width, input.height);
     let film = if from_file {
-        Film::read_exr(&frame.out).map_err(|e| e.to_string())?
+        box_downsample(&Film::read_exr(&frame.out).map_err(|e| e.to_string())?, k)
+    } else if input.progressive {
+        box_downsample(&assemble_frame(input, frame).map_err(|e| e.to_string())?.0, k)
     } else {
-        assemble_frame(input, frame).map_err(|e| e.to_string())?.0
+        let mut bands = FrameBands::open(input, frame, k).map_err(|e| e.to_string())?;
+        let mut small = Film::new(Rect { x: 0, y: 0, w: input.width / k, h: input.height / k }, &["R", "G", "B"]);
+        let mut y = 0;
+        while y < input.height {
+            let band = bands.band(y).map_err(|e| e.to_string())?;
+            let mut part = box_downsample(&band, k);
+            part.rect.y = y / k;
+            small.blit(&part);
+            y += band.rect.h;
+        }
+        bands.finish().map_err(|e| e.to_string())?;
+        small
     };
     film.preview_png().map_err(|e| e.to_string())
+}
+
+/// A one-pass frame's tiles read band by band from the top: each band is a whole number of
+/// tile rows (and of preview rows), each tile is read, checked and decoded once, and only the
+/// tiles reaching below the current band are kept. Damaged tiles leave their pixels black and
+/// are all reported by [`FrameBands::finish`], as [`read_tiles`] reports them.
+pub struct FrameBands {
+    /// `tiles_path`'s length and the open file (None: no tile is finished yet).
+    file: Option<(u64, std::fs::File)>,
+    path: PathBuf,
+    /// The frame's tiles sorted by row, then column.
+    tiles: Vec<StitchTile>,
+    next: usize,
+    /// Decoded tiles that reach below the last band.
+    held: Vec<Film>,
+    owned: Vec<String>,
+    /// The band's channels: the job's, without the bias probes (as a one-pass frame has them).
+    pub names: Vec<&'static str>,
+    width: u32,
+    height: u32,
+    band_rows: u32,
+    bad: Vec<u32>,
+    first: Option<String>,
+}
+
+impl FrameBands {
+    /// Bands of `frame` whose heights are multiples of `multiple` (the preview's factor).
+    pub fn open(input: &StitchInput, frame: &FrameInput, multiple: u32) -> Result<FrameBands, StitchError> {
+        let path = input.tiles_path.clone();
+        // A missing file loses every tile in it: all of them are rendered again. (A frame with
+        // no finished tile yet may have no file.)
+        let file = match std::fs::File::open(&path) {
+            Ok(f) => Some((f.metadata().map_err(io(&path))?.len(), f)),
+            Err(_) if frame.tiles.is_empty() => None,
+            Err(e) => {
+                return Err(StitchError::Damaged {
+                    path: path.display().to_string(),
+                    tiles: frame.tiles.iter().map(|t| t.idx).collect(),
+                    first: format!("cannot open the file: {e}"),
+                });
+            }
+        };
+        let mut tiles = frame.tiles.clone();
+        tiles.sort_by_key(|t| (t.rect.y, t.rect.x));
+        let tile_rows = tiles.iter().map(|t| t.rect.h).max().unwrap_or(32).max(16);
+        let multiple = multiple.max(1);
+        let names: Vec<&'static str> = channel_names(input.method).into_iter().filter(|n| !BIAS_CHANNELS.contains(n)).collect();
+        Ok(FrameBands {
+            file,
+            path,
+            tiles,
+            next: 0,
+            held: Vec::new(),
+            owned: channel_names(input.method).iter().map(|s| s.to_string()).collect(),
+            names,
+            width: input.width,
+            height: input.height,
+            band_rows: tile_rows.div_ceil(multiple) * multiple,
+            bad: Vec::new(),
+            first: None,
+        })
+    }
+
+    /// Rows `y..` of the frame (one band, to the frame's bottom at most), every tile that
+    /// reaches into them blitted in place.
+    pub fn band(&mut self, y: u32) -> Result<Film, StitchError> {
+        let end = (y + self.band_rows).min(self.height);
+        while let (Some(t), Some((len, file))) = (self.tiles.get(self.next).copied().filter(|t| t.rect.y < end), &self.file) {
+            self.next += 1;
+            match check_tile(file, *len, t.offset, t.len, t.crc) {
+                Ok(bytes) => self.held.push(decode_film(t.rect, &self.owned, &bytes).map_err(|message| StitchError::Decode { idx: t.idx, message })?),
+                Err(why) => {
+                    self.first.get_or_insert(why);
+                    self.bad.push(t.idx);
+                }
+            }
+        }
+        let mut band = Film::new(Rect { x: 0, y, w: self.width, h: end - y }, &self.names);
+        for tile in &self.held {
+            band.blit(tile);
+        }
+        self.held.retain(|t| t.rect.y + t.rect.h > end);
+        Ok(band)
+    }
+
+    /// Every tile that failed verification, in one [`StitchError::Damaged`].
+    pub fn finish(self) -> Result<(), StitchError> {
+        match self.first {
+            Some(first) => Err(StitchError::Damaged { path: self.path.display().to_string(), tiles: self.bad, first }),
+            None => Ok(()),
+        }
+    }
 }

@@ -32,6 +32,9 @@ pub enum FilmError {
     Png(#[from] png::EncodingError),
     #[error("EXR has no R, G, B channels")]
     NoRgb,
+    /// A band given to `exr_stream::write_exr_bands` that does not fit the frame.
+    #[error("{0}")]
+    Band(String),
 }
 
 impl Film {
@@ -72,14 +75,16 @@ impl Film {
         }
     }
 
-    /// Linear float32 EXR, ZIP-compressed scanlines, channels R, G, B and the extras.
+    /// Linear float32 EXR, ZIP-compressed scanlines, channels R, G, B and the extras: the film
+    /// as one band of [`crate::exr_stream::write_exr_bands`], so a frame written band by band
+    /// is the same file.
     pub fn write_exr(&self, path: &Path) -> std::result::Result<(), FilmError> {
-        let list: SmallVec<[AnyChannel<FlatSamples>; 4]> =
-            self.channels.iter().map(|c| AnyChannel::new(c.name.as_str(), FlatSamples::F32(c.data.clone()))).collect();
-        let encoding = Encoding { compression: Compression::ZIP16, blocks: Blocks::ScanLines, line_order: LineOrder::Increasing };
-        let layer = Layer::new((self.rect.w as usize, self.rect.h as usize), LayerAttributes::default(), encoding, AnyChannels::sort(list));
-        Image::from_layer(layer).write().to_file(path)?;
-        Ok(())
+        use crate::exr_stream::{BandError, write_exr_bands};
+        let names: Vec<&str> = self.channels.iter().map(|c| c.name.as_str()).collect();
+        write_exr_bands(path, self.rect, &names, |_| Ok::<_, std::convert::Infallible>(self)).map_err(|e| match e {
+            BandError::Exr(e) => e,
+            BandError::Source(never) => match never {},
+        })
     }
 
     /// Reads every float channel of an EXR's first layer (R, G, B required).
@@ -158,6 +163,15 @@ impl Film {
         let png = self.preview_png()?;
         std::fs::write(path, png).map_err(|e| FilmError::Io { path: path.display().to_string(), source: e })
     }
+}
+
+/// A preview's longest side at most: bigger frames are box-downsampled by a whole factor
+/// (`image_metrics::box_downsample`), so a preview of any frame stays small.
+pub const PREVIEW_MAX_EDGE: u32 = 2048;
+
+/// The box-downsampling factor that brings `width`×`height` within [`PREVIEW_MAX_EDGE`].
+pub fn preview_factor(width: u32, height: u32) -> u32 {
+    width.max(height).div_ceil(PREVIEW_MAX_EDGE).max(1)
 }
 
 /// Rec. 709 luminance of linear RGB (the one definition; `scene::luminance` takes a vector).

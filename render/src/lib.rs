@@ -16,8 +16,10 @@
 //! - [`tile`]: `render_tile(scene, settings, rect)`, the unit of work everywhere.
 //! - [`passes`]: progressive passes (pass seeds, shifted tile grids, mean and variance).
 //! - [`render`]: a whole frame on a local thread pool, one pass or many.
+//! - [`render_to_exr`]: a one-pass frame rendered straight into its EXR, row of tiles by row.
 //! - [`frames`]: frame lists ("1-48", "1-48:2", "1,5,9") and `out_####.exr` output names.
 //! - [`film`]: float channels, EXR and PNG output, tone mapping for previews.
+//! - [`exr_stream`]: a frame's EXR written band by band, in bounded memory (the same bytes).
 //! - [`denoise`]: the denoiser's features (albedo, normal) and OIDN, loaded at run time.
 //! - [`image_metrics`]: relMSE, RMSE, mean luminance, box downsampling — the one definition.
 //! - [`settings`], [`stats`]: what to render, and what rendering it took.
@@ -31,6 +33,7 @@ pub mod bvh;
 pub mod camera;
 pub mod denoise;
 pub mod direct;
+pub mod exr_stream;
 pub mod film;
 pub mod frames;
 pub mod image_metrics;
@@ -38,6 +41,7 @@ pub mod integrator;
 pub mod passes;
 pub mod rect;
 pub mod render;
+pub mod render_to_exr;
 pub mod sampling;
 pub mod scene;
 pub mod settings;

@@ -48,6 +48,8 @@ pub enum RenderError {
     Settings(String),
     #[error("cannot start the render threads: {0}")]
     Pool(String),
+    #[error(transparent)]
+    Exr(#[from] crate::film::FilmError),
 }
 
 /// Renders the frame; `progress(done, total)` is called after each tile (counted within the

@@ -4,6 +4,8 @@
 //! # Layout
 //! - [`service`]: dial the coordinator, hold the `Work` stream, scene cache by content hash,
 //!   render assigned tiles with [`hemifarm_render::render_tile`], resend unacknowledged results.
+//! - [`shared_scenes`]: scenes the coordinator of the same process loaded, taken instead of
+//!   fetched and loaded again (the embedded default).
 //! - [`scene_fetch`]: a scene's bytes from the coordinator, streamed in chunks, sha256-checked.
 //! - [`connect`]: the coordinator's endpoint, with TLS (private CA, client certificate) for
 //!   an `https://` URL.
@@ -17,3 +19,4 @@ pub mod health;
 pub mod logging;
 pub mod scene_fetch;
 pub mod service;
+pub mod shared_scenes;

@@ -1,16 +1,18 @@
 //! The gRPC side of a worker: dial the coordinator, hold one `Work` stream, render what it
 //! assigns (docs/ARCHITECTURE.md, "Worker protocol").
 //!
-//! The worker needs only the coordinator's address. It reconnects with capped exponential
-//! backoff, keeps scenes (and their BVHs) cached by (content hash, camera, frame) across
+//! The worker needs only the coordinator's address. It reconnects with capped, jittered
+//! exponential backoff, keeps scenes (and their BVHs) cached by (content hash, camera, frame) across
 //! sessions, renders one tile of one pass per slot with [`render_tile_pass`] on the scene posed
-//! at the assignment's frame (as `hemifarm render --frame N` does) on a blocking thread, heartbeats while rendering, and
+//! at the assignment's frame (as `hemifarm render --frame N` does) on a blocking thread, heartbeats while rendering, takes
+//! [`QUEUED_PER_SLOT`] tiles per slot ahead so no slot waits for its next tile, and
 //! keeps each finished tile until the coordinator acknowledges it — a result that could not be
 //! delivered because the stream broke is sent again on the next session.
 //!
 //! The tile's bytes are [`hemifarm_render::wire`]'s: the coordinator decodes with the same
 //! module, so a tile means the same bytes on both ends.
 
+use crate::shared_scenes::SceneKey;
 use hemifarm_proto::v1::coordinator_client::CoordinatorClient;
 use hemifarm_proto::v1::{Assignment, Hello, TileError, TileProgress, TileResult, WorkerMessage, coordinator_message, worker_message};
 use hemifarm_render::passes::render_tile_pass;
@@ -32,6 +34,10 @@ use tonic::transport::{Channel as GrpcChannel, Endpoint};
 /// Scenes kept per worker; the least recently loaded one goes first. (A frame posed is its own
 /// scene, so this also bounds the frames a coordinator may chunk onto one worker.)
 pub const SCENE_CACHE_ENTRIES: usize = 8;
+/// Tiles a worker takes beyond its slots, per slot: one waits behind each running tile, so a
+/// slot starts its next tile the moment it finishes one instead of a round trip later
+/// (docs/FARM_BENCHMARKS.md, "Where a tile's time goes").
+pub const QUEUED_PER_SLOT: u32 = 1;
 /// Backoff between connection attempts: doubling from the first to the cap.
 const BACKOFF_FIRST: Duration = Duration::from_millis(100);
 const BACKOFF_CAP: Duration = Duration::from_secs(5);
@@ -117,12 +123,14 @@ struct Shared {
     /// The open session's outgoing stream, if any.
     outbox: Mutex<Option<mpsc::Sender<WorkerMessage>>>,
     heartbeat: Mutex<Duration>,
+    /// One permit per slot: assignments beyond the slots (the queued ones) wait here, already
+    /// heartbeating and with their scene loaded.
+    slots: tokio::sync::Semaphore,
 }
 
-/// (content hash, camera, frame, fps bits): a scene posed at one frame is its own entry, with
-/// its own BVHs.
-type SceneKey = (String, Option<u32>, Option<u32>, Option<u32>);
 
+/// Scenes by (content hash, camera, frame, fps bits): a scene posed at one frame is its own
+/// entry, with its own BVHs.
 #[derive(Default)]
 struct SceneCache {
     cells: HashMap<SceneKey, Arc<OnceCell<Arc<Scene>>>>,
@@ -168,6 +176,7 @@ impl Shared {
 /// dropped). Returns early only for configuration errors no retry can fix.
 pub async fn run(cfg: WorkerConfig) -> Result<(), ServiceError> {
     let endpoint = crate::connect::endpoint(&cfg)?;
+    let cfg_slots = cfg.slots.max(1);
     let auth = Auth::new(cfg.token.as_deref())?;
     let shared = Arc::new(Shared {
         cfg,
@@ -176,6 +185,7 @@ pub async fn run(cfg: WorkerConfig) -> Result<(), ServiceError> {
         canceled: Mutex::new(HashSet::new()),
         outbox: Mutex::new(None),
         heartbeat: Mutex::new(Duration::from_secs(2)),
+        slots: tokio::sync::Semaphore::new(cfg_slots as usize),
     });
     let mut backoff = BACKOFF_FIRST;
     loop {
@@ -189,9 +199,18 @@ pub async fn run(cfg: WorkerConfig) -> Result<(), ServiceError> {
         if started.elapsed() > Duration::from_secs(10) {
             backoff = BACKOFF_FIRST;
         }
-        tokio::time::sleep(backoff).await;
+        tokio::time::sleep(jittered(backoff)).await;
         backoff = (backoff * 2).min(BACKOFF_CAP);
     }
+}
+
+/// `d` scaled by a random factor in [0.5, 1): workers that lost one coordinator together do
+/// not all dial the new one in the same instant ("equal jitter", AWS Architecture Blog,
+/// "Exponential Backoff And Jitter"). The randomness is std's per-hasher random keys.
+fn jittered(d: Duration) -> Duration {
+    use std::hash::{BuildHasher, Hasher};
+    let r = std::collections::hash_map::RandomState::new().build_hasher().finish();
+    d.mul_f64(0.5 + 0.5 * (r >> 11) as f64 / (1u64 << 53) as f64)
 }
 
 async fn session(shared: &Arc<Shared>, endpoint: &Endpoint, auth: Auth) -> Result<(), ServiceError> {
@@ -207,6 +226,7 @@ async fn session(shared: &Arc<Shared>, endpoint: &Endpoint, auth: Auth) -> Resul
         scene_hashes: shared.cached_hashes(),
         hostname: shared.cfg.hostname.clone(),
         unacked_attempts: shared.unacked.lock().unwrap().keys().copied().collect(),
+        queued: shared.cfg.slots.max(1) * QUEUED_PER_SLOT,
     };
     let _ = tx.send(WorkerMessage { msg: Some(worker_message::Msg::Hello(hello)) }).await;
     let mut inbound = client.work(ReceiverStream::new(rx)).await?.into_inner();
@@ -301,10 +321,17 @@ async fn execute(shared: &Arc<Shared>, client: &mut Client, a: &Assignment) -> R
             return Err(e);
         }
     };
+    // A queued assignment starts when a slot frees; one canceled while it waited never starts.
+    let permit = shared.slots.acquire().await.map_err(|_| "the worker is stopping".to_string());
+    if permit.is_err() || shared.canceled.lock().unwrap().contains(&attempt) {
+        heartbeat.abort();
+        return Err(permit.err().unwrap_or_else(|| "canceled".into()));
+    }
     let rendered = tokio::task::spawn_blocking(move || {
         std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| render_tile_pass(&scene, &settings, rect, pass)))
     })
     .await;
+    drop(permit);
     heartbeat.abort();
     let out = match rendered {
         Ok(Ok(out)) => out,
@@ -317,9 +344,14 @@ async fn execute(shared: &Arc<Shared>, client: &mut Client, a: &Assignment) -> R
 
 /// The scene for `hash` posed at `at` (loaded once per worker and frame, shared by every slot).
 async fn scene(shared: &Arc<Shared>, client: &mut Client, hash: &str, camera: Option<u32>, at: FrameTime) -> Result<Arc<Scene>, String> {
-    let cell = shared.scene_cell(&(hash.to_string(), camera, at.frame, at.fps.map(f32::to_bits)));
+    let key = crate::shared_scenes::key(hash, camera, at);
+    let cell = shared.scene_cell(&key);
     let scene = cell
         .get_or_try_init(|| async {
+            // In the coordinator's process the scene may be loaded already (shared_scenes.rs).
+            if let Some(scene) = crate::shared_scenes::take(&key) {
+                return Ok(scene);
+            }
             let bytes = crate::scene_fetch::fetch(client, hash).await?;
             let opts = LoadOptions { camera: camera.map(|c| c as usize), ..Default::default() };
             let scene = tokio::task::spawn_blocking(move || Scene::from_gltf_slice_frame(&bytes, None, &opts, at).map(Arc::new))
@@ -347,5 +379,20 @@ pub fn tile_result(attempt_id: u64, job_id: &str, tile_index: u32, out: &TileOut
         seconds,
         frame: None,
         pass: 0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reconnect_backoff_is_jittered_within_half_to_all_of_the_step() {
+        let d = Duration::from_millis(800);
+        let waits: Vec<Duration> = (0..64).map(|_| jittered(d)).collect();
+        assert!(waits.iter().all(|w| *w >= d / 2 && *w < d), "{waits:?}");
+        // Not one fixed delay: 64 draws from [400, 800) ms are not all within 10 ms.
+        let (lo, hi) = (waits.iter().min().unwrap(), waits.iter().max().unwrap());
+        assert!(*hi - *lo > Duration::from_millis(10), "{lo:?}..{hi:?}");
     }
 }

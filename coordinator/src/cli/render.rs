@@ -5,6 +5,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use hemifarm_render::RenderSettings;
 use hemifarm_render::frames::{FrameList, frame_path, has_frame_pattern};
+use hemifarm_render::render_to_exr::{render_frame_to_exr, streamable};
 use hemifarm_render::{FrameOptions, FrameTime, LoadOptions, Scene, render_frame};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::PathBuf;
@@ -115,19 +116,34 @@ fn render_one(
         }
     };
     let frame_opts = FrameOptions { threads: cmd.threads, tile_size: cmd.tile, reverse_order: false };
-    let mut frame = render_frame(&scene, settings, &frame_opts, &progress)?;
-    bar.finish_and_clear();
     let mut denoise_seconds = None;
-    if settings.denoise {
-        let t = Instant::now();
-        hemifarm_render::denoise::denoise_film(&mut frame.film, cmd.threads).context("--denoise")?;
-        denoise_seconds = Some(t.elapsed().as_secs_f64());
-    }
-
-    frame.film.write_exr(output).with_context(|| format!("cannot write {}", output.display()))?;
-    if let Some(p) = preview {
-        frame.film.write_preview_png(p).with_context(|| format!("cannot write {}", p.display()))?;
-    }
+    let frame = if streamable(settings, &frame_opts) {
+        // One pass goes straight into the file a row of tiles at a time (bounded memory), the
+        // same bytes; the frame's film keeps only its size.
+        let (w, h) = settings.resolve_size(&scene);
+        let k = preview.map(|_| hemifarm_render::film::preview_factor(w, h));
+        let written = render_frame_to_exr(&scene, settings, &frame_opts, output, k, &progress)
+            .with_context(|| format!("cannot write {}", output.display()))?;
+        bar.finish_and_clear();
+        if let (Some(p), Some(film)) = (preview, &written.preview) {
+            film.write_preview_png(p).with_context(|| format!("cannot write {}", p.display()))?;
+        }
+        let film = hemifarm_render::film::Film::new(hemifarm_render::Rect { x: 0, y: 0, w, h }, &[]);
+        hemifarm_render::Frame { film, stats: written.stats, seconds: written.seconds, passes: 1, estimated_relmse: None, estimated_bias: None }
+    } else {
+        let mut frame = render_frame(&scene, settings, &frame_opts, &progress)?;
+        bar.finish_and_clear();
+        if settings.denoise {
+            let t = Instant::now();
+            hemifarm_render::denoise::denoise_film(&mut frame.film, cmd.threads).context("--denoise")?;
+            denoise_seconds = Some(t.elapsed().as_secs_f64());
+        }
+        frame.film.write_exr(output).with_context(|| format!("cannot write {}", output.display()))?;
+        if let Some(p) = preview {
+            frame.film.write_preview_png(p).with_context(|| format!("cannot write {}", p.display()))?;
+        }
+        frame
+    };
     let (w, h) = (frame.film.rect.w, frame.film.rect.h);
     if let Some(p) = stats {
         let mut j = frame.stats.to_json(frame.seconds, w, h, settings.spp(), settings.method.name());

@@ -162,7 +162,8 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
     let slots = cmd.local_workers.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get() as u32).unwrap_or(1));
     if slots > 0 {
         // The embedded worker speaks the same protocol as a remote one, over loopback, so
-        // there is one tile path.
+        // there is one tile path; only the scenes validated here are handed over in memory.
+        farm.local_workers.store(true, std::sync::atomic::Ordering::Relaxed);
         let mut ip = local_grpc.ip();
         if ip.is_unspecified() {
             ip = if ip.is_ipv4() { std::net::Ipv4Addr::LOCALHOST.into() } else { std::net::Ipv6Addr::LOCALHOST.into() };

@@ -207,6 +207,7 @@ async fn submit(State(farm): State<Arc<Farm>>, form: Result<Multipart, Multipart
         .into());
     }
     let hash = staged.hash.clone();
+    let offered = (hash.clone(), settings.clone(), frames.is_none());
     tokio::task::spawn_blocking(move || store.put_scene_file(staged.file, &staged.hash))
         .await
         .map_err(|_| RequestError::Internal("scene store panicked".into()))?
@@ -229,6 +230,7 @@ async fn submit(State(farm): State<Arc<Farm>>, form: Result<Multipart, Multipart
             crate::farm::FarmError::Store(e) => RequestError::storage("cannot store the job", &e),
             e => RequestError::Storage(e.to_string()),
         })?;
+    farm.offer_scene(&offered.0, &offered.1, offered.2, scene);
     Ok((StatusCode::CREATED, Json(status(&farm, &id)?)))
 }
 

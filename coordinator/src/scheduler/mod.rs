@@ -73,6 +73,9 @@ struct WorkerRt {
     info: WorkerInfo,
     tx: UnboundedSender<CoordinatorMessage>,
     busy: HashSet<u64>,
+    /// Tiles the worker takes on top of its slots (its hello's `queued`): leased ahead so a
+    /// slot starts its next tile without waiting a round trip.
+    queued: u32,
     /// Results accepted from this session and not yet durable.
     persisting: u32,
     in_free: bool,
@@ -84,11 +87,11 @@ struct WorkerRt {
 }
 
 impl WorkerRt {
-    /// A slot is free when the session renders fewer tiles than it has slots and has at most
+    /// A slot is free when the session holds fewer tiles than its slots plus its queue and has at most
     /// [`PERSIST_DEPTH`] results per slot waiting for the store: the store's pace is the farm's pace, and
     /// a fast worker cannot pile up unpersisted tiles in memory.
     fn has_free_slot(&self) -> bool {
-        (self.busy.len() as u32) < self.info.slots && self.persisting < self.info.slots * PERSIST_DEPTH
+        (self.busy.len() as u32) < self.info.slots + self.queued && self.persisting < self.info.slots * PERSIST_DEPTH
     }
 }
 

@@ -47,6 +47,7 @@ impl Scheduler {
                 info,
                 tx,
                 busy: HashSet::new(),
+                queued: 0,
                 persisting: 0,
                 in_free: true,
                 connected_at: now_unix(),
@@ -85,6 +86,21 @@ impl Scheduler {
         }
         self.dispatch(&mut st);
         session
+    }
+    /// The session takes `queued` tiles on top of its slots (at most one per slot): they wait
+    /// in the worker, so a slot never waits a round trip between tiles.
+    pub fn set_queued(&self, session: u64, queued: u32) {
+        let mut st = self.lock();
+        let st_ref = &mut *st;
+        let Some(w) = st_ref.workers.get_mut(&session) else {
+            return;
+        };
+        w.queued = queued.min(w.info.slots);
+        if !w.in_free && w.has_free_slot() {
+            w.in_free = true;
+            st_ref.free.push_back(session);
+        }
+        self.dispatch(&mut st);
     }
     /// The session's stream ended: its live leases are requeued now (not a failure).
     pub fn disconnect(&self, session: u64) {
