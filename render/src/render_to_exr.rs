@@ -177,3 +177,43 @@ impl Drop for Release<'_> {
         self.0.moved.notify_all();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::image_metrics::box_downsample;
+    use crate::render::render_frame;
+    use crate::scene::FrameTime;
+    use crate::settings::Method;
+
+    #[test]
+    fn a_frame_rendered_to_its_file_is_the_bytes_of_render_frame_then_write_exr() {
+        let scene = Scene::from_gltf_slice_frame(include_bytes!("../../tests/scenes/room.gltf"), None, &Default::default(), FrameTime::default()).unwrap();
+        let dir = std::env::temp_dir().join(format!("hemifarm-render-to-exr-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for (method, tile, threads, k) in [(Method::Path, 16, 2, 3), (Method::Hemicache, 12, 3, 1), (Method::Path, 40, 1, 4)] {
+            let settings = RenderSettings { width: Some(70), height: Some(45), spp: Some(2), method, ..Default::default() };
+            let opts = FrameOptions { threads, tile_size: tile, reverse_order: false };
+            assert!(streamable(&settings, &opts));
+            let whole = render_frame(&scene, &settings, &opts, &|_, _| {}).unwrap();
+            whole.film.write_exr(&dir.join("whole.exr")).unwrap();
+            let done = AtomicUsize::new(0);
+            let w = render_frame_to_exr(&scene, &settings, &opts, &dir.join("bands.exr"), Some(k), &|_, _| {
+                done.fetch_add(1, Ordering::Relaxed);
+            })
+            .unwrap();
+            let ctx = format!("{method:?} tile {tile} threads {threads}");
+            assert_eq!(std::fs::read(dir.join("bands.exr")).unwrap(), std::fs::read(dir.join("whole.exr")).unwrap(), "{ctx}");
+            assert_eq!((w.width, w.height, w.stats.rays.total()), (70, 45, whole.stats.rays.total()), "{ctx}");
+            assert_eq!(done.load(Ordering::Relaxed), plan_pass_tiles(70, 45, tile, 0).len(), "{ctx}: progress per tile");
+            assert!(whole.stats.rays.total() > 0);
+            // The preview is the whole film's box-downsampled R, G, B.
+            let small = box_downsample(&whole.film, k);
+            assert_eq!(w.preview.unwrap().channels, small.channels, "{ctx}: preview");
+        }
+        let progressive = RenderSettings { passes: Some(2), ..Default::default() };
+        assert!(!streamable(&progressive, &FrameOptions::default()));
+        assert!(render_frame_to_exr(&scene, &progressive, &FrameOptions::default(), &dir.join("p.exr"), None, &|_, _| {}).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

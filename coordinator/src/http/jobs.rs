@@ -23,7 +23,7 @@ use serde::Deserialize;
 use serde_json::{Value, json};
 use std::convert::Infallible;
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
@@ -292,7 +292,10 @@ async fn job(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Json<
     Ok(Json(status(&farm, &id)?))
 }
 
-/// Server-Sent Events: `progress` (a JobStatus) on every change, then one event named after
+/// The least time between two `progress` events of one job's event stream.
+const PROGRESS_EVERY: Duration = Duration::from_millis(250);
+
+/// Server-Sent Events: `progress` (a JobStatus) on every change (at most every 250 ms), then one event named after
 /// the terminal state (`done`, `failed`, `canceled`; or `deleted`, a DeletedEvent), then the
 /// stream ends.
 #[utoipa::path(get, path = "/v1/jobs/{id}/events", operation_id = "jobEvents", tag = "jobs",
@@ -304,16 +307,23 @@ async fn job(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Json<
     ))]
 async fn events(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Sse<impl futures::Stream<Item = Result<Event, Infallible>>>> {
     status(&farm, &id)?;
-    let stream = futures::stream::unfold((farm, id, None::<String>, false), |(farm, id, last, finished)| async move {
+    let stream = futures::stream::unfold((farm, id, None::<String>, false, None::<Instant>), |(farm, id, last, finished, sent)| async move {
         if finished {
             return None;
         }
         loop {
+            // Progress at most every PROGRESS_EVERY (a job of thousands of small tiles would
+            // otherwise cost a status per tile for every listener); the end as soon as it comes.
+            let wait = sent.map_or(Duration::ZERO, |t| PROGRESS_EVERY.saturating_sub(t.elapsed()));
+            if !wait.is_zero() && farm.sched.job_state(&id).is_some_and(|s| !s.is_terminal()) {
+                tokio::time::sleep(wait.min(Duration::from_millis(50))).await;
+                continue;
+            }
             let st = match status(&farm, &id) {
                 Ok(st) => st,
                 Err(e) if e.status == StatusCode::NOT_FOUND => {
                     let ev = Event::default().event("deleted").data(json!({"id": id}).to_string());
-                    return Some((Ok(ev), (farm, id, last, true)));
+                    return Some((Ok(ev), (farm, id, last, true, sent)));
                 }
                 Err(e) => {
                     tracing::error!(job = %id, "{}", e.message);
@@ -325,7 +335,7 @@ async fn events(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Ss
             if last.as_deref() != Some(text.as_str()) {
                 let name = if terminal { st.state.name() } else { "progress" };
                 let ev = Event::default().event(name).data(text.clone());
-                return Some((Ok(ev), (farm, id, Some(text), terminal)));
+                return Some((Ok(ev), (farm, id, Some(text), terminal, Some(Instant::now()))));
             }
             tokio::time::sleep(Duration::from_millis(200)).await;
         }
