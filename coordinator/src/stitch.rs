@@ -307,3 +307,83 @@ impl FrameBands {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hemifarm_render::wire::encode_film;
+
+    /// A 40×24 one-pass path frame in 16-pixel tiles written to `tiles.bin` (in a scrambled
+    /// order), and the whole film the tiles make.
+    fn frame(dir: &Path) -> (StitchInput, Film) {
+        let names = channel_names(Method::Path);
+        let full = Rect { x: 0, y: 0, w: 40, h: 24 };
+        let mut whole = Film::new(full, &names);
+        let mut bin = Vec::new();
+        let mut tiles = Vec::new();
+        let rects = hemifarm_render::plan_tiles(40, 24, 16);
+        for (idx, &rect) in rects.iter().enumerate().rev() {
+            let mut t = Film::new(rect, &names);
+            for (c, ch) in t.channels.iter_mut().enumerate() {
+                for (i, v) in ch.data.iter_mut().enumerate() {
+                    *v = (idx * 1000 + c * 100 + i) as f32 * 0.25;
+                }
+            }
+            whole.blit(&t);
+            let (_, bytes) = encode_film(&t);
+            let crc = Some(crate::store::verify::checksum(&bytes));
+            tiles.push(StitchTile { idx: idx as u32, pass: 0, rect, offset: bin.len() as u64, len: bytes.len() as u32, crc });
+            bin.extend_from_slice(&bytes);
+        }
+        std::fs::write(dir.join("tiles.bin"), bin).unwrap();
+        let frames = vec![FrameInput { slot: 0, frame: None, total: tiles.len(), tiles, out: dir.join("result.exr") }];
+        let input = StitchInput {
+            width: 40,
+            height: 24,
+            method: Method::Path,
+            settings: RenderSettings::default(),
+            progressive: false,
+            frames,
+            tiles_path: dir.join("tiles.bin"),
+        };
+        (input, whole)
+    }
+
+    #[test]
+    fn a_frame_stitched_in_bands_is_the_bytes_of_the_whole_film_and_damage_is_reported() {
+        let dir = tempfile::tempdir().unwrap();
+        let (mut input, whole) = frame(dir.path());
+        write_frames(&input).unwrap();
+        whole.write_exr(&dir.path().join("whole.exr")).unwrap();
+        assert_eq!(std::fs::read(dir.path().join("result.exr")).unwrap(), std::fs::read(dir.path().join("whole.exr")).unwrap());
+        crate::store::verify_result(&dir.path().join("result.exr")).unwrap();
+        // The preview of a small frame is the whole film's (no downsampling).
+        assert_eq!(preview_png(&input, false).unwrap(), whole.preview_png().unwrap());
+        // Two damaged tiles: both named, nothing written over the result.
+        for t in input.frames[0].tiles.iter_mut().filter(|t| t.idx == 1 || t.idx == 4) {
+            t.crc = t.crc.map(|c| c ^ 1);
+        }
+        input.frames[0].out = dir.path().join("again.exr");
+        match write_frames(&input) {
+            Err(StitchError::Damaged { mut tiles, .. }) => {
+                tiles.sort();
+                assert_eq!(tiles, vec![1, 4]);
+            }
+            other => panic!("{other:?}"),
+        }
+        assert!(!dir.path().join("again.exr").exists() && !dir.path().join("again.partial.exr").exists());
+    }
+
+    #[test]
+    fn previews_of_big_frames_are_box_downsampled_within_the_edge() {
+        assert_eq!(preview_factor(1280, 720), 1);
+        assert_eq!(preview_factor(2048, 100), 1);
+        assert_eq!(preview_factor(2049, 100), 2);
+        assert_eq!(preview_factor(8192, 8192), 4);
+        assert_eq!(preview_factor(16384, 9000), 8);
+        for (w, h) in [(8192, 8192), (16384, 16384), (5000, 300)] {
+            let k = preview_factor(w, h);
+            assert!(w / k <= hemifarm_render::film::PREVIEW_MAX_EDGE && h / k <= hemifarm_render::film::PREVIEW_MAX_EDGE);
+        }
+    }
+}

@@ -169,6 +169,26 @@ pub(super) fn check_tile_rows(dir: &Path, conn: &mut Connection) -> Result<Dropp
     Ok(dropped)
 }
 
+/// CRC-32 and length of a file, read in 1 MiB pieces (a 16384×16384 frame's EXR is gigabytes:
+/// never read whole).
+fn file_checksum(path: &Path) -> std::io::Result<(u32, u64)> {
+    use std::io::Read;
+    let mut f = File::open(path)?;
+    let (mut h, mut len) = (crc32fast::Hasher::new(), 0u64);
+    let mut buf = vec![0u8; 1 << 20];
+    loop {
+        match f.read(&mut buf) {
+            Ok(0) => return Ok((h.finalize(), len)),
+            Ok(n) => {
+                h.update(&buf[..n]);
+                len += n as u64;
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+}
+
 /// The checksum file of a result: `result.exr` → `result.exr.crc32`.
 pub fn result_sum_path(result: &Path) -> PathBuf {
     let mut name = result.file_name().unwrap_or_default().to_os_string();
@@ -181,10 +201,10 @@ pub fn result_sum_path(result: &Path) -> PathBuf {
 /// renamed to `result`: a crash in between leaves a checksum that the old file fails, so it is
 /// stitched again, never served unchecked.
 pub fn write_result_sum(written: &Path, result: &Path) -> Result<(), StoreError> {
-    let bytes = std::fs::read(written).map_err(io_err(written))?;
+    let (crc, len) = file_checksum(written).map_err(io_err(written))?;
     let sum = result_sum_path(result);
     let tmp = sum.with_extension("crc32.partial");
-    let line = format!("crc32 {:08x} len {}\n", checksum(&bytes), bytes.len());
+    let line = format!("crc32 {crc:08x} len {len}\n");
     let mut f = File::create(&tmp).map_err(io_err(&tmp))?;
     f.write_all(line.as_bytes()).and_then(|_| f.sync_all()).map_err(io_err(&tmp))?;
     std::fs::rename(&tmp, &sum).map_err(io_err(&sum))?;
@@ -194,7 +214,7 @@ pub fn write_result_sum(written: &Path, result: &Path) -> Result<(), StoreError>
 /// Checks a result file against its checksum file. A result from before checksums existed
 /// (no checksum file) is decoded in full instead, and gets its checksum file if it decodes.
 pub fn verify_result(result: &Path) -> Result<(), String> {
-    let bytes = std::fs::read(result).map_err(|e| format!("{}: {e}", result.display()))?;
+    let (got, size) = file_checksum(result).map_err(|e| format!("{}: {e}", result.display()))?;
     let sum_path = result_sum_path(result);
     let text = match std::fs::read_to_string(&sum_path) {
         Ok(t) => t,
@@ -211,15 +231,14 @@ pub fn verify_result(result: &Path) -> Result<(), String> {
         let (Some("crc32"), Some(crc), Some("len"), Some(len)) = (w.next(), w.next(), w.next(), w.next()) else {
             return None;
         };
-        Some((u32::from_str_radix(crc, 16).ok()?, len.parse::<usize>().ok()?))
+        Some((u32::from_str_radix(crc, 16).ok()?, len.parse::<u64>().ok()?))
     })();
     let Some((crc, len)) = parsed else {
         return Err(format!("{} is not a checksum file", sum_path.display()));
     };
-    if bytes.len() != len {
-        return Err(format!("{} is {} bytes, {len} were written", result.display(), bytes.len()));
+    if size != len {
+        return Err(format!("{} is {size} bytes, {len} were written", result.display()));
     }
-    let got = checksum(&bytes);
     if got != crc {
         return Err(format!("{} has checksum {got:08x}, {crc:08x} was written", result.display()));
     }
