@@ -2,12 +2,16 @@
 //! (chart or sweep) it feeds. `--quick` keeps the same stages with tiny images and two points
 //! per sweep, so CI exercises every code path in seconds.
 
-use super::BenchCmd;
+use crate::cmd::BenchCmd;
 use hemifarm_render::RenderSettings;
 use hemifarm_render::settings::{Method, Projection, ReuseGuard};
 use std::path::PathBuf;
 
 /// One planned render.
+/// The series of progressive passes of the default hemicache (its label in the plan and the
+/// goal table of [`crate::goals_hemicache`]).
+pub const PASSES: &str = "hemicache passes";
+
 #[derive(Clone, Debug)]
 pub struct Run {
     /// The stage it belongs to: `curve`, `paper`, `capacity`, `tile`, `cells`, `projection`,
@@ -107,13 +111,7 @@ impl Plan {
             // Progressive passes of the default (each its own seed and shifted tile grid): the
             // hemicache's curve below one pass's error, down to issue 10's relMSE 0.001.
             for &passes in if quick { &[2u32][..] } else { &[2, 4, 8, 16][..] } {
-                add(
-                    "curve",
-                    scene,
-                    crate::bench::goals_hemicache::PASSES.into(),
-                    small(RenderSettings { passes: Some(passes), ..hemi(res) }),
-                    tile,
-                );
+                add("curve", scene, PASSES.into(), small(RenderSettings { passes: Some(passes), ..hemi(res) }), tile);
             }
             // Both methods denoised by OIDN (the time includes the denoise), against Cycles + OIDN.
             for &spp in if quick { &[1u32][..] } else { &[1, 4, 16][..] } {
