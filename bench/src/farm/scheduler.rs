@@ -128,6 +128,8 @@ pub fn scheduler(a: SchedulerArgs) -> Result<()> {
             }
         }
         let t_done = t0.elapsed().as_secs_f64();
+        // The farm's own peak, before the probe below reads the whole EXR back.
+        let rss_stitched = peak_rss();
         let t_tiles = t_tiles.unwrap_or(t_done);
         // The stitched EXR has every tile where it belongs.
         let exr = farm.store.result_path(&id);
@@ -158,6 +160,7 @@ pub fn scheduler(a: SchedulerArgs) -> Result<()> {
             "sqlite_bytes": db_bytes,
             "peak_rss_bytes_before_job": rss_before,
             "peak_rss_bytes_until_last_tile": rss_tiles,
+            "peak_rss_bytes_until_stitched": rss_stitched,
             "peak_rss_bytes": peak_rss(),
             "cores": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
         }))
