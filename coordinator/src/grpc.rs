@@ -104,6 +104,9 @@ impl Coordinator for WorkerLink {
         let session = span
             .in_scope(|| sched.connect_as(info, cred.clone(), tx, &hello.unacked_attempts))
             .map_err(|e| refuse(Status::resource_exhausted(e.to_string())))?;
+        if hello.queued > 0 {
+            sched.set_queued(session, hello.queued);
+        }
         let task = async move {
             // The open stream is the heartbeat: when it ends, so does the session.
             loop {
