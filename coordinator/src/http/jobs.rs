@@ -130,7 +130,7 @@ async fn submit(State(farm): State<Arc<Farm>>, form: Result<Multipart, Multipart
         .into());
     }
     let hash = staged.hash.clone();
-    let offered = (hash.clone(), settings.clone(), frames.is_none());
+    let offered = (hash.clone(), spec.render.clone(), spec.frames.is_none());
     tokio::task::spawn_blocking(move || store.put_scene_file(staged.file, &staged.hash))
         .await
         .map_err(|_| RequestError::Internal("scene store panicked".into()))?
