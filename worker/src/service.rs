@@ -3,7 +3,8 @@
 //!
 //! The worker needs only the coordinator's address. It reconnects with capped exponential
 //! backoff, keeps scenes (and their BVHs) cached by (content hash, camera, frame) across
-//! sessions, renders one tile of one pass per slot with [`render_tile_pass`] on the scene posed
+//! sessions — a frame of a scene it holds at another frame is posed from that one, so the static
+//! geometry's BVH and each moving mesh's are built once per worker — renders one tile of one pass per slot with [`render_tile_pass`] on the scene posed
 //! at the assignment's frame (as `hemifarm render --frame N` does) on a blocking thread, heartbeats while rendering, and
 //! keeps each finished tile until the coordinator acknowledges it — a result that could not be
 //! delivered because the stream broke is sent again on the next session.
@@ -153,6 +154,14 @@ impl Shared {
         cache.cells.insert(key.clone(), cell.clone());
         cache.order.push_back(key.clone());
         cell
+    }
+
+    /// A scene this worker holds of `hash` with `camera` and `fps` at another frame, to pose
+    /// `frame` from (only what moves is rebuilt; the result is the loaded frame bit for bit).
+    fn sibling(&self, key: &SceneKey) -> Option<Arc<Scene>> {
+        let cache = self.scenes.lock().unwrap();
+        let same_shot = |k: &SceneKey| k.0 == key.0 && k.1 == key.1 && k.3 == key.3 && k.2.is_some() && k.2 != key.2;
+        cache.order.iter().rev().filter(|k| same_shot(k)).find_map(|k| cache.cells.get(k)?.get().cloned())
     }
 
     fn cached_hashes(&self) -> Vec<String> {
@@ -315,11 +324,21 @@ async fn execute(shared: &Arc<Shared>, client: &mut Client, a: &Assignment) -> R
     Ok(r)
 }
 
-/// The scene for `hash` posed at `at` (loaded once per worker and frame, shared by every slot).
+/// The scene for `hash` posed at `at` (once per worker and frame, shared by every slot): posed
+/// from another frame the worker holds, else loaded.
 async fn scene(shared: &Arc<Shared>, client: &mut Client, hash: &str, camera: Option<u32>, at: FrameTime) -> Result<Arc<Scene>, String> {
-    let cell = shared.scene_cell(&(hash.to_string(), camera, at.frame, at.fps.map(f32::to_bits)));
+    let key = (hash.to_string(), camera, at.frame, at.fps.map(f32::to_bits));
+    let cell = shared.scene_cell(&key);
     let scene = cell
         .get_or_try_init(|| async {
+            if let Some(sibling) = shared.sibling(&key) {
+                let posed = tokio::task::spawn_blocking(move || sibling.repose(at).map(|r| r.map(Arc::new)))
+                    .await
+                    .map_err(|_| "the scene loader panicked".to_string())?;
+                if let Some(posed) = posed {
+                    return posed.map_err(|e| format!("scene {hash}: {e}"));
+                }
+            }
             let bytes = crate::scene_fetch::fetch(client, hash).await?;
             let opts = LoadOptions { camera: camera.map(|c| c as usize), ..Default::default() };
             let scene = tokio::task::spawn_blocking(move || Scene::from_gltf_slice_frame(&bytes, None, &opts, at).map(Arc::new))
