@@ -52,6 +52,8 @@ pub struct Farm {
     pub metrics: Arc<Metrics>,
     pub limits: Limits,
     pub token: Option<String>,
+    /// Who may use the HTTP API: the farm token and the API tokens ([`crate::access`]).
+    pub access: crate::access::Access,
 }
 
 impl Farm {
@@ -97,9 +99,10 @@ impl Farm {
                 sched.on_waves(&id, result);
             });
         });
+        let access = crate::access::Access::new(token.clone(), store.load_tokens()?);
         let metrics = Arc::new(Metrics::new());
         let sched = Scheduler::new(store.clone(), jobs, loaded.epoch, durable, lease_timeout, stitcher, waver, metrics.clone());
-        Ok(Arc::new(Farm { sched, store, metrics, limits, token }))
+        Ok(Arc::new(Farm { sched, store, metrics, limits, token, access }))
     }
 }
 
@@ -121,6 +124,11 @@ pub struct NewJob {
 impl Farm {
     /// Stores the job (committed before this returns) and starts scheduling its tiles.
     pub async fn create_job(&self, new: NewJob) -> Result<String, FarmError> {
+        self.create_owned_job(new, None).await
+    }
+
+    /// [`Farm::create_job`] for the API caller named `owner`.
+    pub async fn create_owned_job(&self, new: NewJob, owner: Option<String>) -> Result<String, FarmError> {
         let seq = self.sched.next_job_seq();
         let now = now_unix();
         let digest = Sha256::digest(format!("{seq}/{now}/{}/{}", std::process::id(), new.scene_hash));
@@ -141,6 +149,7 @@ impl Farm {
             error: None,
             triangles: new.triangles,
             warnings_json: serde_json::to_string(&new.warnings).unwrap_or_default(),
+            owner,
         };
         let job = JobRt::from_record(&rec, &[], &[])?;
         self.store.insert_job(rec).await?;

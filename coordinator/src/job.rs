@@ -21,6 +21,9 @@ pub use plan::{Plan, WaveMismatch, WorkItem};
 pub enum JobState {
     Queued,
     Running,
+    /// Paused by its owner or an admin: leased tiles finish, no new ones are leased until it
+    /// is resumed (`POST /v1/jobs/{id}/resume`).
+    Paused,
     Done,
     Failed,
     Canceled,
@@ -31,6 +34,7 @@ impl JobState {
         match self {
             JobState::Queued => "queued",
             JobState::Running => "running",
+            JobState::Paused => "paused",
             JobState::Done => "done",
             JobState::Failed => "failed",
             JobState::Canceled => "canceled",
@@ -41,6 +45,7 @@ impl JobState {
         Some(match s {
             "queued" => JobState::Queued,
             "running" => JobState::Running,
+            "paused" => JobState::Paused,
             "done" => JobState::Done,
             "failed" => JobState::Failed,
             "canceled" => JobState::Canceled,
@@ -53,7 +58,8 @@ impl JobState {
     }
 
     /// Every state, in the order `/metrics` lists them.
-    pub const ALL: [JobState; 5] = [JobState::Queued, JobState::Running, JobState::Done, JobState::Failed, JobState::Canceled];
+    pub const ALL: [JobState; 6] =
+        [JobState::Queued, JobState::Running, JobState::Paused, JobState::Done, JobState::Failed, JobState::Canceled];
 }
 
 impl std::fmt::Display for JobState {
@@ -103,6 +109,8 @@ pub struct JobRecord {
     pub error: Option<String>,
     pub triangles: u64,
     pub warnings_json: String,
+    /// The API token name that submitted the job (None: an open farm, or from before owners).
+    pub owner: Option<String>,
 }
 
 /// A finished tile as stored: where its pixels are and what it took.
@@ -187,6 +195,8 @@ pub struct JobRt {
     pub error: Option<String>,
     pub triangles: u64,
     pub warnings: Vec<String>,
+    /// Who submitted it (see [`JobRecord::owner`]).
+    pub owner: Option<String>,
     /// Tiles found finished when this coordinator started (not rendered again).
     pub resumed: usize,
     pub leases_expired: u64,
@@ -343,6 +353,7 @@ impl JobRt {
             error: rec.error.clone(),
             triangles: rec.triangles,
             warnings: serde_json::from_str(&rec.warnings_json).unwrap_or_default(),
+            owner: rec.owner.clone(),
             resumed: n_done,
             leases_expired: 0,
             leases_lost: 0,
@@ -508,6 +519,7 @@ impl JobRt {
         JobStatus {
             id: self.id.clone(),
             state: self.state,
+            owner: self.owner.clone(),
             priority: self.priority,
             progress: p,
             tiles: TileCounts {
@@ -553,6 +565,10 @@ impl JobRt {
 pub struct JobStatus {
     pub id: String,
     pub state: JobState,
+    /// The API token name that submitted the job: it alone (or an admin) may cancel, pause,
+    /// re-prioritise or delete it. `null` on an open farm (and for jobs from before owners).
+    #[schema(required = true)]
+    pub owner: Option<String>,
     /// Higher first; FIFO within a priority.
     pub priority: i64,
     /// Fraction done, 0..=1: of the tiles, or for a `target_error`/`time_limit` job, whose

@@ -1,6 +1,7 @@
 //! The hemifarm coordinator, as a library; `src/main.rs` is the thin `hemifarm` binary.
 //!
 //! # Layout
+//! - [`access`]: who may use the API: named tokens with roles (stored hashed), the farm token.
 //! - [`cli`]: one file per subcommand (`render`, `compare`, `serve`, `submit`, `status`) and
 //!   the HTTP [`cli::client`] that `submit`/`status` use.
 //! - [`http`]: the axum router, the jobs API, ops routes (metrics, events, priority), the
@@ -22,6 +23,7 @@
 //! Not here: the renderer (crate `hemifarm-render`) and the worker session (`hemifarm-worker`),
 //! which the embedded default runs in-process.
 
+pub mod access;
 pub mod bench;
 pub mod cli;
 pub mod denoise;

@@ -76,6 +76,9 @@ impl Port {
 /// signed by it (mutual TLS).
 pub fn server_config(cert: &Path, key: &Path, client_ca: Option<&Path>, port: Port) -> Result<Arc<ServerConfig>> {
     let certs = read_certs(cert)?;
+    if is_ca_certificate(&certs[0]) {
+        bail!("--tls-cert {}: {}", cert.display(), hemifarm_worker::connect::CA_AS_SERVER_CERT);
+    }
     let key = read_key(key)?;
     let builder = ServerConfig::builder_with_provider(provider())
         .with_safe_default_protocol_versions()
@@ -101,6 +104,13 @@ pub fn server_config(cert: &Path, key: &Path, client_ca: Option<&Path>, port: Po
         Port::Grpc => vec![b"h2".to_vec()],
     };
     Ok(Arc::new(config))
+}
+
+/// Whether a certificate says it is a CA's (basicConstraints CA:TRUE). Clients refuse such a
+/// certificate as a server's own (webpki's `CaUsedAsEndEntity`), so `serve` refuses it first,
+/// saying what to use instead. A certificate that does not parse is left to rustls to judge.
+pub fn is_ca_certificate(der: &CertificateDer<'_>) -> bool {
+    x509_parser::parse_x509_certificate(der).is_ok_and(|(_, c)| c.is_ca())
 }
 
 fn key_name(_: Port) -> &'static str {
@@ -218,6 +228,12 @@ mod tests {
         assert!(e.contains("holds no PEM certificate"), "{e}");
         let e = format!("{:#}", server_config(&dir.path().join("nope.pem"), &k, None, Port::Http).unwrap_err());
         assert!(e.contains("cannot read the certificate file") && e.contains("nope.pem"), "{e}");
+        // The CA's own certificate as the server's (what `openssl req -x509` makes): refused,
+        // saying what to run instead.
+        let ca_key = dir.path().join("ca.key");
+        std::fs::write(&ca_key, ca.key().serialize_pem()).unwrap();
+        let e = format!("{:#}", server_config(&a, &ca_key, None, Port::Http).unwrap_err());
+        assert!(e.contains("is a CA certificate") && e.contains("hemifarm certs --out"), "{e}");
     }
 
     fn ca_params() -> rcgen::CertificateParams {

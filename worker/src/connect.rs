@@ -45,6 +45,13 @@ pub fn endpoint(cfg: &WorkerConfig) -> Result<Endpoint, ServiceError> {
     Ok(endpoint)
 }
 
+/// What is wrong, and what to run instead, when a coordinator's certificate is a CA's
+/// (basicConstraints CA:TRUE, as the `openssl req -x509 … -subj /CN=…` one-liner makes): TLS
+/// clients refuse a CA certificate as a server's own (webpki's `CaUsedAsEndEntity`), however
+/// it is trusted. `serve` refuses such a `--tls-cert` with it; the worker and `hemifarm
+/// submit`/`status` add it to that error.
+pub const CA_AS_SERVER_CERT: &str = "the coordinator's certificate is a CA certificate (basicConstraints CA:TRUE, as `openssl req -x509` makes), and TLS clients refuse a CA certificate as a server's own, whatever --tls-ca says: make a CA and a coordinator certificate signed by it with `hemifarm certs --out DIR --host NAME`, serve with `--tls-cert DIR/coordinator.pem --tls-key DIR/coordinator.key`, and give workers and clients `--tls-ca DIR/ca.pem`";
+
 /// An error with its causes ("transport error" alone says nothing), and a hint when the
 /// cause is the coordinator's certificate.
 pub fn chain(e: &(dyn std::error::Error + 'static)) -> String {
@@ -58,7 +65,9 @@ pub fn chain(e: &(dyn std::error::Error + 'static)) -> String {
         cur = s.source();
     }
     let mut text = parts.join(": ");
-    if text.contains("UnknownIssuer") || text.contains("invalid peer certificate") {
+    if text.contains("CaUsedAsEndEntity") {
+        text.push_str(&format!(" ({CA_AS_SERVER_CERT})"));
+    } else if text.contains("UnknownIssuer") || text.contains("invalid peer certificate") {
         text.push_str(" (the coordinator's certificate is not signed by a CA this worker trusts: pass that CA with --tls-ca)");
     } else if text.contains("CertificateRequired") || text.contains("certificate required") {
         text.push_str(" (the coordinator wants a client certificate: pass --tls-cert and --tls-key)");

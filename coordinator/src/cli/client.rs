@@ -1,7 +1,8 @@
-//! The HTTP client behind `hemifarm submit` and `hemifarm status`: http:// or https://
+//! The HTTP client behind `hemifarm submit`, `status`, `token` and the control commands: http:// or https://
 //! (rustls; the public web roots, or only the private CA of `--tls-ca`).
 
 use anyhow::{Context, Result, bail};
+use clap::Args;
 use eventsource_stream::Eventsource;
 use futures::StreamExt;
 use serde_json::Value;
@@ -55,7 +56,10 @@ impl Client {
     async fn send(&self, r: reqwest::RequestBuilder) -> Result<reqwest::Response> {
         let resp = r.send().await.map_err(|e| {
             let mut why = anyhow::Error::from(e).context(format!("cannot reach the farm at {}", self.base));
-            if format!("{why:#}").contains("UnknownIssuer") {
+            let text = format!("{why:#}");
+            if text.contains("CaUsedAsEndEntity") {
+                why = why.context(hemifarm_worker::connect::CA_AS_SERVER_CERT);
+            } else if text.contains("UnknownIssuer") {
                 why = why.context("the farm's certificate is not signed by a CA this client trusts: pass that CA with --tls-ca");
             }
             why
@@ -75,6 +79,19 @@ impl Client {
             .text("settings", settings.to_string());
         let r = self.req(reqwest::Method::POST, "/v1/jobs").multipart(form);
         Ok(self.send(r).await?.json().await?)
+    }
+
+    /// `method` on `path` with an optional JSON body; the answer's JSON (`null` for a 204).
+    pub async fn call(&self, method: reqwest::Method, path: &str, body: Option<&Value>) -> Result<Value> {
+        let mut r = self.req(method, path);
+        if let Some(b) = body {
+            r = r.json(b);
+        }
+        let resp = self.send(r).await?;
+        if resp.status() == reqwest::StatusCode::NO_CONTENT {
+            return Ok(Value::Null);
+        }
+        Ok(resp.json().await?)
     }
 
     pub async fn get(&self, path: &str) -> Result<Value> {
@@ -116,5 +133,25 @@ impl Client {
             }
         }
         Ok(last)
+    }
+}
+
+/// How to reach a farm as whom: shared by every command that calls the API for someone.
+#[derive(Args, Debug)]
+pub struct FarmArgs {
+    /// The coordinator's HTTP address.
+    #[arg(long, env = "HEMIFARM_SERVER", default_value = "http://127.0.0.1:8080", global = true)]
+    pub server: String,
+    /// Your token (an admin's for `token`).
+    #[arg(long, env = "HEMIFARM_TOKEN", hide_env_values = true, global = true)]
+    pub token: Option<String>,
+    /// PEM CA that signed an https:// farm's certificate (default: the public web roots).
+    #[arg(long, env = "HEMIFARM_TLS_CA", global = true)]
+    pub tls_ca: Option<std::path::PathBuf>,
+}
+
+impl FarmArgs {
+    pub fn client(&self) -> Result<Client> {
+        Client::with_tls(&self.server, self.token.clone(), self.tls_ca.as_deref())
     }
 }

@@ -1,11 +1,14 @@
 //! The `hemifarm` command line: one module per subcommand.
 
+pub mod certs;
 pub mod client;
 pub mod compare;
+pub mod control;
 pub mod render;
 pub mod serve;
 pub mod status;
 pub mod submit;
+pub mod token;
 
 use clap::{Parser, Subcommand};
 
@@ -32,6 +35,20 @@ pub enum Command {
     Status(status::StatusCmd),
     /// Benchmark the farm: loopback overhead against a local render, and the scheduler alone.
     BenchFarm(crate::bench::farm::BenchFarmCmd),
+    /// Make a private CA and the coordinator's and a worker's certificates for TLS.
+    Certs(certs::CertsCmd),
+    /// A farm's API users: create, list and revoke named tokens with roles (admins only).
+    Token(token::TokenCmd),
+    /// Pause a job: leased tiles finish, no new ones (its owner or an admin).
+    Pause(control::JobCmd),
+    /// Resume a paused job.
+    Resume(control::JobCmd),
+    /// Render one frame of a job again.
+    Requeue(control::RequeueCmd),
+    /// Drain a worker: it finishes its tiles and takes no new ones (an admin).
+    Drain(control::WorkerCmd),
+    /// End a worker's drain.
+    Undrain(control::WorkerCmd),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -43,5 +60,12 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Submit(c) => submit::run(c),
         Command::Status(c) => status::run(c),
         Command::BenchFarm(c) => crate::bench::farm::run(c),
+        Command::Certs(c) => certs::run(c),
+        Command::Token(c) => token::run(c),
+        Command::Pause(c) => control::job(c, "pause"),
+        Command::Resume(c) => control::job(c, "resume"),
+        Command::Requeue(c) => control::requeue(c),
+        Command::Drain(c) => control::worker(c, "drain"),
+        Command::Undrain(c) => control::worker(c, "undrain"),
     }
 }

@@ -16,6 +16,10 @@ use axum::response::{IntoResponse, Response};
 pub enum RequestError {
     #[error("no job {0:?}")]
     JobNotFound(String),
+    #[error("no API token named {0:?}")]
+    TokenNotFound(String),
+    #[error("{0}")]
+    WorkerNotFound(String),
     #[error("no such route")]
     NoSuchRoute,
     #[error("no dashboard file {0:?} (there are app.js and style.css)")]
@@ -32,6 +36,12 @@ pub enum RequestError {
     TooLarge(String),
     #[error("{0}")]
     Unauthorized(&'static str),
+    /// A known caller whose role or ownership does not allow the request.
+    #[error("{0}")]
+    Forbidden(String),
+    /// The request contradicts the farm's state (a token name taken, the last admin token).
+    #[error("{0}")]
+    Conflict(String),
     #[error("{0}")]
     Timeout(String),
     #[error("{0}")]
@@ -66,13 +76,15 @@ impl RequestError {
     fn status_and_code(&self) -> (StatusCode, &'static str) {
         use RequestError::*;
         match self {
-            JobNotFound(_) | FrameNotFound { .. } | NoSuchRoute | NoDashboardFile(_) => (StatusCode::NOT_FOUND, "not_found"),
+            JobNotFound(_) | TokenNotFound(_) | WorkerNotFound(_) | FrameNotFound { .. } | NoSuchRoute | NoDashboardFile(_) => (StatusCode::NOT_FOUND, "not_found"),
             MethodNotAllowed(_) => (StatusCode::METHOD_NOT_ALLOWED, "method_not_allowed"),
             BadRequest(_) => (StatusCode::BAD_REQUEST, "bad_request"),
             InvalidSettings(_) => (StatusCode::UNPROCESSABLE_ENTITY, "invalid_settings"),
             InvalidScene(_) => (StatusCode::UNPROCESSABLE_ENTITY, "invalid_scene"),
             TooLarge(_) => (StatusCode::PAYLOAD_TOO_LARGE, "too_large"),
             Unauthorized(_) => (StatusCode::UNAUTHORIZED, "unauthorized"),
+            Forbidden(_) => (StatusCode::FORBIDDEN, "forbidden"),
+            Conflict(_) => (StatusCode::CONFLICT, "conflict"),
             Timeout(_) => (StatusCode::REQUEST_TIMEOUT, "timeout"),
             UriTooLong(_) => (StatusCode::URI_TOO_LONG, "uri_too_long"),
             HeadersTooLarge(_) => (StatusCode::REQUEST_HEADER_FIELDS_TOO_LARGE, "headers_too_large"),
@@ -160,11 +172,12 @@ impl IntoResponse for ApiError {
         let mut resp = (self.status, Json(body)).into_response();
         // These answer before the request body was read; the server then drops the
         // connection, so tell the client not to reuse it for its next request.
-        // Likewise after a head refused as too large, a body cut for stalling, or an upload
-        // refused for its client's rate.
+        // Likewise after a head refused as too large, a body cut for stalling, an upload
+        // refused for its client's rate, or a call refused by role or ownership.
         if matches!(
             self.status,
             StatusCode::UNAUTHORIZED
+                | StatusCode::FORBIDDEN
                 | StatusCode::PAYLOAD_TOO_LARGE
                 | StatusCode::BAD_REQUEST
                 | StatusCode::REQUEST_TIMEOUT
@@ -210,6 +223,8 @@ mod tests {
             (RequestError::InvalidScene("s".into()), 422, "invalid_scene"),
             (RequestError::TooLarge("t".into()), 413, "too_large"),
             (RequestError::Unauthorized("u"), 401, "unauthorized"),
+            (RequestError::Forbidden("f".into()), 403, "forbidden"),
+            (RequestError::Conflict("c".into()), 409, "conflict"),
             (RequestError::Timeout("t".into()), 408, "timeout"),
             (RequestError::UriTooLong("u".into()), 414, "uri_too_long"),
             (RequestError::HeadersTooLarge("h".into()), 431, "headers_too_large"),

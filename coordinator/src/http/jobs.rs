@@ -151,11 +151,16 @@ fn name_the_field(v: &Value, e: serde_json::Error) -> String {
         (status = 201, description = "Accepted and queued: the job's status.", body = JobStatus),
         (status = 400, description = "Malformed multipart body, unknown part, or no scene.", body = ErrorBody),
         (status = 401, description = "The farm has a token and the request lacks it or has a wrong one.", body = ErrorBody),
+        (status = 403, description = "A viewer token: submitting needs a submitter or admin token.", body = ErrorBody),
         (status = 413, description = "The upload exceeds --max-upload-mb.", body = ErrorBody),
         (status = 422, description = "Bad settings (unknown field, out of range, over a limit) or a scene that does not load.", body = ErrorBody),
         (status = 507, description = "The data dir is full: the job could not be stored.", body = ErrorBody),
     ))]
-async fn submit(State(farm): State<Arc<Farm>>, form: Result<Multipart, MultipartRejection>) -> ApiResult<(StatusCode, Json<JobStatus>)> {
+async fn submit(
+    State(farm): State<Arc<Farm>>,
+    caller: Option<axum::Extension<crate::access::Caller>>,
+    form: Result<Multipart, MultipartRejection>,
+) -> ApiResult<(StatusCode, Json<JobStatus>)> {
     let limit = farm.limits.max_upload_bytes;
     // The scene streams to a temporary file while it is hashed (http/upload.rs).
     let upload = crate::http::upload::read_form(form?, &farm.store.upload_dir(), limit).await?;
@@ -212,8 +217,10 @@ async fn submit(State(farm): State<Arc<Farm>>, form: Result<Multipart, Multipart
         .map_err(|_| RequestError::Internal("scene store panicked".into()))?
         .map_err(|e| RequestError::storage("cannot store the scene", &e))?;
 
+    // The job belongs to the token that submitted it (http/policy.rs gives the caller).
+    let owner = caller.and_then(|c| c.0.name);
     let id = farm
-        .create_job(NewJob {
+        .create_owned_job(NewJob {
             scene_hash: hash,
             triangles: scene.triangle_count as u64,
             warnings: scene.warnings.clone(),
@@ -223,7 +230,7 @@ async fn submit(State(farm): State<Arc<Farm>>, form: Result<Multipart, Multipart
             width,
             height,
             frames: frames.map(|f| f.frames().to_vec()),
-        })
+        }, owner)
         .await
         .map_err(|e| match e {
             crate::farm::FarmError::Store(e) => RequestError::storage("cannot store the job", &e),
@@ -413,6 +420,7 @@ pub(crate) fn file_chunks(file: tokio::fs::File) -> impl futures::Stream<Item = 
     responses(
         (status = 200, description = "Canceled: the job's status.", body = JobStatus),
         (status = 401, description = "Missing or wrong token.", body = ErrorBody),
+        (status = 403, description = "Not the job's owner (a submitter token) nor an admin.", body = ErrorBody),
         (status = 404, description = "No such job.", body = ErrorBody),
         (status = 409, description = "Already finished.", body = ErrorBody),
     ))]
@@ -426,6 +434,7 @@ async fn cancel(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Js
     responses(
         (status = 204, description = "Deleted."),
         (status = 401, description = "Missing or wrong token.", body = ErrorBody),
+        (status = 403, description = "Not the job's owner (a submitter token) nor an admin.", body = ErrorBody),
         (status = 404, description = "No such job.", body = ErrorBody),
         (status = 500, description = "The deletion could not be committed; the job is still there.", body = ErrorBody),
         (status = 507, description = "The data dir is full: the deletion could not be committed; the job is still there.", body = ErrorBody),

@@ -3,6 +3,10 @@
 //! - [`error`]: the one [`error::ApiError`] every handler fails with.
 //! - [`types`]: the request and response bodies, from which the OpenAPI schemas are derived.
 //! - [`auth`]: the farm token check (also used by the gRPC endpoint).
+//! - [`policy`]: who may call which route (roles, job owners), the middleware that says so.
+//! - [`tokens`]: the API's users, `/v1/tokens`; [`audit`]: `GET /v1/audit` and its writer
+//!   (which `policy` calls after every mutating call).
+//! - [`control`]: pause, resume, requeue a frame, drain and undrain a worker.
 //! - [`jobs`]: submit, watch, fetch and manage jobs (and their frames); list workers.
 //! - [`ops`]: `/metrics`, farm-wide events, re-prioritising.
 //! - [`preview`]: a job's preview PNG, beauty (denoised when the job is) or raw.
@@ -15,19 +19,23 @@
 //! Each hands its routes over as a `utoipa_axum` router, so a route and its documentation are
 //! registered by the same call and [`document`] lists exactly what [`router`] serves.
 
+pub mod audit;
 pub mod auth;
+pub mod control;
 pub mod dashboard;
 pub mod error;
 pub mod jobs;
 pub mod limits;
 pub mod openapi;
 pub mod ops;
+pub mod policy;
 pub mod preview;
 pub mod server;
 #[cfg(test)]
 mod tests;
 #[cfg(test)]
 mod tests_limits;
+pub mod tokens;
 pub mod types;
 pub mod upload;
 
@@ -35,10 +43,8 @@ use crate::farm::Farm;
 use crate::http::error::{ApiError, RequestError};
 use axum::Router;
 use axum::extract::FromRequestParts;
-use axum::extract::{DefaultBodyLimit, Request, State};
-use axum::http::header;
-use axum::middleware::{self, Next};
-use axum::response::{IntoResponse, Response};
+use axum::extract::{DefaultBodyLimit, Request};
+use axum::middleware;
 use std::sync::{Arc, OnceLock};
 use utoipa_axum::router::OpenApiRouter;
 
@@ -50,7 +56,13 @@ fn public_routes() -> OpenApiRouter<Arc<Farm>> {
 
 /// Routes behind the token check when the farm has a token.
 fn api_routes() -> OpenApiRouter<Arc<Farm>> {
-    OpenApiRouter::new().merge(jobs::routes()).merge(preview::routes()).merge(ops::routes())
+    OpenApiRouter::new()
+        .merge(jobs::routes())
+        .merge(preview::routes())
+        .merge(ops::routes())
+        .merge(tokens::routes())
+        .merge(audit::routes())
+        .merge(control::routes())
 }
 
 /// The OpenAPI document of every route [`router`] serves.
@@ -92,7 +104,7 @@ pub fn router_with(farm: Arc<Farm>, http_limits: limits::HttpLimits) -> Router {
     // uploads with a wrong token count against their client's limits too.
     let api = api
         .layer(DefaultBodyLimit::max(body_limit))
-        .route_layer(middleware::from_fn_with_state(farm.clone(), require_token))
+        .route_layer(middleware::from_fn_with_state(farm.clone(), policy::authorize))
         .route_layer(middleware::from_fn_with_state(uploads, limits::upload_limits));
     Router::new()
         .merge(public)
@@ -117,16 +129,4 @@ impl<S: Send + Sync> FromRequestParts<S> for JobId {
         let axum::extract::Path(id) = axum::extract::Path::<String>::from_request_parts(parts, state).await?;
         Ok(JobId(id))
     }
-}
-
-/// With a farm token, every API route needs `Authorization: Bearer <token>`.
-async fn require_token(State(farm): State<Arc<Farm>>, req: Request, next: Next) -> Response {
-    if let Some(t) = &farm.token {
-        match auth::bearer(req.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok())) {
-            Some(g) if auth::token_matches(t, g) => {}
-            Some(_) => return RequestError::Unauthorized("wrong token").into_response(),
-            None => return RequestError::Unauthorized("this farm needs 'Authorization: Bearer <token>'").into_response(),
-        }
-    }
-    next.run(req).await
 }

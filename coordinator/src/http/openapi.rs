@@ -20,7 +20,7 @@ pub const BEARER: &str = "bearer";
 #[openapi(
     info(
         title = "hemifarm",
-        description = "A distributed render farm for the hemisphere-cache renderer. Errors are {\"error\": {\"code\", \"message\"}} with a 4xx/5xx status. With a farm token, every route but /healthz, /openapi.json and the dashboard's files needs Authorization: Bearer <token>.",
+        description = "A distributed render farm for the hemisphere-cache renderer. Errors are {\"error\": {\"code\", \"message\"}} with a 4xx/5xx status. With a farm token (serve --token, an admin) or API tokens (POST /v1/tokens; roles viewer, submitter, admin), every route but /healthz, /openapi.json and the dashboard's files needs Authorization: Bearer <token>; a job is changed only by its owner (the token that submitted it) or an admin, and a refusal by role or ownership is a 403 with code forbidden.",
     ),
     servers((url = "/")),
     security(("bearer" = [])),

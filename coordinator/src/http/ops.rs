@@ -53,6 +53,7 @@ pub fn parse_priority(body: &[u8]) -> Result<i64, RequestError> {
     responses(
         (status = 200, description = "The job's status with its new priority.", body = JobStatus),
         (status = 401, description = "Missing or wrong token.", body = ErrorBody),
+        (status = 403, description = "Not the job's owner (a submitter token) nor an admin.", body = ErrorBody),
         (status = 404, description = "No such job.", body = ErrorBody),
         (status = 409, description = "Already finished.", body = ErrorBody),
         (status = 413, description = "The body exceeds the farm's body limit.", body = ErrorBody),

@@ -34,7 +34,7 @@ pub struct ErrorBody {
 #[serde(deny_unknown_fields)]
 pub struct ErrorDetail {
     /// Machine-readable: bad_request, invalid_settings, invalid_scene, too_large,
-    /// unauthorized, not_found, method_not_allowed, not_done, already_finished, storage,
+    /// unauthorized, forbidden, conflict, not_found, method_not_allowed, not_done, already_finished, storage,
     /// internal, preview, timeout, uri_too_long, headers_too_large, too_many_requests,
     /// tls_required.
     pub code: String,

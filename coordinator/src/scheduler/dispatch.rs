@@ -1,5 +1,6 @@
 //! Dispatch: handing queued tiles to sessions with free slots, highest priority first and FIFO
-//! within a priority, skipping jobs the worker is barred from. Every operation that frees a slot
+//! within a priority, skipping jobs the worker is barred from, paused jobs and draining workers
+//! (`scheduler/control.rs`). Every operation that frees a slot
 //! or queues a tile ends by calling [`Scheduler::dispatch`]; it is the one place a lease (and
 //! its attempt id, the fencing token) is created, so the lease invariants live in one function.
 
@@ -26,16 +27,28 @@ impl Scheduler {
                 continue;
             }
             let worker_id = w.info.worker_id.clone();
-            // The first job in service order this worker is not barred from.
+            if st.drained.contains(&worker_id) {
+                // Draining: it finishes its leases, takes no new ones (undrain frees it again).
+                continue;
+            }
+            // The first job in service order this worker is not barred from; a paused job
+            // leaves service order until it is resumed.
             let mut chosen = None;
             let mut exhausted = Vec::new();
             for key in st.ready.iter() {
                 let job = &st.jobs[&key.2];
+                if job.state == JobState::Paused {
+                    exhausted.push(key.clone());
+                    continue;
+                }
                 if job.barred.get(&worker_id).is_some_and(|&t| now < t) {
                     continue;
                 }
                 chosen = Some(key.clone());
                 break;
+            }
+            for k in exhausted.drain(..) {
+                st.ready.remove(&k);
             }
             let Some(key) = chosen else {
                 stuck.push(session);

@@ -9,13 +9,14 @@ impl Scheduler {
     pub fn gauges(&self) -> Gauges {
         let st = self.lock();
         let states = JobState::ALL;
-        let mut by_state = [0u64; 5];
+        let mut by_state = [0u64; JobState::ALL.len()];
         let mut g = Gauges::default();
         for j in st.jobs.values() {
             if let Some(i) = states.iter().position(|&s| s == j.state) {
                 by_state[i] += 1;
             }
-            if !j.state.is_terminal() {
+            // A paused job's tiles wait for its owner, not for a worker.
+            if !j.state.is_terminal() && j.state != JobState::Paused {
                 g.queued_tiles += j.total().saturating_sub(j.done + j.running) as u64;
                 g.running_tiles += j.running as u64;
             }

@@ -12,7 +12,8 @@
 //!
 //! One file per concern: [`session`] (streams opening and breaking), [`dispatch`] (tiles to
 //! free slots), [`locality`] (which of a job's items a worker gets), [`results`] (fencing, durable-before-acked), [`failure`] (retries and bars),
-//! [`expiry`] (stalled leases), [`lifecycle`] (cancel, delete), [`stitching`], [`waves`] (an open
+//! [`expiry`] (stalled leases), [`lifecycle`] (cancel, delete), [`control`] (pause, resume,
+//! requeue a frame, drain a worker), [`stitching`], [`waves`] (an open
 //! plan's next passes), [`priority`],
 //! [`views`] (the API's typed statuses) and [`gauges`] (the `/metrics` snapshot). This file
 //! holds the shared state and the constructor.
@@ -32,6 +33,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 use tokio::sync::mpsc::UnboundedSender;
 
+mod control;
 mod dispatch;
 mod expiry;
 mod failure;
@@ -49,6 +51,7 @@ mod testkit;
 mod views;
 mod waves;
 
+pub use control::ControlError;
 pub use failure::{BAR_AFTER, BAR_DURATION, MAX_DISTINCT_FAILURES, MAX_TILE_FAILURES};
 pub use gauges::Gauges;
 pub use locality::{DEFAULT_FRAME_CHUNK, MAX_FRAME_CHUNK};
@@ -104,6 +107,8 @@ struct State {
     free: VecDeque<u64>,
     leases: HashMap<u64, Lease>,
     next_job_seq: i64,
+    /// Worker ids being drained: they finish their leases and get no new ones (see [`control`]).
+    drained: HashSet<String>,
 }
 
 pub struct Scheduler {

@@ -181,10 +181,16 @@ impl Scheduler {
     /// Stored tiles of job `id` failed verification while stitching: they are queued to be
     /// rendered again (a finished job runs again until they are), never stitched.
     pub(super) fn requeue_damaged(&self, st: &mut State, id: &str, tiles: &[u32], why: &str) {
+        tracing::warn!(job = %id, tiles = tiles.len(), "rendering damaged tiles again: {why}");
+        self.requeue_done(st, id, tiles);
+    }
+
+    /// Durable `tiles` of job `id` are queued to be rendered again, their frames no longer
+    /// complete nor written (a finished job runs again until they are).
+    pub(super) fn requeue_done(&self, st: &mut State, id: &str, tiles: &[u32]) {
         let Some(job) = st.jobs.get_mut(id) else {
             return;
         };
-        tracing::warn!(job = %id, tiles = tiles.len(), "rendering damaged tiles again: {why}");
         for &idx in tiles {
             let Some(t) = job.tiles.get_mut(idx as usize) else {
                 continue;

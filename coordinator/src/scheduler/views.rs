@@ -30,6 +30,9 @@ pub struct WorkerStatus {
     pub tiles_failed: u64,
     pub results_fenced: u64,
     pub leases_expired: u64,
+    /// Being drained (`POST /v1/workers/{id}/drain`): it finishes its leases and gets no new
+    /// ones; once `busy` is 0 it may be stopped.
+    pub draining: bool,
 }
 
 impl Scheduler {
@@ -67,6 +70,7 @@ impl Scheduler {
                 tiles_failed: w.tiles_failed,
                 results_fenced: w.results_fenced,
                 leases_expired: w.leases_expired,
+                draining: st.drained.contains(&w.info.worker_id),
             })
             .collect()
     }
@@ -103,6 +107,7 @@ mod tests {
             "height",
             "id",
             "method",
+            "owner",
             "passes_done",
             "priority",
             "progress",
@@ -128,6 +133,7 @@ mod tests {
         let want = [
             "busy",
             "connected_at",
+            "draining",
             "hostname",
             "id",
             "leases_expired",

@@ -36,6 +36,16 @@ const STEPS: &[&str] = &[
     "CREATE TABLE waves (
          job_id TEXT NOT NULL, start INTEGER NOT NULL, slot INTEGER NOT NULL, pass INTEGER NOT NULL,
          tiles TEXT, PRIMARY KEY (job_id, start)) WITHOUT ROWID;",
+    // 4: API users (`crate::access`): named tokens, stored as their SHA-256 with a role; the
+    //    audit log of mutating calls; and each job's owner (the token name that submitted it;
+    //    NULL for jobs from before, or from an open farm: only an admin manages those).
+    "CREATE TABLE api_tokens (
+         name TEXT PRIMARY KEY, role TEXT NOT NULL, hash TEXT NOT NULL UNIQUE,
+         created_at REAL NOT NULL, created_by TEXT);
+     CREATE TABLE audit (
+         id INTEGER PRIMARY KEY AUTOINCREMENT, at REAL NOT NULL, actor TEXT NOT NULL, role TEXT NOT NULL,
+         method TEXT NOT NULL, path TEXT NOT NULL, status INTEGER NOT NULL);
+     ALTER TABLE jobs ADD COLUMN owner TEXT;",
 ];
 
 /// The schema version this build writes.

@@ -29,14 +29,18 @@ use std::io::{Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, mpsc};
 
+mod audit;
 pub mod crash;
 mod migrations;
 mod priority;
 mod tiles;
+mod tokens;
 pub mod verify;
 mod waves;
 use tiles::write_all_vectored;
 pub use tiles::{read_tile, sync_dir};
+pub use audit::AuditRecord;
+pub use tokens::TokenRecord;
 pub use verify::{check_tile, verify_result, write_result_sum};
 
 pub use crate::job::{JobRecord, TileRecord, WaveRecord};
@@ -158,6 +162,7 @@ pub const FRAME_FILE_PATTERN: &str = "frame_####.exr";
 pub struct Store {
     dir: PathBuf,
     tx: mpsc::Sender<Cmd>,
+    audit: audit::AuditLog,
 }
 
 impl Store {
@@ -206,7 +211,7 @@ impl Store {
         let (durable_tx, durable_rx) = mpsc::channel();
         let writer = Writer { dir: dir.to_path_buf(), conn, files: HashMap::new(), durable: durable_tx };
         std::thread::Builder::new().name("store-writer".into()).spawn(move || writer.run(rx)).map_err(io_err(dir))?;
-        Ok((Store { dir: dir.to_path_buf(), tx }, Loaded { jobs, epoch }, durable_rx))
+        Ok((Store { dir: dir.to_path_buf(), tx, audit: Default::default() }, Loaded { jobs, epoch }, durable_rx))
     }
 
     pub fn dir(&self) -> &Path {
@@ -326,7 +331,7 @@ impl Store {
 fn load_jobs(conn: &mut Connection) -> Result<Vec<(JobRecord, Vec<WaveRecord>, Vec<TileRecord>)>, StoreError> {
     let mut stmt = conn.prepare(
         "SELECT id, seq, state, priority, scene_hash, settings, tile_size, width, height,
-                created_at, started_at, finished_at, error, triangles, warnings
+                created_at, started_at, finished_at, error, triangles, warnings, owner
          FROM jobs ORDER BY seq",
     )?;
     let jobs: Vec<JobRecord> = stmt
@@ -350,6 +355,7 @@ fn load_jobs(conn: &mut Connection) -> Result<Vec<(JobRecord, Vec<WaveRecord>, V
                 error: r.get(12)?,
                 triangles: r.get::<_, i64>(13)? as u64,
                 warnings_json: r.get(14)?,
+                owner: r.get(15)?,
             })
         })?
         .collect::<Result<_, _>>()?;
@@ -540,8 +546,8 @@ impl Writer {
                             tx.execute(
                                 "INSERT INTO jobs (id, seq, state, priority, scene_hash, settings,
                                    tile_size, width, height, created_at, started_at, finished_at,
-                                   error, triangles, warnings)
-                                 VALUES (?1,?2,?3,?4,?5,?6,?7,?8,?9,?10,?11,?12,?13,?14,?15)",
+                                   error, triangles, warnings, owner)
+                                 VALUES (?1,?2,?3,?4,?5,?6,?7,?8,?9,?10,?11,?12,?13,?14,?15,?16)",
                                 params![
                                     j.id,
                                     j.seq,
@@ -558,6 +564,7 @@ impl Writer {
                                     j.error,
                                     j.triangles as i64,
                                     j.warnings_json,
+                                    j.owner,
                                 ],
                             )?;
                         }
