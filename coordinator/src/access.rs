@@ -78,8 +78,7 @@ pub enum Unidentified {
     Wrong,
 }
 
-/// The farm token and the live API tokens, by hash.
-#[derive(Debug)]
+/// The farm token and the live API tokens, by hash (no `Debug`: it holds the farm token).
 pub struct Access {
     farm_token: Option<String>,
     tokens: RwLock<HashMap<[u8; 32], (String, Role)>>,

@@ -122,7 +122,12 @@ fn roles_and_owners_decide_who_changes_what_and_the_audit_log_says_who_did() {
         .unwrap()
         .iter()
         .map(|e| {
-            (e["actor"].as_str().unwrap().into(), e["method"].as_str().unwrap().into(), e["path"].as_str().unwrap().into(), e["status"].as_u64().unwrap())
+            (
+                e["actor"].as_str().unwrap().into(),
+                e["method"].as_str().unwrap().into(),
+                e["path"].as_str().unwrap().into(),
+                e["status"].as_u64().unwrap(),
+            )
         })
         .collect();
     let has = |actor: &str, method: &str, path: &str, status: u64| {

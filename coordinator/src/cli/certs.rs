@@ -81,7 +81,8 @@ fn sans(names: &[String]) -> Result<Vec<SanType>> {
                 if !ok {
                     bail!("--host {n:?} is neither an IP address nor a DNS name (letters, digits, '-', '.')");
                 }
-                Ok(SanType::DnsName(n.as_str().try_into().with_context(|| format!("--host {n:?} is not a DNS name"))?))
+                let name = n.clone().try_into().map_err(|e| anyhow::anyhow!("--host {n:?} is not a DNS name: {e:?}"))?;
+                Ok(SanType::DnsName(name))
             }
         })
         .collect()
@@ -95,7 +96,13 @@ fn validity(p: &mut CertificateParams, days: i64) {
 }
 
 /// An end-entity certificate for `names`, signed by `ca`, with extended key usage `eku`.
-fn leaf(ca: &CertifiedIssuer<'_, KeyPair>, cn: &str, names: &[String], eku: ExtendedKeyUsagePurpose, days: u32) -> Result<(String, String)> {
+fn leaf(
+    ca: &CertifiedIssuer<'_, KeyPair>,
+    cn: &str,
+    names: &[String],
+    eku: ExtendedKeyUsagePurpose,
+    days: u32,
+) -> Result<(String, String)> {
     let mut p = CertificateParams::default();
     p.distinguished_name = rcgen::DistinguishedName::new();
     p.distinguished_name.push(DnType::CommonName, cn);
@@ -106,7 +113,7 @@ fn leaf(ca: &CertifiedIssuer<'_, KeyPair>, cn: &str, names: &[String], eku: Exte
     p.use_authority_key_identifier_extension = true;
     validity(&mut p, days as i64);
     let key = KeyPair::generate()?;
-    let cert = p.signed_by(&key, ca).with_context(|| format!("cannot sign the certificate of {cn}"))?;
+    let cert = p.signed_by(&key, &**ca).with_context(|| format!("cannot sign the certificate of {cn}"))?;
     Ok((cert.pem(), key.serialize_pem()))
 }
 
@@ -168,8 +175,19 @@ pub fn run(cmd: CertsCmd) -> Result<()> {
     }
     let d = |f: &str| cmd.out.join(f).display().to_string();
     eprintln!("wrote {} into {}", FILES.join(", "), cmd.out.display());
-    eprintln!("  hemifarm serve --tls-cert {} --tls-key {} [--tls-client-ca {}] …", d("coordinator.pem"), d("coordinator.key"), d("ca.pem"));
-    eprintln!("  hemifarm-worker --coordinator https://{}:50051 --tls-ca {} [--tls-cert {} --tls-key {}] …", cmd.hosts[0], d("ca.pem"), d("worker.pem"), d("worker.key"));
+    eprintln!(
+        "  hemifarm serve --tls-cert {} --tls-key {} [--tls-client-ca {}] …",
+        d("coordinator.pem"),
+        d("coordinator.key"),
+        d("ca.pem")
+    );
+    eprintln!(
+        "  hemifarm-worker --coordinator https://{}:50051 --tls-ca {} [--tls-cert {} --tls-key {}] …",
+        cmd.hosts[0],
+        d("ca.pem"),
+        d("worker.pem"),
+        d("worker.key")
+    );
     eprintln!("  hemifarm submit|status --server https://{}:8080 --tls-ca {} …", cmd.hosts[0], d("ca.pem"));
     Ok(())
 }

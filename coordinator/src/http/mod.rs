@@ -34,6 +34,8 @@ pub mod server;
 #[cfg(test)]
 mod tests;
 #[cfg(test)]
+mod tests_access;
+#[cfg(test)]
 mod tests_limits;
 pub mod tokens;
 pub mod types;

@@ -14,7 +14,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// The routes the API had before the document was generated (method, path); none may go.
-const ROUTES: [(&str, &str); 18] = [
+const ROUTES: [(&str, &str); 27] = [
     ("get", "/healthz"),
     ("post", "/v1/jobs"),
     ("get", "/v1/jobs"),
@@ -27,7 +27,16 @@ const ROUTES: [(&str, &str); 18] = [
     ("get", "/v1/jobs/{id}/frames/{n}/preview.png"),
     ("post", "/v1/jobs/{id}/cancel"),
     ("post", "/v1/jobs/{id}/priority"),
+    ("post", "/v1/jobs/{id}/pause"),
+    ("post", "/v1/jobs/{id}/resume"),
+    ("post", "/v1/jobs/{id}/frames/{n}/requeue"),
     ("get", "/v1/workers"),
+    ("post", "/v1/workers/{id}/drain"),
+    ("post", "/v1/workers/{id}/undrain"),
+    ("post", "/v1/tokens"),
+    ("get", "/v1/tokens"),
+    ("delete", "/v1/tokens/{name}"),
+    ("get", "/v1/audit"),
     ("get", "/v1/events"),
     ("get", "/metrics"),
     ("get", "/openapi.json"),
@@ -35,7 +44,7 @@ const ROUTES: [(&str, &str); 18] = [
     ("get", "/dashboard/{file}"),
 ];
 
-fn doc() -> Value {
+pub(super) fn doc() -> Value {
     serde_json::to_value(crate::http::document()).unwrap()
 }
 
@@ -68,7 +77,7 @@ fn named(name: &str) -> Value {
 }
 
 /// `value` validates against the schema the operation documents for this status.
-fn check(doc: &Value, method: &str, path: &str, status: u16, value: &Value) {
+pub(super) fn check(doc: &Value, method: &str, path: &str, status: u16, value: &Value) {
     let op = &doc["paths"][path][method];
     assert!(op.is_object(), "{method} {path} is not documented");
     let resp = &op["responses"][status.to_string()];
@@ -79,19 +88,19 @@ fn check(doc: &Value, method: &str, path: &str, status: u16, value: &Value) {
     assert!(errs.is_empty(), "{method} {path} ({status}) does not match its schema: {errs:#?}\n{value:#}");
 }
 
-fn scene(name: &str) -> Vec<u8> {
+pub(super) fn scene(name: &str) -> Vec<u8> {
     let p = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/scenes").join(name);
     std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
-struct Running {
-    http: String,
-    grpc: String,
-    farm: Arc<Farm>,
-    dir: tempfile::TempDir,
+pub(super) struct Running {
+    pub(super) http: String,
+    pub(super) grpc: String,
+    pub(super) farm: Arc<Farm>,
+    pub(super) dir: tempfile::TempDir,
 }
 
-async fn start(limits: Limits, token: Option<&str>) -> Running {
+pub(super) async fn start(limits: Limits, token: Option<&str>) -> Running {
     let dir = tempfile::tempdir().unwrap();
     let farm = Farm::open(dir.path(), Duration::from_secs(30), limits, token.map(String::from)).unwrap();
     let grpc = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
@@ -107,14 +116,14 @@ async fn start(limits: Limits, token: Option<&str>) -> Running {
     Running { http: format!("http://{http_addr}"), grpc: format!("http://{grpc_addr}"), farm, dir }
 }
 
-async fn submit(c: &reqwest::Client, base: &str, scene_name: &str, settings: Value) -> reqwest::Response {
+pub(super) async fn submit(c: &reqwest::Client, base: &str, scene_name: &str, settings: Value) -> reqwest::Response {
     let form = reqwest::multipart::Form::new()
         .part("scene", reqwest::multipart::Part::bytes(scene(scene_name)).file_name(scene_name.to_string()))
         .text("settings", settings.to_string());
     c.post(format!("{base}/v1/jobs")).multipart(form).send().await.unwrap()
 }
 
-async fn json_of(r: reqwest::Response) -> (u16, Value) {
+pub(super) async fn json_of(r: reqwest::Response) -> (u16, Value) {
     let status = r.status().as_u16();
     let text = r.text().await.unwrap();
     (status, serde_json::from_str(&text).unwrap_or_else(|e| panic!("not JSON ({e}): {text:?}")))
@@ -276,7 +285,7 @@ fn the_schemas_refuse_what_the_api_never_sends() {
     let doc = doc();
     let s = named("JobStatus");
     let good = json!({
-        "id": "3f9c2a7d11b04e58", "state": "running", "priority": 0, "progress": 0.25,
+        "id": "3f9c2a7d11b04e58", "state": "running", "owner": "ann", "priority": 0, "progress": 0.25,
         "tiles": {"total": 64, "done": 16, "running": 4, "queued": 44, "failed": 0, "resumed": 0},
         "rays": 1_843_200, "cache_hit_ratio": 0.0, "elapsed": 2.5, "eta": null, "error": null,
         "created_at": 1_765_530_000.0, "started_at": 1_765_530_000.5, "finished_at": null,
@@ -295,7 +304,7 @@ fn the_schemas_refuse_what_the_api_never_sends() {
     let mut extra = good.clone();
     extra["surprise"] = json!(1);
     let mut state = good.clone();
-    state["state"] = json!("paused");
+    state["state"] = json!("sleeping");
     let mut negative = good.clone();
     negative["tiles"]["done"] = json!(-1);
     let mut settings = good.clone();

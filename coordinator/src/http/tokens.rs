@@ -34,9 +34,9 @@ pub struct CreateToken {
     pub role: Role,
 }
 
-/// A token as listed (never the token itself).
+/// A token as listed (never the token itself). Open to more fields: [`CreatedToken`] adds
+/// the token to it.
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
-#[serde(deny_unknown_fields)]
 pub struct TokenInfo {
     pub name: String,
     pub role: Role,

@@ -64,9 +64,8 @@ impl Store {
     pub fn audit_page(&self, limit: usize, offset: usize) -> Result<(Vec<AuditRecord>, u64), StoreError> {
         self.with_audit(|c| {
             let total: i64 = c.query_row("SELECT COUNT(*) FROM audit", [], |r| r.get(0))?;
-            let mut stmt = c.prepare_cached(
-                "SELECT id, at, actor, role, method, path, status FROM audit ORDER BY id DESC LIMIT ?1 OFFSET ?2",
-            )?;
+            let mut stmt =
+                c.prepare_cached("SELECT id, at, actor, role, method, path, status FROM audit ORDER BY id DESC LIMIT ?1 OFFSET ?2")?;
             let rows = stmt.query_map(params![limit as i64, offset as i64], |r| {
                 Ok(AuditRecord {
                     id: r.get(0)?,

@@ -21,7 +21,7 @@ pub struct TokenRecord {
 }
 
 impl Store {
-    fn connection(&self) -> Result<Connection, StoreError> {
+    fn tokens_connection(&self) -> Result<Connection, StoreError> {
         let conn = Connection::open(self.dir().join("hemifarm.sqlite"))?;
         conn.pragma_update(None, "busy_timeout", 5000)?;
         conn.pragma_update(None, "synchronous", "FULL")?;
@@ -30,7 +30,7 @@ impl Store {
 
     /// Every live token, oldest first (blocking).
     pub fn load_tokens(&self) -> Result<Vec<TokenRecord>, StoreError> {
-        let conn = self.connection()?;
+        let conn = self.tokens_connection()?;
         let mut stmt = conn.prepare("SELECT name, role, hash, created_at, created_by FROM api_tokens ORDER BY created_at, name")?;
         let rows = stmt.query_map([], |r| {
             Ok(TokenRecord { name: r.get(0)?, role: r.get(1)?, hash: r.get(2)?, created_at: r.get(3)?, created_by: r.get(4)? })
@@ -40,7 +40,7 @@ impl Store {
 
     /// Stores a new token (blocking); false if a token of that name exists.
     pub fn insert_token_now(&self, t: &TokenRecord) -> Result<bool, StoreError> {
-        let conn = self.connection()?;
+        let conn = self.tokens_connection()?;
         let n = conn.execute(
             "INSERT INTO api_tokens (name, role, hash, created_at, created_by) VALUES (?1, ?2, ?3, ?4, ?5)
              ON CONFLICT(name) DO NOTHING",
@@ -51,7 +51,7 @@ impl Store {
 
     /// Deletes the token named `name` (blocking); false if there was none.
     pub fn delete_token_now(&self, name: &str) -> Result<bool, StoreError> {
-        let conn = self.connection()?;
+        let conn = self.tokens_connection()?;
         Ok(conn.execute("DELETE FROM api_tokens WHERE name = ?1", params![name])? > 0)
     }
 }
@@ -64,7 +64,13 @@ mod tests {
     fn tokens_survive_a_reopen_names_are_unique_and_revoked_ones_are_gone() {
         let dir = tempfile::tempdir().unwrap();
         let (store, _, _) = Store::open(dir.path()).unwrap();
-        let t = |name: &str, at: f64| TokenRecord { name: name.into(), role: "viewer".into(), hash: format!("{name}-hash"), created_at: at, created_by: Some("admin".into()) };
+        let t = |name: &str, at: f64| TokenRecord {
+            name: name.into(),
+            role: "viewer".into(),
+            hash: format!("{name}-hash"),
+            created_at: at,
+            created_by: Some("admin".into()),
+        };
         assert!(store.insert_token_now(&t("b", 2.0)).unwrap());
         assert!(store.insert_token_now(&t("a", 1.0)).unwrap());
         assert!(!store.insert_token_now(&t("a", 3.0)).unwrap(), "a second token named a");

@@ -198,7 +198,7 @@ function renderSummary() {
     .reduce((a, j) => a + j.tiles.queued, 0);
   $("farm-summary").textContent =
     `${state.workers.length} worker(s), ${busy}/${slots} slots busy · ${queued} tiles waiting · ` +
-    ["running", "queued", "done", "failed", "canceled"].filter((s) => by[s]).map((s) => `${by[s]} ${s}`).join(", ");
+    ["running", "queued", "paused", "done", "failed", "canceled"].filter((s) => by[s]).map((s) => `${by[s]} ${s}`).join(", ");
 }
 
 function renderJobs() {
