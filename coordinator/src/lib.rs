@@ -2,8 +2,9 @@
 //!
 //! # Layout
 //! - [`access`]: who may use the API: named tokens with roles (stored hashed), the farm token.
-//! - [`cli`]: one file per subcommand (`render`, `compare`, `serve`, `submit`, `status`) and
-//!   the HTTP [`cli::client`] that `submit`/`status` use.
+//! - [`cli`]: one file per subcommand (`render`, `compare`, `serve`, `submit`, `status`,
+//!   `certs`, `token`, and `control`'s `pause`/`resume`/`requeue`/`drain`/`undrain`) and the
+//!   HTTP [`cli::client`] they use.
 //! - [`http`]: the axum router, the jobs API, ops routes (metrics, events, priority), the
 //!   dashboard's embedded assets, the OpenAPI document, the one `ApiError` mapping.
 //! - [`grpc`]: the worker-facing `Coordinator` service (sessions, scene download).
