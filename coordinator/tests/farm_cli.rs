@@ -12,7 +12,7 @@ fn hemifarm() -> Command {
 fn help_lists_the_farm_commands() {
     let o = hemifarm().arg("--help").output().unwrap();
     let text = String::from_utf8_lossy(&o.stdout);
-    for cmd in ["render", "serve", "submit", "status", "bench-farm"] {
+    for cmd in ["render", "serve", "submit", "status", "bench-farm", "certs", "token", "pause", "resume", "requeue", "drain", "undrain"] {
         assert!(text.contains(cmd), "{cmd} missing from:\n{text}");
     }
 }
