@@ -1,9 +1,11 @@
 //! The hemifarm coordinator, as a library; `src/main.rs` is the thin `hemifarm` binary.
 //!
 //! # Layout
-//! - [`cli`]: one file per subcommand (`render`, `compare`, `serve`, `submit`, `status`), the
-//!   HTTP [`cli::client`] that `submit`/`status` use, and [`cli::external`], which runs
-//!   `bench`/`bench-farm` as the `hemifarm-bench` binary (crate `hemifarm-bench`).
+//! - [`access`]: who may use the API: named tokens with roles (stored hashed), the farm token.
+//! - [`cli`]: one file per subcommand (`render`, `compare`, `serve`, `submit`, `status`,
+//!   `certs`, `token`, and `control`'s `pause`/`resume`/`requeue`/`drain`/`undrain`), the HTTP
+//!   [`cli::client`] they use, and [`cli::external`], which runs `bench`/`bench-farm` as the
+//!   `hemifarm-bench` binary (crate `hemifarm-bench`).
 //! - [`http`]: the axum router, the jobs API, ops routes (metrics, events, priority), the
 //!   dashboard's embedded assets, the OpenAPI document, the one `ApiError` mapping.
 //! - [`grpc`]: the worker-facing `Coordinator` service (sessions, scene download).
@@ -25,6 +27,7 @@
 //! Not here: the renderer (crate `hemifarm-render`), the worker session (`hemifarm-worker`),
 //! which the embedded default runs in-process, and the benchmarks (`hemifarm-bench`).
 
+pub mod access;
 pub mod cli;
 pub mod credentials;
 pub mod denoise;

@@ -145,8 +145,9 @@ fn a_time_limit_job_ends_with_its_passes_and_equals_that_many_passes_locally() {
     let k = job["passes_done"].as_u64().unwrap();
     assert!(k >= 2, "1.5 s should give this small frame several passes: {job}");
     eprintln!("time_limit 1.5 s: {k} passes in {:.2} s", job["elapsed"].as_f64().unwrap());
-    // No pass starts after the limit: the job ran at least that long.
-    assert!(job["elapsed"].as_f64().unwrap() >= 1.5, "{job}");
+    // A pass starts only when the passes' mean time says it ends within the limit (the rule's
+    // arithmetic is `passes::tests::a_time_limit_holds_back_the_next_pass_and_the_denoise_step`),
+    // so the job may end a little before 1.5 s; what matters here is farm = local below.
     let args = ["--spp", "1", "--passes", &k.to_string()];
     let (local, stats) = render_local(dir.path(), "time", &args);
     assert_eq!(job["estimated_relmse"], stats["estimated_relmse"], "{job}");

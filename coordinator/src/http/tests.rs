@@ -13,7 +13,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// The routes the API had before the document was generated (method, path); none may go.
-const ROUTES: [(&str, &str); 18] = [
+const ROUTES: [(&str, &str); 27] = [
     ("get", "/healthz"),
     ("post", "/v1/jobs"),
     ("get", "/v1/jobs"),
@@ -26,7 +26,16 @@ const ROUTES: [(&str, &str); 18] = [
     ("get", "/v1/jobs/{id}/frames/{n}/preview.png"),
     ("post", "/v1/jobs/{id}/cancel"),
     ("post", "/v1/jobs/{id}/priority"),
+    ("post", "/v1/jobs/{id}/pause"),
+    ("post", "/v1/jobs/{id}/resume"),
+    ("post", "/v1/jobs/{id}/frames/{n}/requeue"),
     ("get", "/v1/workers"),
+    ("post", "/v1/workers/{id}/drain"),
+    ("post", "/v1/workers/{id}/undrain"),
+    ("post", "/v1/tokens"),
+    ("get", "/v1/tokens"),
+    ("delete", "/v1/tokens/{name}"),
+    ("get", "/v1/audit"),
     ("get", "/v1/events"),
     ("get", "/metrics"),
     ("get", "/openapi.json"),
@@ -85,9 +94,9 @@ pub(super) fn scene(name: &str) -> Vec<u8> {
 
 pub(super) struct Running {
     pub(super) http: String,
-    grpc: String,
+    pub(super) grpc: String,
     pub(super) farm: Arc<Farm>,
-    dir: tempfile::TempDir,
+    pub(super) dir: tempfile::TempDir,
 }
 
 pub(super) async fn start(limits: Limits, token: Option<&str>) -> Running {

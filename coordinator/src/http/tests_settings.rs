@@ -67,7 +67,7 @@ fn the_schemas_refuse_what_the_api_never_sends() {
     let doc = doc();
     let s = named("JobStatus");
     let good = json!({
-        "id": "3f9c2a7d11b04e58", "state": "running", "priority": 0, "progress": 0.25,
+        "id": "3f9c2a7d11b04e58", "state": "running", "owner": "ann", "priority": 0, "progress": 0.25,
         "tiles": {"total": 64, "done": 16, "running": 4, "queued": 44, "failed": 0, "resumed": 0},
         "rays": 1_843_200, "cache_hit_ratio": 0.0, "elapsed": 2.5, "eta": null, "error": null,
         "created_at": 1_765_530_000.0, "started_at": 1_765_530_000.5, "finished_at": null,
@@ -86,7 +86,7 @@ fn the_schemas_refuse_what_the_api_never_sends() {
     let mut extra = good.clone();
     extra["surprise"] = json!(1);
     let mut state = good.clone();
-    state["state"] = json!("paused");
+    state["state"] = json!("sleeping");
     let mut negative = good.clone();
     negative["tiles"]["done"] = json!(-1);
     let mut settings = good.clone();

@@ -24,6 +24,8 @@ pub struct JobRecord {
     pub error: Option<String>,
     pub triangles: u64,
     pub warnings_json: String,
+    /// The API token name that submitted the job (None: an open farm, or from before owners).
+    pub owner: Option<String>,
 }
 
 /// A finished tile as stored: where its pixels are and what it took.

@@ -71,6 +71,8 @@ pub struct JobRt {
     pub error: Option<String>,
     pub triangles: u64,
     pub warnings: Vec<String>,
+    /// Who submitted it (see [`JobRecord::owner`]).
+    pub owner: Option<String>,
     /// Tiles found finished when this coordinator started (not rendered again).
     pub resumed: usize,
     pub leases_expired: u64,
@@ -204,6 +206,7 @@ impl JobRt {
             error: rec.error.clone(),
             triangles: rec.triangles,
             warnings: serde_json::from_str(&rec.warnings_json).unwrap_or_default(),
+            owner: rec.owner.clone(),
             resumed: n_done,
             leases_expired: 0,
             leases_lost: 0,

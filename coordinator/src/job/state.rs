@@ -10,6 +10,9 @@ use utoipa::ToSchema;
 pub enum JobState {
     Queued,
     Running,
+    /// Paused by its owner or an admin: leased tiles finish, no new ones are leased until it
+    /// is resumed (`POST /v1/jobs/{id}/resume`).
+    Paused,
     Done,
     Failed,
     Canceled,
@@ -20,6 +23,7 @@ impl JobState {
         match self {
             JobState::Queued => "queued",
             JobState::Running => "running",
+            JobState::Paused => "paused",
             JobState::Done => "done",
             JobState::Failed => "failed",
             JobState::Canceled => "canceled",
@@ -30,6 +34,7 @@ impl JobState {
         Some(match s {
             "queued" => JobState::Queued,
             "running" => JobState::Running,
+            "paused" => JobState::Paused,
             "done" => JobState::Done,
             "failed" => JobState::Failed,
             "canceled" => JobState::Canceled,
@@ -42,7 +47,8 @@ impl JobState {
     }
 
     /// Every state, in the order `/metrics` lists them.
-    pub const ALL: [JobState; 5] = [JobState::Queued, JobState::Running, JobState::Done, JobState::Failed, JobState::Canceled];
+    pub const ALL: [JobState; 6] =
+        [JobState::Queued, JobState::Running, JobState::Paused, JobState::Done, JobState::Failed, JobState::Canceled];
 }
 
 impl std::fmt::Display for JobState {

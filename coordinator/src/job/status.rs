@@ -14,6 +14,10 @@ use utoipa::ToSchema;
 pub struct JobStatus {
     pub id: String,
     pub state: JobState,
+    /// The API token name that submitted the job: it alone (or an admin) may cancel, pause,
+    /// re-prioritise or delete it. `null` on an open farm (and for jobs from before owners).
+    #[schema(required = true)]
+    pub owner: Option<String>,
     /// Higher first; FIFO within a priority.
     pub priority: i64,
     /// Fraction done, 0..=1: of the tiles, or for a `target_error`/`time_limit` job, whose
@@ -218,6 +222,7 @@ impl JobRt {
         JobStatus {
             id: self.id.clone(),
             state: self.state,
+            owner: self.owner.clone(),
             priority: self.priority,
             progress: p,
             tiles: TileCounts {

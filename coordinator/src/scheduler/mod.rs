@@ -16,7 +16,8 @@
 //! One file per concern: [`session`] (streams opening and breaking), [`dispatch`] (tiles to
 //! free slots), [`locality`] (which of a job's items a worker gets), [`results`] (fencing, durable-before-acked), [`failure`] (retries and bars),
 //! [`expiry`] (stalled and overlong leases), [`trust`] (lease binding, per-credential caps, the
-//! maximum lease), [`checks`] (a result's values), [`lifecycle`] (cancel, delete), [`stitching`], [`waves`] (an open
+//! maximum lease), [`checks`] (a result's values), [`lifecycle`] (cancel, delete), [`control`]
+//! (pause, resume, requeue a frame, drain a worker), [`stitching`], [`waves`] (an open
 //! plan's next passes), [`priority`],
 //! [`views`] (the API's typed statuses) and [`gauges`] (the `/metrics` snapshot). This file
 //! holds the shared state and the constructor.
@@ -38,6 +39,7 @@ use std::time::Duration;
 use tokio::sync::mpsc::UnboundedSender;
 
 mod checks;
+mod control;
 mod dispatch;
 mod expiry;
 mod failure;
@@ -56,6 +58,7 @@ mod trust;
 mod views;
 mod waves;
 
+pub use control::ControlError;
 pub use failure::{BAR_AFTER, BAR_DURATION, MAX_DISTINCT_FAILURES, MAX_TILE_FAILURES};
 pub use gauges::Gauges;
 pub use locality::{DEFAULT_FRAME_CHUNK, MAX_FRAME_CHUNK};
@@ -129,6 +132,8 @@ struct State {
     slowest: HashMap<String, Duration>,
     /// The result budget held by tiles on their way to the store, by attempt.
     budget_held: HashMap<u64, crate::inflight::Permit>,
+    /// Worker ids being drained: they finish their leases and get no new ones (see [`control`]).
+    drained: HashSet<String>,
 }
 
 pub struct Scheduler {

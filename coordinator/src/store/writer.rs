@@ -200,8 +200,8 @@ impl Writer {
                             tx.execute(
                                 "INSERT INTO jobs (id, seq, state, priority, scene_hash, settings,
                                    tile_size, width, height, created_at, started_at, finished_at,
-                                   error, triangles, warnings)
-                                 VALUES (?1,?2,?3,?4,?5,?6,?7,?8,?9,?10,?11,?12,?13,?14,?15)",
+                                   error, triangles, warnings, owner)
+                                 VALUES (?1,?2,?3,?4,?5,?6,?7,?8,?9,?10,?11,?12,?13,?14,?15,?16)",
                                 params![
                                     j.id,
                                     j.seq,
@@ -218,6 +218,7 @@ impl Writer {
                                     j.error,
                                     j.triangles as i64,
                                     j.warnings_json,
+                                    j.owner,
                                 ],
                             )?;
                         }
