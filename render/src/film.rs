@@ -4,6 +4,8 @@
 //! the farm's EXR equals the local one channel for channel. R, G, B hold mean radiance along
 //! camera rays through each pixel (box filter); extra channels carry per-pixel statistics.
 
+pub mod exr_stream;
+
 use crate::rect::Rect;
 use exr::prelude::*;
 use std::path::Path;
@@ -76,10 +78,10 @@ impl Film {
     }
 
     /// Linear float32 EXR, ZIP-compressed scanlines, channels R, G, B and the extras: the film
-    /// as one band of [`crate::exr_stream::write_exr_bands`], so a frame written band by band
+    /// as one band of [`exr_stream::write_exr_bands`], so a frame written band by band
     /// is the same file.
     pub fn write_exr(&self, path: &Path) -> std::result::Result<(), FilmError> {
-        use crate::exr_stream::{BandError, write_exr_bands};
+        use exr_stream::{BandError, write_exr_bands};
         let names: Vec<&str> = self.channels.iter().map(|c| c.name.as_str()).collect();
         write_exr_bands(path, self.rect, &names, |_| Ok::<_, std::convert::Infallible>(self)).map_err(|e| match e {
             BandError::Exr(e) => e,

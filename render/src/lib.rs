@@ -33,8 +33,9 @@ pub mod bvh;
 pub mod camera;
 pub mod denoise;
 pub mod direct;
-pub mod exr_stream;
 pub mod film;
+/// The band writer lives with the film whose file it writes (`film/exr_stream.rs`).
+pub use film::exr_stream;
 pub mod frames;
 pub mod image_metrics;
 pub mod integrator;

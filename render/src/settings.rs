@@ -369,7 +369,7 @@ impl RenderSettings {
     pub fn cache_capacity(&self) -> u32 {
         let default = match self.reuse {
             Reuse::Paper => 2 * self.cells(),
-            Reuse::Control => crate::integrator::hemicache::control::DEFAULT_CAPACITY,
+            Reuse::Control => limits::CONTROL_CACHE_CAPACITY,
         };
         self.cache_capacity.unwrap_or(default)
     }

@@ -17,9 +17,7 @@ use super::limits::Limits;
 use super::rig::{CameraPlan, Rig};
 use super::uri::read_uri;
 use super::{Material, MaterialKind, Scene, SceneError};
-use crate::camera::Camera;
 use glam::Vec3A;
-use obvhs::aabb::Aabb;
 use std::collections::BTreeSet;
 use std::path::Path;
 use std::sync::Arc;
@@ -27,8 +25,6 @@ use std::sync::Arc;
 /// Extensions whose content the renderer honours.
 const SUPPORTED_EXTENSIONS: &[&str] = &["KHR_lights_punctual", "KHR_materials_emissive_strength", "KHR_texture_transform"];
 
-/// The automatic camera's vertical field of view (a scene without a camera).
-const AUTO_YFOV_DEG: f32 = 45.0;
 
 #[derive(Clone, Debug)]
 pub struct LoadOptions {
@@ -140,24 +136,6 @@ fn warn_unsupported(doc: &gltf::Document, warnings: &mut Vec<String>) {
     if doc.skins().count() > 0 {
         warnings.push("skins are ignored".into());
     }
-}
-
-/// A camera framing the scene's bounds `b`: from the front (+Z) and a little above, far enough
-/// that the bounding sphere fits the vertical field of view. The warning says where it is.
-pub(super) fn auto_camera(b: Aabb, warnings: &mut Vec<String>) -> Result<Camera, SceneError> {
-    let (lo, hi) = (b.min, b.max);
-    let centre = (lo + hi) * 0.5;
-    let radius = ((hi - lo).length() * 0.5).max(1e-3);
-    let yfov = AUTO_YFOV_DEG.to_radians();
-    let dist = radius / (yfov * 0.5).sin();
-    let cam = Camera::look_at(centre + Vec3A::new(0.0, 0.35, 1.0).normalize() * dist, centre, yfov)
-        .ok_or_else(|| SceneError::Camera("the scene has no camera and its bounds are degenerate".into()))?;
-    let (o, f) = (cam.origin, centre);
-    warnings.push(format!(
-        "the scene has no camera: rendering from an automatic one framing its bounds (from {:.3},{:.3},{:.3} toward {:.3},{:.3},{:.3}, fov {AUTO_YFOV_DEG}°); set one with --look-from X,Y,Z --look-at X,Y,Z [--fov DEG]",
-        o.x, o.y, o.z, f.x, f.y, f.z
-    ));
-    Ok(cam)
 }
 
 /// Which camera renders: the one `opts` names, else the first perspective one, else (none in

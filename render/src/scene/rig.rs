@@ -213,7 +213,7 @@ impl Rig {
         match self.camera {
             CameraPlan::Node { visit, node, yfov, aspect } => Camera::from_world(worlds[visit as usize], yfov, aspect)
                 .ok_or_else(|| SceneError::Camera(format!("camera node {node}: its transform is degenerate"))),
-            CameraPlan::Auto => super::gltf_load::auto_camera(bounds, warnings),
+            CameraPlan::Auto => auto_camera(bounds, warnings),
         }
     }
 
@@ -288,4 +288,25 @@ impl Rig {
         infos.extend(posed.iter().map(|(_, i)| *i));
         Ok(bounds_of(posed.iter().map(|(v, _)| v)))
     }
+}
+
+/// The automatic camera's vertical field of view (a scene without a camera).
+const AUTO_YFOV_DEG: f32 = 45.0;
+
+/// A camera framing the scene's bounds `b`: from the front (+Z) and a little above, far enough
+/// that the bounding sphere fits the vertical field of view. The warning says where it is.
+fn auto_camera(b: Aabb, warnings: &mut Vec<String>) -> Result<Camera, SceneError> {
+    let (lo, hi) = (b.min, b.max);
+    let centre = (lo + hi) * 0.5;
+    let radius = ((hi - lo).length() * 0.5).max(1e-3);
+    let yfov = AUTO_YFOV_DEG.to_radians();
+    let dist = radius / (yfov * 0.5).sin();
+    let cam = Camera::look_at(centre + Vec3A::new(0.0, 0.35, 1.0).normalize() * dist, centre, yfov)
+        .ok_or_else(|| SceneError::Camera("the scene has no camera and its bounds are degenerate".into()))?;
+    let (o, f) = (cam.origin, centre);
+    warnings.push(format!(
+        "the scene has no camera: rendering from an automatic one framing its bounds (from {:.3},{:.3},{:.3} toward {:.3},{:.3},{:.3}, fov {AUTO_YFOV_DEG}°); set one with --look-from X,Y,Z --look-at X,Y,Z [--fov DEG]",
+        o.x, o.y, o.z, f.x, f.y, f.z
+    ));
+    Ok(cam)
 }

@@ -1,6 +1,9 @@
 //! Hard limits that keep a single request from exhausting a machine (the coordinator may set
 //! tighter ones with its flags). Every check of a setting's range uses these.
 
+/// Cache points a tile keeps under `--reuse control` when `--cache-capacity` is not given
+/// (docs/HEMICACHE.md, "Control-variate reuse": the sweep that chose it).
+pub const CONTROL_CACHE_CAPACITY: u32 = 128;
 pub const MAX_DIMENSION: u32 = 16_384;
 pub const MAX_SPP: u32 = 65_536;
 pub const MAX_DEPTH: u32 = 1024;

@@ -48,9 +48,8 @@ use glam::{DVec3, Vec3A};
 use std::f32::consts::FRAC_1_PI;
 use std::time::Instant;
 
-/// Cache points kept per tile when `--cache-capacity` is not given (docs/HEMICACHE.md,
-/// "Control-variate reuse": the sweep that chose it).
-pub const DEFAULT_CAPACITY: u32 = 128;
+/// Cache points kept per tile when `--cache-capacity` is not given (defined with the settings).
+pub use crate::settings::limits::CONTROL_CACHE_CAPACITY as DEFAULT_CAPACITY;
 
 /// Samples of one pixel reuse its first sample's g when they hit a surface with the same
 /// shading normal (so the same frame and cells: H stays the exact integral of the g they

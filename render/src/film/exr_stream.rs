@@ -9,7 +9,7 @@
 //! same parallel compressor. So `hemifarm render`, the farm's stitcher and a film in memory all
 //! give the same bytes for the same pixels (`tests/tests/farm_render.rs` compares them).
 
-use crate::film::{Film, FilmError};
+use super::{Film, FilmError};
 use crate::rect::Rect;
 use exr::block::UncompressedBlock;
 use exr::block::writer::ChunksWriter;
