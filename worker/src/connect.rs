@@ -1,10 +1,81 @@
-//! How a worker reaches the coordinator: the gRPC [`Endpoint`] from the configured URL, with
+//! How a worker reaches the coordinator: its [`WorkerConfig`], the bearer [`Auth`] on every call,
+//! the [`ServiceError`]s of a session, and the gRPC [`Endpoint`] from the configured URL, with
 //! TLS for an `https://` one (the public web roots, or only the private CA of `--tls-ca`, and a
 //! client certificate for mutual TLS), and connection errors spelled out to their cause.
 
-use crate::service::{ServiceError, WorkerConfig};
+use sha2::{Digest, Sha256};
 use std::time::Duration;
+use tonic::metadata::{Ascii, MetadataValue};
+use tonic::service::Interceptor;
 use tonic::transport::{Certificate, ClientTlsConfig, Endpoint, Identity};
+
+#[derive(Clone, Debug)]
+pub struct WorkerConfig {
+    /// `http://HOST:PORT` of the coordinator's gRPC listener.
+    pub coordinator: String,
+    /// Tiles rendered at once.
+    pub slots: u32,
+    pub token: Option<String>,
+    /// Stable for this process, so a reconnect is recognised as the same worker.
+    pub worker_id: String,
+    pub hostname: String,
+    /// For an `https://` coordinator: the CA to trust and the certificate to show.
+    pub tls: Option<ClientTls>,
+}
+
+impl WorkerConfig {
+    /// A config with a fresh worker id and one slot per core.
+    pub fn new(coordinator: impl Into<String>) -> Self {
+        let hostname = std::env::var("HOSTNAME")
+            .ok()
+            .or_else(|| std::fs::read_to_string("/etc/hostname").ok().map(|s| s.trim().to_string()))
+            .unwrap_or_else(|| "unknown".into());
+        let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or(0);
+        let digest = Sha256::digest(format!("{hostname}/{}/{nanos}", std::process::id()));
+        Self {
+            coordinator: coordinator.into(),
+            slots: std::thread::available_parallelism().map(|n| n.get() as u32).unwrap_or(1),
+            token: None,
+            worker_id: format!("{hostname}-{}", &hex::encode(digest)[..8]),
+            hostname,
+            tls: None,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    #[error("invalid coordinator address {0:?}: {1}")]
+    Address(String, String),
+    #[error("the token cannot be sent as gRPC metadata (it must be printable ASCII)")]
+    Token,
+    #[error("cannot connect to the coordinator: {}", chain(.0))]
+    Connect(#[from] tonic::transport::Error),
+    #[error("the coordinator refused the session: {0}")]
+    Status(#[from] tonic::Status),
+}
+
+/// Adds `authorization: Bearer <token>` to every call.
+#[derive(Clone, Debug)]
+pub struct Auth(Option<MetadataValue<Ascii>>);
+
+impl Auth {
+    pub fn new(token: Option<&str>) -> Result<Self, ServiceError> {
+        match token {
+            None => Ok(Auth(None)),
+            Some(t) => format!("Bearer {t}").parse().map(|v| Auth(Some(v))).map_err(|_| ServiceError::Token),
+        }
+    }
+}
+
+impl Interceptor for Auth {
+    fn call(&mut self, mut req: tonic::Request<()>) -> Result<tonic::Request<()>, tonic::Status> {
+        if let Some(v) = &self.0 {
+            req.metadata_mut().insert("authorization", v.clone());
+        }
+        Ok(req)
+    }
+}
 
 /// What a worker trusts and shows when the coordinator's URL is `https://`, as PEM bytes.
 #[derive(Clone, Debug, Default)]

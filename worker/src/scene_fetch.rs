@@ -15,7 +15,7 @@ use tonic::service::interceptor::InterceptedService;
 use tonic::transport::Channel;
 
 /// The worker's client (with its token interceptor).
-pub type Client = CoordinatorClient<InterceptedService<Channel, crate::service::Auth>>;
+pub type Client = CoordinatorClient<InterceptedService<Channel, crate::connect::Auth>>;
 
 /// The largest scene a worker accepts: what `total_size` may claim before anything is
 /// allocated (a corrupt or hostile first chunk must not make it reserve unbounded memory).

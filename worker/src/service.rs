@@ -14,6 +14,7 @@
 //! The tile's bytes are [`hemifarm_render::wire`]'s: the coordinator decodes with the same
 //! module, so a tile means the same bytes on both ends.
 
+pub use crate::connect::{Auth, ServiceError, WorkerConfig};
 use crate::shared_scenes::SceneKey;
 use hemifarm_proto::v1::coordinator_client::CoordinatorClient;
 use hemifarm_proto::v1::{Assignment, Hello, TileError, TileProgress, TileResult, WorkerMessage, coordinator_message, worker_message};
@@ -22,14 +23,11 @@ use hemifarm_render::scene::{FrameTime, LoadOptions, Scene};
 use hemifarm_render::settings::RenderSettings;
 use hemifarm_render::wire::encode_film;
 use hemifarm_render::{Rect, TileOutput};
-use sha2::{Digest, Sha256};
 use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::{OnceCell, mpsc};
 use tokio_stream::wrappers::ReceiverStream;
-use tonic::metadata::{Ascii, MetadataValue};
-use tonic::service::Interceptor;
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Channel as GrpcChannel, Endpoint};
 
@@ -43,74 +41,6 @@ pub const QUEUED_PER_SLOT: u32 = 1;
 /// Backoff between connection attempts: doubling from the first to the cap.
 const BACKOFF_FIRST: Duration = Duration::from_millis(100);
 const BACKOFF_CAP: Duration = Duration::from_secs(5);
-
-#[derive(Clone, Debug)]
-pub struct WorkerConfig {
-    /// `http://HOST:PORT` of the coordinator's gRPC listener.
-    pub coordinator: String,
-    /// Tiles rendered at once.
-    pub slots: u32,
-    pub token: Option<String>,
-    /// Stable for this process, so a reconnect is recognised as the same worker.
-    pub worker_id: String,
-    pub hostname: String,
-    /// For an `https://` coordinator: the CA to trust and the certificate to show.
-    pub tls: Option<crate::connect::ClientTls>,
-}
-
-impl WorkerConfig {
-    /// A config with a fresh worker id and one slot per core.
-    pub fn new(coordinator: impl Into<String>) -> Self {
-        let hostname = std::env::var("HOSTNAME")
-            .ok()
-            .or_else(|| std::fs::read_to_string("/etc/hostname").ok().map(|s| s.trim().to_string()))
-            .unwrap_or_else(|| "unknown".into());
-        let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or(0);
-        let digest = Sha256::digest(format!("{hostname}/{}/{nanos}", std::process::id()));
-        Self {
-            coordinator: coordinator.into(),
-            slots: std::thread::available_parallelism().map(|n| n.get() as u32).unwrap_or(1),
-            token: None,
-            worker_id: format!("{hostname}-{}", &hex::encode(digest)[..8]),
-            hostname,
-            tls: None,
-        }
-    }
-}
-
-#[derive(Debug, thiserror::Error)]
-pub enum ServiceError {
-    #[error("invalid coordinator address {0:?}: {1}")]
-    Address(String, String),
-    #[error("the token cannot be sent as gRPC metadata (it must be printable ASCII)")]
-    Token,
-    #[error("cannot connect to the coordinator: {}", crate::connect::chain(.0))]
-    Connect(#[from] tonic::transport::Error),
-    #[error("the coordinator refused the session: {0}")]
-    Status(#[from] tonic::Status),
-}
-
-/// Adds `authorization: Bearer <token>` to every call.
-#[derive(Clone, Debug)]
-pub struct Auth(Option<MetadataValue<Ascii>>);
-
-impl Auth {
-    pub fn new(token: Option<&str>) -> Result<Self, ServiceError> {
-        match token {
-            None => Ok(Auth(None)),
-            Some(t) => format!("Bearer {t}").parse().map(|v| Auth(Some(v))).map_err(|_| ServiceError::Token),
-        }
-    }
-}
-
-impl Interceptor for Auth {
-    fn call(&mut self, mut req: tonic::Request<()>) -> Result<tonic::Request<()>, tonic::Status> {
-        if let Some(v) = &self.0 {
-            req.metadata_mut().insert("authorization", v.clone());
-        }
-        Ok(req)
-    }
-}
 
 type Client = CoordinatorClient<InterceptedService<GrpcChannel, Auth>>;
 

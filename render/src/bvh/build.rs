@@ -84,9 +84,7 @@ impl Default for BuildOptions {
     }
 }
 
-/// The most chunks a build is cut into: the children of one CWBVH root. A fixed bound, so the cut
-/// depends on the scene alone, never on the thread count.
-pub const MAX_CHUNKS: usize = 8;
+pub use super::chunks::MAX_CHUNKS;
 
 /// The CWBVH over `verts`, with the times of its steps (all but `reorder`).
 pub(super) fn build_cwbvh(verts: &[[Vec3A; 3]], opts: &BuildOptions, profile: &mut BuildProfile) -> CwBvh {

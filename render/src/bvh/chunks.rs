@@ -4,13 +4,16 @@
 //! chunks let every core work on one, and their count depends on the triangle count alone, so
 //! the tree is the same on any thread count.
 
-use super::build::MAX_CHUNKS;
 use glam::{DVec3, Vec3A};
 use obvhs::aabb::Aabb;
 use obvhs::cwbvh::CwBvh;
 use obvhs::cwbvh::node::CwBvhNode;
 use obvhs::ploc::morton::morton_encode_u64_unorm;
 use rayon::prelude::*;
+
+/// The most chunks a build is cut into: the children of one CWBVH root. A fixed bound, so the cut
+/// depends on the scene alone, never on the thread count.
+pub const MAX_CHUNKS: usize = 8;
 
 /// How many chunks a build of `n` triangles is cut into: a power of two, at most
 /// [`MAX_CHUNKS`], of at least `chunk_triangles` each (0: one chunk).
