@@ -10,7 +10,8 @@
 //! or the coordinator's restart, across the worker's reconnects (it is kept by worker id).
 
 use super::{Scheduler, SchedulerError, WorkerStatus, ready_key};
-use crate::job::{JobState, JobStatus, TileState, now_unix};
+use crate::job::{JobRt, JobState, JobStatus, TileState, now_unix};
+use std::collections::HashMap;
 
 /// Why a control request was refused.
 #[derive(Debug, thiserror::Error)]
@@ -27,15 +28,21 @@ pub enum ControlError {
     NoWorker(String),
 }
 
+/// The job `id`, when it exists and has not finished (pause and resume change no other).
+fn unfinished<'a>(jobs: &'a mut HashMap<String, JobRt>, id: &str) -> Result<&'a mut JobRt, SchedulerError> {
+    let job = jobs.get_mut(id).ok_or_else(|| SchedulerError::NotFound(id.to_string()))?;
+    if job.state.is_terminal() {
+        return Err(SchedulerError::AlreadyFinished { id: id.to_string(), state: job.state });
+    }
+    Ok(job)
+}
+
 impl Scheduler {
     /// Pauses an unfinished job (a paused one stays paused) and returns its status.
     pub fn pause(&self, id: &str) -> Result<JobStatus, SchedulerError> {
         let mut st = self.lock();
         let st = &mut *st;
-        let job = st.jobs.get_mut(id).ok_or_else(|| SchedulerError::NotFound(id.to_string()))?;
-        if job.state.is_terminal() {
-            return Err(SchedulerError::AlreadyFinished { id: id.to_string(), state: job.state });
-        }
+        let job = unfinished(&mut st.jobs, id)?;
         if job.state != JobState::Paused {
             job.state = JobState::Paused;
             st.ready.remove(&ready_key(job));
@@ -52,10 +59,7 @@ impl Scheduler {
         let status = {
             let mut st = self.lock();
             let st = &mut *st;
-            let job = st.jobs.get_mut(id).ok_or_else(|| SchedulerError::NotFound(id.to_string()))?;
-            if job.state.is_terminal() {
-                return Err(SchedulerError::AlreadyFinished { id: id.to_string(), state: job.state });
-            }
+            let job = unfinished(&mut st.jobs, id)?;
             if job.state != JobState::Paused {
                 return Ok(job.status(now_unix()));
             }
