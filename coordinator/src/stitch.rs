@@ -284,7 +284,9 @@ impl FrameBands {
         while let (Some(t), Some((len, file))) = (self.tiles.get(self.next).copied().filter(|t| t.rect.y < end), &self.file) {
             self.next += 1;
             match check_tile(file, *len, t.offset, t.len, t.crc) {
-                Ok(bytes) => self.held.push(decode_film(t.rect, &self.owned, &bytes).map_err(|message| StitchError::Decode { idx: t.idx, message })?),
+                Ok(bytes) => {
+                    self.held.push(decode_film(t.rect, &self.owned, &bytes).map_err(|message| StitchError::Decode { idx: t.idx, message })?)
+                }
                 Err(why) => {
                     self.first.get_or_insert(why);
                     self.bad.push(t.idx);

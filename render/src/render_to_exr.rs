@@ -188,7 +188,9 @@ mod tests {
 
     #[test]
     fn a_frame_rendered_to_its_file_is_the_bytes_of_render_frame_then_write_exr() {
-        let scene = Scene::from_gltf_slice_frame(include_bytes!("../../tests/scenes/room.gltf"), None, &Default::default(), FrameTime::default()).unwrap();
+        let scene =
+            Scene::from_gltf_slice_frame(include_bytes!("../../tests/scenes/room.gltf"), None, &Default::default(), FrameTime::default())
+                .unwrap();
         let dir = std::env::temp_dir().join(format!("hemifarm-render-to-exr-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         for (method, tile, threads, k) in [(Method::Path, 16, 2, 3), (Method::Hemicache, 12, 3, 1), (Method::Path, 40, 1, 4)] {

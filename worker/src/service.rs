@@ -60,7 +60,6 @@ struct Shared {
     slots: tokio::sync::Semaphore,
 }
 
-
 /// Scenes by (content hash, camera, frame, fps bits): a scene posed at one frame is its own
 /// entry, with its own BVHs.
 #[derive(Default)]

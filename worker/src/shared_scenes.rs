@@ -50,7 +50,10 @@ mod tests {
 
     #[test]
     fn an_offered_scene_is_taken_once_and_the_oldest_make_room() {
-        let scene = Arc::new(Scene::from_gltf_slice_frame(include_bytes!("../../tests/scenes/tiny.gltf"), None, &Default::default(), FrameTime::default()).unwrap());
+        let scene = Arc::new(
+            Scene::from_gltf_slice_frame(include_bytes!("../../tests/scenes/tiny.gltf"), None, &Default::default(), FrameTime::default())
+                .unwrap(),
+        );
         let at = FrameTime::default();
         offer(key("h-taken", None, at), scene.clone());
         assert!(take(&key("h-taken", Some(1), at)).is_none(), "another camera is another scene");

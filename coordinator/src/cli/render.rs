@@ -158,7 +158,14 @@ fn render_one(
             film.write_preview_png(p).with_context(|| format!("cannot write {}", p.display()))?;
         }
         let film = hemifarm_render::film::Film::new(hemifarm_render::Rect { x: 0, y: 0, w, h }, &[]);
-        hemifarm_render::Frame { film, stats: written.stats, seconds: written.seconds, passes: 1, estimated_relmse: None, estimated_bias: None }
+        hemifarm_render::Frame {
+            film,
+            stats: written.stats,
+            seconds: written.seconds,
+            passes: 1,
+            estimated_relmse: None,
+            estimated_bias: None,
+        }
     } else {
         let mut frame = render_frame(scene, settings, &frame_opts, &progress)?;
         bar.finish_and_clear();

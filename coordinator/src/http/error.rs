@@ -76,7 +76,9 @@ impl RequestError {
     fn status_and_code(&self) -> (StatusCode, &'static str) {
         use RequestError::*;
         match self {
-            JobNotFound(_) | TokenNotFound(_) | WorkerNotFound(_) | FrameNotFound { .. } | NoSuchRoute | NoDashboardFile(_) => (StatusCode::NOT_FOUND, "not_found"),
+            JobNotFound(_) | TokenNotFound(_) | WorkerNotFound(_) | FrameNotFound { .. } | NoSuchRoute | NoDashboardFile(_) => {
+                (StatusCode::NOT_FOUND, "not_found")
+            }
             MethodNotAllowed(_) => (StatusCode::METHOD_NOT_ALLOWED, "method_not_allowed"),
             BadRequest(_) => (StatusCode::BAD_REQUEST, "bad_request"),
             InvalidSettings(_) => (StatusCode::UNPROCESSABLE_ENTITY, "invalid_settings"),

@@ -144,17 +144,20 @@ async fn submit(
     // The job belongs to the token that submitted it (http/policy.rs gives the caller).
     let owner = caller.and_then(|c| c.0.name);
     let id = farm
-        .create_owned_job(NewJob {
-            scene_hash: hash,
-            triangles: scene.triangle_count as u64,
-            warnings: scene.warnings.clone(),
-            settings: spec.render.clone(),
-            tile_size: spec.tile_size,
-            priority: spec.priority,
-            width,
-            height,
-            frames: spec.frames.as_ref().map(|f| f.frames().to_vec()),
-        }, owner)
+        .create_owned_job(
+            NewJob {
+                scene_hash: hash,
+                triangles: scene.triangle_count as u64,
+                warnings: scene.warnings.clone(),
+                settings: spec.render.clone(),
+                tile_size: spec.tile_size,
+                priority: spec.priority,
+                width,
+                height,
+                frames: spec.frames.as_ref().map(|f| f.frames().to_vec()),
+            },
+            owner,
+        )
         .await
         .map_err(|e| match e {
             crate::farm::FarmError::Store(e) => RequestError::storage("cannot store the job", &e),
@@ -237,39 +240,40 @@ const PROGRESS_EVERY: Duration = Duration::from_millis(250);
     ))]
 async fn events(State(farm): State<Arc<Farm>>, JobId(id): JobId) -> ApiResult<Sse<impl futures::Stream<Item = Result<Event, Infallible>>>> {
     status(&farm, &id)?;
-    let stream = futures::stream::unfold((farm, id, None::<String>, false, None::<Instant>), |(farm, id, last, finished, sent)| async move {
-        if finished {
-            return None;
-        }
-        loop {
-            // Progress at most every PROGRESS_EVERY (a job of thousands of small tiles would
-            // otherwise cost a status per tile for every listener); the end as soon as it comes.
-            let wait = sent.map_or(Duration::ZERO, |t| PROGRESS_EVERY.saturating_sub(t.elapsed()));
-            if !wait.is_zero() && farm.sched.job_state(&id).is_some_and(|s| !s.is_terminal()) {
-                tokio::time::sleep(wait.min(Duration::from_millis(50))).await;
-                continue;
+    let stream =
+        futures::stream::unfold((farm, id, None::<String>, false, None::<Instant>), |(farm, id, last, finished, sent)| async move {
+            if finished {
+                return None;
             }
-            let st = match status(&farm, &id) {
-                Ok(st) => st,
-                Err(e) if e.status == StatusCode::NOT_FOUND => {
-                    let ev = Event::default().event("deleted").data(json!({"id": id}).to_string());
-                    return Some((Ok(ev), (farm, id, last, true, sent)));
+            loop {
+                // Progress at most every PROGRESS_EVERY (a job of thousands of small tiles would
+                // otherwise cost a status per tile for every listener); the end as soon as it comes.
+                let wait = sent.map_or(Duration::ZERO, |t| PROGRESS_EVERY.saturating_sub(t.elapsed()));
+                if !wait.is_zero() && farm.sched.job_state(&id).is_some_and(|s| !s.is_terminal()) {
+                    tokio::time::sleep(wait.min(Duration::from_millis(50))).await;
+                    continue;
                 }
-                Err(e) => {
-                    tracing::error!(job = %id, "{}", e.message);
-                    return None;
+                let st = match status(&farm, &id) {
+                    Ok(st) => st,
+                    Err(e) if e.status == StatusCode::NOT_FOUND => {
+                        let ev = Event::default().event("deleted").data(json!({"id": id}).to_string());
+                        return Some((Ok(ev), (farm, id, last, true, sent)));
+                    }
+                    Err(e) => {
+                        tracing::error!(job = %id, "{}", e.message);
+                        return None;
+                    }
+                };
+                let terminal = st.state.is_terminal();
+                let text = serde_json::to_string(&st).unwrap_or_default();
+                if last.as_deref() != Some(text.as_str()) {
+                    let name = if terminal { st.state.name() } else { "progress" };
+                    let ev = Event::default().event(name).data(text.clone());
+                    return Some((Ok(ev), (farm, id, Some(text), terminal, Some(Instant::now()))));
                 }
-            };
-            let terminal = st.state.is_terminal();
-            let text = serde_json::to_string(&st).unwrap_or_default();
-            if last.as_deref() != Some(text.as_str()) {
-                let name = if terminal { st.state.name() } else { "progress" };
-                let ev = Event::default().event(name).data(text.clone());
-                return Some((Ok(ev), (farm, id, Some(text), terminal, Some(Instant::now()))));
+                tokio::time::sleep(Duration::from_millis(200)).await;
             }
-            tokio::time::sleep(Duration::from_millis(200)).await;
-        }
-    });
+        });
     Ok(Sse::new(stream).keep_alive(KeepAlive::default()))
 }
 

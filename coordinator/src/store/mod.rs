@@ -36,11 +36,11 @@ mod tokens;
 pub mod verify;
 mod waves;
 mod writer;
-use writer::Writer;
-pub use tiles::{read_tile, sync_dir};
 pub use audit::AuditRecord;
+pub use tiles::{read_tile, sync_dir};
 pub use tokens::TokenRecord;
 pub use verify::{check_tile, verify_result, write_result_sum};
+use writer::Writer;
 
 pub use crate::job::{JobRecord, TileRecord, WaveRecord};
 

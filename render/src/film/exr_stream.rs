@@ -109,7 +109,10 @@ fn check_band<B: Borrow<Film>, E>(band: B, frame: Rect, y: u32, sorted: &[String
     let r = band.borrow().rect;
     let shape = |why: String| Err(BandError::Exr(FilmError::Band(format!("band at row {y}: {why}"))));
     if r.y > y || r.y + r.h <= y || r.x != frame.x || r.w != frame.w {
-        return shape(format!("the band covers {}x{} at ({}, {}), not rows from {y} over the frame's width {}", r.w, r.h, r.x, r.y, frame.w));
+        return shape(format!(
+            "the band covers {}x{} at ({}, {}), not rows from {y} over the frame's width {}",
+            r.w, r.h, r.x, r.y, frame.w
+        ));
     }
     let mut channel_of = Vec::with_capacity(sorted.len());
     for name in sorted {
@@ -182,7 +185,8 @@ mod tests {
         let full = film(Rect { x: 0, y: 0, w: 20, h: 40 });
         let p = dir.join("bad.exr");
         let mut bands = cut(&full, &[16, 24]).into_iter();
-        let r = write_exr_bands(&p, full.rect, &["R", "G", "B"], |y| if y == 0 { Ok(bands.next().unwrap()) } else { Err("tile 7 is damaged") });
+        let r =
+            write_exr_bands(&p, full.rect, &["R", "G", "B"], |y| if y == 0 { Ok(bands.next().unwrap()) } else { Err("tile 7 is damaged") });
         assert!(matches!(r, Err(BandError::Source("tile 7 is damaged"))), "{r:?}");
         assert!(!p.exists());
         let narrow = film(Rect { x: 0, y: 0, w: 19, h: 40 });

@@ -292,7 +292,6 @@ impl Animations {
     }
 }
 
-
 /// The frame rate of `scenes[0].extras.fps`, if given; refuses one that is not a positive number.
 pub fn extras_fps(scene: &gltf::Scene) -> Result<Option<f32>, SceneError> {
     let Some(raw) = scene.extras() else {

@@ -84,5 +84,6 @@ pub(super) fn build_cutouts(
         index[k] = tris.len() as u32;
         tris.push(CutoutTriangle { material: mi, uv, alpha });
     }
-    (!tris.is_empty()).then(|| Cutouts { index, test: Arc::new(SceneCutouts { triangles: tris, materials: mats, textures: textures.clone() }) })
+    (!tris.is_empty())
+        .then(|| Cutouts { index, test: Arc::new(SceneCutouts { triangles: tris, materials: mats, textures: textures.clone() }) })
 }

@@ -25,7 +25,6 @@ use std::sync::Arc;
 /// Extensions whose content the renderer honours.
 const SUPPORTED_EXTENSIONS: &[&str] = &["KHR_lights_punctual", "KHR_materials_emissive_strength", "KHR_texture_transform"];
 
-
 #[derive(Clone, Debug)]
 pub struct LoadOptions {
     /// Which camera node to render (depth-first order over the scene's nodes); default the first.
@@ -71,13 +70,8 @@ pub(super) fn load(
     let mut materials = materials;
     materials.push(Material::plain("default", MaterialKind::Diffuse, Vec3A::ONE, Vec3A::ZERO));
 
-    let input = WalkInput {
-        buffers: &buffers,
-        materials: &materials,
-        default_material,
-        limits,
-        moving: animations.as_ref().filter(|_| at_frame),
-    };
+    let input =
+        WalkInput { buffers: &buffers, materials: &materials, default_material, limits, moving: animations.as_ref().filter(|_| at_frame) };
     let mut walked = walk(&doc, &scene, &input, &mut warnings)?;
     if walked.degenerate > 0 {
         warnings.push(format!("{} degenerate (zero-area) triangles were skipped", walked.degenerate));

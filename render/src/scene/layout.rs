@@ -106,7 +106,12 @@ fn static_infos(tris: &[RawTriangle], order: &[u32], vertices: &[Vertex], member
 
 /// One area light per group that kept any triangles.
 fn area_lights(members: Vec<Vec<u32>>, radiance: &[Vec3A]) -> Vec<AreaLight> {
-    members.into_iter().zip(radiance).filter(|(t, _)| !t.is_empty()).map(|(triangles, &radiance)| AreaLight { triangles, radiance }).collect()
+    members
+        .into_iter()
+        .zip(radiance)
+        .filter(|(t, _)| !t.is_empty())
+        .map(|(triangles, &radiance)| AreaLight { triangles, radiance })
+        .collect()
 }
 
 /// (triangle, index of its light) for every triangle of `area`, the lights numbered from `first`.

@@ -71,7 +71,10 @@ pub fn embed_accessors(g: &mut serde_json::Value, parts: Vec<(Vec<u8>, serde_jso
     let mut offset = 0;
     for (data, mut accessor) in parts {
         let view = g["bufferViews"].as_array().unwrap().len();
-        g["bufferViews"].as_array_mut().unwrap().push(serde_json::json!({"buffer": buffer, "byteOffset": offset, "byteLength": data.len()}));
+        g["bufferViews"]
+            .as_array_mut()
+            .unwrap()
+            .push(serde_json::json!({"buffer": buffer, "byteOffset": offset, "byteLength": data.len()}));
         accessor["bufferView"] = serde_json::json!(view);
         g["accessors"].as_array_mut().unwrap().push(accessor);
         offset += data.len();
