@@ -14,6 +14,32 @@ pub(super) struct Layout<'b> {
     pub count: usize,
 }
 
+impl Layout<'_> {
+    /// Each element's first `n` components of `size` bytes (the rest 0), decoded as `data_type`:
+    /// floats as they are, normalised integers per the glTF specification ("Animations",
+    /// "Meshes": `c / (2^bits − 1)`, signed ones clamped at −1). The caller has checked that
+    /// `size` is `data_type`'s size and that [`layout`] was given `n * size`.
+    pub fn components(&self, n: usize, size: usize, data_type: DataType) -> Vec<[f32; 4]> {
+        (0..self.count)
+            .map(|i| {
+                let o = self.offset + i * self.stride;
+                let mut v = [0f32; 4];
+                for (k, c) in v.iter_mut().take(n).enumerate() {
+                    let b = &self.bytes[o + k * size..o + (k + 1) * size];
+                    *c = match data_type {
+                        DataType::F32 => f32::from_le_bytes([b[0], b[1], b[2], b[3]]),
+                        DataType::I16 => (i16::from_le_bytes([b[0], b[1]]) as f32 / 32767.0).max(-1.0),
+                        DataType::U16 => u16::from_le_bytes([b[0], b[1]]) as f32 / 65535.0,
+                        DataType::I8 => (b[0] as i8 as f32 / 127.0).max(-1.0),
+                        _ => b[0] as f32 / 255.0,
+                    };
+                }
+                v
+            })
+            .collect()
+    }
+}
+
 pub(super) fn layout<'b>(acc: &gltf::Accessor, buffers: &'b [Vec<u8>], elem_size: usize) -> Result<Layout<'b>, SceneError> {
     let bad = |msg: String| SceneError::Accessor { accessor: acc.index(), msg };
     if acc.sparse().is_some() {
@@ -140,20 +166,5 @@ pub fn read_floats(
             return Err(bad(format!("has {norm}component type {other:?}; a {what} attribute must be {allowed}")));
         }
     };
-    let l = layout(acc, buffers, n * size)?;
-    let mut out = Vec::with_capacity(l.count);
-    for i in 0..l.count {
-        let o = l.offset + i * l.stride;
-        let mut v = [0f32; 4];
-        for (k, c) in v.iter_mut().take(n).enumerate() {
-            let b = &l.bytes[o + size * k..o + size * k + size];
-            *c = match size {
-                4 => f32::from_le_bytes([b[0], b[1], b[2], b[3]]),
-                2 => u16::from_le_bytes([b[0], b[1]]) as f32 / 65535.0,
-                _ => b[0] as f32 / 255.0,
-            };
-        }
-        out.push(v);
-    }
-    Ok(out)
+    Ok(layout(acc, buffers, n * size)?.components(n, size, acc.data_type()))
 }

@@ -380,24 +380,7 @@ fn read_values(acc: &gltf::Accessor, buffers: &[Vec<u8>], rotation: bool) -> Res
         )));
     }
     let l = layout(acc, buffers, n * size)?;
-    let mut out = Vec::with_capacity(l.count);
-    for i in 0..l.count {
-        let o = l.offset + i * l.stride;
-        let mut v = [0f32; 4];
-        for (k, c) in v.iter_mut().take(n).enumerate() {
-            let b = &l.bytes[o + k * size..o + (k + 1) * size];
-            // Normalised integers decode per the glTF specification's "Animations" section.
-            *c = match acc.data_type() {
-                DataType::F32 => f32::from_le_bytes([b[0], b[1], b[2], b[3]]),
-                DataType::I16 => (i16::from_le_bytes([b[0], b[1]]) as f32 / 32767.0).max(-1.0),
-                DataType::U16 => u16::from_le_bytes([b[0], b[1]]) as f32 / 65535.0,
-                DataType::I8 => (b[0] as i8 as f32 / 127.0).max(-1.0),
-                _ => b[0] as f32 / 255.0,
-            };
-        }
-        out.push(Vec4::from_array(v));
-    }
-    Ok(out)
+    Ok(l.components(n, size, acc.data_type()).into_iter().map(Vec4::from_array).collect())
 }
 
 #[cfg(test)]

@@ -1,14 +1,14 @@
-//! The dashboard tests' browser: Debian's Chromium driven headless through chromedriver's
-//! WebDriver HTTP API, and where the two tools are found (or why the tests fail without them).
+//! The dashboard tests' browser: Debian's Chromium driven headless through chromedriver, by
+//! the `fantoccini` WebDriver client behind a blocking facade (the tests read as a sequence of
+//! user actions), and where the two tools are found (or why the tests fail without them).
 
-use base64::Engine;
+use fantoccini::{Client, ClientBuilder, Locator};
 use hemifarm_e2e::free_port;
+use hyper_util::client::legacy::connect::HttpConnector;
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-
-pub(crate) const ELEMENT: &str = "element-6066-11e4-a52e-4f735466cecf";
 
 pub(crate) fn find_tool(env: &str, default: &str) -> Option<PathBuf> {
     let p = std::env::var_os(env).map(PathBuf::from).unwrap_or_else(|| PathBuf::from(default));
@@ -18,9 +18,8 @@ pub(crate) fn find_tool(env: &str, default: &str) -> Option<PathBuf> {
 /// A chromedriver process and one browser session on it.
 pub(crate) struct Browser {
     driver: Child,
-    base: String,
-    session: String,
-    http: reqwest::blocking::Client,
+    rt: tokio::runtime::Runtime,
+    client: Option<Client>,
 }
 
 impl Browser {
@@ -34,20 +33,9 @@ impl Browser {
             .stderr(log_file)
             .spawn()
             .unwrap_or_else(|e| panic!("cannot start {}: {e}", chromedriver.display()));
-        let http = reqwest::blocking::Client::builder().timeout(Duration::from_secs(90)).build().unwrap();
-        let base = format!("http://127.0.0.1:{port}");
-        let mut b = Browser { driver, base, session: String::new(), http };
-        let t = Instant::now();
-        loop {
-            if let Ok(r) = b.http.get(format!("{}/status", b.base)).send() {
-                if r.json::<Value>().is_ok_and(|v| v["value"]["ready"] == true) {
-                    break;
-                }
-            }
-            assert!(t.elapsed() < Duration::from_secs(20), "chromedriver did not start; log:\n{}", read(log));
-            std::thread::sleep(Duration::from_millis(100));
-        }
-        let caps = json!({"capabilities": {"alwaysMatch": {
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+        let mut b = Browser { driver, rt, client: None };
+        let caps = json!({
             "browserName": "chrome",
             "goog:chromeOptions": {
                 "binary": chromium.display().to_string(),
@@ -58,70 +46,68 @@ impl Browser {
                     format!("--user-data-dir={}", profile.display()),
                 ],
             },
-        }}});
-        let v = b.call("POST", "/session", caps);
-        b.session = v["sessionId"].as_str().unwrap_or_else(|| panic!("no session: {v}")).to_string();
+        });
+        let caps = caps.as_object().unwrap().clone();
+        // chromedriver takes a moment to listen: retry the session until it does.
+        let t = Instant::now();
+        let client = loop {
+            let attempt = b.rt.block_on(ClientBuilder::new(HttpConnector::new()).capabilities(caps.clone()).connect(&format!("http://127.0.0.1:{port}")));
+            match attempt {
+                Ok(c) => break c,
+                Err(e) => {
+                    assert!(t.elapsed() < Duration::from_secs(20), "no WebDriver session: {e}; chromedriver log:\n{}", read(log));
+                    std::thread::sleep(Duration::from_millis(100));
+                }
+            }
+        };
+        b.client = Some(client);
         b
     }
 
-    /// One WebDriver command; returns its `value`, panics on a WebDriver error.
-    pub(crate) fn call(&self, method: &str, path: &str, body: Value) -> Value {
-        let url = if path == "/session" { format!("{}{path}", self.base) } else { format!("{}/session/{}{path}", self.base, self.session) };
-        let req = match method {
-            "GET" => self.http.get(&url),
-            "DELETE" => self.http.delete(&url),
-            _ => self.http.post(&url).json(&body),
-        };
-        let resp = req.send().unwrap_or_else(|e| panic!("WebDriver {method} {path}: {e}"));
-        let status = resp.status();
-        let v: Value = resp.json().unwrap_or(Value::Null);
-        assert!(status.is_success(), "WebDriver {method} {path} → {status}: {v}");
-        v["value"].clone()
+    fn client(&self) -> &Client {
+        self.client.as_ref().expect("the session is open")
     }
 
     pub(crate) fn goto(&self, url: &str) {
-        self.call("POST", "/url", json!({"url": url}));
-    }
-
-    pub(crate) fn find(&self, css: &str) -> String {
-        let v = self.call("POST", "/element", json!({"using": "css selector", "value": css}));
-        v[ELEMENT].as_str().unwrap_or_else(|| panic!("no element {css}: {v}")).to_string()
+        self.rt.block_on(self.client().goto(url)).unwrap_or_else(|e| panic!("WebDriver goto {url}: {e}"));
     }
 
     pub(crate) fn type_into(&self, css: &str, text: &str) {
-        let e = self.find(css);
-        if !css.contains("file") {
-            self.call("POST", &format!("/element/{e}/clear"), json!({}));
-        }
-        if !text.is_empty() {
-            self.call("POST", &format!("/element/{e}/value"), json!({"text": text}));
-        }
+        self.rt.block_on(async {
+            let e = self.client().find(Locator::Css(css)).await.unwrap_or_else(|e| panic!("no element {css}: {e}"));
+            // A file input cannot be cleared; typing a path into it selects that file.
+            if !css.contains("file") {
+                e.clear().await.unwrap_or_else(|e| panic!("WebDriver clear {css}: {e}"));
+            }
+            if !text.is_empty() {
+                e.send_keys(text).await.unwrap_or_else(|e| panic!("WebDriver type into {css}: {e}"));
+            }
+        })
     }
 
     /// Clicks the element `css` names. The job table is re-rendered on every event, so an
     /// element found a moment ago may be gone ("stale element reference"): find it again.
     pub(crate) fn click(&self, css: &str) {
         for _ in 0..20 {
-            let e = self.find(css);
-            let url = format!("{}/session/{}/element/{e}/click", self.base, self.session);
-            let resp = self.http.post(&url).json(&json!({})).send().unwrap_or_else(|e| panic!("WebDriver click {css}: {e}"));
-            let status = resp.status();
-            let v: Value = resp.json().unwrap_or(Value::Null);
-            if status.is_success() {
-                return;
+            let clicked = self.rt.block_on(async {
+                let e = self.client().find(Locator::Css(css)).await.unwrap_or_else(|e| panic!("no element {css}: {e}"));
+                e.click().await
+            });
+            match clicked {
+                Ok(()) => return,
+                Err(e) if e.is_stale_element_reference() => std::thread::sleep(Duration::from_millis(50)),
+                Err(e) => panic!("WebDriver click {css}: {e}"),
             }
-            assert_eq!(v["value"]["error"], "stale element reference", "WebDriver click {css} → {status}: {v}");
-            std::thread::sleep(Duration::from_millis(50));
         }
         panic!("{css} went stale 20 times in a row");
     }
 
     pub(crate) fn js(&self, script: &str) -> Value {
-        self.call("POST", "/execute/sync", json!({"script": script, "args": []}))
+        self.rt.block_on(self.client().execute(script, vec![])).unwrap_or_else(|e| panic!("WebDriver execute: {e}\n{script}"))
     }
 
     pub(crate) fn js_async(&self, script: &str) -> Value {
-        self.call("POST", "/execute/async", json!({"script": script, "args": []}))
+        self.rt.block_on(self.client().execute_async(script, vec![])).unwrap_or_else(|e| panic!("WebDriver execute_async: {e}\n{script}"))
     }
 
     /// Polls `script` until it returns something other than null/false.
@@ -138,8 +124,7 @@ impl Browser {
     }
 
     pub(crate) fn screenshot(&self, path: &Path) -> usize {
-        let v = self.call("GET", "/screenshot", Value::Null);
-        let png = base64::engine::general_purpose::STANDARD.decode(v.as_str().unwrap()).expect("the screenshot is not base64");
+        let png = self.rt.block_on(self.client().screenshot()).unwrap_or_else(|e| panic!("WebDriver screenshot: {e}"));
         assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "the screenshot is not a PNG");
         std::fs::write(path, &png).unwrap();
         png.len()
@@ -148,8 +133,8 @@ impl Browser {
 
 impl Drop for Browser {
     fn drop(&mut self) {
-        if !self.session.is_empty() {
-            let _ = self.http.delete(format!("{}/session/{}", self.base, self.session)).send();
+        if let Some(c) = self.client.take() {
+            let _ = self.rt.block_on(c.close());
         }
         let _ = self.driver.kill();
         let _ = self.driver.wait();
