@@ -1,9 +1,14 @@
 //! Issue 20's comparison in one run per scene: path + OIDN against the hemicache's reuse rules
-//! (`--reuse paper` at its defaults, `--reuse control` at several spp), noisy and denoised,
+//! (`--reuse paper` at its defaults, `--reuse control` and `--reuse restir` at several spp),
+//! noisy and denoised,
 //! against the shipped Mitsuba references. Per run: wall seconds of the render and of the
 //! denoise, relMSE at full resolution and after an 8×8 box downsample, mean-luminance ratio.
 //! Then, per target relMSE (denoised, full resolution), the cheapest run of each method that
-//! reaches it (`>` when none does), its seconds (render + denoise) and its 8×8 relMSE.
+//! reaches it (`>` when none does), its seconds (render + denoise) and its 8×8 relMSE. Last,
+//! where each run's time went (issue 20 item 3): the renderer's own counters, summed over
+//! threads — rays per sample by kind, hemispheres (first diffuse hits), cells traced, and the
+//! seconds of tracing (paths, direct light), of projection (`paper`: cache points onto cells;
+//! `restir`: the resampling phase with its shadow rays) and the rest.
 //!
 //!   cargo run --release -p hemifarm-render --example reuse_table -- [--size W,H] [--threads N] [--reps R] SCENE...
 //!
@@ -28,6 +33,7 @@ struct Run {
     /// relMSE full / 8×8 / mean-luminance ratio, noisy then denoised.
     noisy: (f64, f64, f64),
     denoised: (f64, f64, f64),
+    stats: hemifarm_render::stats::RenderStats,
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -50,12 +56,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let base = RenderSettings { width: Some(size[0]), height: Some(size[1]), ..Default::default() };
         let path = |spp| RenderSettings { method: Method::Path, spp: Some(spp), ..base.clone() };
         let control = |spp| RenderSettings { method: Method::Hemicache, reuse: Reuse::Control, spp: Some(spp), ..base.clone() };
+        let restir = |spp| RenderSettings { method: Method::Hemicache, reuse: Reuse::Restir, spp: Some(spp), ..base.clone() };
         let paper = |spp| RenderSettings { method: Method::Hemicache, spp: Some(spp), ..base.clone() };
         // The paper's rule at its cheapest useful pass: 1 spp on an 8×16 hemisphere.
         let coarse = |spp| RenderSettings { cells_z: 8, cells_phi: 16, ..paper(spp) };
         vec![
             ("path", [1, 2, 4, 8, 16].map(path).to_vec()),
             ("control", [1, 2, 4, 8, 16].map(control).to_vec()),
+            ("restir", [1, 2, 4, 8, 16].map(restir).to_vec()),
             ("paper", [1, 8].map(paper).to_vec()),
             ("paper 8x16", [1, 2].map(coarse).to_vec()),
         ]
@@ -74,7 +82,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         for i in 0..rank {
             for (label, list) in &methods {
                 let Some(s) = list.get(i) else { continue };
-                let (mut best, mut best_dn, mut film) = (f64::MAX, f64::MAX, None);
+                let (mut best, mut best_dn, mut film, mut stats) = (f64::MAX, f64::MAX, None, Default::default());
                 for _ in 0..reps {
                     let t = Instant::now();
                     let frame = render_frame(&scene, s, &FrameOptions { threads, tile_size: 32, reverse_order: false }, &|_, _| {})?;
@@ -84,6 +92,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     denoise::denoise_film(&mut den, threads)?;
                     best_dn = best_dn.min(t.elapsed().as_secs_f64());
                     film = Some((frame.film, den));
+                    stats = frame.stats;
                 }
                 let (noisy, den) = film.expect("reps >= 1");
                 runs.push(Run {
@@ -93,6 +102,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     denoise: best_dn,
                     noisy: score(&noisy),
                     denoised: score(&den),
+                    stats,
                 });
             }
         }
@@ -127,7 +137,31 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 }
             }
         }
+        print_breakdown(&runs);
     }
     println!("\nload average at end: {}", load());
     Ok(())
+}
+
+/// Where each run's time went: the renderer's counters (CPU seconds summed over threads).
+fn print_breakdown(runs: &[Run]) {
+    println!("\n| method | spp | rays/sample camera | bounce | path | shadow | hemispheres | cells traced | tracing s | projection s | other s |");
+    println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    for r in runs {
+        let (st, n) = (&r.stats, r.stats.samples.max(1) as f64);
+        println!(
+            "| {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {:.3} | {:.3} | {:.3} |",
+            r.label,
+            r.spp,
+            st.rays.camera as f64 / n,
+            st.rays.hemisphere as f64 / n,
+            st.rays.path as f64 / n,
+            st.rays.shadow as f64 / n,
+            st.hemispheres,
+            st.cells_traced,
+            st.tracing_seconds,
+            st.projection_seconds,
+            st.other_seconds
+        );
+    }
 }

@@ -89,6 +89,10 @@ pub enum Reuse {
     /// super-cells, H its exact cosine integral, ω one cosine-sampled path per sample. Unbiased
     /// whatever the cache holds; neighbouring pixels' errors are uncorrelated.
     Control,
+    /// Spatial resampling of neighbouring pixels' first-bounce hits as a reconnection shift
+    /// (ReSTIR GI; pairwise MIS of GRIS / ReSTIR PT): unbiased, one shadow ray per winner
+    /// (docs/HEMICACHE.md "ReSTIR reuse").
+    Restir,
 }
 
 /// How a cache point is mapped to its cell (the paper's future work: table lookup etc.).
@@ -369,7 +373,7 @@ impl RenderSettings {
     pub fn cache_capacity(&self) -> u32 {
         let default = match self.reuse {
             Reuse::Paper => 2 * self.cells(),
-            Reuse::Control => limits::CONTROL_CACHE_CAPACITY,
+            Reuse::Control | Reuse::Restir => limits::CONTROL_CACHE_CAPACITY,
         };
         self.cache_capacity.unwrap_or(default)
     }
@@ -430,8 +434,8 @@ impl RenderSettings {
         if self.refine_every > MAX_REFINE_EVERY {
             return Err(format!("refine_every {} must be within 0..={MAX_REFINE_EVERY}", self.refine_every));
         }
-        if self.reuse == Reuse::Control && self.light_removal == LightRemoval::Clip {
-            return Err("reuse control needs light_removal exact (clip is the paper's biased rule)".into());
+        if self.reuse != Reuse::Paper && self.light_removal == LightRemoval::Clip {
+            return Err(format!("reuse {:?} needs light_removal exact (clip is the paper's biased rule)", self.reuse).to_lowercase());
         }
         if !(0.0..=1.0).contains(&self.refresh) {
             return Err(format!("refresh {} must be within 0..=1", self.refresh));

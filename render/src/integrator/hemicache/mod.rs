@@ -19,6 +19,8 @@
 //! - [`walk`]: the pixel order within a tile.
 //! - [`refine`]: reuse-driven refinement of cached points, resolved at the tile's end.
 //! - [`control`]: `--reuse control`, the cache as a control variate (unbiased).
+//! - [`restir`]: `--reuse restir`, spatial resampling of neighbouring pixels' bounces as a
+//!   reconnection shift ([`reconnection`]) with pairwise MIS (unbiased, one shadow ray per winner).
 //!
 //! Where this departs from the paper, and why, is in `docs/HEMICACHE.md`.
 
@@ -27,7 +29,9 @@ pub mod control;
 mod fill;
 pub mod hemisphere;
 pub mod projection;
+pub mod reconnection;
 pub mod refine;
+pub mod restir;
 pub mod walk;
 
 use super::Interaction;
@@ -171,8 +175,10 @@ struct SampleResult {
 }
 
 pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> TileOutput {
-    if settings.reuse == Reuse::Control {
-        return control::render_tile(scene, settings, rect);
+    match settings.reuse {
+        Reuse::Control => return control::render_tile(scene, settings, rect),
+        Reuse::Restir => return restir::render_tile(scene, settings, rect),
+        Reuse::Paper => {}
     }
     let start = Instant::now();
     let (width, height) = settings.resolve_size(scene);
