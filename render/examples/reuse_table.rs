@@ -10,7 +10,8 @@
 //! seconds of tracing (paths, direct light), of projection (`paper`: cache points onto cells;
 //! `restir`: the resampling phase with its shadow rays) and the rest.
 //!
-//!   cargo run --release -p hemifarm-render --example reuse_table -- [--size W,H] [--threads N] [--reps R] SCENE...
+//!   cargo run --release -p hemifarm-render --example reuse_table -- [--size W,H] [--threads N] [--reps R]
+//!       [--methods path,control,restir,own,paper,paper-8x16] SCENE...
 //!
 //! Needs OIDN (tools/oidn/install.sh or HEMIFARM_OIDN_LIB). Methods are run alternately
 //! within a scene (all spp of one method follow each other, methods interleaved by spp rank)
@@ -48,6 +49,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let size: Vec<u32> = take("--size").unwrap_or("256,256".into()).split(',').map(|v| v.parse().expect("--size W,H")).collect();
     let threads: usize = take("--threads").map(|v| v.parse().expect("--threads N")).unwrap_or(2);
     let reps: u32 = take("--reps").map(|v| v.parse().expect("--reps R")).unwrap_or(2);
+    let only: Option<Vec<String>> = take("--methods").map(|v| v.split(',').map(|m| m.replace('-', " ")).collect());
     let lib = denoise::check_available()?;
     println!("OIDN {} from {}, {threads} threads, {}x{}, best of {reps}", lib.version()?, lib.path.display(), size[0], size[1]);
     let load = || std::fs::read_to_string("/proc/loadavg").unwrap_or_default().trim().to_string();
@@ -64,10 +66,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             ("path", [1, 2, 4, 8, 16].map(path).to_vec()),
             ("control", [1, 2, 4, 8, 16].map(control).to_vec()),
             ("restir", [1, 2, 4, 8, 16].map(restir).to_vec()),
+            // restir with no neighbours, draw for draw (control with an empty cache: g = H = 0,
+            // α = 0): what the resampling adds over the same direct light and own bounce.
+            ("own", [4, 16].map(|spp| RenderSettings { cache_capacity: Some(0), ..control(spp) }).to_vec()),
             ("paper", [1, 8].map(paper).to_vec()),
             ("paper 8x16", [1, 2].map(coarse).to_vec()),
         ]
     };
+    let methods: Vec<_> = methods.into_iter().filter(|(m, _)| only.as_ref().is_none_or(|o| o.iter().any(|n| n == m))).collect();
+    if methods.is_empty() {
+        return Err("--methods names none of path, control, restir, own, paper, paper-8x16".into());
+    }
     for name in &args {
         let scene = Scene::load(&root.join(format!("tests/scenes/{name}.gltf")), &LoadOptions::default())?;
         let reference = Film::read_exr(&root.join(format!("tests/ref/{name}.exr")))?;

@@ -114,9 +114,11 @@ mod tests {
         assert!((sum - 1.0).abs() < 0.01, "{sum}");
         // Seen from behind (normal +z), nothing: that is the plane's other face.
         assert_eq!(area_pdf(&v, Vec3A::new(0.0, 0.0, 1.0), Vec3A::Z), 0.0);
-        // A tilted shading normal keeps the mass above the geometric surface (folded lobe).
+        // A tilted shading normal: a grazing direction also gets the density of its mirror image
+        // below the surface (the folded lobe), so more than cos θ_s / π.
         let t = Vertex { ns: Vec3A::new(0.6, 0.0, 0.8), ..v };
-        assert!(lobe_pdf(&t, Vec3A::new(-0.99, 0.0, 0.141).normalize()) > 0.0);
+        let w = Vec3A::new(0.99, 0.0, 0.141).normalize();
+        assert!(lobe_pdf(&t, w) > t.ns.dot(w) * FRAC_1_PI + 0.1);
         assert!(valid(Vec3A::ZERO, Vec3A::new(0.2, 0.0, 0.0), Vec3A::new(0.0, 0.0, 1.0)));
         assert!(!valid(Vec3A::ZERO, Vec3A::new(0.3, 0.0, 0.0), Vec3A::new(0.0, 0.0, 1.0)));
     }
