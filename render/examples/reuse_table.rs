@@ -11,7 +11,7 @@
 //! `restir`: the resampling phase with its shadow rays) and the rest.
 //!
 //!   cargo run --release -p hemifarm-render --example reuse_table -- [--size W,H] [--threads N] [--reps R]
-//!       [--methods path,control,restir,own,paper,paper-8x16] SCENE...
+//!       [--methods path,control,restir,restir-s1,own,paper,paper-8x16] SCENE...
 //!
 //! Needs OIDN (tools/oidn/install.sh or HEMIFARM_OIDN_LIB). Methods are run alternately
 //! within a scene (all spp of one method follow each other, methods interleaved by spp rank)
@@ -66,6 +66,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             ("path", [1, 2, 4, 8, 16].map(path).to_vec()),
             ("control", [1, 2, 4, 8, 16].map(control).to_vec()),
             ("restir", [1, 2, 4, 8, 16].map(restir).to_vec()),
+            // restir with one shadow ray per light and sample (`--shadow-rays 1`), the path
+            // tracer's direct-light budget instead of the hemicache's ten per pixel.
+            ("restir s1", [1, 2, 4, 8, 16].map(|spp| RenderSettings { shadow_rays: 1, ..restir(spp) }).to_vec()),
             // restir with no neighbours, draw for draw (control with an empty cache: g = H = 0,
             // α = 0): what the resampling adds over the same direct light and own bounce.
             ("own", [4, 16].map(|spp| RenderSettings { cache_capacity: Some(0), ..control(spp) }).to_vec()),
@@ -75,7 +78,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let methods: Vec<_> = methods.into_iter().filter(|(m, _)| only.as_ref().is_none_or(|o| o.iter().any(|n| n == m))).collect();
     if methods.is_empty() {
-        return Err("--methods names none of path, control, restir, own, paper, paper-8x16".into());
+        return Err("--methods names none of path, control, restir, restir-s1, own, paper, paper-8x16".into());
     }
     for name in &args {
         let scene = Scene::load(&root.join(format!("tests/scenes/{name}.gltf")), &LoadOptions::default())?;
