@@ -157,7 +157,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
 /// Where each run's time went: the renderer's counters (CPU seconds summed over threads).
 fn print_breakdown(runs: &[Run]) {
-    println!("\n| method | spp | rays/sample camera | bounce | path | shadow | hemispheres | cells traced | tracing s | projection s | other s |");
+    println!(
+        "\n| method | spp | rays/sample camera | bounce | path | shadow | hemispheres | cells traced | tracing s | projection s | other s |"
+    );
     println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     for r in runs {
         let (st, n) = (&r.stats, r.stats.samples.max(1) as f64);
