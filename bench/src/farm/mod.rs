@@ -1,6 +1,7 @@
 //! `hemifarm bench-farm`: what the farm costs and how far its scheduler goes.
 //!
-//! - [`loopback`]: the farm over loopback against `hemifarm render` on the same machine.
+//! - [`loopback`]: the farm (embedded, or remote worker processes over loopback) against
+//!   `hemifarm render` on the same machine, at one size or a sweep; [`loopback_run`]: one run.
 //! - [`scheduler`]: the real scheduler, store and stitching with in-process fake workers.
 //! - [`frames`]: frame-major order, per-frame locality and chunked dispatch on a 48-frame job.
 //! - [`api_load`]: the HTTP API with a deep queue.
@@ -9,6 +10,7 @@
 pub mod api_load;
 pub mod frames;
 pub mod loopback;
+pub mod loopback_run;
 pub mod procs;
 pub mod scheduler;
 
