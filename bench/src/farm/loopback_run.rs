@@ -177,3 +177,33 @@ pub fn same_bytes(a: &Path, b: &Path) -> Result<bool> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_bytes_compares_contents_past_the_first_mebibyte_and_lengths() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut data = vec![7u8; (1 << 20) + 5];
+        let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+        std::fs::write(&a, &data).unwrap();
+        std::fs::write(&b, &data).unwrap();
+        assert!(same_bytes(&a, &b).unwrap());
+        *data.last_mut().unwrap() = 8; // differs only in the second read
+        std::fs::write(&b, &data).unwrap();
+        assert!(!same_bytes(&a, &b).unwrap());
+        std::fs::write(&b, &data[..data.len() - 1]).unwrap();
+        assert!(!same_bytes(&a, &b).unwrap());
+    }
+
+    #[test]
+    fn a_child_is_measured_until_it_exits() {
+        let child = Command::new("sh").args(["-c", "sleep 0.2; exit 3"]).spawn().unwrap();
+        let (st, usage) = wait_measured(child).unwrap();
+        assert_eq!(st.code(), Some(3));
+        if std::path::Path::new("/proc/self/status").exists() {
+            assert!(usage.peak_rss > 0, "the living child's VmHWM was sampled");
+        }
+    }
+}
