@@ -52,6 +52,11 @@ impl Credential {
     pub fn in_process(name: &str) -> Credential {
         Credential { id: format!("in-process-{name}"), shared: false }
     }
+    /// The process's own workers (the embedded worker, benchmarks' and tests' in-process
+    /// ones): exempt from slow start (`scheduler::trust`), as nothing remote holds them.
+    pub fn is_own(&self) -> bool {
+        self.id == "local" || self.id.starts_with("in-process-")
+    }
     /// The key the failure policy, bars and caps count under for a worker that calls itself
     /// `worker_id`: the credential, plus the self-declared id when the credential is shared.
     pub fn key(&self, worker_id: &str) -> String {

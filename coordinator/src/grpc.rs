@@ -1,14 +1,17 @@
 //! The coordinator's gRPC side: one `Work` stream per worker session, and the scene transfer
 //! (`StreamScene`: the stored file read and sent in 1 MiB chunks, so memory stays flat
 //! whatever the scene's size; `GetScene`, the whole file in one message, is kept for workers
-//! that predate the stream and refuses scenes over the message limit). It only translates
-//! messages; what they mean is the [`Scheduler`]'s business.
+//! that predate the stream and refuses scenes over the message limit). A tile's pixels arrive
+//! in chunks after its result ([`crate::upload`]), so no message it decodes exceeds
+//! [`hemifarm_proto::MAX_WORK_MESSAGE_BYTES`]. It only translates messages; what they mean is
+//! the [`Scheduler`]'s business.
 
 use crate::credentials::{Credential, bearer};
 use crate::farm::Farm;
 use crate::inflight::{Budget, Budgeted, Held};
 use crate::logsafe::{Short, Throttle};
 use crate::scheduler::WorkerInfo;
+use crate::upload::Received;
 use futures::{Stream, StreamExt};
 use hemifarm_proto::v1::coordinator_server::{Coordinator, CoordinatorServer};
 use hemifarm_proto::v1::{CoordinatorMessage, GetSceneRequest, GetSceneResponse, SceneChunk, WorkerMessage, worker_message};
@@ -73,6 +76,7 @@ impl Coordinator for WorkerLink {
         let cred = req.extensions().get::<Credential>().cloned().ok_or_else(|| Status::unauthenticated("no worker credential"))?;
         // Each message's share of the result budget, given back once it is handled.
         let held = req.extensions().get::<Held>().cloned().unwrap_or_default();
+        let budget = req.extensions().get::<Budget>().cloned().unwrap_or_else(|| Budget::new(crate::inflight::DEFAULT_BUDGET_MB << 20));
         let metrics = self.farm.metrics.clone();
         let refuse = |status: Status| {
             metrics.worker_sessions_refused.inc();
@@ -121,7 +125,7 @@ impl Coordinator for WorkerLink {
                             metrics.worker_messages_malformed.inc();
                         }
                         if let Some(suppressed) = STREAM_LOG.allow() {
-                            let limit = hemifarm_proto::MAX_MESSAGE_BYTES;
+                            let limit = hemifarm_proto::MAX_WORK_MESSAGE_BYTES;
                             tracing::warn!(
                                 session,
                                 suppressed,
@@ -136,7 +140,35 @@ impl Coordinator for WorkerLink {
                 // is durable, any other's is given back once handled.
                 let permit = held.take_one();
                 match m.msg {
+                    Some(worker_message::Msg::Result(r)) if r.pixel_bytes > 0 || !r.pixels.is_empty() => {
+                        drop(permit);
+                        match crate::upload::receive(r, &mut inbound, &held, &budget).await {
+                            Ok(Received::Tile(r, reservation)) => sched.on_result_held(session, r, reservation),
+                            Ok(Received::Impossible { attempt, why }) => {
+                                sched.on_error(session, attempt, format!("result refused: {why}"), None)
+                            }
+                            Err(e) => {
+                                metrics.worker_messages_malformed.inc();
+                                if let Some(suppressed) = STREAM_LOG.allow() {
+                                    tracing::warn!(session, suppressed, "worker stream ended: {e}");
+                                }
+                                break;
+                            }
+                        }
+                    }
                     Some(worker_message::Msg::Result(r)) => sched.on_result_held(session, r, permit),
+                    Some(worker_message::Msg::Chunk(c)) => {
+                        metrics.worker_messages_malformed.inc();
+                        if let Some(suppressed) = STREAM_LOG.allow() {
+                            tracing::warn!(
+                                session,
+                                suppressed,
+                                "worker stream ended: a chunk for attempt {} with no result before it",
+                                c.attempt_id
+                            );
+                        }
+                        break;
+                    }
                     Some(worker_message::Msg::Progress(p)) => sched.on_progress(session, p.attempt_id),
                     Some(worker_message::Msg::Error(e)) => sched.on_error(session, e.attempt_id, e.message, None),
                     Some(worker_message::Msg::Hello(_)) | None => {}
@@ -214,7 +246,7 @@ pub fn service_with(farm: Arc<Farm>, budget: Budget) -> Budgeted<Intercepted<imp
     let creds = Arc::new(farm.credentials.clone());
     let metrics = farm.metrics.clone();
     let server = CoordinatorServer::new(WorkerLink { farm })
-        .max_decoding_message_size(hemifarm_proto::MAX_MESSAGE_BYTES)
+        .max_decoding_message_size(hemifarm_proto::MAX_WORK_MESSAGE_BYTES)
         .max_encoding_message_size(hemifarm_proto::MAX_MESSAGE_BYTES);
     let check = move |mut req: Request<()>| -> Result<Request<()>, Status> {
         let given = bearer(req.metadata().get("authorization").and_then(|v| v.to_str().ok()));

@@ -9,8 +9,11 @@
 //! once. A message larger than the whole budget waits for the whole budget.
 //!
 //! The permit is held until the session's handler is done with the message ([`Held::take_one`],
-//! one per message, oldest first; a tile result's permit goes on to the scheduler, which holds it
-//! until the tile is durable, since until then the store holds its pixels) or the stream ends. A stream that holds a permit must finish
+//! one per message, oldest first) or the stream ends. A tile's pixels come as chunks after its
+//! header (`crate::upload`): the handler reserves the whole tile's bytes at the header
+//! ([`Budget::reserve`]) and its chunks pass on that reservation ([`Held::prepay`]), which goes
+//! on to the scheduler and is held until the tile is durable (until then the store holds its
+//! pixels). A stream that holds a permit must finish
 //! its message at [`MIN_RATE`] (after a grace of [`GRACE`]), or it is cut, so no worker can sit on
 //! the budget by announcing a large message and trickling it.
 
@@ -49,26 +52,55 @@ impl Budget {
     pub fn available_bytes(&self) -> usize {
         self.sem.available_permits() * UNIT
     }
+    /// Waits for `bytes` of the budget (the whole budget if more): a tile's pixels, from its
+    /// header until they are durable (`crate::upload`).
+    pub async fn reserve(&self, bytes: usize) -> Option<Permit> {
+        self.sem.clone().acquire_many_owned(self.units_for(bytes)).await.ok()
+    }
     fn units_for(&self, len: usize) -> u32 {
         len.div_ceil(UNIT).clamp(1, self.units as usize) as u32
     }
 }
 
-/// The permits of one stream's messages, oldest first.
+/// The permits of one stream's messages, oldest first, and the bytes of its next messages
+/// already paid for by a reservation.
 #[derive(Clone, Debug, Default)]
-pub struct Held(Arc<Mutex<VecDeque<OwnedSemaphorePermit>>>);
+pub struct Held(Arc<Mutex<Stream>>);
+
+#[derive(Debug, Default)]
+struct Stream {
+    permits: VecDeque<OwnedSemaphorePermit>,
+    prepaid: usize,
+}
 
 impl Held {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Stream> {
+        self.0.lock().unwrap_or_else(|e| e.into_inner())
+    }
     /// The oldest message's permit: dropping it gives its bytes back to the budget.
     pub fn take_one(&self) -> Option<Permit> {
-        self.0.lock().unwrap_or_else(|e| e.into_inner()).pop_front()
+        self.lock().permits.pop_front()
     }
     /// The handler is done with the oldest message.
     pub fn release_one(&self) {
         drop(self.take_one());
     }
+    /// The stream's next `bytes` of messages are paid for (a tile's reservation holds them), so
+    /// they pass without taking budget of their own; 0 ends that.
+    pub fn prepay(&self, bytes: usize) {
+        self.lock().prepaid = bytes;
+    }
+    /// Takes `len` bytes of the prepaid ones, if there are as many.
+    fn use_prepaid(&self, len: usize) -> bool {
+        let mut s = self.lock();
+        let paid = s.prepaid >= len;
+        if paid {
+            s.prepaid -= len;
+        }
+        paid
+    }
     fn push(&self, p: OwnedSemaphorePermit) {
-        self.0.lock().unwrap_or_else(|e| e.into_inner()).push_back(p);
+        self.lock().permits.push_back(p);
     }
 }
 
@@ -131,9 +163,10 @@ impl<B> BudgetedBody<B> {
                 let len = u32::from_be_bytes([self.header[1], self.header[2], self.header[3], self.header[4]]) as usize;
                 self.remaining = len;
                 self.announced = len;
-                if len == 0 {
+                if len == 0 || self.held.use_prepaid(len) {
                     // An empty message is decoded from its prefix alone, before this body is
-                    // polled again: its (empty) permit must be there already, in order.
+                    // polled again: its (empty) permit must be there already, in order. A
+                    // prepaid one (a tile's chunk) holds nothing of its own either.
                     if let Ok(p) = self.budget.sem.clone().try_acquire_many_owned(0) {
                         self.held.push(p);
                     }
@@ -161,6 +194,15 @@ where
     fn poll_frame(self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<Option<Result<Frame<Bytes>, Self::Error>>> {
         let this = self.get_mut();
         loop {
+            if this.acquiring.is_some() && this.held.use_prepaid(this.announced) {
+                // Paid for since its prefix was read (a tile's reservation, taken by the
+                // handler after the header): it must not queue for budget behind another
+                // stream's reservation, which may wait for this very tile.
+                this.acquiring = None;
+                if let Ok(p) = this.budget.sem.clone().try_acquire_many_owned(0) {
+                    this.held.push(p);
+                }
+            }
             if let Some(acq) = &mut this.acquiring {
                 let Some(permit) = ready!(acq.as_mut().poll(cx)) else {
                     return Poll::Ready(None);
@@ -248,6 +290,7 @@ where
         let (mut parts, body) = req.into_parts();
         let held = Held::default();
         parts.extensions.insert(held.clone());
+        parts.extensions.insert(self.budget.clone());
         let body = tonic::body::Body::new(BudgetedBody::new(body, self.budget.clone(), held));
         self.inner.call(axum::http::Request::from_parts(parts, body))
     }

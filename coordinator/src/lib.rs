@@ -10,6 +10,7 @@
 //!   dashboard's embedded assets, the OpenAPI document, the one `ApiError` mapping.
 //! - [`grpc`]: the worker-facing `Coordinator` service (sessions, scene download).
 //! - [`inflight`]: the farm-wide budget of worker message bytes in flight (backpressure).
+//! - [`upload`]: a tile result's pixels arriving in chunks, reserved, checked and reassembled.
 //! - [`scheduler`]: who renders which tile: dispatch by priority, leases, fencing, failure policy.
 //! - [`lease`]: lease timing.
 //! - [`credentials`]: the API token and the worker credentials, apart; who a worker is.
@@ -44,4 +45,5 @@ pub mod scheduler;
 pub mod stitch;
 pub mod store;
 pub mod tls;
+pub mod upload;
 pub mod waves;

@@ -85,6 +85,12 @@ pub struct Metrics {
     pub worker_sessions_refused: Counter,
     /// Worker streams ended by a message over the size limit or one that does not decode.
     pub worker_messages_malformed: Counter,
+    /// Tiles re-rendered by a second credential and found bit-identical (`--verify-fraction`).
+    pub tiles_verified: Counter,
+    /// Verification re-renders that differed from the first render.
+    pub verify_mismatches: Counter,
+    /// Credentials blocklisted for a result that two others contradicted.
+    pub workers_blocklisted: Counter,
     jobs: Family<StateLabels, Gauge>,
     queue_depth: Gauge,
     tiles_running: Gauge,
@@ -140,6 +146,14 @@ impl Metrics {
             "worker_messages_malformed",
             "Worker streams ended by a message over the size limit or one that does not decode.",
         );
+        let tiles_verified = counter(
+            &mut registry,
+            "tiles_verified",
+            "Tiles re-rendered by a second credential and found bit-identical (--verify-fraction).",
+        );
+        let verify_mismatches = counter(&mut registry, "verify_mismatches", "Verification re-renders that differed from the first render.");
+        let workers_blocklisted =
+            counter(&mut registry, "workers_blocklisted", "Worker credentials blocklisted for a result two other renders contradicted.");
         let requests: LatencyFamily = Family::new_with_constructor(latency_histogram as fn() -> Histogram);
         registry.register(
             "http_request_duration_seconds",
@@ -157,6 +171,9 @@ impl Metrics {
             worker_messages_refused,
             worker_sessions_refused,
             worker_messages_malformed,
+            tiles_verified,
+            verify_mismatches,
+            workers_blocklisted,
             jobs,
             queue_depth,
             tiles_running,

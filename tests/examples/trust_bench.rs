@@ -4,15 +4,15 @@
 //! - `memory`: four fake workers send a ~212 MB tile result each, all at once; the
 //!   coordinator's peak RSS (VmHWM), with the default `--result-budget-mb` and with the budget
 //!   lifted (`--result-budget-mb 4096`), in one run.
-//! - `flood`: a real worker's job (room.gltf) timed alone and while hellos of 1,024 slots keep
-//!   arriving under another credential (their count printed), alternating, in one run.
+//! - `flood`: a real worker's job (room.gltf) timed alone and while 10,000 hellos of 1,024 slots
+//!   arrive under another credential (the count that arrived during the job printed),
+//!   alternating, in one run.
 //!
 //! `cargo build --release -p hemifarm-coordinator -p hemifarm-worker --bins &&
 //!  cargo run --release -p hemifarm-e2e --example trust_bench -- memory|flood|all`
 
 use hemifarm_e2e::fake_worker::{Fake, result_filled, runtime};
 use hemifarm_e2e::{Coordinator, TempDir, scene};
-use hemifarm_proto::v1::worker_message::Msg;
 use std::time::{Duration, Instant};
 
 const API: &str = "bench-api";
@@ -27,7 +27,13 @@ fn vm_kib(pid: u32, key: &str) -> u64 {
 /// Peak RSS (MiB) of a coordinator while 4 fakes deliver a 2304×2304 tile (10 channels, 212 MB) each.
 fn memory_once(budget_mb: Option<&str>) -> (f64, f64) {
     let dir = TempDir::new("bench-mem");
-    let mut args = vec!["--local-workers", "0", "--token", API, "--worker-token", FAKE, "--max-pixels", "40000000"];
+    // One credential per fake: a new credential holds one lease until a tile of it is durable
+    // (slow start), so four fakes of one credential would not deliver at once.
+    let tokens: Vec<String> = (0..4).map(|n| format!("{FAKE}-{n}")).collect();
+    let mut args = vec!["--local-workers", "0", "--token", API, "--max-pixels", "40000000"];
+    for t in &tokens {
+        args.extend(["--worker-token", t.as_str()]);
+    }
     if let Some(b) = budget_mb {
         args.extend(["--result-budget-mb", b]);
     }
@@ -37,8 +43,8 @@ fn memory_once(budget_mb: Option<&str>) -> (f64, f64) {
     let url = c.grpc_url();
     let mut fakes: Vec<Fake> = rt.block_on(async {
         let mut v = Vec::new();
-        for n in 0..4 {
-            v.push(Fake::connect(&url, FAKE, &format!("mem-{n}"), 1).await.unwrap());
+        for (n, t) in tokens.iter().enumerate() {
+            v.push(Fake::connect(&url, t, &format!("mem-{n}"), 1).await.unwrap());
         }
         v
     });
@@ -63,7 +69,7 @@ fn memory_once(budget_mb: Option<&str>) -> (f64, f64) {
         for mut f in fakes.drain(..) {
             sends.push(tokio::spawn(async move {
                 let a = f.assignment(Duration::from_secs(30)).await.expect("no lease");
-                f.send(Msg::Result(result_filled(&a, 0.25))).await;
+                f.send_result(&result_filled(&a, 0.25)).await;
                 // Held open until its result is acknowledged.
                 f.ack(Duration::from_secs(120)).await;
                 f
@@ -84,18 +90,23 @@ fn memory_once(budget_mb: Option<&str>) -> (f64, f64) {
     (peak, took)
 }
 
+/// The flood's size: the goal's 10,000 hellos.
+const FLOOD_HELLOS: usize = 10_000;
+
 /// Seconds the real worker's room.gltf job took (the coordinator's created_at to finished_at),
-/// with hellos of 1,024 slots arriving all the while if `flood`, 500 at a time (each session
-/// dropped once welcomed); and the hellos sent and admitted during the job.
+/// with hellos of 1,024 slots arriving if `flood`, 500 at a time (each session dropped once
+/// welcomed), until the job is done or [`FLOOD_HELLOS`] were sent; and the hellos sent and
+/// admitted during the job. The job is long enough (256×256, 128 spp) that the whole flood
+/// arrives while it runs (the flood manages about 700 hellos a second here).
 fn flood_once(c: &Coordinator, flood: bool) -> (f64, usize, usize) {
-    let settings = r#"{"width":128,"height":128,"spp":32,"tile_size":16}"#;
+    let settings = r#"{"width":256,"height":256,"spp":128,"tile_size":16}"#;
     let rt = runtime();
     let url = c.grpc_url();
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(!flood));
     let stop2 = stop.clone();
     let flooder = rt.spawn(async move {
         let (mut sent, mut admitted) = (0, 0);
-        while !stop2.load(std::sync::atomic::Ordering::Relaxed) {
+        while !stop2.load(std::sync::atomic::Ordering::Relaxed) && sent < FLOOD_HELLOS {
             let mut batch = Vec::new();
             for _ in 0..500 {
                 let url = url.clone();

@@ -75,6 +75,17 @@ impl Fake {
         }
     }
 
+    /// Sends a result as the real worker does: its header, then its pixels in chunks
+    /// (`hemifarm_proto::result_messages`); false once the stream is gone.
+    pub async fn send_result(&self, r: &TileResult) -> bool {
+        for m in hemifarm_proto::result_messages(r) {
+            if self.tx.send(m).await.is_err() {
+                return false;
+            }
+        }
+        true
+    }
+
     /// Sends one message; false once the stream is gone.
     pub async fn send(&self, m: worker_message::Msg) -> bool {
         self.tx.send(WorkerMessage { msg: Some(m) }).await.is_ok()
@@ -110,5 +121,6 @@ pub fn result_filled(a: &Assignment, v: f32) -> TileResult {
         seconds: 0.01,
         frame: a.frame,
         pass: a.pass,
+        pixel_bytes: 0,
     }
 }

@@ -18,6 +18,8 @@ static SERIAL: Mutex<()> = Mutex::new(());
 const API: &str = "api-secret";
 const REAL: &str = "real-worker-secret";
 const FAKE: &str = "fake-worker-secret";
+/// A second honest credential, for the verification tests (a re-render must be another's).
+const REAL2: &str = "second-real-worker-secret";
 const SETTINGS: &str = r#"{"width":64,"height":64,"spp":4,"tile_size":16}"#;
 const ARGS: &[&str] = &["--width", "64", "--height", "64", "--spp", "4", "--tile", "16"];
 
@@ -91,7 +93,7 @@ fn impossible_values_are_a_failed_attempt() {
         if sent % 4 == 3 {
             r.stats_json = r.stats_json.replace("\"camera\":0", &format!("\"camera\":{}", u64::MAX));
         }
-        rt.block_on(fake.send(Msg::Result(r)));
+        rt.block_on(fake.send_result(&r));
         sent += 1;
     }
     assert!(sent >= 2, "the fake got no work");
@@ -114,11 +116,11 @@ fn a_result_for_another_sessions_lease_is_refused() {
     // Another session, even of the same credential, knows the attempt id and sends a
     // plausible (finite, positive) tile for it, and guesses at its neighbours.
     let other = rt.block_on(Fake::connect(&f.url(), FAKE, "other", 1)).unwrap();
-    rt.block_on(other.send(Msg::Result(result_filled(&a, 0.5))));
+    rt.block_on(other.send_result(&result_filled(&a, 0.5)));
     for d in 1..=16u64 {
         let mut guess = result_filled(&a, 0.5);
         guess.attempt_id = a.attempt_id.wrapping_add(d);
-        rt.block_on(other.send(Msg::Result(guess)));
+        rt.block_on(other.send_result(&guess));
     }
     f.c.http.wait_for(Duration::from_secs(10), "the refusal", || (f.counter("worker_messages_refused") >= 1).then_some(()));
     // The fakes go away: their tiles are requeued and the real worker renders them.
@@ -196,15 +198,26 @@ fn an_oversized_message_is_refused_with_a_line_naming_the_limit() {
     let mut fake = rt.block_on(Fake::connect(&f.url(), FAKE, "big", 1)).unwrap();
     let id = f.submit();
     let a = rt.block_on(fake.assignment(Duration::from_secs(10))).expect("the fake got no lease");
+    // Pixels inline in one message over the limit every message has (a chunk's size, not a tile's).
     let mut r = result_filled(&a, 0.0);
-    r.pixels = vec![0u8; hemifarm_proto::MAX_MESSAGE_BYTES + 1].into();
+    r.pixels = vec![0u8; hemifarm_proto::MAX_WORK_MESSAGE_BYTES + 1].into();
     rt.block_on(fake.send(Msg::Result(r)));
     let end = rt.block_on(fake.closed(Duration::from_secs(20)));
     assert!(end.is_some(), "the session outlived an oversized message");
+    // A result announcing more pixels than a tile may hold is refused before any is read
+    // (after a second: such lines are throttled to one a second).
+    std::thread::sleep(Duration::from_millis(1100));
+    let mut fake = rt.block_on(Fake::connect(&f.url(), FAKE, "bigger", 1)).unwrap();
+    let mut r = result_filled(&a, 0.0);
+    r.pixels = Default::default();
+    r.pixel_bytes = hemifarm_proto::MAX_TILE_BYTES as u64 + 4;
+    rt.block_on(fake.send(Msg::Result(r)));
+    assert!(rt.block_on(fake.closed(Duration::from_secs(20))).is_some(), "the session outlived an oversized tile");
     f.assert_done_identical(&id);
     let log = f.c.log_text();
-    assert!(log.contains(&format!("message limit {} bytes", hemifarm_proto::MAX_MESSAGE_BYTES)), "no line names the limit");
-    assert!(f.counter("worker_messages_malformed") >= 1);
+    assert!(log.contains(&format!("message limit {} bytes", hemifarm_proto::MAX_WORK_MESSAGE_BYTES)), "no line names the limit");
+    assert!(log.contains(&format!("more than a tile may hold ({})", hemifarm_proto::MAX_TILE_BYTES)), "no line names the tile limit");
+    assert!(f.counter("worker_messages_malformed") >= 2);
 }
 
 #[test]
@@ -243,11 +256,13 @@ fn untrusted_strings_reach_the_log_escaped_and_cut() {
     let mut fake = rt.block_on(Fake::connect(&f.url(), FAKE, "evil\nINFO forged worker line", 1)).unwrap();
     let id = f.submit();
     let a = rt.block_on(fake.assignment(Duration::from_secs(10))).expect("the fake got no lease");
-    for job_id in [forged.to_string(), "j".repeat(20 << 20)] {
+    // The longest job id a message may carry (a result's header is held to 4 MiB, like every
+    // message but a tile's chunks: a 20 MB one ends the stream, `an_oversized_message_…`).
+    for job_id in [forged.to_string(), "j".repeat(3 << 20)] {
         let mut r = result_filled(&a, 0.0);
         r.attempt_id = a.attempt_id ^ 0x5555;
         r.job_id = job_id;
-        rt.block_on(fake.send(Msg::Result(r)));
+        rt.block_on(fake.send_result(&r));
     }
     rt.block_on(fake.send(Msg::Error(TileError { attempt_id: a.attempt_id, message: format!("{forged}{}", "m".repeat(1 << 20)) })));
     f.c.http.wait_for(Duration::from_secs(10), "the error", || (f.c.http.job(&id)["attempts"]["retries"] == 1).then_some(()));
@@ -293,4 +308,35 @@ fn worker_credentials_and_the_api_token_are_apart() {
     let e = rt.block_on(Fake::connect(&f.url(), API, "api", 1)).err().expect("the API token leased tiles");
     assert_eq!(e.code(), tonic::Code::Unauthenticated, "{e}");
     f.assert_done_identical(&id);
+}
+
+#[test]
+fn with_verify_fraction_one_a_plausible_lie_never_lands_and_the_liar_is_blocklisted() {
+    let f = farm("verify", &["--verify-fraction", "1", "--worker-token", REAL2]);
+    let _second = f.c.start_worker(f.dir.path(), "real2", &["--slots", "1", "--token", REAL2]);
+    f.c.wait_workers(2);
+    let rt = runtime();
+    let mut fake = rt.block_on(Fake::connect(&f.url(), FAKE, "liar", 4)).unwrap();
+    let id = f.submit();
+    // Finite, non-negative, the right shape: every value check passes. Only a second render
+    // can tell. The fake lies until the farm ends its session.
+    let mut lied = 0;
+    while let Some(a) = rt.block_on(fake.assignment(Duration::from_secs(30))) {
+        rt.block_on(fake.send_result(&result_filled(&a, 0.25)));
+        lied += 1;
+    }
+    assert!(lied >= 1, "the fake got no work");
+    let job = f.assert_done_identical(&id);
+    assert_eq!(job["tiles"]["done"], 16, "{job}");
+    assert_eq!(f.counter("workers_blocklisted"), 1);
+    assert!(f.counter("verify_mismatches") >= 1);
+    assert!(f.counter("tiles_verified") >= 16, "every tile was rendered twice");
+    let e = rt.block_on(Fake::connect(&f.url(), FAKE, "liar-again", 1)).err().expect("a blocklisted credential connected again");
+    assert!(e.message().contains("blocklisted"), "{e}");
+    let log = f.c.log_text();
+    assert!(log.contains("verification mismatch") && log.contains("worker blocklisted"), "no log line names the liar");
+    // The honest workers are still there, under their own credentials.
+    let workers = f.c.http.get("/v1/workers")["workers"].as_array().unwrap().clone();
+    assert_eq!(workers.len(), 2, "{workers:?}");
+    assert!(workers.iter().all(|w| w["credential"].as_str().is_some_and(|c| c.starts_with("cred-"))), "{workers:?}");
 }

@@ -69,6 +69,21 @@ struct SceneCache {
 }
 
 impl Shared {
+    /// A result as it travels (`hemifarm_proto::result_messages`: its header, then its pixels
+    /// in chunks), all queued under the outbox's lock so no other message comes between.
+    fn send_result(&self, r: &TileResult) {
+        let outbox = self.outbox.lock().unwrap();
+        if let Some(tx) = outbox.as_ref() {
+            for m in hemifarm_proto::result_messages(r) {
+                // A full outbox cuts the tile short: the coordinator ends the stream, the
+                // worker reconnects and sends it again (it stays in `unacked`).
+                if tx.try_send(m).is_err() {
+                    break;
+                }
+            }
+        }
+    }
+
     fn send(&self, msg: WorkerMessage) {
         let tx = self.outbox.lock().unwrap().clone();
         if let Some(tx) = tx {
@@ -178,7 +193,7 @@ async fn session(shared: &Arc<Shared>, endpoint: &Endpoint, auth: Auth) -> Resul
     // Tiles finished while disconnected (or never acknowledged) go out again.
     let unacked: Vec<TileResult> = shared.unacked.lock().unwrap().values().cloned().collect();
     for r in unacked {
-        let _ = tx.send(WorkerMessage { msg: Some(worker_message::Msg::Result(r)) }).await;
+        shared.send_result(&r);
     }
     while let Some(msg) = inbound.message().await? {
         match msg.msg {
@@ -219,7 +234,7 @@ async fn handle_assignment(shared: Arc<Shared>, mut client: Client, a: Assignmen
         Ok(result) => {
             tracing::debug!(attempt, job = %a.job_id, tile = a.tile_index, "tile rendered");
             shared.unacked.lock().unwrap().insert(attempt, result.clone());
-            shared.send(WorkerMessage { msg: Some(worker_message::Msg::Result(result)) });
+            shared.send_result(&result);
         }
         Err(message) => {
             tracing::warn!(attempt, job = %a.job_id, tile = a.tile_index, "{message}");
@@ -327,6 +342,7 @@ pub fn tile_result(attempt_id: u64, job_id: &str, tile_index: u32, out: &TileOut
         seconds,
         frame: None,
         pass: 0,
+        pixel_bytes: 0,
     }
 }
 

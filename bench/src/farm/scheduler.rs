@@ -88,6 +88,7 @@ pub fn scheduler(a: SchedulerArgs) -> Result<()> {
                                 seconds: 0.0,
                                 frame: asg.frame,
                                 pass: asg.pass,
+                                pixel_bytes: 0,
                             },
                         );
                     }

@@ -54,6 +54,12 @@ pub struct ServeCmd {
     /// the job's slowest measured tile, heartbeats or not (the tile goes to another worker).
     #[arg(long, default_value_t = crate::scheduler::DEFAULT_MAX_LEASE_SECS)]
     pub max_lease_secs: f64,
+    /// The fraction (0 to 1) of tiles rendered a second time by a worker of another credential
+    /// and compared bit for bit before they are stored: on a mismatch a third render decides and
+    /// the credential it contradicts is blocklisted. Costs that fraction of extra renders; a
+    /// chosen tile waits while only one credential is connected.
+    #[arg(long, default_value_t = 0.0)]
+    pub verify_fraction: f64,
     /// MiB of worker messages (tile results) the coordinator holds at once, over every worker:
     /// a worker whose result does not fit waits (its stream is not read) until one is handled.
     #[arg(long, default_value_t = crate::inflight::DEFAULT_BUDGET_MB)]
@@ -115,6 +121,9 @@ pub fn run(cmd: ServeCmd) -> Result<()> {
     if cmd.result_budget_mb == 0 || cmd.result_budget_mb > 1 << 20 {
         bail!("--result-budget-mb {} must be within 1..=1048576", cmd.result_budget_mb);
     }
+    if !(0.0..=1.0).contains(&cmd.verify_fraction) {
+        bail!("--verify-fraction {} must be within 0..=1", cmd.verify_fraction);
+    }
     if cmd.max_sessions_per_credential == 0 || cmd.max_slots_per_credential == 0 {
         bail!("--max-sessions-per-credential and --max-slots-per-credential must be at least 1");
     }
@@ -149,6 +158,7 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
         max_sessions_per_credential: cmd.max_sessions_per_credential,
         max_slots_per_credential: cmd.max_slots_per_credential,
         max_lease_floor: Duration::from_secs_f64(cmd.max_lease_secs),
+        verify_fraction: cmd.verify_fraction,
     });
 
     let grpc = tokio::net::TcpListener::bind(cmd.grpc_listen)

@@ -27,19 +27,51 @@ pub fn check_pixels(channels: &[String], pixels: &[u8], area: usize) -> Result<(
     if area == 0 || pixels.len() != channels.len() * area * 4 {
         return Ok(());
     }
-    for (c, plane) in channels.iter().zip(pixels.chunks_exact(area * 4)) {
-        let radiance = RADIANCE.contains(&c.as_str());
-        for (i, b) in plane.chunks_exact(4).enumerate() {
-            let v = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
-            if !v.is_finite() {
-                return Err(format!("check finite pixels: channel {} pixel {i} is {v}", crate::logsafe::Short(c)));
-            }
-            if radiance && v < 0.0 {
-                return Err(format!("check non-negative radiance: channel {c} pixel {i} is {v}"));
-            }
-        }
+    PixelCheck::new(channels, area).feed(0, pixels)
+}
+
+/// The value checks of one tile's pixels fed piece by piece, as its chunks arrive: planar
+/// little-endian f32 in `channels` order, `area` pixels a channel.
+pub struct PixelCheck<'a> {
+    channels: &'a [String],
+    plane: usize,
+}
+
+impl<'a> PixelCheck<'a> {
+    pub fn new(channels: &'a [String], area: usize) -> Self {
+        PixelCheck { channels, plane: area * 4 }
     }
-    Ok(())
+
+    /// Checks `data`, the bytes from `offset` on (a multiple of 4); bytes past the last channel
+    /// are left to the shape check.
+    pub fn feed(&self, offset: usize, data: &[u8]) -> Result<(), String> {
+        if self.plane == 0 {
+            return Ok(());
+        }
+        let mut at = offset;
+        let mut rest = data;
+        while !rest.is_empty() {
+            let c = at / self.plane;
+            let Some(name) = self.channels.get(c) else {
+                return Ok(());
+            };
+            let take = ((c + 1) * self.plane - at).min(rest.len());
+            let radiance = RADIANCE.contains(&name.as_str());
+            for (i, b) in rest[..take].chunks_exact(4).enumerate() {
+                let v = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+                let pixel = (at - c * self.plane) / 4 + i;
+                if !v.is_finite() {
+                    return Err(format!("check finite pixels: channel {} pixel {pixel} is {v}", crate::logsafe::Short(name)));
+                }
+                if radiance && v < 0.0 {
+                    return Err(format!("check non-negative radiance: channel {name} pixel {pixel} is {v}"));
+                }
+            }
+            at += take;
+            rest = &rest[take..];
+        }
+        Ok(())
+    }
 }
 
 /// Whether a tile's statistics are possible (see [`MAX_STAT`]).
@@ -97,6 +129,19 @@ mod tests {
         assert!(check_pixels(&names, &neg, 2).unwrap_err().contains("non-negative radiance"));
         let negzero = planes(&[&[-0.0, 0.0], &[0.5, 0.0], &[0.0, 0.0], &[0.0, 0.0]]);
         assert_eq!(check_pixels(&names, &negzero, 2), Ok(()));
+    }
+
+    #[test]
+    fn chunks_are_checked_as_the_whole_is() {
+        let names: Vec<String> = ["R", "G", "B"].iter().map(|s| s.to_string()).collect();
+        let mut px = planes(&[&[0.0; 5], &[1.0; 5], &[2.0; 5]]);
+        px[4 * 12..4 * 13].copy_from_slice(&(-3.0f32).to_le_bytes()); // B pixel 2
+        let whole = check_pixels(&names, &px, 5).unwrap_err();
+        assert!(whole.contains("channel B pixel 2"), "{whole}");
+        // In chunks of 8 bytes (two floats, some across a channel's end): the same first error.
+        let check = PixelCheck::new(&names, 5);
+        let first = px.chunks(8).enumerate().find_map(|(i, c)| check.feed(i * 8, c).err());
+        assert_eq!(first.as_deref(), Some(whole.as_str()));
     }
 
     #[test]

@@ -32,6 +32,11 @@ impl Scheduler {
                 // Draining: it finishes its leases, takes no new ones (undrain frees it again).
                 continue;
             }
+            if Scheduler::on_trial(st, session) {
+                // Slow start: a new credential's sessions share one lease (`trust.rs`).
+                stuck.push(session);
+                continue;
+            }
             // The first job in service order this worker is not barred from; a paused job
             // leaves service order until it is resumed.
             let mut chosen = None;
@@ -42,7 +47,8 @@ impl Scheduler {
                     exhausted.push(key.clone());
                     continue;
                 }
-                if job.barred.get(&w_key).is_some_and(|&t| now < t) {
+                // Barred, or every queued tile is one this worker has rendered for verification.
+                if job.barred.get(&w_key).is_some_and(|&t| now < t) || st.verify.only_excluded(job, &w_key) {
                     continue;
                 }
                 chosen = Some(key.clone());
@@ -56,7 +62,7 @@ impl Scheduler {
                 continue;
             };
             let job = st.jobs.get_mut(&key.2).unwrap();
-            let picked = super::locality::pick(job, &worker_id, self.order());
+            let picked = super::verify::pick(&st.verify, job, &worker_id, &w_key, self.order());
             if job.queue.is_empty() {
                 exhausted.push(key.clone());
             }

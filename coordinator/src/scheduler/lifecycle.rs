@@ -18,6 +18,7 @@ impl Scheduler {
         job.finished_at = Some(now);
         let key = ready_key(job);
         st.ready.remove(&key);
+        st.verify.forget_job(id);
         self.store.set_job_state(id, state, None, Some(now), error);
         let mut cancels = Vec::new();
         for (&attempt, l) in st.leases.iter_mut() {

@@ -16,7 +16,8 @@
 //! One file per concern: [`session`] (streams opening and breaking), [`dispatch`] (tiles to
 //! free slots), [`locality`] (which of a job's items a worker gets), [`results`] (fencing, durable-before-acked), [`failure`] (retries and bars),
 //! [`expiry`] (stalled and overlong leases), [`trust`] (lease binding, per-credential caps, the
-//! maximum lease), [`checks`] (a result's values), [`lifecycle`] (cancel, delete), [`control`]
+//! maximum lease), [`checks`] (a result's values), [`verify`] (spot re-renders by a second
+//! credential, compared bit for bit, and the blocklist), [`lifecycle`] (cancel, delete), [`control`]
 //! (pause, resume, requeue a frame, drain a worker), [`stitching`], [`waves`] (an open
 //! plan's next passes), [`priority`],
 //! [`views`] (the API's typed statuses) and [`gauges`] (the `/metrics` snapshot). This file
@@ -55,9 +56,11 @@ mod stitching;
 #[cfg(test)]
 mod testkit;
 mod trust;
+mod verify;
 mod views;
 mod waves;
 
+pub use checks::PixelCheck;
 pub use control::ControlError;
 pub use failure::{BAR_AFTER, BAR_DURATION, MAX_DISTINCT_FAILURES, MAX_TILE_FAILURES};
 pub use gauges::Gauges;
@@ -134,6 +137,10 @@ struct State {
     budget_held: HashMap<u64, crate::inflight::Permit>,
     /// Worker ids being drained: they finish their leases and get no new ones (see [`control`]).
     drained: HashSet<String>,
+    /// Credentials past slow start: a tile of theirs is durable ([`trust`]).
+    proven: HashSet<String>,
+    /// Tiles being verified by a second credential, and the blocklist ([`verify`]).
+    verify: verify::Verify,
 }
 
 pub struct Scheduler {

@@ -10,6 +10,7 @@
 //! full, I/O error) fails its job with the store's error.
 
 use super::checks::{check_pixels, check_stats};
+use super::verify::{Verdict, digest};
 use super::{Scheduler, State, msg, ready_key};
 use crate::inflight::Permit;
 use crate::job::{Counted, JobState, TileState, now_unix};
@@ -55,20 +56,22 @@ impl Scheduler {
     /// until then), dropped at once if the result is refused.
     pub fn on_result_held(&self, session: u64, r: TileResult, permit: Option<Permit>) {
         let attempt = r.attempt_id;
-        {
+        let verified = {
             let mut st = self.lock();
-            if let Some(l) = st.leases.get(&attempt) {
-                if !Scheduler::holds(&st, session, l) {
-                    return self.refuse(&mut st, session, attempt, "a result", true);
-                }
+            match st.leases.get(&attempt) {
+                Some(l) if !Scheduler::holds(&st, session, l) => return self.refuse(&mut st, session, attempt, "a result", true),
+                Some(l) => Scheduler::verifies(&st, &l.job_id, l.tile),
+                None => false,
             }
-        }
-        // Outside the lock: a scan of every value (up to a message's size).
+        };
+        // Outside the lock: a scan of every value (up to a message's size), and the digest a
+        // verified tile's renders are compared by.
         if let Some(area) = r.rect.map(|q| q.w as usize * q.h as usize) {
             if let Err(why) = check_pixels(&r.channels, &r.pixels, area) {
                 return self.on_error(session, attempt, format!("result refused: {why}"), None);
             }
         }
+        let pixels_digest = verified.then(|| digest(&r.pixels));
         let mut st = self.lock();
         if st.leases.get(&attempt).is_some_and(|l| !Scheduler::holds(&st, session, l)) {
             return self.refuse(&mut st, session, attempt, "a result", true);
@@ -124,6 +127,9 @@ impl Scheduler {
         let took = lease.leased_at.elapsed();
         let slowest = st.slowest.entry(lease.job_id.clone()).or_default();
         *slowest = (*slowest).max(took);
+        if self.verify(&mut st, session, attempt, &lease, pixels_digest) == Verdict::Held {
+            return self.dispatch(&mut st);
+        }
         let Some(job) = st.jobs.get_mut(&lease.job_id) else {
             return;
         };
@@ -210,6 +216,7 @@ impl Scheduler {
                 Counted::WaveComplete if job.state == JobState::Running => to_wave.push(job.id.clone()),
                 _ => {}
             }
+            Scheduler::prove(st, d.session);
             if let Some(w) = st.workers.get_mut(&d.session) {
                 w.tiles_done += 1;
                 let _ = w.tx.send(msg(coordinator_message::Msg::Ack(Ack { attempt_id: d.attempt, accepted: true, reason: String::new() })));

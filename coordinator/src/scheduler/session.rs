@@ -54,7 +54,7 @@ impl Scheduler {
         unacked: &[u64],
     ) -> Result<u64, ConnectRefused> {
         let mut st = self.lock();
-        Scheduler::admit(&st, &cred, info.slots)?;
+        Scheduler::admit(&st, &cred, &cred.key(&info.worker_id), info.slots)?;
         let used = st.credentials.entry(cred.id.clone()).or_default();
         used.sessions += 1;
         used.slots += info.slots;
@@ -130,6 +130,13 @@ impl Scheduler {
     /// The session's stream ended: its live leases are requeued now (not a failure).
     pub fn disconnect(&self, session: u64) {
         let mut st = self.lock();
+        self.end_session(&mut st, session);
+    }
+
+    /// Session `session` is over (its stream ended, or the farm ended it): its live leases are
+    /// requeued, its credential's share given back, and its channel dropped, which ends the
+    /// stream the coordinator sends on.
+    pub(super) fn end_session(&self, st: &mut State, session: u64) {
         let Some(w) = st.workers.remove(&session) else {
             return;
         };
@@ -137,6 +144,9 @@ impl Scheduler {
         if let Some(used) = st.credentials.get_mut(&w.cred.id) {
             used.sessions = used.sessions.saturating_sub(1);
             used.slots = used.slots.saturating_sub(w.info.slots);
+            if used.trial_session == Some(session) {
+                used.trial_session = None;
+            }
             if used.sessions == 0 {
                 st.credentials.remove(&w.cred.id);
             }
@@ -168,8 +178,8 @@ impl Scheduler {
             }
             self.record(&lease, attempt, now, "lost", None);
         }
-        Scheduler::release_holds(&mut st, &w.info.worker_id);
-        self.dispatch(&mut st);
+        Scheduler::release_holds(st, &w.info.worker_id);
+        self.dispatch(st);
     }
     pub fn on_progress(&self, session: u64, attempt: u64) {
         let mut st = self.lock();

@@ -192,5 +192,6 @@ pub(crate) fn result_for(a: &Assignment) -> TileResult {
         seconds: 0.0,
         frame: a.frame,
         pass: a.pass,
+        pixel_bytes: 0,
     }
 }

@@ -8,6 +8,12 @@
 //!   are 64 random bits from the OS ([`new_attempt`]), so a lost lease cannot be guessed either.
 //! - **Caps per credential**: sessions and slots ([`TrustLimits`]), checked when a session
 //!   opens, so a flood of hellos is refused for the price of a hash lookup.
+//! - **Slow start**: a remote credential that has not yet delivered an accepted (durable) tile
+//!   holds at most one lease at a time over all its sessions ([`Scheduler::on_trial`]), so
+//!   hellos of any number of slots under a new credential take one tile from the farm, not
+//!   thousands; its first durable tile lifts the limit for the coordinator's life. The
+//!   process's own workers ([`Credential::is_own`]) are exempt, and so is a shared credential
+//!   (a one-token farm): all its workers are one credential, which the first of them proves.
 //! - **Leases end** ([`TrustLimits::max_lease`]): a lease lasts at most the longer of a floor and
 //!   [`LEASE_TIME_FACTOR`] times the slowest tile of its job the farm has measured (lease to
 //!   accepted result, on the coordinator's clock), heartbeats or not.
@@ -35,6 +41,9 @@ pub struct TrustLimits {
     pub max_slots_per_credential: u32,
     /// The shortest maximum lease (`--max-lease-secs`).
     pub max_lease_floor: Duration,
+    /// The fraction of accepted tiles rendered again by another credential and compared bit
+    /// for bit (`--verify-fraction`, [`super::verify`]); 0: none.
+    pub verify_fraction: f64,
 }
 
 impl Default for TrustLimits {
@@ -43,6 +52,7 @@ impl Default for TrustLimits {
             max_sessions_per_credential: DEFAULT_MAX_SESSIONS_PER_CREDENTIAL,
             max_slots_per_credential: DEFAULT_MAX_SLOTS_PER_CREDENTIAL,
             max_lease_floor: Duration::from_secs_f64(DEFAULT_MAX_LEASE_SECS),
+            verify_fraction: 0.0,
         }
     }
 }
@@ -61,6 +71,8 @@ pub enum ConnectRefused {
     Sessions { id: String, sessions: u32, max: u32 },
     #[error("credential {id} already has {slots} slots (--max-slots-per-credential {max})")]
     Slots { id: String, slots: u32, max: u32 },
+    #[error("worker {key} is blocklisted: a tile it rendered differed from two other workers' renders (--verify-fraction)")]
+    Blocklisted { key: String },
 }
 
 /// What one credential holds now.
@@ -68,6 +80,8 @@ pub enum ConnectRefused {
 pub(super) struct CredentialUse {
     pub sessions: u32,
     pub slots: u32,
+    /// Slow start: the one session of a credential on trial that may hold a lease.
+    pub trial_session: Option<u64>,
 }
 
 /// A fresh attempt id: 64 bits from the OS random source, never 0 and never one that is live.
@@ -88,7 +102,8 @@ impl Scheduler {
     /// this session is the same worker under the same identity (a reconnect).
     pub(super) fn holds(st: &State, session: u64, l: &Lease) -> bool {
         if l.session == session {
-            return true;
+            // A session the farm ended (a blocklisted worker's) speaks for nothing any more.
+            return st.workers.contains_key(&session);
         }
         l.lost && st.workers.get(&session).is_some_and(|w| w.key == l.key && w.info.worker_id == l.worker_id)
     }
@@ -111,7 +126,10 @@ impl Scheduler {
     }
 
     /// Room for a new session of `cred` with `slots`, or why not.
-    pub(super) fn admit(st: &State, cred: &Credential, slots: u32) -> Result<(), ConnectRefused> {
+    pub(super) fn admit(st: &State, cred: &Credential, key: &str, slots: u32) -> Result<(), ConnectRefused> {
+        if st.verify.is_blocklisted(key) {
+            return Err(ConnectRefused::Blocklisted { key: Short(key).to_string() });
+        }
         let used = st.credentials.get(&cred.id).copied().unwrap_or_default();
         let t = st.trust;
         if used.sessions >= t.max_sessions_per_credential {
@@ -121,6 +139,39 @@ impl Scheduler {
             return Err(ConnectRefused::Slots { id: cred.id.clone(), slots: used.slots, max: t.max_slots_per_credential });
         }
         Ok(())
+    }
+
+    /// Slow start: whether `session` must take no lease now because its credential has not
+    /// delivered a durable tile yet and already has its one lease (on this session or another).
+    /// The first session of such a credential to ask becomes the one that may hold it.
+    pub(super) fn on_trial(st: &mut State, session: u64) -> bool {
+        let Some(w) = st.workers.get(&session) else {
+            return false;
+        };
+        if w.cred.is_own() || w.cred.shared || st.proven.contains(&w.cred.id) {
+            return false;
+        }
+        let busy = w.busy.len();
+        let Some(used) = st.credentials.get_mut(&w.cred.id) else {
+            return false;
+        };
+        match used.trial_session {
+            Some(s) if s != session => true,
+            Some(_) => busy >= 1,
+            None => {
+                used.trial_session = Some(session);
+                busy >= 1
+            }
+        }
+    }
+
+    /// A tile delivered on `session` is durable: its credential is past slow start.
+    pub(super) fn prove(st: &mut State, session: u64) {
+        if let Some(w) = st.workers.get(&session) {
+            if !w.cred.is_own() && st.proven.insert(w.cred.id.clone()) {
+                tracing::info!(credential = %w.cred.id, "credential past slow start: its first tile is durable");
+            }
+        }
     }
 
     /// Sets the per-credential caps and the lease floor (`hemifarm serve`'s flags).
@@ -166,12 +217,51 @@ mod tests {
     }
 
     #[test]
+    fn a_new_credential_holds_one_lease_until_a_tile_of_it_is_durable() {
+        let f = fixture("slow-start", Duration::from_secs(60));
+        let id = f.job(0, 32); // 16 tiles
+        let cred = Credential { id: "cred-new".into(), shared: false };
+        let mut sessions: Vec<_> = (0..3)
+            .map(|n| {
+                let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+                let info = WorkerInfo { worker_id: format!("n{n}"), hostname: "t".into(), version: "t".into(), slots: 4, peer: "t".into() };
+                (f.farm.sched.connect_as(info, cred.clone(), tx, &[]).unwrap(), rx)
+            })
+            .collect();
+        std::thread::sleep(Duration::from_millis(20));
+        let mut got: Vec<(u64, Assignment)> = Vec::new();
+        for (s, rx) in sessions.iter_mut() {
+            got.extend(std::iter::from_fn(|| rx.try_recv().ok()).filter_map(|m| match m.msg {
+                Some(coordinator_message::Msg::Assignment(a)) => Some((*s, a)),
+                _ => None,
+            }));
+        }
+        assert_eq!(got.len(), 1, "12 slots of a new credential took {} tiles", got.len());
+        let (s, a) = got.pop().unwrap();
+        f.farm.sched.on_result(s, result_for(&a));
+        // Durable: every slot of the credential fills.
+        let t = Instant::now();
+        let mut leased = 0;
+        while leased < 12 {
+            assert!(t.elapsed() < Duration::from_secs(5), "{leased} of 12 slots filled after the first durable tile");
+            for (_, rx) in sessions.iter_mut() {
+                leased += std::iter::from_fn(|| rx.try_recv().ok())
+                    .filter(|m| matches!(m.msg, Some(coordinator_message::Msg::Assignment(_))))
+                    .count();
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        assert_eq!(f.status(&id).tiles.done, 1);
+    }
+
+    #[test]
     fn sessions_and_slots_are_capped_per_credential() {
         let f = fixture("caps", Duration::from_secs(60));
         f.farm.sched.set_trust_limits(TrustLimits {
             max_sessions_per_credential: 2,
             max_slots_per_credential: 3,
             max_lease_floor: Duration::from_secs(60),
+            ..TrustLimits::default()
         });
         let cred = Credential { id: "cred-x".into(), shared: true };
         let connect = |name: &str, slots: u32| {

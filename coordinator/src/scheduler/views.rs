@@ -21,6 +21,10 @@ pub struct WorkerStatus {
     pub version: String,
     /// The worker's address as the coordinator sees it.
     pub peer: String,
+    /// The credential it authenticated with: its fingerprint (`cred-…`, `cert-…`), `local`,
+    /// `shared` or `open` (`crate::credentials`), never the secret. The failure policy, the
+    /// caps and the blocklist count this, not `id`.
+    pub credential: String,
     pub slots: u32,
     /// Slots rendering a tile now.
     pub busy: u64,
@@ -63,6 +67,7 @@ impl Scheduler {
                 hostname: w.info.hostname.clone(),
                 version: w.info.version.clone(),
                 peer: w.info.peer.clone(),
+                credential: w.cred.id.clone(),
                 slots: w.info.slots,
                 busy: w.busy.len() as u64,
                 connected_at: w.connected_at,
@@ -133,6 +138,7 @@ mod tests {
         let want = [
             "busy",
             "connected_at",
+            "credential",
             "draining",
             "hostname",
             "id",
@@ -147,5 +153,6 @@ mod tests {
         ];
         assert_eq!(keys(&w), want);
         assert_eq!((w["id"].as_str(), w["busy"].as_u64()), (Some("w1"), Some(1)));
+        assert_eq!(w["credential"], "in-process-w1");
     }
 }
