@@ -157,3 +157,23 @@ fn a_film_without_features_is_refused_by_name() {
     let e = denoise::denoise_film(&mut f, 1).unwrap_err().to_string();
     assert!(e.contains("albedo.R"), "{e}");
 }
+
+#[test]
+fn the_cached_pipeline_gives_the_bits_of_a_fresh_one_size_after_size() {
+    if oidn_tests_skipped() {
+        return;
+    }
+    // denoise_film keeps OIDN's pipeline per size and thread count and only copies the next
+    // frame in; a pipeline built for the call alone is the reference. Alternating sizes and
+    // inputs makes the cache rebuild, and reuse a pipeline on a different film of its size.
+    let scene = load("cornell");
+    let film = |w, h, spp| render(&scene, &RenderSettings { width: Some(w), height: Some(h), spp: Some(spp), ..Default::default() }, 0, 32);
+    let films = [film(96, 64, 1), film(96, 64, 4), film(64, 48, 2), film(96, 64, 1)];
+    for (i, noisy) in films.iter().enumerate() {
+        let (mut cached, mut fresh) = (noisy.clone(), noisy.clone());
+        denoise::denoise_film(&mut cached, 2).unwrap();
+        denoise::denoise_film_uncached(&mut fresh, 2).unwrap();
+        assert_ne!(cached.channels[0].data, noisy.channels[0].data, "film {i}: the denoiser changed nothing");
+        assert_eq!(cached, fresh, "film {i}: the cached pipeline differs from a fresh one");
+    }
+}

@@ -6,6 +6,9 @@
 //! convolutional network sees across tile seams, so tiles cannot be denoised alone without
 //! generous overlap — and keeps the raw beauty as `noisy.R/G/B`.
 //!
+//! OIDN's pipeline ([`filters`]) is built once per frame size and kept, so a frame of a size
+//! denoised before pays only the three network evaluations.
+//!
 //! The library is loaded at run time ([`oidn`]): the renderer builds and runs without it, and
 //! asking for a denoise without it is an error that lists where it looked.
 //!
@@ -13,6 +16,7 @@
 //! thread count give the same bits; OIDN promises only that different devices differ slightly.
 
 pub mod aux;
+pub mod filters;
 pub mod oidn;
 
 use crate::film::{Channel, Film};
@@ -58,6 +62,17 @@ pub fn check_available() -> Result<&'static oidn::Library, DenoiseError> {
 /// `noisy.R/G/B`. A film denoised before is denoised again from its `noisy.*` channels, so
 /// calling it twice gives the same film. `threads` caps OIDN's threads (0: all cores).
 pub fn denoise_film(film: &mut Film, threads: usize) -> Result<(), DenoiseError> {
+    denoise(film, threads, true)
+}
+
+/// [`denoise_film`] on a pipeline built for this call alone and dropped after it — what every
+/// denoise cost before the pipeline was cached. For measurements (`examples/denoise_cost.rs`)
+/// and the test that the cached pipeline gives the same bits.
+pub fn denoise_film_uncached(film: &mut Film, threads: usize) -> Result<(), DenoiseError> {
+    denoise(film, threads, false)
+}
+
+fn denoise(film: &mut Film, threads: usize, cached: bool) -> Result<(), DenoiseError> {
     let lib = oidn::library()?;
     let (w, h) = (film.rect.w as usize, film.rect.h as usize);
     let planar = |names: &[&str]| -> Result<Vec<Vec<f32>>, DenoiseError> {
@@ -67,11 +82,18 @@ pub fn denoise_film(film: &mut Film, threads: usize) -> Result<(), DenoiseError>
     let noisy = planar(if already { &NOISY_CHANNELS } else { &["R", "G", "B"] })?;
     let albedo = planar(&aux::AUX_CHANNELS[..3])?;
     let normal = planar(&aux::AUX_CHANNELS[3..])?;
-    // OIDN reads HDR colour in [0, ∞): a non-finite or negative pixel would spread.
-    let mut color = interleave(&noisy, |v| if v.is_finite() { v.max(0.0) } else { 0.0 });
-    let mut albedo = interleave(&albedo, |v| v.clamp(0.0, 1.0));
-    let mut normal = interleave(&normal, |v| v.clamp(-1.0, 1.0));
-    let out = oidn::denoise_rgb(lib, &mut color, &mut albedo, &mut normal, w, h, threads)?;
+    let fill_and_run = |p: &mut filters::Pipeline| {
+        // OIDN reads HDR colour in [0, ∞): a non-finite or negative pixel would spread.
+        interleave_into(&mut p.color, &noisy, |v| if v.is_finite() { v.max(0.0) } else { 0.0 });
+        interleave_into(&mut p.albedo, &albedo, |v| v.clamp(0.0, 1.0));
+        interleave_into(&mut p.normal, &normal, |v| v.clamp(-1.0, 1.0));
+        p.run().map(<[f32]>::to_vec)
+    };
+    let out = if cached {
+        filters::with_cached(lib, w, h, threads, fill_and_run)?
+    } else {
+        fill_and_run(&mut filters::Pipeline::new(lib, w, h, threads)?)?
+    };
     if !already {
         for (name, data) in NOISY_CHANNELS.iter().zip(noisy) {
             film.channels.push(Channel { name: name.to_string(), data });
@@ -86,14 +108,14 @@ pub fn denoise_film(film: &mut Film, threads: usize) -> Result<(), DenoiseError>
     Ok(())
 }
 
-/// Three planar channels → packed triples, each value mapped by `f`.
-fn interleave(planes: &[Vec<f32>], f: impl Fn(f32) -> f32) -> Vec<f32> {
-    let n = planes[0].len();
-    let mut out = Vec::with_capacity(3 * n);
-    for i in 0..n {
-        out.extend(planes.iter().map(|p| f(p[i])));
+/// Three planar channels → packed triples in `out` (3 × the planes' length), each value
+/// mapped by `f`.
+pub fn interleave_into(out: &mut [f32], planes: &[Vec<f32>], f: impl Fn(f32) -> f32) {
+    for (i, px) in out.chunks_exact_mut(3).enumerate() {
+        for (o, p) in px.iter_mut().zip(planes) {
+            *o = f(p[i]);
+        }
     }
-    out
 }
 
 #[cfg(test)]

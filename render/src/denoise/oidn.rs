@@ -190,28 +190,30 @@ fn cstr(s: &str) -> CString {
 }
 
 /// An OIDN CPU device; released on drop.
-struct Device<'l> {
-    lib: &'l Library,
+pub(super) struct Device {
+    lib: &'static Library,
     handle: Handle,
 }
 
-impl Drop for Device<'_> {
+impl Drop for Device {
     fn drop(&mut self) {
         // SAFETY: handle came from oidnNewDevice and is released once.
         unsafe { (self.lib.api.release_device)(self.handle) }
     }
 }
 
-/// An OIDN filter; released on drop (before its device: it is declared after it).
-struct Filter<'d> {
-    dev: &'d Device<'d>,
+/// An OIDN filter; released on drop. OIDN's filter holds its own reference to the device, but
+/// [`super::filters::Pipeline`] still declares its filters before its device.
+pub(super) struct Filter {
+    lib: &'static Library,
+    device: Handle,
     handle: Handle,
 }
 
-impl Drop for Filter<'_> {
+impl Drop for Filter {
     fn drop(&mut self) {
         // SAFETY: handle came from oidnNewFilter and is released once.
-        unsafe { (self.dev.lib.api.release_filter)(self.handle) }
+        unsafe { (self.lib.api.release_filter)(self.handle) }
     }
 }
 
@@ -228,7 +230,7 @@ impl Library {
         Err(DenoiseError::Oidn { library: self.path.display().to_string(), message: format!("{during}: error {code}: {text}") })
     }
 
-    fn device(&self, threads: usize) -> Result<Device<'_>, DenoiseError> {
+    pub(super) fn device(&'static self, threads: usize) -> Result<Device, DenoiseError> {
         // SAFETY: plain C calls on a handle OIDN returned.
         let handle = unsafe { (self.api.new_device)(DEVICE_TYPE_CPU) };
         if handle.is_null() {
@@ -256,94 +258,52 @@ impl Library {
     }
 
     /// The combined version number (major·10000 + minor·100 + patch) of the library.
-    pub fn version(&self) -> Result<i32, DenoiseError> {
+    pub fn version(&'static self) -> Result<i32, DenoiseError> {
         let dev = self.device(1)?;
         // SAFETY: as in `device`.
         Ok(unsafe { (self.api.get_device_int)(dev.handle, cstr("version").as_ptr()) })
     }
 }
 
-impl<'d> Filter<'d> {
-    fn new(dev: &'d Device<'d>) -> Result<Filter<'d>, DenoiseError> {
+impl Filter {
+    pub(super) fn new(dev: &Device) -> Result<Filter, DenoiseError> {
         // SAFETY: a live device; "RT" is OIDN's generic ray-tracing filter.
         let handle = unsafe { (dev.lib.api.new_filter)(dev.handle, cstr("RT").as_ptr()) };
         dev.lib.error(dev.handle, "creating the RT filter")?;
-        Ok(Filter { dev, handle })
+        Ok(Filter { lib: dev.lib, device: dev.handle, handle })
     }
 
-    /// Binds `data` (packed RGB/XYZ float triples, `w`×`h`) as image parameter `name`. The
-    /// caller keeps `data` alive and unmoved until the filter has executed.
-    fn image(&self, name: &str, data: &mut [f32], w: usize, h: usize) {
+    /// Binds `data` (packed RGB/XYZ float triples, `w`×`h`) as image parameter `name`.
+    ///
+    /// # Safety
+    /// `data`'s heap buffer must stay alive, unmoved and unresized for as long as the filter
+    /// may execute (OIDN keeps the pointer: the image is shared, not copied).
+    pub(super) unsafe fn image(&self, name: &str, data: &mut [f32], w: usize, h: usize) {
         assert_eq!(data.len(), 3 * w * h);
-        // SAFETY: data holds w·h packed FLOAT3 pixels (strides 0 = packed) and outlives execute.
+        // SAFETY: data holds w·h packed FLOAT3 pixels (strides 0 = packed); the caller keeps
+        // it alive while the filter may run.
         unsafe {
-            (self.dev.lib.api.set_shared_filter_image)(
-                self.handle,
-                cstr(name).as_ptr(),
-                data.as_mut_ptr().cast(),
-                FORMAT_FLOAT3,
-                w,
-                h,
-                0,
-                0,
-                0,
-            )
+            (self.lib.api.set_shared_filter_image)(self.handle, cstr(name).as_ptr(), data.as_mut_ptr().cast(), FORMAT_FLOAT3, w, h, 0, 0, 0)
         }
     }
 
-    fn flag(&self, name: &str, v: bool) {
+    pub(super) fn flag(&self, name: &str, v: bool) {
         // SAFETY: a live filter and a NUL-terminated parameter name.
-        unsafe { (self.dev.lib.api.set_filter_bool)(self.handle, cstr(name).as_ptr(), v) }
+        unsafe { (self.lib.api.set_filter_bool)(self.handle, cstr(name).as_ptr(), v) }
     }
 
-    fn run(&self, what: &str) -> Result<(), DenoiseError> {
-        // SAFETY: every bound image is alive (the caller's contract for `image`).
-        unsafe { (self.dev.lib.api.commit_filter)(self.handle) };
-        self.dev.lib.error(self.dev.handle, &format!("committing the {what} filter"))?;
+    /// Commits the filter's parameters: OIDN builds its network, reorders the weights and
+    /// allocates its scratch memory here, once per filter.
+    pub(super) fn commit(&self, what: &str) -> Result<(), DenoiseError> {
+        // SAFETY: a live filter; its bound images are alive (the contract of `image`).
+        unsafe { (self.lib.api.commit_filter)(self.handle) };
+        self.lib.error(self.device, &format!("committing the {what} filter"))
+    }
+
+    /// Runs a committed filter on the current contents of its bound images.
+    pub(super) fn execute(&self, what: &str) -> Result<(), DenoiseError> {
         // SAFETY: a committed filter whose images are alive.
-        unsafe { (self.dev.lib.api.execute_filter)(self.handle) };
-        self.dev.lib.error(self.dev.handle, &format!("running the {what} filter"))
+        unsafe { (self.lib.api.execute_filter)(self.handle) };
+        self.lib.error(self.device, &format!("running the {what} filter"))
     }
-}
-
-/// OIDN's recommended final-frame pipeline: the albedo and the normal are denoised first (each
-/// with its own RT filter), then the HDR beauty with the cleaned features and `cleanAux`.
-/// All buffers are packed float triples of `w`×`h` pixels; the result replaces nothing in the
-/// inputs and is returned.
-pub fn denoise_rgb(
-    lib: &Library,
-    color: &mut [f32],
-    albedo: &mut [f32],
-    normal: &mut [f32],
-    w: usize,
-    h: usize,
-    threads: usize,
-) -> Result<Vec<f32>, DenoiseError> {
-    let dev = lib.device(threads)?;
-    let mut albedo_clean = vec![0.0f32; albedo.len()];
-    let mut normal_clean = vec![0.0f32; normal.len()];
-    let mut out = vec![0.0f32; color.len()];
-    {
-        let f = Filter::new(&dev)?;
-        f.image("albedo", albedo, w, h);
-        f.image("output", &mut albedo_clean, w, h);
-        f.run("albedo prefilter")?;
-    }
-    {
-        let f = Filter::new(&dev)?;
-        f.image("normal", normal, w, h);
-        f.image("output", &mut normal_clean, w, h);
-        f.run("normal prefilter")?;
-    }
-    {
-        let f = Filter::new(&dev)?;
-        f.image("color", color, w, h);
-        f.image("albedo", &mut albedo_clean, w, h);
-        f.image("normal", &mut normal_clean, w, h);
-        f.image("output", &mut out, w, h);
-        f.flag("hdr", true);
-        f.flag("cleanAux", true);
-        f.run("beauty")?;
-    }
-    Ok(out)
 }
