@@ -40,9 +40,10 @@ pub enum DenoiseError {
 
 /// OIDN's fixed cost per denoise (library, device and filter set-up) and its cost per pixel, in
 /// seconds: the slowest of three denoises with 2 threads on the 2-core development machine at a
-/// load average of 4 (docs/DENOISE.md "Time limits that hold": 0.29 s at 64×64, 2.15 s at
-/// 256×256, 28.8 s at 1280×720), rounded up. A faster machine denoises sooner and its frame
-/// simply ends early.
+/// load average of 4, rounded up. Re-measured with the pipeline built per call — what a
+/// one-frame `hemifarm render --denoise` pays — at a load average of 12 (docs/DENOISE.md "Time
+/// limits that hold": worst 0.26 s at 64×64, 2.15 s at 256×256, 25.8 s at 1280×720), it still
+/// holds. A faster machine denoises sooner and its frame simply ends early.
 const DENOISE_FIXED_SECONDS: f64 = 0.1;
 const DENOISE_SECONDS_PER_PIXEL: f64 = 3.2e-5;
 
