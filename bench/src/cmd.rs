@@ -61,4 +61,43 @@ pub struct BenchCmd {
     /// OUT/flicker.md.
     #[arg(long)]
     pub only_flicker: bool,
+    /// Run only the 1280×720 final frames (docs/BENCHMARKS.md "HD"): path + OIDN, hemicache +
+    /// OIDN, hemicache and (with --mitsuba-python) Mitsuba on --scenes (default room, hall),
+    /// scored against Mitsuba references cached in OUT/refs/hd: OUT/hd.md and OUT/hd.csv.
+    #[arg(long)]
+    pub only_hd: bool,
+    /// Mitsuba spp of an HD reference not cached yet (rendered at nice 19, once).
+    #[arg(long, default_value_t = 1024)]
+    pub hd_ref_spp: u32,
+    /// Time limit in seconds per HD reference (it stops at an even number of passes after it).
+    #[arg(long, default_value_t = 1500.0)]
+    pub hd_ref_seconds: f64,
+    /// spp of the HD path + OIDN runs.
+    #[arg(long, value_delimiter = ',', default_value = "1,4,16")]
+    pub hd_path_spp: Vec<u32>,
+    /// Passes of the HD hemicache + OIDN runs.
+    #[arg(long, value_delimiter = ',', default_value = "1,4")]
+    pub hd_hemi_oidn_passes: Vec<u32>,
+    /// Passes of the HD hemicache runs.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
+    pub hd_hemi_passes: Vec<u32>,
+    /// spp of the HD Mitsuba runs (each rendered three times: warm-up and best of two).
+    #[arg(long, value_delimiter = ',', default_value = "4,16")]
+    pub hd_mitsuba_spp: Vec<u32>,
+    /// Run only the time-limit measurement (issue 20's goal 4): path and hemicache with
+    /// `time_limit` at each --time-limits value, with and without the denoise, on --scenes
+    /// (default room) at --time-limit-sizes: OUT/time_limits.md and OUT/time_limits.csv.
+    #[arg(long)]
+    pub only_time_limits: bool,
+    /// The limits in seconds for --only-time-limits.
+    #[arg(long, value_delimiter = ',', default_value = "3,10")]
+    pub time_limits: Vec<f64>,
+    /// Square image sizes for --only-time-limits.
+    #[arg(long, value_delimiter = ',', default_value = "256")]
+    pub time_limit_sizes: Vec<u32>,
+    /// Run only the consistency measurement (issue 20's goal 3): the mean of 16 hemicache
+    /// passes, both reuse modes, against a long path-traced mean at 48², on --scenes:
+    /// OUT/consistency.md and OUT/consistency.csv.
+    #[arg(long)]
+    pub only_consistency: bool,
 }

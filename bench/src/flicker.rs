@@ -3,10 +3,15 @@
 //! tile) and 128² (16 tiles), the hemicache at its default against path tracing at equal time,
 //! each against a 1024-spp path reference with its own seed. Reported per run: seconds per
 //! frame, the relMSE of the frame-to-frame difference against the reference's, the share of
-//! static pixels and their temporal variance. A measurement, so it lives in the bench (it was
-//! an ignored test that asserted nothing).
+//! static pixels and their temporal variance, and the error on what moves: relMSE against the
+//! reference over the pixels whose first hit changed from the frame before (the moving node's
+//! pixels, where it is and where it was — where ghosting shows), found from the reference's
+//! albedo and normal features, so they follow the geometry, not the light. `room_moving_light`
+//! moves only a light: no pixel's geometry changes, and its whole image is lit anew each frame.
+//! A measurement, so it lives in the bench (it was an ignored test that asserted nothing).
 
 use anyhow::{Context, Result};
+use hemifarm_render::denoise::aux::AUX_CHANNELS;
 use hemifarm_render::film::Film;
 use hemifarm_render::image_metrics::relmse_term;
 use hemifarm_render::{FrameOptions, FrameTime, LoadOptions, Method, RenderSettings, Scene, render_frame};
@@ -62,6 +67,35 @@ fn static_temporal_variance(cand: &[Film], reference: &[Film], pixels: &[usize])
     sum / (3 * pixels.len()).max(1) as f64
 }
 
+/// Per frame k ≥ 1, the pixels whose first-hit features (albedo, normal) changed from frame
+/// k − 1 by more than 0.02: where a moving node is or was.
+fn moving_pixels(reference: &[Film]) -> Vec<Vec<usize>> {
+    let feats: Vec<Vec<&[f32]>> =
+        reference.iter().map(|f| AUX_CHANNELS.iter().map(|n| f.channel(n).unwrap_or(&[])).collect()).collect();
+    (1..reference.len())
+        .map(|k| {
+            (0..reference[k].rect.area())
+                .filter(|&i| feats[k].iter().zip(&feats[k - 1]).any(|(a, b)| a.len() > i && b.len() > i && (a[i] - b[i]).abs() > 0.02))
+                .collect()
+        })
+        .collect()
+}
+
+/// relMSE against the reference over each frame's moving pixels (frames 1..), pooled; NaN
+/// when nothing moved.
+fn moving_relmse(cand: &[Film], reference: &[Film], moving: &[Vec<usize>]) -> f64 {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for (k, px) in moving.iter().enumerate() {
+        for &i in px {
+            for c in 0..3 {
+                sum += relmse_term(cand[k + 1].channels[c].data[i] as f64, reference[k + 1].channels[c].data[i] as f64);
+                n += 1;
+            }
+        }
+    }
+    if n == 0 { f64::NAN } else { sum / n as f64 }
+}
+
 fn render_frames(dir: &Path, name: &str, frames: &[u32], s: &RenderSettings) -> Result<(Vec<Film>, f64)> {
     let t0 = Instant::now();
     let opts = FrameOptions::default();
@@ -80,18 +114,23 @@ pub fn table(dir: &Path) -> Result<String> {
     let mut out = String::new();
     let frames: Vec<u32> = (12..16).collect();
     let ref_spp = 1024;
-    let _ = writeln!(out, "| scene | size | method | spp | s/frame | difference relMSE | static pixels | static temporal variance |");
-    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(
+        out,
+        "| scene | size | method | spp | s/frame | difference relMSE | static pixels | static temporal variance | moving pixels | relMSE on moving pixels |"
+    );
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|---|");
     // 32² is one tile (the hemicache's worst case: any change reshuffles the whole frame's
     // walk); 128² is 16 tiles, where a frame's still tiles are walked as before.
     for size in [32, 128] {
-        for name in ["room_camera_move.gltf", "room_moving_cube.gltf"] {
+        for name in ["room_camera_move.gltf", "room_moving_cube.gltf", "room_moving_light.gltf"] {
             let base = RenderSettings { width: Some(size), height: Some(size), ..Default::default() };
             // The reference's own seed: with the candidates' seed 0 its first samples would be
             // path's own, which would flatter path's error against it.
             let reference_settings = RenderSettings { spp: Some(ref_spp), seed: 1_000_003, ..base.clone() };
             let (reference, _) = render_frames(dir, name, &frames, &reference_settings)?;
             let stat = static_pixels(&reference);
+            let moving = moving_pixels(&reference);
+            let moving_pct = 100.0 * moving.iter().map(Vec::len).sum::<usize>() as f64 / (moving.len() * (size * size) as usize) as f64;
             let hemi = RenderSettings { method: Method::Hemicache, ..base.clone() };
             let (h, h_time) = render_frames(dir, name, &frames, &hemi)?;
             // Equal time: path's spp from a calibration run at 16 spp, scaled to hemicache's time.
@@ -103,14 +142,15 @@ pub fn table(dir: &Path) -> Result<String> {
             for (label, films, spp, t) in [("path", &p, path_spp, p_time), ("hemicache", &h, hemi.spp(), h_time)] {
                 let _ = writeln!(
                     out,
-                    "| {scene} | {size}² | {label} | {spp} | {t:.2} | {:.4} | {pct:.0}% | {:.2e} |",
+                    "| {scene} | {size}² | {label} | {spp} | {t:.2} | {:.4} | {pct:.0}% | {:.2e} | {moving_pct:.0}% | {} |",
                     difference_relmse(films, &reference),
-                    static_temporal_variance(films, &reference, &stat)
+                    static_temporal_variance(films, &reference, &stat),
+                    crate::readings::sig(moving_relmse(films, &reference, &moving), 3)
                 );
             }
             let _ = writeln!(
                 out,
-                "| {scene} | {size}² | reference path | {ref_spp} | | 0 | {pct:.0}% | {:.2e} |",
+                "| {scene} | {size}² | reference path | {ref_spp} | | 0 | {pct:.0}% | {:.2e} | {moving_pct:.0}% | 0 |",
                 static_temporal_variance(&reference, &reference, &stat)
             );
         }

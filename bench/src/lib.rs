@@ -20,6 +20,9 @@
 //! - [`production`]: generated 1M/5M-triangle textured scenes: load + BVH time (and the
 //!   build's steps), memory per triangle and texel, peak RSS, traversal against bare obvhs.
 //! - [`charts`]: plotters SVG and PNG charts; [`csvfile`]: the CSV files, through `csv` + serde.
+//! - [`hd`]: `--only-hd`, 1280×720 final frames against cached Mitsuba references.
+//! - [`time_limits`]: `--only-time-limits`, whether `time_limit` frames end within 1.1× the limit.
+//! - [`consistency`]: `--only-consistency`, N hemicache passes against a long path mean.
 //! - [`flicker`]: `--only-flicker`, how much each integrator flickers on the animated scenes.
 //! - [`procfs`]: memory and CPU seconds of a process, from `/proc`.
 //! - [`readings`]: values read off a log-log curve (error at a time, time to an error).
@@ -36,11 +39,13 @@
 
 pub mod charts;
 pub mod cmd;
+pub mod consistency;
 pub mod csvfile;
 pub mod farm;
 pub mod flicker;
 pub mod goals;
 pub mod goals_hemicache;
+pub mod hd;
 pub mod peers;
 pub mod plan;
 pub mod procfs;
@@ -51,6 +56,7 @@ pub mod run;
 pub mod runner;
 pub mod score;
 pub mod stages;
+pub mod time_limits;
 pub mod traversal;
 
 use clap::{Parser, Subcommand};

@@ -78,7 +78,7 @@ pub fn read_csvs(paths: &[PathBuf], scenes: &[String]) -> Result<Vec<PeerRow>> {
 
 /// Where a peer driver of the eval kit lives: beside the working directory's tools/, else the
 /// source tree's.
-fn script_path(name: &str) -> Result<PathBuf> {
+pub fn script_path(name: &str) -> Result<PathBuf> {
     let here = Path::new("tools/eval").join(name);
     if here.exists() {
         return Ok(here);

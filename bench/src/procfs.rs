@@ -55,6 +55,12 @@ pub fn children_cpu_seconds() -> f64 {
     stat_cpu(&read(Who::Me, "stat"), 16)
 }
 
+/// The 1, 5 and 15-minute load averages (`/proc/loadavg`), e.g. "2.27 1.85 2.02"; empty
+/// where it is not there.
+pub fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg").unwrap_or_default().split_whitespace().take(3).collect::<Vec<_>>().join(" ")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

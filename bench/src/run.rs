@@ -6,7 +6,7 @@
 
 use crate::cmd::BenchCmd;
 use crate::stages::{StageRecord, Stages};
-use crate::{charts, flicker, peers, plan, production, report, runner, score, traversal};
+use crate::{charts, consistency, flicker, hd, peers, plan, production, report, runner, score, time_limits, traversal};
 use anyhow::{Context, Result, bail};
 use std::time::Instant;
 
@@ -22,6 +22,21 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
         std::fs::write(cmd.out.join("flicker.md"), &table)?;
         print!("{table}");
         eprintln!("bench: flicker done in {:.1} s; results in {}", started.elapsed().as_secs_f64(), cmd.out.display());
+        return Ok(());
+    }
+    if cmd.only_consistency {
+        print!("{}", consistency::run_cmd(&cmd)?);
+        eprintln!("bench: consistency done in {:.1} s; results in {}", started.elapsed().as_secs_f64(), cmd.out.display());
+        return Ok(());
+    }
+    if cmd.only_time_limits {
+        print!("{}", time_limits::run_cmd(&cmd)?);
+        eprintln!("bench: time limits done in {:.1} s; results in {}", started.elapsed().as_secs_f64(), cmd.out.display());
+        return Ok(());
+    }
+    if cmd.only_hd {
+        print!("{}", hd::run(&cmd)?);
+        eprintln!("bench: HD done in {:.1} s; results in {}", started.elapsed().as_secs_f64(), cmd.out.display());
         return Ok(());
     }
     if cmd.only_production {

@@ -1,6 +1,6 @@
 """Time Mitsuba 3's path tracer on a glTF scene at several spp, for `hemifarm bench`.
 
-Usage: python peer_mitsuba.py SCENE.gltf --spp 4,16,64 --out DIR [--seed S] [--res N]
+Usage: python peer_mitsuba.py SCENE.gltf --spp 4,16,64 --out DIR [--seed S] [--res N | --size WxH]
 
 Converts the scene with evalcommon (the same conversion as the references), then for each spp
 renders once untimed (Dr.Jit compiles its kernels for that size) and twice timed with the same
@@ -28,6 +28,7 @@ def main():
     ap.add_argument("--out", required=True)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--res", type=int, default=None)
+    ap.add_argument("--size", default=None, help="WxH resolution, e.g. 1280x720 (overrides --res)")
     ap.add_argument("--score", action="store_true", help="score against tests/ref/<scene>.exr")
     a = ap.parse_args()
     import mitsuba as mi
@@ -35,7 +36,7 @@ def main():
     os.makedirs(a.out, exist_ok=True)
     name = ec.scene_key(a.scene)
     t = time.perf_counter()
-    res = (a.res, a.res) if a.res else None
+    res = tuple(int(v) for v in a.size.lower().split("x")) if a.size else (a.res, a.res) if a.res else None
     scene = mi.load_dict(ec.mitsuba_scene_dict(a.scene, res))
     load_s = time.perf_counter() - t
     ref = ec.read_exr(os.path.join(ec.REF_DIR, name + ".exr")) if a.score else None

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Render ground-truth references with Mitsuba 3's path tracer (glTF -> Mitsuba via evalcommon.py).
 
-Usage:  python reference.py [scene ...] [--spp 4096] [--time-limit 300] [--pass-spp 128]
+Usage:  python reference.py [scene ...] [--spp 4096] [--time-limit 300] [--pass-spp 128] [--size WxH] [--halves]
 Scenes are names (room -> tests/scenes/room.gltf) or paths to .gltf/.glb files.
 Writes $EVAL_REF_DIR/<scene>.exr (default tests/ref/; linear float32 RGB, box filter) and updates meta.json there.
 The image is accumulated from independent passes (different seeds); even passes form half A, odd passes
@@ -27,13 +27,16 @@ def main():
     ap.add_argument("--pass-spp", type=int, default=128)
     ap.add_argument("--time-limit", type=float, default=300.0, help="seconds per scene")
     ap.add_argument("--res", type=int, default=None, help="square resolution (default: scene's extras, 256)")
+    ap.add_argument("--size", default=None, help="WxH resolution, e.g. 1280x720 (overrides --res)")
+    ap.add_argument("--halves", action="store_true",
+                    help="also write the halves A and B (<scene>_a.exr, <scene>_b.exr), so a caller can measure the floor")
     args = ap.parse_args()
     variant = ec.set_variant()
     os.makedirs(ec.REF_DIR, exist_ok=True)
     meta_path = os.path.join(ec.REF_DIR, "meta.json")
     meta = json.load(open(meta_path)) if os.path.exists(meta_path) else {}
     for name in args.scenes:
-        res = (args.res, args.res) if args.res else None
+        res = tuple(int(v) for v in args.size.lower().split("x")) if args.size else (args.res, args.res) if args.res else None
         scene = ec.load_mitsuba_scene(name, res=res)
         halves = [None, None]
         t0 = time.time()
@@ -51,6 +54,9 @@ def main():
         key = ec.scene_key(name)  # tests/scenes/blender/room_blender.glb -> tests/ref/room_blender.exr
         out = os.path.join(ec.REF_DIR, key + ".exr")
         ec.write_exr(out, ref)
+        if args.halves:
+            ec.write_exr(os.path.join(ec.REF_DIR, key + "_a.exr"), a)
+            ec.write_exr(os.path.join(ec.REF_DIR, key + "_b.exr"), b)
         info = {"resolution": list(ref.shape[1::-1]), "spp": npass * args.pass_spp, "seconds": round(wall, 1),
                 "variant": variant, "integrator": "path max_depth=%d rr_depth=5" % ec.MAX_DEPTH,
                 "halves_rmse": ec.rmse(a, b), "halves_relmse": ec.relmse(a, b),

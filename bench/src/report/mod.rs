@@ -23,7 +23,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 /// Where the measurements made by hand are, said right under the generated header.
-const HAND_MEASURED: &str = "Measurements made by hand, outside this generated file: real scenes (production sizes, textured and Blender scenes) in `docs/REAL_SCENES.md`, the farm in `docs/FARM_BENCHMARKS.md`, denoising against Cycles + OIDN in `docs/DENOISE.md`.\n\n";
+const HAND_MEASURED: &str = "Measurements made by hand, outside this generated file: real scenes (production sizes, textured and Blender scenes) in `docs/REAL_SCENES.md`, the farm in `docs/FARM_BENCHMARKS.md`, denoising against Cycles + OIDN in `docs/DENOISE.md`. Measured by the bench's own single-stage modes, each file with its command and load average: 1280×720 final frames against Mitsuba (`--only-hd`) in `docs/bench/hd.md`, time limits with and without the denoise (`--only-time-limits`) in `docs/bench/time_limits.md`, the hemicache's consistency (`--only-consistency`) in `docs/bench/consistency.md`, flicker and ghosting on the animated scenes (`--only-flicker`) in `docs/bench/flicker.md`.\n\n";
 
 /// The machine as the run saw it.
 #[derive(Clone, Debug)]
