@@ -6,6 +6,10 @@
 - room_moving_cube.gltf: the room's camera kept still and its cube moving across the floor:
   CUBICSPLINE translation (zero tangents at the ends, so it eases in and out), LINEAR rotation
   about y, STEP scale (the cube is 0.8 m wide for the middle second).
+- room_moving_light.gltf: the room's camera and geometry kept still and a KHR_lights_punctual
+  point light (beside the room's ceiling light) carried across the room under the ceiling by a
+  LINEAR node translation: the moving light's shading and shadows change every frame while
+  nothing moves in the image itself (issue 22's flicker and ghosting measurement).
 
 Only the animation buffer is new; every other part of room.gltf is kept as written.
 """
@@ -97,7 +101,26 @@ def moving_cube():
     return g
 
 
-for fname, g in (("room_camera_move.gltf", camera_move()), ("room_moving_cube.gltf", moving_cube())):
+def moving_light():
+    g = base()
+    g["scenes"][0]["name"] = "room_moving_light"
+    g.setdefault("extensionsUsed", []).append("KHR_lights_punctual")
+    # Warm, about as bright as point_light.gltf's: it visibly moves the room's shading.
+    g.setdefault("extensions", {})["KHR_lights_punctual"] = {
+        "lights": [{"name": "moving", "type": "point", "color": [1.0, 0.85, 0.7], "intensity": 2000.0}]}
+    g["nodes"].append({"name": "moving_light", "translation": [-1.2, 2.2, -1.0],
+                       "extensions": {"KHR_lights_punctual": {"light": 0}}})
+    node = len(g["nodes"]) - 1
+    g["scenes"][0]["nodes"].append(node)
+    times = [0.0, 1.0, 2.0]
+    add_animation(g, "light_move", [
+        (node, "translation", "LINEAR", times, [(-1.2, 2.2, -1.0), (0.2, 2.0, 0.4), (1.3, 2.2, -0.8)]),
+    ])
+    return g
+
+
+for fname, g in (("room_camera_move.gltf", camera_move()), ("room_moving_cube.gltf", moving_cube()),
+                 ("room_moving_light.gltf", moving_light())):
     with open(fname, "w") as f:
         json.dump(g, f, indent=1)
         f.write("\n")
