@@ -43,7 +43,8 @@ pub enum DenoiseError {
 /// load average of 4, rounded up. Re-measured with the pipeline built per call — what a
 /// one-frame `hemifarm render --denoise` pays — at a load average of 12 (docs/DENOISE.md "Time
 /// limits that hold": worst 0.26 s at 64×64, 2.15 s at 256×256, 25.8 s at 1280×720), it still
-/// holds but at 64×64 (0.03 s over, inside the 10% a limit is allowed above 0.3 s). A faster machine denoises sooner and its frame simply ends early.
+/// holds but for 0.03 s over at 64×64 and 0.01 s over at 512×512 (inside the 10% a limit is
+/// allowed above 0.3 s). A faster machine denoises sooner and its frame simply ends early.
 const DENOISE_FIXED_SECONDS: f64 = 0.1;
 const DENOISE_SECONDS_PER_PIXEL: f64 = 3.2e-5;
 
