@@ -157,3 +157,37 @@ pub fn table(dir: &Path) -> Result<String> {
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hemifarm_render::Rect;
+
+    /// A 2×1 film: R, G, B all `rgb[i]` and albedo.R `albedo[i]` at pixel i, other features 0.
+    fn film(rgb: [f32; 2], albedo: [f32; 2]) -> Film {
+        let mut names = vec!["R", "G", "B"];
+        names.extend(AUX_CHANNELS);
+        let mut f = Film::new(Rect { x: 0, y: 0, w: 2, h: 1 }, &names);
+        for x in 0..2 {
+            for c in 0..3 {
+                f.set(c, x, 0, rgb[x as usize]);
+            }
+            f.set(3, x, 0, albedo[x as usize]);
+        }
+        f
+    }
+
+    #[test]
+    fn moving_pixels_follow_the_features_and_their_error_is_scored_there_alone() {
+        // Pixel 1's first hit changes between the frames (its albedo); pixel 0's only brightens
+        // (a light moved): only pixel 1 is moving.
+        let reference = [film([1.0, 1.0], [0.5, 0.5]), film([2.0, 1.0], [0.5, 0.9])];
+        let moving = moving_pixels(&reference);
+        assert_eq!(moving, vec![vec![1]]);
+        // A candidate wrong by 0.5 on pixel 1 of frame 1 and by 3 on pixel 0 (not moving).
+        let cand = [film([1.0, 1.0], [0.5, 0.5]), film([5.0, 1.5], [0.5, 0.9])];
+        let e = moving_relmse(&cand, &reference, &moving);
+        assert!((e - 0.25 / 1.01).abs() < 1e-6, "{e}");
+        assert!(moving_relmse(&cand, &reference, &[vec![]]).is_nan(), "nothing moved: no score");
+    }
+}
