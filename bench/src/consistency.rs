@@ -86,11 +86,14 @@ pub fn markdown(rows: &[ConsistencyRow], command: &str) -> String {
 /// `--only-consistency`: OUT/consistency.md and OUT/consistency.csv.
 pub fn run_cmd(cmd: &crate::cmd::BenchCmd) -> Result<String> {
     let scenes = cmd.scenes.clone().unwrap_or_else(|| {
-        ["room", "cornell", "hall", "mirror", "thin_wall", "thin_wall_top", "corners", "tiny_light", "point_light"].map(String::from).to_vec()
+        ["room", "cornell", "hall", "mirror", "thin_wall", "thin_wall_top", "corners", "tiny_light", "point_light"]
+            .map(String::from)
+            .to_vec()
     });
     let (size, passes, path_spp) = (48, 16, 256);
     let rows = run(&cmd.scene_dir, &scenes, size, passes, path_spp, cmd.threads)?;
-    let command = format!("hemifarm bench --only-consistency --scenes {} --threads {} --out {}", scenes.join(","), cmd.threads, cmd.out.display());
+    let command =
+        format!("hemifarm bench --only-consistency --scenes {} --threads {} --out {}", scenes.join(","), cmd.threads, cmd.out.display());
     let md = format!(
         "{size}×{size}, {passes} hemicache passes (default settings but the reuse) against 4 × {path_spp} spp of path tracing.\n\n{}",
         markdown(&rows, &command)

@@ -70,8 +70,7 @@ fn static_temporal_variance(cand: &[Film], reference: &[Film], pixels: &[usize])
 /// Per frame k ≥ 1, the pixels whose first-hit features (albedo, normal) changed from frame
 /// k − 1 by more than 0.02: where a moving node is or was.
 fn moving_pixels(reference: &[Film]) -> Vec<Vec<usize>> {
-    let feats: Vec<Vec<&[f32]>> =
-        reference.iter().map(|f| AUX_CHANNELS.iter().map(|n| f.channel(n).unwrap_or(&[])).collect()).collect();
+    let feats: Vec<Vec<&[f32]>> = reference.iter().map(|f| AUX_CHANNELS.iter().map(|n| f.channel(n).unwrap_or(&[])).collect()).collect();
     (1..reference.len())
         .map(|k| {
             (0..reference[k].rect.area())

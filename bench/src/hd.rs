@@ -79,7 +79,10 @@ pub fn reference(plan: &HdPlan, python: Option<&Path>, scene_path: &Path, dir: &
         };
         std::fs::create_dir_all(dir)?;
         let script = crate::peers::script_path("reference.py")?;
-        eprintln!("bench: rendering the {WIDTH}×{HEIGHT} Mitsuba reference of {scene} ({} spp, ≤ {} s, nice 19)", plan.ref_spp, plan.ref_seconds);
+        eprintln!(
+            "bench: rendering the {WIDTH}×{HEIGHT} Mitsuba reference of {scene} ({} spp, ≤ {} s, nice 19)",
+            plan.ref_spp, plan.ref_seconds
+        );
         let o = Command::new("nice")
             .args(["-n", "19"])
             .arg(py)
@@ -205,7 +208,11 @@ fn mitsuba(plan: &HdPlan, py: &Path, scene_path: &Path, name: &str, r: &HdRefere
 pub fn markdown(rows: &[HdRow], refs: &[(String, &HdReference)], command: &str, load: (&str, &str)) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "```\n{command}\n```\n");
-    let _ = writeln!(s, "Load average before: {}; after: {}. Times are wall seconds of this one run (render + OIDN where denoised).\n", load.0, load.1);
+    let _ = writeln!(
+        s,
+        "Load average before: {}; after: {}. Times are wall seconds of this one run (render + OIDN where denoised).\n",
+        load.0, load.1
+    );
     let _ = writeln!(s, "| scene | reference spp | floor relMSE | floor 8×8 |\n|---|---:|---:|---:|");
     for (name, r) in refs {
         let _ = writeln!(s, "| {name} | {} | {} | {} |", r.spp, sig(r.floor, 3), sig(r.floor_8x8, 3));

@@ -68,7 +68,10 @@ pub fn run(scene_dir: &Path, scenes: &[String], sizes: &[u32], limits: &[f64], t
                             denoise_seconds: dn_s,
                             ratio: seconds / limit,
                         };
-                        eprintln!("bench: time-limit {name} {} {size}² {limit} s denoise {dn}: {seconds:.2} s ({:.3}×)", row.method, row.ratio);
+                        eprintln!(
+                            "bench: time-limit {name} {} {size}² {limit} s denoise {dn}: {seconds:.2} s ({:.3}×)",
+                            row.method, row.ratio
+                        );
                         rows.push(row);
                     }
                 }

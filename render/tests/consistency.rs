@@ -34,7 +34,11 @@ fn against_path_mean(name: &str, candidate: &RenderSettings) -> (f64, f64) {
     let var_h = h.estimated_relmse.unwrap() - h.estimated_bias.unwrap_or(0.0);
     let e = compare(&h.film, &path.film).unwrap().relmse;
     let bound = 2.0 * (var_h + var_p);
-    let what = if candidate.method == Method::Path { format!("path, max depth {}", candidate.max_depth) } else { format!("{:?} reuse", candidate.reuse) };
+    let what = if candidate.method == Method::Path {
+        format!("path, max depth {}", candidate.max_depth)
+    } else {
+        format!("{:?} reuse", candidate.reuse)
+    };
     eprintln!("{name:10} {what}: relMSE vs path mean {e:.6}, var(N-pass mean) {var_h:.6}, var(path mean) {var_p:.6}, bound {bound:.6}");
     (e, bound)
 }
