@@ -141,6 +141,11 @@ impl Bvh {
         Bvh { cwbvh, tris, cutouts: None, two_level: Some(TwoLevel { instances }) }
     }
 
+    /// The frame's instances (static part included) of a two-level BVH; empty for a flat one.
+    pub fn instances(&self) -> &[Placement] {
+        self.two_level.as_ref().map_or(&[], |t| &t.instances)
+    }
+
     /// Whether this is a two-level BVH (`cwbvh` then holds only the top level).
     pub fn is_two_level(&self) -> bool {
         self.two_level.is_some()

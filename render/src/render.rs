@@ -4,9 +4,10 @@
 
 use crate::film::Film;
 use crate::integrator::TileOutput;
+use crate::integrator::hemicache::temporal::{self, FrameCarry, Motion};
 use crate::passes::{BIAS_CHANNELS, PassAccumulator, PassRule, plan_pass_tiles, render_tile_pass};
 use crate::rect::Rect;
-use crate::scene::Scene;
+use crate::scene::{FrameTime, Scene, SceneError};
 use crate::settings::RenderSettings;
 use crate::stats::RenderStats;
 use crate::tile::channel_names;
@@ -48,6 +49,8 @@ pub enum RenderError {
     Settings(String),
     #[error("cannot start the render threads: {0}")]
     Pool(String),
+    #[error("cannot pose frame {0} of the chunk: {1}")]
+    Pose(u32, String),
     #[error(transparent)]
     Exr(#[from] crate::film::FilmError),
 }
@@ -67,6 +70,10 @@ pub fn render_frame(
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Frame, RenderError> {
     settings.validate().map_err(RenderError::Settings)?;
+    if temporal::carries(settings) {
+        // A carried frame is its chunk's earlier frames rendered first (posed from this one).
+        return render_frame_carried(scene, settings, opts, &mut FrameCarry::default(), &|at| repose(scene, at), progress);
+    }
     let start = Instant::now();
     let rule = PassRule::new(settings);
     if !rule.progressive() {
@@ -118,19 +125,98 @@ fn render_tiles(
     tiles: &[Rect],
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Vec<TileOutput>, RenderError> {
+    in_pool(opts, tiles.to_vec(), progress, |rect| render_tile_pass(scene, settings, rect, pass))
+}
+
+/// `render(item)` for every item on the frame's thread pool, in the items' order.
+fn in_pool<T: Send, R: Send>(
+    opts: &FrameOptions,
+    items: Vec<T>,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    render: impl Fn(T) -> R + Sync,
+) -> Result<Vec<R>, RenderError> {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(opts.threads).build().map_err(|e| RenderError::Pool(e.to_string()))?;
     let done = AtomicUsize::new(0);
-    let total = tiles.len();
+    let total = items.len();
     Ok(pool.install(|| {
-        tiles
-            .par_iter()
-            .map(|&rect| {
-                let out = render_tile_pass(scene, settings, rect, pass);
+        items
+            .into_par_iter()
+            .map(|item| {
+                let out = render(item);
                 progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
                 out
             })
             .collect()
     }))
+}
+
+/// `scene` posed at frame `frame` of `at`'s timing.
+pub fn repose(scene: &Scene, at: FrameTime) -> Result<Scene, SceneError> {
+    scene.repose(at).unwrap_or_else(|| Err(SceneError::Frame(format!("the scene cannot pose frame {:?}", at.frame))))
+}
+
+/// One frame of a `temporal_chunk` chunk (one pass, the hemicache): each tile starts from
+/// `carry`'s state of it after the frame before ([`temporal`]) and leaves its own there. When
+/// `carry` does not end at the frame before (the first frame rendered, a list that skips
+/// frames), the chunk's earlier frames are rendered first, each scene from `pose(frame time)`,
+/// their images dropped: so the frame is the same whichever frames were rendered before it,
+/// bit for bit what a farm worker renders for each tile ([`temporal::render_tile_chunk`]).
+pub fn render_frame_carried(
+    scene: &Scene,
+    settings: &RenderSettings,
+    opts: &FrameOptions,
+    carry: &mut FrameCarry,
+    pose: &dyn Fn(FrameTime) -> Result<Scene, SceneError>,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Frame, RenderError> {
+    settings.validate().map_err(RenderError::Settings)?;
+    let start = Instant::now();
+    let earlier = temporal::earlier_frames(settings);
+    if earlier.is_empty() || carry.frame() != Some(earlier.end - 1) {
+        *carry = FrameCarry::default();
+        for g in earlier {
+            let at = RenderSettings { frame: Some(g), ..settings.clone() };
+            let posed = pose(FrameTime::from_settings(&at)).map_err(|e| RenderError::Pose(g, e.to_string()))?;
+            carry_frame(&posed, &at, opts, carry, &|_, _| {})?;
+        }
+    }
+    let outputs = carry_frame(scene, settings, opts, carry, progress)?;
+    let (width, height) = settings.resolve_size(scene);
+    let mut film = Film::new(Rect { x: 0, y: 0, w: width, h: height }, &channel_names(settings.method));
+    let mut stats = RenderStats::default();
+    for out in &outputs {
+        film.blit(&out.film);
+        stats.add(&out.stats);
+    }
+    let film = film.without(&BIAS_CHANNELS);
+    Ok(Frame { film, stats, seconds: start.elapsed().as_secs_f64(), passes: 1, estimated_relmse: None, estimated_bias: None })
+}
+
+/// Every tile of `scene`'s frame rendered after `carry`'s state, which becomes this frame's.
+fn carry_frame(
+    scene: &Scene,
+    settings: &RenderSettings,
+    opts: &FrameOptions,
+    carry: &mut FrameCarry,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Vec<TileOutput>, RenderError> {
+    let (width, height) = settings.resolve_size(scene);
+    let now = Motion::of(scene);
+    let then = carry.motion.take();
+    let mut before = std::mem::take(&mut carry.tiles);
+    let items: Vec<_> = pass_tiles(width, height, opts, 0).into_iter().map(|r| (r, before.remove(&r))).collect();
+    let done = in_pool(opts, items, progress, |(rect, prev)| {
+        let (out, next) = temporal::render_tile_after(scene, &now, settings, rect, 0, prev.zip(then.as_ref()));
+        (rect, out, next)
+    })?;
+    carry.motion = Some(now);
+    Ok(done
+        .into_iter()
+        .map(|(rect, out, next)| {
+            carry.tiles.insert(rect, next);
+            out
+        })
+        .collect())
 }
 
 /// One pass of the frame, stitched (no mean, no variance): what the farm stitches per pass.

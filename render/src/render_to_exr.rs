@@ -33,9 +33,12 @@ pub struct Written {
 }
 
 /// Whether [`render_frame_to_exr`] can render this frame: one pass, no denoising (OIDN needs
-/// the whole frame), tiles in plan order.
+/// the whole frame), tiles in plan order, no hemicache carried from frame to frame.
 pub fn streamable(settings: &RenderSettings, opts: &FrameOptions) -> bool {
-    !PassRule::new(settings).progressive() && !settings.denoise && !opts.reverse_order
+    !PassRule::new(settings).progressive()
+        && !settings.denoise
+        && !opts.reverse_order
+        && !crate::integrator::hemicache::temporal::carries(settings)
 }
 
 /// Renders the one-pass frame into the EXR at `path` row of tiles by row of tiles, with

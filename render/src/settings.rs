@@ -251,6 +251,11 @@ pub struct RenderSettings {
     #[cfg_attr(feature = "cli", arg(long))]
     #[serde(skip_serializing_if = "Option::is_none")]
     pub fps: Option<f32>,
+    /// Hemicache: carry each tile's caches across the frames f with the same ⌊f / K⌋, filtered
+    /// for what moved (1: every frame starts empty; docs/ANIMATION.md "A cache across frames").
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = DEFAULT_SETTINGS.temporal_chunk))]
+    #[serde(skip_serializing_if = "is_one")]
+    pub temporal_chunk: u32,
 
     // --- output ------------------------------------------------------------------------------
     /// Denoise the finished frame with Intel Open Image Denoise (RT filter, HDR, prefiltered
@@ -264,6 +269,10 @@ pub struct RenderSettings {
 
 fn is_false(b: &bool) -> bool {
     !*b
+}
+
+fn is_one(k: &u32) -> bool {
+    *k == 1
 }
 
 impl Reuse {
@@ -309,6 +318,7 @@ pub const DEFAULT_SETTINGS: RenderSettings = RenderSettings {
     denoise: false,
     frame: None,
     fps: None,
+    temporal_chunk: 1,
 };
 
 impl Default for RenderSettings {
@@ -474,7 +484,7 @@ impl RenderSettings {
         if let Some(fps) = self.fps {
             check_fps(fps)?;
         }
-        Ok(())
+        crate::integrator::hemicache::temporal::check(self)
     }
 }
 

@@ -200,3 +200,49 @@ fn coordinator_restart_mid_multi_frame_job_ends_bit_identical() {
     let common = ["--width", "64", "--height", "64", "--spp", "48", "--tile", "16"];
     assert_frames_match(&c, &id, dir.path(), ANIMATED, &[3, 4, 5], &common);
 }
+
+#[test]
+fn a_carried_hemicache_job_across_a_coordinator_restart_matches_render_frames() {
+    let _g = serial();
+    let dir = TempDir::new("framestemporal");
+    // Workers sweep tile regions across two frames at a time (the carried state a worker keeps
+    // is used); the chunk of the carried cache is the job's own setting `temporal_chunk`.
+    let mut c = Coordinator::start(dir.path(), &["--local-workers", "0", "--frame-chunk", "2"]);
+    let _a = c.start_worker(dir.path(), "worker-a", &["--slots", "1"]);
+    let _b = c.start_worker(dir.path(), "worker-b", &["--slots", "1"]);
+    c.wait_workers(2);
+    let settings = r#"{"width":64,"height":64,"method":"hemicache","spp":16,"tile_size":16,"frames":"0-7","temporal_chunk":4}"#;
+    let id = c.http.submit_ok(&scene(ANIMATED), settings);
+    let before = c.http.wait_for(Duration::from_secs(120), "a frame done", || {
+        let j = c.http.job(&id);
+        (j["frames"]["done"].as_u64().unwrap() >= 1).then_some(j)
+    });
+    assert!(before["frames"]["done"].as_u64().unwrap() < 8, "the job finished before the kill: {before}");
+    c.kill_and_restart();
+    let job = c.http.wait_terminal(&id, Duration::from_secs(240));
+    assert_eq!(job["state"], "done", "{job}");
+    assert_eq!(job["frames"]["done"], 8, "{job}");
+    // `render --frames` carries each tile from frame to frame; every farm frame is its frame.
+    let common = ["--width", "64", "--height", "64", "--method", "hemicache", "--spp", "16", "--tile", "16", "--temporal-chunk", "4"];
+    let mut args = common.to_vec();
+    args.extend(["--frames", "0-7"]);
+    let status = Command::new(bin("hemifarm"))
+        .arg("render")
+        .arg(scene(ANIMATED))
+        .arg("-o")
+        .arg(dir.path().join("range_#.exr"))
+        .arg("--quiet")
+        .args(&args)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    for f in 0..8 {
+        let r = c.http.raw_get(&format!("/v1/jobs/{id}/frames/{f}/result")).unwrap();
+        assert_eq!(r.status().as_u16(), 200, "frame {f}");
+        let farm = dir.path().join(format!("farm_{f}.exr"));
+        std::fs::write(&farm, r.bytes().unwrap()).unwrap();
+        assert_identical(&farm, &dir.path().join(format!("range_{f}.exr")));
+    }
+    // A frame rendered alone renders its chunk's earlier frames first: the same bits.
+    assert_frames_match(&c, &id, dir.path(), ANIMATED, &[6], &common);
+}

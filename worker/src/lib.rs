@@ -10,6 +10,7 @@
 //! - [`connect`]: the coordinator's endpoint, with TLS (private CA, client certificate) for
 //!   an `https://` URL.
 //! - [`health`]: the `/healthz` and `/readyz` endpoint for orchestrators (`--health-listen`).
+//! - [`tile_carry`]: hemicache tile states kept for the next frame of a `temporal_chunk`.
 //! - [`logging`]: `--log-format text|json`, shared with `hemifarm serve`.
 //!
 //! Not here: the renderer (crate `hemifarm-render`), scheduling and storage (the coordinator).
@@ -20,3 +21,4 @@ pub mod logging;
 pub mod scene_fetch;
 pub mod service;
 pub mod shared_scenes;
+pub mod tile_carry;

@@ -16,8 +16,10 @@
 
 pub use crate::connect::{Auth, ServiceError, WorkerConfig};
 use crate::shared_scenes::SceneKey;
+use crate::tile_carry::{TileCarries, TileKey};
 use hemifarm_proto::v1::coordinator_client::CoordinatorClient;
 use hemifarm_proto::v1::{Assignment, Hello, TileError, TileProgress, TileResult, WorkerMessage, coordinator_message, worker_message};
+use hemifarm_render::integrator::hemicache::temporal;
 use hemifarm_render::passes::render_tile_pass;
 use hemifarm_render::scene::{FrameTime, LoadOptions, Scene};
 use hemifarm_render::settings::RenderSettings;
@@ -58,6 +60,8 @@ struct Shared {
     /// One permit per slot: assignments beyond the slots (the queued ones) wait here, already
     /// heartbeating and with their scene loaded.
     slots: tokio::sync::Semaphore,
+    /// Carried hemicache tiles for the next frame of their chunk (`temporal_chunk`).
+    carries: Mutex<TileCarries>,
 }
 
 /// Scenes by (content hash, camera, frame, fps bits): a scene posed at one frame is its own
@@ -125,6 +129,7 @@ pub async fn run(cfg: WorkerConfig) -> Result<(), ServiceError> {
         outbox: Mutex::new(None),
         heartbeat: Mutex::new(Duration::from_secs(2)),
         slots: tokio::sync::Semaphore::new(cfg_slots as usize),
+        carries: Mutex::new(TileCarries::default()),
     });
     let mut backoff = BACKOFF_FIRST;
     loop {
@@ -260,14 +265,38 @@ async fn execute(shared: &Arc<Shared>, client: &mut Client, a: &Assignment) -> R
             return Err(e);
         }
     };
+    // A tile whose hemicache is carried across frames (`temporal_chunk`) is rendered after the
+    // chunk's earlier frames of it: the same pixels as `hemifarm render --frames`, whatever
+    // this worker rendered before (temporal.rs).
+    let key: TileKey = (a.job_id.clone(), rect, pass);
+    let held = settings.frame.filter(|_| temporal::carries(&settings)).and_then(|f| shared.carries.lock().unwrap().take(&key, f));
+    let mut chunk = Vec::new();
+    for g in if held.is_some() { 0..0 } else { temporal::earlier_frames(&settings) } {
+        match scene(shared, client, &a.scene_hash, settings.camera, FrameTime { frame: Some(g), fps: settings.fps }).await {
+            Ok(s) => chunk.push(s),
+            Err(e) => {
+                heartbeat.abort();
+                return Err(e);
+            }
+        }
+    }
     // A queued assignment starts when a slot frees; one canceled while it waited never starts.
     let permit = shared.slots.acquire().await.map_err(|_| "the worker is stopping".to_string());
     if permit.is_err() || shared.canceled.lock().unwrap().contains(&attempt) {
         heartbeat.abort();
         return Err(permit.err().unwrap_or_else(|| "canceled".into()));
     }
+    let carries = shared.clone();
     let rendered = tokio::task::spawn_blocking(move || {
-        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| render_tile_pass(&scene, &settings, rect, pass)))
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            if !temporal::carries(&settings) {
+                return render_tile_pass(&scene, &settings, rect, pass);
+            }
+            let scenes: Vec<&Scene> = chunk.iter().chain([&scene]).map(|s| &**s).collect();
+            let (out, state) = temporal::render_tile_chunk_from(held, &scenes, &settings, rect, pass);
+            carries.carries.lock().unwrap().keep(key, state);
+            out
+        }))
     })
     .await;
     drop(permit);

@@ -6,6 +6,8 @@ use clap::Args;
 use hemifarm_render::RenderSettings;
 use hemifarm_render::frames::{FrameList, frame_path, has_frame_pattern};
 use hemifarm_render::render_to_exr::{render_frame_to_exr, streamable};
+use hemifarm_render::integrator::hemicache::temporal::{FrameCarry, carries};
+use hemifarm_render::render::{render_frame_carried, repose};
 use hemifarm_render::{FrameOptions, FrameTime, LoadOptions, Scene, render_frame};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::PathBuf;
@@ -62,7 +64,7 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
     let Some(list) = &cmd.frames else {
         // One frame (--frame N, or the rest pose) writes exactly -o.
         let (scene, load_seconds) = timed(&cmd.scene, || Scene::load_frame(&cmd.scene, &opts, FrameTime::from_settings(&cmd.render)))?;
-        return render_one(&cmd, &scene, load_seconds, &cmd.render, &cmd.output, cmd.preview.as_deref(), cmd.stats.as_deref(), true);
+        return render_one(&cmd, &scene, load_seconds, &cmd.render, &cmd.output, cmd.preview.as_deref(), cmd.stats.as_deref(), true, None);
     };
     if cmd.frame_chunk == 0 {
         bail!("--frame-chunk must be at least 1");
@@ -80,6 +82,8 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
     let (probe, probe_seconds) = timed(&cmd.scene, || Scene::load_frame(&cmd.scene, &opts, first))?;
     list.check_animation(probe.animation.as_ref()).map_err(|e| anyhow::anyhow!("--frames {}: {e}", cmd.frames.as_deref().unwrap_or("")))?;
     let mut scene = probe;
+    // With temporal_chunk, each tile's hemicache is carried from one frame of the list to the next.
+    let mut carry = FrameCarry::default();
     for (i, &f) in list.frames().iter().enumerate() {
         // Each frame is rendered exactly as `--frame f` would render it.
         let settings = hemifarm_render::RenderSettings { frame: Some(f), ..cmd.render.clone() };
@@ -98,7 +102,8 @@ pub fn run(cmd: RenderCmd) -> Result<()> {
         };
         let preview = cmd.preview.as_ref().map(|p| frame_path(p, f));
         let stats = cmd.stats.as_ref().map(|p| frame_path(p, f));
-        render_one(&cmd, &scene, load_seconds, &settings, &frame_path(&cmd.output, f), preview.as_deref(), stats.as_deref(), i == 0)?;
+        let out = frame_path(&cmd.output, f);
+        render_one(&cmd, &scene, load_seconds, &settings, &out, preview.as_deref(), stats.as_deref(), i == 0, Some(&mut carry))?;
     }
     Ok(())
 }
@@ -121,6 +126,7 @@ fn render_one(
     preview: Option<&std::path::Path>,
     stats: Option<&std::path::Path>,
     show_warnings: bool,
+    carry: Option<&mut FrameCarry>,
 ) -> Result<()> {
     if show_warnings {
         for w in &scene.warnings {
@@ -167,7 +173,11 @@ fn render_one(
             estimated_bias: None,
         }
     } else {
-        let mut frame = render_frame(scene, settings, &frame_opts, &progress)?;
+        let mut frame = match carry.filter(|_| carries(settings)) {
+            // The chunk's earlier frames, when the carry does not hold them, are posed from this one.
+            Some(carry) => render_frame_carried(scene, settings, &frame_opts, carry, &|at| repose(scene, at), &progress)?,
+            None => render_frame(scene, settings, &frame_opts, &progress)?,
+        };
         bar.finish_and_clear();
         if settings.denoise {
             let t = Instant::now();

@@ -12,12 +12,13 @@ use std::collections::BTreeSet;
 #[test]
 fn the_settings_schemas_are_render_settings_own() {
     let doc = doc();
-    // Fields left out of JSON at their defaults (frame, fps, denoise, reuse) are set, so every field shows.
+    // Fields left out of JSON at their defaults (frame, fps, denoise, reuse, temporal_chunk) are set, so every field shows.
     let every = RenderSettings {
         frame: Some(1),
         fps: Some(24.0),
         denoise: true,
         reuse: hemifarm_render::settings::Reuse::Control,
+        temporal_chunk: 2,
         ..RenderSettings::default()
     };
     let fields: BTreeSet<String> = serde_json::to_value(every).unwrap().as_object().unwrap().keys().cloned().collect();

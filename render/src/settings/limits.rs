@@ -25,6 +25,9 @@ pub const MAX_TILE_SIZE: u32 = 4096;
 pub const DEFAULT_TILE_SIZE: u32 = 32;
 /// The highest frame number accepted (about 11.5 hours at 24 fps).
 pub const MAX_FRAME: u32 = 1_000_000;
+/// The most frames one tile's caches are carried across (`temporal_chunk`): a farm worker that
+/// holds no state renders up to this many frames of a tile for one.
+pub const MAX_TEMPORAL_CHUNK: u32 = 32;
 /// The highest frame rate accepted (anything above is a typo, not a film).
 pub const MAX_FPS: f32 = 1000.0;
 

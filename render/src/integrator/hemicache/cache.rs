@@ -61,6 +61,16 @@ impl Cache {
         self.len == 0
     }
 
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// The slots in use, oldest entry first (the order they were inserted in).
+    pub fn oldest_first(&self) -> impl Iterator<Item = usize> + '_ {
+        let start = if self.len < self.capacity { 0 } else { self.head };
+        (0..self.len).map(move |i| (start + i) % self.capacity.max(1))
+    }
+
     #[inline]
     pub fn point(&self, i: usize) -> Vec3A {
         Vec3A::new(self.px[i], self.py[i], self.pz[i])
@@ -103,6 +113,8 @@ mod tests {
         let mut xs: Vec<f32> = (0..3).map(|i| c.point(i).x).collect();
         xs.sort_by(f32::total_cmp);
         assert_eq!(xs, vec![2.0, 3.0, 4.0]);
+        let order: Vec<u32> = c.oldest_first().map(|i| c.id[i]).collect();
+        assert_eq!(order, vec![2, 3, 4]);
         let mut z = Cache::new(0);
         z.insert(Vec3A::ONE, Vec3A::Z, Vec3A::ONE, Vec3A::ZERO, 0, 0);
         assert!(z.is_empty());

@@ -19,6 +19,7 @@
 //! - [`walk`]: the pixel order within a tile.
 //! - [`refine`]: reuse-driven refinement of cached points, resolved at the tile's end.
 //! - [`control`]: `--reuse control`, the cache as a control variate (unbiased).
+//! - [`temporal`]: the caches carried across the frames of a chunk (`temporal_chunk`).
 //!
 //! Where this departs from the paper, and why, is in `docs/HEMICACHE.md`.
 
@@ -28,6 +29,7 @@ mod fill;
 pub mod hemisphere;
 pub mod projection;
 pub mod refine;
+pub mod temporal;
 pub mod walk;
 
 use super::Interaction;
@@ -174,6 +176,13 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
     if settings.reuse == Reuse::Control {
         return control::render_tile(scene, settings, rect);
     }
+    render_tile_carrying(scene, settings, rect, temporal::Carried::default()).0
+}
+
+/// The tile, each stratum's walk starting from `carried`'s state of it (else an empty cache),
+/// and, with `temporal_chunk` > 1, the strata's states at the end for the next frame
+/// ([`temporal`]); without it nothing is kept and the tile is what it always was.
+fn render_tile_carrying(scene: &Scene, settings: &RenderSettings, rect: Rect, mut carried: temporal::Carried) -> (TileOutput, temporal::Carried) {
     let start = Instant::now();
     let (width, height) = settings.resolve_size(scene);
     let camera = scene.view(settings);
@@ -191,7 +200,7 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
         stats: RenderStats::default(),
         far: 1e4 * scene.bvh.cwbvh.total_aabb.diagonal().length().max(1.0),
         clusters: Vec::with_capacity(RECENT_CLUSTERS + 1),
-        next_cluster: 0,
+        next_cluster: carried.next_cluster,
         pixel_hemispheres: Vec::new(),
         deferred: settings.refine_every > 0,
         film_origin: (rect.x, rect.y),
@@ -214,9 +223,13 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
     // cache, so neighbouring pixels draw on independent cached paths and the error a cached
     // path leaves is spread over a K-pixel pattern rather than a tile-sized blotch.
     let k = settings.interleave.max(1);
+    let keep = settings.temporal_chunk > 1;
+    let mut kept = temporal::Carried::default();
     for (ky, kx) in (0..k.min(rect.h)).flat_map(|ky| (0..k.min(rect.w)).map(move |kx| (ky, kx))) {
         st.stratum = ky * k + kx;
-        if kx > 0 || ky > 0 {
+        if let Some(s) = carried.take(st.stratum as usize) {
+            (st.cache, st.clusters) = (s.cache, s.clusters);
+        } else if kx > 0 || ky > 0 || keep {
             st.cache = Cache::new(settings.cache_capacity() as usize);
             st.clusters.clear();
         }
@@ -225,7 +238,12 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
             let (x, y) = (rect.x + kx + i * k, rect.y + ky + j * k);
             st.shade_pixel(&mut film, &camera, x, y, spp, width, height);
         }
+        if keep {
+            let cache = std::mem::replace(&mut st.cache, Cache::new(0));
+            kept.put(st.stratum as usize, temporal::Stratum { cache, clusters: std::mem::take(&mut st.clusters) });
+        }
     }
+    kept.next_cluster = st.next_cluster;
     if st.deferred {
         // Every pixel takes the final mean of each point it used (the RGB written so far is
         // the pixel's own part: emission, direct light, uncached cells).
@@ -256,7 +274,7 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
     stats.samples = stats.pixels * spp as u64;
     let total = start.elapsed().as_secs_f64();
     stats.other_seconds = (total - stats.projection_seconds - stats.tracing_seconds).max(0.0);
-    TileOutput { film, stats }
+    (TileOutput { film, stats }, kept)
 }
 
 impl TileState<'_> {
