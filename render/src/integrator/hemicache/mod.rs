@@ -182,7 +182,12 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
 /// The tile, each stratum's walk starting from `carried`'s state of it (else an empty cache),
 /// and, with `temporal_chunk` > 1, the strata's states at the end for the next frame
 /// ([`temporal`]); without it nothing is kept and the tile is what it always was.
-fn render_tile_carrying(scene: &Scene, settings: &RenderSettings, rect: Rect, mut carried: temporal::Carried) -> (TileOutput, temporal::Carried) {
+fn render_tile_carrying(
+    scene: &Scene,
+    settings: &RenderSettings,
+    rect: Rect,
+    mut carried: temporal::Carried,
+) -> (TileOutput, temporal::Carried) {
     let start = Instant::now();
     let (width, height) = settings.resolve_size(scene);
     let camera = scene.view(settings);
