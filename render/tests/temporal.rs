@@ -189,8 +189,10 @@ fn temporal_table() {
         scenes.push(p.into());
     }
     let opts = FrameOptions { threads: 2, ..FrameOptions::default() };
-    println!("| scene | cache | spp | CPU s/frame | relMSE | relMSE on the moving object | CPU at equal relMSE vs per frame, spp 8 |");
-    println!("|---|---|---:|---:|---:|---:|---:|");
+    println!(
+        "| scene | cache | spp | CPU s/frame | relMSE | relMSE on the moving object | CPU at equal relMSE vs per frame, spp 8 | cells traced per hemisphere | projection share of tile time |"
+    );
+    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|");
     for path in scenes {
         let name = path.file_stem().unwrap().to_string_lossy().into_owned();
         let base = |f: u32| RenderSettings {
@@ -215,6 +217,7 @@ fn temporal_table() {
         let mut baseline = None;
         for (label, k, spp) in rows {
             let (mut cpu, mut err, mut obj, mut obj_n) = (0.0, 0.0, 0.0, 0);
+            let mut stats = hemifarm_render::stats::RenderStats::default();
             let mut carry = FrameCarry::default();
             let mut scene = load(0);
             for f in 0..frames {
@@ -229,6 +232,7 @@ fn temporal_table() {
                 };
                 let out = out.unwrap();
                 cpu += cpu_seconds() - t;
+                stats.add(&out.stats);
                 if let Some(i) = ref_frames.iter().position(|&r| r == f) {
                     err += relmse(&out.film, &refs[i].0, None);
                     if refs[i].1.iter().any(|&m| m) {
@@ -241,7 +245,13 @@ fn temporal_table() {
             let obj = if obj_n > 0 { format!("{:.4}", obj / obj_n as f64) } else { "–".into() };
             // relMSE ∝ 1 / CPU for a variance-dominated estimator: CPU at equal relMSE scales by the relMSE ratio.
             let (c0, e0) = *baseline.get_or_insert((cpu, err));
-            println!("| {name} | {label} | {spp} | {cpu:.3} | {err:.4} | {obj} | {:.2}× |", cpu * err / (c0 * e0));
+            let per_hemi = stats.cells_traced as f64 / stats.hemispheres.max(1) as f64;
+            let proj = stats.projection_seconds / (stats.projection_seconds + stats.tracing_seconds + stats.other_seconds).max(1e-9);
+            println!(
+                "| {name} | {label} | {spp} | {cpu:.3} | {err:.4} | {obj} | {:.2}× | {per_hemi:.1} | {:.0}% |",
+                cpu * err / (c0 * e0),
+                100.0 * proj
+            );
         }
     }
 }

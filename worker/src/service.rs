@@ -272,7 +272,7 @@ async fn execute(shared: &Arc<Shared>, client: &mut Client, a: &Assignment) -> R
     let held = settings.frame.filter(|_| temporal::carries(&settings)).and_then(|f| shared.carries.lock().unwrap().take(&key, f));
     let mut chunk = Vec::new();
     for g in if held.is_some() { 0..0 } else { temporal::earlier_frames(&settings) } {
-        match scene(shared, client, &a.scene_hash, settings.camera, FrameTime { frame: Some(g), fps: settings.fps }).await {
+        match self::scene(shared, client, &a.scene_hash, settings.camera, FrameTime { frame: Some(g), fps: settings.fps }).await {
             Ok(s) => chunk.push(s),
             Err(e) => {
                 heartbeat.abort();
