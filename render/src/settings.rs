@@ -347,6 +347,7 @@ pub fn parse_vec3(s: &str) -> Result<[f32; 3], String> {
 /// tighter ones with its flags). Every check of a setting's range uses these.
 pub mod limits;
 use limits::*;
+mod chunk;
 
 impl RenderSettings {
     /// Whether the frame is a mean of passes (more than one pass, or passes decided as they
@@ -484,7 +485,7 @@ impl RenderSettings {
         if let Some(fps) = self.fps {
             check_fps(fps)?;
         }
-        crate::integrator::hemicache::temporal::check(self)
+        chunk::check(self)
     }
 }
 

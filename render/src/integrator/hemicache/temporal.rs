@@ -32,8 +32,7 @@ use super::cache::Cache;
 use crate::integrator::TileOutput;
 use crate::rect::Rect;
 use crate::scene::{Light, Scene};
-use crate::settings::limits::MAX_TEMPORAL_CHUNK;
-use crate::settings::{Method, RenderSettings, Reuse};
+use crate::settings::{Method, RenderSettings};
 use glam::Vec3A;
 use obvhs::aabb::Aabb;
 use std::collections::HashMap;
@@ -76,28 +75,6 @@ impl FrameCarry {
     pub fn frame(&self) -> Option<u32> {
         self.tiles.values().next().map(TileCarry::frame)
     }
-}
-
-/// Refuses `temporal_chunk` out of range, or with what it cannot carry: deferred refinement's
-/// points are the tile's own (`refine_every`), `reuse control` is unbiased by its own rule, and a
-/// progressive frame's passes pick their tiles per frame.
-pub fn check(settings: &RenderSettings) -> Result<(), String> {
-    let k = settings.temporal_chunk;
-    if !(1..=MAX_TEMPORAL_CHUNK).contains(&k) {
-        return Err(format!("temporal_chunk {k} must be within 1..={MAX_TEMPORAL_CHUNK}"));
-    }
-    if k > 1 {
-        if settings.refine_every > 0 {
-            return Err(format!("temporal_chunk {k} needs refine_every 0 (refined points belong to one frame's tile)"));
-        }
-        if settings.reuse == Reuse::Control {
-            return Err(format!("temporal_chunk {k} needs reuse paper (reuse control keeps no cache across pixels to carry)"));
-        }
-        if settings.progressive() {
-            return Err(format!("temporal_chunk {k} needs a single pass (no passes, target_error or time_limit)"));
-        }
-    }
-    Ok(())
 }
 
 /// One stratum's cache and its recent visibility clusters, as a tile's walk left them.
