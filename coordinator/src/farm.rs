@@ -61,6 +61,8 @@ pub struct Farm {
     pub local_workers: std::sync::atomic::AtomicBool,
     /// Who may use the HTTP API: the farm token and the API tokens ([`crate::access`]).
     pub access: crate::access::Access,
+    /// Each job's `notify_url`, the farm-wide webhooks and their deliveries ([`crate::webhooks`]).
+    pub webhooks: crate::webhooks::Webhooks,
 }
 
 impl Farm {
@@ -113,9 +115,10 @@ impl Farm {
             });
         });
         let access = crate::access::Access::new(token.clone(), store.load_tokens()?);
+        let webhooks = crate::webhooks::Webhooks::new(store.load_notify_urls()?);
         let metrics = Arc::new(Metrics::new());
         let sched = Scheduler::new(store.clone(), jobs, loaded.epoch, durable, lease_timeout, stitcher, waver, metrics.clone());
-        Ok(Arc::new(Farm { sched, store, metrics, limits, token, credentials, local_workers: Default::default(), access }))
+        Ok(Arc::new(Farm { sched, store, metrics, limits, token, credentials, local_workers: Default::default(), access, webhooks }))
     }
 }
 
@@ -156,6 +159,12 @@ impl Farm {
 
     /// [`Farm::create_job`] for the API caller named `owner`.
     pub async fn create_owned_job(&self, new: NewJob, owner: Option<String>) -> Result<String, FarmError> {
+        self.create_notifying_job(new, owner, None).await
+    }
+
+    /// [`Farm::create_owned_job`] with a webhook: `notify_url` (checked by the caller) is told
+    /// of every state change, from `queued` on.
+    pub async fn create_notifying_job(&self, new: NewJob, owner: Option<String>, notify_url: Option<reqwest::Url>) -> Result<String, FarmError> {
         let seq = self.sched.next_job_seq();
         let now = now_unix();
         let digest = Sha256::digest(format!("{seq}/{now}/{}/{}", std::process::id(), new.scene_hash));
@@ -179,6 +188,13 @@ impl Farm {
             owner,
         };
         let job = JobRt::from_record(&rec, &[], &[])?;
+        if let Some(url) = notify_url {
+            let (store, job_id, text) = (self.store.clone(), id.clone(), url.to_string());
+            tokio::task::spawn_blocking(move || store.insert_notify_url_now(&job_id, &text))
+                .await
+                .map_err(|_| StoreError::WriterStopped)??;
+            self.webhooks.register(&id, url);
+        }
         self.store.insert_job(rec).await?;
         tracing::info!(job = %id, width = new.width, height = new.height, tiles = job.total(), priority = new.priority, "job submitted");
         self.sched.add_job(job);

@@ -2,7 +2,7 @@
 //! [`JobSpec`], parsed once from a submission), its states ([`state`]), as stored
 //! ([`record`]: [`JobRecord`], [`TileRecord`], [`WaveRecord`]), its work plan ([`plan`]), as
 //! the scheduler holds it ([`runtime`]: [`JobRt`], its tiles' states, counters and statistics)
-//! and as the API reports it ([`status`]: [`JobStatus`]). The store and the scheduler both
+//! and as the API reports it ([`status`]: [`JobStatus`]; its webhook deliveries: [`webhook_status`]). The store and the scheduler both
 //! import this module and it imports neither, so neither depends on the other through it.
 
 mod plan;
@@ -11,6 +11,7 @@ mod runtime;
 mod spec;
 mod state;
 mod status;
+mod webhook_status;
 
 pub use plan::{Plan, WaveMismatch, WorkItem};
 pub use record::{JobRecord, TileRecord, WaveRecord, settings_record};
@@ -18,6 +19,7 @@ pub use runtime::{BadRecord, Counted, FrameRt, Hold, JobRt, TileRt};
 pub use spec::{JobFields, JobSpec};
 pub use state::{JobState, TileState, UnknownState};
 pub use status::{AttemptCounts, FrameCounts, FrameState, FrameStatus, JobStatus, SceneInfo, TileCounts};
+pub use webhook_status::{WebhookDelivery, WebhookStatus, WebhookTarget};
 
 /// Seconds since the Unix epoch.
 pub fn now_unix() -> f64 {

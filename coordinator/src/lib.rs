@@ -22,6 +22,7 @@
 //! - [`job`]: a job's run-time state and its status view.
 //! - [`metrics`]: the farm's Prometheus counters.
 //! - [`tls`]: rustls configs for both ports and the TLS accept step (plain text refused).
+//! - [`webhooks`]: a signed POST on every job state change (`notify_url`, `serve --webhook`).
 //! - [`farm`]: all of it opened from a data dir, the value every handler shares.
 //!
 //! Not here: the renderer (crate `hemifarm-render`), the worker session (`hemifarm-worker`),
@@ -45,3 +46,4 @@ pub mod stitch;
 pub mod store;
 pub mod tls;
 pub mod waves;
+pub mod webhooks;

@@ -6,6 +6,7 @@ pub mod client;
 pub mod compare;
 pub mod control;
 pub mod external;
+pub mod first_token;
 pub mod render;
 pub mod serve;
 pub mod status;

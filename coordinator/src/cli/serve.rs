@@ -99,6 +99,43 @@ pub struct ServeCmd {
     /// the frames a worker keeps loaded.
     #[arg(long, default_value_t = crate::scheduler::DEFAULT_FRAME_CHUNK)]
     pub frame_chunk: u32,
+    /// A farm-wide webhook (repeat it): every job's state changes are POSTed to this URL,
+    /// besides each job's own `notify_url` (docs/deploy.md, "Webhooks").
+    #[arg(long = "webhook", value_name = "URL")]
+    pub webhook: Vec<String>,
+    /// The key webhook bodies are signed with (HMAC-SHA256 in `X-Hemifarm-Signature-256:
+    /// sha256=<hex>`, as GitHub signs); without one, bodies go unsigned.
+    #[arg(long, env = "HEMIFARM_WEBHOOK_SECRET", hide_env_values = true, conflicts_with = "webhook_secret_file")]
+    pub webhook_secret: Option<String>,
+    /// --webhook-secret read from this file (surrounding whitespace dropped).
+    #[arg(long, value_name = "PATH")]
+    pub webhook_secret_file: Option<PathBuf>,
+    /// Let webhooks go to loopback, private and link-local addresses (refused by default, so a
+    /// submitter cannot make the coordinator POST into its own network).
+    #[arg(long)]
+    pub webhook_allow_private: bool,
+}
+
+/// The webhook settings of `cmd`, every `--webhook` checked (resolved) now.
+async fn webhook_config(cmd: &ServeCmd) -> Result<crate::webhooks::Config> {
+    let secret = match (&cmd.webhook_secret, &cmd.webhook_secret_file) {
+        (Some(s), _) => Some(s.clone()),
+        (None, Some(path)) => Some(
+            std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read --webhook-secret-file {}", path.display()))?
+                .trim()
+                .to_string(),
+        ),
+        (None, None) => None,
+    };
+    if secret.as_ref().is_some_and(|s| s.is_empty()) {
+        bail!("the webhook secret is empty: give --webhook-secret a value, or a --webhook-secret-file that holds one");
+    }
+    let mut urls = Vec::new();
+    for u in &cmd.webhook {
+        urls.push(crate::webhooks::check_url(u, cmd.webhook_allow_private).await.map_err(|e| anyhow::anyhow!("--webhook: {e}"))?);
+    }
+    Ok(crate::webhooks::Config { urls, secret: secret.map(String::into_bytes), allow_private: cmd.webhook_allow_private })
 }
 
 pub fn run(cmd: ServeCmd) -> Result<()> {
@@ -136,6 +173,7 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
         max_spp: cmd.max_spp,
         ..Limits::default()
     };
+    let hooks = webhook_config(&cmd).await?;
     let mut credentials = Credentials::new(cmd.token.clone(), &cmd.worker_token);
     // The embedded worker's own credential: never the API token, never a remote worker's.
     let local_secret = credentials.add_local();
@@ -144,6 +182,10 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
     let farm = tokio::task::spawn_blocking(move || Farm::open_with(&data_dir, lease_timeout, limits, credentials))
         .await?
         .with_context(|| format!("cannot open the data dir {}", cmd.data_dir.display()))?;
+    farm.webhooks.start(hooks, farm.sched.clone(), farm.store.subscribe_states())?;
+    if cmd.token.is_none() {
+        crate::cli::first_token::ensure(&farm, cmd.listen, &cmd.data_dir)?;
+    }
     farm.sched.set_frame_chunk(cmd.frame_chunk);
     farm.sched.set_trust_limits(TrustLimits {
         max_sessions_per_credential: cmd.max_sessions_per_credential,
@@ -223,7 +265,7 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
     eprintln!(
         "hemifarm: API on {scheme}://{http_addr}, workers dial {scheme}://{grpc_addr}, data in {}, {slots} local worker slot(s){}{}",
         cmd.data_dir.display(),
-        if farm.token.is_some() { ", token required" } else { "" },
+        if farm.access.is_open() { ", open (no token)" } else { ", token required" },
         if cmd.tls_client_ca.is_some() { ", worker certificates required" } else { "" }
     );
     shutdown_signal().await;

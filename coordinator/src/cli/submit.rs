@@ -32,6 +32,10 @@ pub struct SubmitCmd {
     /// Higher runs first; FIFO within a priority.
     #[arg(long, default_value_t = 0)]
     pub priority: i64,
+    /// A URL the farm POSTs to on each of the job's state changes (the `notify_url` setting;
+    /// docs/deploy.md, "Webhooks").
+    #[arg(long)]
+    pub notify_url: Option<String>,
     /// Wait for the job to finish (implied by -o).
     #[arg(long)]
     pub wait: bool,
@@ -56,7 +60,7 @@ pub fn run(cmd: SubmitCmd) -> Result<()> {
 async fn submit(cmd: SubmitCmd) -> Result<()> {
     // The spec the farm will read, checked here first with the farm's own parser (a NaN, for
     // one, would reach the farm as `null`: JSON has no NaN).
-    let fields = JobFields { tile_size: Some(cmd.tile), priority: Some(cmd.priority), frames: cmd.frames.clone() };
+    let fields = JobFields { tile_size: Some(cmd.tile), priority: Some(cmd.priority), frames: cmd.frames.clone(), notify_url: cmd.notify_url.clone() };
     let spec = JobSpec::new(cmd.render.clone(), fields).map_err(|e| anyhow::anyhow!("invalid settings: {e}"))?;
     let bytes = std::fs::read(&cmd.scene).with_context(|| format!("cannot read {}", cmd.scene.display()))?;
     let client = Client::with_tls(&cmd.server, cmd.token.clone(), cmd.tls_ca.as_deref())?;

@@ -46,7 +46,9 @@ pub fn public_routes() -> OpenApiRouter<Arc<Farm>> {
 
 /// A job's status now, typed.
 pub(crate) fn status(farm: &Farm, id: &str) -> ApiResult<JobStatus> {
-    Ok(farm.sched.job_status(id).ok_or_else(|| RequestError::JobNotFound(id.to_string()))?)
+    let mut st = farm.sched.job_status(id).ok_or_else(|| RequestError::JobNotFound(id.to_string()))?;
+    st.webhooks = farm.webhooks.status(id);
+    Ok(st)
 }
 
 /// Liveness; never needs the token.
@@ -72,7 +74,7 @@ pub fn parse_spec(bytes: Option<&[u8]>) -> ApiResult<JobSpec> {
         description = "Parts: `scene` (the file) and optionally `settings` (JSON, a SubmitSettings)."),
     responses(
         (status = 201, description = "Accepted and queued: the job's status.", body = JobStatus),
-        (status = 400, description = "Malformed multipart body, unknown part, or no scene.", body = ErrorBody),
+        (status = 400, description = "Malformed multipart body, unknown part, no scene, or a `notify_url` that is not http(s) or resolves to a loopback/private address (without serve --webhook-allow-private).", body = ErrorBody),
         (status = 401, description = "The farm has a token and the request lacks it or has a wrong one.", body = ErrorBody),
         (status = 403, description = "A viewer token: submitting needs a submitter or admin token.", body = ErrorBody),
         (status = 413, description = "The upload exceeds --max-upload-mb.", body = ErrorBody),
@@ -92,6 +94,10 @@ async fn submit(
         return Err(RequestError::BadRequest("the 'scene' part (a .gltf or .glb file) is missing".into()).into());
     };
     let spec = parse_spec(settings.as_deref())?;
+    let notify_url = match &spec.notify_url {
+        Some(u) => Some(farm.webhooks.check_notify_url(u).await.map_err(RequestError::BadRequest)?),
+        None => None,
+    };
     let settings = &spec.render;
     if settings.spp() > farm.limits.max_spp {
         return Err(RequestError::InvalidSettings(format!(
@@ -144,7 +150,7 @@ async fn submit(
     // The job belongs to the token that submitted it (http/policy.rs gives the caller).
     let owner = caller.and_then(|c| c.0.name);
     let id = farm
-        .create_owned_job(
+        .create_notifying_job(
             NewJob {
                 scene_hash: hash,
                 triangles: scene.triangle_count as u64,
@@ -157,6 +163,7 @@ async fn submit(
                 frames: spec.frames.as_ref().map(|f| f.frames().to_vec()),
             },
             owner,
+            notify_url,
         )
         .await
         .map_err(|e| match e {
@@ -209,7 +216,15 @@ async fn list_jobs(State(farm): State<Arc<Farm>>, query: Result<Query<ListQuery>
         jobs.retain(|j| j.state == state);
     }
     let total = jobs.len();
-    let jobs = jobs.into_iter().skip(q.offset).take(q.limit.unwrap_or(usize::MAX)).collect();
+    let jobs = jobs
+        .into_iter()
+        .skip(q.offset)
+        .take(q.limit.unwrap_or(usize::MAX))
+        .map(|mut j| {
+            j.webhooks = farm.webhooks.status(&j.id);
+            j
+        })
+        .collect();
     Ok(Json(JobList { jobs, total }))
 }
 

@@ -39,6 +39,12 @@ pub struct JobFields {
     #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "frames_text")]
     #[schema(schema_with = frames_schema)]
     pub frames: Option<String>,
+    /// A URL told of each of the job's state changes by a signed POST (`crate::webhooks`): http
+    /// or https, resolving to public addresses only unless `serve --webhook-allow-private`
+    /// (refused with a 400 at submission otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(max_length = 2048)]
+    pub notify_url: Option<String>,
 }
 
 /// `frames` as text: a string, or a bare frame number (`7` is `"7"`).
@@ -70,7 +76,12 @@ pub struct JobSpec {
     pub priority: i64,
     /// The frames when `frames` lists more than one (one frame becomes `render.frame`).
     pub frames: Option<FrameList>,
+    /// The job's webhook, as given (its address is checked at submission, `crate::webhooks`).
+    pub notify_url: Option<String>,
 }
+
+/// The longest `notify_url` accepted.
+pub const MAX_NOTIFY_URL_LEN: usize = 2048;
 
 /// Step one of [`JobSpec::parse`]: the job's fields taken out, the rest kept for step two.
 #[derive(Deserialize)]
@@ -124,13 +135,17 @@ impl JobSpec {
             }
             Some(Ok(list)) => Some(list),
         };
-        Ok(JobSpec { render, tile_size, priority, frames })
+        let notify_url = job.notify_url;
+        if notify_url.as_ref().is_some_and(|u| u.len() > MAX_NOTIFY_URL_LEN) {
+            return Err(format!("settings: notify_url is longer than {MAX_NOTIFY_URL_LEN} bytes"));
+        }
+        Ok(JobSpec { render, tile_size, priority, frames, notify_url })
     }
 
     /// The job's fields in their wire form.
     pub fn fields(&self) -> JobFields {
         let frames = self.frames.as_ref().map(|f| f.frames().iter().map(u32::to_string).collect::<Vec<_>>().join(","));
-        JobFields { tile_size: Some(self.tile_size), priority: Some(self.priority), frames }
+        JobFields { tile_size: Some(self.tile_size), priority: Some(self.priority), frames, notify_url: self.notify_url.clone() }
     }
 
     /// The `settings` part that [`JobSpec::parse`] reads back as this spec.

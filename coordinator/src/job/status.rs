@@ -61,6 +61,10 @@ pub struct JobStatus {
     /// job, once written for `passes` N); `null` when unknown (single-pass frames, or none yet).
     #[schema(required = true)]
     pub estimated_relmse: Option<f64>,
+    /// Its webhook deliveries (`notify_url`, `serve --webhook`); `null` when it has no webhook.
+    #[serde(default)]
+    #[schema(required = true)]
+    pub webhooks: Option<super::WebhookStatus>,
 }
 
 /// A job's frames: how many, how many finished, and each one's progress.
@@ -257,6 +261,7 @@ impl JobRt {
             frames,
             passes_done,
             estimated_relmse,
+            webhooks: None,
         }
     }
 }

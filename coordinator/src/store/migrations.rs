@@ -46,6 +46,8 @@ const STEPS: &[&str] = &[
          id INTEGER PRIMARY KEY AUTOINCREMENT, at REAL NOT NULL, actor TEXT NOT NULL, role TEXT NOT NULL,
          method TEXT NOT NULL, path TEXT NOT NULL, status INTEGER NOT NULL);
      ALTER TABLE jobs ADD COLUMN owner TEXT;",
+    // 5: each job's webhook (`notify_url`, `crate::webhooks`); jobs without one have no row.
+    "CREATE TABLE job_webhooks (job_id TEXT PRIMARY KEY, url TEXT NOT NULL) WITHOUT ROWID;",
 ];
 
 /// The schema version this build writes.

@@ -35,10 +35,12 @@ mod tiles;
 mod tokens;
 pub mod verify;
 mod waves;
+mod webhooks;
 mod writer;
 pub use audit::AuditRecord;
 pub use tiles::{read_tile, sync_dir};
 pub use tokens::TokenRecord;
+pub use webhooks::StateChange;
 pub use verify::{check_tile, verify_result, write_result_sum};
 use writer::Writer;
 
@@ -162,6 +164,8 @@ pub struct Store {
     dir: PathBuf,
     tx: mpsc::Sender<Cmd>,
     audit: audit::AuditLog,
+    /// Job state changes, to whoever subscribed (`store/webhooks.rs`).
+    states: webhooks::StateFeed,
 }
 
 impl Store {
@@ -210,7 +214,7 @@ impl Store {
         let (durable_tx, durable_rx) = mpsc::channel();
         let writer = Writer::new(dir.to_path_buf(), conn, durable_tx);
         std::thread::Builder::new().name("store-writer".into()).spawn(move || writer.run(rx)).map_err(io_err(dir))?;
-        Ok((Store { dir: dir.to_path_buf(), tx, audit: Default::default() }, Loaded { jobs, epoch }, durable_rx))
+        Ok((Store { dir: dir.to_path_buf(), tx, audit: Default::default(), states: Default::default() }, Loaded { jobs, epoch }, durable_rx))
     }
 
     pub fn dir(&self) -> &Path {
@@ -288,9 +292,13 @@ impl Store {
     /// Inserts a job; the receiver resolves once it is committed.
     pub async fn insert_job(&self, job: JobRecord) -> Result<(), StoreError> {
         let (tx, rx) = tokio::sync::oneshot::channel();
+        let change = StateChange { job: job.id.clone(), state: job.state, at: job.created_at, error: None };
         self.tx.send(Cmd::InsertJob(Box::new(job), tx)).map_err(|_| StoreError::WriterStopped)?;
         match rx.await {
-            Ok(Ok(())) => Ok(()),
+            Ok(Ok(())) => {
+                self.states.publish(change);
+                Ok(())
+            }
             Ok(Err(e)) => Err(StoreError::Commit(e)),
             Err(_) => Err(StoreError::WriterStopped),
         }
@@ -305,6 +313,8 @@ impl Store {
     }
 
     pub fn set_job_state(&self, id: &str, state: JobState, started_at: Option<f64>, finished_at: Option<f64>, error: Option<String>) {
+        let at = finished_at.or(started_at).unwrap_or_else(crate::job::now_unix);
+        self.states.publish(StateChange { job: id.to_string(), state, at, error: error.clone() });
         let _ = self.tx.send(Cmd::JobState { id: id.to_string(), state, started_at, finished_at, error });
     }
 

@@ -235,6 +235,7 @@ impl Writer {
                         Cmd::DeleteJob(id, _) => {
                             tx.execute("DELETE FROM tiles WHERE job_id = ?1", params![id])?;
                             tx.execute("DELETE FROM waves WHERE job_id = ?1", params![id])?;
+                            tx.execute("DELETE FROM job_webhooks WHERE job_id = ?1", params![id])?;
                             tx.execute("DELETE FROM attempts WHERE job_id = ?1", params![id])?;
                             tx.execute("DELETE FROM jobs WHERE id = ?1", params![id])?;
                             deleted.push(id.clone());

@@ -1,0 +1,74 @@
+//! The first admin token of a farm that other machines can reach. `hemifarm serve` with no
+//! `--token` and no API token is an open farm (every caller an anonymous admin): right for the
+//! embedded default on loopback, which only this machine reaches (the README's one command),
+//! wrong on an interface others reach. So when the API listens beyond loopback on such a
+//! farm, serve makes an admin token named [`FIRST_ADMIN`], stores it hashed like any other
+//! (`crate::access`), prints it once on stdout (the explanation goes to stderr, with the
+//! logs) and writes it to [`TOKEN_FILE`] in the data dir, mode 0600, for this machine's
+//! `hemifarm submit --token "$(cat DATA/first-admin.token)"`. The next start finds the token
+//! in the store and makes none.
+
+use crate::access::{Role, new_token, token_hash};
+use crate::farm::Farm;
+use crate::job::now_unix;
+use crate::store::TokenRecord;
+use anyhow::{Context, Result};
+use std::io::Write;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+/// The first admin token's name.
+pub const FIRST_ADMIN: &str = "first-admin";
+/// The file in the data dir that holds it.
+pub const TOKEN_FILE: &str = "first-admin.token";
+
+/// Makes, stores and prints the first admin token if the farm needs one (see the module doc);
+/// returns where it was written.
+pub fn ensure(farm: &Farm, listen: SocketAddr, data_dir: &Path) -> Result<Option<PathBuf>> {
+    if listen.ip().is_loopback() || !farm.access.is_open() {
+        return Ok(None);
+    }
+    let token = new_token().context("cannot draw random bytes for the first admin token")?;
+    let hash = token_hash(&token);
+    let rec = TokenRecord {
+        name: FIRST_ADMIN.to_string(),
+        role: Role::Admin.name().to_string(),
+        hash: hex::encode(hash),
+        created_at: now_unix(),
+        created_by: None,
+    };
+    let path = data_dir.join(TOKEN_FILE);
+    write_private(&path, &format!("{token}\n")).with_context(|| format!("cannot write the first admin token to {}", path.display()))?;
+    if !farm.store.insert_token_now(&rec).context("cannot store the first admin token")? {
+        anyhow::bail!("a token named {FIRST_ADMIN:?} exists but was not loaded; remove it with `hemifarm token revoke` on a farm started with --token");
+    }
+    farm.access.add(hash, rec.name, Role::Admin);
+    eprintln!(
+        "hemifarm: the API listens on {listen}, beyond loopback, with no --token and no API token: made the admin token {FIRST_ADMIN:?}, printed once on stdout and kept in {} (mode 0600). Use it as --token (or HEMIFARM_TOKEN); make your own with `hemifarm token create`, then `hemifarm token revoke {FIRST_ADMIN}` and delete the file.",
+        path.display()
+    );
+    println!("{token}");
+    let _ = std::io::stdout().flush();
+    Ok(Some(path))
+}
+
+/// Writes `text` to a new file only its owner may read (never over an existing one).
+fn write_private(path: &Path, text: &str) -> std::io::Result<()> {
+    let mut opts = std::fs::OpenOptions::new();
+    opts.write(true).create_new(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        opts.mode(0o600);
+    }
+    let mut f = match opts.open(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+            // Left by an earlier first start whose token was since revoked: replace it.
+            std::fs::remove_file(path)?;
+            opts.open(path)?
+        }
+        r => r?,
+    };
+    f.write_all(text.as_bytes())?;
+    f.sync_all()
+}
