@@ -119,6 +119,7 @@ mod tests {
             "state",
             "tile_size",
             "tiles",
+            "webhooks",
             "width",
         ];
         assert_eq!(keys(&s), want);
