@@ -55,8 +55,10 @@ fn the_blender_addon_renders_the_scene_on_the_farm_and_loads_the_exr() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "test_addon.py failed ({}):\n{stdout}\n{stderr}", out.status);
     assert!(stdout.contains("add-on OK"), "{stdout}");
+    // The add-on's two jobs, newest first: the 2-frame range at 10 %, the still at 25 %.
     let jobs = c.http.get("/v1/jobs");
-    assert_eq!(jobs["total"], 1, "one job, from the add-on: {jobs}");
-    assert_eq!(jobs["jobs"][0]["state"], "done");
-    assert_eq!((jobs["jobs"][0]["width"].as_u64(), jobs["jobs"][0]["height"].as_u64()), (Some(80), Some(60)));
+    assert_eq!(jobs["total"], 2, "two jobs, from the add-on: {jobs}");
+    let size = |j: &serde_json::Value| (j["state"].clone(), j["width"].as_u64(), j["height"].as_u64(), j["frames"]["total"].as_u64());
+    assert_eq!(size(&jobs["jobs"][0]), ("done".into(), Some(32), Some(24), Some(2)));
+    assert_eq!(size(&jobs["jobs"][1]), ("done".into(), Some(80), Some(60), Some(1)));
 }
