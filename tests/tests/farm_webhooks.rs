@@ -128,12 +128,14 @@ fn a_job_and_the_farm_get_every_state_change_signed_in_order_with_retries() {
         assert_eq!(r.header("content-type"), Some("application/json"));
         assert_eq!(r.json()["id"], id.as_str());
     }
-    // The refused first POST came again, the same delivery, the same bytes.
+    // The refused first POST came again to the same target, the same delivery, the same bytes
+    // (a state change's delivery id is the same at every target).
     let first = &got[0];
-    let again: Vec<&Received> = got.iter().filter(|r| r.header("x-hemifarm-delivery") == first.header("x-hemifarm-delivery")).collect();
+    let id_of = |r: &Received| r.header("x-hemifarm-delivery").map(String::from);
+    let again: Vec<&Received> = got.iter().filter(|r| r.path == first.path && id_of(r) == id_of(first)).collect();
     assert_eq!(again.len(), 2, "the 500 was retried once: {got:#?}");
     assert_eq!(again[0].body, again[1].body);
-    assert_eq!(again[1].path, first.path);
+    assert!(got.iter().any(|r| r.path != first.path && id_of(r) == id_of(first)), "the other target got the same change");
 
     let done = got.iter().find(|r| r.path == "/job" && r.json()["state"] == "done").unwrap().json();
     assert_eq!(done["previous"], "running");
