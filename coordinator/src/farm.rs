@@ -164,7 +164,12 @@ impl Farm {
 
     /// [`Farm::create_owned_job`] with a webhook: `notify_url` (checked by the caller) is told
     /// of every state change, from `queued` on.
-    pub async fn create_notifying_job(&self, new: NewJob, owner: Option<String>, notify_url: Option<reqwest::Url>) -> Result<String, FarmError> {
+    pub async fn create_notifying_job(
+        &self,
+        new: NewJob,
+        owner: Option<String>,
+        notify_url: Option<reqwest::Url>,
+    ) -> Result<String, FarmError> {
         let seq = self.sched.next_job_seq();
         let now = now_unix();
         let digest = Sha256::digest(format!("{seq}/{now}/{}/{}", std::process::id(), new.scene_hash));

@@ -30,7 +30,8 @@ impl Received {
         self.headers.iter().find(|(n, _)| n == name).map(|(_, v)| v.as_str())
     }
     fn json(&self) -> Value {
-        serde_json::from_slice(&self.body).unwrap_or_else(|e| panic!("webhook body is not JSON ({e}): {}", String::from_utf8_lossy(&self.body)))
+        serde_json::from_slice(&self.body)
+            .unwrap_or_else(|e| panic!("webhook body is not JSON ({e}): {}", String::from_utf8_lossy(&self.body)))
     }
 }
 
@@ -180,7 +181,17 @@ fn loopback_and_private_webhooks_are_refused_without_the_flag() {
 
     // A farm-wide --webhook to loopback: serve does not start, and says why.
     let o = Command::new(bin("hemifarm"))
-        .args(["serve", "--listen", "127.0.0.1:0", "--grpc-listen", "127.0.0.1:0", "--local-workers", "0", "--webhook", "http://127.0.0.1:9/"])
+        .args([
+            "serve",
+            "--listen",
+            "127.0.0.1:0",
+            "--grpc-listen",
+            "127.0.0.1:0",
+            "--local-workers",
+            "0",
+            "--webhook",
+            "http://127.0.0.1:9/",
+        ])
         .arg("--data-dir")
         .arg(dir.path().join("refused"))
         .env_remove("HEMIFARM_TOKEN")

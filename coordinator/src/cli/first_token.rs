@@ -40,7 +40,9 @@ pub fn ensure(farm: &Farm, listen: SocketAddr, data_dir: &Path) -> Result<Option
     let path = data_dir.join(TOKEN_FILE);
     write_private(&path, &format!("{token}\n")).with_context(|| format!("cannot write the first admin token to {}", path.display()))?;
     if !farm.store.insert_token_now(&rec).context("cannot store the first admin token")? {
-        anyhow::bail!("a token named {FIRST_ADMIN:?} exists but was not loaded; remove it with `hemifarm token revoke` on a farm started with --token");
+        anyhow::bail!(
+            "a token named {FIRST_ADMIN:?} exists but was not loaded; remove it with `hemifarm token revoke` on a farm started with --token"
+        );
     }
     farm.access.add(hash, rec.name, Role::Admin);
     eprintln!(

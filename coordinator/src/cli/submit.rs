@@ -60,7 +60,12 @@ pub fn run(cmd: SubmitCmd) -> Result<()> {
 async fn submit(cmd: SubmitCmd) -> Result<()> {
     // The spec the farm will read, checked here first with the farm's own parser (a NaN, for
     // one, would reach the farm as `null`: JSON has no NaN).
-    let fields = JobFields { tile_size: Some(cmd.tile), priority: Some(cmd.priority), frames: cmd.frames.clone(), notify_url: cmd.notify_url.clone() };
+    let fields = JobFields {
+        tile_size: Some(cmd.tile),
+        priority: Some(cmd.priority),
+        frames: cmd.frames.clone(),
+        notify_url: cmd.notify_url.clone(),
+    };
     let spec = JobSpec::new(cmd.render.clone(), fields).map_err(|e| anyhow::anyhow!("invalid settings: {e}"))?;
     let bytes = std::fs::read(&cmd.scene).with_context(|| format!("cannot read {}", cmd.scene.display()))?;
     let client = Client::with_tls(&cmd.server, cmd.token.clone(), cmd.tls_ca.as_deref())?;

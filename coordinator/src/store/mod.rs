@@ -40,8 +40,8 @@ mod writer;
 pub use audit::AuditRecord;
 pub use tiles::{read_tile, sync_dir};
 pub use tokens::TokenRecord;
-pub use webhooks::StateChange;
 pub use verify::{check_tile, verify_result, write_result_sum};
+pub use webhooks::StateChange;
 use writer::Writer;
 
 pub use crate::job::{JobRecord, TileRecord, WaveRecord};
@@ -214,7 +214,11 @@ impl Store {
         let (durable_tx, durable_rx) = mpsc::channel();
         let writer = Writer::new(dir.to_path_buf(), conn, durable_tx);
         std::thread::Builder::new().name("store-writer".into()).spawn(move || writer.run(rx)).map_err(io_err(dir))?;
-        Ok((Store { dir: dir.to_path_buf(), tx, audit: Default::default(), states: Default::default() }, Loaded { jobs, epoch }, durable_rx))
+        Ok((
+            Store { dir: dir.to_path_buf(), tx, audit: Default::default(), states: Default::default() },
+            Loaded { jobs, epoch },
+            durable_rx,
+        ))
     }
 
     pub fn dir(&self) -> &Path {

@@ -46,7 +46,14 @@ pub fn client(allow_private: bool) -> reqwest::Result<reqwest::Client> {
 
 /// POSTs `body` to `url` until a 2xx answer, a refusal a retry cannot change (a 4xx other than
 /// 408 and 429, or a refused address), or [`MAX_ATTEMPTS`] sends.
-pub async fn send(client: &reqwest::Client, url: &reqwest::Url, body: &[u8], secret: Option<&[u8]>, delivery: &str, allow_private: bool) -> Outcome {
+pub async fn send(
+    client: &reqwest::Client,
+    url: &reqwest::Url,
+    body: &[u8],
+    secret: Option<&[u8]>,
+    delivery: &str,
+    allow_private: bool,
+) -> Outcome {
     let mut backoff = FIRST_BACKOFF;
     let mut attempts = 0;
     loop {
@@ -55,7 +62,12 @@ pub async fn send(client: &reqwest::Client, url: &reqwest::Url, body: &[u8], sec
         if error.is_none() || !retry || attempts >= MAX_ATTEMPTS {
             return Outcome { attempts, status, error };
         }
-        tracing::warn!(delivery, "webhook to {} failed, retrying in {backoff:?}: {}", url.host_str().unwrap_or(""), error.as_deref().unwrap_or(""));
+        tracing::warn!(
+            delivery,
+            "webhook to {} failed, retrying in {backoff:?}: {}",
+            url.host_str().unwrap_or(""),
+            error.as_deref().unwrap_or("")
+        );
         tokio::time::sleep(backoff).await;
         backoff *= 2;
     }
