@@ -2,7 +2,7 @@
 //! serve` puts it behind HTTP and gRPC; the scheduler benchmark drives it directly.
 
 use crate::credentials::Credentials;
-use crate::job::{BadRecord, JobRt, JobState, now_unix};
+use crate::job::{BadRecord, Constraints, JobRt, JobState, now_unix};
 use crate::metrics::Metrics;
 use crate::scheduler::Scheduler;
 use crate::store::JobRecord;
@@ -156,6 +156,11 @@ impl Farm {
 
     /// [`Farm::create_job`] for the API caller named `owner`.
     pub async fn create_owned_job(&self, new: NewJob, owner: Option<String>) -> Result<String, FarmError> {
+        self.create_constrained_job(new, owner, &Constraints::default()).await
+    }
+
+    /// [`Farm::create_owned_job`] with scheduling constraints (`after`, `max_workers`).
+    pub async fn create_constrained_job(&self, new: NewJob, owner: Option<String>, constraints: &Constraints) -> Result<String, FarmError> {
         let seq = self.sched.next_job_seq();
         let now = now_unix();
         let digest = Sha256::digest(format!("{seq}/{now}/{}/{}", std::process::id(), new.scene_hash));
@@ -166,7 +171,7 @@ impl Farm {
             state: JobState::Queued,
             priority: new.priority,
             scene_hash: new.scene_hash,
-            settings_json: crate::job::settings_record(&new.settings, new.frames.as_deref())?,
+            settings_json: crate::job::settings_record(&new.settings, new.frames.as_deref(), constraints)?,
             tile_size: new.tile_size,
             width: new.width,
             height: new.height,

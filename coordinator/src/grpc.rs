@@ -47,7 +47,7 @@ fn check_hello(h: &hemifarm_proto::v1::Hello) -> Result<(), String> {
     if h.worker_id.is_empty() {
         return Err("worker_id is empty".into());
     }
-    Ok(())
+    hemifarm_worker::tags::check(&h.tags)
 }
 
 impl WorkerLink {
@@ -97,6 +97,7 @@ impl Coordinator for WorkerLink {
             version: hello.version,
             slots: hello.slots,
             peer: peer.clone(),
+            tags: hello.tags.clone(),
         };
         let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
         let sched = self.farm.sched.clone();

@@ -1,10 +1,11 @@
 //! A job's data, in the shapes it takes, one file each: what it is asked to do ([`spec`]:
-//! [`JobSpec`], parsed once from a submission), its states ([`state`]), as stored
+//! [`JobSpec`], parsed once from a submission; its scheduling [`constraints`]), its states ([`state`]), as stored
 //! ([`record`]: [`JobRecord`], [`TileRecord`], [`WaveRecord`]), its work plan ([`plan`]), as
 //! the scheduler holds it ([`runtime`]: [`JobRt`], its tiles' states, counters and statistics)
 //! and as the API reports it ([`status`]: [`JobStatus`]). The store and the scheduler both
 //! import this module and it imports neither, so neither depends on the other through it.
 
+mod constraints;
 mod plan;
 mod record;
 mod runtime;
@@ -12,6 +13,7 @@ mod spec;
 mod state;
 mod status;
 
+pub use constraints::{Constraints, MAX_AFTER};
 pub use plan::{Plan, WaveMismatch, WorkItem};
 pub use record::{JobRecord, TileRecord, WaveRecord, settings_record};
 pub use runtime::{BadRecord, Counted, FrameRt, Hold, JobRt, TileRt};

@@ -21,6 +21,7 @@
 //! - [`denoise`]: a `denoise` job's stitched frame through OIDN; the submission check.
 //! - [`job`]: a job's run-time state and its status view.
 //! - [`metrics`]: the farm's Prometheus counters.
+//! - [`retention`]: finished jobs deleted by age (`DELETE /v1/jobs?before=`, `serve --keep-days`).
 //! - [`tls`]: rustls configs for both ports and the TLS accept step (plain text refused).
 //! - [`farm`]: all of it opened from a data dir, the value every handler shares.
 //!
@@ -40,6 +41,7 @@ pub mod lease;
 pub mod limits;
 pub mod logsafe;
 pub mod metrics;
+pub mod retention;
 pub mod scheduler;
 pub mod stitch;
 pub mod store;

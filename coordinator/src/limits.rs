@@ -7,7 +7,7 @@
 pub use hemifarm_render::settings::limits::*;
 use std::ops::RangeInclusive;
 
-/// A job's priority: higher first, FIFO within a priority.
+/// A job's priority: higher first; within a priority owners share the farm (`scheduler::fairshare`).
 pub const MIN_PRIORITY: i64 = -1000;
 pub const MAX_PRIORITY: i64 = 1000;
 /// A submission's `priority` and the body of `POST /v1/jobs/{id}/priority`.

@@ -21,6 +21,9 @@ pub struct WorkerConfig {
     pub hostname: String,
     /// For an `https://` coordinator: the CA to trust and the certificate to show.
     pub tls: Option<ClientTls>,
+    /// What this node offers (`--tag`, [`crate::tags`]): jobs that `requires` tags go only to
+    /// workers holding all of them.
+    pub tags: Vec<String>,
 }
 
 impl WorkerConfig {
@@ -39,6 +42,7 @@ impl WorkerConfig {
             worker_id: format!("{hostname}-{}", &hex::encode(digest)[..8]),
             hostname,
             tls: None,
+            tags: Vec::new(),
         }
     }
 }

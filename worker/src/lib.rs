@@ -11,6 +11,7 @@
 //!   an `https://` URL.
 //! - [`health`]: the `/healthz` and `/readyz` endpoint for orchestrators (`--health-listen`).
 //! - [`logging`]: `--log-format text|json`, shared with `hemifarm serve`.
+//! - [`tags`]: the form of a worker's `--tag`s (and of a job's `requires`).
 //!
 //! Not here: the renderer (crate `hemifarm-render`), scheduling and storage (the coordinator).
 
@@ -20,3 +21,4 @@ pub mod logging;
 pub mod scene_fetch;
 pub mod service;
 pub mod shared_scenes;
+pub mod tags;

@@ -47,6 +47,10 @@ struct Args {
     /// The PEM private key of --tls-cert.
     #[arg(long, env = "HEMIFARM_TLS_KEY", requires = "tls_cert")]
     tls_key: Option<PathBuf>,
+    /// A tag this node offers, e.g. `gpu` (repeatable): a job whose `requires` lists tags runs
+    /// only on workers holding all of them.
+    #[arg(long = "tag", value_name = "NAME")]
+    tags: Vec<String>,
 }
 
 fn read(path: &Path, what: &str) -> Result<Vec<u8>> {
@@ -67,6 +71,8 @@ fn main() -> Result<()> {
     if let Some(id) = args.id {
         cfg.worker_id = id;
     }
+    hemifarm_worker::tags::check(&args.tags).map_err(|e| anyhow::anyhow!("--tag: {e}"))?;
+    cfg.tags = args.tags;
     if args.tls_ca.is_some() || args.tls_cert.is_some() {
         let ca = args.tls_ca.as_deref().map(|p| read(p, "CA certificate (--tls-ca)")).transpose()?;
         let identity = match (&args.tls_cert, &args.tls_key) {

@@ -166,6 +166,7 @@ async fn session(shared: &Arc<Shared>, endpoint: &Endpoint, auth: Auth) -> Resul
         hostname: shared.cfg.hostname.clone(),
         unacked_attempts: shared.unacked.lock().unwrap().keys().copied().collect(),
         queued: shared.cfg.slots.max(1) * QUEUED_PER_SLOT,
+        tags: shared.cfg.tags.clone(),
     };
     let _ = tx.send(WorkerMessage { msg: Some(worker_message::Msg::Hello(hello)) }).await;
     let mut inbound = client.work(ReceiverStream::new(rx)).await?.into_inner();

@@ -99,6 +99,15 @@ pub struct ServeCmd {
     /// the frames a worker keeps loaded.
     #[arg(long, default_value_t = crate::scheduler::DEFAULT_FRAME_CHUNK)]
     pub frame_chunk: u32,
+    /// An owner's weight within a priority, OWNER=WEIGHT (repeatable; OWNER is an API token's
+    /// name, see `hemifarm token`): a freed slot goes to the owner with the fewest running tiles
+    /// per unit of weight. Owners not named weigh 1.
+    #[arg(long = "share", value_name = "OWNER=WEIGHT")]
+    pub share: Vec<String>,
+    /// Delete finished jobs (done, failed, canceled), with their files, this many days after
+    /// they finished (checked at start and hourly; default: keep them until deleted).
+    #[arg(long)]
+    pub keep_days: Option<f64>,
 }
 
 pub fn run(cmd: ServeCmd) -> Result<()> {
@@ -125,11 +134,15 @@ pub fn run(cmd: ServeCmd) -> Result<()> {
             crate::scheduler::MAX_FRAME_CHUNK
         );
     }
+    if cmd.keep_days.is_some_and(|d| !(d > 0.0 && d <= 36_500.0)) {
+        bail!("--keep-days {} must be within (0, 36500] days", cmd.keep_days.unwrap_or_default());
+    }
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     rt.block_on(serve(cmd))
 }
 
 async fn serve(cmd: ServeCmd) -> Result<()> {
+    let shares = crate::scheduler::Shares::parse(&cmd.share).map_err(anyhow::Error::msg)?;
     let limits = Limits {
         max_upload_bytes: cmd.max_upload_mb.saturating_mul(1024 * 1024),
         max_pixels: cmd.max_pixels,
@@ -145,6 +158,10 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
         .await?
         .with_context(|| format!("cannot open the data dir {}", cmd.data_dir.display()))?;
     farm.sched.set_frame_chunk(cmd.frame_chunk);
+    farm.sched.set_shares(shares);
+    if let Some(days) = cmd.keep_days {
+        tokio::spawn(crate::retention::keep_days(farm.clone(), days));
+    }
     farm.sched.set_trust_limits(TrustLimits {
         max_sessions_per_credential: cmd.max_sessions_per_credential,
         max_slots_per_credential: cmd.max_slots_per_credential,

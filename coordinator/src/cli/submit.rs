@@ -29,9 +29,19 @@ pub struct SubmitCmd {
     /// Tile edge in pixels (the hemicache's image depends on it; match `hemifarm render --tile`).
     #[arg(long, default_value_t = DEFAULT_TILE_SIZE)]
     pub tile: u32,
-    /// Higher runs first; FIFO within a priority.
+    /// Higher runs first; within a priority, owners share the farm (`serve --share`).
     #[arg(long, default_value_t = 0)]
     pub priority: i64,
+    /// A job id this job runs after (repeatable): it waits until each is done.
+    #[arg(long, value_name = "JOB_ID")]
+    pub after: Vec<String>,
+    /// At most this many worker sessions render this job at once.
+    #[arg(long)]
+    pub max_workers: Option<u32>,
+    /// A worker tag the job needs (repeatable): only workers started with every one
+    /// (`hemifarm-worker --tag`) render it.
+    #[arg(long = "requires", value_name = "TAG")]
+    pub requires: Vec<String>,
     /// Wait for the job to finish (implied by -o).
     #[arg(long)]
     pub wait: bool,
@@ -56,7 +66,14 @@ pub fn run(cmd: SubmitCmd) -> Result<()> {
 async fn submit(cmd: SubmitCmd) -> Result<()> {
     // The spec the farm will read, checked here first with the farm's own parser (a NaN, for
     // one, would reach the farm as `null`: JSON has no NaN).
-    let fields = JobFields { tile_size: Some(cmd.tile), priority: Some(cmd.priority), frames: cmd.frames.clone() };
+    let fields = JobFields {
+        tile_size: Some(cmd.tile),
+        priority: Some(cmd.priority),
+        frames: cmd.frames.clone(),
+        after: if cmd.after.is_empty() { None } else { Some(cmd.after.clone()) },
+        max_workers: cmd.max_workers,
+        requires: if cmd.requires.is_empty() { None } else { Some(cmd.requires.clone()) },
+    };
     let spec = JobSpec::new(cmd.render.clone(), fields).map_err(|e| anyhow::anyhow!("invalid settings: {e}"))?;
     let bytes = std::fs::read(&cmd.scene).with_context(|| format!("cannot read {}", cmd.scene.display()))?;
     let client = Client::with_tls(&cmd.server, cmd.token.clone(), cmd.tls_ca.as_deref())?;

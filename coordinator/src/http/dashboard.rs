@@ -3,7 +3,8 @@
 //! farm-wide event stream `GET /v1/events` (read with `fetch`, so it can send the token) for
 //! the job and worker lists, refreshes the selected job's `preview.png` as tiles land (for a
 //! finished `denoise` job the denoised frame next to the raw one, `preview.png?layer=noisy`),
-//! and submits, cancels and re-prioritises jobs through the same routes as any client.
+//! and submits, cancels, re-prioritises, pauses, resumes and requeues jobs and drains workers
+//! (`dashboard/control.js`) through the same routes as any client.
 
 use crate::farm::Farm;
 use crate::http::error::{ApiError, ApiResult, RequestError};
@@ -17,6 +18,7 @@ use utoipa_axum::routes;
 
 const INDEX_HTML: &str = include_str!("dashboard/index.html");
 const APP_JS: &str = include_str!("dashboard/app.js");
+const CONTROL_JS: &str = include_str!("dashboard/control.js");
 const STYLE_CSS: &str = include_str!("dashboard/style.css");
 
 /// The page and its files; public (the page asks for the token itself).
@@ -43,10 +45,10 @@ async fn index() -> Response {
     file("text/html; charset=utf-8", INDEX_HTML)
 }
 
-/// The dashboard's script and style sheet. Only these two names are served: the name is
+/// The dashboard's scripts and style sheet. Only these three names are served: the name is
 /// never used as a path, so `..` leads nowhere.
 #[utoipa::path(get, path = "/dashboard/{file}", operation_id = "dashboardAsset", tag = "dashboard", security(()),
-    params(("file" = String, Path, description = "app.js or style.css.")),
+    params(("file" = String, Path, description = "app.js, control.js or style.css.")),
     responses(
         (status = 200, description = "The file.", content((String = "text/javascript"), (String = "text/css"))),
         (status = 404, description = "No such file.", body = ErrorBody),
@@ -55,6 +57,7 @@ async fn asset(name: Result<Path<String>, axum::extract::rejection::PathRejectio
     let Path(name) = name.map_err(ApiError::from)?;
     match name.as_str() {
         "app.js" => Ok(file("text/javascript; charset=utf-8", APP_JS)),
+        "control.js" => Ok(file("text/javascript; charset=utf-8", CONTROL_JS)),
         "style.css" => Ok(file("text/css; charset=utf-8", STYLE_CSS)),
         _ => Err(RequestError::NoDashboardFile(name).into()),
     }

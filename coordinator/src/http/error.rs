@@ -22,7 +22,7 @@ pub enum RequestError {
     WorkerNotFound(String),
     #[error("no such route")]
     NoSuchRoute,
-    #[error("no dashboard file {0:?} (there are app.js and style.css)")]
+    #[error("no dashboard file {0:?} (there are app.js, control.js and style.css)")]
     NoDashboardFile(String),
     #[error("this route does not take {0}")]
     MethodNotAllowed(String),

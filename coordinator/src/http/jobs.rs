@@ -26,11 +26,13 @@ use utoipa_axum::routes;
 
 // The frame routes: a child of the job routes (they share its file streaming).
 mod frames;
+// `DELETE /v1/jobs`: finished jobs by age.
+mod retention;
 
 /// Routes behind the token check.
 pub fn routes() -> OpenApiRouter<Arc<Farm>> {
     OpenApiRouter::new()
-        .routes(routes!(submit, list_jobs))
+        .routes(routes!(submit, list_jobs, retention::delete_finished))
         .routes(routes!(job, delete_job))
         .routes(routes!(events))
         .routes(routes!(result))
@@ -72,7 +74,7 @@ pub fn parse_spec(bytes: Option<&[u8]>) -> ApiResult<JobSpec> {
         description = "Parts: `scene` (the file) and optionally `settings` (JSON, a SubmitSettings)."),
     responses(
         (status = 201, description = "Accepted and queued: the job's status.", body = JobStatus),
-        (status = 400, description = "Malformed multipart body, unknown part, or no scene.", body = ErrorBody),
+        (status = 400, description = "Malformed multipart body, unknown part, or no scene; or `after` names a job that does not exist, failed or was canceled.", body = ErrorBody),
         (status = 401, description = "The farm has a token and the request lacks it or has a wrong one.", body = ErrorBody),
         (status = 403, description = "A viewer token: submitting needs a submitter or admin token.", body = ErrorBody),
         (status = 413, description = "The upload exceeds --max-upload-mb.", body = ErrorBody),
@@ -92,6 +94,8 @@ async fn submit(
         return Err(RequestError::BadRequest("the 'scene' part (a .gltf or .glb file) is missing".into()).into());
     };
     let spec = parse_spec(settings.as_deref())?;
+    // The jobs it runs after exist and may still be done (scheduler/dependencies.rs).
+    farm.sched.check_after(&spec.constraints.after).map_err(|e| RequestError::BadRequest(e.to_string()))?;
     let settings = &spec.render;
     if settings.spp() > farm.limits.max_spp {
         return Err(RequestError::InvalidSettings(format!(
@@ -144,7 +148,7 @@ async fn submit(
     // The job belongs to the token that submitted it (http/policy.rs gives the caller).
     let owner = caller.and_then(|c| c.0.name);
     let id = farm
-        .create_owned_job(
+        .create_constrained_job(
             NewJob {
                 scene_hash: hash,
                 triangles: scene.triangle_count as u64,
@@ -157,6 +161,7 @@ async fn submit(
                 frames: spec.frames.as_ref().map(|f| f.frames().to_vec()),
             },
             owner,
+            &spec.constraints,
         )
         .await
         .map_err(|e| match e {
@@ -173,7 +178,7 @@ async fn submit(
 #[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct ListQuery {
-    /// Only jobs in this state (`queued`, `running`, `done`, `failed`, `canceled`).
+    /// Only jobs in this state (`waiting`, `queued`, `running`, `paused`, `done`, `failed`, `canceled`).
     #[param(value_type = Option<JobState>)]
     pub state: Option<JobState>,
     /// At most this many jobs (1 to 10000; default all).
@@ -197,7 +202,7 @@ const MAX_LIST_LIMIT: usize = 10_000;
 async fn list_jobs(State(farm): State<Arc<Farm>>, query: Result<Query<ListQuery>, QueryRejection>) -> ApiResult<Json<JobList>> {
     let Query(q) = query.map_err(|e| {
         RequestError::BadRequest(format!(
-            "{}; the parameters are state (queued, running, done, failed, canceled), limit and offset",
+            "{}; the parameters are state (waiting, queued, running, paused, done, failed, canceled), limit and offset",
             e.body_text()
         ))
     })?;

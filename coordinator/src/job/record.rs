@@ -1,7 +1,7 @@
 //! A job as stored: its row ([`JobRecord`]), its finished tiles ([`TileRecord`]) and the waves
 //! of an open plan ([`WaveRecord`]); the stored settings text.
 
-use super::JobState;
+use super::{Constraints, JobState};
 use hemifarm_render::settings::RenderSettings;
 use hemifarm_render::stats::RenderStats;
 use std::sync::Arc;
@@ -51,24 +51,48 @@ pub struct WaveRecord {
 }
 
 /// The stored settings text: the render settings, plus `frames` (the frame numbers) when the
-/// job renders a list of frames. Without a list it is the settings' JSON alone, as it always was.
-pub fn settings_record(settings: &RenderSettings, frames: Option<&[u32]>) -> serde_json::Result<String> {
+/// job renders a list of frames, plus the [`Constraints`]' fields when it has any. Without
+/// either it is the settings' JSON alone, as it always was.
+pub fn settings_record(settings: &RenderSettings, frames: Option<&[u32]>, constraints: &Constraints) -> serde_json::Result<String> {
     let mut v = serde_json::to_value(settings)?;
-    if let (Some(f), Some(obj)) = (frames, v.as_object_mut()) {
-        obj.insert("frames".into(), serde_json::to_value(f)?);
+    if let Some(obj) = v.as_object_mut() {
+        if let Some(f) = frames {
+            obj.insert("frames".into(), serde_json::to_value(f)?);
+        }
+        if let serde_json::Value::Object(c) = serde_json::to_value(constraints)? {
+            obj.extend(c);
+        }
     }
     serde_json::to_string(&v)
 }
 
-/// A stored settings text split back into (render settings, frame list, the settings' JSON
-/// sent to workers).
-pub(super) fn split_settings(text: &str) -> Result<(RenderSettings, Option<Vec<u32>>, Arc<str>), serde_json::Error> {
+/// What a stored settings text holds, split apart.
+pub(super) struct StoredSettings {
+    pub render: RenderSettings,
+    pub frames: Option<Vec<u32>>,
+    pub constraints: Constraints,
+    /// The render settings' JSON, sent to workers.
+    pub json: Arc<str>,
+}
+
+/// A stored settings text split back into its parts.
+pub(super) fn split_settings(text: &str) -> Result<StoredSettings, serde_json::Error> {
     let mut v: serde_json::Value = serde_json::from_str(text)?;
-    let frames = match v.as_object_mut().and_then(|o| o.remove("frames")) {
+    let mut extra = serde_json::Map::new();
+    if let Some(o) = v.as_object_mut() {
+        for k in ["frames", "after", "max_workers", "requires"] {
+            if let Some(x) = o.remove(k) {
+                extra.insert(k.into(), x);
+            }
+        }
+    }
+    let frames = match extra.remove("frames") {
         Some(f) => Some(serde_json::from_value::<Vec<u32>>(f)?),
         None => None,
     };
-    let settings: RenderSettings = serde_json::from_value(v)?;
-    let json: Arc<str> = if frames.is_some() { Arc::from(serde_json::to_string(&settings)?.as_str()) } else { Arc::from(text) };
-    Ok((settings, frames, json))
+    let plain = frames.is_none() && extra.is_empty();
+    let constraints: Constraints = serde_json::from_value(serde_json::Value::Object(extra))?;
+    let render: RenderSettings = serde_json::from_value(v)?;
+    let json: Arc<str> = if plain { Arc::from(text) } else { Arc::from(serde_json::to_string(&render)?.as_str()) };
+    Ok(StoredSettings { render, frames, constraints, json })
 }

@@ -3,7 +3,7 @@
 //! (or refused: [`BadRecord`]).
 
 use super::record::split_settings;
-use super::{JobRecord, JobState, Plan, TileRecord, TileState, WaveMismatch, WaveRecord};
+use super::{Constraints, JobRecord, JobState, Plan, TileRecord, TileState, WaveMismatch, WaveRecord};
 use hemifarm_render::passes::{PassAccumulator, PassRule};
 use hemifarm_render::settings::RenderSettings;
 use hemifarm_render::stats::RenderStats;
@@ -90,6 +90,13 @@ pub struct JobRt {
     pub stitching: bool,
     /// A wave thread is deciding the next passes of this job's frames (one at a time per job).
     pub waving: bool,
+    /// `after`, `max_workers` and `requires` ([`Constraints`]).
+    pub constraints: Constraints,
+    /// The jobs of `after` not done yet (set by the scheduler, `scheduler::dependencies`).
+    pub waiting_for: Vec<String>,
+    /// Why no connected worker can lease its tiles (none has every tag of `requires`), set by
+    /// the scheduler (`scheduler::tags`); None when one can.
+    pub unservable: Option<String>,
 }
 
 /// A worker's place in a job: the frame slot and tile region (pass, tile position in that
@@ -139,8 +146,8 @@ impl JobRt {
     /// A job from its stored record; `waves` are its plan's appended waves (in any order),
     /// `done` lists the tiles already durable.
     pub fn from_record(rec: &JobRecord, waves: &[WaveRecord], done: &[TileRecord]) -> Result<JobRt, BadRecord> {
-        let (settings, frame_list, settings_json) =
-            split_settings(&rec.settings_json).map_err(|source| BadRecord::Settings { id: rec.id.clone(), source })?;
+        let stored = split_settings(&rec.settings_json).map_err(|source| BadRecord::Settings { id: rec.id.clone(), source })?;
+        let (settings, frame_list, settings_json) = (stored.render, stored.frames, stored.json);
         let state = rec.state;
         let frame_slots: Vec<Option<u32>> = match frame_list {
             Some(list) => list.into_iter().map(Some).collect(),
@@ -218,6 +225,9 @@ impl JobRt {
             affinity: HashMap::new(),
             stitching: false,
             waving: false,
+            constraints: stored.constraints,
+            waiting_for: Vec::new(),
+            unservable: None,
         })
     }
 

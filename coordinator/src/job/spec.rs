@@ -1,17 +1,19 @@
 //! What a job is asked to do, parsed once: [`JobSpec`], the render settings plus the job's own
-//! fields ([`JobFields`]: `tile_size`, `priority`, `frames`). The HTTP API parses a
+//! fields ([`JobFields`]: `tile_size`, `priority`, `frames`, and the scheduling constraints
+//! `after`, `max_workers` and `requires`, [`Constraints`]). The HTTP API parses a
 //! submission's `settings` part into it ([`JobSpec::parse`]); `hemifarm submit` builds one from
 //! its flags and sends [`JobSpec::to_json`], so the client and the server read the same
 //! fields the same way; the OpenAPI schema `SubmitSettings` is the two derived schemas side by
 //! side (`http::types`).
 //!
-//! Stored: the render settings and the frame list in the job record's settings text
+//! Stored: the render settings, the frame list and the constraints in the job record's settings text
 //! ([`crate::job::settings_record`]), `tile_size` and `priority` in their own columns.
 //!
 //! The parse has two steps because serde's `flatten` and `deny_unknown_fields` do not mix:
 //! the job's fields are taken out of the object first, then what is left must be
 //! [`RenderSettings`], which refuses unknown fields.
 
+use super::Constraints;
 use crate::limits::{DEFAULT_TILE_SIZE, PRIORITY_RANGE, TILE_SIZE_RANGE};
 use hemifarm_render::RenderSettings;
 use hemifarm_render::frames::FrameList;
@@ -31,7 +33,7 @@ pub struct JobFields {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(minimum = 1, maximum = 4096)]
     pub tile_size: Option<u32>,
-    /// Higher first; FIFO within a priority (default 0).
+    /// Higher first; within a priority owners share the farm by weight (`serve --share`) (default 0).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(minimum = -1000, maximum = 1000)]
     pub priority: Option<i64>,
@@ -39,6 +41,20 @@ pub struct JobFields {
     #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "frames_text")]
     #[schema(schema_with = frames_schema)]
     pub frames: Option<String>,
+    /// Job ids this job runs after: it is `waiting` until every one is `done`, and fails
+    /// (naming it) if one fails, is canceled or is deleted. Unknown ids are refused (400).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(max_items = 1000)]
+    pub after: Option<Vec<String>>,
+    /// At most this many worker sessions hold this job's tiles at once (default: no limit).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 1)]
+    pub max_workers: Option<u32>,
+    /// Worker tags (`hemifarm-worker --tag`) a worker must hold, every one, to render this
+    /// job; a job no connected worker can serve says so in its status (`unservable`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(max_items = 32)]
+    pub requires: Option<Vec<String>>,
 }
 
 /// `frames` as text: a string, or a bare frame number (`7` is `"7"`).
@@ -70,6 +86,8 @@ pub struct JobSpec {
     pub priority: i64,
     /// The frames when `frames` lists more than one (one frame becomes `render.frame`).
     pub frames: Option<FrameList>,
+    /// `after`, `max_workers` and `requires`, checked.
+    pub constraints: Constraints,
 }
 
 /// Step one of [`JobSpec::parse`]: the job's fields taken out, the rest kept for step two.
@@ -124,13 +142,17 @@ impl JobSpec {
             }
             Some(Ok(list)) => Some(list),
         };
-        Ok(JobSpec { render, tile_size, priority, frames })
+        let constraints = Constraints::new(job.after, job.max_workers, job.requires)?;
+        Ok(JobSpec { render, tile_size, priority, frames, constraints })
     }
 
     /// The job's fields in their wire form.
     pub fn fields(&self) -> JobFields {
         let frames = self.frames.as_ref().map(|f| f.frames().iter().map(u32::to_string).collect::<Vec<_>>().join(","));
-        JobFields { tile_size: Some(self.tile_size), priority: Some(self.priority), frames }
+        let c = &self.constraints;
+        let after = if c.after.is_empty() { None } else { Some(c.after.clone()) };
+        let requires = if c.requires.is_empty() { None } else { Some(c.requires.clone()) };
+        JobFields { tile_size: Some(self.tile_size), priority: Some(self.priority), frames, after, max_workers: c.max_workers, requires }
     }
 
     /// The `settings` part that [`JobSpec::parse`] reads back as this spec.
@@ -183,6 +205,7 @@ mod tests {
         assert!(e.contains("priority"), "{e}");
         let d = JobSpec::parse(None).unwrap();
         assert_eq!((d.render, d.tile_size, d.priority, d.frames), (RenderSettings::default(), DEFAULT_TILE_SIZE, 0, None));
+        assert!(d.constraints.is_empty());
         assert_eq!(JobSpec::parse(Some(b"  \n")).unwrap().tile_size, DEFAULT_TILE_SIZE);
     }
 
@@ -201,8 +224,23 @@ mod tests {
     }
 
     #[test]
+    fn constraints_are_checked_and_repeats_dropped() {
+        let s = JobSpec::parse(Some(br#"{"after":["ab12","cd34","ab12"],"max_workers":2}"#)).unwrap();
+        assert_eq!((s.constraints.after.as_slice(), s.constraints.max_workers), (&["ab12".to_string(), "cd34".to_string()][..], Some(2)));
+        for (bad, names) in [(r#"{"after":["../x"]}"#, "after"), (r#"{"after":"ab12"}"#, "after"), (r#"{"max_workers":0}"#, "max_workers"), (r#"{"requires":["a b"]}"#, "requires")] {
+            let e = JobSpec::parse(Some(bad.as_bytes())).unwrap_err();
+            assert!(e.contains(names), "{bad}: {e}");
+        }
+    }
+
+    #[test]
     fn a_spec_survives_its_own_json() {
-        for text in [r#"{"width":64,"tile_size":16,"priority":-3,"frames":"2-8:3"}"#, r#"{"method":"hemicache","frame":4}"#, "{}"] {
+        for text in [
+            r#"{"width":64,"tile_size":16,"priority":-3,"frames":"2-8:3"}"#,
+            r#"{"method":"hemicache","frame":4}"#,
+            r#"{"after":["ab12","cd34"],"max_workers":3,"requires":["bigmem","gpu"]}"#,
+            "{}",
+        ] {
             let spec = JobSpec::parse(Some(text.as_bytes())).unwrap();
             let back = JobSpec::parse(Some(spec.to_json().unwrap().to_string().as_bytes())).unwrap();
             assert_eq!(back, spec, "{text}");

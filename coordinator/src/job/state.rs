@@ -8,6 +8,8 @@ use utoipa::ToSchema;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum JobState {
+    /// Waiting for the jobs of its `after` to be done; then `queued`.
+    Waiting,
     Queued,
     Running,
     /// Paused by its owner or an admin: leased tiles finish, no new ones are leased until it
@@ -21,6 +23,7 @@ pub enum JobState {
 impl JobState {
     pub fn name(self) -> &'static str {
         match self {
+            JobState::Waiting => "waiting",
             JobState::Queued => "queued",
             JobState::Running => "running",
             JobState::Paused => "paused",
@@ -32,6 +35,7 @@ impl JobState {
 
     pub fn parse(s: &str) -> Option<JobState> {
         Some(match s {
+            "waiting" => JobState::Waiting,
             "queued" => JobState::Queued,
             "running" => JobState::Running,
             "paused" => JobState::Paused,
@@ -47,8 +51,8 @@ impl JobState {
     }
 
     /// Every state, in the order `/metrics` lists them.
-    pub const ALL: [JobState; 6] =
-        [JobState::Queued, JobState::Running, JobState::Paused, JobState::Done, JobState::Failed, JobState::Canceled];
+    pub const ALL: [JobState; 7] =
+        [JobState::Waiting, JobState::Queued, JobState::Running, JobState::Paused, JobState::Done, JobState::Failed, JobState::Canceled];
 }
 
 impl std::fmt::Display for JobState {

@@ -18,7 +18,7 @@ pub struct JobStatus {
     /// re-prioritise or delete it. `null` on an open farm (and for jobs from before owners).
     #[schema(required = true)]
     pub owner: Option<String>,
-    /// Higher first; FIFO within a priority.
+    /// Higher first; within a priority owners share the farm by weight (`serve --share`).
     pub priority: i64,
     /// Fraction done, 0..=1: of the tiles, or for a `target_error`/`time_limit` job, whose
     /// passes are decided as they go, of each frame's closest stopping condition (at most
@@ -61,6 +61,20 @@ pub struct JobStatus {
     /// job, once written for `passes` N); `null` when unknown (single-pass frames, or none yet).
     #[schema(required = true)]
     pub estimated_relmse: Option<f64>,
+    /// The jobs this one runs after (`settings.after`), and those of them not done yet (while
+    /// any is left the job is `waiting`).
+    pub after: Vec<String>,
+    pub waiting_for: Vec<String>,
+    /// At most this many worker sessions hold its tiles at once (`settings.max_workers`);
+    /// `null`: no limit.
+    #[schema(required = true)]
+    pub max_workers: Option<u32>,
+    /// Worker tags a worker needs, every one, to render it (`settings.requires`).
+    pub requires: Vec<String>,
+    /// Why no connected worker can render it (none holds every tag of `requires`); `null`
+    /// when one can.
+    #[schema(required = true)]
+    pub unservable: Option<String>,
 }
 
 /// A job's frames: how many, how many finished, and each one's progress.
@@ -257,6 +271,11 @@ impl JobRt {
             frames,
             passes_done,
             estimated_relmse,
+            after: self.constraints.after.clone(),
+            waiting_for: self.waiting_for.clone(),
+            max_workers: self.constraints.max_workers,
+            requires: self.constraints.requires.clone(),
+            unservable: self.unservable.clone(),
         }
     }
 }

@@ -63,9 +63,15 @@ impl Scheduler {
             if job.state != JobState::Paused {
                 return Ok(job.status(now_unix()));
             }
-            job.state = if job.started_at.is_some() { JobState::Running } else { JobState::Queued };
+            job.state = if !job.waiting_for.is_empty() {
+                JobState::Waiting
+            } else if job.started_at.is_some() {
+                JobState::Running
+            } else {
+                JobState::Queued
+            };
             self.store.set_job_state(id, job.state, None, None, None);
-            if !job.queue.is_empty() {
+            if !job.queue.is_empty() && job.state != JobState::Waiting {
                 st.ready.insert(ready_key(job));
             }
             tracing::info!(job = %id, "resumed");

@@ -1,10 +1,11 @@
-//! Dispatch: handing queued tiles to sessions with free slots, highest priority first and FIFO
-//! within a priority, skipping jobs the worker is barred from, paused jobs and draining workers
-//! (`scheduler/control.rs`). Every operation that frees a slot
-//! or queues a tile ends by calling [`Scheduler::dispatch`]; it is the one place a lease (and
-//! its attempt id, the fencing token) is created, so the lease invariants live in one function.
+//! Dispatch: handing queued tiles to sessions with free slots, highest priority first and by
+//! fair share within a priority ([`super::fairshare`]), skipping jobs the worker is barred
+//! from or that are at their `max_workers`, paused and waiting jobs, and draining workers
+//! (`scheduler/control.rs`). Every operation that frees a slot or queues a tile ends by
+//! calling [`Scheduler::dispatch`]; it is the one place a lease (and its attempt id, the
+//! fencing token) is created, so the lease invariants live in one function.
 
-use super::{Scheduler, State, msg};
+use super::{Scheduler, State, fairshare, msg};
 use crate::job::{JobState, TileState, now_unix};
 use crate::lease::Lease;
 use hemifarm_proto::v1::{Assignment, coordinator_message};
@@ -15,6 +16,7 @@ impl Scheduler {
     pub(super) fn dispatch(&self, st: &mut State) {
         let mut stuck = Vec::new();
         let now = Instant::now();
+        let mut usage = fairshare::Usage::default();
         while !st.ready.is_empty() {
             let Some(session) = st.free.pop_front() else {
                 break;
@@ -33,20 +35,19 @@ impl Scheduler {
                 continue;
             }
             // The first job in service order this worker is not barred from; a paused job
-            // leaves service order until it is resumed.
+            // leaves service order until it is resumed, a waiting one until it is released.
             let mut chosen = None;
             let mut exhausted = Vec::new();
             for key in st.ready.iter() {
                 let job = &st.jobs[&key.2];
-                if job.state == JobState::Paused {
+                if matches!(job.state, JobState::Paused | JobState::Waiting) {
                     exhausted.push(key.clone());
                     continue;
                 }
-                if job.barred.get(&w_key).is_some_and(|&t| now < t) {
-                    continue;
+                if fairshare::servable(st, job, session, &w_key, now) {
+                    chosen = Some(key.clone());
+                    break;
                 }
-                chosen = Some(key.clone());
-                break;
             }
             for k in exhausted.drain(..) {
                 st.ready.remove(&k);
@@ -55,6 +56,8 @@ impl Scheduler {
                 stuck.push(session);
                 continue;
             };
+            // Within that priority, the owner and job furthest below their share.
+            let key = fairshare::pick(st, &mut usage, key, session, &w_key, now);
             let job = st.jobs.get_mut(&key.2).unwrap();
             let picked = super::locality::pick(job, &worker_id, self.order());
             if job.queue.is_empty() {
@@ -81,6 +84,7 @@ impl Scheduler {
             tile.state = TileState::Leased;
             tile.attempt = attempt;
             job.running += 1;
+            usage.leased(job);
             if job.state == JobState::Queued {
                 job.state = JobState::Running;
                 let t = now_unix();

@@ -1,6 +1,7 @@
 //! Ending jobs: cancel (`POST /v1/jobs/{id}/cancel`), delete, and the shared [`Scheduler::finish`]
 //! that the failure policy also uses. Finishing a job cancels its live leases on their workers
-//! and drops it from service order; tiles already being stored finish storing.
+//! and drops it from service order; tiles already being stored finish storing; the jobs that
+//! wait for it fail (`dependencies.rs`).
 
 use super::{Scheduler, SchedulerError, State, msg, ready_key};
 use crate::job::{JobState, JobStatus, TileState, now_unix};
@@ -37,6 +38,7 @@ impl Scheduler {
         for (session, attempt) in cancels {
             self.send(st, session, msg(coordinator_message::Msg::Cancel(Cancel { attempt_id: attempt })));
         }
+        self.on_job_ended(st, id, if state == JobState::Canceled { "was canceled" } else { "failed" });
     }
     /// Cancels a job that is not finished and returns its status.
     pub fn cancel(&self, id: &str) -> Result<JobStatus, SchedulerError> {
@@ -60,6 +62,8 @@ impl Scheduler {
                 return Ok(false);
             };
             if !state.is_terminal() {
+                // Its dependents learn it was deleted, not just canceled.
+                self.on_job_ended(&mut st, id, "was deleted");
                 self.finish(&mut st, id, JobState::Canceled, None);
                 self.dispatch(&mut st);
             }
@@ -67,5 +71,19 @@ impl Scheduler {
         self.store.delete_job(id).await?;
         self.lock().jobs.remove(id);
         Ok(true)
+    }
+
+    /// Jobs in one of `states` that finished before `before` (Unix seconds), oldest first
+    /// (`crate::retention`).
+    pub fn finished_before(&self, states: &[JobState], before: f64) -> Vec<String> {
+        let st = self.lock();
+        let mut v: Vec<(f64, &str)> = st
+            .jobs
+            .values()
+            .filter(|j| states.contains(&j.state))
+            .filter_map(|j| j.finished_at.filter(|&t| t < before).map(|t| (t, j.id.as_str())))
+            .collect();
+        v.sort_by(|a, b| a.0.total_cmp(&b.0));
+        v.into_iter().map(|(_, id)| id.to_string()).collect()
     }
 }

@@ -1,6 +1,7 @@
 //! The tile scheduler: which worker renders which tile, and what happens when things fail.
 //!
-//! - Jobs are served by priority (higher first), FIFO within a priority.
+//! - Jobs are served by priority (higher first); within a priority owners share the slots by
+//!   weight and an owner's jobs share its part ([`fairshare`]).
 //! - Each tile goes out as a [`Lease`] under a fresh attempt id (64 random bits, so ids are
 //!   neither reused across restarts nor guessable). Only the tile's latest attempt may deliver
 //!   it, and only on the session that holds its lease ([`trust`]).
@@ -17,8 +18,8 @@
 //! free slots), [`locality`] (which of a job's items a worker gets), [`results`] (fencing, durable-before-acked), [`failure`] (retries and bars),
 //! [`expiry`] (stalled and overlong leases), [`trust`] (lease binding, per-credential caps, the
 //! maximum lease), [`checks`] (a result's values), [`lifecycle`] (cancel, delete), [`control`]
-//! (pause, resume, requeue a frame, drain a worker), [`stitching`], [`waves`] (an open
-//! plan's next passes), [`priority`],
+//! (pause, resume, requeue a frame, drain a worker), [`dependencies`] (`after`), [`tags`] (`requires`), [`stitching`], [`waves`] (an open
+//! plan's next passes), [`priority`], [`fairshare`] (owners' shares within a priority),
 //! [`views`] (the API's typed statuses) and [`gauges`] (the `/metrics` snapshot). This file
 //! holds the shared state and the constructor.
 //!
@@ -40,9 +41,11 @@ use tokio::sync::mpsc::UnboundedSender;
 
 mod checks;
 mod control;
+mod dependencies;
 mod dispatch;
 mod expiry;
 mod failure;
+mod fairshare;
 mod gauges;
 mod lifecycle;
 mod locality;
@@ -52,6 +55,7 @@ mod proptest;
 mod results;
 mod session;
 mod stitching;
+mod tags;
 #[cfg(test)]
 mod testkit;
 mod trust;
@@ -59,6 +63,8 @@ mod views;
 mod waves;
 
 pub use control::ControlError;
+pub use dependencies::AfterError;
+pub use fairshare::{DEFAULT_WEIGHT, MAX_WEIGHT, Shares};
 pub use failure::{BAR_AFTER, BAR_DURATION, MAX_DISTINCT_FAILURES, MAX_TILE_FAILURES};
 pub use gauges::Gauges;
 pub use locality::{DEFAULT_FRAME_CHUNK, MAX_FRAME_CHUNK};
@@ -134,6 +140,8 @@ struct State {
     budget_held: HashMap<u64, crate::inflight::Permit>,
     /// Worker ids being drained: they finish their leases and get no new ones (see [`control`]).
     drained: HashSet<String>,
+    /// Owners' weights within a priority (`serve --share`, see [`fairshare`]).
+    shares: Shares,
 }
 
 pub struct Scheduler {
@@ -203,6 +211,15 @@ impl Scheduler {
                 }
             })
             .expect("cannot start the durable-acks thread");
+        // What each unfinished job with an `after` waits for now (see [`dependencies`]).
+        {
+            let mut st = sched.lock();
+            let ids: Vec<String> = st.jobs.values().filter(|j| !j.constraints.after.is_empty()).map(|j| j.id.clone()).collect();
+            for id in ids {
+                sched.resolve_waiting(&mut st, &id);
+            }
+            tags::refresh_unservable(&mut st);
+        }
         // Frames whose tiles were all durable when the last coordinator stopped (written again:
         // the same tiles give the same bits, and a frame cut off mid-write is replaced).
         let finished: Vec<String> = {
@@ -228,6 +245,10 @@ impl Scheduler {
         // the state is updated in small steps that stay consistent.
         self.state.lock().unwrap_or_else(|e| e.into_inner())
     }
+    /// Sets the owners' weights (`serve --share`); the next freed slots follow them.
+    pub fn set_shares(&self, shares: Shares) {
+        self.lock().shares = shares;
+    }
     pub fn next_job_seq(&self) -> i64 {
         let mut st = self.lock();
         let s = st.next_job_seq;
@@ -240,7 +261,10 @@ impl Scheduler {
         if !job.queue.is_empty() {
             st.ready.insert(ready_key(&job));
         }
-        st.jobs.insert(job.id.clone(), job);
+        let id = job.id.clone();
+        st.jobs.insert(id.clone(), job);
+        self.resolve_waiting(&mut st, &id);
+        tags::refresh_unservable(&mut st);
         self.dispatch(&mut st);
     }
     fn record(&self, l: &Lease, attempt: u64, now: f64, outcome: &'static str, e: Option<String>) {

@@ -24,12 +24,14 @@ pub struct WorkerInfo {
     pub version: String,
     pub slots: u32,
     pub peer: String,
+    /// What the node offers (its hello's `tags`, checked): see [`super::tags`].
+    pub tags: Vec<String>,
 }
 
 impl WorkerInfo {
     /// A one-slot session inside this process (the benchmarks' workers): named `id`, no peer.
     pub fn in_process(id: String) -> WorkerInfo {
-        WorkerInfo { worker_id: id, hostname: "bench".into(), version: "bench".into(), slots: 1, peer: "in-process".into() }
+        WorkerInfo { worker_id: id, hostname: "bench".into(), version: "bench".into(), slots: 1, peer: "in-process".into(), tags: Vec::new() }
     }
 }
 
@@ -82,6 +84,7 @@ impl Scheduler {
                 leases_expired: 0,
             },
         );
+        super::tags::refresh_unservable(&mut st);
         let st_ref = &mut *st;
         for &attempt in unacked.iter().take(1024) {
             let Some(lease) = st_ref.leases.get_mut(&attempt) else {
@@ -133,6 +136,7 @@ impl Scheduler {
         let Some(w) = st.workers.remove(&session) else {
             return;
         };
+        super::tags::refresh_unservable(&mut st);
         tracing::info!(worker = %Short(&w.info.worker_id), session, busy = w.busy.len(), "worker disconnected");
         if let Some(used) = st.credentials.get_mut(&w.cred.id) {
             used.sessions = used.sessions.saturating_sub(1);
@@ -223,7 +227,7 @@ mod tests {
         // says in its hello which result it is about to resend, and resends it.
         f.farm.sched.disconnect(w1);
         let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
-        let info = WorkerInfo { worker_id: "w1".into(), hostname: "t".into(), version: "t".into(), slots: 1, peer: "t".into() };
+        let info = WorkerInfo { worker_id: "w1".into(), hostname: "t".into(), version: "t".into(), slots: 1, peer: "t".into(), tags: vec![] };
         let w1b = f.farm.sched.connect(info, tx, &[a1.attempt_id]);
         f.farm.sched.on_result(w1b, result_for(&a1));
         let k = ack(&mut rx);

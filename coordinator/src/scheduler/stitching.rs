@@ -63,6 +63,7 @@ impl Scheduler {
                         job.state = JobState::Done;
                         tracing::info!(job = %id, "done");
                         self.store.set_job_state(id, JobState::Done, None, Some(now), None);
+                        self.on_job_ended(&mut st, id, "is done");
                     } else {
                         again = !job.frames_to_stitch().is_empty();
                     }
@@ -72,6 +73,7 @@ impl Scheduler {
                     job.state = JobState::Failed;
                     job.error = Some(format!("stitching: {e}"));
                     self.store.set_job_state(id, JobState::Failed, None, Some(now), job.error.clone());
+                    self.on_job_ended(&mut st, id, "failed");
                 }
             }
         }

@@ -55,6 +55,23 @@ impl Fixture {
             .unwrap()
     }
 
+    /// A job of `width`×`height` pixels in 8×8 tiles submitted by `owner` (an API token's name).
+    pub fn owned_job(&self, owner: &str, width: u32, height: u32) -> String {
+        let settings = RenderSettings { width: Some(width), height: Some(height), spp: Some(1), ..RenderSettings::default() };
+        let new = NewJob {
+            scene_hash: self.hash.clone(),
+            triangles: 1,
+            warnings: vec![],
+            settings,
+            tile_size: 8,
+            priority: 0,
+            width,
+            height,
+            frames: None,
+        };
+        self.rt.block_on(self.farm.create_owned_job(new, Some(owner.into()))).unwrap()
+    }
+
     /// A job of `size`×`size` pixels in 8×8 tiles over `frames` (the scene is not animated:
     /// the scheduler does not look).
     pub fn frames_job(&self, frames: &[u32], size: u32) -> String {
@@ -85,7 +102,7 @@ impl Fixture {
 
     pub fn worker_with_slots(&self, name: &str, slots: u32) -> (u64, UnboundedReceiver<CoordinatorMessage>) {
         let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
-        let info = WorkerInfo { worker_id: name.into(), hostname: "test".into(), version: "test".into(), slots, peer: "test".into() };
+        let info = WorkerInfo { worker_id: name.into(), hostname: "test".into(), version: "test".into(), slots, peer: "test".into(), tags: vec![] };
         (self.farm.sched.connect(info, tx, &[]), rx)
     }
 

@@ -33,6 +33,8 @@ pub struct WorkerStatus {
     /// Being drained (`POST /v1/workers/{id}/drain`): it finishes its leases and gets no new
     /// ones; once `busy` is 0 it may be stopped.
     pub draining: bool,
+    /// What the node offers (`hemifarm-worker --tag`), matched by a job's `requires`.
+    pub tags: Vec<String>,
 }
 
 impl Scheduler {
@@ -71,6 +73,7 @@ impl Scheduler {
                 results_fenced: w.results_fenced,
                 leases_expired: w.leases_expired,
                 draining: st.drained.contains(&w.info.worker_id),
+                tags: w.info.tags.clone(),
             })
             .collect()
     }
@@ -95,6 +98,7 @@ mod tests {
         let (_w, _rx) = f.worker("w1");
         let s = serde_json::to_value(f.status(&id)).unwrap();
         let want = [
+            "after",
             "attempts",
             "cache_hit_ratio",
             "created_at",
@@ -106,12 +110,14 @@ mod tests {
             "frames",
             "height",
             "id",
+            "max_workers",
             "method",
             "owner",
             "passes_done",
             "priority",
             "progress",
             "rays",
+            "requires",
             "scene",
             "settings",
             "spp",
@@ -119,6 +125,8 @@ mod tests {
             "state",
             "tile_size",
             "tiles",
+            "unservable",
+            "waiting_for",
             "width",
         ];
         assert_eq!(keys(&s), want);
@@ -141,6 +149,7 @@ mod tests {
             "results_fenced",
             "session",
             "slots",
+            "tags",
             "tiles_done",
             "tiles_failed",
             "version",

@@ -269,6 +269,7 @@ function renderDetail() {
   const terminal = ["done", "failed", "canceled"].includes(j.state);
   $("cancel-btn").disabled = terminal;
   $("prio-btn").disabled = terminal;
+  renderJobControls(j);
   if (!state.prioDirty) $("prio-input").value = j.priority;
   renderFrames(j);
   const f = followedFrame(j);
@@ -507,7 +508,7 @@ function renderWorkers() {
   body.replaceChildren();
   const now = Date.now() / 1000;
   if (!state.workers.length) {
-    body.append(el("tr", { class: "empty" }, el("td", { colspan: "7" }, "No workers connected.")));
+    body.append(el("tr", { class: "empty" }, el("td", { colspan: "8" }, "No workers connected.")));
   }
   for (const w of state.workers) {
     const key = w.id + "/" + w.session;
@@ -535,7 +536,8 @@ function renderWorkers() {
       el("td", {}, w.tiles_done),
       el("td", {}, rate == null ? "—" : rate.toFixed(1) + " tiles/s"),
       el("td", {}, w.tiles_failed + (w.results_fenced ? ` (+${w.results_fenced} fenced)` : "")),
-      el("td", { class: "mono muted" }, w.peer || w.hostname)));
+      el("td", { class: "mono muted" }, w.peer || w.hostname),
+      workerControl(w)));
   }
 }
 
@@ -642,4 +644,5 @@ $("submit-form").addEventListener("submit", async (e) => {
   }
 });
 
+initControls();
 follow();
