@@ -421,3 +421,68 @@ fn dashboard_shows_the_denoised_preview_next_to_the_raw_one() {
     assert!(b.screenshot(&shot) > 1000);
     eprintln!("screenshot: {}", shot.display());
 }
+
+#[test]
+fn dashboard_pauses_resumes_requeues_a_frame_and_drains_a_worker() {
+    let Some((chromium, chromedriver)) = browser_tools() else {
+        return;
+    };
+    let dir = TempDir::new("dashboard-control");
+    let c = Coordinator::start(dir.path(), &["--local-workers", "0"]);
+    let _w = c.start_worker(dir.path(), "w1", &["--slots", "1"]);
+    c.wait_workers(1);
+    let frames = c.http.submit_ok(&scene("room_moving_cube.gltf"), r#"{"width":48,"height":32,"spp":4,"tile_size":16,"frames":"0-24:12"}"#);
+    assert_eq!(c.http.wait_terminal(&frames, Duration::from_secs(120))["state"], "done");
+    let long = c.http.submit_ok(&scene("room.gltf"), r#"{"width":256,"height":256,"spp":512,"tile_size":16}"#);
+    let profile = dir.path().join("chromium-profile");
+    std::fs::create_dir_all(&profile).unwrap();
+    let b = Browser::start(&chromium, &chromedriver, &profile, &dir.path().join("chromedriver.log"));
+    b.goto(&format!("http://127.0.0.1:{}/", c.http_port));
+    b.wait_js("the event stream", Duration::from_secs(20), "return document.getElementById('conn').textContent === 'live'");
+    let state = |id: &str| c.http.job(id)["state"].as_str().unwrap().to_string();
+
+    // Pause, then Resume, from the job's detail.
+    b.wait_js("the long job's row", Duration::from_secs(20), &format!("return !!document.querySelector('tr.job[data-id=\"{long}\"]')"));
+    b.click(&format!("tr.job[data-id=\"{long}\"]"));
+    b.wait_js(
+        "the pause button",
+        Duration::from_secs(20),
+        "const p = document.getElementById('pause-btn'); return !p.hidden && p.textContent === 'Pause'",
+    );
+    b.click("#pause-btn");
+    c.http.wait_for(Duration::from_secs(20), "the job to be paused", || (state(&long) == "paused").then_some(()));
+    b.wait_js("the resume button", Duration::from_secs(20), "return document.getElementById('pause-btn').textContent === 'Resume'");
+    b.click("#pause-btn");
+    c.http.wait_for(Duration::from_secs(20), "the job to run again", || (state(&long) != "paused").then_some(()));
+    b.click("#cancel-btn");
+    c.http.wait_for(Duration::from_secs(20), "the job to be canceled", || (state(&long) == "canceled").then_some(()));
+
+    // Requeue frame 12 of the finished job: its 6 tiles are rendered again and it is done again.
+    let tiles_done = || c.http.get("/v1/workers")["workers"][0]["tiles_done"].as_u64().unwrap();
+    let before = tiles_done();
+    b.click(&format!("tr.job[data-id=\"{frames}\"]"));
+    b.wait_js("the requeue box", Duration::from_secs(20), "return !document.getElementById('requeue-box').hidden");
+    b.type_into("#requeue-frame", "12");
+    b.click("#requeue-btn");
+    b.wait_js(
+        "the requeue answer",
+        Duration::from_secs(20),
+        "return document.getElementById('action-msg').textContent === 'requeue frame 12: ok'",
+    );
+    c.http.wait_for(Duration::from_secs(60), "frame 12 rendered again", || {
+        (tiles_done() >= before + 6 && state(&frames) == "done").then_some(())
+    });
+    assert_eq!(tiles_done(), before + 6, "exactly frame 12's tiles");
+
+    // Drain and undrain the worker from its row.
+    b.click("button.drain-btn[data-id=\"w1\"]");
+    let draining = || c.http.get("/v1/workers")["workers"][0]["draining"].as_bool().unwrap();
+    c.http.wait_for(Duration::from_secs(20), "the worker to drain", || draining().then_some(()));
+    b.wait_js(
+        "the undrain button",
+        Duration::from_secs(20),
+        "const d = document.querySelector('button.drain-btn[data-id=\"w1\"]'); return d && d.textContent === 'Undrain'",
+    );
+    b.click("button.drain-btn[data-id=\"w1\"]");
+    c.http.wait_for(Duration::from_secs(20), "the worker to take tiles again", || (!draining()).then_some(()));
+}

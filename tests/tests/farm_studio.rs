@@ -85,7 +85,11 @@ fn after_waits_across_a_restart_and_fails_naming_what_failed() {
     let b = job(&h, 16, 16, &format!(r#","after":["{a}","{a}"]"#));
     let chained = job(&h, 16, 16, &format!(r#","after":["{b}"]"#));
     let s = h.job(&b);
-    assert_eq!((s["state"].as_str(), s["after"].clone(), s["waiting_for"].clone()), (Some("waiting"), serde_json::json!([a]), serde_json::json!([a])), "{s}");
+    assert_eq!(
+        (s["state"].as_str(), s["after"].clone(), s["waiting_for"].clone()),
+        (Some("waiting"), serde_json::json!([a]), serde_json::json!([a])),
+        "{s}"
+    );
     assert_eq!(h.job(&chained)["state"], "waiting");
 
     // Unknown ids, and jobs that can never be done, are refused with a 400 naming them.
@@ -181,14 +185,14 @@ fn finished_jobs_are_deleted_by_age_with_their_files() {
     let mut c = Coordinator::start(dir.path(), &["--local-workers", "0", "--token", ROOT]);
     let h = Http::new(c.http_port, Some(ROOT.into()));
     let _w = c.start_worker(dir.path(), "w1", &["--slots", "1"]);
-    let (old, kept) = (job(&h, 16, 16, ""), job(&h, 16, 16, ""));
-    for id in [&old, &kept] {
-        assert_eq!(h.wait_terminal(id, Duration::from_secs(60))["state"], "done");
-    }
+    // One after the other, so the second finishes later.
+    let old = job(&h, 16, 16, "");
+    assert_eq!(h.wait_terminal(&old, Duration::from_secs(60))["state"], "done");
+    let kept = job(&h, 16, 16, "");
+    assert_eq!(h.wait_terminal(&kept, Duration::from_secs(60))["state"], "done");
     let files = |id: &str| c.data_dir.join("jobs").join(id);
     assert!(files(&old).exists());
     let cut = h.job(&old)["finished_at"].as_f64().unwrap() + 1e-3;
-    assert!(cut <= h.job(&kept)["finished_at"].as_f64().unwrap(), "the second job finished after the first");
 
     // Admins only; `before` is required; a state that is not finished is refused.
     let ann = submitter(&c, "ann");

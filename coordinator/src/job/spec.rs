@@ -227,7 +227,12 @@ mod tests {
     fn constraints_are_checked_and_repeats_dropped() {
         let s = JobSpec::parse(Some(br#"{"after":["ab12","cd34","ab12"],"max_workers":2}"#)).unwrap();
         assert_eq!((s.constraints.after.as_slice(), s.constraints.max_workers), (&["ab12".to_string(), "cd34".to_string()][..], Some(2)));
-        for (bad, names) in [(r#"{"after":["../x"]}"#, "after"), (r#"{"after":"ab12"}"#, "after"), (r#"{"max_workers":0}"#, "max_workers"), (r#"{"requires":["a b"]}"#, "requires")] {
+        for (bad, names) in [
+            (r#"{"after":["../x"]}"#, "after"),
+            (r#"{"after":"ab12"}"#, "after"),
+            (r#"{"max_workers":0}"#, "max_workers"),
+            (r#"{"requires":["a b"]}"#, "requires"),
+        ] {
             let e = JobSpec::parse(Some(bad.as_bytes())).unwrap_err();
             assert!(e.contains(names), "{bad}: {e}");
         }

@@ -48,8 +48,9 @@ impl Scheduler {
         if job.state.is_terminal() || job.constraints.after.is_empty() {
             return;
         }
+        let after = job.constraints.after.clone();
         let mut waiting = Vec::new();
-        for dep in &job.constraints.after {
+        for dep in &after {
             match st.jobs.get(dep).map(|d| d.state) {
                 None | Some(JobState::Done) => {}
                 Some(state @ (JobState::Failed | JobState::Canceled)) => {

@@ -64,8 +64,8 @@ mod waves;
 
 pub use control::ControlError;
 pub use dependencies::AfterError;
-pub use fairshare::{DEFAULT_WEIGHT, MAX_WEIGHT, Shares};
 pub use failure::{BAR_AFTER, BAR_DURATION, MAX_DISTINCT_FAILURES, MAX_TILE_FAILURES};
+pub use fairshare::{DEFAULT_WEIGHT, MAX_WEIGHT, Shares};
 pub use gauges::Gauges;
 pub use locality::{DEFAULT_FRAME_CHUNK, MAX_FRAME_CHUNK};
 pub use session::WorkerInfo;

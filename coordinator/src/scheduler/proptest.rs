@@ -87,7 +87,14 @@ fn drain(rx: &mut UnboundedReceiver<CoordinatorMessage>, held: &mut Vec<Assignme
 
 fn connect(f: &Fixture, w: &mut FakeWorker, resend: bool) {
     let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
-    let info = WorkerInfo { worker_id: w.name.clone(), hostname: "prop".into(), version: "prop".into(), slots: 2, peer: "prop".into(), tags: vec![] };
+    let info = WorkerInfo {
+        worker_id: w.name.clone(),
+        hostname: "prop".into(),
+        version: "prop".into(),
+        slots: 2,
+        peer: "prop".into(),
+        tags: vec![],
+    };
     let unacked: Vec<u64> = if resend { w.held.iter().map(|a| a.attempt_id).collect() } else { Vec::new() };
     w.session = Some(f.farm.sched.connect(info, tx, &unacked));
     w.rx = Some(rx);
@@ -202,10 +209,9 @@ fn run_case(ops: &[Op], chunked: bool) -> (usize, usize) {
         assert!(acked.len() <= 1, "tile {idx} accepted {} times: {acked:?}", acked.len());
         match acked.first() {
             Some(a) => assert!(log.delivered[a].1 == *bytes, "tile {idx} stored other bytes than its accepted attempt {a}"),
-            None => assert!(
-                log.delivered.values().any(|(t, b)| t == idx && b == bytes),
-                "tile {idx} stored bytes no worker delivered for it"
-            ),
+            None => {
+                assert!(log.delivered.values().any(|(t, b)| t == idx && b == bytes), "tile {idx} stored bytes no worker delivered for it")
+            }
         }
     }
     (restarts, log.delivered.len())
@@ -250,7 +256,13 @@ const WINDOW_MS: Ms = 60_000;
 
 fn share_case() -> impl Strategy<Value = ShareCase> {
     ([1..=3u32, 1..=3u32], 2..=3u32, [1_000..=10_000u64, 1_000..=10_000u64], 10_000..=150_000u64, 0..2usize).prop_map(
-        |(weights, slots_per_weight, tile_ms, small_at, small_owner)| ShareCase { weights, slots_per_weight, tile_ms, small_at, small_owner },
+        |(weights, slots_per_weight, tile_ms, small_at, small_owner)| ShareCase {
+            weights,
+            slots_per_weight,
+            tile_ms,
+            small_at,
+            small_owner,
+        },
     )
 }
 
@@ -262,7 +274,9 @@ fn tile_time(base: Ms, attempt: u64) -> Ms {
 /// Runs one fair-share case; the error says which property failed.
 fn run_share_case(c: &ShareCase) -> Result<(), TestCaseError> {
     let f = fixture("share", Duration::from_secs(600));
-    f.farm.sched.set_shares(crate::scheduler::Shares::parse(&[format!("alice={}", c.weights[0]), format!("bob={}", c.weights[1])]).unwrap());
+    f.farm
+        .sched
+        .set_shares(crate::scheduler::Shares::parse(&[format!("alice={}", c.weights[0]), format!("bob={}", c.weights[1])]).unwrap());
     // Both owners flood the queue: more tiles than the farm can render in the simulated time.
     let mut owner_of: HashMap<String, usize> = HashMap::new();
     for _ in 0..2 {
@@ -300,7 +314,12 @@ fn run_share_case(c: &ShareCase) -> Result<(), TestCaseError> {
         let next = assignment(&mut workers[w].1);
         let o = owner_of[&next.job_id];
         if small.is_some() && small_leased.is_none() && o == c.small_owner {
-            prop_assert_eq!(Some(&next.job_id), small.as_ref(), "the first tile of owner {} after the one-tile job was another job's", OWNERS[o]);
+            prop_assert_eq!(
+                Some(&next.job_id),
+                small.as_ref(),
+                "the first tile of owner {} after the one-tile job was another job's",
+                OWNERS[o]
+            );
             small_leased = Some(end);
         }
         rendering.push((end + tile_time(c.tile_ms[o], next.attempt_id), w, next, end));
@@ -316,7 +335,11 @@ fn run_share_case(c: &ShareCase) -> Result<(), TestCaseError> {
         for o in 0..2 {
             let share = held[o] as f64 / (held[0] + held[1]) as f64;
             let want = c.weights[o] as f64 / (c.weights[0] + c.weights[1]) as f64;
-            prop_assert!((share - want).abs() <= 0.1 * want, "{} held {share:.3} of the slot-time in {from}..{to} ms, its share is {want:.3}", OWNERS[o]);
+            prop_assert!(
+                (share - want).abs() <= 0.1 * want,
+                "{} held {share:.3} of the slot-time in {from}..{to} ms, its share is {want:.3}",
+                OWNERS[o]
+            );
         }
     }
     Ok(())

@@ -31,7 +31,14 @@ pub struct WorkerInfo {
 impl WorkerInfo {
     /// A one-slot session inside this process (the benchmarks' workers): named `id`, no peer.
     pub fn in_process(id: String) -> WorkerInfo {
-        WorkerInfo { worker_id: id, hostname: "bench".into(), version: "bench".into(), slots: 1, peer: "in-process".into(), tags: Vec::new() }
+        WorkerInfo {
+            worker_id: id,
+            hostname: "bench".into(),
+            version: "bench".into(),
+            slots: 1,
+            peer: "in-process".into(),
+            tags: Vec::new(),
+        }
     }
 }
 
@@ -227,7 +234,8 @@ mod tests {
         // says in its hello which result it is about to resend, and resends it.
         f.farm.sched.disconnect(w1);
         let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
-        let info = WorkerInfo { worker_id: "w1".into(), hostname: "t".into(), version: "t".into(), slots: 1, peer: "t".into(), tags: vec![] };
+        let info =
+            WorkerInfo { worker_id: "w1".into(), hostname: "t".into(), version: "t".into(), slots: 1, peer: "t".into(), tags: vec![] };
         let w1b = f.farm.sched.connect(info, tx, &[a1.attempt_id]);
         f.farm.sched.on_result(w1b, result_for(&a1));
         let k = ack(&mut rx);

@@ -102,7 +102,14 @@ impl Fixture {
 
     pub fn worker_with_slots(&self, name: &str, slots: u32) -> (u64, UnboundedReceiver<CoordinatorMessage>) {
         let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
-        let info = WorkerInfo { worker_id: name.into(), hostname: "test".into(), version: "test".into(), slots, peer: "test".into(), tags: vec![] };
+        let info = WorkerInfo {
+            worker_id: name.into(),
+            hostname: "test".into(),
+            version: "test".into(),
+            slots,
+            peer: "test".into(),
+            tags: vec![],
+        };
         (self.farm.sched.connect(info, tx, &[]), rx)
     }
 

@@ -176,7 +176,8 @@ mod tests {
         let cred = Credential { id: "cred-x".into(), shared: true };
         let connect = |name: &str, slots: u32| {
             let (tx, _rx) = tokio::sync::mpsc::unbounded_channel();
-            let info = WorkerInfo { worker_id: name.into(), hostname: "t".into(), version: "t".into(), slots, peer: "t".into(), tags: vec![] };
+            let info =
+                WorkerInfo { worker_id: name.into(), hostname: "t".into(), version: "t".into(), slots, peer: "t".into(), tags: vec![] };
             f.farm.sched.connect_as(info, cred.clone(), tx, &[])
         };
         let a = connect("a", 1).unwrap();

@@ -18,7 +18,11 @@ function renderJobControls(j) {
   const frames = (j.frames && j.frames.list || []).map((f) => f.frame).filter((f) => f != null);
   // A job of the rest pose has no frame number to name: requeue is for jobs of frames.
   $("requeue-box").hidden = !frames.length;
-  if (frames.length && !frames.includes(Number(input.value))) input.value = frames[0];
+  // A newly selected job starts at its first frame; what the user types is kept after that.
+  if (frames.length && input.dataset.job !== j.id) {
+    input.value = frames[0];
+    input.dataset.job = j.id;
+  }
   const info = $("st-waiting");
   const why = j.unservable || (j.waiting_for && j.waiting_for.length ? "waiting for " + j.waiting_for.join(", ") : "");
   info.hidden = !why;

@@ -42,9 +42,15 @@ pub struct Purged {
         (status = 403, description = "Not an admin token.", body = ErrorBody),
         (status = 507, description = "The store could not commit a deletion; the jobs listed so far are gone, the rest stay.", body = ErrorBody),
     ))]
-pub(super) async fn delete_finished(State(farm): State<Arc<Farm>>, query: Result<Query<PurgeQuery>, QueryRejection>) -> ApiResult<Json<Purged>> {
+pub(super) async fn delete_finished(
+    State(farm): State<Arc<Farm>>,
+    query: Result<Query<PurgeQuery>, QueryRejection>,
+) -> ApiResult<Json<Purged>> {
     let Query(q) = query.map_err(|e| {
-        RequestError::BadRequest(format!("{}; the parameters are before (Unix seconds) and state (done, failed or canceled)", e.body_text()))
+        RequestError::BadRequest(format!(
+            "{}; the parameters are before (Unix seconds) and state (done, failed or canceled)",
+            e.body_text()
+        ))
     })?;
     if !q.before.is_finite() {
         return Err(RequestError::BadRequest("before must be a time in Unix seconds".into()).into());
@@ -55,8 +61,9 @@ pub(super) async fn delete_finished(State(farm): State<Arc<Farm>>, query: Result
         Some(s) if s.is_terminal() => vec![s],
         Some(s) => return Err(RequestError::BadRequest(format!("state {s} is not finished; give done, failed or canceled")).into()),
     };
-    let deleted =
-        crate::retention::delete_finished(&farm, &states, q.before).await.map_err(|e| RequestError::storage("cannot delete the jobs", &e))?;
+    let deleted = crate::retention::delete_finished(&farm, &states, q.before)
+        .await
+        .map_err(|e| RequestError::storage("cannot delete the jobs", &e))?;
     tracing::info!(jobs = deleted.len(), before = q.before, "finished jobs deleted");
     Ok(Json(Purged { deleted }))
 }
