@@ -190,7 +190,8 @@ fn finished_jobs_are_deleted_by_age_with_their_files() {
     assert_eq!(h.wait_terminal(&old, Duration::from_secs(60))["state"], "done");
     let kept = job(&h, 16, 16, "");
     assert_eq!(h.wait_terminal(&kept, Duration::from_secs(60))["state"], "done");
-    let files = |id: &str| c.data_dir.join("jobs").join(id);
+    let jobs_dir = c.data_dir.join("jobs");
+    let files = |id: &str| jobs_dir.join(id);
     assert!(files(&old).exists());
     let cut = h.job(&old)["finished_at"].as_f64().unwrap() + 1e-3;
 

@@ -28,7 +28,7 @@ fn the_settings_schemas_are_render_settings_own() {
     let submit = named("SubmitSettings");
     // The job's own fields, `frames` among them (the handler reads it; the schema says so).
     let mut with_job = fields.clone();
-    with_job.extend(["tile_size".to_string(), "priority".to_string(), "frames".to_string()]);
+    with_job.extend(["tile_size", "priority", "frames", "after", "max_workers", "requires"].map(String::from));
     let submit_props: BTreeSet<String> =
         doc["components"]["schemas"]["SubmitSettings"]["properties"].as_object().unwrap().keys().cloned().collect();
     assert_eq!(submit_props, with_job);
@@ -48,6 +48,9 @@ fn the_settings_schemas_are_render_settings_own() {
         (json!({"frames": 7}), true),
         (json!({"frames": null}), true),
         (json!({"frames": [1, 2]}), false),
+        (json!({"after": ["ab12"], "max_workers": 2, "requires": ["gpu"]}), true),
+        (json!({"max_workers": 0}), false),
+        (json!({"after": "ab12"}), false),
     ] {
         let schema_ok = errors(&doc, &submit, &body).is_empty();
         let parser_ok = crate::http::jobs::parse_spec(Some(body.to_string().as_bytes())).is_ok();
@@ -78,6 +81,7 @@ fn the_schemas_refuse_what_the_api_never_sends() {
         "frames": {"total": 1, "done": 0, "list": [
             {"frame": null, "state": "running", "tiles_done": 16, "tiles_total": 64, "passes_done": 0}]},
         "passes_done": 0, "estimated_relmse": null,
+        "after": [], "waiting_for": [], "max_workers": null, "requires": [], "unservable": null,
     });
     assert_eq!(errors(&doc, &s, &good), Vec::<String>::new());
     serde_json::from_value::<crate::http::types::JobStatus>(good.clone()).unwrap();

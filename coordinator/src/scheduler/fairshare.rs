@@ -8,8 +8,9 @@
 //! The rule is max–min fairness over held tiles, the greedy form of weighted fair queueing
 //! (Demers, Keshav and Shenker, "Analysis and simulation of a fair queueing algorithm", 1989):
 //! a freed slot goes to the owner holding the fewest tiles (live leases) per unit of weight,
-//! then, of its jobs, to the one holding the fewest; ties go to the job first in service order
-//! (submitted first), so one owner's one job at a time is served as before. Counting held
+//! then, of its jobs, to the one holding the fewest (and of those, the one with the fewest
+//! tiles left to lease); other ties go to the job first in service order (submitted first), so
+//! one owner's one job at a time is served as before. Counting held
 //! tiles, not tiles finished, shares slot-time: an owner of slow tiles holds as many slots as
 //! an owner of fast ones. A one-tile job is never starved behind a job of 10,000 tiles: it
 //! holds none, so it is its owner's choice for that owner's next slot.
@@ -143,10 +144,11 @@ pub(super) fn pick(st: &State, usage: &mut Usage, first: ReadyKey, session: u64,
         let n = c.jobs.get(&job.id).copied().unwrap_or(0);
         let better = match best {
             None => true,
-            // The same owner: its job holding fewer tiles. Another owner: u / w < bu / bw,
+            // The same owner: its job holding fewer tiles, then the one with fewer left to
+            // lease (so a one-tile job beats a big one holding none too). Another owner: u / w < bu / bw,
             // cross-multiplied (weights ≤ MAX_WEIGHT: no overflow). Ties keep the job first
             // in service order.
-            Some((bj, _, _, bn)) if bj.owner == job.owner => n < bn,
+            Some((bj, _, _, bn)) if bj.owner == job.owner => (n, job.queue.len()) < (bn, bj.queue.len()),
             Some((_, bu, bw, _)) => u * bw < bu * w,
         };
         if better {

@@ -1,6 +1,6 @@
 //! Property tests of the scheduler on the `proptest` crate (generated cases; a failing one is
-//! shrunk to a minimal one and printed, and kept in `proptest-regressions/` to be replayed
-//! first next time). `HEMIFARM_PROP_CASES` sets the cases per property (default 24).
+//! shrunk to a minimal one and printed). `HEMIFARM_PROP_CASES` sets the cases per property
+//! (default 24).
 //!
 //! **Interleavings**, the scheduler and the store together: generated sequences of leases,
 //! results (on time, late, resent after a reconnect), disconnects, lease expiries and
@@ -43,7 +43,8 @@ type Op = (usize, u32, u16);
 /// Cases per property: `HEMIFARM_PROP_CASES` (default 24).
 fn config() -> Config {
     let cases = std::env::var("HEMIFARM_PROP_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(24);
-    Config { cases, ..Config::default() }
+    // No regression file: the runner is built by hand, so it does not know its source path.
+    Config { cases, failure_persistence: None, ..Config::default() }
 }
 
 /// A fake worker: its session on the current farm (if connected) and the tiles it holds.
