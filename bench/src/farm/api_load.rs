@@ -5,7 +5,6 @@
 //! then, with all of them queued, `--pollers` clients poll random jobs' status, one client
 //! lists every job and `--sse` clients follow job event streams for `--seconds`. Reported:
 //! submissions per second, status and list latency percentiles, and the coordinator's memory.
-//! With `--owners N` the jobs belong to N submitter tokens (fair share weighs them).
 //! What it measures is the coordinator's request path (auth, scene validation, the store's
 //! commit per submission, the scheduler lock, JSON), not rendering.
 
@@ -38,11 +37,6 @@ pub struct ApiArgs {
     pub seconds: f64,
     #[arg(long, default_value = "tests/scenes/room.gltf")]
     pub scene: PathBuf,
-    /// Owners the jobs belong to (submitter tokens `owner-0…`, made first; 0: every job
-    /// submitted with the farm token, no owner). Submitter `i` submits as owner `i % owners`,
-    /// so the scheduler's fair share has that many owners to weigh.
-    #[arg(long, default_value_t = 0)]
-    pub owners: u32,
 }
 
 /// The `q`-quantile (0..=1) of sorted latencies, in milliseconds.
@@ -105,22 +99,14 @@ pub fn api(a: ApiArgs) -> Result<()> {
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     let client = Arc::new(Client::new(&format!("http://127.0.0.1:{port}"), Some(token.to_string()))?);
     rt.block_on(wait_until_healthy(&client))?;
-    let mut submit_as = Vec::new();
-    for o in 0..a.owners {
-        let body = serde_json::json!({ "name": format!("owner-{o}"), "role": "submitter" });
-        let made = rt.block_on(client.call(reqwest::Method::POST, "/v1/tokens", Some(&body)))?;
-        let t = made["token"].as_str().context("the farm's answer has no token")?;
-        submit_as.push(Arc::new(Client::new(&format!("http://127.0.0.1:{port}"), Some(t.to_string()))?));
-    }
 
     // 1. Submissions: every job a distinct seed, so none is a duplicate of another.
     let next = Arc::new(AtomicU32::new(0));
     let t0 = Instant::now();
     let submitted: Vec<(Vec<String>, Vec<f64>)> = rt.block_on(async {
         let tasks: Vec<_> = (0..a.submitters)
-            .map(|i| {
-                let client = if submit_as.is_empty() { client.clone() } else { submit_as[i as usize % submit_as.len()].clone() };
-                let (next, scene, name) = (next.clone(), scene.clone(), name.clone());
+            .map(|_| {
+                let (client, next, scene, name) = (client.clone(), next.clone(), scene.clone(), name.clone());
                 let jobs = a.jobs;
                 tokio::spawn(async move {
                     let (mut ids, mut lat) = (Vec::new(), Vec::new());
@@ -212,8 +198,8 @@ pub fn api(a: ApiArgs) -> Result<()> {
         bail!("{queued} of {} jobs are queued after the run", a.jobs);
     }
     println!(
-        "API load: {} jobs queued ({} submitters, {} owners), then {} pollers + 1 lister + {} SSE clients for {:.0} s",
-        a.jobs, a.submitters, a.owners, a.pollers, a.sse, a.seconds
+        "API load: {} jobs queued ({} submitters), then {} pollers + 1 lister + {} SSE clients for {:.0} s",
+        a.jobs, a.submitters, a.pollers, a.sse, a.seconds
     );
     println!();
     println!("| requests | count | p50 ms | p99 ms | max ms |");
