@@ -2,7 +2,7 @@
 //! serve` puts it behind HTTP and gRPC; the scheduler benchmark drives it directly.
 
 use crate::credentials::Credentials;
-use crate::job::{BadRecord, JobRt, JobState, now_unix};
+use crate::job::{BadRecord, Constraints, JobRt, JobState, now_unix};
 use crate::metrics::Metrics;
 use crate::scheduler::Scheduler;
 use crate::store::JobRecord;
@@ -159,15 +159,17 @@ impl Farm {
 
     /// [`Farm::create_job`] for the API caller named `owner`.
     pub async fn create_owned_job(&self, new: NewJob, owner: Option<String>) -> Result<String, FarmError> {
-        self.create_notifying_job(new, owner, None).await
+        self.create_submitted_job(new, owner, &Constraints::default(), None).await
     }
 
-    /// [`Farm::create_owned_job`] with a webhook: `notify_url` (checked by the caller) is told
-    /// of every state change, from `queued` on.
-    pub async fn create_notifying_job(
+    /// [`Farm::create_owned_job`] with scheduling constraints (`after`, `max_workers`,
+    /// `requires`) and a webhook: `notify_url` (checked by the caller) is told of every state
+    /// change, from `queued` on.
+    pub async fn create_submitted_job(
         &self,
         new: NewJob,
         owner: Option<String>,
+        constraints: &Constraints,
         notify_url: Option<reqwest::Url>,
     ) -> Result<String, FarmError> {
         let seq = self.sched.next_job_seq();
@@ -180,7 +182,7 @@ impl Farm {
             state: JobState::Queued,
             priority: new.priority,
             scene_hash: new.scene_hash,
-            settings_json: crate::job::settings_record(&new.settings, new.frames.as_deref())?,
+            settings_json: crate::job::settings_record(&new.settings, new.frames.as_deref(), constraints)?,
             tile_size: new.tile_size,
             width: new.width,
             height: new.height,

@@ -12,6 +12,7 @@
 //! - [`health`]: the `/healthz` and `/readyz` endpoint for orchestrators (`--health-listen`).
 //! - [`tile_carry`]: hemicache tile states kept for the next frame of a `temporal_chunk`.
 //! - [`logging`]: `--log-format text|json`, shared with `hemifarm serve`.
+//! - [`tags`]: the form of a worker's `--tag`s (and of a job's `requires`).
 //!
 //! Not here: the renderer (crate `hemifarm-render`), scheduling and storage (the coordinator).
 
@@ -22,3 +23,4 @@ pub mod scene_fetch;
 pub mod service;
 pub mod shared_scenes;
 pub mod tile_carry;
+pub mod tags;

@@ -120,6 +120,15 @@ pub struct ServeCmd {
     /// submitter cannot make the coordinator POST into its own network).
     #[arg(long)]
     pub webhook_allow_private: bool,
+    /// An owner's weight within a priority, OWNER=WEIGHT (repeatable; OWNER is an API token's
+    /// name, see `hemifarm token`): a freed slot goes to the owner with the fewest running tiles
+    /// per unit of weight. Owners not named weigh 1.
+    #[arg(long = "share", value_name = "OWNER=WEIGHT")]
+    pub share: Vec<String>,
+    /// Delete finished jobs (done, failed, canceled), with their files, this many days after
+    /// they finished (checked at start and hourly; default: keep them until deleted).
+    #[arg(long)]
+    pub keep_days: Option<f64>,
 }
 
 /// The webhook settings of `cmd`, every `--webhook` checked (resolved) now.
@@ -171,11 +180,15 @@ pub fn run(cmd: ServeCmd) -> Result<()> {
             crate::scheduler::MAX_FRAME_CHUNK
         );
     }
+    if cmd.keep_days.is_some_and(|d| !(d > 0.0 && d <= 36_500.0)) {
+        bail!("--keep-days {} must be within (0, 36500] days", cmd.keep_days.unwrap_or_default());
+    }
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     rt.block_on(serve(cmd))
 }
 
 async fn serve(cmd: ServeCmd) -> Result<()> {
+    let shares = crate::scheduler::Shares::parse(&cmd.share).map_err(anyhow::Error::msg)?;
     let limits = Limits {
         max_upload_bytes: cmd.max_upload_mb.saturating_mul(1024 * 1024),
         max_pixels: cmd.max_pixels,
@@ -196,6 +209,10 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
         crate::cli::first_token::ensure(&farm, cmd.listen, &cmd.data_dir)?;
     }
     farm.sched.set_frame_chunk(cmd.frame_chunk);
+    farm.sched.set_shares(shares);
+    if let Some(days) = cmd.keep_days {
+        tokio::spawn(crate::retention::keep_days(farm.clone(), days));
+    }
     farm.sched.set_trust_limits(TrustLimits {
         max_sessions_per_credential: cmd.max_sessions_per_credential,
         max_slots_per_credential: cmd.max_slots_per_credential,

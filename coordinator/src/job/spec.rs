@@ -1,17 +1,19 @@
 //! What a job is asked to do, parsed once: [`JobSpec`], the render settings plus the job's own
-//! fields ([`JobFields`]: `tile_size`, `priority`, `frames`). The HTTP API parses a
+//! fields ([`JobFields`]: `tile_size`, `priority`, `frames`, and the scheduling constraints
+//! `after`, `max_workers` and `requires`, [`Constraints`]). The HTTP API parses a
 //! submission's `settings` part into it ([`JobSpec::parse`]); `hemifarm submit` builds one from
 //! its flags and sends [`JobSpec::to_json`], so the client and the server read the same
 //! fields the same way; the OpenAPI schema `SubmitSettings` is the two derived schemas side by
 //! side (`http::types`).
 //!
-//! Stored: the render settings and the frame list in the job record's settings text
+//! Stored: the render settings, the frame list and the constraints in the job record's settings text
 //! ([`crate::job::settings_record`]), `tile_size` and `priority` in their own columns.
 //!
 //! The parse has two steps because serde's `flatten` and `deny_unknown_fields` do not mix:
 //! the job's fields are taken out of the object first, then what is left must be
 //! [`RenderSettings`], which refuses unknown fields.
 
+use super::Constraints;
 use crate::limits::{DEFAULT_TILE_SIZE, PRIORITY_RANGE, TILE_SIZE_RANGE};
 use hemifarm_render::RenderSettings;
 use hemifarm_render::frames::FrameList;
@@ -31,7 +33,7 @@ pub struct JobFields {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(minimum = 1, maximum = 4096)]
     pub tile_size: Option<u32>,
-    /// Higher first; FIFO within a priority (default 0).
+    /// Higher first; within a priority owners share the farm by weight (`serve --share`) (default 0).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(minimum = -1000, maximum = 1000)]
     pub priority: Option<i64>,
@@ -45,6 +47,20 @@ pub struct JobFields {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(max_length = 2048)]
     pub notify_url: Option<String>,
+    /// Job ids this job runs after: it is `waiting` until every one is `done`, and fails
+    /// (naming it) if one fails, is canceled or is deleted. Unknown ids are refused (400).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(max_items = 1000)]
+    pub after: Option<Vec<String>>,
+    /// At most this many worker sessions hold this job's tiles at once (default: no limit).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 1)]
+    pub max_workers: Option<u32>,
+    /// Worker tags (`hemifarm-worker --tag`) a worker must hold, every one, to render this
+    /// job; a job no connected worker can serve says so in its status (`unservable`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(max_items = 32)]
+    pub requires: Option<Vec<String>>,
 }
 
 /// `frames` as text: a string, or a bare frame number (`7` is `"7"`).
@@ -78,6 +94,8 @@ pub struct JobSpec {
     pub frames: Option<FrameList>,
     /// The job's webhook, as given (its address is checked at submission, `crate::webhooks`).
     pub notify_url: Option<String>,
+    /// `after`, `max_workers` and `requires`, checked.
+    pub constraints: Constraints,
 }
 
 /// The longest `notify_url` accepted.
@@ -139,13 +157,25 @@ impl JobSpec {
         if notify_url.as_ref().is_some_and(|u| u.len() > MAX_NOTIFY_URL_LEN) {
             return Err(format!("settings: notify_url is longer than {MAX_NOTIFY_URL_LEN} bytes"));
         }
-        Ok(JobSpec { render, tile_size, priority, frames, notify_url })
+        let constraints = Constraints::new(job.after, job.max_workers, job.requires)?;
+        Ok(JobSpec { render, tile_size, priority, frames, notify_url, constraints })
     }
 
     /// The job's fields in their wire form.
     pub fn fields(&self) -> JobFields {
         let frames = self.frames.as_ref().map(|f| f.frames().iter().map(u32::to_string).collect::<Vec<_>>().join(","));
-        JobFields { tile_size: Some(self.tile_size), priority: Some(self.priority), frames, notify_url: self.notify_url.clone() }
+        let c = &self.constraints;
+        let after = if c.after.is_empty() { None } else { Some(c.after.clone()) };
+        let requires = if c.requires.is_empty() { None } else { Some(c.requires.clone()) };
+        JobFields {
+            tile_size: Some(self.tile_size),
+            priority: Some(self.priority),
+            frames,
+            notify_url: self.notify_url.clone(),
+            after,
+            max_workers: c.max_workers,
+            requires,
+        }
     }
 
     /// The `settings` part that [`JobSpec::parse`] reads back as this spec.
@@ -198,6 +228,7 @@ mod tests {
         assert!(e.contains("priority"), "{e}");
         let d = JobSpec::parse(None).unwrap();
         assert_eq!((d.render, d.tile_size, d.priority, d.frames), (RenderSettings::default(), DEFAULT_TILE_SIZE, 0, None));
+        assert!(d.constraints.is_empty());
         assert_eq!(JobSpec::parse(Some(b"  \n")).unwrap().tile_size, DEFAULT_TILE_SIZE);
     }
 
@@ -216,8 +247,28 @@ mod tests {
     }
 
     #[test]
+    fn constraints_are_checked_and_repeats_dropped() {
+        let s = JobSpec::parse(Some(br#"{"after":["ab12","cd34","ab12"],"max_workers":2}"#)).unwrap();
+        assert_eq!((s.constraints.after.as_slice(), s.constraints.max_workers), (&["ab12".to_string(), "cd34".to_string()][..], Some(2)));
+        for (bad, names) in [
+            (r#"{"after":["../x"]}"#, "after"),
+            (r#"{"after":"ab12"}"#, "after"),
+            (r#"{"max_workers":0}"#, "max_workers"),
+            (r#"{"requires":["a b"]}"#, "requires"),
+        ] {
+            let e = JobSpec::parse(Some(bad.as_bytes())).unwrap_err();
+            assert!(e.contains(names), "{bad}: {e}");
+        }
+    }
+
+    #[test]
     fn a_spec_survives_its_own_json() {
-        for text in [r#"{"width":64,"tile_size":16,"priority":-3,"frames":"2-8:3"}"#, r#"{"method":"hemicache","frame":4}"#, "{}"] {
+        for text in [
+            r#"{"width":64,"tile_size":16,"priority":-3,"frames":"2-8:3"}"#,
+            r#"{"method":"hemicache","frame":4}"#,
+            r#"{"after":["ab12","cd34"],"max_workers":3,"requires":["bigmem","gpu"]}"#,
+            "{}",
+        ] {
             let spec = JobSpec::parse(Some(text.as_bytes())).unwrap();
             let back = JobSpec::parse(Some(spec.to_json().unwrap().to_string().as_bytes())).unwrap();
             assert_eq!(back, spec, "{text}");

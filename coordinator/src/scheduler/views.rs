@@ -37,6 +37,8 @@ pub struct WorkerStatus {
     /// Being drained (`POST /v1/workers/{id}/drain`): it finishes its leases and gets no new
     /// ones; once `busy` is 0 it may be stopped.
     pub draining: bool,
+    /// What the node offers (`hemifarm-worker --tag`), matched by a job's `requires`.
+    pub tags: Vec<String>,
 }
 
 impl Scheduler {
@@ -76,6 +78,7 @@ impl Scheduler {
                 results_fenced: w.results_fenced,
                 leases_expired: w.leases_expired,
                 draining: st.drained.contains(&w.info.worker_id),
+                tags: w.info.tags.clone(),
             })
             .collect()
     }
@@ -100,6 +103,7 @@ mod tests {
         let (_w, _rx) = f.worker("w1");
         let s = serde_json::to_value(f.status(&id)).unwrap();
         let want = [
+            "after",
             "attempts",
             "cache_hit_ratio",
             "created_at",
@@ -111,12 +115,14 @@ mod tests {
             "frames",
             "height",
             "id",
+            "max_workers",
             "method",
             "owner",
             "passes_done",
             "priority",
             "progress",
             "rays",
+            "requires",
             "scene",
             "settings",
             "spp",
@@ -125,6 +131,8 @@ mod tests {
             "tile_size",
             "tiles",
             "webhooks",
+            "unservable",
+            "waiting_for",
             "width",
         ];
         assert_eq!(keys(&s), want);
@@ -148,6 +156,7 @@ mod tests {
             "results_fenced",
             "session",
             "slots",
+            "tags",
             "tiles_done",
             "tiles_failed",
             "version",
