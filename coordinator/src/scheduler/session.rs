@@ -150,7 +150,7 @@ impl Scheduler {
         let Some(w) = st.workers.remove(&session) else {
             return;
         };
-        super::tags::refresh_unservable(&mut st);
+        super::tags::refresh_unservable(st);
         tracing::info!(worker = %Short(&w.info.worker_id), session, busy = w.busy.len(), "worker disconnected");
         if let Some(used) = st.credentials.get_mut(&w.cred.id) {
             used.sessions = used.sessions.saturating_sub(1);
