@@ -6,6 +6,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // A tile's pixels as `bytes::Bytes`: decoded as a view of the received buffer, not a copy,
     // so a result costs its size once on the coordinator, and a worker's resend is a clone of
     // a handle.
-    tonic_prost_build::configure().build_server(true).build_client(true).bytes(".hemifarm.v1.TileResult.pixels").bytes(".hemifarm.v1.TileChunk.data").compile_fds(fds)?;
+    tonic_prost_build::configure()
+        .build_server(true)
+        .build_client(true)
+        .bytes(".hemifarm.v1.TileResult.pixels")
+        .bytes(".hemifarm.v1.TileChunk.data")
+        .compile_fds(fds)?;
     Ok(())
 }

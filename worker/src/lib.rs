@@ -22,5 +22,5 @@ pub mod logging;
 pub mod scene_fetch;
 pub mod service;
 pub mod shared_scenes;
-pub mod tile_carry;
 pub mod tags;
+pub mod tile_carry;

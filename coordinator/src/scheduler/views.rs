@@ -130,9 +130,9 @@ mod tests {
             "state",
             "tile_size",
             "tiles",
-            "webhooks",
             "unservable",
             "waiting_for",
+            "webhooks",
             "width",
         ];
         assert_eq!(keys(&s), want);

@@ -51,7 +51,9 @@ impl Browser {
         // chromedriver takes a moment to listen: retry the session until it does.
         let t = Instant::now();
         let client = loop {
-            let attempt = b.rt.block_on(ClientBuilder::new(HttpConnector::new()).capabilities(caps.clone()).connect(&format!("http://127.0.0.1:{port}")));
+            let attempt = b
+                .rt
+                .block_on(ClientBuilder::new(HttpConnector::new()).capabilities(caps.clone()).connect(&format!("http://127.0.0.1:{port}")));
             match attempt {
                 Ok(c) => break c,
                 Err(e) => {
