@@ -9,7 +9,6 @@
 use hemifarm_e2e::fake_worker::{Fake, result_filled, runtime};
 use hemifarm_e2e::{Coordinator, Http, TempDir, bin, scene};
 use hemifarm_proto::v1::Assignment;
-use hemifarm_proto::v1::worker_message::Msg;
 use serde_json::Value;
 use std::collections::HashMap;
 use std::process::Command;
@@ -41,7 +40,7 @@ fn take(rt: &tokio::runtime::Runtime, f: &mut Fake, n: usize) -> Vec<Assignment>
 }
 
 fn deliver(rt: &tokio::runtime::Runtime, f: &Fake, a: &Assignment) {
-    assert!(rt.block_on(f.send(Msg::Result(result_filled(a, 0.5)))));
+    assert!(rt.block_on(f.send_result(&result_filled(a, 0.5))));
 }
 
 #[test]

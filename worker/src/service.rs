@@ -285,7 +285,12 @@ async fn execute(shared: &Arc<Shared>, client: &mut Client, a: &Assignment) -> R
     // chunk's earlier frames of it: the same pixels as `hemifarm render --frames`, whatever
     // this worker rendered before (temporal.rs).
     let key: TileKey = (a.job_id.clone(), rect, pass);
-    let held = settings.frame.filter(|_| temporal::carries(&settings)).and_then(|f| shared.carries.lock().unwrap().take(&key, f));
+    // Only a frame after its chunk's first continues a held state: a chunk starts empty, so the
+    // state the previous chunk's last frame left is never used (it would differ from `render`).
+    let held = settings
+        .frame
+        .filter(|_| !temporal::earlier_frames(&settings).is_empty())
+        .and_then(|f| shared.carries.lock().unwrap().take(&key, f));
     let mut chunk = Vec::new();
     for g in if held.is_some() { 0..0 } else { temporal::earlier_frames(&settings) } {
         match self::scene(shared, client, &a.scene_hash, settings.camera, FrameTime { frame: Some(g), fps: settings.fps }).await {
