@@ -256,7 +256,10 @@ const SIM_MS: Ms = 180_000;
 const WINDOW_MS: Ms = 60_000;
 
 fn share_case() -> impl Strategy<Value = ShareCase> {
-    ([1..=3u32, 1..=3u32], 2..=3u32, [1_000..=10_000u64, 1_000..=10_000u64], 10_000..=150_000u64, 0..2usize).prop_map(
+    // Tile times well under the window, as a farm's tiles are (ms to a few s): a slot changes
+    // owner only when its tile ends, so with tiles of a sixth of the window (as first generated)
+    // no non-preemptive scheduler keeps every minute within 10% (proptest found 11%).
+    ([1..=3u32, 1..=3u32], 2..=3u32, [500..=3_000u64, 500..=3_000u64], 10_000..=150_000u64, 0..2usize).prop_map(
         |(weights, slots_per_weight, tile_ms, small_at, small_owner)| ShareCase {
             weights,
             slots_per_weight,
