@@ -106,39 +106,60 @@ impl Coordinator {
 
     /// [`Coordinator::start`] with extra environment variables for the coordinator process.
     pub fn start_env(dir: &Path, extra: &[&str], env: &[(&str, &str)]) -> Coordinator {
-        let http_port = free_port();
-        let grpc_port = free_port();
-        let data_dir = dir.join("data");
-        let mut args: Vec<String> = vec![
-            "serve".into(),
-            "--listen".into(),
-            format!("127.0.0.1:{http_port}"),
-            "--grpc-listen".into(),
-            format!("127.0.0.1:{grpc_port}"),
-            "--data-dir".into(),
-            data_dir.display().to_string(),
-        ];
-        args.extend(extra.iter().map(|s| s.to_string()));
-        let token = extra.iter().position(|a| *a == "--token").map(|i| extra[i + 1].to_string());
-        let log = dir.join("coordinator.log");
-        let child = spawn_logged(Command::new(bin("hemifarm")).args(&args).env_remove("HEMIFARM_TOKEN").envs(env.iter().copied()), &log);
-        let http = Http::new(http_port, token);
-        let c = Coordinator { child, http_port, grpc_port, data_dir, log, args, http };
-        c.wait_healthy();
-        c
+        // A port `free_port` found free can be taken before `serve` binds it (another test's
+        // connection gets it as its ephemeral port): `serve` then says so and exits, and is
+        // started again on other ports.
+        for attempt in 0..5 {
+            let http_port = free_port();
+            let grpc_port = free_port();
+            let data_dir = dir.join("data");
+            let mut args: Vec<String> = vec![
+                "serve".into(),
+                "--listen".into(),
+                format!("127.0.0.1:{http_port}"),
+                "--grpc-listen".into(),
+                format!("127.0.0.1:{grpc_port}"),
+                "--data-dir".into(),
+                data_dir.display().to_string(),
+            ];
+            args.extend(extra.iter().map(|s| s.to_string()));
+            let token = extra.iter().position(|a| *a == "--token").map(|i| extra[i + 1].to_string());
+            let log = dir.join("coordinator.log");
+            let child =
+                spawn_logged(Command::new(bin("hemifarm")).args(&args).env_remove("HEMIFARM_TOKEN").envs(env.iter().copied()), &log);
+            let http = Http::new(http_port, token);
+            let mut c = Coordinator { child, http_port, grpc_port, data_dir, log, args, http };
+            if c.healthy_within(Duration::from_secs(20)) {
+                return c;
+            }
+            if attempt == 4 || !c.log_text().contains("Address already in use") {
+                panic!("coordinator did not become healthy; log:\n{}", c.log_text());
+            }
+        }
+        unreachable!("the last attempt panics")
     }
 
-    fn wait_healthy(&self) {
+    /// Whether `/healthz` answers 200 within `timeout` (false at once if the process exited).
+    fn healthy_within(&mut self, timeout: Duration) -> bool {
         let t = Instant::now();
-        while t.elapsed() < Duration::from_secs(20) {
+        while t.elapsed() < timeout {
             if let Ok(r) = self.http.raw_get("/healthz") {
                 if r.status().as_u16() == 200 {
-                    return;
+                    return true;
                 }
+            }
+            if matches!(self.child.try_wait(), Ok(Some(_))) {
+                return false;
             }
             std::thread::sleep(Duration::from_millis(50));
         }
-        panic!("coordinator did not become healthy; log:\n{}", self.log_text());
+        false
+    }
+
+    fn wait_healthy(&mut self) {
+        if !self.healthy_within(Duration::from_secs(20)) {
+            panic!("coordinator did not become healthy; log:\n{}", self.log_text());
+        }
     }
 
     /// SIGKILL, then the same command line again (same ports, same data dir).
