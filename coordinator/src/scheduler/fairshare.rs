@@ -57,11 +57,13 @@ impl Shares {
 }
 
 /// Whether a job's next tile may go to session `session`, whose failure key is `w_key`, now:
-/// the job is not paused, the worker not barred from it, it holds every tag the job requires,
+/// the job is neither paused nor waiting, the worker not barred from it, it holds every tag the job requires,
 /// it already holds one of the job's tiles or the job is under its `max_workers`, and some
 /// queued tile is not one its credential already rendered for verification ([`super::verify`]).
 pub(super) fn servable(st: &State, job: &JobRt, session: u64, w_key: &str, now: Instant) -> bool {
-    job.state != JobState::Paused
+    // A paused job takes no new tiles; a waiting one none until its `after` jobs are done
+    // (`pick` looks past the dispatch loop's first choice, so it must check both too).
+    !matches!(job.state, JobState::Paused | JobState::Waiting)
         && !job.barred.get(w_key).is_some_and(|&t| now < t)
         // Every queued tile is one this credential has already rendered for verification.
         && !st.verify.only_excluded(job, w_key)
