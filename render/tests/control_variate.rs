@@ -5,12 +5,9 @@
 
 mod common;
 use common::*;
-use hemifarm_render::film::Film;
 use hemifarm_render::image_metrics::{box_downsample, compare};
-use hemifarm_render::passes::{PassAccumulator, plan_pass_tiles};
 use hemifarm_render::settings::Reuse;
-use hemifarm_render::tile::channel_names;
-use hemifarm_render::{FrameOptions, Method, Rect, RenderSettings, render_frame, render_pass, render_tile, render_tile_pass};
+use hemifarm_render::{FrameOptions, Method, Rect, RenderSettings, render_frame, render_tile, render_tile_pass};
 
 fn control(w: u32, h: u32) -> RenderSettings {
     RenderSettings { width: Some(w), height: Some(h), method: Method::Hemicache, reuse: Reuse::Control, ..Default::default() }
@@ -23,24 +20,13 @@ fn control(w: u32, h: u32) -> RenderSettings {
 fn control_reuse_is_deterministic_per_tile_and_stitches_to_the_local_render() {
     let scene = load("room");
     let s = RenderSettings { spp: Some(2), ..control(48, 40) };
-    let opts = |threads| FrameOptions { threads, tile_size: 16, reverse_order: threads == 2 };
     let rect = Rect { x: 16, y: 16, w: 16, h: 16 };
     assert_eq!(render_tile(&scene, &s, rect).film, render_tile(&scene, &s, rect).film);
     assert_eq!(render_tile_pass(&scene, &s, rect, 0).film, render_tile(&scene, &s, rect).film);
     let paper = RenderSettings { reuse: Reuse::Paper, ..s.clone() };
     assert_ne!(render_tile(&scene, &paper, rect).film, render_tile(&scene, &s, rect).film);
 
-    let three = RenderSettings { passes: Some(3), ..s.clone() };
-    let a = render_frame(&scene, &three, &opts(1), &|_, _| {}).unwrap();
-    let b = render_frame(&scene, &three, &opts(2), &|_, _| {}).unwrap();
-    assert_eq!(a.film, b.film, "passes must not depend on threads or tile order");
-    let mut acc = PassAccumulator::new(Rect { x: 0, y: 0, w: 48, h: 40 }, &channel_names(s.method));
-    for pass in 0..3 {
-        for r in plan_pass_tiles(48, 40, 16, pass) {
-            acc.add(&render_tile_pass(&scene, &s, r, pass).film);
-        }
-    }
-    assert_eq!(a.film, acc.film());
+    let (a, acc) = three_passes_stitched(&scene, &s);
     assert_eq!(a.estimated_relmse, acc.estimated_relmse());
     // Unbiased by construction: no bias probes, no bias term.
     assert_eq!(a.estimated_bias, None);
@@ -55,34 +41,6 @@ fn control_reuse_is_deterministic_per_tile_and_stitches_to_the_local_render() {
     assert_eq!(serde_json::from_str::<RenderSettings>("{}").unwrap().reuse, Reuse::Paper);
     let clip = RenderSettings { light_removal: hemifarm_render::settings::LightRemoval::Clip, ..s.clone() };
     assert!(clip.validate().unwrap_err().contains("reuse control"));
-}
-
-/// Mean luminance of R, G, B (Rec. 709 weights, as `compare`'s luminance ratio).
-fn mean_lum(f: &Film) -> f64 {
-    let (r, g, b) = (f.channel("R").unwrap(), f.channel("G").unwrap(), f.channel("B").unwrap());
-    let sum: f64 = (0..r.len()).map(|i| 0.2126 * r[i] as f64 + 0.7152 * g[i] as f64 + 0.0722 * b[i] as f64).sum();
-    sum / r.len() as f64
-}
-
-/// `passes` passes of `s` at the size of `reference`: the mean luminance of their mean, its
-/// standard error from the passes' scatter, and the accumulator.
-fn pass_means(name: &str, s: &RenderSettings, passes: u32) -> (f64, f64, PassAccumulator) {
-    let scene = load(name);
-    let opts = FrameOptions { threads: 0, tile_size: 32, reverse_order: false };
-    let s = RenderSettings { passes: Some(passes), ..s.clone() };
-    let (w, h) = (s.width.unwrap(), s.height.unwrap());
-    let mut acc = PassAccumulator::new(Rect { x: 0, y: 0, w, h }, &channel_names(s.method));
-    let lums: Vec<f64> = (0..passes)
-        .map(|p| {
-            let f = render_pass(&scene, &s, &opts, p, &|_, _| {}).unwrap().film;
-            acc.add(&f);
-            mean_lum(&f)
-        })
-        .collect();
-    let n = lums.len() as f64;
-    let mean = lums.iter().sum::<f64>() / n;
-    let sd = (lums.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
-    (mean, sd / n.sqrt(), acc)
 }
 
 /// Issue 20 goal 3, reduced: on the scenes where the paper's rule is most biased (a wall

@@ -5,11 +5,8 @@
 
 mod common;
 use common::*;
-use hemifarm_render::film::Film;
-use hemifarm_render::passes::{PassAccumulator, plan_pass_tiles};
 use hemifarm_render::settings::Reuse;
-use hemifarm_render::tile::channel_names;
-use hemifarm_render::{FrameOptions, Method, Rect, RenderSettings, render_frame, render_pass, render_tile, render_tile_pass};
+use hemifarm_render::{Method, Rect, RenderSettings, render_tile, render_tile_pass};
 
 fn restir(w: u32, h: u32) -> RenderSettings {
     RenderSettings { width: Some(w), height: Some(h), method: Method::Hemicache, reuse: Reuse::Restir, ..Default::default() }
@@ -29,18 +26,7 @@ fn restir_reuse_is_deterministic_per_tile_and_stitches_to_the_local_render() {
         let o = RenderSettings { reuse: other, ..s.clone() };
         assert_ne!(render_tile(&scene, &o, rect).film, render_tile(&scene, &s, rect).film, "{other:?}");
     }
-    let three = RenderSettings { passes: Some(3), ..s.clone() };
-    let opts = |threads| FrameOptions { threads, tile_size: 16, reverse_order: threads == 2 };
-    let a = render_frame(&scene, &three, &opts(1), &|_, _| {}).unwrap();
-    let b = render_frame(&scene, &three, &opts(2), &|_, _| {}).unwrap();
-    assert_eq!(a.film, b.film, "passes must not depend on threads or tile order");
-    let mut acc = PassAccumulator::new(Rect { x: 0, y: 0, w: 48, h: 40 }, &channel_names(s.method));
-    for pass in 0..3 {
-        for r in plan_pass_tiles(48, 40, 16, pass) {
-            acc.add(&render_tile_pass(&scene, &s, r, pass).film);
-        }
-    }
-    assert_eq!(a.film, acc.film());
+    let (a, _) = three_passes_stitched(&scene, &s);
     assert_eq!(a.estimated_bias, None);
     // Reuse happened: most samples had neighbour domains, and the reuse rays were traced.
     assert!(a.stats.supercells_from_cache * 8 > a.stats.supercells_total, "{:?}", a.stats);
@@ -50,25 +36,6 @@ fn restir_reuse_is_deterministic_per_tile_and_stitches_to_the_local_render() {
     assert_eq!(serde_json::from_str::<RenderSettings>(&json).unwrap(), s);
     let clip = RenderSettings { light_removal: hemifarm_render::settings::LightRemoval::Clip, ..s.clone() };
     assert!(clip.validate().unwrap_err().contains("reuse restir"));
-}
-
-/// Mean luminance of R, G, B (Rec. 709 weights, as `compare`'s luminance ratio).
-fn mean_lum(f: &Film) -> f64 {
-    let (r, g, b) = (f.channel("R").unwrap(), f.channel("G").unwrap(), f.channel("B").unwrap());
-    let sum: f64 = (0..r.len()).map(|i| 0.2126 * r[i] as f64 + 0.7152 * g[i] as f64 + 0.0722 * b[i] as f64).sum();
-    sum / r.len() as f64
-}
-
-/// The mean luminance over `passes` passes of `s` and its standard error from their scatter.
-fn pass_mean(name: &str, s: &RenderSettings, passes: u32) -> (f64, f64) {
-    let scene = load(name);
-    let opts = FrameOptions { threads: 0, tile_size: 32, reverse_order: false };
-    let s = RenderSettings { passes: Some(passes), ..s.clone() };
-    let lums: Vec<f64> = (0..passes).map(|p| mean_lum(&render_pass(&scene, &s, &opts, p, &|_, _| {}).unwrap().film)).collect();
-    let n = lums.len() as f64;
-    let mean = lums.iter().sum::<f64>() / n;
-    let sd = (lums.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
-    (mean, sd / n.sqrt())
 }
 
 /// Unbiased: on the thin walls (light through a doorway, walls seen from both sides) and the
@@ -84,10 +51,10 @@ fn the_mean_of_restir_passes_matches_the_path_tracer() {
     for name in ["thin_wall", "mirror"] {
         let s = RenderSettings { spp: Some(16), ..restir(64, 64) };
         let path = RenderSettings { method: Method::Path, reuse: Reuse::Paper, spp: Some(64), ..s.clone() };
-        let (target, target_se) = pass_mean(name, &path, 8);
-        let (lum, se) = pass_mean(name, &s, 16);
+        let (target, target_se, _) = pass_means(name, &path, 8);
+        let (lum, se, _) = pass_means(name, &s, 16);
         let paper = RenderSettings { reuse: Reuse::Paper, spp: Some(4), ..s.clone() };
-        let (paper, paper_se) = pass_mean(name, &paper, 12);
+        let (paper, paper_se, _) = pass_means(name, &paper, 12);
         let bound = |se: f64| 4.0 * (se * se + target_se * target_se).sqrt();
         report.push(format!(
             "{name}: path {target:.5} ± {target_se:.5}; restir {:.4} ± {:.4}, paper {:.4} ± {:.4} (of path)",

@@ -3,7 +3,9 @@
 
 use hemifarm_render::film::Film;
 use hemifarm_render::image_metrics::{Metrics, compare};
-use hemifarm_render::{FrameOptions, LoadOptions, RenderSettings, Scene, render_frame};
+use hemifarm_render::passes::{PassAccumulator, plan_pass_tiles};
+use hemifarm_render::tile::channel_names;
+use hemifarm_render::{Frame, FrameOptions, LoadOptions, Rect, RenderSettings, Scene, render_frame, render_pass, render_tile_pass};
 use std::path::PathBuf;
 
 pub fn scenes_dir() -> PathBuf {
@@ -80,4 +82,51 @@ pub fn embed_accessors(g: &mut serde_json::Value, parts: Vec<(Vec<u8>, serde_jso
         offset += data.len();
     }
     first
+}
+
+/// Mean luminance of R, G, B (Rec. 709 weights, as `compare`'s luminance ratio).
+pub fn mean_lum(f: &Film) -> f64 {
+    let (r, g, b) = (f.channel("R").unwrap(), f.channel("G").unwrap(), f.channel("B").unwrap());
+    let sum: f64 = (0..r.len()).map(|i| 0.2126 * r[i] as f64 + 0.7152 * g[i] as f64 + 0.0722 * b[i] as f64).sum();
+    sum / r.len() as f64
+}
+
+/// `passes` passes of `s` on scene `name`: the mean luminance of their mean, its standard
+/// error from the passes' scatter, and the passes accumulated.
+pub fn pass_means(name: &str, s: &RenderSettings, passes: u32) -> (f64, f64, PassAccumulator) {
+    let scene = load(name);
+    let opts = FrameOptions { threads: 0, tile_size: 32, reverse_order: false };
+    let s = RenderSettings { passes: Some(passes), ..s.clone() };
+    let (w, h) = (s.width.unwrap(), s.height.unwrap());
+    let mut acc = PassAccumulator::new(Rect { x: 0, y: 0, w, h }, &channel_names(s.method));
+    let lums: Vec<f64> = (0..passes)
+        .map(|p| {
+            let f = render_pass(&scene, &s, &opts, p, &|_, _| {}).unwrap().film;
+            acc.add(&f);
+            mean_lum(&f)
+        })
+        .collect();
+    let n = lums.len() as f64;
+    let mean = lums.iter().sum::<f64>() / n;
+    let sd = (lums.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    (mean, sd / n.sqrt(), acc)
+}
+
+/// Three passes of `s` (48×40) in 16-pixel tiles, rendered with one thread and with two in
+/// reverse tile order (asserted the same film), and tile by tile on each pass's own grid as
+/// the farm's waves render them: the frame and that accumulator, asserted to hold its film.
+pub fn three_passes_stitched(scene: &Scene, s: &RenderSettings) -> (Frame, PassAccumulator) {
+    let three = RenderSettings { passes: Some(3), ..s.clone() };
+    let opts = |threads| FrameOptions { threads, tile_size: 16, reverse_order: threads == 2 };
+    let a = render_frame(scene, &three, &opts(1), &|_, _| {}).unwrap();
+    let b = render_frame(scene, &three, &opts(2), &|_, _| {}).unwrap();
+    assert_eq!(a.film, b.film, "passes must not depend on threads or tile order");
+    let mut acc = PassAccumulator::new(Rect { x: 0, y: 0, w: 48, h: 40 }, &channel_names(s.method));
+    for pass in 0..3 {
+        for r in plan_pass_tiles(48, 40, 16, pass) {
+            acc.add(&render_tile_pass(scene, s, r, pass).film);
+        }
+    }
+    assert_eq!(a.film, acc.film());
+    (a, acc)
 }

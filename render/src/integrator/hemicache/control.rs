@@ -30,6 +30,7 @@
 //! walked in the tile's order, so a tile depends only on (scene, settings, tile).
 
 use super::cache::Cache;
+use super::camera_path::{CameraPath, to_first_diffuse};
 use super::hemisphere::{CellGrid, azimuth_fast};
 use super::projection::PARALLAX_LIMIT;
 use super::{AUX_FIRST, CHANNELS, walk};
@@ -38,7 +39,7 @@ use crate::camera::Camera;
 use crate::denoise::aux::{Aux, AuxSum};
 use crate::film::Film;
 use crate::integrator::path::{FirstSegment, PathTracer};
-use crate::integrator::{Interaction, TileOutput, direct_at, reflect};
+use crate::integrator::{Interaction, TileOutput, direct_at};
 use crate::rect::Rect;
 use crate::sampling::{Frame, Sampler, Stream, cosine_hemisphere};
 use crate::scene::{MaterialKind, Scene};
@@ -151,38 +152,17 @@ impl Tile<'_> {
         let scene = self.scene;
         let mut sampler = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Pixel);
         let j = sampler.next_2d();
-        let (mut o, mut d) = camera.ray(width, height, key.0 as f32 + j.x, key.1 as f32 + j.y);
-        let (mut beta, mut l, mut travelled) = (Vec3A::ONE, Vec3A::ZERO, 0.0f32);
-        // Through mirrors to the first diffuse hit (at most max_depth camera segments).
-        for _ in 0..self.settings.max_depth {
-            self.stats.rays.camera += 1;
-            let Some(hit) = scene.bvh.intersect(o, d, f32::INFINITY) else {
-                return (l + beta * scene.background, Aux::default(), 0.0);
-            };
-            let si = Interaction::new(scene, o, d, &hit);
-            travelled += hit.t;
-            l += beta * si.emitted(scene);
-            if si.material(scene).kind == MaterialKind::Mirror {
-                beta *= si.albedo;
-                if beta.max_element() <= 0.0 {
-                    break;
-                }
-                d = si.to_upper(reflect(d, si.ns));
-                o = offset_origin(si.p, si.n, d);
-                continue;
-            }
-            let aux = Aux::at(beta, si.albedo, si.ns);
-            if si.albedo.max_element() <= 0.0 {
-                return (l, aux, 0.0);
-            }
-            let t0 = Instant::now();
-            let mut ds = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Direct);
-            let direct = direct_at(scene, &si, self.settings.shadow_rays_per_sample(), &mut ds, &mut self.stats.rays);
-            self.stats.tracing_seconds += t0.elapsed().as_secs_f64();
-            let (indirect, filled) = self.indirect(&si, travelled, key);
-            return (l + beta * si.albedo * (direct * FRAC_1_PI + indirect), aux, filled);
-        }
-        (l, Aux::default(), 0.0)
+        let (o, d) = camera.ray(width, height, key.0 as f32 + j.x, key.1 as f32 + j.y);
+        let (si, beta, l, travelled, aux) = match to_first_diffuse(scene, o, d, self.settings.max_depth, &mut self.stats.rays) {
+            CameraPath::Ended(l, aux) => return (l, aux, 0.0),
+            CameraPath::Diffuse { si, beta, l, travelled, aux } => (si, beta, l, travelled, aux),
+        };
+        let t0 = Instant::now();
+        let mut ds = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Direct);
+        let direct = direct_at(scene, &si, self.settings.shadow_rays_per_sample(), &mut ds, &mut self.stats.rays);
+        self.stats.tracing_seconds += t0.elapsed().as_secs_f64();
+        let (indirect, filled) = self.indirect(&si, travelled, key);
+        (l + beta * si.albedo * (direct * FRAC_1_PI + indirect), aux, filled)
     }
 
     /// H(x)/ρ + L(ω) − g(ω) for one cosine-sampled ω at `si` (the indirect term without ρ),

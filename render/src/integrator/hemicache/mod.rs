@@ -26,6 +26,7 @@
 //! Where this departs from the paper, and why, is in `docs/HEMICACHE.md`.
 
 pub mod cache;
+mod camera_path;
 pub mod control;
 mod fill;
 pub mod hemisphere;

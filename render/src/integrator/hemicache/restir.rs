@@ -34,13 +34,14 @@
 //! sample only by chance, so what reuse leaves is noise, not blotches. Direct light is the
 //! same stratified estimate as the other reuse rules ([`crate::direct`]).
 
+use super::camera_path::{CameraPath, to_first_diffuse};
 use super::reconnection::{self, Vertex, area_pdf, valid};
 use super::{AUX_FIRST, CHANNELS};
 use crate::bvh::offset_origin;
 use crate::denoise::aux::{Aux, AuxSum};
 use crate::film::Film;
 use crate::integrator::path::{FirstSegment, PathTracer};
-use crate::integrator::{Interaction, TileOutput, direct_at, reflect};
+use crate::integrator::{TileOutput, direct_at};
 use crate::rect::Rect;
 use crate::sampling::{Frame, Sampler, Stream, cosine_hemisphere};
 use crate::scene::{MaterialKind, Scene, luminance};
@@ -154,55 +155,29 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
 fn trace_sample(
     tracer: &PathTracer,
     settings: &RenderSettings,
-    mut o: Vec3A,
-    mut d: Vec3A,
+    o: Vec3A,
+    d: Vec3A,
     key: (u32, u32, u32),
     stats: &mut RenderStats,
 ) -> Record {
     let scene = tracer.scene;
-    let (mut beta, mut l, mut depth) = (Vec3A::ONE, Vec3A::ZERO, 0.0f32);
-    let done = |base, aux| Record { base, weight: Vec3A::ZERO, aux, bounce: None };
-    for _ in 0..settings.max_depth {
-        stats.rays.camera += 1;
-        let Some(hit) = scene.bvh.intersect(o, d, f32::INFINITY) else {
-            return done(l + beta * scene.background, Aux::default());
-        };
-        let si = Interaction::new(scene, o, d, &hit);
-        depth += hit.t;
-        l += beta * si.emitted(scene);
-        if si.material(scene).kind == MaterialKind::Mirror {
-            beta *= si.albedo;
-            if beta.max_element() <= 0.0 {
-                break;
-            }
-            d = si.to_upper(reflect(d, si.ns));
-            o = offset_origin(si.p, si.n, d);
-            continue;
-        }
-        let aux = Aux::at(beta, si.albedo, si.ns);
-        if si.albedo.max_element() <= 0.0 {
-            return done(l, aux);
-        }
-        let mut ds = Sampler::new(settings.seed, key.0, key.1, key.2, Stream::Direct);
-        let direct = direct_at(scene, &si, settings.shadow_rays_per_sample(), &mut ds, &mut stats.rays);
-        let mut hs = Sampler::new(settings.seed, key.0, key.1, key.2, Stream::Hemisphere);
-        let dir = si.to_upper(Frame::new(si.ns).to_world(cosine_hemisphere(hs.next_2d())));
-        let traced = tracer.trace(offset_origin(si.p, si.n, dir), dir, FirstSegment::CellExcludingEmission, &mut hs, &mut stats.rays);
-        let y = match traced.first_hit {
-            Some(h) if h.material(scene).kind == MaterialKind::Diffuse => Some((h.p, h.n)),
-            _ => None,
-        };
-        stats.hemispheres += 1;
-        let x = Vertex { p: si.p, n: si.n, ns: si.ns, depth };
-        let lw = if traced.radiance.is_finite() { traced.radiance } else { Vec3A::ZERO };
-        return Record {
-            base: l + beta * si.albedo * direct * FRAC_1_PI,
-            weight: beta,
-            aux,
-            bounce: Some(Bounce { x, albedo: si.albedo, l: lw, y }),
-        };
-    }
-    done(l, Aux::default())
+    let (si, beta, l, depth, aux) = match to_first_diffuse(scene, o, d, settings.max_depth, &mut stats.rays) {
+        CameraPath::Ended(base, aux) => return Record { base, weight: Vec3A::ZERO, aux, bounce: None },
+        CameraPath::Diffuse { si, beta, l, travelled, aux } => (si, beta, l, travelled, aux),
+    };
+    let mut ds = Sampler::new(settings.seed, key.0, key.1, key.2, Stream::Direct);
+    let direct = direct_at(scene, &si, settings.shadow_rays_per_sample(), &mut ds, &mut stats.rays);
+    let mut hs = Sampler::new(settings.seed, key.0, key.1, key.2, Stream::Hemisphere);
+    let dir = si.to_upper(Frame::new(si.ns).to_world(cosine_hemisphere(hs.next_2d())));
+    let traced = tracer.trace(offset_origin(si.p, si.n, dir), dir, FirstSegment::CellExcludingEmission, &mut hs, &mut stats.rays);
+    let y = match traced.first_hit {
+        Some(h) if h.material(scene).kind == MaterialKind::Diffuse => Some((h.p, h.n)),
+        _ => None,
+    };
+    stats.hemispheres += 1;
+    let x = Vertex { p: si.p, n: si.n, ns: si.ns, depth };
+    let lw = if traced.radiance.is_finite() { traced.radiance } else { Vec3A::ZERO };
+    Record { base: l + beta * si.albedo * direct * FRAC_1_PI, weight: beta, aux, bounce: Some(Bounce { x, albedo: si.albedo, l: lw, y }) }
 }
 
 /// The resampled indirect term ρ/π ∫ L c G V dA at sample `key`'s x (module doc), and the
