@@ -80,6 +80,46 @@ fn spawn_logged(cmd: &mut Command, log: &Path) -> Child {
     cmd.stdin(Stdio::null()).stdout(out).stderr(err).spawn().unwrap_or_else(|e| panic!("cannot start {cmd:?}: {e}"))
 }
 
+/// A child process killed on drop, its output in `log` (printed if the test fails): the
+/// coordinators and workers the TLS tests start with flags of their own.
+pub struct Proc {
+    pub child: Child,
+    pub log: PathBuf,
+}
+
+impl Proc {
+    /// Starts the binary `program` with `args`, without the token and CA environment
+    /// variables a developer's shell may hold.
+    pub fn start<S: AsRef<std::ffi::OsStr>>(program: &str, args: &[S], log: PathBuf) -> Proc {
+        let _ = std::fs::remove_file(&log);
+        let child = spawn_logged(Command::new(bin(program)).args(args).env_remove("HEMIFARM_TOKEN").env_remove("HEMIFARM_TLS_CA"), &log);
+        Proc { child, log }
+    }
+
+    pub fn log(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// Waits until the log contains `what`.
+    pub fn wait_log(&self, what: &str, timeout: Duration) {
+        let t = Instant::now();
+        while !self.log().contains(what) {
+            assert!(t.elapsed() < timeout, "no {what:?} in {} within {timeout:?}:\n{}", self.log.display(), self.log());
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        if std::thread::panicking() {
+            eprintln!("--- {} ---\n{}", self.log.display(), self.log());
+        }
+    }
+}
+
 /// Sends a signal by name (`STOP`, `CONT`, `KILL`) to a child we started.
 pub fn signal(child: &Child, sig: &str) {
     let ok = Command::new("kill").arg(format!("-{sig}")).arg(child.id().to_string()).status().map(|s| s.success()).unwrap_or(false);

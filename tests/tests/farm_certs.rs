@@ -5,61 +5,17 @@
 //! one clear error saying what to run instead: from `serve` at start, and from `hemifarm status`
 //! and the worker when some other server presents one (`CaUsedAsEndEntity`).
 
-use hemifarm_e2e::{TempDir, assert_identical, bin, free_port, local_render, scene};
+use hemifarm_e2e::{Proc, TempDir, assert_identical, bin, free_port, local_render, scene};
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// What every refusal of a CA certificate as a server's says to do instead.
 const ADVICE: &str = "hemifarm certs --out DIR --host NAME";
 
 fn certs(out: &Path, extra: &[&str]) -> std::process::Output {
     Command::new(bin("hemifarm")).arg("certs").arg("--out").arg(out).args(extra).output().unwrap()
-}
-
-/// A child process killed on drop; its output goes to `log`.
-struct Proc {
-    child: Child,
-    log: std::path::PathBuf,
-}
-
-impl Proc {
-    fn start(program: &str, args: &[&str], log: std::path::PathBuf) -> Proc {
-        let out = std::fs::File::create(&log).unwrap();
-        let child = Command::new(bin(program))
-            .args(args)
-            .env_remove("HEMIFARM_TOKEN")
-            .env_remove("HEMIFARM_TLS_CA")
-            .stdin(Stdio::null())
-            .stdout(out.try_clone().unwrap())
-            .stderr(out)
-            .spawn()
-            .unwrap();
-        Proc { child, log }
-    }
-
-    fn log(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
-    }
-
-    fn wait_log(&self, what: &str, timeout: Duration) {
-        let t = Instant::now();
-        while !self.log().contains(what) {
-            assert!(t.elapsed() < timeout, "no {what:?} within {timeout:?}:\n{}", self.log());
-            std::thread::sleep(Duration::from_millis(100));
-        }
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-        if std::thread::panicking() {
-            eprintln!("--- {} ---\n{}", self.log.display(), self.log());
-        }
-    }
 }
 
 #[test]

@@ -4,9 +4,9 @@
 //! trust the CA, a worker without a client certificate, and plain text on either TLS port are
 //! refused, each with a message saying why.
 
-use hemifarm_e2e::{TempDir, assert_identical, bin, free_port, local_render, scene};
+use hemifarm_e2e::{Proc, TempDir, assert_identical, bin, free_port, local_render, scene};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 /// PEM files of a CA, a server certificate for localhost and a client (worker) certificate.
@@ -50,51 +50,6 @@ fn pki(dir: &Path) -> Pki {
         client_cert: w("worker.pem", client.pem()),
         client_key: w("worker.key", ckey.serialize_pem()),
         other_ca: w("other-ca.pem", other_pem),
-    }
-}
-
-/// A child process killed on drop, its output in `log`.
-struct Proc {
-    child: Child,
-    log: PathBuf,
-}
-
-impl Proc {
-    fn start(program: &str, args: &[String], log: PathBuf) -> Proc {
-        let out = std::fs::File::create(&log).unwrap();
-        let child = Command::new(bin(program))
-            .args(args)
-            .env_remove("HEMIFARM_TOKEN")
-            .env_remove("HEMIFARM_TLS_CA")
-            .stdin(Stdio::null())
-            .stdout(out.try_clone().unwrap())
-            .stderr(out)
-            .spawn()
-            .unwrap();
-        Proc { child, log }
-    }
-
-    fn log(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
-    }
-
-    /// Waits until the log contains `what`.
-    fn wait_log(&self, what: &str, timeout: Duration) {
-        let t = Instant::now();
-        while !self.log().contains(what) {
-            assert!(t.elapsed() < timeout, "no {what:?} in {} within {timeout:?}:\n{}", self.log.display(), self.log());
-            std::thread::sleep(Duration::from_millis(100));
-        }
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-        if std::thread::panicking() {
-            eprintln!("--- {} ---\n{}", self.log.display(), self.log());
-        }
     }
 }
 
