@@ -61,7 +61,7 @@ pub struct BenchCmd {
     /// OUT/flicker.md.
     #[arg(long)]
     pub only_flicker: bool,
-    /// Run only the 1280×720 final frames (docs/BENCHMARKS.md "HD"): path + OIDN, hemicache +
+    /// Run only the 1280×720 final frames (docs/bench/hd.md): path + OIDN, hemicache +
     /// OIDN, hemicache and (with --mitsuba-python) Mitsuba on --scenes (default room, hall),
     /// scored against Mitsuba references cached in OUT/refs/hd: OUT/hd.md and OUT/hd.csv.
     #[arg(long)]
@@ -96,7 +96,7 @@ pub struct BenchCmd {
     #[arg(long, value_delimiter = ',', default_value = "256")]
     pub time_limit_sizes: Vec<u32>,
     /// Run only the consistency measurement (issue 20's goal 3): the mean of 16 hemicache
-    /// passes, both reuse modes, against a long path-traced mean at 48², on --scenes:
+    /// passes, paper and control reuse, against a long path-traced mean at 48², on --scenes:
     /// OUT/consistency.md and OUT/consistency.csv.
     #[arg(long)]
     pub only_consistency: bool,

@@ -1,5 +1,5 @@
 //! `hemifarm bench --only-consistency`: the measured side of goal 3 (issue 20), on every scene
-//! and both reuse modes, including where the test (`render/tests/consistency.rs`) does not
+//! and the paper and control reuse modes, including where the test (`render/tests/consistency.rs`) does not
 //! assert because it does not hold: the mean of N hemicache passes against a long path-traced
 //! mean at the same small size, beside the noise both carry (their passes' own variance
 //! estimates). relMSE − variances is what is left: the hemicache's bias² (and the noise of

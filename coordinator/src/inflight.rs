@@ -4,9 +4,10 @@
 //! framing as it passes (a 5-byte prefix: a compression flag and the message's length, then
 //! the message) and, at each message's prefix, waits for that many bytes of the farm's
 //! [`Budget`] (a tokio `Semaphore` in KiB permits) before it lets the message's bytes through.
-//! While it waits it does not read the stream, so HTTP/2 flow control stops the worker: four
-//! workers sending 200 MB results at once are taken one or two at a time, not buffered all at
-//! once. A message larger than the whole budget waits for the whole budget.
+//! While it waits it does not read the stream, so HTTP/2 flow control stops the worker. Messages
+//! are at most 4 MiB since results travel in chunks, so what holds a large tile back is the
+//! whole-tile reservation its header makes (below, `crate::upload`); the 4 × 212 MB memory
+//! figure in docs/RELIABILITY.md §9 (`trust_bench -- memory`) measures the two together.
 //!
 //! The permit is held until the session's handler is done with the message ([`Held::take_one`],
 //! one per message, oldest first) or the stream ends. A tile's pixels come as chunks after its

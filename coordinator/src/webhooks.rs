@@ -11,8 +11,9 @@
 //!   `X-Hemifarm-Signature-256: sha256=<hex HMAC-SHA256 of the body>` ([`delivery`]).
 //! - **Order and retries**: one job's changes are delivered in order, one target after the
 //!   other; a failed send is retried with backoff ([`delivery::MAX_ATTEMPTS`]); the job's
-//!   status shows the outcome (`JobStatus::webhooks`). Delivery is at least once: a
-//!   coordinator that crashes between a change and its commit tells it again.
+//!   status shows the outcome (`JobStatus::webhooks`). Pending sends and retries are held in
+//!   memory only: a change not yet delivered when the coordinator stops is not sent after the
+//!   restart (not tested either way); a retry repeats the same delivery id and bytes.
 //! - **Addresses**: loopback, private and link-local addresses are refused unless
 //!   `--webhook-allow-private` ([`address`]).
 

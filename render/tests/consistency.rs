@@ -10,7 +10,7 @@
 //! as large as the noise left fails it, which the depth-truncated path tracer below shows.
 //!
 //! Where it does not hold (the paper's reuse on the mirror and the thin wall, whose cache bias
-//! stays above the noise) the measured values are in docs/BENCHMARKS.md "Consistency"
+//! stays above the noise) the measured values are in docs/bench/consistency.md
 //! (`hemifarm bench --only-consistency`), and the unbiased control-variate reuse is tested there instead.
 
 mod common;

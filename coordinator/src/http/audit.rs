@@ -21,8 +21,8 @@ pub fn routes() -> OpenApiRouter<Arc<Farm>> {
     OpenApiRouter::new().routes(routes!(audit))
 }
 
-/// Appends one call to the log. A log that cannot be written is reported in the coordinator's
-/// log; the call itself has already been answered.
+/// Appends one call to the log, before its answer is sent. A log that cannot be written is
+/// reported in the coordinator's log; the answer is sent all the same.
 pub async fn record(farm: &Arc<Farm>, caller: &Caller, method: &Method, path: &str, status: u16) {
     let r = AuditRecord {
         id: 0,

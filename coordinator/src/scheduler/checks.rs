@@ -13,8 +13,9 @@
 
 use hemifarm_render::stats::RenderStats;
 
-/// The largest count one tile may report (2^48 ≈ 2.8e14: a 4096² tile at 65,536 spp tracing a
-/// few hundred rays a sample stays below it), so the sum of a million tiles fits in a u64.
+/// The largest count one tile may report (2^48 ≈ 2.8e14: a 4096² tile at 65,536 spp tracing up
+/// to 256 rays a sample stays below it). It bounds what one tile can claim; the job's sums stay
+/// finite because they saturate (`RenderStats`' sums), not because of this bound.
 pub const MAX_STAT: u64 = 1 << 48;
 
 /// The radiance channels, which must not be negative.

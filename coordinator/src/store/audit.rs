@@ -1,5 +1,5 @@
 //! The `audit` table: one row per mutating API call (who, their role, what, the answer),
-//! appended after the call is answered and read newest first by `GET /v1/audit`. Rows are
+//! appended (and synced) once the call's answer is known, before it is sent, and read newest first by `GET /v1/audit`. Rows are
 //! committed on a connection of the log's own (WAL lets it write beside the tile writer), so
 //! the log never waits behind a group of tiles, nor they behind it.
 
