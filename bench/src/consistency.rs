@@ -6,9 +6,9 @@
 //! that difference); the test's bound is relMSE ≤ 2 × (var(H_N) + var(P)).
 
 use anyhow::{Context as _, Result};
-use hemifarm_render::image_metrics::compare;
+use hemifarm_render::consistency;
 use hemifarm_render::settings::Reuse;
-use hemifarm_render::{FrameOptions, LoadOptions, Method, RenderSettings, Scene, render_frame};
+use hemifarm_render::{FrameOptions, LoadOptions, Method, RenderSettings, Scene};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -32,25 +32,20 @@ pub fn run(scene_dir: &Path, scenes: &[String], size: u32, passes: u32, path_spp
     for name in scenes {
         let p = scene_dir.join(format!("{name}.gltf"));
         let scene = Scene::load(&p, &LoadOptions::default()).with_context(|| format!("{}", p.display()))?;
-        // A seed apart from the hemicache's, so the two share no samples.
-        let ps = RenderSettings { method: Method::Path, spp: Some(path_spp), passes: Some(4), seed: 1_000_003, ..base.clone() };
-        let path = render_frame(&scene, &ps, &opts, &|_, _| {})?;
-        let var_path = path.estimated_relmse.unwrap_or(f64::NAN);
+        let path = consistency::path_mean(&scene, &base, path_spp, &opts)?;
         for reuse in [Reuse::Paper, Reuse::Control] {
             let hs = RenderSettings { method: Method::Hemicache, reuse, passes: Some(passes), ..base.clone() };
-            let h = render_frame(&scene, &hs, &opts, &|_, _| {})?;
-            let var_hemicache = h.estimated_relmse.unwrap_or(f64::NAN) - h.estimated_bias.unwrap_or(0.0);
-            let relmse = compare(&h.film, &path.film)?.relmse;
+            let c = consistency::against(&scene, &hs, &path, &opts)?;
             let row = ConsistencyRow {
                 scene: name.clone(),
                 reuse: format!("{reuse:?}").to_lowercase(),
                 passes,
-                relmse,
-                var_hemicache,
-                var_path,
-                bound: 2.0 * (var_hemicache + var_path),
+                relmse: c.relmse,
+                var_hemicache: c.var_candidate,
+                var_path: c.var_path,
+                bound: c.bound(),
             };
-            eprintln!("bench: consistency {name} {}: relMSE {relmse:.6} bound {:.6}", row.reuse, row.bound);
+            eprintln!("bench: consistency {name} {}: relMSE {:.6} bound {:.6}", row.reuse, row.relmse, row.bound);
             rows.push(row);
         }
     }

@@ -31,6 +31,7 @@
 
 pub mod bvh;
 pub mod camera;
+pub mod consistency;
 pub mod denoise;
 pub mod direct;
 pub mod film;

@@ -15,9 +15,9 @@
 
 mod common;
 use common::*;
-use hemifarm_render::image_metrics::compare;
+use hemifarm_render::consistency;
 use hemifarm_render::settings::Reuse;
-use hemifarm_render::{FrameOptions, Method, RenderSettings, render_frame};
+use hemifarm_render::{FrameOptions, Method, RenderSettings};
 
 const SIZE: u32 = 48;
 
@@ -27,19 +27,18 @@ fn against_path_mean(name: &str, candidate: &RenderSettings) -> (f64, f64) {
     let opts = FrameOptions { threads: 0, tile_size: 16, reverse_order: false };
     let sized = |s: &RenderSettings| RenderSettings { width: Some(SIZE), height: Some(SIZE), seed: 7, ..s.clone() };
     // The path mean: 4 passes of 256 spp, a seed apart from the candidate's.
-    let p = RenderSettings { method: Method::Path, spp: Some(256), passes: Some(4), seed: 1_000_003, ..sized(&RenderSettings::default()) };
-    let path = render_frame(&scene, &p, &opts, &|_, _| {}).unwrap();
-    let h = render_frame(&scene, &sized(candidate), &opts, &|_, _| {}).unwrap();
-    let var_p = path.estimated_relmse.unwrap();
-    let var_h = h.estimated_relmse.unwrap() - h.estimated_bias.unwrap_or(0.0);
-    let e = compare(&h.film, &path.film).unwrap().relmse;
-    let bound = 2.0 * (var_h + var_p);
+    let path = consistency::path_mean(&scene, &sized(&RenderSettings::default()), 256, &opts).unwrap();
+    let c = consistency::against(&scene, &sized(candidate), &path, &opts).unwrap();
+    let (e, bound) = (c.relmse, c.bound());
     let what = if candidate.method == Method::Path {
         format!("path, max depth {}", candidate.max_depth)
     } else {
         format!("{:?} reuse", candidate.reuse)
     };
-    eprintln!("{name:10} {what}: relMSE vs path mean {e:.6}, var(N-pass mean) {var_h:.6}, var(path mean) {var_p:.6}, bound {bound:.6}");
+    eprintln!(
+        "{name:10} {what}: relMSE vs path mean {e:.6}, var(N-pass mean) {:.6}, var(path mean) {:.6}, bound {bound:.6}",
+        c.var_candidate, c.var_path
+    );
     (e, bound)
 }
 
