@@ -174,33 +174,15 @@ pub fn run_scene(plan: &HdPlan, python: Option<&Path>, scene_path: &Path, name: 
 /// Mitsuba at `plan.mitsuba_spp`, timed by tools/eval/peer_mitsuba.py (best of two, after an
 /// untimed warm-up) with seeds far from the reference's pass seeds.
 fn mitsuba(plan: &HdPlan, py: &Path, scene_path: &Path, name: &str, r: &HdReference) -> Result<Vec<HdRow>> {
-    let script = crate::peers::script_path("peer_mitsuba.py")?;
-    let dir = std::env::temp_dir().join(format!("hemifarm-bench-hd-{}", std::process::id()));
     let spp: Vec<String> = plan.mitsuba_spp.iter().map(u32::to_string).collect();
-    let o = Command::new(py)
-        .arg(&script)
-        .arg(scene_path)
-        .arg("--out")
-        .arg(&dir)
-        .args(["--spp", &spp.join(","), "--size", &format!("{WIDTH}x{HEIGHT}"), "--seed", "100000"])
-        .output()
-        .with_context(|| format!("cannot run {} {}", py.display(), script.display()))?;
-    if !o.status.success() {
-        bail!("{} failed on {name}: {}", script.display(), String::from_utf8_lossy(&o.stderr).lines().last().unwrap_or(""));
-    }
-    let text = String::from_utf8_lossy(&o.stdout);
-    let Some(start) = text.find("renderer,") else { bail!("peer_mitsuba.py printed no CSV header") };
+    let args = ["--spp".to_string(), spp.join(","), "--size".into(), format!("{WIDTH}x{HEIGHT}"), "--seed".into(), "100000".into()];
     let mut rows = Vec::new();
-    for rec in crate::csvfile::parse_records(&text[start..], "peer_mitsuba.py")? {
+    for (rec, film) in crate::peers::run_driver(py, "peer_mitsuba.py", scene_path, &args)? {
         let get = |k: &str| rec.get(k).with_context(|| format!("peer_mitsuba.py: no {k} column"));
-        let exr = PathBuf::from(get("exr")?);
-        let film = Film::read_exr(&exr).with_context(|| format!("Mitsuba image {}", exr.display()))?;
         let spp: u32 = get("spp")?.parse()?;
         let secs: f64 = get("seconds")?.parse()?;
         rows.push(scored(name, "Mitsuba", spp, secs, 0.0, &film, r)?);
-        let _ = std::fs::remove_file(&exr);
     }
-    let _ = std::fs::remove_dir(&dir);
     Ok(rows)
 }
 

@@ -119,32 +119,52 @@ fn join(spp: &[u32]) -> String {
     spp.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(",")
 }
 
-/// Runs a peer driver on `scene` (its stdout: a CSV of renderer, variant, scene, width, height,
-/// spp, seconds, …, exr) and scores each image it wrote against the scene's reference.
-fn run_script(python: &Path, name: &str, args: &[(&str, String)], plan: &Plan, scene: &String, ctx: &mut Context) -> Result<Vec<PeerRow>> {
+/// Runs the peer driver `name` (tools/eval) on `scene_path` with `args`, its images written to a
+/// temporary directory: its stdout's CSV records (renderer, variant, scene, width, height,
+/// spp, seconds, …, exr), each with its image read back; the images are removed.
+pub fn run_driver(python: &Path, name: &str, scene_path: &Path, args: &[String]) -> Result<Vec<(HashMap<String, String>, Film)>> {
     let script = script_path(name)?;
     let dir = std::env::temp_dir().join(format!("hemifarm-bench-{}-{}", name.trim_end_matches(".py"), std::process::id()));
-    let mut cmd = Command::new(python);
-    cmd.arg(&script).arg(ctx.scene_path(scene)).arg("--out").arg(&dir);
-    for (k, v) in args {
-        cmd.args([k, v.as_str()]);
-    }
-    if plan.quick {
-        cmd.args(["--res", "64"]);
-    }
-    let o = cmd.output().with_context(|| format!("cannot run {} {}", python.display(), script.display()))?;
+    let o = Command::new(python)
+        .arg(&script)
+        .arg(scene_path)
+        .arg("--out")
+        .arg(&dir)
+        .args(args)
+        .output()
+        .with_context(|| format!("cannot run {} {}", python.display(), script.display()))?;
     if !o.status.success() {
-        bail!("{} failed on {scene}: {}", script.display(), String::from_utf8_lossy(&o.stderr).lines().last().unwrap_or(""));
+        bail!(
+            "{} failed on {}: {}",
+            script.display(),
+            scene_path.display(),
+            String::from_utf8_lossy(&o.stderr).lines().last().unwrap_or("")
+        );
     }
     let text = String::from_utf8_lossy(&o.stdout);
     let Some(start) = text.find("renderer,") else { bail!("{name} printed no CSV header") };
-    let records = crate::csvfile::parse_records(&text[start..], name)?;
+    let mut out = Vec::new();
+    for r in crate::csvfile::parse_records(&text[start..], name)? {
+        let exr = PathBuf::from(r.get("exr").with_context(|| format!("{name}: no exr column"))?);
+        let film = Film::read_exr(&exr).with_context(|| format!("{name} image {}", exr.display()))?;
+        let _ = std::fs::remove_file(&exr);
+        out.push((r, film));
+    }
+    let _ = std::fs::remove_dir(&dir);
+    Ok(out)
+}
+
+/// Runs a peer driver on `scene` and scores each image it wrote against the scene's reference.
+fn run_script(python: &Path, name: &str, args: &[(&str, String)], plan: &Plan, scene: &String, ctx: &mut Context) -> Result<Vec<PeerRow>> {
+    let mut flags: Vec<String> = args.iter().flat_map(|(k, v)| [k.to_string(), v.clone()]).collect();
+    if plan.quick {
+        flags.extend(["--res".to_string(), "64".to_string()]);
+    }
+    let records = run_driver(python, name, &ctx.scene_path(scene), &flags)?;
     ctx.reference(scene)?;
     let p = Path::new(name);
     let mut out = Vec::new();
-    for r in records {
-        let exr = PathBuf::from(r.get("exr").with_context(|| format!("{name}: no exr column"))?);
-        let film = Film::read_exr(&exr).with_context(|| format!("{name} image {}", exr.display()))?;
+    for (r, film) in records {
         let s = ctx.score(&film, &ctx.refs()[scene], plan.tile)?;
         out.push(PeerRow {
             renderer: r.get("renderer").cloned().unwrap_or_default(),
@@ -161,9 +181,7 @@ fn run_script(python: &Path, name: &str, args: &[(&str, String)], plan: &Plan, s
             relmse_8x8: s.relmse_8x8,
             source: "same-run".into(),
         });
-        let _ = std::fs::remove_file(&exr);
     }
-    let _ = std::fs::remove_dir(&dir);
     Ok(out)
 }
 
