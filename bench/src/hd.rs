@@ -132,12 +132,7 @@ fn ours(scene: &Scene, s: &RenderSettings, threads: usize) -> Result<(Film, f64,
     let opts = FrameOptions { threads, tile_size: 32, reverse_order: false };
     let t = Instant::now();
     let mut frame = render_frame(scene, s, &opts, &|_, _| {})?;
-    let mut dn = 0.0;
-    if s.denoise {
-        let t = Instant::now();
-        denoise::denoise_film(&mut frame.film, threads).context("denoise")?;
-        dn = t.elapsed().as_secs_f64();
-    }
+    let dn = crate::runner::denoise_timed(&mut frame.film, s.denoise, threads, true)?;
     Ok((frame.film, t.elapsed().as_secs_f64(), dn))
 }
 

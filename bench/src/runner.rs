@@ -145,13 +145,8 @@ impl Context {
         for _ in 0..run.repeats.max(1) {
             let cpu0 = process_cpu_seconds();
             let mut frame = render_frame(scene, &run.settings, &opts, &|_, _| {})?;
-            let mut denoise = 0.0;
-            if run.settings.denoise {
-                let t = Instant::now();
-                hemifarm_render::denoise::denoise_film(&mut frame.film, threads).context("denoise")?;
-                denoise = t.elapsed().as_secs_f64();
-                frame.seconds += denoise;
-            }
+            let denoise = denoise_timed(&mut frame.film, run.settings.denoise, threads, true)?;
+            frame.seconds += denoise;
             let cpu = process_cpu_seconds() - cpu0;
             if best.as_ref().is_none_or(|b| frame.seconds < b.0.seconds) {
                 best = Some((frame, cpu, denoise));
@@ -222,4 +217,20 @@ impl Context {
 /// User + system CPU seconds of this process so far; 0 where /proc is not available.
 pub fn process_cpu_seconds() -> f64 {
     crate::procfs::cpu_seconds(crate::procfs::Who::Me)
+}
+
+/// Denoises `film` if `denoise` is set (with the process's cached OIDN pipeline, or a fresh one
+/// as a one-frame `hemifarm render --denoise` pays for): the wall seconds it took, 0 if not.
+pub fn denoise_timed(film: &mut hemifarm_render::film::Film, denoise: bool, threads: usize, cached: bool) -> Result<f64> {
+    if !denoise {
+        return Ok(0.0);
+    }
+    let t = Instant::now();
+    if cached {
+        hemifarm_render::denoise::denoise_film(film, threads)
+    } else {
+        hemifarm_render::denoise::denoise_film_uncached(film, threads)
+    }
+    .context("denoise")?;
+    Ok(t.elapsed().as_secs_f64())
 }

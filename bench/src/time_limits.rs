@@ -50,12 +50,7 @@ pub fn run(scene_dir: &Path, scenes: &[String], sizes: &[u32], limits: &[f64], t
                         let opts = FrameOptions { threads, ..Default::default() };
                         let t = Instant::now();
                         let mut frame = render_frame(&scene, &s, &opts, &|_, _| {})?;
-                        let mut dn_s = 0.0;
-                        if dn {
-                            let t = Instant::now();
-                            denoise::denoise_film_uncached(&mut frame.film, threads).context("denoise")?;
-                            dn_s = t.elapsed().as_secs_f64();
-                        }
+                        let dn_s = crate::runner::denoise_timed(&mut frame.film, dn, threads, false)?;
                         let seconds = t.elapsed().as_secs_f64();
                         let row = LimitRow {
                             scene: name.clone(),
