@@ -30,6 +30,11 @@ pub fn memory(who: Who) -> (Option<u64>, Option<u64>) {
     (field("VmRSS:"), field("VmHWM:"))
 }
 
+/// Peak resident memory (VmHWM) in bytes; 0 where `/proc` does not say.
+pub fn peak(who: Who) -> u64 {
+    memory(who).1.unwrap_or(0)
+}
+
 /// Resets this process's VmHWM to its current RSS (Linux ≥ 4.0; ignored elsewhere).
 pub fn reset_peak() {
     let _ = std::fs::write("/proc/self/clear_refs", "5");

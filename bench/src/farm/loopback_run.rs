@@ -48,10 +48,6 @@ pub struct FarmRun {
     pub workers: Vec<Usage>,
 }
 
-fn peak_rss(pid: u32) -> u64 {
-    procfs::memory(Who::Pid(pid)).1.unwrap_or(0)
-}
-
 /// Waits for `child`, sampling its VmHWM every 20 ms (VmHWM only grows, so at most the last
 /// 20 ms of growth before it exits can be missed); its CPU is read from this process's
 /// waited-for children.
@@ -60,7 +56,7 @@ pub fn wait_measured(mut child: Child) -> Result<(std::process::ExitStatus, Usag
     let pid = child.id();
     let mut peak = 0;
     let status = loop {
-        peak = peak.max(peak_rss(pid));
+        peak = peak.max(procfs::peak(Who::Pid(pid)));
         if let Some(st) = child.try_wait()? {
             break st;
         }
@@ -151,7 +147,7 @@ pub fn farm(s: &Setup, out: &Path) -> Result<FarmRun> {
         client.download(&id, out).await?;
         Ok::<_, anyhow::Error>((t.elapsed().as_secs_f64(), cpu0))
     })?;
-    let usage = |(k, c0): (&Killed, &f64)| Usage { cpu: cpu(k) - c0, peak_rss: peak_rss(k.0.id()) };
+    let usage = |(k, c0): (&Killed, &f64)| Usage { cpu: cpu(k) - c0, peak_rss: procfs::peak(Who::Pid(k.0.id())) };
     let mut all = std::iter::once(&coord).chain(&workers).zip(&cpu0).map(usage);
     let coordinator = all.next().unwrap_or_default();
     Ok(FarmRun { seconds, coordinator, workers: all.collect() })

@@ -32,7 +32,7 @@ pub struct SchedulerArgs {
 
 /// Peak resident set size of this process (VmHWM), bytes; 0 where `/proc` does not say.
 fn peak_rss() -> u64 {
-    crate::procfs::memory(crate::procfs::Who::Me).1.unwrap_or(0)
+    crate::procfs::peak(crate::procfs::Who::Me)
 }
 
 pub fn scheduler(a: SchedulerArgs) -> Result<()> {
