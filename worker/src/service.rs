@@ -73,18 +73,14 @@ struct SceneCache {
 }
 
 impl Shared {
-    /// A result as it travels (`hemifarm_proto::result_messages`: its header, then its pixels
-    /// in chunks), all queued under the outbox's lock so no other message comes between.
-    fn send_result(&self, r: &TileResult) {
+    /// Keeps a finished tile until it is acknowledged and sends it (`hemifarm_proto::result_messages`:
+    /// its header, then its pixels in chunks), all under the outbox's lock: no other message comes
+    /// between, and `session`'s sweep when it publishes the outbox sees it either kept or sent.
+    fn keep_and_send_result(&self, r: TileResult) {
         let outbox = self.outbox.lock().unwrap();
+        self.unacked.lock().unwrap().insert(r.attempt_id, r.clone());
         if let Some(tx) = outbox.as_ref() {
-            for m in hemifarm_proto::result_messages(r) {
-                // A full outbox cuts the tile short: the coordinator ends the stream, the
-                // worker reconnects and sends it again (it stays in `unacked`).
-                if tx.try_send(m).is_err() {
-                    break;
-                }
-            }
+            try_send_result(tx, &r);
         }
     }
 
@@ -163,6 +159,16 @@ pub async fn run(cfg: WorkerConfig) -> Result<(), ServiceError> {
     }
 }
 
+/// Queues a result's messages without waiting: a full outbox cuts the tile short, the coordinator
+/// ends the stream, and the worker reconnects and sends it again (it stays in `unacked`).
+fn try_send_result(tx: &mpsc::Sender<WorkerMessage>, r: &TileResult) {
+    for m in hemifarm_proto::result_messages(r) {
+        if tx.try_send(m).is_err() {
+            break;
+        }
+    }
+}
+
 /// `d` scaled by a random factor in [0.5, 1): workers that lost one coordinator together do
 /// not all dial the new one in the same instant ("equal jitter", AWS Architecture Blog,
 /// "Exponential Backoff And Jitter"). The randomness is std's per-hasher random keys.
@@ -195,11 +201,27 @@ async fn session(shared: &Arc<Shared>, endpoint: &Endpoint, auth: Auth) -> Resul
         worker = %shared.cfg.worker_id,
         "connected"
     );
-    *shared.outbox.lock().unwrap() = Some(tx.clone());
-    // Tiles finished while disconnected (or never acknowledged) go out again.
+    // Tiles finished while disconnected (or never acknowledged) go out again, awaiting room in
+    // the stream (a reconnect may hold more messages than it has slots) and before the outbox is
+    // published, so no other message comes between a result's header and its chunks.
     let unacked: Vec<TileResult> = shared.unacked.lock().unwrap().values().cloned().collect();
+    let mut resent = HashSet::new();
     for r in unacked {
-        shared.send_result(&r);
+        for m in hemifarm_proto::result_messages(&r) {
+            if tx.send(m).await.is_err() {
+                break;
+            }
+        }
+        resent.insert(r.attempt_id);
+    }
+    {
+        let mut outbox = shared.outbox.lock().unwrap();
+        *outbox = Some(tx.clone());
+        // Tiles kept while the resend ran found no outbox: they go now, under its lock.
+        let late: Vec<TileResult> = shared.unacked.lock().unwrap().values().filter(|r| !resent.contains(&r.attempt_id)).cloned().collect();
+        for r in &late {
+            try_send_result(&tx, r);
+        }
     }
     while let Some(msg) = inbound.message().await? {
         match msg.msg {
@@ -239,8 +261,7 @@ async fn handle_assignment(shared: Arc<Shared>, mut client: Client, a: Assignmen
     match outcome {
         Ok(result) => {
             tracing::debug!(attempt, job = %a.job_id, tile = a.tile_index, "tile rendered");
-            shared.unacked.lock().unwrap().insert(attempt, result.clone());
-            shared.send_result(&result);
+            shared.keep_and_send_result(result);
         }
         Err(message) => {
             tracing::warn!(attempt, job = %a.job_id, tile = a.tile_index, "{message}");
@@ -287,12 +308,12 @@ async fn execute(shared: &Arc<Shared>, client: &mut Client, a: &Assignment) -> R
     let key: TileKey = (a.job_id.clone(), rect, pass);
     // Only a frame after its chunk's first continues a held state: a chunk starts empty, so the
     // state the previous chunk's last frame left is never used (it would differ from `render`).
-    let held = settings
-        .frame
-        .filter(|_| !temporal::earlier_frames(&settings).is_empty())
-        .and_then(|f| shared.carries.lock().unwrap().take(&key, f));
+    // (`earlier_frames` is empty without a frame.)
+    let earlier = temporal::earlier_frames(&settings);
+    let held = if earlier.is_empty() { None } else { settings.frame.and_then(|f| shared.carries.lock().unwrap().take(&key, f)) };
+    let to_load = if held.is_some() { 0..0 } else { earlier };
     let mut chunk = Vec::new();
-    for g in if held.is_some() { 0..0 } else { temporal::earlier_frames(&settings) } {
+    for g in to_load {
         match self::scene(shared, client, &a.scene_hash, settings.camera, FrameTime { frame: Some(g), fps: settings.fps }).await {
             Ok(s) => chunk.push(s),
             Err(e) => {
