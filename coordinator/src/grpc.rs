@@ -75,8 +75,9 @@ impl Coordinator for WorkerLink {
         let peer = req.remote_addr().map(|a| a.to_string()).unwrap_or_default();
         let cred = req.extensions().get::<Credential>().cloned().ok_or_else(|| Status::unauthenticated("no worker credential"))?;
         // Each message's share of the result budget, given back once it is handled.
-        let held = req.extensions().get::<Held>().cloned().unwrap_or_default();
-        let budget = req.extensions().get::<Budget>().cloned().unwrap_or_else(|| Budget::new(crate::inflight::DEFAULT_BUDGET_MB << 20));
+        // Both are set on `/Work` by `Budgeted`, which `service()` and `service_with()` always wrap in.
+        let held = req.extensions().get::<Held>().cloned().ok_or_else(|| Status::internal("no result budget share"))?;
+        let budget = req.extensions().get::<Budget>().cloned().ok_or_else(|| Status::internal("no result budget"))?;
         let metrics = self.farm.metrics.clone();
         let refuse = |status: Status| {
             metrics.worker_sessions_refused.inc();
@@ -113,6 +114,16 @@ impl Coordinator for WorkerLink {
             sched.set_queued(session, hello.queued);
         }
         let task = async move {
+            // A stream that ended badly: counted (when the message was malformed) and told,
+            // one line a second.
+            let ended = |malformed: bool, why: &dyn std::fmt::Display| {
+                if malformed {
+                    metrics.worker_messages_malformed.inc();
+                }
+                if let Some(suppressed) = STREAM_LOG.allow() {
+                    tracing::warn!(session, suppressed, "worker stream ended: {why}");
+                }
+            };
             // The open stream is the heartbeat: when it ends, so does the session.
             loop {
                 let m = match inbound.message().await {
@@ -122,18 +133,8 @@ impl Coordinator for WorkerLink {
                         // Over the size limit or not a message: say so, with the limit.
                         let malformed =
                             matches!(status.code(), tonic::Code::OutOfRange | tonic::Code::Internal | tonic::Code::ResourceExhausted);
-                        if malformed {
-                            metrics.worker_messages_malformed.inc();
-                        }
-                        if let Some(suppressed) = STREAM_LOG.allow() {
-                            let limit = hemifarm_proto::MAX_WORK_MESSAGE_BYTES;
-                            tracing::warn!(
-                                session,
-                                suppressed,
-                                "worker stream ended: {} (message limit {limit} bytes)",
-                                Short(status.message())
-                            );
-                        }
+                        let limit = hemifarm_proto::MAX_WORK_MESSAGE_BYTES;
+                        ended(malformed, &format_args!("{} (message limit {limit} bytes)", Short(status.message())));
                         break;
                     }
                 };
@@ -144,30 +145,19 @@ impl Coordinator for WorkerLink {
                     Some(worker_message::Msg::Result(r)) if r.pixel_bytes > 0 || !r.pixels.is_empty() => {
                         drop(permit);
                         match crate::upload::receive(r, &mut inbound, &held, &budget).await {
-                            Ok(Received::Tile(r, reservation)) => sched.on_result_held(session, r, reservation),
+                            Ok(Received::Tile(r, reservation)) => sched.on_checked_result(session, r, reservation),
                             Ok(Received::Impossible { attempt, why }) => {
                                 sched.on_error(session, attempt, format!("result refused: {why}"), None)
                             }
                             Err(e) => {
-                                metrics.worker_messages_malformed.inc();
-                                if let Some(suppressed) = STREAM_LOG.allow() {
-                                    tracing::warn!(session, suppressed, "worker stream ended: {e}");
-                                }
+                                ended(true, &e);
                                 break;
                             }
                         }
                     }
                     Some(worker_message::Msg::Result(r)) => sched.on_result_held(session, r, permit),
                     Some(worker_message::Msg::Chunk(c)) => {
-                        metrics.worker_messages_malformed.inc();
-                        if let Some(suppressed) = STREAM_LOG.allow() {
-                            tracing::warn!(
-                                session,
-                                suppressed,
-                                "worker stream ended: a chunk for attempt {} with no result before it",
-                                c.attempt_id
-                            );
-                        }
+                        ended(true, &format_args!("a chunk for attempt {} with no result before it", c.attempt_id));
                         break;
                     }
                     Some(worker_message::Msg::Progress(p)) => sched.on_progress(session, p.attempt_id),

@@ -55,6 +55,17 @@ impl Scheduler {
     /// budget ([`crate::inflight`]): kept until the tile is durable (the store holds its pixels
     /// until then), dropped at once if the result is refused.
     pub fn on_result_held(&self, session: u64, r: TileResult, permit: Option<Permit>) {
+        self.on_result_inner(session, r, permit, false)
+    }
+
+    /// [`Scheduler::on_result_held`] for a result whose values were already checked as its
+    /// chunks arrived (`crate::upload`'s `PixelCheck`, the same check as the whole tile's:
+    /// `checks.rs` `chunks_are_checked_as_the_whole_is`): its pixels are not scanned again.
+    pub fn on_checked_result(&self, session: u64, r: TileResult, permit: Option<Permit>) {
+        self.on_result_inner(session, r, permit, true)
+    }
+
+    fn on_result_inner(&self, session: u64, r: TileResult, permit: Option<Permit>, values_checked: bool) {
         let attempt = r.attempt_id;
         let verified = {
             let mut st = self.lock();
@@ -64,9 +75,9 @@ impl Scheduler {
                 None => false,
             }
         };
-        // Outside the lock: a scan of every value (up to a message's size), and the digest a
+        // Outside the lock: a scan of every value (unless its chunks were checked on arrival), and the digest a
         // verified tile's renders are compared by.
-        if let Some(area) = r.rect.map(|q| q.w as usize * q.h as usize) {
+        if let Some(area) = r.rect.filter(|_| !values_checked).map(|q| q.w as usize * q.h as usize) {
             if let Err(why) = check_pixels(&r.channels, &r.pixels, area) {
                 return self.on_error(session, attempt, format!("result refused: {why}"), None);
             }
