@@ -52,8 +52,6 @@ pub struct Farm {
     /// This farm's counters and histograms (not shared with any other farm in the process).
     pub metrics: Arc<Metrics>,
     pub limits: Limits,
-    /// The API token (`--token`).
-    pub token: Option<String>,
     /// The API token and the worker credentials, apart (`crate::credentials`).
     pub credentials: Credentials,
     /// This process runs workers (`serve --local-workers`): scenes loaded to validate a
@@ -73,7 +71,6 @@ impl Farm {
 
     /// [`Farm::open`] with worker credentials apart from the API token.
     pub fn open_with(data_dir: &Path, lease_timeout: Duration, limits: Limits, credentials: Credentials) -> Result<Arc<Farm>, StoreError> {
-        let token = credentials.api().map(String::from);
         let (store, loaded, durable) = Store::open(data_dir)?;
         let store = Arc::new(store);
         let mut jobs = Vec::new();
@@ -114,11 +111,11 @@ impl Farm {
                 sched.on_waves(&id, result);
             });
         });
-        let access = crate::access::Access::new(token.clone(), store.load_tokens()?);
+        let access = crate::access::Access::new(credentials.api().map(String::from), store.load_tokens()?);
         let webhooks = crate::webhooks::Webhooks::new(store.load_notify_urls()?);
         let metrics = Arc::new(Metrics::new());
-        let sched = Scheduler::new(store.clone(), jobs, loaded.epoch, durable, lease_timeout, stitcher, waver, metrics.clone());
-        Ok(Arc::new(Farm { sched, store, metrics, limits, token, credentials, local_workers: Default::default(), access, webhooks }))
+        let sched = Scheduler::new(store.clone(), jobs, durable, lease_timeout, stitcher, waver, metrics.clone());
+        Ok(Arc::new(Farm { sched, store, metrics, limits, credentials, local_workers: Default::default(), access, webhooks }))
     }
 }
 
@@ -154,17 +151,12 @@ pub struct NewJob {
 impl Farm {
     /// Stores the job (committed before this returns) and starts scheduling its tiles.
     pub async fn create_job(&self, new: NewJob) -> Result<String, FarmError> {
-        self.create_owned_job(new, None).await
+        self.create_submitted_job(new, None, &Constraints::default(), None).await
     }
 
-    /// [`Farm::create_job`] for the API caller named `owner`.
-    pub async fn create_owned_job(&self, new: NewJob, owner: Option<String>) -> Result<String, FarmError> {
-        self.create_submitted_job(new, owner, &Constraints::default(), None).await
-    }
-
-    /// [`Farm::create_owned_job`] with scheduling constraints (`after`, `max_workers`,
-    /// `requires`) and a webhook: `notify_url` (checked by the caller) is told of every state
-    /// change, from `queued` on.
+    /// [`Farm::create_job`] for the API caller named `owner`, with scheduling constraints
+    /// (`after`, `max_workers`, `requires`) and a webhook: `notify_url` (checked by the caller)
+    /// is told of every state change, from `queued` on.
     pub async fn create_submitted_job(
         &self,
         new: NewJob,

@@ -152,11 +152,6 @@ impl Scheduler {
         drop(st);
         Ok(self.workers().into_iter().filter(|w| w.id == worker_id).collect())
     }
-
-    /// Whether worker `worker_id` is being drained.
-    pub fn is_draining(&self, worker_id: &str) -> bool {
-        self.lock().drained.contains(worker_id)
-    }
 }
 
 #[cfg(test)]
@@ -254,7 +249,7 @@ mod tests {
         let (w, mut rx) = f.worker("w");
         let first = assignment(&mut rx);
         assert_eq!(f.farm.sched.drain("w").unwrap().len(), 1);
-        assert!(f.farm.sched.is_draining("w"));
+        assert!(f.farm.sched.workers().iter().any(|s| s.id == "w" && s.draining));
         f.farm.sched.on_result(w, result_for(&first));
         wait_tiles_done(&f, &id, 1);
         assert!(no_assignment(&mut rx), "a draining worker was given a tile");

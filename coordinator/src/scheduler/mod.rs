@@ -179,11 +179,9 @@ fn ready_key(j: &JobRt) -> ReadyKey {
 }
 impl Scheduler {
     /// The scheduler over the store's jobs; `durable` is the store's report channel.
-    #[allow(clippy::too_many_arguments)]
     pub fn new(
         store: Arc<Store>,
         jobs: Vec<JobRt>,
-        _epoch: u64,
         durable: std::sync::mpsc::Receiver<Vec<Durable>>,
         lease_timeout: Duration,
         stitcher: Box<dyn Fn(Arc<Scheduler>, String) + Send + Sync>,

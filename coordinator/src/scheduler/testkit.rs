@@ -69,7 +69,7 @@ impl Fixture {
             height,
             frames: None,
         };
-        self.rt.block_on(self.farm.create_owned_job(new, Some(owner.into()))).unwrap()
+        self.rt.block_on(self.farm.create_submitted_job(new, Some(owner.into()), &crate::job::Constraints::default(), None)).unwrap()
     }
 
     /// A job of `size`×`size` pixels in 8×8 tiles over `frames` (the scene is not animated:
