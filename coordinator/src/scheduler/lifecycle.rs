@@ -8,10 +8,18 @@ use crate::job::{JobState, JobStatus, TileState, now_unix};
 use hemifarm_proto::v1::{Cancel, coordinator_message};
 
 impl Scheduler {
-    /// Ends a job (failed or canceled): its live leases are canceled on their workers.
+    /// Ends a job (failed or canceled): its live leases are canceled on their workers, and the
+    /// jobs that wait for it fail.
     pub(super) fn finish(&self, st: &mut State, id: &str, state: JobState, error: Option<String>) {
+        if self.end(st, id, state, error) {
+            self.on_job_ended(st, id, if state == JobState::Canceled { "was canceled" } else { "failed" });
+        }
+    }
+
+    /// [`Scheduler::finish`] without telling the dependents (the caller has); false: no such job.
+    fn end(&self, st: &mut State, id: &str, state: JobState, error: Option<String>) -> bool {
         let Some(job) = st.jobs.get_mut(id) else {
-            return;
+            return false;
         };
         job.state = state;
         job.error = error.clone();
@@ -39,7 +47,7 @@ impl Scheduler {
         for (session, attempt) in cancels {
             self.send(st, session, msg(coordinator_message::Msg::Cancel(Cancel { attempt_id: attempt })));
         }
-        self.on_job_ended(st, id, if state == JobState::Canceled { "was canceled" } else { "failed" });
+        true
     }
     /// Cancels a job that is not finished and returns its status.
     pub fn cancel(&self, id: &str) -> Result<JobStatus, SchedulerError> {
@@ -63,9 +71,9 @@ impl Scheduler {
                 return Ok(false);
             };
             if !state.is_terminal() {
-                // Its dependents learn it was deleted, not just canceled.
+                // Its dependents learn it was deleted, not just canceled (and only once: `end`).
                 self.on_job_ended(&mut st, id, "was deleted");
-                self.finish(&mut st, id, JobState::Canceled, None);
+                self.end(&mut st, id, JobState::Canceled, None);
                 self.dispatch(&mut st);
             }
         }
