@@ -106,7 +106,7 @@ pub async fn authorize(State(farm): State<Arc<Farm>>, req: Request, next: Next) 
             .and_then(|p| p.iter().find(|(k, _)| *k == "id").map(|(_, v)| v.to_string())),
         _ => None,
     };
-    let owner = job_id.as_deref().and_then(|id| farm.sched.job_status(id)).map(|s| s.owner);
+    let owner = job_id.as_deref().and_then(|id| farm.sched.job_owner(id));
     let job = job_id.as_deref().zip(owner.as_ref()).map(|(id, o)| (id, o.as_deref()));
     let response = match refusal(&caller, need, job) {
         Some(why) => RequestError::Forbidden(why).into_response(),

@@ -49,6 +49,10 @@ impl Scheduler {
     pub fn job_state(&self, id: &str) -> Option<JobState> {
         self.lock().jobs.get(id).map(|j| j.state)
     }
+    /// Who submitted job `id` (`None` inside: no owner), without building its status.
+    pub fn job_owner(&self, id: &str) -> Option<Option<String>> {
+        self.lock().jobs.get(id).map(|j| j.owner.clone())
+    }
     /// Every job, newest first.
     pub fn list_jobs(&self) -> Vec<JobStatus> {
         let st = self.lock();
