@@ -151,7 +151,7 @@ impl Access {
         }
         let given = bearer.ok_or(Unidentified::Missing)?;
         if let Some(t) = &self.farm_token {
-            if crate::http::auth::token_matches(t, given) {
+            if crate::credentials::token_matches(t, given) {
                 return Ok(Caller { name: Some(FARM_TOKEN_NAME.to_string()), role: Role::Admin });
             }
         }

@@ -2,8 +2,8 @@
 //!
 //! - [`error`]: the one [`error::ApiError`] every handler fails with.
 //! - [`types`]: the request and response bodies, from which the OpenAPI schemas are derived.
-//! - [`auth`]: the API token check (the comparison is `crate::credentials`', shared with gRPC).
-//! - [`policy`]: who may call which route (roles, job owners), the middleware that says so.
+//! - [`policy`]: who may call which route (roles, job owners), the middleware that says so (the
+//!   token comparison is `crate::credentials`', shared with gRPC).
 //! - [`tokens`]: the API's users, `/v1/tokens`; [`audit`]: `GET /v1/audit` and its writer
 //!   (which `policy` calls after every mutating call).
 //! - [`control`]: pause, resume, requeue a frame, drain and undrain a worker.
@@ -15,12 +15,11 @@
 //! - [`limits`]: URI and header limits, the request-body timeout, per-client upload limits.
 //! - [`server`]: the accept loop (hyper, optionally TLS) with its hard caps on request heads.
 //!
-//! The route modules depend on this one, `error`, `types` and `auth`, never on each other.
+//! The route modules depend on this one, `error` and `types`, never on each other.
 //! Each hands its routes over as a `utoipa_axum` router, so a route and its documentation are
 //! registered by the same call and [`document`] lists exactly what [`router`] serves.
 
 pub mod audit;
-pub mod auth;
 pub mod control;
 pub mod dashboard;
 pub mod error;

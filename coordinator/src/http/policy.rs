@@ -8,8 +8,8 @@
 //! route is closed until it is given a rule.
 
 use crate::access::{Caller, Role, Unidentified};
+use crate::credentials;
 use crate::farm::Farm;
-use crate::http::auth;
 use crate::http::error::RequestError;
 use axum::extract::{FromRequestParts, MatchedPath, RawPathParams, Request, State};
 use axum::http::{Method, header};
@@ -84,7 +84,7 @@ fn refusal(caller: &Caller, need: Need, job: Option<(&str, Option<&str>)>) -> Op
 /// Names the caller (401 without a valid token), applies [`need`] (403), then runs the route
 /// with the caller in its extensions; every call that is not a read is audited.
 pub async fn authorize(State(farm): State<Arc<Farm>>, req: Request, next: Next) -> Response {
-    let bearer = auth::bearer(req.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()));
+    let bearer = credentials::bearer(req.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()));
     // A worker credential opens the worker endpoint only, whatever the farm's API tokens.
     if bearer.is_some_and(|g| farm.credentials.is_worker_secret(g)) {
         return RequestError::Unauthorized("that is a worker credential; the API needs the API token (--token)").into_response();
