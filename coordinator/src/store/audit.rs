@@ -1,12 +1,11 @@
 //! The `audit` table: one row per mutating API call (who, their role, what, the answer),
 //! appended (and synced) once the call's answer is known, before it is sent, and read newest first by `GET /v1/audit`. Rows are
-//! committed on a connection of the log's own (WAL lets it write beside the tile writer), so
-//! the log never waits behind a group of tiles, nor they behind it.
+//! committed on the store's side connection (`store/side.rs`: WAL lets it write beside the tile
+//! writer), so the log never waits behind a group of tiles, nor they behind it.
 
 use super::{Store, StoreError};
-use rusqlite::{Connection, params};
+use rusqlite::params;
 use serde::{Deserialize, Serialize};
-use std::sync::Mutex;
 
 /// One audited call: a row of the table and an element of `GET /v1/audit`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -25,33 +24,10 @@ pub struct AuditRecord {
     pub status: u16,
 }
 
-/// The audit log's connection, opened on first use.
-#[derive(Default)]
-pub struct AuditLog {
-    conn: Mutex<Option<Connection>>,
-}
-
-impl std::fmt::Debug for AuditLog {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("AuditLog")
-    }
-}
-
 impl Store {
-    fn with_audit<T>(&self, f: impl FnOnce(&Connection) -> rusqlite::Result<T>) -> Result<T, StoreError> {
-        let mut guard = self.audit.conn.lock().unwrap_or_else(|e| e.into_inner());
-        if guard.is_none() {
-            let conn = Connection::open(self.dir().join("hemifarm.sqlite"))?;
-            conn.pragma_update(None, "busy_timeout", 5000)?;
-            conn.pragma_update(None, "synchronous", "FULL")?;
-            *guard = Some(conn);
-        }
-        Ok(f(guard.as_ref().expect("opened above"))?)
-    }
-
     /// Appends a row (blocking); its `id` is assigned here.
     pub fn append_audit_now(&self, r: &AuditRecord) -> Result<(), StoreError> {
-        self.with_audit(|c| {
+        self.with_side(|c| {
             c.execute(
                 "INSERT INTO audit (at, actor, role, method, path, status) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
                 params![r.at, r.actor, r.role, r.method, r.path, r.status],
@@ -62,7 +38,7 @@ impl Store {
 
     /// Rows newest first, skipping `offset`, at most `limit`; and how many there are (blocking).
     pub fn audit_page(&self, limit: usize, offset: usize) -> Result<(Vec<AuditRecord>, u64), StoreError> {
-        self.with_audit(|c| {
+        self.with_side(|c| {
             let total: i64 = c.query_row("SELECT COUNT(*) FROM audit", [], |r| r.get(0))?;
             let mut stmt =
                 c.prepare_cached("SELECT id, at, actor, role, method, path, status FROM audit ORDER BY id DESC LIMIT ?1 OFFSET ?2")?;

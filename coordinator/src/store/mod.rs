@@ -31,6 +31,7 @@ mod audit;
 pub mod crash;
 mod migrations;
 mod priority;
+mod side;
 mod tiles;
 mod tokens;
 pub mod verify;
@@ -163,7 +164,8 @@ pub const FRAME_FILE_PATTERN: &str = "frame_####.exr";
 pub struct Store {
     dir: PathBuf,
     tx: mpsc::Sender<Cmd>,
-    audit: audit::AuditLog,
+    /// The connection audit rows, tokens, `notify_url`s and waves share (`store/side.rs`).
+    side: side::SideConnection,
     /// Job state changes, to whoever subscribed (`store/webhooks.rs`).
     states: webhooks::StateFeed,
 }
@@ -214,11 +216,7 @@ impl Store {
         let (durable_tx, durable_rx) = mpsc::channel();
         let writer = Writer::new(dir.to_path_buf(), conn, durable_tx);
         std::thread::Builder::new().name("store-writer".into()).spawn(move || writer.run(rx)).map_err(io_err(dir))?;
-        Ok((
-            Store { dir: dir.to_path_buf(), tx, audit: Default::default(), states: Default::default() },
-            Loaded { jobs, epoch },
-            durable_rx,
-        ))
+        Ok((Store { dir: dir.to_path_buf(), tx, side: Default::default(), states: Default::default() }, Loaded { jobs, epoch }, durable_rx))
     }
 
     pub fn dir(&self) -> &Path {

@@ -1,10 +1,10 @@
 //! The `api_tokens` table: the API's named tokens, each stored as its SHA-256 (hex) with its
 //! role, never the token itself ([`crate::access`]). Tokens change rarely, so like a priority
-//! change they take a connection of their own rather than a command of the writer's (WAL lets
-//! it write beside the writer; `busy_timeout` waits out its transactions).
+//! change they take the store's side connection (`store/side.rs`) rather than a command of the
+//! writer's.
 
 use super::{Store, StoreError};
-use rusqlite::{Connection, params};
+use rusqlite::params;
 
 /// One API token as stored.
 #[derive(Clone, Debug, PartialEq)]
@@ -21,38 +21,32 @@ pub struct TokenRecord {
 }
 
 impl Store {
-    fn tokens_connection(&self) -> Result<Connection, StoreError> {
-        let conn = Connection::open(self.dir().join("hemifarm.sqlite"))?;
-        conn.pragma_update(None, "busy_timeout", 5000)?;
-        conn.pragma_update(None, "synchronous", "FULL")?;
-        Ok(conn)
-    }
-
     /// Every live token, oldest first (blocking).
     pub fn load_tokens(&self) -> Result<Vec<TokenRecord>, StoreError> {
-        let conn = self.tokens_connection()?;
-        let mut stmt = conn.prepare("SELECT name, role, hash, created_at, created_by FROM api_tokens ORDER BY created_at, name")?;
-        let rows = stmt.query_map([], |r| {
-            Ok(TokenRecord { name: r.get(0)?, role: r.get(1)?, hash: r.get(2)?, created_at: r.get(3)?, created_by: r.get(4)? })
-        })?;
-        Ok(rows.collect::<Result<Vec<_>, _>>()?)
+        self.with_side(|conn| {
+            let mut stmt = conn.prepare("SELECT name, role, hash, created_at, created_by FROM api_tokens ORDER BY created_at, name")?;
+            let rows = stmt.query_map([], |r| {
+                Ok(TokenRecord { name: r.get(0)?, role: r.get(1)?, hash: r.get(2)?, created_at: r.get(3)?, created_by: r.get(4)? })
+            })?;
+            rows.collect::<Result<Vec<_>, _>>()
+        })
     }
 
     /// Stores a new token (blocking); false if a token of that name exists.
     pub fn insert_token_now(&self, t: &TokenRecord) -> Result<bool, StoreError> {
-        let conn = self.tokens_connection()?;
-        let n = conn.execute(
-            "INSERT INTO api_tokens (name, role, hash, created_at, created_by) VALUES (?1, ?2, ?3, ?4, ?5)
-             ON CONFLICT(name) DO NOTHING",
-            params![t.name, t.role, t.hash, t.created_at, t.created_by],
-        )?;
+        let n = self.with_side(|conn| {
+            conn.execute(
+                "INSERT INTO api_tokens (name, role, hash, created_at, created_by) VALUES (?1, ?2, ?3, ?4, ?5)
+                 ON CONFLICT(name) DO NOTHING",
+                params![t.name, t.role, t.hash, t.created_at, t.created_by],
+            )
+        })?;
         Ok(n > 0)
     }
 
     /// Deletes the token named `name` (blocking); false if there was none.
     pub fn delete_token_now(&self, name: &str) -> Result<bool, StoreError> {
-        let conn = self.tokens_connection()?;
-        Ok(conn.execute("DELETE FROM api_tokens WHERE name = ?1", params![name])? > 0)
+        Ok(self.with_side(|conn| conn.execute("DELETE FROM api_tokens WHERE name = ?1", params![name]))? > 0)
     }
 }
 

@@ -4,8 +4,8 @@
 //! replays the same waves at the same work indices ([`crate::job::Plan::append_wave`]).
 //!
 //! Waves are rare (one per frame and pass) and their decision runs on a thread of its own, so
-//! like a priority change they take a connection of their own rather than a command of the
-//! writer's (WAL lets it write beside the writer; `busy_timeout` waits out its transactions).
+//! they take the store's side connection (`store/side.rs`) rather than a command of the
+//! writer's.
 
 use super::{Store, StoreError};
 use crate::job::WaveRecord;
@@ -15,19 +15,17 @@ impl Store {
     /// Commits `waves` of job `id` (blocking: call from a blocking thread). Returns once they
     /// are durable.
     pub fn append_waves_now(&self, id: &str, waves: &[WaveRecord]) -> Result<(), StoreError> {
-        let mut conn = Connection::open(self.dir().join("hemifarm.sqlite"))?;
-        conn.pragma_update(None, "busy_timeout", 5000)?;
-        conn.pragma_update(None, "synchronous", "FULL")?;
-        let tx = conn.transaction()?;
-        {
-            let mut ins = tx.prepare("INSERT INTO waves (job_id, start, slot, pass, tiles) VALUES (?1, ?2, ?3, ?4, ?5)")?;
-            for w in waves {
-                let tiles = w.tiles.as_ref().map(|t| serde_json::to_string(t).unwrap_or_default());
-                ins.execute(params![id, w.start, w.slot, w.pass, tiles])?;
+        self.with_side(|conn| {
+            let tx = conn.transaction()?;
+            {
+                let mut ins = tx.prepare("INSERT INTO waves (job_id, start, slot, pass, tiles) VALUES (?1, ?2, ?3, ?4, ?5)")?;
+                for w in waves {
+                    let tiles = w.tiles.as_ref().map(|t| serde_json::to_string(t).unwrap_or_default());
+                    ins.execute(params![id, w.start, w.slot, w.pass, tiles])?;
+                }
             }
-        }
-        tx.commit()?;
-        Ok(())
+            tx.commit()
+        })
     }
 }
 

@@ -8,7 +8,7 @@
 
 use super::{Store, StoreError};
 use crate::job::JobState;
-use rusqlite::{Connection, params};
+use rusqlite::params;
 use std::collections::HashMap;
 use std::sync::Mutex;
 use tokio::sync::mpsc::{UnboundedReceiver, UnboundedSender, unbounded_channel};
@@ -43,30 +43,25 @@ impl Store {
         rx
     }
 
-    fn webhooks_connection(&self) -> Result<Connection, StoreError> {
-        let conn = Connection::open(self.dir().join("hemifarm.sqlite"))?;
-        conn.pragma_update(None, "busy_timeout", 5000)?;
-        conn.pragma_update(None, "synchronous", "FULL")?;
-        Ok(conn)
-    }
-
     /// Stores job `id`'s `notify_url` (blocking; before the job itself, so its `queued`
     /// change already finds the URL; a row whose job never got stored is never loaded).
     pub fn insert_notify_url_now(&self, id: &str, url: &str) -> Result<(), StoreError> {
-        let conn = self.webhooks_connection()?;
-        conn.execute(
-            "INSERT INTO job_webhooks (job_id, url) VALUES (?1, ?2) ON CONFLICT(job_id) DO UPDATE SET url = excluded.url",
-            params![id, url],
-        )?;
+        self.with_side(|conn| {
+            conn.execute(
+                "INSERT INTO job_webhooks (job_id, url) VALUES (?1, ?2) ON CONFLICT(job_id) DO UPDATE SET url = excluded.url",
+                params![id, url],
+            )
+        })?;
         Ok(())
     }
 
     /// Every stored job's `notify_url`, by job id (blocking).
     pub fn load_notify_urls(&self) -> Result<HashMap<String, String>, StoreError> {
-        let conn = self.webhooks_connection()?;
-        let mut stmt = conn.prepare("SELECT w.job_id, w.url FROM job_webhooks w JOIN jobs j ON j.id = w.job_id")?;
-        let rows = stmt.query_map([], |r| Ok((r.get(0)?, r.get(1)?)))?;
-        Ok(rows.collect::<Result<HashMap<_, _>, _>>()?)
+        self.with_side(|conn| {
+            let mut stmt = conn.prepare("SELECT w.job_id, w.url FROM job_webhooks w JOIN jobs j ON j.id = w.job_id")?;
+            let rows = stmt.query_map([], |r| Ok((r.get(0)?, r.get(1)?)))?;
+            rows.collect::<Result<HashMap<_, _>, _>>()
+        })
     }
 }
 
