@@ -96,6 +96,21 @@ pub fn new_token() -> Result<String, getrandom::Error> {
     Ok(format!("hft_{}", hex::encode(bytes)))
 }
 
+/// A fresh token named `name` with `role`, made now by `created_by`: the token (shown once),
+/// its hash (what [`Access::add`] takes) and its row. The caller stores the row and adds it.
+pub fn mint(name: &str, role: Role, created_by: Option<String>) -> Result<(String, [u8; 32], TokenRecord), getrandom::Error> {
+    let token = new_token()?;
+    let hash = token_hash(&token);
+    let rec = TokenRecord {
+        name: name.to_string(),
+        role: role.name().to_string(),
+        hash: hex::encode(hash),
+        created_at: crate::job::now_unix(),
+        created_by,
+    };
+    Ok((token, hash, rec))
+}
+
 /// A token name: 1 to 64 of letters, digits, '.', '_', '-', starting with a letter or digit
 /// (it goes into URLs: `/v1/tokens/{name}`); not [`FARM_TOKEN_NAME`].
 pub fn check_name(name: &str) -> Result<(), String> {

@@ -8,10 +8,8 @@
 //! `hemifarm submit --token "$(cat DATA/first-admin.token)"`. The next start finds the token
 //! in the store and makes none.
 
-use crate::access::{Role, new_token, token_hash};
+use crate::access::{Role, mint};
 use crate::farm::Farm;
-use crate::job::now_unix;
-use crate::store::TokenRecord;
 use anyhow::{Context, Result};
 use std::io::Write;
 use std::net::SocketAddr;
@@ -28,15 +26,7 @@ pub fn ensure(farm: &Farm, listen: SocketAddr, data_dir: &Path) -> Result<Option
     if listen.ip().is_loopback() || !farm.access.is_open() {
         return Ok(None);
     }
-    let token = new_token().context("cannot draw random bytes for the first admin token")?;
-    let hash = token_hash(&token);
-    let rec = TokenRecord {
-        name: FIRST_ADMIN.to_string(),
-        role: Role::Admin.name().to_string(),
-        hash: hex::encode(hash),
-        created_at: now_unix(),
-        created_by: None,
-    };
+    let (token, hash, rec) = mint(FIRST_ADMIN, Role::Admin, None).context("cannot draw random bytes for the first admin token")?;
     let path = data_dir.join(TOKEN_FILE);
     write_private(&path, &format!("{token}\n")).with_context(|| format!("cannot write the first admin token to {}", path.display()))?;
     if !farm.store.insert_token_now(&rec).context("cannot store the first admin token")? {

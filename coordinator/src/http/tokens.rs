@@ -7,7 +7,6 @@ use crate::access::{self, Caller, Role};
 use crate::farm::Farm;
 use crate::http::error::{ApiResult, RequestError};
 use crate::http::types::ErrorBody;
-use crate::job::now_unix;
 use crate::store::TokenRecord;
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, PathRejection};
@@ -103,15 +102,8 @@ async fn create_token(
         ))
         .into());
     }
-    let token = access::new_token().map_err(|e| RequestError::Internal(format!("no randomness for a token: {e}")))?;
-    let hash = access::token_hash(&token);
-    let rec = TokenRecord {
-        name: req.name.clone(),
-        role: req.role.name().to_string(),
-        hash: hex::encode(hash),
-        created_at: now_unix(),
-        created_by: caller.name.clone(),
-    };
+    let (token, hash, rec) = access::mint(&req.name, req.role, caller.name.clone())
+        .map_err(|e| RequestError::Internal(format!("no randomness for a token: {e}")))?;
     let store = farm.store.clone();
     let stored = rec.clone();
     if !blocking("cannot store the token", move || store.insert_token_now(&stored)).await? {
