@@ -14,6 +14,7 @@
 //! private key is not written: nobody can mint further certificates from DIR (run the command
 //! again for a new set).
 
+use crate::cli::private_file::write_owner_only;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use rcgen::{
@@ -142,8 +143,12 @@ pub fn make(hosts: &[String], worker: &str, days: u32) -> Result<Pki> {
     Ok(Pki { ca: ca.pem(), coordinator_cert, coordinator_key, worker_cert, worker_key })
 }
 
-/// Writes `text` to `path`, readable by its owner only when `secret`.
+/// Writes `text` to `path`, readable by its owner only when `secret` (a replaced key too:
+/// [`write_owner_only`] creates it again), replacing an existing file only when `force`.
 fn write_file(path: &Path, text: &str, secret: bool, force: bool) -> Result<()> {
+    if secret {
+        return write_owner_only(path, text, force).with_context(|| format!("cannot write {}", path.display()));
+    }
     let mut o = std::fs::OpenOptions::new();
     o.write(true);
     if force {
@@ -151,11 +156,6 @@ fn write_file(path: &Path, text: &str, secret: bool, force: bool) -> Result<()> 
     } else {
         o.create_new(true);
     }
-    #[cfg(unix)]
-    if secret {
-        std::os::unix::fs::OpenOptionsExt::mode(&mut o, 0o600);
-    }
-    let _ = secret;
     let mut f = o.open(path).with_context(|| format!("cannot write {}", path.display()))?;
     std::io::Write::write_all(&mut f, text.as_bytes()).with_context(|| format!("cannot write {}", path.display()))?;
     f.sync_all().with_context(|| format!("cannot write {}", path.display()))

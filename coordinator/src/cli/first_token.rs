@@ -9,6 +9,7 @@
 //! in the store and makes none.
 
 use crate::access::{Role, mint};
+use crate::cli::private_file::write_owner_only;
 use crate::farm::Farm;
 use anyhow::{Context, Result};
 use std::io::Write;
@@ -28,7 +29,9 @@ pub fn ensure(farm: &Farm, listen: SocketAddr, data_dir: &Path) -> Result<Option
     }
     let (token, hash, rec) = mint(FIRST_ADMIN, Role::Admin, None).context("cannot draw random bytes for the first admin token")?;
     let path = data_dir.join(TOKEN_FILE);
-    write_private(&path, &format!("{token}\n")).with_context(|| format!("cannot write the first admin token to {}", path.display()))?;
+    // A file left by an earlier first start whose token was since revoked is replaced.
+    write_owner_only(&path, &format!("{token}\n"), true)
+        .with_context(|| format!("cannot write the first admin token to {}", path.display()))?;
     if !farm.store.insert_token_now(&rec).context("cannot store the first admin token")? {
         anyhow::bail!(
             "a token named {FIRST_ADMIN:?} exists but was not loaded; remove it with `hemifarm token revoke` on a farm started with --token"
@@ -42,25 +45,4 @@ pub fn ensure(farm: &Farm, listen: SocketAddr, data_dir: &Path) -> Result<Option
     println!("{token}");
     let _ = std::io::stdout().flush();
     Ok(Some(path))
-}
-
-/// Writes `text` to a new file only its owner may read (never over an existing one).
-fn write_private(path: &Path, text: &str) -> std::io::Result<()> {
-    let mut opts = std::fs::OpenOptions::new();
-    opts.write(true).create_new(true);
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::OpenOptionsExt;
-        opts.mode(0o600);
-    }
-    let mut f = match opts.open(path) {
-        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-            // Left by an earlier first start whose token was since revoked: replace it.
-            std::fs::remove_file(path)?;
-            opts.open(path)?
-        }
-        r => r?,
-    };
-    f.write_all(text.as_bytes())?;
-    f.sync_all()
 }

@@ -7,6 +7,7 @@ pub mod compare;
 pub mod control;
 pub mod external;
 pub mod first_token;
+pub mod private_file;
 pub mod render;
 pub mod serve;
 pub mod status;
