@@ -120,6 +120,13 @@ impl Farm {
 }
 
 impl Farm {
+    /// `j` with its webhook deliveries filled in: the scheduler's statuses leave them out
+    /// (they live in [`crate::webhooks`]), so every status the API shows goes through here.
+    pub fn with_webhooks(&self, mut j: crate::job::JobStatus) -> crate::job::JobStatus {
+        j.webhooks = self.webhooks.status(&j.id);
+        j
+    }
+
     /// Hands `scene`, loaded from the stored scene `hash` at the rest pose with `settings`'
     /// camera and fps to validate a submission, to this process's workers, when there are
     /// any and the job renders that very scene (one frame, no `frame` set): they render it

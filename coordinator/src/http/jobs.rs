@@ -48,9 +48,8 @@ pub fn public_routes() -> OpenApiRouter<Arc<Farm>> {
 
 /// A job's status now, typed.
 pub(crate) fn status(farm: &Farm, id: &str) -> ApiResult<JobStatus> {
-    let mut st = farm.sched.job_status(id).ok_or_else(|| RequestError::JobNotFound(id.to_string()))?;
-    st.webhooks = farm.webhooks.status(id);
-    Ok(st)
+    let st = farm.sched.job_status(id).ok_or_else(|| RequestError::JobNotFound(id.to_string()))?;
+    Ok(farm.with_webhooks(st))
 }
 
 /// Liveness; never needs the token.
@@ -221,15 +220,7 @@ async fn list_jobs(State(farm): State<Arc<Farm>>, query: Result<Query<ListQuery>
         jobs.retain(|j| j.state == state);
     }
     let total = jobs.len();
-    let jobs = jobs
-        .into_iter()
-        .skip(q.offset)
-        .take(q.limit.unwrap_or(usize::MAX))
-        .map(|mut j| {
-            j.webhooks = farm.webhooks.status(&j.id);
-            j
-        })
-        .collect();
+    let jobs = jobs.into_iter().skip(q.offset).take(q.limit.unwrap_or(usize::MAX)).map(|j| farm.with_webhooks(j)).collect();
     Ok(Json(JobList { jobs, total }))
 }
 

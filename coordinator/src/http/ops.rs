@@ -108,17 +108,8 @@ async fn farm_events(State(farm): State<Arc<Farm>>) -> Sse<impl futures::Stream<
                 tokio::time::sleep(Duration::from_millis(250)).await;
             }
             f.first = false;
-            let hooks = &f.farm.webhooks;
-            let jobs = f
-                .farm
-                .sched
-                .list_jobs()
-                .into_iter()
-                .map(|mut j| {
-                    j.webhooks = hooks.status(&j.id);
-                    serde_json::to_value(j).unwrap_or_default()
-                })
-                .collect();
+            let jobs =
+                f.farm.sched.list_jobs().into_iter().map(|j| serde_json::to_value(f.farm.with_webhooks(j)).unwrap_or_default()).collect();
             let workers = f.farm.sched.workers().iter().map(|w| serde_json::to_value(w).unwrap_or_default()).collect();
             f.pending.extend(f.diff.next(jobs, workers));
         }
