@@ -149,7 +149,7 @@ async fn dispatch(hooks: Webhooks, sched: Arc<Scheduler>, client: reqwest::Clien
             (previous, targets)
         };
         let delivery = delivery_id();
-        let body = body(&sched, &change, previous, &delivery).await;
+        let body = body(&sched, &change, previous, &delivery);
         let pending = Pending { state: change.state, body, delivery, targets };
         let mut jobs = hooks.jobs();
         let h = jobs.entry(change.job.clone()).or_default();
@@ -223,17 +223,10 @@ fn delivery_id() -> String {
     hex::encode(b)
 }
 
-/// The body of one change. A `queued` change is published as the job is stored, a moment
-/// before the scheduler holds it: its status is waited for (briefly) so the body has its counts.
-async fn body(sched: &Scheduler, change: &StateChange, previous: Option<JobState>, delivery: &str) -> Vec<u8> {
-    let mut st = sched.job_status(&change.job);
-    for _ in 0..200 {
-        if st.is_some() || change.state != JobState::Queued {
-            break;
-        }
-        tokio::time::sleep(std::time::Duration::from_millis(5)).await;
-        st = sched.job_status(&change.job);
-    }
+/// The body of one change. Every change is published once the scheduler holds the job (a
+/// `queued` one by `Scheduler::add_job`), so its status is there (unless it was deleted since).
+fn body(sched: &Scheduler, change: &StateChange, previous: Option<JobState>, delivery: &str) -> Vec<u8> {
+    let st = sched.job_status(&change.job);
     let v = json!({
         "event": "job.state",
         "delivery": delivery,

@@ -261,14 +261,18 @@ impl Scheduler {
         st.next_job_seq += 1;
         s
     }
-    /// Adds a (stored) job and starts handing out its tiles.
+    /// Adds a (stored) job and starts handing out its tiles. Its first state (`queued`) is
+    /// published here, once the scheduler holds it and before `resolve_waiting` may make it
+    /// `waiting`: the webhooks find its status at once.
     pub fn add_job(&self, job: JobRt) {
         let mut st = self.lock();
         if !job.queue.is_empty() {
             st.ready.insert(ready_key(&job));
         }
         let id = job.id.clone();
+        let change = crate::store::StateChange { job: id.clone(), state: job.state, at: job.created_at, error: None };
         st.jobs.insert(id.clone(), job);
+        self.store.publish_state(change);
         self.resolve_waiting(&mut st, &id);
         tags::refresh_unservable(&mut st);
         self.dispatch(&mut st);

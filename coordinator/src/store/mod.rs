@@ -291,19 +291,22 @@ impl Store {
         std::fs::read(&p).map_err(io_err(&p))
     }
 
-    /// Inserts a job; the receiver resolves once it is committed.
+    /// Inserts a job; the receiver resolves once it is committed. Its `queued` change is
+    /// published by the scheduler as it takes the job ([`Store::publish_state`]), so whoever
+    /// hears it finds the job's status.
     pub async fn insert_job(&self, job: JobRecord) -> Result<(), StoreError> {
         let (tx, rx) = tokio::sync::oneshot::channel();
-        let change = StateChange { job: job.id.clone(), state: job.state, at: job.created_at, error: None };
         self.tx.send(Cmd::InsertJob(Box::new(job), tx)).map_err(|_| StoreError::WriterStopped)?;
         match rx.await {
-            Ok(Ok(())) => {
-                self.states.publish(change);
-                Ok(())
-            }
+            Ok(Ok(())) => Ok(()),
             Ok(Err(e)) => Err(StoreError::Commit(e)),
             Err(_) => Err(StoreError::WriterStopped),
         }
+    }
+
+    /// Tells the subscribers of a change that is already committed (a new job's first state).
+    pub(crate) fn publish_state(&self, change: StateChange) {
+        self.states.publish(change);
     }
 
     pub fn persist_tile(&self, t: TileWrite) {

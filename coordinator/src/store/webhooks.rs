@@ -36,7 +36,8 @@ impl StateFeed {
 }
 
 impl Store {
-    /// Every job state change from now on: `queued` when a job is stored, then each change.
+    /// Every job state change from now on: `queued` when the scheduler takes a new job (after it
+    /// is stored), then each change.
     pub fn subscribe_states(&self) -> UnboundedReceiver<StateChange> {
         let (tx, rx) = unbounded_channel();
         self.states.0.lock().unwrap_or_else(|e| e.into_inner()).push(tx);
