@@ -8,10 +8,9 @@
 //! `hemifarm submit --token "$(cat DATA/first-admin.token)"`. The next start finds the token
 //! in the store and makes none.
 
-use crate::access::{Role, new_token, token_hash};
+use crate::access::{Role, mint};
+use crate::cli::private_file::write_owner_only;
 use crate::farm::Farm;
-use crate::job::now_unix;
-use crate::store::TokenRecord;
 use anyhow::{Context, Result};
 use std::io::Write;
 use std::net::SocketAddr;
@@ -28,17 +27,11 @@ pub fn ensure(farm: &Farm, listen: SocketAddr, data_dir: &Path) -> Result<Option
     if listen.ip().is_loopback() || !farm.access.is_open() {
         return Ok(None);
     }
-    let token = new_token().context("cannot draw random bytes for the first admin token")?;
-    let hash = token_hash(&token);
-    let rec = TokenRecord {
-        name: FIRST_ADMIN.to_string(),
-        role: Role::Admin.name().to_string(),
-        hash: hex::encode(hash),
-        created_at: now_unix(),
-        created_by: None,
-    };
+    let (token, hash, rec) = mint(FIRST_ADMIN, Role::Admin, None).context("cannot draw random bytes for the first admin token")?;
     let path = data_dir.join(TOKEN_FILE);
-    write_private(&path, &format!("{token}\n")).with_context(|| format!("cannot write the first admin token to {}", path.display()))?;
+    // A file left by an earlier first start whose token was since revoked is replaced.
+    write_owner_only(&path, &format!("{token}\n"), true)
+        .with_context(|| format!("cannot write the first admin token to {}", path.display()))?;
     if !farm.store.insert_token_now(&rec).context("cannot store the first admin token")? {
         anyhow::bail!(
             "a token named {FIRST_ADMIN:?} exists but was not loaded; remove it with `hemifarm token revoke` on a farm started with --token"
@@ -52,25 +45,4 @@ pub fn ensure(farm: &Farm, listen: SocketAddr, data_dir: &Path) -> Result<Option
     println!("{token}");
     let _ = std::io::stdout().flush();
     Ok(Some(path))
-}
-
-/// Writes `text` to a new file only its owner may read (never over an existing one).
-fn write_private(path: &Path, text: &str) -> std::io::Result<()> {
-    let mut opts = std::fs::OpenOptions::new();
-    opts.write(true).create_new(true);
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::OpenOptionsExt;
-        opts.mode(0o600);
-    }
-    let mut f = match opts.open(path) {
-        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-            // Left by an earlier first start whose token was since revoked: replace it.
-            std::fs::remove_file(path)?;
-            opts.open(path)?
-        }
-        r => r?,
-    };
-    f.write_all(text.as_bytes())?;
-    f.sync_all()
 }

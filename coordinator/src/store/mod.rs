@@ -31,6 +31,7 @@ mod audit;
 pub mod crash;
 mod migrations;
 mod priority;
+mod side;
 mod tiles;
 mod tokens;
 pub mod verify;
@@ -163,7 +164,8 @@ pub const FRAME_FILE_PATTERN: &str = "frame_####.exr";
 pub struct Store {
     dir: PathBuf,
     tx: mpsc::Sender<Cmd>,
-    audit: audit::AuditLog,
+    /// The connection audit rows, tokens, `notify_url`s and waves share (`store/side.rs`).
+    side: side::SideConnection,
     /// Job state changes, to whoever subscribed (`store/webhooks.rs`).
     states: webhooks::StateFeed,
 }
@@ -214,11 +216,7 @@ impl Store {
         let (durable_tx, durable_rx) = mpsc::channel();
         let writer = Writer::new(dir.to_path_buf(), conn, durable_tx);
         std::thread::Builder::new().name("store-writer".into()).spawn(move || writer.run(rx)).map_err(io_err(dir))?;
-        Ok((
-            Store { dir: dir.to_path_buf(), tx, audit: Default::default(), states: Default::default() },
-            Loaded { jobs, epoch },
-            durable_rx,
-        ))
+        Ok((Store { dir: dir.to_path_buf(), tx, side: Default::default(), states: Default::default() }, Loaded { jobs, epoch }, durable_rx))
     }
 
     pub fn dir(&self) -> &Path {
@@ -293,19 +291,22 @@ impl Store {
         std::fs::read(&p).map_err(io_err(&p))
     }
 
-    /// Inserts a job; the receiver resolves once it is committed.
+    /// Inserts a job; the receiver resolves once it is committed. Its `queued` change is
+    /// published by the scheduler as it takes the job ([`Store::publish_state`]), so whoever
+    /// hears it finds the job's status.
     pub async fn insert_job(&self, job: JobRecord) -> Result<(), StoreError> {
         let (tx, rx) = tokio::sync::oneshot::channel();
-        let change = StateChange { job: job.id.clone(), state: job.state, at: job.created_at, error: None };
         self.tx.send(Cmd::InsertJob(Box::new(job), tx)).map_err(|_| StoreError::WriterStopped)?;
         match rx.await {
-            Ok(Ok(())) => {
-                self.states.publish(change);
-                Ok(())
-            }
+            Ok(Ok(())) => Ok(()),
             Ok(Err(e)) => Err(StoreError::Commit(e)),
             Err(_) => Err(StoreError::WriterStopped),
         }
+    }
+
+    /// Tells the subscribers of a change that is already committed (a new job's first state).
+    pub(crate) fn publish_state(&self, change: StateChange) {
+        self.states.publish(change);
     }
 
     pub fn persist_tile(&self, t: TileWrite) {
