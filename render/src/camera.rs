@@ -2,6 +2,7 @@
 //! [`Camera::look_at`] builds one from a position and a target (`--look-from`/`--look-at`, and
 //! the automatic camera of a scene that has none).
 
+use crate::sampling::{Sampler, Stream};
 use glam::{Mat4, Vec3, Vec3A};
 
 #[derive(Clone, Copy, Debug)]
@@ -51,6 +52,15 @@ impl Camera {
         let x = (2.0 * px / width as f32 - 1.0) * self.tan_half_fov * aspect;
         let y = (1.0 - 2.0 * py / height as f32) * self.tan_half_fov;
         (self.origin, (self.forward + self.right * x + self.up * y).normalize())
+    }
+
+    /// Camera sample `s` of pixel (x, y): its ray, jittered within the pixel by the sample's
+    /// pixel stream, and that stream (the path tracer draws on from it).
+    pub fn pixel_ray(&self, seed: u64, width: u32, height: u32, x: u32, y: u32, s: u32) -> (Vec3A, Vec3A, Sampler) {
+        let mut sampler = Sampler::new(seed, x, y, s, Stream::Pixel);
+        let j = sampler.next_2d();
+        let (o, d) = self.ray(width, height, x as f32 + j.x, y as f32 + j.y);
+        (o, d, sampler)
     }
 
     /// The default resolution: 512 wide at the camera's aspect ratio (1 when it has none).

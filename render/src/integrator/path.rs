@@ -10,7 +10,6 @@ use crate::denoise::aux::{Aux, AuxSum};
 use crate::direct::{area_light_pdf, sample_light, visible};
 use crate::film::Film;
 use crate::rect::Rect;
-use crate::sampling::Stream;
 use crate::sampling::{Frame, Sampler, cosine_hemisphere};
 use crate::scene::{MaterialKind, NO_LIGHT, Scene};
 use crate::settings::RenderSettings;
@@ -219,9 +218,7 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
             let mut sum = glam::DVec3::ZERO;
             let mut aux = AuxSum::default();
             for s in 0..spp {
-                let mut sampler = Sampler::new(settings.seed, x, y, s, Stream::Pixel);
-                let j = sampler.next_2d();
-                let (o, d) = camera.ray(width, height, x as f32 + j.x, y as f32 + j.y);
+                let (o, d, mut sampler) = camera.pixel_ray(settings.seed, width, height, x, y, s);
                 let (t, a) = tracer.trace_camera(o, d, &mut sampler, &mut stats.rays);
                 aux.add(a);
                 let l = t.radiance;

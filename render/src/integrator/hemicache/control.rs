@@ -150,9 +150,7 @@ impl Tile<'_> {
     /// diffuse hit and the fraction of g's cells the cache filled there.
     fn sample(&mut self, camera: &Camera, key: (u32, u32, u32), width: u32, height: u32) -> (Vec3A, Aux, f32) {
         let scene = self.scene;
-        let mut sampler = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Pixel);
-        let j = sampler.next_2d();
-        let (o, d) = camera.ray(width, height, key.0 as f32 + j.x, key.1 as f32 + j.y);
+        let (o, d, _) = camera.pixel_ray(self.settings.seed, width, height, key.0, key.1, key.2);
         let (si, beta, l, travelled, aux) = match to_first_diffuse(scene, o, d, self.settings.max_depth, &mut self.stats.rays) {
             CameraPath::Ended(l, aux) => return (l, aux, 0.0),
             CameraPath::Diffuse { si, beta, l, travelled, aux } => (si, beta, l, travelled, aux),

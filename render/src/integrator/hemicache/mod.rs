@@ -45,13 +45,13 @@ use crate::bvh::offset_origin;
 use crate::camera::Camera;
 use crate::denoise::aux::{Aux, AuxSum};
 use crate::film::Film;
-use crate::integrator::reflect;
 use crate::rect::Rect;
 use crate::sampling::{Frame, Sampler, Stream};
 use crate::scene::{MaterialKind, Scene};
 use crate::settings::{LightRemoval, RenderSettings, Reuse, ReuseGuard};
 use crate::stats::RenderStats;
 use cache::Cache;
+use camera_path::{CameraPath, to_first_diffuse};
 use glam::{DVec3, Vec3A};
 use hemisphere::CellGrid;
 use projection::CellBuffer;
@@ -292,9 +292,7 @@ fn render_tile_carrying(
 impl TileState<'_> {
     /// Camera sample `s` of pixel (x, y): its jittered ray, shaded.
     fn camera_sample(&mut self, camera: &Camera, x: u32, y: u32, s: u32, width: u32, height: u32) -> SampleResult {
-        let mut sampler = Sampler::new(self.settings.seed, x, y, s, Stream::Pixel);
-        let j = sampler.next_2d();
-        let (o, d) = camera.ray(width, height, x as f32 + j.x, y as f32 + j.y);
+        let (o, d, _) = camera.pixel_ray(self.settings.seed, width, height, x, y, s);
         self.sample(o, d, (x, y, s))
     }
 
@@ -353,66 +351,40 @@ impl TileState<'_> {
     /// emission + explicit direct light + the hemisphere's indirect term (paper §1: "a perfect
     /// mirror ... would require us to perform the ambient calculations for the second-generation
     /// rays after having reflected off the mirror").
-    fn sample(&mut self, mut o: Vec3A, mut d: Vec3A, key: (u32, u32, u32)) -> SampleResult {
+    fn sample(&mut self, o: Vec3A, d: Vec3A, key: (u32, u32, u32)) -> SampleResult {
         let scene = self.scene;
-        let mut beta = Vec3A::ONE;
-        let mut l = Vec3A::ZERO;
-        let mut travelled = 0.0f32;
-        let none = |radiance| SampleResult { radiance, cells_traced: 0, hit_fraction: 0.0, aux: Aux::default(), deferred: None };
-        for _ in 0..self.settings.max_depth {
-            self.stats.rays.camera += 1;
-            let Some(hit) = scene.bvh.intersect(o, d, f32::INFINITY) else {
-                return none(l + beta * scene.background);
-            };
-            let si = Interaction::new(scene, o, d, &hit);
-            travelled += hit.t;
-            let mat = si.material(scene);
-            l += beta * si.emitted(scene);
-            match mat.kind {
-                MaterialKind::Mirror => {
-                    beta *= si.albedo;
-                    if beta.max_element() <= 0.0 {
-                        return none(l);
-                    }
-                    d = si.to_upper(reflect(d, si.ns));
-                    o = offset_origin(si.p, si.n, d);
-                }
-                MaterialKind::Diffuse => {
-                    let aux = Aux::at(beta, si.albedo, si.ns);
-                    if si.albedo.max_element() <= 0.0 {
-                        return SampleResult { aux, ..none(l) };
-                    }
-                    let t0 = Instant::now();
-                    let mut ds = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Direct);
-                    let direct = direct_at(scene, &si, self.settings.shadow_rays_per_sample(), &mut ds, &mut self.stats.rays);
-                    self.stats.tracing_seconds += t0.elapsed().as_secs_f64();
-                    let shared = (self.settings.share_hemispheres && !self.probing).then(|| {
-                        self.pixel_hemispheres.iter().find(|(p, n, m, _, _)| {
-                            *m == si.material && n.dot(si.n) > 0.999 && (*p - si.p).length() < SHARE_DISTANCE * travelled
-                        })
-                    });
-                    let (indirect, traced, hit_fraction, h) = match shared.flatten() {
-                        Some(&(_, _, _, indirect, h)) => (indirect, 0, 1.0, h),
-                        None => {
-                            let hs = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Hemisphere);
-                            let start = self.pool.len() as u32;
-                            let r = self.hemisphere(&si, hs);
-                            let h = self.hemis.len();
-                            if self.deferred && !self.probing {
-                                let pixel = (key.1 - self.film_origin.1) * self.film_width + (key.0 - self.film_origin.0);
-                                let end = self.pool.len() as u32;
-                                self.hemis.push(refine::HemiTerms { pixel, weight: Vec3A::ZERO, start, end });
-                            }
-                            self.pixel_hemispheres.push((si.p, si.n, si.material, r.0, h));
-                            (r.0, r.1, r.2, h)
-                        }
-                    };
-                    l += beta * si.albedo * (direct * FRAC_1_PI + indirect);
-                    let deferred = (self.deferred && !self.probing).then_some((h, beta * si.albedo));
-                    return SampleResult { radiance: l, cells_traced: traced, hit_fraction, aux, deferred };
-                }
+        let (si, beta, l, travelled, aux) = match to_first_diffuse(scene, o, d, self.settings.max_depth, &mut self.stats.rays) {
+            CameraPath::Ended(radiance, aux) => {
+                return SampleResult { radiance, cells_traced: 0, hit_fraction: 0.0, aux, deferred: None };
             }
-        }
-        none(l)
+            CameraPath::Diffuse { si, beta, l, travelled, aux } => (si, beta, l, travelled, aux),
+        };
+        let t0 = Instant::now();
+        let mut ds = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Direct);
+        let direct = direct_at(scene, &si, self.settings.shadow_rays_per_sample(), &mut ds, &mut self.stats.rays);
+        self.stats.tracing_seconds += t0.elapsed().as_secs_f64();
+        let shared = (self.settings.share_hemispheres && !self.probing).then(|| {
+            self.pixel_hemispheres
+                .iter()
+                .find(|(p, n, m, _, _)| *m == si.material && n.dot(si.n) > 0.999 && (*p - si.p).length() < SHARE_DISTANCE * travelled)
+        });
+        let (indirect, traced, hit_fraction, h) = match shared.flatten() {
+            Some(&(_, _, _, indirect, h)) => (indirect, 0, 1.0, h),
+            None => {
+                let hs = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Hemisphere);
+                let start = self.pool.len() as u32;
+                let r = self.hemisphere(&si, hs);
+                let h = self.hemis.len();
+                if self.deferred && !self.probing {
+                    let pixel = (key.1 - self.film_origin.1) * self.film_width + (key.0 - self.film_origin.0);
+                    let end = self.pool.len() as u32;
+                    self.hemis.push(refine::HemiTerms { pixel, weight: Vec3A::ZERO, start, end });
+                }
+                self.pixel_hemispheres.push((si.p, si.n, si.material, r.0, h));
+                (r.0, r.1, r.2, h)
+            }
+        };
+        let deferred = (self.deferred && !self.probing).then_some((h, beta * si.albedo));
+        SampleResult { radiance: l + beta * si.albedo * (direct * FRAC_1_PI + indirect), cells_traced: traced, hit_fraction, aux, deferred }
     }
 }

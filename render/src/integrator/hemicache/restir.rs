@@ -100,9 +100,7 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
     for y in rect.y..rect.y + rect.h {
         for x in rect.x..rect.x + rect.w {
             for s in 0..spp as u32 {
-                let mut sampler = Sampler::new(settings.seed, x, y, s, Stream::Pixel);
-                let j = sampler.next_2d();
-                let (o, d) = camera.ray(width, height, x as f32 + j.x, y as f32 + j.y);
+                let (o, d, _) = camera.pixel_ray(settings.seed, width, height, x, y, s);
                 records.push(trace_sample(&tracer, settings, o, d, (x, y, s), &mut stats));
             }
         }
