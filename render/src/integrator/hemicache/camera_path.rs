@@ -1,9 +1,12 @@
-//! The camera path of `--reuse control` and `--reuse restir`: through mirrors to the first
-//! diffuse hit, where both estimate the direct and the indirect light.
+//! The camera path of the hemicache's integrators: through mirrors to the first diffuse hit,
+//! where each estimates the direct and the indirect light; and the one cosine-sampled bounce
+//! from there that `--reuse control` and `--reuse restir` both trace.
 
 use crate::bvh::offset_origin;
 use crate::denoise::aux::Aux;
+use crate::integrator::path::{FirstSegment, PathTracer};
 use crate::integrator::{Interaction, reflect};
+use crate::sampling::{Frame, Sampler, Stream, cosine_hemisphere};
 use crate::scene::{MaterialKind, Scene};
 use crate::stats::RayCounts;
 use glam::Vec3A;
@@ -45,4 +48,24 @@ pub(super) fn to_first_diffuse(scene: &Scene, mut o: Vec3A, mut d: Vec3A, max_de
         return CameraPath::Diffuse { si, beta, l, travelled, aux };
     }
     CameraPath::Ended(l, Aux::default())
+}
+
+/// The bounce from `si` (`frame` is its shading frame) of camera sample `key`: a cosine-sampled
+/// direction from the sample's hemisphere stream, path traced with NEE-sampled emitters left
+/// out of its first hit. Returns the direction in `frame`'s coordinates and in the world, the
+/// radiance it brings (zero when not finite) and its first hit.
+pub(super) fn bounce(
+    tracer: &PathTracer,
+    si: &Interaction,
+    frame: &Frame,
+    seed: u64,
+    key: (u32, u32, u32),
+    rays: &mut RayCounts,
+) -> (Vec3A, Vec3A, Vec3A, Option<Interaction>) {
+    let mut hs = Sampler::new(seed, key.0, key.1, key.2, Stream::Hemisphere);
+    let local = cosine_hemisphere(hs.next_2d());
+    let dir = si.to_upper(frame.to_world(local));
+    let traced = tracer.trace(offset_origin(si.p, si.n, dir), dir, FirstSegment::CellExcludingEmission, &mut hs, rays);
+    let lw = if traced.radiance.is_finite() { traced.radiance } else { Vec3A::ZERO };
+    (local, dir, lw, traced.first_hit)
 }

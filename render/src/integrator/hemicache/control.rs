@@ -30,18 +30,17 @@
 //! walked in the tile's order, so a tile depends only on (scene, settings, tile).
 
 use super::cache::Cache;
-use super::camera_path::{CameraPath, to_first_diffuse};
+use super::camera_path::{CameraPath, bounce, to_first_diffuse};
 use super::hemisphere::{CellGrid, azimuth_fast};
 use super::projection::PARALLAX_LIMIT;
 use super::{AUX_FIRST, CHANNELS, walk};
-use crate::bvh::offset_origin;
 use crate::camera::Camera;
 use crate::denoise::aux::{Aux, AuxSum};
 use crate::film::Film;
-use crate::integrator::path::{FirstSegment, PathTracer};
+use crate::integrator::path::PathTracer;
 use crate::integrator::{Interaction, TileOutput, direct_at};
 use crate::rect::Rect;
-use crate::sampling::{Frame, Sampler, Stream, cosine_hemisphere};
+use crate::sampling::{Frame, Sampler, Stream};
 use crate::scene::{MaterialKind, Scene};
 use crate::settings::{RenderSettings, ReuseGuard};
 use crate::stats::RenderStats;
@@ -174,18 +173,13 @@ impl Tile<'_> {
             self.stats.projection_seconds += t.elapsed().as_secs_f64();
         }
         let t = Instant::now();
-        let mut hs = Sampler::new(self.settings.seed, key.0, key.1, key.2, Stream::Hemisphere);
-        let local = cosine_hemisphere(hs.next_2d());
-        let dir = si.to_upper(frame.to_world(local));
-        let origin = offset_origin(si.p, si.n, dir);
-        let traced = self.tracer.trace(origin, dir, FirstSegment::CellExcludingEmission, &mut hs, &mut self.stats.rays);
-        let lw = if traced.radiance.is_finite() { traced.radiance } else { Vec3A::ZERO };
+        let (local, dir, lw, first_hit) = bounce(&self.tracer, si, &frame, self.settings.seed, key, &mut self.stats.rays);
         // g at the sampled direction (its local coordinates, the frame H was summed in).
         let (k, j) = self.grid.cell_of(local.z, azimuth_fast(local.y, local.x));
         let gw = self.g[self.grid.cell_index(k, j)];
         // Lambertian hits are view-independent, so their radiance holds toward any later x; an
         // escaped path is a far point facing back (the background is the same from anywhere).
-        let point = match traced.first_hit {
+        let point = match first_hit {
             Some(h) if h.material(self.scene).kind == MaterialKind::Diffuse => Some((h.p, h.n)),
             Some(_) => None,
             None => Some((si.p + dir * self.far, -dir)),

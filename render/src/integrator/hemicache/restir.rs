@@ -34,16 +34,15 @@
 //! sample only by chance, so what reuse leaves is noise, not blotches. Direct light is the
 //! same stratified estimate as the other reuse rules ([`crate::direct`]).
 
-use super::camera_path::{CameraPath, to_first_diffuse};
+use super::camera_path::{CameraPath, bounce, to_first_diffuse};
 use super::reconnection::{self, Vertex, area_pdf, valid};
 use super::{AUX_FIRST, CHANNELS};
-use crate::bvh::offset_origin;
 use crate::denoise::aux::{Aux, AuxSum};
 use crate::film::Film;
-use crate::integrator::path::{FirstSegment, PathTracer};
+use crate::integrator::path::PathTracer;
 use crate::integrator::{TileOutput, direct_at};
 use crate::rect::Rect;
-use crate::sampling::{Frame, Sampler, Stream, cosine_hemisphere};
+use crate::sampling::{Frame, Sampler, Stream};
 use crate::scene::{MaterialKind, Scene, luminance};
 use crate::settings::RenderSettings;
 use crate::stats::RenderStats;
@@ -165,16 +164,13 @@ fn trace_sample(
     };
     let mut ds = Sampler::new(settings.seed, key.0, key.1, key.2, Stream::Direct);
     let direct = direct_at(scene, &si, settings.shadow_rays_per_sample(), &mut ds, &mut stats.rays);
-    let mut hs = Sampler::new(settings.seed, key.0, key.1, key.2, Stream::Hemisphere);
-    let dir = si.to_upper(Frame::new(si.ns).to_world(cosine_hemisphere(hs.next_2d())));
-    let traced = tracer.trace(offset_origin(si.p, si.n, dir), dir, FirstSegment::CellExcludingEmission, &mut hs, &mut stats.rays);
-    let y = match traced.first_hit {
+    let (_, _, lw, first_hit) = bounce(tracer, &si, &Frame::new(si.ns), settings.seed, key, &mut stats.rays);
+    let y = match first_hit {
         Some(h) if h.material(scene).kind == MaterialKind::Diffuse => Some((h.p, h.n)),
         _ => None,
     };
     stats.hemispheres += 1;
     let x = Vertex { p: si.p, n: si.n, ns: si.ns, depth };
-    let lw = if traced.radiance.is_finite() { traced.radiance } else { Vec3A::ZERO };
     Record { base: l + beta * si.albedo * direct * FRAC_1_PI, weight: beta, aux, bounce: Some(Bounce { x, albedo: si.albedo, l: lw, y }) }
 }
 
