@@ -191,7 +191,7 @@ fn resample(
     let x = &b.x;
     // The neighbour domains: random offsets in a disc, inside the tile, similar vertices.
     let mut rs = Sampler::new(settings.seed, key.0, key.1, key.2, Stream::Hemisphere).fork(SALT);
-    let mut domains: [usize; NEIGHBOURS] = [0; NEIGHBOURS];
+    let mut domains: [&Bounce; NEIGHBOURS] = [b; NEIGHBOURS];
     let mut m = 0;
     for _ in 0..NEIGHBOURS {
         let u = rs.next_2d();
@@ -202,63 +202,67 @@ fn resample(
             continue;
         }
         let j = ((qy as u32 - rect.y) * rect.w + (qx as u32 - rect.x)) as usize * spp + key.2 as usize;
-        if domains[..m].contains(&j) {
-            continue;
-        }
-        if records[j].bounce.as_ref().is_some_and(|q| reconnection::similar(x, &q.x)) {
-            domains[m] = j;
+        // The same neighbour drawn twice is one domain (a record's bounce is where it lies).
+        let Some(q) = records[j].bounce.as_ref() else { continue };
+        if !domains[..m].iter().any(|&d| std::ptr::eq(d, q)) && reconnection::similar(x, &q.x) {
+            domains[m] = q;
             m += 1;
         }
     }
     counts.domains += NEIGHBOURS as u64;
     counts.offered += m as u64;
-    let bounce = |j: usize| records[j].bounce.as_ref().expect("domains have bounces");
     let norm = 1.0 / (m as f32 + 1.0);
-    let rho_l = |l: Vec3A| b.albedo * l;
+    let own = b.albedo * b.l;
     // A bounce that cannot be reconnected is x's alone (m_c = 1): its term as the path tracer's.
     let Some((yc, nc)) = b.y else {
-        if m == 0 {
-            return (rho_l(b.l), 0);
-        }
-        return (rho_l(b.l) + resample_neighbours(scene, b, &domains[..m], records, norm, 0.0, None, &mut rs, stats), m);
+        return (own + resample_neighbours(scene, b, &domains[..m], norm, None, &mut rs, stats), m);
     };
     // The canonical sample's unshadowed densities from each neighbour, and m̃_c.
     let pc = area_pdf(x, yc, nc);
     let mut pi = [0.0f32; NEIGHBOURS];
-    for (k, &j) in domains[..m].iter().enumerate() {
-        let q = &bounce(j).x;
-        pi[k] = if valid(x.p, q.p, yc) { area_pdf(q, yc, nc) } else { 0.0 };
+    for (k, q) in domains[..m].iter().enumerate() {
+        pi[k] = if valid(x.p, q.x.p, yc) { area_pdf(&q.x, yc, nc) } else { 0.0 };
     }
-    let mc = |pi: &[f32]| (1.0 + pi.iter().map(|&p| if pc + p > 0.0 { pc / (pc + p) } else { 1.0 }).sum::<f32>()) * norm;
-    let mc_tilde = mc(&pi[..m]);
-    let wc = mc_tilde * luminance(rho_l(b.l));
-    let canonical = Some((wc, mc_tilde, pi, yc, nc));
-    (resample_neighbours(scene, b, &domains[..m], records, norm, wc, canonical, &mut rs, stats), m)
+    let mc_tilde = mis_canonical(pc, &pi[..m], norm);
+    let canonical = Canonical { wc: mc_tilde * luminance(own), mc_tilde, pc, pi, yc, nc };
+    (resample_neighbours(scene, b, &domains[..m], norm, Some(&canonical), &mut rs, stats), m)
 }
 
-/// The unshadowed canonical candidate: its weight w̃_c, m̃_c, the neighbours' densities at y_c
-/// and y_c with its normal.
-type Canonical = (f32, f32, [f32; NEIGHBOURS], Vec3A, Vec3A);
+/// The canonical sample's pairwise MIS weight m_c (module doc) from x's density `pc` at y_c and
+/// the neighbours' densities `pi` there; `norm` is 1 / (M + 1).
+fn mis_canonical(pc: f32, pi: &[f32], norm: f32) -> f32 {
+    (1.0 + pi.iter().map(|&p| if pc + p > 0.0 { pc / (pc + p) } else { 1.0 }).sum::<f32>()) * norm
+}
 
-/// Draws one of the canonical candidate (weight `wc`) and the neighbours' reconnected ones,
-/// shadow-tests it and returns ρ/π ∫ L c G V dA's resampled estimate (module doc).
-#[allow(clippy::too_many_arguments)]
+/// The unshadowed canonical candidate.
+struct Canonical {
+    /// Its resampling weight w̃_c = m̃_c p̂(y_c) / p_c(y_c).
+    wc: f32,
+    /// m̃_c: the MIS weight with visibility left out.
+    mc_tilde: f32,
+    /// x's density at y_c, and each neighbour's (unshadowed).
+    pc: f32,
+    pi: [f32; NEIGHBOURS],
+    /// y_c and its normal.
+    yc: Vec3A,
+    nc: Vec3A,
+}
+
+/// Draws one of the canonical candidate (when there is one) and the neighbours' reconnected
+/// ones, shadow-tests it and returns ρ/π ∫ L c G V dA's resampled estimate (module doc).
 fn resample_neighbours(
     scene: &Scene,
     b: &Bounce,
-    domains: &[usize],
-    records: &[Record],
+    domains: &[&Bounce],
     norm: f32,
-    wc: f32,
-    canonical: Option<Canonical>,
+    canonical: Option<&Canonical>,
     rs: &mut Sampler,
     stats: &mut RenderStats,
 ) -> Vec3A {
     let x = &b.x;
     let mut w = [0.0f32; NEIGHBOURS];
-    let mut total = wc;
-    for (k, &j) in domains.iter().enumerate() {
-        let q = records[j].bounce.as_ref().expect("domains have bounces");
+    let mut total = canonical.map_or(0.0, |c| c.wc);
+    for (k, q) in domains.iter().enumerate() {
         let Some((y, ny)) = q.y else { continue };
         if !valid(x.p, q.x.p, y) {
             continue;
@@ -275,12 +279,11 @@ fn resample_neighbours(
         return Vec3A::ZERO;
     }
     let mut u = rs.next_f32() * total;
-    for (k, &j) in domains.iter().enumerate() {
+    for (k, q) in domains.iter().enumerate() {
         if w[k] <= 0.0 {
             continue;
         }
         if u < w[k] {
-            let q = records[j].bounce.as_ref().expect("domains have bounces");
             let (y, ny) = q.y.expect("weighted candidates are reconnectable");
             if !reconnection::unoccluded(&scene.bvh, x, y, ny, &mut stats.rays) {
                 return Vec3A::ZERO;
@@ -291,18 +294,17 @@ fn resample_neighbours(
         u -= w[k];
     }
     // The canonical sample won: m_c with the neighbours' visibility of y_c.
-    let Some((_, mc_tilde, mut pi, yc, nc)) = canonical else { return Vec3A::ZERO };
-    let pc = area_pdf(x, yc, nc);
-    for (k, &j) in domains.iter().enumerate() {
-        let q = &records[j].bounce.as_ref().expect("domains have bounces").x;
-        if pi[k] > 0.0 && !reconnection::unoccluded(&scene.bvh, q, yc, nc, &mut stats.rays) {
+    let Some(c) = canonical else { return Vec3A::ZERO };
+    let mut pi = c.pi;
+    for (k, q) in domains.iter().enumerate() {
+        if pi[k] > 0.0 && !reconnection::unoccluded(&scene.bvh, &q.x, c.yc, c.nc, &mut stats.rays) {
             pi[k] = 0.0;
         }
     }
-    let mc = (1.0 + pi[..domains.len()].iter().map(|&p| if pc + p > 0.0 { pc / (pc + p) } else { 1.0 }).sum::<f32>()) * norm;
+    let mc = mis_canonical(c.pc, &pi[..domains.len()], norm);
     let f = b.albedo * b.l;
     if luminance(f) <= 0.0 {
         return Vec3A::ZERO;
     }
-    f * (mc / mc_tilde * total / luminance(f))
+    f * (mc / c.mc_tilde * total / luminance(f))
 }
