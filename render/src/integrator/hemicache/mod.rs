@@ -183,17 +183,18 @@ pub fn render_tile(scene: &Scene, settings: &RenderSettings, rect: Rect) -> Tile
         Reuse::Restir => return restir::render_tile(scene, settings, rect),
         Reuse::Paper => {}
     }
-    render_tile_carrying(scene, settings, rect, temporal::Carried::default()).0
+    render_tile_carrying(scene, settings, rect, temporal::Carried::default(), false).0
 }
 
 /// The tile, each stratum's walk starting from `carried`'s state of it (else an empty cache),
-/// and, with `temporal_chunk` > 1, the strata's states at the end for the next frame
-/// ([`temporal`]); without it nothing is kept and the tile is what it always was.
+/// and, when the caller will `keep` them ([`temporal`]'s next frame), the strata's states at
+/// the end; otherwise nothing is kept and the tile is what it always was.
 fn render_tile_carrying(
     scene: &Scene,
     settings: &RenderSettings,
     rect: Rect,
     mut carried: temporal::Carried,
+    keep: bool,
 ) -> (TileOutput, temporal::Carried) {
     let start = Instant::now();
     let (width, height) = settings.resolve_size(scene);
@@ -235,7 +236,6 @@ fn render_tile_carrying(
     // cache, so neighbouring pixels draw on independent cached paths and the error a cached
     // path leaves is spread over a K-pixel pattern rather than a tile-sized blotch.
     let k = settings.interleave.max(1);
-    let keep = settings.temporal_chunk > 1;
     let mut kept = temporal::Carried::default();
     for (ky, kx) in (0..k.min(rect.h)).flat_map(|ky| (0..k.min(rect.w)).map(move |kx| (ky, kx))) {
         st.stratum = ky * k + kx;

@@ -269,7 +269,7 @@ pub fn render_tile_after(
         Some((p, then)) => filter(p, then, now, frame),
         None => (Carried::default(), Vec::new()),
     };
-    let (out, carried) = super::render_tile_carrying(scene, &crate::passes::pass_settings(settings, pass), rect, carried);
+    let (out, carried) = super::render_tile_carrying(scene, &crate::passes::pass_settings(settings, pass), rect, carried, true);
     let born = carried
         .strata
         .iter()
