@@ -217,16 +217,17 @@ fn filter(prev: TileCarry, then: &Motion, now: &Motion, frame: u32) -> (Carried,
     let near: Vec<Aabb> = moved.iter().map(|b| grown(b, REACH * b.diagonal().length())).collect();
     let shadow: Vec<Vec<Aabb>> = now.lights.iter().map(|l| moved.iter().map(|b| grown(b, l.radius)).collect()).collect();
     let mut out = Carried { strata: Vec::new(), next_cluster: prev.carried.next_cluster };
+    let mut born_in = prev.born;
     let mut born_out = Vec::new();
     for (q, s) in prev.carried.strata.into_iter().enumerate() {
         let Some(s) = s else { continue };
-        let born = prev.born.get(q);
+        let born = born_in.get_mut(q).map(std::mem::take);
         let c = &s.cache;
         let mut cache = Cache::new(c.capacity());
         if !lights_changed {
             for i in c.oldest_first() {
                 let p = c.point(i);
-                let traced = born.and_then(|m| m.get(&key(p))).copied().unwrap_or(prev.frame);
+                let traced = born.as_ref().and_then(|m| m.get(&key(p))).copied().unwrap_or(prev.frame);
                 if frame.saturating_sub(traced) >= MAX_AGE {
                     continue;
                 }
@@ -242,7 +243,7 @@ fn filter(prev: TileCarry, then: &Motion, now: &Motion, frame: u32) -> (Carried,
         out.put(q, Stratum { cache, clusters: s.clusters });
         born_out.resize_with(q + 1, HashMap::new);
         if let Some(m) = born {
-            born_out[q] = m.clone();
+            born_out[q] = m;
         }
     }
     (out, born_out)
