@@ -72,7 +72,7 @@ pub fn render_frame(
     settings.validate().map_err(RenderError::Settings)?;
     if temporal::carries(settings) {
         // A carried frame is its chunk's earlier frames rendered first (posed from this one).
-        return render_frame_carried(scene, settings, opts, &mut FrameCarry::default(), &|at| repose(scene, at), progress);
+        return frame_carried(scene, settings, opts, &mut FrameCarry::default(), &|at| repose(scene, at), progress);
     }
     let start = Instant::now();
     let rule = PassRule::new(settings);
@@ -170,6 +170,18 @@ pub fn render_frame_carried(
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Frame, RenderError> {
     settings.validate().map_err(RenderError::Settings)?;
+    frame_carried(scene, settings, opts, carry, pose, progress)
+}
+
+/// [`render_frame_carried`] with `settings` validated already.
+fn frame_carried(
+    scene: &Scene,
+    settings: &RenderSettings,
+    opts: &FrameOptions,
+    carry: &mut FrameCarry,
+    pose: &dyn Fn(FrameTime) -> Result<Scene, SceneError>,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Frame, RenderError> {
     let start = Instant::now();
     let earlier = temporal::earlier_frames(settings);
     if earlier.is_empty() || carry.frame() != Some(earlier.end - 1) {
@@ -181,13 +193,7 @@ pub fn render_frame_carried(
         }
     }
     let outputs = carry_frame(scene, settings, opts, carry, progress)?;
-    let (width, height) = settings.resolve_size(scene);
-    let mut film = Film::new(Rect { x: 0, y: 0, w: width, h: height }, &channel_names(settings.method));
-    let mut stats = RenderStats::default();
-    for out in &outputs {
-        film.blit(&out.film);
-        stats.add(&out.stats);
-    }
+    let (film, stats) = stitch(scene, settings, &outputs);
     let film = film.without(&BIAS_CHANNELS);
     Ok(Frame { film, stats, seconds: start.elapsed().as_secs_f64(), passes: 1, estimated_relmse: None, estimated_bias: None })
 }
@@ -243,11 +249,17 @@ fn render_pass_tiles(
     let (width, height) = settings.resolve_size(scene);
     let tiles = pass_tiles(width, height, opts, pass);
     let outputs = render_tiles(scene, settings, opts, pass, &tiles, progress)?;
+    Ok(stitch(scene, settings, &outputs))
+}
+
+/// The full frame's film with every tile of `outputs` in place, and their stats summed.
+fn stitch(scene: &Scene, settings: &RenderSettings, outputs: &[TileOutput]) -> (Film, RenderStats) {
+    let (width, height) = settings.resolve_size(scene);
     let mut film = Film::new(Rect { x: 0, y: 0, w: width, h: height }, &channel_names(settings.method));
     let mut stats = RenderStats::default();
-    for out in &outputs {
+    for out in outputs {
         film.blit(&out.film);
         stats.add(&out.stats);
     }
-    Ok((film, stats))
+    (film, stats)
 }
