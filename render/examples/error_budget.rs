@@ -10,7 +10,7 @@
 //! 256×256: method=path|hemicache, spp, shadow (shadow rays), cellpaths, cap (cache capacity),
 //! tile, cz, cphi, interleave, refresh, refine (refine_every), strat=0|1 (stratify_interleave),
 //! guard=none|plane|visibility|occlusion, supercell, share=0|1 (shared hemispheres),
-//! reuse=paper|control, pass (a pass
+//! reuse=paper|control|restir (anything else is refused), pass (a pass
 //! index instead of seeds: the seeds then become passes 0..SEEDS of seed 0). `default` is the
 //! defaults. The last column, `var_of_mean`, is the variance of the seeds' mean from their
 //! scatter, normalised like relMSE: `relmse_of_mean` minus it minus the reference's own noise
@@ -18,7 +18,7 @@
 
 use hemifarm_render::film::Film;
 use hemifarm_render::image_metrics::{box_downsample, compare};
-use hemifarm_render::settings::{Reuse, ReuseGuard};
+use hemifarm_render::settings::ReuseGuard;
 use hemifarm_render::{LoadOptions, Method, RenderSettings, Scene};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -152,7 +152,7 @@ fn parse(variant: &str) -> (RenderSettings, u32, bool) {
             "supercell" => s.supercell = n(),
             "share" => s.share_hemispheres = v == "1",
             "pass" => by_pass = v == "1",
-            "reuse" => s.reuse = if v == "control" { Reuse::Control } else { Reuse::Paper },
+            "reuse" => s.reuse = serde_json::from_value(serde_json::json!(v)).unwrap_or_else(|_| panic!("unknown reuse={v}")),
             _ => panic!("unknown key {k}"),
         }
     }

@@ -104,8 +104,8 @@ impl Pipeline {
 }
 
 /// The process's last pipeline. One entry: a coordinator denoising frames of many sizes keeps
-/// the memory of one pipeline (OIDN's scratch for a 1280×720 frame is hundreds of MB), not one
-/// per size ever seen; denoises of the same size in a row — the common case — reuse it.
+/// the memory of one pipeline (how much that is has not been measured), not one per size ever
+/// seen; denoises of the same size in a row — the common case — reuse it.
 static CACHE: Mutex<Option<Pipeline>> = Mutex::new(None);
 
 /// Runs `f` on the cached pipeline for `w`×`h` frames and `threads`, building it (and dropping
