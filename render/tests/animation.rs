@@ -14,17 +14,8 @@ use hemifarm_render::{FrameTime, LoadOptions, Method, RenderSettings, Scene};
 use serde_json::{Value, json};
 use std::time::Instant;
 
-fn gltf(name: &str) -> Value {
-    serde_json::from_slice(&std::fs::read(scenes_dir().join(name)).unwrap()).unwrap()
-}
-
-fn load_at(g: &Value, at: FrameTime) -> Result<Scene, String> {
-    Scene::from_gltf_slice_frame(&serde_json::to_vec(g).unwrap(), None, &LoadOptions::default(), at).map_err(|e| e.to_string())
-}
-
-fn frame(name: &str, f: u32) -> Scene {
-    Scene::load_frame(&scenes_dir().join(name), &LoadOptions::default(), FrameTime::frame(f))
-        .unwrap_or_else(|e| panic!("{name} frame {f}: {e}"))
+fn load_json_at(g: &Value, at: FrameTime) -> Result<Scene, String> {
+    load_at(&serde_json::to_vec(g).unwrap(), at)
 }
 
 fn close(a: Vec3A, b: Vec3A, tol: f32) -> bool {
@@ -157,41 +148,45 @@ fn refuse(name: &str, r: Result<Scene, String>, expect: &[&str]) {
 fn bad_animations_and_frames_are_refused_naming_the_fault() {
     let at = FrameTime::frame(1);
     let ok = with_animation(gltf("room.gltf"), &[0.0, 1.0], &[[0.0; 3], [1.0, 0.5, 0.0]], "LINEAR");
-    assert!(load_at(&ok, at).is_ok());
+    assert!(load_json_at(&ok, at).is_ok());
     refuse(
         "count mismatch",
-        load_at(&with_animation(gltf("room.gltf"), &[0.0, 1.0, 2.0], &[[0.0; 3], [1.0, 0.5, 0.0]], "LINEAR"), at),
+        load_json_at(&with_animation(gltf("room.gltf"), &[0.0, 1.0, 2.0], &[[0.0; 3], [1.0, 0.5, 0.0]], "LINEAR"), at),
         &["animation 0 (broken) channel 0 (sampler 0)", "3 input times need 3 output values", "has 2"],
     );
     refuse(
         "cubic count",
-        load_at(&with_animation(gltf("room.gltf"), &[0.0, 1.0], &[[0.0; 3], [1.0, 0.5, 0.0]], "CUBICSPLINE"), at),
+        load_json_at(&with_animation(gltf("room.gltf"), &[0.0, 1.0], &[[0.0; 3], [1.0, 0.5, 0.0]], "CUBICSPLINE"), at),
         &["channel 0", "need 6 output values"],
     );
     refuse(
         "times backwards",
-        load_at(&with_animation(gltf("room.gltf"), &[0.0, 2.0, 1.0], &[[0.0; 3]; 3], "STEP"), at),
+        load_json_at(&with_animation(gltf("room.gltf"), &[0.0, 2.0, 1.0], &[[0.0; 3]; 3], "STEP"), at),
         &["animation 0 (broken)", "must increase", "key 2 is at 1 s"],
     );
-    refuse("NaN time", load_at(&with_animation(gltf("room.gltf"), &[0.0, f32::NAN], &[[0.0; 3]; 2], "STEP"), at), &["non-finite time"]);
+    refuse(
+        "NaN time",
+        load_json_at(&with_animation(gltf("room.gltf"), &[0.0, f32::NAN], &[[0.0; 3]; 2], "STEP"), at),
+        &["non-finite time"],
+    );
     let mut missing = ok.clone();
     missing["animations"][0]["channels"][0]["target"]["node"] = json!(42);
-    refuse("missing node", load_at(&missing, at), &["animation 0 (broken) channel 0", "targets node 42", "10 nodes"]);
+    refuse("missing node", load_json_at(&missing, at), &["animation 0 (broken) channel 0", "targets node 42", "10 nodes"]);
     let mut path = ok.clone();
     path["animations"][0]["channels"][0]["target"]["path"] = json!("colour");
-    refuse("unknown path", load_at(&path, at), &["channel 0", "unknown target path"]);
+    refuse("unknown path", load_json_at(&path, at), &["channel 0", "unknown target path"]);
     // Frames: past the end, on a still scene, and a bad frame rate in the file.
-    refuse("past the end", load_at(&ok, FrameTime::frame(25)), &["frame 25", "past the end", "last frame is 24"]);
-    refuse("still scene", load_at(&gltf("room.gltf"), FrameTime::frame(3)), &["frame 3", "no animation"]);
+    refuse("past the end", load_json_at(&ok, FrameTime::frame(25)), &["frame 25", "past the end", "last frame is 24"]);
+    refuse("still scene", load_json_at(&gltf("room.gltf"), FrameTime::frame(3)), &["frame 3", "no animation"]);
     let mut fps = ok.clone();
     fps["scenes"][0]["extras"]["fps"] = json!(-5);
-    refuse("bad fps", load_at(&fps, at), &["fps", "-5"]);
+    refuse("bad fps", load_json_at(&fps, at), &["fps", "-5"]);
     // extras.fps moves the end: 1 s at 10 fps is frame 10.
     fps["scenes"][0]["extras"]["fps"] = json!(10);
-    assert_eq!(load_at(&fps, FrameTime::frame(10)).unwrap().animation.unwrap().last_frame, 10);
-    refuse("past the end at 10 fps", load_at(&fps, FrameTime::frame(11)), &["frame 11", "at 10 fps"]);
+    assert_eq!(load_json_at(&fps, FrameTime::frame(10)).unwrap().animation.unwrap().last_frame, 10);
+    refuse("past the end at 10 fps", load_json_at(&fps, FrameTime::frame(11)), &["frame 11", "at 10 fps"]);
     // The settings' fps wins over the file's.
-    assert!(load_at(&fps, FrameTime { frame: Some(24), fps: Some(24.0) }).is_ok());
+    assert!(load_json_at(&fps, FrameTime { frame: Some(24), fps: Some(24.0) }).is_ok());
 }
 
 /// A `n`×`n` grid of quads (2n² triangles) in the plane y = 0, as vertex triples.

@@ -9,14 +9,14 @@ mod common;
 use common::*;
 use glam::Vec3A;
 use hemifarm_render::bvh::Bvh;
-use hemifarm_render::{FrameTime, LoadOptions, Method, RenderSettings, Scene};
-use serde_json::{Value, json};
+use hemifarm_render::{FrameTime, Method, RenderSettings, Scene};
+use serde_json::json;
 use std::time::Instant;
 
 /// `room_moving_cube.gltf` whose moving node (8) holds an `n`×`n` grid of quads, 0.8 m wide,
 /// with bumps of a few cm, instead of the cube.
 fn moving_sheet(n: usize) -> Vec<u8> {
-    let mut g: Value = serde_json::from_slice(&std::fs::read(scenes_dir().join("room_moving_cube.gltf")).unwrap()).unwrap();
+    let mut g = gltf("room_moving_cube.gltf");
     let mut positions: Vec<u8> = Vec::new();
     for i in 0..=n {
         for j in 0..=n {
@@ -43,10 +43,6 @@ fn moving_sheet(n: usize) -> Vec<u8> {
     );
     g["meshes"][8]["primitives"] = json!([{"attributes": {"POSITION": a}, "indices": a + 1, "material": 1, "mode": 4}]);
     serde_json::to_vec(&g).unwrap()
-}
-
-fn load_at(bytes: &[u8], f: u32) -> Scene {
-    Scene::from_gltf_slice_frame(bytes, None, &LoadOptions::default(), FrameTime::frame(f)).unwrap()
 }
 
 /// A deterministic value in [0, 1) from (i, k).
@@ -115,25 +111,25 @@ fn assert_two_level_is_flat(s: &Scene, rays: u64) -> usize {
 fn the_two_level_bvh_hits_what_the_flat_one_hits() {
     let sheet = moving_sheet(24);
     for f in [0, 17, 30, 48] {
-        let s = load_at(&sheet, f);
+        let s = load_at(&sheet, FrameTime::frame(f)).unwrap();
         let ties = assert_two_level_is_flat(&s, 3000);
         assert!(ties <= 3, "frame {f}: {ties} rays hit another triangle at the same distance");
     }
     let cube = std::fs::read(scenes_dir().join("room_moving_cube.gltf")).unwrap();
-    assert_two_level_is_flat(&load_at(&cube, 30), 2000);
+    assert_two_level_is_flat(&load_at(&cube, FrameTime::frame(30)).unwrap(), 2000);
     // Nothing moves in the camera move: one flat tree, as a still's.
     let camera = std::fs::read(scenes_dir().join("room_camera_move.gltf")).unwrap();
-    assert!(!load_at(&camera, 30).bvh.is_two_level());
+    assert!(!load_at(&camera, FrameTime::frame(30)).unwrap().bvh.is_two_level());
 }
 
 #[test]
 fn a_frame_posed_from_another_is_the_loaded_frame_bit_for_bit() {
     let sheet = moving_sheet(12);
-    let first = load_at(&sheet, 5);
+    let first = load_at(&sheet, FrameTime::frame(5)).unwrap();
     let mut prev = first.repose(FrameTime::frame(6)).unwrap().unwrap();
     for f in [30, 48, 2] {
         let posed = prev.repose(FrameTime::frame(f)).unwrap().unwrap();
-        let loaded = load_at(&sheet, f);
+        let loaded = load_at(&sheet, FrameTime::frame(f)).unwrap();
         let vertices = |s: &Scene| (0..s.bvh.tris.len() as u32).map(|p| s.bvh.vertices(p)).collect::<Vec<_>>();
         assert_eq!(vertices(&posed), vertices(&loaded), "frame {f}: triangles");
         assert_eq!(posed.bvh.cwbvh.total_aabb, loaded.bvh.cwbvh.total_aabb, "frame {f}");
@@ -163,13 +159,13 @@ fn scene_update_of_a_moving_262k_triangle_mesh() {
         v[v.len() / 2]
     };
     let (mut loads, mut poses) = (Vec::new(), Vec::new());
-    let mut scene = load_at(&sheet, 0);
+    let mut scene = load_at(&sheet, FrameTime::frame(0)).unwrap();
     assert!(scene.bvh.is_two_level());
     // Alternating, so the machine's load bends both alike: a whole load of frame f, then the
     // same frame posed from the frame before.
     for f in 1..=5 {
         let t = Instant::now();
-        let loaded = load_at(&sheet, f);
+        let loaded = load_at(&sheet, FrameTime::frame(f)).unwrap();
         loads.push(t.elapsed().as_secs_f64());
         let t = Instant::now();
         let posed = scene.repose(FrameTime::frame(f)).unwrap().unwrap();

@@ -34,11 +34,6 @@ fn settings(frame: u32, k: u32) -> RenderSettings {
 
 const OPTS: FrameOptions = FrameOptions { threads: 2, tile_size: 16, reverse_order: false };
 
-fn frame(name: &str, f: u32) -> Scene {
-    Scene::load_frame(&scenes_dir().join(name), &LoadOptions::default(), FrameTime::frame(f))
-        .unwrap_or_else(|e| panic!("{name} frame {f}: {e}"))
-}
-
 fn bits(film: &Film) -> Vec<(String, Vec<u32>)> {
     film.channels.iter().map(|c| (c.name.clone(), c.data.iter().map(|v| v.to_bits()).collect())).collect()
 }

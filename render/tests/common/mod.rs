@@ -5,7 +5,9 @@ use hemifarm_render::film::Film;
 use hemifarm_render::image_metrics::{Metrics, compare};
 use hemifarm_render::passes::{PassAccumulator, plan_pass_tiles};
 use hemifarm_render::tile::channel_names;
-use hemifarm_render::{Frame, FrameOptions, LoadOptions, Rect, RenderSettings, Scene, render_frame, render_pass, render_tile_pass};
+use hemifarm_render::{
+    Frame, FrameOptions, FrameTime, LoadOptions, Rect, RenderSettings, Scene, render_frame, render_pass, render_tile_pass,
+};
 use std::path::PathBuf;
 
 pub fn scenes_dir() -> PathBuf {
@@ -18,6 +20,22 @@ pub fn ref_dir() -> PathBuf {
 
 pub fn load(name: &str) -> Scene {
     Scene::load(&scenes_dir().join(format!("{name}.gltf")), &LoadOptions::default()).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+/// Frame `f` of scene file `name` (with its extension), loaded.
+pub fn frame(name: &str, f: u32) -> Scene {
+    Scene::load_frame(&scenes_dir().join(name), &LoadOptions::default(), FrameTime::frame(f))
+        .unwrap_or_else(|e| panic!("{name} frame {f}: {e}"))
+}
+
+/// Scene file `name`'s glTF JSON, to edit before loading it with [`load_at`].
+pub fn gltf(name: &str) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(scenes_dir().join(name)).unwrap()).unwrap()
+}
+
+/// The glTF `bytes` loaded at frame time `at`, or the loader's error as text.
+pub fn load_at(bytes: &[u8], at: FrameTime) -> Result<Scene, String> {
+    Scene::from_gltf_slice_frame(bytes, None, &LoadOptions::default(), at).map_err(|e| e.to_string())
 }
 
 pub fn render(scene: &Scene, settings: &RenderSettings, threads: usize, tile: u32) -> Film {
