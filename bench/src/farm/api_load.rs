@@ -7,6 +7,11 @@
 //! submissions per second, status and list latency percentiles, and the coordinator's memory.
 //! What it measures is the coordinator's request path (auth, scene validation, the store's
 //! commit per submission, the scheduler lock, JSON), not rendering.
+//!
+//! `--owners N` (N > 1) makes N submitter tokens (`POST /v1/tokens`) with fair-share weights
+//! 1..=N (`serve --share`): job i is submitted by owner i mod N and its status polled with that
+//! owner's token, so every request also passes the role and ownership checks, and the queue
+//! holds N owners' jobs for the fair-share pick. The list stays the admin's (all jobs).
 
 use super::procs::{Killed, free_port, sibling_binary, wait_until_healthy};
 use anyhow::{Context, Result, bail};
@@ -35,8 +40,18 @@ pub struct ApiArgs {
     /// Length of the polling phase.
     #[arg(long, default_value_t = 20.0)]
     pub seconds: f64,
+    /// Owners (API tokens) the jobs are spread over; 1 = the farm token alone.
+    #[arg(long, default_value_t = 1)]
+    pub owners: u32,
     #[arg(long, default_value = "tests/scenes/room.gltf")]
     pub scene: PathBuf,
+}
+
+/// Owner `i`'s API token name, and its `serve --share` weight (i + 1).
+fn owner(i: u32) -> (String, String) {
+    let name = format!("owner-{i}");
+    let share = format!("{name}={}", i + 1);
+    (name, share)
 }
 
 /// The `q`-quantile (0..=1) of sorted latencies, in milliseconds.
@@ -68,9 +83,10 @@ fn row(label: &str, lat: &mut [f64]) -> String {
 }
 
 pub fn api(a: ApiArgs) -> Result<()> {
-    if a.jobs == 0 || a.submitters == 0 {
-        bail!("--jobs and --submitters must be at least 1");
+    if a.jobs == 0 || a.submitters == 0 || a.owners == 0 {
+        bail!("--jobs, --submitters and --owners must be at least 1");
     }
+    let shares: Vec<String> = if a.owners > 1 { (0..a.owners).map(|i| owner(i).1).collect() } else { Vec::new() };
     let me = sibling_binary("hemifarm")?;
     let tmp = tempfile::Builder::new().prefix("hemifarm-bench-api-").tempdir()?;
     let port = free_port()?;
@@ -87,6 +103,7 @@ pub fn api(a: ApiArgs) -> Result<()> {
             // Every request comes from one loopback client: the per-client upload rate limit
             // (a defence against one client, not a capacity limit) would cap the measurement.
             .args(["--upload-rate", "0", "--uploads-per-client", "0"])
+            .args(shares.iter().flat_map(|s| ["--share", s.as_str()]))
             .env("HEMIFARM_TOKEN", token)
             .env("RUST_LOG", "warn")
             .stdout(Stdio::null())
@@ -99,14 +116,30 @@ pub fn api(a: ApiArgs) -> Result<()> {
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     let client = Arc::new(Client::new(&format!("http://127.0.0.1:{port}"), Some(token.to_string()))?);
     rt.block_on(wait_until_healthy(&client))?;
+    // The clients jobs are submitted and polled with: owner i's for job i mod N.
+    let owners: Arc<Vec<Arc<Client>>> = Arc::new(if a.owners > 1 {
+        let url = format!("http://127.0.0.1:{port}");
+        rt.block_on(async {
+            let mut v = Vec::new();
+            for i in 0..a.owners {
+                let body = serde_json::json!({"name": owner(i).0, "role": "submitter"});
+                let made = client.call(reqwest::Method::POST, "/v1/tokens", Some(&body)).await?;
+                let t = made["token"].as_str().context("POST /v1/tokens answered without a token")?;
+                v.push(Arc::new(Client::new(&url, Some(t.to_string()))?));
+            }
+            Ok::<_, anyhow::Error>(v)
+        })?
+    } else {
+        vec![client.clone()]
+    });
 
     // 1. Submissions: every job a distinct seed, so none is a duplicate of another.
     let next = Arc::new(AtomicU32::new(0));
     let t0 = Instant::now();
-    let submitted: Vec<(Vec<String>, Vec<f64>)> = rt.block_on(async {
+    let submitted: Vec<(Vec<(String, usize)>, Vec<f64>)> = rt.block_on(async {
         let tasks: Vec<_> = (0..a.submitters)
             .map(|_| {
-                let (client, next, scene, name) = (client.clone(), next.clone(), scene.clone(), name.clone());
+                let (owners, next, scene, name) = (owners.clone(), next.clone(), scene.clone(), name.clone());
                 let jobs = a.jobs;
                 tokio::spawn(async move {
                     let (mut ids, mut lat) = (Vec::new(), Vec::new());
@@ -116,10 +149,11 @@ pub fn api(a: ApiArgs) -> Result<()> {
                             return Ok::<_, anyhow::Error>((ids, lat));
                         }
                         let settings = serde_json::json!({"width": 64, "height": 64, "spp": 1, "seed": i});
+                        let by = (i % owners.len() as u32) as usize;
                         let t = Instant::now();
-                        let st = client.submit(scene.clone(), name.clone(), &settings).await?;
+                        let st = owners[by].submit(scene.clone(), name.clone(), &settings).await?;
                         lat.push(t.elapsed().as_secs_f64());
-                        ids.push(st.id);
+                        ids.push((st.id, by));
                     }
                 })
             })
@@ -131,7 +165,7 @@ pub fn api(a: ApiArgs) -> Result<()> {
         Ok::<_, anyhow::Error>(out)
     })?;
     let submit_secs = t0.elapsed().as_secs_f64();
-    let ids: Arc<Vec<String>> = Arc::new(submitted.iter().flat_map(|(i, _)| i.clone()).collect());
+    let ids: Arc<Vec<(String, usize)>> = Arc::new(submitted.iter().flat_map(|(i, _)| i.clone()).collect());
     let mut submit_lat: Vec<f64> = submitted.into_iter().flat_map(|(_, l)| l).collect();
     let (rss_queued, _) = memory_mib(pid);
 
@@ -140,16 +174,16 @@ pub fn api(a: ApiArgs) -> Result<()> {
     let (mut status_lat, mut list_lat, events) = rt.block_on(async {
         let pollers: Vec<_> = (0..a.pollers)
             .map(|p| {
-                let (client, ids) = (client.clone(), ids.clone());
+                let (owners, ids) = (owners.clone(), ids.clone());
                 tokio::spawn(async move {
                     let mut lat = Vec::new();
                     // A per-poller linear congruential sequence: reproducible, no RNG crate.
                     let mut x = 0x9e37_79b9_7f4a_7c15u64 ^ p as u64;
                     while Instant::now() < deadline {
                         x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                        let id = &ids[(x >> 33) as usize % ids.len()];
+                        let (id, by) = &ids[(x >> 33) as usize % ids.len()];
                         let t = Instant::now();
-                        client.job(id).await?;
+                        owners[*by].job(id).await?;
                         lat.push(t.elapsed().as_secs_f64());
                     }
                     Ok::<_, anyhow::Error>(lat)
@@ -172,7 +206,7 @@ pub fn api(a: ApiArgs) -> Result<()> {
             .map(|s| {
                 let (client, ids) = (client.clone(), ids.clone());
                 tokio::spawn(async move {
-                    let id = ids[s as usize % ids.len()].clone();
+                    let id = ids[s as usize % ids.len()].0.clone();
                     let mut n = 0u64;
                     let left = deadline.saturating_duration_since(Instant::now());
                     let _ = tokio::time::timeout(left, client.follow(&id, |_, _| n += 1)).await;
@@ -198,8 +232,8 @@ pub fn api(a: ApiArgs) -> Result<()> {
         bail!("{queued} of {} jobs are queued after the run", a.jobs);
     }
     println!(
-        "API load: {} jobs queued ({} submitters), then {} pollers + 1 lister + {} SSE clients for {:.0} s",
-        a.jobs, a.submitters, a.pollers, a.sse, a.seconds
+        "API load: {} jobs of {} owner(s) queued ({} submitters), then {} pollers + 1 lister + {} SSE clients for {:.0} s",
+        a.jobs, a.owners, a.submitters, a.pollers, a.sse, a.seconds
     );
     println!();
     println!("| requests | count | p50 ms | p99 ms | max ms |");
