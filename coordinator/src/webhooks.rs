@@ -6,7 +6,10 @@
 //!   every state change is already written, so no scheduler path can forget to notify.
 //! - **Body**: JSON `{"event": "job.state", "delivery", "id", "state", "previous", "owner",
 //!   "time", "error", "progress", "tiles": {"done", "total"}, "frames": {"done", "total"}}`,
-//!   the counts as of the change being read from the feed.
+//!   the counts as of the change being read from the feed. A deleted job's last message is
+//!   `"event": "job.deleted"` (its last `state`, `previous` the same, the counts as it was
+//!   deleted); then the farm forgets its delivery state. The event is also the
+//!   `X-Hemifarm-Event` header.
 //! - **Signature**: with `serve --webhook-secret`/`--webhook-secret-file`, as GitHub signs:
 //!   `X-Hemifarm-Signature-256: sha256=<hex HMAC-SHA256 of the body>` ([`delivery`]).
 //! - **Order and retries**: one job's changes are delivered in order, one target after the
@@ -46,6 +49,8 @@ pub struct Config {
 /// A state change waiting to be delivered.
 struct Pending {
     state: JobState,
+    /// `job.state`, or `job.deleted` for a deletion (after which the job's entry goes).
+    event: &'static str,
     body: Vec<u8>,
     delivery: String,
     targets: Vec<(WebhookTarget, Url)>,
@@ -59,6 +64,8 @@ struct JobHooks {
     status: WebhookStatus,
     /// The job's delivery task, while it has work.
     queue: Option<UnboundedSender<Pending>>,
+    /// The job was deleted: its entry is removed once its last delivery is made.
+    deleted: bool,
 }
 
 #[derive(Default)]
@@ -140,17 +147,19 @@ async fn dispatch(hooks: Webhooks, sched: Arc<Scheduler>, client: reqwest::Clien
                 continue;
             }
             let h = jobs.entry(change.job.clone()).or_default();
-            if h.told == Some(change.state) {
+            if h.told == Some(change.state) && change.deleted.is_none() {
                 continue;
             }
+            h.deleted |= change.deleted.is_some();
             let previous = h.told.replace(change.state);
             let mut targets: Vec<(WebhookTarget, Url)> = farm_urls.iter().map(|u| (WebhookTarget::Farm, u.clone())).collect();
             targets.extend(h.url.iter().map(|u| (WebhookTarget::Job, u.clone())));
             (previous, targets)
         };
         let delivery = delivery_id();
-        let body = body(&sched, &change, previous, &delivery);
-        let pending = Pending { state: change.state, body, delivery, targets };
+        let event = if change.deleted.is_some() { "job.deleted" } else { "job.state" };
+        let body = body(&sched, &change, (event, previous), &delivery);
+        let pending = Pending { state: change.state, event, body, delivery, targets };
         let mut jobs = hooks.jobs();
         let h = jobs.entry(change.job.clone()).or_default();
         h.status.pending += pending.targets.len() as u64;
@@ -181,7 +190,9 @@ async fn deliver_job(hooks: Webhooks, client: reqwest::Client, job: String, mut 
                 match rx.try_recv() {
                     Ok(p) => p,
                     Err(_) => {
-                        if let Some(h) = jobs.get_mut(&job) {
+                        if jobs.get(&job).is_some_and(|h| h.deleted) {
+                            jobs.remove(&job);
+                        } else if let Some(h) = jobs.get_mut(&job) {
                             h.queue = None;
                         }
                         return;
@@ -192,7 +203,7 @@ async fn deliver_job(hooks: Webhooks, client: reqwest::Client, job: String, mut 
         };
         let config = hooks.config();
         for (target, url) in &p.targets {
-            let out = delivery::send(&client, url, &p.body, config.secret.as_deref(), &p.delivery, config.allow_private).await;
+            let out = delivery::send(&client, url, &p.body, config.secret.as_deref(), (p.event, &p.delivery), config.allow_private).await;
             if let Some(e) = &out.error {
                 tracing::warn!(job = %job, delivery = %p.delivery, "webhook to {} not delivered after {} attempt(s): {e}", url.host_str().unwrap_or(""), out.attempts);
             }
@@ -224,11 +235,12 @@ fn delivery_id() -> String {
 }
 
 /// The body of one change. Every change is published once the scheduler holds the job (a
-/// `queued` one by `Scheduler::add_job`), so its status is there (unless it was deleted since).
-fn body(sched: &Scheduler, change: &StateChange, previous: Option<JobState>, delivery: &str) -> Vec<u8> {
-    let st = sched.job_status(&change.job);
+/// `queued` one by `Scheduler::add_job`), so its status is there (unless it was deleted since);
+/// a deletion brings the job's last status with it.
+fn body(sched: &Scheduler, change: &StateChange, (event, previous): (&str, Option<JobState>), delivery: &str) -> Vec<u8> {
+    let st = change.deleted.as_deref().cloned().or_else(|| sched.job_status(&change.job));
     let v = json!({
-        "event": "job.state",
+        "event": event,
         "delivery": delivery,
         "id": change.job,
         "state": change.state,

@@ -119,7 +119,8 @@ fn a_job_and_the_farm_get_every_state_change_signed_in_order_with_retries() {
         (j["webhooks"]["pending"] == 0 && j["webhooks"]["delivered"] == 6).then_some(j)
     });
 
-    let got = got.lock().unwrap().clone();
+    let received = got;
+    let got = received.lock().unwrap().clone();
     for path in ["/farm", "/job"] {
         assert_eq!(states_at(&got, path), ["queued", "running", "done"], "{path}: {got:#?}");
     }
@@ -152,6 +153,32 @@ fn a_job_and_the_farm_get_every_state_change_signed_in_order_with_retries() {
     assert_eq!(w["last"]["state"], "done", "{w}");
     assert_eq!(w["last"]["status"], 200, "{w}");
     assert_eq!(w["last"]["error"], Value::Null, "{w}");
+
+    // Deleting the job is its last message, `job.deleted`, to both targets, with its counts
+    // as it went (the farm holds nothing of it afterwards).
+    let before = got.len();
+    let r = c.http.request(reqwest::Method::DELETE, &format!("/v1/jobs/{id}")).send().unwrap();
+    assert_eq!(r.status(), 204);
+    let all = c.http.wait_for(Duration::from_secs(30), "both deletion webhooks", || {
+        let all = received.lock().unwrap().clone();
+        (all.len() >= before + 2).then_some(all)
+    });
+    let gone: Vec<&Received> = all[before..].iter().collect();
+    assert_eq!(gone.len(), 2, "{gone:#?}");
+    for r in &gone {
+        verify_signature(r);
+        assert_eq!(r.header("x-hemifarm-event"), Some("job.deleted"));
+        let b = r.json();
+        assert_eq!(
+            (b["event"].as_str(), b["id"].as_str(), b["state"].as_str()),
+            (Some("job.deleted"), Some(id.as_str()), Some("done")),
+            "{b}"
+        );
+        assert_eq!(b["tiles"]["done"], 4, "{b}");
+    }
+    let mut paths: Vec<&str> = gone.iter().map(|r| r.path.as_str()).collect();
+    paths.sort();
+    assert_eq!(paths, ["/farm", "/job"]);
 }
 
 #[test]

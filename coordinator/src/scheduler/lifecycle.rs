@@ -78,7 +78,20 @@ impl Scheduler {
             }
         }
         self.store.delete_job(id).await?;
-        self.lock().jobs.remove(id);
+        let mut st = self.lock();
+        if let Some(job) = st.jobs.get(id) {
+            // With its status as it goes, for the webhook's body (the job is not held after this).
+            let now = now_unix();
+            let last = Some(Box::new(job.status(now)));
+            self.store.publish_state(crate::store::StateChange {
+                job: id.to_string(),
+                state: job.state,
+                at: now,
+                error: None,
+                deleted: last,
+            });
+        }
+        st.jobs.remove(id);
         Ok(true)
     }
 

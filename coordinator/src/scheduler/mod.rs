@@ -270,7 +270,7 @@ impl Scheduler {
             st.ready.insert(ready_key(&job));
         }
         let id = job.id.clone();
-        let change = crate::store::StateChange { job: id.clone(), state: job.state, at: job.created_at, error: None };
+        let change = crate::store::StateChange { job: id.clone(), state: job.state, at: job.created_at, error: None, deleted: None };
         st.jobs.insert(id.clone(), job);
         self.store.publish_state(change);
         self.resolve_waiting(&mut st, &id);

@@ -304,7 +304,8 @@ impl Store {
         }
     }
 
-    /// Tells the subscribers of a change that is already committed (a new job's first state).
+    /// Tells the subscribers of a change that is already committed (a new job's first state,
+    /// a deletion).
     pub(crate) fn publish_state(&self, change: StateChange) {
         self.states.publish(change);
     }
@@ -319,7 +320,7 @@ impl Store {
 
     pub fn set_job_state(&self, id: &str, state: JobState, started_at: Option<f64>, finished_at: Option<f64>, error: Option<String>) {
         let at = finished_at.or(started_at).unwrap_or_else(crate::job::now_unix);
-        self.states.publish(StateChange { job: id.to_string(), state, at, error: error.clone() });
+        self.states.publish(StateChange { job: id.to_string(), state, at, error: error.clone(), deleted: None });
         let _ = self.tx.send(Cmd::JobState { id: id.to_string(), state, started_at, finished_at, error });
     }
 

@@ -1,9 +1,10 @@
 //! What the webhooks ([`crate::webhooks`]) need of the store: the feed of job state changes,
 //! and the `job_webhooks` table of each job's `notify_url`.
 //!
-//! The feed is fed where every state change already passes, [`Store::insert_job`] (`queued`,
-//! once committed) and [`Store::set_job_state`] (every later state), so no scheduler path has
-//! to remember to notify anyone. A job's `notify_url` changes only at submission, so like the
+//! The feed is fed where every state change already passes: [`Store::set_job_state`] (every
+//! state after the first), and the scheduler's two ends of a job, `Scheduler::add_job`
+//! (`queued`, once the job is committed and held) and `Scheduler::delete` (once its deletion
+//! is committed), through [`Store::publish_state`]. A job's `notify_url` changes only at submission, so like the
 //! API tokens it takes a connection of its own rather than a command of the writer's.
 
 use super::{Store, StoreError};
@@ -21,6 +22,8 @@ pub struct StateChange {
     /// Unix seconds.
     pub at: f64,
     pub error: Option<String>,
+    /// The job was deleted (its rows are gone): its status as it was (`state` is its last).
+    pub deleted: Option<Box<crate::job::JobStatus>>,
 }
 
 /// Everyone listening to state changes (unbounded: a state change is rare next to a tile, and

@@ -51,14 +51,14 @@ pub async fn send(
     url: &reqwest::Url,
     body: &[u8],
     secret: Option<&[u8]>,
-    delivery: &str,
+    (event, delivery): (&str, &str),
     allow_private: bool,
 ) -> Outcome {
     let mut backoff = FIRST_BACKOFF;
     let mut attempts = 0;
     loop {
         attempts += 1;
-        let (status, error, retry) = send_once(client, url, body, secret, delivery, allow_private).await;
+        let (status, error, retry) = send_once(client, url, body, secret, (event, delivery), allow_private).await;
         if error.is_none() || !retry || attempts >= MAX_ATTEMPTS {
             return Outcome { attempts, status, error };
         }
@@ -79,7 +79,7 @@ async fn send_once(
     url: &reqwest::Url,
     body: &[u8],
     secret: Option<&[u8]>,
-    delivery: &str,
+    (event, delivery): (&str, &str),
     allow_private: bool,
 ) -> (Option<u16>, Option<String>, bool) {
     // A literal address never reaches the resolver: check it here.
@@ -92,7 +92,7 @@ async fn send_once(
     let mut req = client
         .post(url.clone())
         .header(reqwest::header::CONTENT_TYPE, "application/json")
-        .header("X-Hemifarm-Event", "job.state")
+        .header("X-Hemifarm-Event", event)
         .header("X-Hemifarm-Delivery", delivery)
         .body(body.to_vec());
     if let Some(secret) = secret {
