@@ -229,7 +229,7 @@ pub fn denoise_timed(film: &mut hemifarm_render::film::Film, denoise: bool, thre
     if cached {
         hemifarm_render::denoise::denoise_film(film, threads)
     } else {
-        hemifarm_render::denoise::denoise_film_uncached(film, threads)
+        hemifarm_render::denoise::denoise_film_uncached(film, threads, Default::default())
     }
     .context("denoise")?;
     Ok(t.elapsed().as_secs_f64())

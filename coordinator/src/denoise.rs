@@ -36,7 +36,7 @@ pub fn finish_film(film: &mut Film, settings: &RenderSettings) -> Result<(), Den
         return Ok(());
     }
     let t = std::time::Instant::now();
-    denoise::denoise_film(film, DENOISE_THREADS)?;
+    denoise::denoise_film_as(film, DENOISE_THREADS, settings.denoise_aux)?;
     if let Ok(lib) = denoise::check_available() {
         // The library and its version decide the last bits (docs/DENOISE.md): keep them in the log.
         let version = lib.version().map(|v| v.to_string()).unwrap_or_else(|e| e.to_string());

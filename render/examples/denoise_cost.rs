@@ -36,7 +36,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut cached = Timing::default();
         let mut uncached = Timing::default();
         for _ in 0..reps {
-            uncached.time(|| denoise::denoise_film_uncached(&mut frame.film.clone(), threads))?;
+            uncached.time(|| denoise::denoise_film_uncached(&mut frame.film.clone(), threads, Default::default()))?;
             cached.time(|| denoise::denoise_film(&mut frame.film.clone(), threads))?;
         }
         let px = w as u64 * h as u64;

@@ -108,6 +108,21 @@ pub enum Projection {
     Fast,
 }
 
+/// How the denoiser takes the film's albedo and normal (docs/DENOISE.md, "One filter or three").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
+#[serde(rename_all = "lowercase")]
+pub enum DenoiseAux {
+    /// Each feature denoised by its own OIDN filter first, then the beauty with `cleanAux`
+    /// (OIDN's advice for noisy features): three network evaluations.
+    #[default]
+    Prefiltered,
+    /// The features as rendered, into the beauty filter alone: about a fifth of the cost, and
+    /// 1.2–2.4× the error at equal samples.
+    Raw,
+}
+
 /// What to render. Every field is optional in JSON and on the command line; what is not given
 /// keeps [`DEFAULT_SETTINGS`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -269,6 +284,10 @@ pub struct RenderSettings {
     #[cfg_attr(feature = "cli", arg(long))]
     #[serde(skip_serializing_if = "is_false")]
     pub denoise: bool,
+    /// With `denoise`: the features prefiltered (three filters) or raw (one, faster).
+    #[cfg_attr(feature = "cli", arg(long, value_enum, default_value_t = DEFAULT_SETTINGS.denoise_aux))]
+    #[serde(skip_serializing_if = "DenoiseAux::is_prefiltered")]
+    pub denoise_aux: DenoiseAux,
 }
 
 fn is_false(b: &bool) -> bool {
@@ -282,6 +301,12 @@ fn is_one(k: &u32) -> bool {
 impl Reuse {
     fn is_paper(&self) -> bool {
         *self == Reuse::Paper
+    }
+}
+
+impl DenoiseAux {
+    fn is_prefiltered(&self) -> bool {
+        *self == DenoiseAux::Prefiltered
     }
 }
 
@@ -320,6 +345,7 @@ pub const DEFAULT_SETTINGS: RenderSettings = RenderSettings {
     time_limit: None,
     adaptive: true,
     denoise: false,
+    denoise_aux: DenoiseAux::Prefiltered,
     frame: None,
     fps: None,
     temporal_chunk: 1,
@@ -331,27 +357,12 @@ impl Default for RenderSettings {
     }
 }
 
-/// Parses `X,Y,Z` (three finite numbers) for `--look-from` / `--look-at`.
-pub fn parse_vec3(s: &str) -> Result<[f32; 3], String> {
-    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
-    if parts.len() != 3 {
-        return Err(format!("'{s}' is not X,Y,Z (three comma-separated numbers)"));
-    }
-    let mut v = [0f32; 3];
-    for (c, p) in v.iter_mut().zip(&parts) {
-        *c = p.parse::<f32>().map_err(|e| format!("'{p}' in '{s}' is not a number: {e}"))?;
-        if !c.is_finite() {
-            return Err(format!("'{p}' in '{s}' is not finite"));
-        }
-    }
-    Ok(v)
-}
-
+mod chunk;
 /// Hard limits that keep a single request from exhausting a machine (the coordinator may set
 /// tighter ones with its flags). Every check of a setting's range uses these.
 pub mod limits;
-use limits::*;
-mod chunk;
+mod validate;
+pub use validate::parse_vec3;
 
 impl RenderSettings {
     /// Whether the frame is a mean of passes (more than one pass, or passes decided as they
@@ -387,109 +398,6 @@ impl RenderSettings {
             Reuse::Control | Reuse::Restir => limits::CONTROL_CACHE_CAPACITY,
         };
         self.cache_capacity.unwrap_or(default)
-    }
-
-    /// Checks every field's range; the message names the field.
-    pub fn validate(&self) -> Result<(), String> {
-        for (name, v) in [("width", self.width), ("height", self.height)] {
-            if let Some(v) = v {
-                if v == 0 || v > MAX_DIMENSION {
-                    return Err(format!("{name} {v} must be within 1..={MAX_DIMENSION}"));
-                }
-            }
-        }
-        let spp = self.spp();
-        if spp == 0 || spp > MAX_SPP {
-            return Err(format!("spp {spp} must be within 1..={MAX_SPP}"));
-        }
-        if self.max_depth == 0 || self.max_depth > MAX_DEPTH {
-            return Err(format!("max_depth {} must be within 1..={MAX_DEPTH}", self.max_depth));
-        }
-        if let Some(d) = self.hemi_depth {
-            if d == 0 || d > MAX_DEPTH {
-                return Err(format!("hemi_depth {d} must be within 1..={MAX_DEPTH}"));
-            }
-        }
-        if !(1..=MAX_CELLS_Z).contains(&self.cells_z) || !(1..=MAX_CELLS_PHI).contains(&self.cells_phi) {
-            return Err(format!(
-                "cells_z {} must be within 1..={MAX_CELLS_Z} and cells_phi {} within 1..={MAX_CELLS_PHI}",
-                self.cells_z, self.cells_phi
-            ));
-        }
-        if self.cells() > MAX_CELLS {
-            return Err(format!("cells_z × cells_phi = {} exceeds {MAX_CELLS}", self.cells()));
-        }
-        if self.supercell == 0 || self.cells_z % self.supercell != 0 || self.cells_phi % self.supercell != 0 {
-            return Err(format!(
-                "supercell {} must be at least 1 and divide cells_z {} and cells_phi {}",
-                self.supercell, self.cells_z, self.cells_phi
-            ));
-        }
-        if let Some(c) = self.cache_capacity {
-            if c > MAX_CACHE_CAPACITY {
-                return Err(format!("cache_capacity {c} exceeds {MAX_CACHE_CAPACITY}"));
-            }
-        }
-        if self.shadow_rays == 0 || self.shadow_rays > MAX_SHADOW_RAYS {
-            return Err(format!("shadow_rays {} must be within 1..={MAX_SHADOW_RAYS}", self.shadow_rays));
-        }
-        if self.cell_paths == 0 || self.cell_paths > MAX_CELL_PATHS {
-            return Err(format!("cell_paths {} must be within 1..={MAX_CELL_PATHS}", self.cell_paths));
-        }
-        if self.interleave == 0 || self.interleave > MAX_INTERLEAVE {
-            return Err(format!("interleave {} must be within 1..={MAX_INTERLEAVE}", self.interleave));
-        }
-        if self.bias_probes > MAX_BIAS_PROBES {
-            return Err(format!("bias_probes {} must be within 0..={MAX_BIAS_PROBES}", self.bias_probes));
-        }
-        if self.refine_every > MAX_REFINE_EVERY {
-            return Err(format!("refine_every {} must be within 0..={MAX_REFINE_EVERY}", self.refine_every));
-        }
-        if self.reuse != Reuse::Paper && self.light_removal == LightRemoval::Clip {
-            return Err(format!("reuse {:?} needs light_removal exact (clip is the paper's biased rule)", self.reuse).to_lowercase());
-        }
-        if !(0.0..=1.0).contains(&self.refresh) {
-            return Err(format!("refresh {} must be within 0..=1", self.refresh));
-        }
-        if let Some(p) = self.passes {
-            if p == 0 || p > MAX_PASSES {
-                return Err(format!("passes {p} must be within 1..={MAX_PASSES}"));
-            }
-        }
-        if let Some(e) = self.target_error {
-            if !(e.is_finite() && e > 0.0) {
-                return Err(format!("target_error {e} must be a positive number"));
-            }
-        }
-        if let Some(t) = self.time_limit {
-            if !(t.is_finite() && t > 0.0) {
-                return Err(format!("time_limit {t} must be a positive number of seconds"));
-            }
-        }
-        match (self.look_from, self.look_at) {
-            (Some(f), Some(a)) => {
-                if !f.iter().chain(a.iter()).all(|x| x.is_finite()) {
-                    return Err(format!("look_from {f:?} and look_at {a:?} must be finite"));
-                }
-                if f == a {
-                    return Err(format!("look_from and look_at are the same point {f:?}"));
-                }
-            }
-            (None, None) => {}
-            _ => return Err("look_from and look_at must be given together".into()),
-        }
-        if let Some(fov) = self.fov {
-            if !(fov.is_finite() && fov > 0.0 && fov < 180.0) {
-                return Err(format!("fov {fov} must be within (0, 180) degrees"));
-            }
-        }
-        if let Some(f) = self.frame.filter(|&f| f > MAX_FRAME) {
-            return Err(format!("frame {f} exceeds {MAX_FRAME}"));
-        }
-        if let Some(fps) = self.fps {
-            check_fps(fps)?;
-        }
-        chunk::check(self)
     }
 }
 

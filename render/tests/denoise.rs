@@ -9,6 +9,7 @@ use common::*;
 use hemifarm_render::denoise::{self, NOISY_CHANNELS, aux::AUX_CHANNELS};
 use hemifarm_render::film::Film;
 use hemifarm_render::image_metrics::{box_downsample, compare};
+use hemifarm_render::settings::DenoiseAux;
 use hemifarm_render::{Method, RenderSettings};
 
 fn oidn_tests_skipped() -> bool {
@@ -63,18 +64,18 @@ fn features_follow_mirrors_to_the_diffuse_surface_behind() {
 }
 
 /// Path tracing at `spp` on `name` (256×256, the reference's size), denoised.
-fn noisy_and_denoised(name: &str, method: Method, spp: u32) -> (Film, Film, Film) {
+fn noisy_and_denoised(name: &str, method: Method, spp: u32, aux: DenoiseAux) -> (Film, Film, Film) {
     let scene = load(name);
     let s = RenderSettings { width: Some(256), height: Some(256), spp: Some(spp), method, ..Default::default() };
     let noisy = render(&scene, &s, 0, 32);
     let mut den = noisy.clone();
-    denoise::denoise_film(&mut den, 0).unwrap();
+    denoise::denoise_film_as(&mut den, 0, aux).unwrap();
     let reference = Film::read_exr(&ref_dir().join(format!("{name}.exr"))).unwrap();
     (noisy, den, reference)
 }
 
-fn assert_denoise_helps(name: &str, method: Method, spp: u32, max_ratio: f64) {
-    let (noisy, den, reference) = noisy_and_denoised(name, method, spp);
+fn assert_denoise_helps(name: &str, method: Method, spp: u32, aux: DenoiseAux, max_ratio: f64) -> f64 {
+    let (noisy, den, reference) = noisy_and_denoised(name, method, spp, aux);
     // The raw beauty is kept, and the features are untouched.
     for (k, n) in NOISY_CHANNELS.iter().enumerate() {
         assert_eq!(den.channel(n).unwrap(), noisy.channels[k].data.as_slice(), "{n}");
@@ -100,6 +101,7 @@ fn assert_denoise_helps(name: &str, method: Method, spp: u32, max_ratio: f64) {
     assert_eq!(m1.nonfinite_pixels, 0);
     assert!(m1.relmse <= max_ratio * m0.relmse, "{name}: denoised relMSE {} > {max_ratio} × noisy {}", m1.relmse, m0.relmse);
     assert!((m1.mean_lum_ratio - 1.0).abs() < 0.05, "{name}: denoised mean-luminance ratio {}", m1.mean_lum_ratio);
+    m1.relmse
 }
 
 #[test]
@@ -107,7 +109,20 @@ fn denoising_a_noisy_path_render_drops_its_error() {
     if oidn_tests_skipped() {
         return;
     }
-    assert_denoise_helps("room", Method::Path, 4, 0.25);
+    assert_denoise_helps("room", Method::Path, 4, DenoiseAux::Prefiltered, 0.25);
+}
+
+/// The raw features (one filter) still remove most of the noise, but less than prefiltered
+/// ones at equal samples (docs/DENOISE.md measured 1.2–2.4×): if raw came out as good, the
+/// two modes would not be two pipelines.
+#[test]
+fn raw_features_denoise_less_well_than_prefiltered_ones_at_equal_samples() {
+    if oidn_tests_skipped() {
+        return;
+    }
+    let raw = assert_denoise_helps("room", Method::Path, 4, DenoiseAux::Raw, 0.4);
+    let prefiltered = assert_denoise_helps("room", Method::Path, 4, DenoiseAux::Prefiltered, 0.25);
+    assert!(raw > 1.1 * prefiltered, "raw {raw} against prefiltered {prefiltered}");
 }
 
 #[test]
@@ -115,7 +130,7 @@ fn denoising_a_hemicache_render_drops_its_error() {
     if oidn_tests_skipped() {
         return;
     }
-    assert_denoise_helps("cornell", Method::Hemicache, 1, 0.6);
+    assert_denoise_helps("cornell", Method::Hemicache, 1, DenoiseAux::Prefiltered, 0.6);
 }
 
 #[test]
@@ -163,16 +178,18 @@ fn the_cached_pipeline_gives_the_bits_of_a_fresh_one_size_after_size() {
     if oidn_tests_skipped() {
         return;
     }
-    // denoise_film keeps OIDN's pipeline per size and thread count and only copies the next
-    // frame in; a pipeline built for the call alone is the reference. Alternating sizes and
-    // inputs makes the cache rebuild, and reuse a pipeline on a different film of its size.
+    // denoise_film keeps OIDN's pipeline per size, thread count and features' mode and only
+    // copies the next frame in; a pipeline built for the call alone is the reference.
+    // Alternating sizes, modes and inputs makes the cache rebuild, and reuse a pipeline on a
+    // different film of its size.
     let scene = load("cornell");
     let film = |w, h, spp| render(&scene, &RenderSettings { width: Some(w), height: Some(h), spp: Some(spp), ..Default::default() }, 0, 32);
-    let films = [film(96, 64, 1), film(96, 64, 4), film(64, 48, 2), film(96, 64, 1)];
-    for (i, noisy) in films.iter().enumerate() {
+    let (pre, raw) = (DenoiseAux::Prefiltered, DenoiseAux::Raw);
+    let films = [(film(96, 64, 1), pre), (film(96, 64, 4), pre), (film(64, 48, 2), raw), (film(64, 48, 2), raw), (film(96, 64, 1), pre)];
+    for (i, (noisy, aux)) in films.iter().enumerate() {
         let (mut cached, mut fresh) = (noisy.clone(), noisy.clone());
-        denoise::denoise_film(&mut cached, 2).unwrap();
-        denoise::denoise_film_uncached(&mut fresh, 2).unwrap();
+        denoise::denoise_film_as(&mut cached, 2, *aux).unwrap();
+        denoise::denoise_film_uncached(&mut fresh, 2, *aux).unwrap();
         assert_ne!(cached.channels[0].data, noisy.channels[0].data, "film {i}: the denoiser changed nothing");
         assert_eq!(cached, fresh, "film {i}: the cached pipeline differs from a fresh one");
     }

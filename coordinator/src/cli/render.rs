@@ -181,7 +181,7 @@ fn render_one(
         bar.finish_and_clear();
         if settings.denoise {
             let t = Instant::now();
-            hemifarm_render::denoise::denoise_film(&mut frame.film, cmd.threads).context("--denoise")?;
+            hemifarm_render::denoise::denoise_film_as(&mut frame.film, cmd.threads, settings.denoise_aux).context("--denoise")?;
             denoise_seconds = Some(t.elapsed().as_secs_f64());
         }
         frame.film.write_exr(output).with_context(|| format!("cannot write {}", output.display()))?;

@@ -12,11 +12,13 @@ use std::collections::BTreeSet;
 #[test]
 fn the_settings_schemas_are_render_settings_own() {
     let doc = doc();
-    // Fields left out of JSON at their defaults (frame, fps, denoise, reuse, temporal_chunk) are set, so every field shows.
+    // Fields left out of JSON at their defaults (frame, fps, denoise, denoise_aux, reuse,
+    // temporal_chunk) are set, so every field shows.
     let every = RenderSettings {
         frame: Some(1),
         fps: Some(24.0),
         denoise: true,
+        denoise_aux: hemifarm_render::settings::DenoiseAux::Raw,
         reuse: hemifarm_render::settings::Reuse::Control,
         temporal_chunk: 2,
         ..RenderSettings::default()
@@ -54,6 +56,8 @@ fn the_settings_schemas_are_render_settings_own() {
         (json!({"after": ["ab12"], "max_workers": 2, "requires": ["gpu"]}), true),
         (json!({"max_workers": 0}), false),
         (json!({"after": "ab12"}), false),
+        (json!({"denoise": true, "denoise_aux": "raw"}), true),
+        (json!({"denoise_aux": "noisy"}), false),
     ] {
         let schema_ok = errors(&doc, &submit, &body).is_empty();
         let parser_ok = crate::http::jobs::parse_spec(Some(body.to_string().as_bytes())).is_ok();

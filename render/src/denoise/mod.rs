@@ -2,12 +2,12 @@
 //!
 //! Every method's film carries the denoiser's features ([`aux`]: first non-mirror hit albedo
 //! and normal). [`denoise_film`] runs OIDN's `RT` filter (HDR, prefiltered features,
-//! `cleanAux`) on a whole frame — the local render's, or the farm's after stitching: OIDN's
+//! `cleanAux`; or with the features raw, [`denoise_film_as`]) on a whole frame — the local render's, or the farm's after stitching: OIDN's
 //! convolutional network sees across tile seams, so tiles cannot be denoised alone without
 //! generous overlap — and keeps the raw beauty as `noisy.R/G/B`.
 //!
 //! OIDN's pipeline ([`filters`]) is built once per frame size and kept, so a frame of a size
-//! denoised before pays only the three network evaluations.
+//! denoised before pays only the network evaluations (three prefiltered, one raw).
 //!
 //! The library is loaded at run time ([`oidn`]): the renderer builds and runs without it, and
 //! asking for a denoise without it is an error that lists where it looked.
@@ -20,6 +20,7 @@ pub mod filters;
 pub mod oidn;
 
 use crate::film::{Channel, Film};
+use crate::settings::DenoiseAux;
 
 /// Names of the channels the raw (noisy) beauty is kept in after denoising.
 pub const NOISY_CHANNELS: [&str; 3] = ["noisy.R", "noisy.G", "noisy.B"];
@@ -64,17 +65,22 @@ pub fn check_available() -> Result<&'static oidn::Library, DenoiseError> {
 /// `noisy.R/G/B`. A film denoised before is denoised again from its `noisy.*` channels, so
 /// calling it twice gives the same film. `threads` caps OIDN's threads (0: all cores).
 pub fn denoise_film(film: &mut Film, threads: usize) -> Result<(), DenoiseError> {
-    denoise(film, threads, true)
+    denoise(film, threads, DenoiseAux::Prefiltered, true)
 }
 
-/// [`denoise_film`] on a pipeline built for this call alone and dropped after it — what every
-/// denoise cost before the pipeline was cached. For measurements (`examples/denoise_cost.rs`)
-/// and the test that the cached pipeline gives the same bits.
-pub fn denoise_film_uncached(film: &mut Film, threads: usize) -> Result<(), DenoiseError> {
-    denoise(film, threads, false)
+/// [`denoise_film`] with the features read as `aux` says (the `denoise_aux` setting).
+pub fn denoise_film_as(film: &mut Film, threads: usize, aux: DenoiseAux) -> Result<(), DenoiseError> {
+    denoise(film, threads, aux, true)
 }
 
-fn denoise(film: &mut Film, threads: usize, cached: bool) -> Result<(), DenoiseError> {
+/// [`denoise_film_as`] on a pipeline built for this call alone and dropped after it — what
+/// every denoise cost before the pipeline was cached. For measurements
+/// (`examples/denoise_cost.rs`) and the test that the cached pipeline gives the same bits.
+pub fn denoise_film_uncached(film: &mut Film, threads: usize, aux: DenoiseAux) -> Result<(), DenoiseError> {
+    denoise(film, threads, aux, false)
+}
+
+fn denoise(film: &mut Film, threads: usize, aux: DenoiseAux, cached: bool) -> Result<(), DenoiseError> {
     let lib = oidn::library()?;
     let (w, h) = (film.rect.w as usize, film.rect.h as usize);
     let planar = |names: &[&str]| -> Result<Vec<Vec<f32>>, DenoiseError> {
@@ -92,9 +98,9 @@ fn denoise(film: &mut Film, threads: usize, cached: bool) -> Result<(), DenoiseE
         p.run().map(<[f32]>::to_vec)
     };
     let out = if cached {
-        filters::with_cached(lib, w, h, threads, fill_and_run)?
+        filters::with_cached(lib, w, h, threads, aux, fill_and_run)?
     } else {
-        fill_and_run(&mut filters::Pipeline::new(lib, w, h, threads)?)?
+        fill_and_run(&mut filters::Pipeline::new(lib, w, h, threads, aux)?)?
     };
     if !already {
         for (name, data) in NOISY_CHANNELS.iter().zip(noisy) {
