@@ -4,6 +4,7 @@
 Usage:  python tools/eval/denoise_aux.py [--scenes room,hall] [--spp 1,4,16] [--size 256x256]
             [--method path] [--reuse restir] [--ref-dir DIR] [--floor F --floor-8x8 F8]
             [--hemifarm target/release/hemifarm] [--out DIR]
+        python tools/eval/denoise_aux.py --summary TABLE.md   (seconds to each target, per mode)
 
 For each scene and spp, renders `hemifarm render SCENE --denoise` once per mode, one after the
 other (2 threads), and prints a Markdown table: render and denoise seconds (the `--stats` file),
@@ -27,8 +28,32 @@ def downsample8(img):
     return img[:h, :w].reshape(h // 8, 8, w // 8, 8, 3).mean(axis=(1, 3))
 
 
+TARGETS = (0.01, 0.003, 0.001)
+
+
+def summary(path):
+    """From this tool's tables in `path`: per scene, method and mode, the total seconds of the
+    cheapest run that reached each relMSE target, and 8x8 <= 0.0003 ('>' = not reached)."""
+    rows = {}
+    for line in open(path):
+        c = [x.strip() for x in line.strip().strip("|").split("|")]
+        if len(c) != 10 or not c[2].isdigit():
+            continue
+        rows.setdefault((c[0], c[1], c[3]), []).append((float(c[6]), float(c[7]), float(c[8])))
+    cols = " | ".join(f"relMSE {t}" for t in TARGETS)
+    print(f"| scene | method | features | {cols} | 8×8 0.0003 |")
+    print("|---|---|---|" + "---:|" * (len(TARGETS) + 1))
+    for (scene, method, mode), runs in rows.items():
+        def first(ok):
+            hit = [t for t, e, e8 in sorted(runs) if ok(e, e8)]
+            return f"{hit[0]:.2f}" if hit else ">"
+        cells = [first(lambda e, e8, t=t: e <= t) for t in TARGETS] + [first(lambda e, e8: e8 <= 0.0003)]
+        print(f"| {scene} | {method} | {mode} | " + " | ".join(cells) + " |")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--summary", default=None)
     ap.add_argument("--scenes", default="room,hall,mirror,thin_wall,tiny_light,cornell")
     ap.add_argument("--spp", default="1,2,4,8,16,32")
     ap.add_argument("--size", default="256x256")
@@ -40,6 +65,8 @@ def main():
     ap.add_argument("--hemifarm", default=os.path.join(ec.ROOT, "target", "release", "hemifarm"))
     ap.add_argument("--out", default="denoise-aux-out")
     a = ap.parse_args()
+    if a.summary:
+        return summary(a.summary)
     w, h = a.size.split("x")
     os.makedirs(a.out, exist_ok=True)
     print("| scene | method | spp | features | render s | denoise s | total s | relMSE | 8×8 | mean-lum ratio |")
