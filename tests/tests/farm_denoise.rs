@@ -1,6 +1,7 @@
 //! Denoising in the farm end to end: a `denoise` job rendered by two remote workers and
 //! denoised by the coordinator after stitching is bit-identical to `hemifarm render --denoise`
-//! (with a different thread count, so the match does not hang on it); its preview has the
+//! (with a different thread count, so the match does not hang on it), with the features
+//! prefiltered and raw (`denoise_aux`); its preview has the
 //! denoised and the raw layer; and a coordinator without OIDN refuses `denoise` at submission.
 //!
 //! The denoising test needs OIDN (`tools/oidn/install.sh`; CI installs it and sets
@@ -45,6 +46,11 @@ fn farm_denoise_matches_local_render_denoise_bit_for_bit() {
     let cases = [
         ("path", r#"{"width":64,"height":48,"spp":4,"tile_size":16,"denoise":true}"#, &["--method", "path", "--spp", "4"][..]),
         ("hemicache", r#"{"width":64,"height":48,"method":"hemicache","tile_size":16,"denoise":true}"#, &["--method", "hemicache"][..]),
+        (
+            "raw",
+            r#"{"width":64,"height":48,"spp":4,"tile_size":16,"denoise":true,"denoise_aux":"raw"}"#,
+            &["--method", "path", "--spp", "4", "--denoise-aux", "raw"][..],
+        ),
     ];
     for (tag, settings, method_args) in cases {
         let id = c.http.submit_ok(&scene("room.gltf"), settings);
@@ -79,6 +85,9 @@ fn farm_denoise_matches_local_render_denoise_bit_for_bit() {
         assert_eq!(raw, raw_film.preview_png().unwrap(), "{tag}: the noisy preview is not the result's noisy.R/G/B");
         assert_ne!(beauty, raw, "{tag}");
     }
+    // The same frame's raw-features denoise is another image (so the match above tested the mode).
+    let r = |tag: &str| Film::read_exr(&dir.path().join(format!("farm-{tag}.exr"))).unwrap().channel("R").unwrap().to_vec();
+    assert_ne!(r("path"), r("raw"), "denoise_aux raw gave the prefiltered image");
     // A layer that does not exist is a 400 in the API's error shape.
     let v = c.http.raw_get("/v1/jobs/nope/preview.png?layer=albedo").unwrap();
     assert_eq!(v.status().as_u16(), 400);
