@@ -16,7 +16,7 @@ use hemifarm_render::Rect;
 use hemifarm_render::exr_stream::{BandError, write_exr_bands};
 use hemifarm_render::film::{Film, FilmError, preview_factor};
 use hemifarm_render::image_metrics::box_downsample;
-use hemifarm_render::passes::{BIAS_CHANNELS, PassAccumulator};
+use hemifarm_render::passes::{BIAS_CHANNELS, PassAccumulator, PassRule};
 use hemifarm_render::settings::{Method, RenderSettings};
 use hemifarm_render::tile::channel_names;
 use hemifarm_render::wire::decode_film;
@@ -101,9 +101,11 @@ pub fn assemble_frame(input: &StitchInput, frame: &FrameInput) -> Result<(Film, 
     let names = channel_names(input.method);
     let full = Rect { x: 0, y: 0, w: input.width, h: input.height };
     let mut acc = input.progressive.then(|| PassAccumulator::new(full, &names));
+    let rule = PassRule::new(&input.settings);
     let mut film = Film::new(full, &names);
-    read_tiles(&input.tiles_path, input.method, &frame.tiles, |tile| match &mut acc {
-        Some(acc) => acc.add(&tile),
+    read_tiles(&input.tiles_path, input.method, &frame.tiles, |pass, tile| match &mut acc {
+        // A time-limited frame's passes differ in samples and weigh by them, as locally.
+        Some(acc) => acc.add_weighted(&tile, rule.pass_weight(pass)),
         None => film.blit(&tile),
     })?;
     Ok(match acc {
@@ -112,10 +114,10 @@ pub fn assemble_frame(input: &StitchInput, frame: &FrameInput) -> Result<(Film, 
     })
 }
 
-/// Reads, checks and decodes each of `tiles` from `tiles_path` and hands it to `each`, pass
-/// by pass as `render_frame` adds them (each pixel sees its passes in order). Tiles that fail
-/// verification are all reported in one [`StitchError::Damaged`].
-pub fn read_tiles(tiles_path: &Path, method: Method, tiles: &[StitchTile], mut each: impl FnMut(Film)) -> Result<(), StitchError> {
+/// Reads, checks and decodes each of `tiles` from `tiles_path` and hands it to `each` with
+/// its pass, pass by pass as `render_frame` adds them (each pixel sees its passes in order).
+/// Tiles that fail verification are all reported in one [`StitchError::Damaged`].
+pub fn read_tiles(tiles_path: &Path, method: Method, tiles: &[StitchTile], mut each: impl FnMut(u32, Film)) -> Result<(), StitchError> {
     if tiles.is_empty() {
         return Ok(());
     }
@@ -133,7 +135,7 @@ pub fn read_tiles(tiles_path: &Path, method: Method, tiles: &[StitchTile], mut e
     let (mut bad, mut first) = (Vec::new(), None);
     for t in &tiles {
         match check_tile(&file, file_len, t.offset, t.len, t.crc) {
-            Ok(bytes) => each(decode_film(t.rect, &owned, &bytes).map_err(|message| StitchError::Decode { idx: t.idx, message })?),
+            Ok(bytes) => each(t.pass, decode_film(t.rect, &owned, &bytes).map_err(|message| StitchError::Decode { idx: t.idx, message })?),
             Err(why) => {
                 first.get_or_insert(why);
                 bad.push(t.idx);

@@ -74,7 +74,14 @@ pub fn decide(input: WaveInput, now: f64) -> Result<Vec<Decided>, StitchError> {
     let mut out = Vec::with_capacity(input.frames.len());
     for f in input.frames {
         let mut acc = f.acc.unwrap_or_else(|| PassAccumulator::new(full, &RULE_CHANNELS));
-        read_tiles(&input.tiles_path, input.method, &f.tiles, |tile| acc.add(&tile))?;
+        read_tiles(&input.tiles_path, input.method, &f.tiles, |pass, tile| acc.add_weighted(&tile, input.rule.pass_weight(pass)))?;
+        if f.passes == 1 {
+            // The farm's clock counts from the job's first lease, so this is the first pass
+            // with whatever waited before it: the frame still ends, after one pass.
+            if let Some(w) = input.rule.below_minimum(elapsed, input.width as u64 * input.height as u64) {
+                tracing::warn!(slot = f.slot, "{w}");
+            }
+        }
         let wave = input.rule.next_pass(&acc, input.width, input.height, input.tile, f.passes, elapsed).map(|selected| {
             let grid = plan_pass_tiles(input.width, input.height, input.tile, f.passes).len();
             let n = selected.len() as u32;

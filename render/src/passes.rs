@@ -5,10 +5,17 @@
 //! ([`plan_pass_tiles`], shifted by a pass-dependent offset), so the hemicache's per-tile
 //! caches of different passes are independent and their tile edges never line up. A tile of
 //! a pass depends only on (scene, settings, tile rectangle, pass) — [`render_tile_pass`] — and
-//! pass 0 is exactly what [`crate::render_tile`] renders (same seed, same grid).
+//! pass 0 of a frame without a time limit is exactly what [`crate::render_tile`] renders (same
+//! seed, same grid). A time-limited frame's passes ramp up in samples ([`schedule`]).
 //!
-//! [`PassAccumulator`] keeps a per-pixel running mean and variance (Welford) of R, G, B over
-//! the passes that covered the pixel; the variance of the mean is s²/n. The estimated relMSE
+//! [`PassAccumulator`] keeps a per-pixel running mean and variance (Welford; West 1979 for
+//! weighted passes) of R, G, B over the passes that covered the pixel. Pass j weighs w_j ∝ its
+//! samples, so its variance is σ²/w_j (σ² that of a full pass), and with W = Σ w_j over the
+//! pixel's n passes and M2 = Σ w_j (x_j − mean)²:
+//!
+//!   E[M2] = (n − 1) σ²,  so the variance of the mean, σ²/W, is estimated by M2 / (n − 1) / W,
+//!
+//! which for equal passes (every w_j = 1, W = n) is the textbook s²/n. The estimated relMSE
 //! of the mean is the same normalisation as [`crate::image_metrics`]' relMSE:
 //!
 //!   mean over pixels and channels of var_of_mean / (mean² + 0.01)
@@ -24,7 +31,8 @@
 //! films carry *bias probes* ([`BIAS_CHANNELS`]): at a fixed sparse set of pixels each pass
 //! also shades the pixel without the cache (unbiased) and stores the difference D. The mean
 //! of D over passes estimates the pixel's bias b, and D̄² − s²_D/n is an unbiased estimate of
-//! b²; averaged over the probes and normalised like the variance, it is the bias term
+//! b² (D̄ and s²_D/n weighted as above: the bias of the weighted mean); averaged over the
+//! probes and normalised like the variance, it is the bias term
 //!
 //!   estimated relMSE = variance term + max(0, mean over probes of (D̄² − s²_D/n) / (mean² + 0.01))
 
@@ -37,6 +45,8 @@ use crate::settings::RenderSettings;
 use crate::settings::limits::MAX_PASSES;
 use crate::tile::render_tile;
 
+pub mod schedule;
+
 /// The bias-probe channels of a film (the hemicache's; a film without them has no bias term):
 /// D = cached − cache-free value per colour at probe pixels, and 1 there (0 elsewhere).
 pub const BIAS_CHANNELS: [&str; 4] = ["bias.R", "bias.G", "bias.B", "bias_probe"];
@@ -46,9 +56,11 @@ pub fn pass_seed(seed: u64, pass: u32) -> u64 {
     if pass == 0 { seed } else { mix64(seed ^ mix64(0x7a5e_5eed_0000_0000 ^ pass as u64)) }
 }
 
-/// The settings a pass renders with (its own seed; everything else as given).
+/// The settings a pass renders with: its own seed, and for a time-limited frame its samples
+/// ([`schedule::pass_spp`]); everything else as given.
 pub fn pass_settings(settings: &RenderSettings, pass: u32) -> RenderSettings {
-    RenderSettings { seed: pass_seed(settings.seed, pass), ..settings.clone() }
+    let spp = if settings.time_limit.is_some() { Some(schedule::pass_spp(settings, pass)) } else { settings.spp };
+    RenderSettings { seed: pass_seed(settings.seed, pass), spp, ..settings.clone() }
 }
 
 /// Offset of pass `pass`'s tile grid, in pixels within one tile: (0, 0) for pass 0.
@@ -87,7 +99,8 @@ pub fn plan_pass_tiles(width: u32, height: u32, tile: u32, pass: u32) -> Vec<Rec
     out
 }
 
-/// Renders `rect` for pass `pass` (pass 0 == [`render_tile`] with `settings`).
+/// Renders `rect` for pass `pass` (pass 0 of a frame without a time limit == [`render_tile`]
+/// with `settings`).
 pub fn render_tile_pass(scene: &Scene, settings: &RenderSettings, rect: Rect, pass: u32) -> TileOutput {
     render_tile(scene, &pass_settings(settings, pass), rect)
 }
@@ -98,8 +111,10 @@ pub struct PassAccumulator {
     pub rect: Rect,
     /// Channel names of the passes' films (R, G, B first).
     names: Vec<String>,
-    /// Passes that covered each pixel.
+    /// Passes that covered each pixel, and the sum of their weights (W; = the count when
+    /// every pass weighs 1).
     count: Vec<u32>,
+    weight: Vec<f64>,
     /// Running mean of every channel, and Σ (x − mean)² (Welford) of R, G, B and, when the
     /// films carry bias probes, of the probes' differences.
     mean: Vec<Vec<f64>>,
@@ -118,6 +133,7 @@ impl PassAccumulator {
             rect,
             names: names.iter().map(|s| s.to_string()).collect(),
             count: vec![0; n],
+            weight: vec![0.0; n],
             mean: vec![vec![0.0; n]; names.len()],
             m2: vec![vec![0.0; n]; tracked],
             bias,
@@ -132,8 +148,17 @@ impl PassAccumulator {
         self.bias.and_then(|b| b[..3].iter().position(|&i| i == c)).map(|k| 3 + k)
     }
 
-    /// Adds one pass's film of a tile (any rectangle inside the frame; channels by name).
+    /// Adds one pass's film of a tile (any rectangle inside the frame; channels by name), the
+    /// pass weighing 1: a frame's passes of equal samples.
     pub fn add(&mut self, tile: &Film) {
+        self.add_weighted(tile, 1.0);
+    }
+
+    /// Adds one pass's film of a tile, the pass weighing `w` > 0 (its samples over a full
+    /// pass's: [`PassRule::pass_weight`]). West's weighted Welford update; with `w` = 1 every
+    /// operation is the unweighted one's (d·1 = d, W = n exactly), so equal passes give the
+    /// same bits as [`Self::add`] always did.
+    pub fn add_weighted(&mut self, tile: &Film, w: f64) {
         let r = self.rect.intersect(&tile.rect);
         let src: Vec<Option<&[f32]>> = self.names.iter().map(|n| tile.channel(n)).collect();
         let slots: Vec<Option<usize>> = (0..self.names.len()).map(|c| self.m2_slot(c)).collect();
@@ -142,15 +167,16 @@ impl PassAccumulator {
                 let i = ((y - self.rect.y) * self.rect.w + (x - self.rect.x)) as usize;
                 let j = ((y - tile.rect.y) * tile.rect.w + (x - tile.rect.x)) as usize;
                 self.count[i] += 1;
-                let n = self.count[i] as f64;
+                self.weight[i] += w;
+                let total = self.weight[i];
                 for (c, s) in src.iter().enumerate() {
                     let Some(s) = s else { continue };
                     let v = s[j] as f64;
                     let v = if v.is_finite() { v } else { 0.0 };
                     let d = v - self.mean[c][i];
-                    self.mean[c][i] += d / n;
+                    self.mean[c][i] += d * w / total;
                     if let Some(k) = slots[c] {
-                        self.m2[k][i] += d * (v - self.mean[c][i]);
+                        self.m2[k][i] += w * d * (v - self.mean[c][i]);
                     }
                 }
             }
@@ -173,11 +199,18 @@ impl PassAccumulator {
         m
     }
 
+    /// Variance of the mean of Welford slot `c` (R, G, B: 0..3; the probes' differences:
+    /// 3..6) at pixel `i`: M2 / (n − 1) / W (module doc; 0 below two passes).
+    #[inline]
+    fn slot_var_of_mean(&self, c: usize, i: usize) -> f64 {
+        let n = self.count[i] as f64;
+        if n < 2.0 { 0.0 } else { self.m2[c][i] / (n - 1.0) / self.weight[i] }
+    }
+
     /// Variance of the mean of channel `c` (0..3) at pixel `i` (0 below two passes).
     #[inline]
     pub fn var_of_mean(&self, c: usize, i: usize) -> f64 {
-        let n = self.count[i] as f64;
-        if n < 2.0 { 0.0 } else { self.m2[c][i] / (n - 1.0) / n }
+        self.slot_var_of_mean(c, i)
     }
 
     /// One pixel-channel's term of the estimated relMSE (see the module doc).
@@ -197,13 +230,12 @@ impl PassAccumulator {
             if self.mean[b[3]][i] <= 0.0 {
                 continue;
             }
-            let n = self.count[i] as f64;
-            if n < 2.0 {
+            if self.count[i] < 2 {
                 return None;
             }
             for c in 0..3 {
                 let d = self.mean[b[c]][i];
-                let var_of_mean = self.m2[3 + c][i] / (n - 1.0) / n;
+                let var_of_mean = self.slot_var_of_mean(3 + c, i);
                 let m = self.mean[c][i];
                 sum += (d * d - var_of_mean) / (m * m + 0.01);
                 terms += 1;
@@ -272,11 +304,13 @@ pub const ADAPTIVE_MIN_PASSES: u32 = 4;
 ///   bias term, and the frame stops when none is. From [`ADAPTIVE_MIN_PASSES`] on, a bias term
 ///   ≥ E also stops it: passes do not reduce bias, so E is out of reach
 ///   ([`PassRule::bias_floor_reached`]).
-/// - `time_limit` S: no pass starts that would end after S seconds since the first one started,
-///   less the denoise step's reserve with `denoise` ([`crate::denoise::reserve_seconds`]): a
-///   pass is predicted to take the mean of the passes so far, so the frame ends within S even
-///   though the pass under way always finishes (at most `passes` if given, else
-///   [`MAX_PASSES`]). The only input that is not deterministic.
+/// - `time_limit` S: the passes ramp up in samples from 1 spp ([`schedule`]), and no pass
+///   starts that would end after S seconds since the first one started, less the denoise
+///   step's reserve with `denoise` ([`crate::denoise::reserve_seconds`]): a pass is predicted
+///   to take the cost per sample of the passes so far times its samples, so the frame ends
+///   within S even though the pass under way always finishes — unless pass 0 (1 spp) and the
+///   reserve alone exceed S ([`PassRule::below_minimum`]). At most `passes` if given, else
+///   [`MAX_PASSES`]. The only input that is not deterministic.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PassRule {
     pub max_passes: u32,
@@ -285,6 +319,9 @@ pub struct PassRule {
     pub time_limit: Option<f64>,
     /// The frame is denoised after its last pass: `time_limit` holds that step's time back.
     pub denoise: bool,
+    /// Samples per pixel of a full pass (the settings' spp): a time-limited frame's passes
+    /// ramp up to it ([`schedule::ramp_spp`]).
+    pub spp: u32,
 }
 
 impl PassRule {
@@ -296,19 +333,55 @@ impl PassRule {
             adaptive: settings.adaptive,
             time_limit: settings.time_limit,
             denoise: settings.denoise,
+            spp: settings.spp(),
         }
     }
 
+    /// Samples per pixel of pass `pass` ([`schedule::pass_spp`]).
+    pub fn pass_spp(&self, pass: u32) -> u32 {
+        schedule::ramp_spp(self.spp, self.time_limit.is_some(), pass)
+    }
+
+    /// The weight of pass `pass`'s tiles in the passes' mean ([`PassAccumulator::add_weighted`]):
+    /// 1 for every pass of a frame without a time limit.
+    pub fn pass_weight(&self, pass: u32) -> f64 {
+        schedule::pass_weight(self.spp, self.time_limit.is_some(), pass)
+    }
+
+    /// Seconds held back after the last pass for the denoise of a `pixels`-pixel frame.
+    fn reserve(&self, pixels: u64) -> f64 {
+        if self.denoise { crate::denoise::reserve_seconds(pixels) } else { 0.0 }
+    }
+
     /// Whether pass `pass` (≥ 1) may start `elapsed` seconds after pass 0 started without the
-    /// frame overrunning `time_limit`: the passes so far took `elapsed / pass` each on average,
-    /// so the next one is predicted to end at `elapsed · (pass + 1) / pass`, and a denoised
-    /// frame of `pixels` pixels still needs [`crate::denoise::reserve_seconds`] after it.
+    /// frame overrunning `time_limit`: at the cost per sample so far, the next pass is
+    /// predicted to end at `elapsed` + [`schedule::next_pass_seconds`] (for equal passes,
+    /// `elapsed · (pass + 1) / pass`), and a denoised frame of `pixels` pixels still needs
+    /// [`crate::denoise::reserve_seconds`] after it.
     pub fn time_allows(&self, elapsed: f64, pass: u32, pixels: u64) -> bool {
         let Some(limit) = self.time_limit else {
             return true;
         };
-        let reserve = if self.denoise { crate::denoise::reserve_seconds(pixels) } else { 0.0 };
-        pass == 0 || elapsed + elapsed / pass as f64 <= limit - reserve
+        let next = schedule::next_pass_seconds(self.spp, true, elapsed, pass);
+        pass == 0 || elapsed + next <= limit - self.reserve(pixels)
+    }
+
+    /// The warning for a `time_limit` below what the frame can do: its first pass (the
+    /// cheapest there is, 1 spp) took `first_pass_seconds` and the denoise reserve still
+    /// follows, so the frame (that one pass) ends after about their sum, past the limit.
+    /// `None` when the limit holds that, or there is no limit.
+    pub fn below_minimum(&self, first_pass_seconds: f64, pixels: u64) -> Option<String> {
+        let limit = self.time_limit?;
+        let reserve = self.reserve(pixels);
+        let minimum = first_pass_seconds + reserve;
+        (minimum > limit).then(|| {
+            let with = if self.denoise { format!(" + the denoise reserve {reserve:.2} s") } else { String::new() };
+            format!(
+                "time_limit {limit} s is below this frame's minimum: its first pass ({} spp) took {first_pass_seconds:.2} s{with}, \
+                 so only that pass was rendered and the frame ends after about {minimum:.2} s",
+                self.pass_spp(0)
+            )
+        })
     }
 
     /// Whether the frame is the passes' mean with `variance` and `passes` channels rather than

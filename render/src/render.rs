@@ -41,6 +41,9 @@ pub struct Frame {
     pub estimated_relmse: Option<f64>,
     /// Its bias term (None without bias probes: a single pass, the path tracer).
     pub estimated_bias: Option<f64>,
+    /// What the caller should tell the user about how the frame was rendered: today a
+    /// `time_limit` below the frame's minimum ([`PassRule::below_minimum`]).
+    pub warning: Option<String>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -80,21 +83,35 @@ pub fn render_frame(
         let (film, stats) = render_pass_tiles(scene, settings, opts, 0, progress)?;
         // One pass has no bias term (and takes no probes): its film is what it always was.
         let film = film.without(&BIAS_CHANNELS);
-        return Ok(Frame { film, stats, seconds: start.elapsed().as_secs_f64(), passes: 1, estimated_relmse: None, estimated_bias: None });
+        return Ok(Frame {
+            film,
+            stats,
+            seconds: start.elapsed().as_secs_f64(),
+            passes: 1,
+            estimated_relmse: None,
+            estimated_bias: None,
+            warning: None,
+        });
     }
     let (width, height) = settings.resolve_size(scene);
     let mut acc = PassAccumulator::new(Rect { x: 0, y: 0, w: width, h: height }, &channel_names(settings.method));
     let mut stats = RenderStats::default();
     let mut pass = 0;
+    let mut warning = None;
     while let Some(selected) = rule.next_pass(&acc, width, height, opts.tile_size, pass, start.elapsed().as_secs_f64()) {
         let mut tiles: Vec<Rect> = selected.into_iter().map(|(_, r)| r).collect();
         if opts.reverse_order {
             tiles.reverse();
         }
-        // The tiles of one pass are disjoint, so the order they are added in does not matter.
+        // The tiles of one pass are disjoint, so the order they are added in does not matter;
+        // a time-limited frame's passes differ in samples and weigh by them.
+        let weight = rule.pass_weight(pass);
         for out in &render_tiles(scene, settings, opts, pass, &tiles, progress)? {
-            acc.add(&out.film);
+            acc.add_weighted(&out.film, weight);
             stats.add(&out.stats);
+        }
+        if pass == 0 {
+            warning = rule.below_minimum(start.elapsed().as_secs_f64(), width as u64 * height as u64);
         }
         pass += 1;
     }
@@ -105,6 +122,7 @@ pub fn render_frame(
         passes: pass,
         estimated_relmse: acc.estimated_relmse(),
         estimated_bias: acc.estimated_bias(),
+        warning,
     })
 }
 
@@ -195,7 +213,15 @@ fn frame_carried(
     let outputs = carry_frame(scene, settings, opts, carry, progress)?;
     let (film, stats) = stitch(scene, settings, &outputs);
     let film = film.without(&BIAS_CHANNELS);
-    Ok(Frame { film, stats, seconds: start.elapsed().as_secs_f64(), passes: 1, estimated_relmse: None, estimated_bias: None })
+    Ok(Frame {
+        film,
+        stats,
+        seconds: start.elapsed().as_secs_f64(),
+        passes: 1,
+        estimated_relmse: None,
+        estimated_bias: None,
+        warning: None,
+    })
 }
 
 /// Every tile of `scene`'s frame rendered after `carry`'s state, which becomes this frame's.
@@ -236,7 +262,15 @@ pub fn render_pass(
     settings.validate().map_err(RenderError::Settings)?;
     let start = Instant::now();
     let (film, stats) = render_pass_tiles(scene, settings, opts, pass, progress)?;
-    Ok(Frame { film, stats, seconds: start.elapsed().as_secs_f64(), passes: 1, estimated_relmse: None, estimated_bias: None })
+    Ok(Frame {
+        film,
+        stats,
+        seconds: start.elapsed().as_secs_f64(),
+        passes: 1,
+        estimated_relmse: None,
+        estimated_bias: None,
+        warning: None,
+    })
 }
 
 fn render_pass_tiles(

@@ -171,6 +171,7 @@ fn render_one(
             passes: 1,
             estimated_relmse: None,
             estimated_bias: None,
+            warning: None,
         }
     } else {
         let mut frame = match carry.filter(|_| carries(settings)) {
@@ -204,7 +205,13 @@ fn render_one(
         j["passes"] = serde_json::json!(frame.passes);
         j["estimated_relmse"] = serde_json::json!(frame.estimated_relmse);
         j["estimated_bias"] = serde_json::json!(frame.estimated_bias);
+        if let Some(w) = &frame.warning {
+            j["warning"] = serde_json::json!(w);
+        }
         std::fs::write(p, serde_json::to_string_pretty(&j)?).with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    if let Some(w) = &frame.warning {
+        eprintln!("warning: {w}");
     }
     if let (Some(target), Some(bias)) = (settings.target_error, frame.estimated_bias) {
         if bias >= target {
