@@ -5,12 +5,43 @@
 //!
 //! The denoise is [`denoise::denoise_film_uncached`]: a one-frame `hemifarm render --denoise`
 //! builds OIDN's pipeline in its fresh process, so the limit must hold with that cost paid.
+//! Each row also says the samples per pixel the passes added up to (a time-limited frame's
+//! passes ramp up from 1 spp: `hemifarm_render::passes::schedule`) and the renderer's warning
+//! when the limit was below the frame's minimum.
 
 use anyhow::{Context as _, Result};
 use hemifarm_render::{FrameOptions, LoadOptions, Method, RenderSettings, Scene, denoise, render_frame};
 use std::fmt::Write as _;
 use std::path::Path;
+use std::str::FromStr;
 use std::time::Instant;
+
+/// A frame size: `N` (N×N) or `WxH`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Size {
+    pub width: u32,
+    pub height: u32,
+}
+
+impl FromStr for Size {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Size, String> {
+        let dim = |p: &str| match p.trim().parse::<u32>() {
+            Ok(v) if v > 0 => Ok(v),
+            _ => Err(format!("'{s}' is not a size: N or WxH with positive whole numbers (256, 1280x720)")),
+        };
+        match s.split_once(['x', '×']) {
+            Some((w, h)) => Ok(Size { width: dim(w)?, height: dim(h)? }),
+            None => dim(s).map(|n| Size { width: n, height: n }),
+        }
+    }
+}
+
+impl std::fmt::Display for Size {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        if self.width == self.height { write!(f, "{}", self.width) } else { write!(f, "{}x{}", self.width, self.height) }
+    }
+}
 
 /// The bound the goal sets: a limited frame ends within this factor of its limit.
 pub const BOUND: f64 = 1.1;
@@ -20,17 +51,21 @@ pub const BOUND: f64 = 1.1;
 pub struct LimitRow {
     pub scene: String,
     pub method: String,
-    pub size: u32,
+    pub size: String,
     pub limit: f64,
     pub denoise: bool,
     pub passes: u32,
+    /// Samples per pixel of the passes together.
+    pub spp: u64,
     pub seconds: f64,
     pub denoise_seconds: f64,
     pub ratio: f64,
+    /// The renderer's warning (a limit below the frame's minimum), or empty.
+    pub warning: String,
 }
 
 /// Every (scene, method, size, limit, denoise) combination, in that order.
-pub fn run(scene_dir: &Path, scenes: &[String], sizes: &[u32], limits: &[f64], threads: usize) -> Result<Vec<LimitRow>> {
+pub fn run(scene_dir: &Path, scenes: &[String], sizes: &[Size], limits: &[f64], threads: usize) -> Result<Vec<LimitRow>> {
     let mut rows = Vec::new();
     for name in scenes {
         let p = scene_dir.join(format!("{name}.gltf"));
@@ -41,8 +76,8 @@ pub fn run(scene_dir: &Path, scenes: &[String], sizes: &[u32], limits: &[f64], t
                     for dn in [false, true] {
                         let s = RenderSettings {
                             method,
-                            width: Some(size),
-                            height: Some(size),
+                            width: Some(size.width),
+                            height: Some(size.height),
                             time_limit: Some(limit),
                             denoise: dn,
                             ..Default::default()
@@ -52,20 +87,23 @@ pub fn run(scene_dir: &Path, scenes: &[String], sizes: &[u32], limits: &[f64], t
                         let mut frame = render_frame(&scene, &s, &opts, &|_, _| {})?;
                         let dn_s = crate::runner::denoise_timed(&mut frame.film, dn, threads, false)?;
                         let seconds = t.elapsed().as_secs_f64();
+                        let pixels = size.width as u64 * size.height as u64;
                         let row = LimitRow {
                             scene: name.clone(),
                             method: method.name().into(),
-                            size,
+                            size: size_label(size),
                             limit,
                             denoise: dn,
                             passes: frame.passes,
+                            spp: frame.stats.samples / pixels,
                             seconds,
                             denoise_seconds: dn_s,
                             ratio: seconds / limit,
+                            warning: frame.warning.clone().unwrap_or_default(),
                         };
                         eprintln!(
-                            "bench: time-limit {name} {} {size}² {limit} s denoise {dn}: {seconds:.2} s ({:.3}×)",
-                            row.method, row.ratio
+                            "bench: time-limit {name} {} {} {limit} s denoise {dn}: {seconds:.2} s ({:.3}×), {} passes, {} spp",
+                            row.method, row.size, row.ratio, row.passes, row.spp
                         );
                         rows.push(row);
                     }
@@ -76,23 +114,32 @@ pub fn run(scene_dir: &Path, scenes: &[String], sizes: &[u32], limits: &[f64], t
     Ok(rows)
 }
 
+/// `256²` or `1280×720`, as the table shows a size.
+fn size_label(s: Size) -> String {
+    if s.width == s.height { format!("{}²", s.width) } else { format!("{}×{}", s.width, s.height) }
+}
+
 /// The Markdown table, the command and the load average next to it.
 pub fn markdown(rows: &[LimitRow], command: &str, load: (&str, &str)) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "```\n{command}\n```\n");
     let _ = writeln!(s, "Load average before: {}; after: {}.\n", load.0, load.1);
-    let _ = writeln!(s, "| scene | method | size | limit s | denoise | passes | wall s | of which denoise s | wall / limit | ≤ {BOUND} |");
-    let _ = writeln!(s, "|---|---|---:|---:|---|---:|---:|---:|---:|---|");
+    let _ = writeln!(
+        s,
+        "| scene | method | size | limit s | denoise | passes | spp in all | wall s | of which denoise s | wall / limit | ≤ {BOUND} |"
+    );
+    let _ = writeln!(s, "|---|---|---:|---:|---|---:|---:|---:|---:|---:|---|");
     for r in rows {
         let _ = writeln!(
             s,
-            "| {} | {} | {}² | {} | {} | {} | {:.2} | {:.2} | {:.3} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.3} | {} |",
             r.scene,
             r.method,
             r.size,
             r.limit,
             if r.denoise { "yes" } else { "no" },
             r.passes,
+            r.spp,
             r.seconds,
             r.denoise_seconds,
             r.ratio,
@@ -101,6 +148,10 @@ pub fn markdown(rows: &[LimitRow], command: &str, load: (&str, &str)) -> String 
     }
     let held = rows.iter().filter(|r| r.ratio <= BOUND).count();
     let _ = writeln!(s, "\n{held} of {} limited frames ended within {BOUND} × their limit.", rows.len());
+    for r in rows.iter().filter(|r| !r.warning.is_empty()) {
+        let dn = if r.denoise { "with" } else { "without" };
+        let _ = writeln!(s, "\nThe renderer warned ({} {} {} {} s {dn} the denoise): {}", r.scene, r.method, r.size, r.limit, r.warning);
+    }
     s
 }
 
@@ -115,7 +166,7 @@ pub fn run_cmd(cmd: &crate::cmd::BenchCmd) -> Result<String> {
     let before = load();
     let rows = run(&cmd.scene_dir, &scenes, &cmd.time_limit_sizes, &cmd.time_limits, cmd.threads)?;
     let list = |v: &[f64]| v.iter().map(f64::to_string).collect::<Vec<_>>().join(",");
-    let sizes: Vec<String> = cmd.time_limit_sizes.iter().map(u32::to_string).collect();
+    let sizes: Vec<String> = cmd.time_limit_sizes.iter().map(Size::to_string).collect();
     let command = format!(
         "hemifarm bench --only-time-limits --scenes {} --time-limits {} --time-limit-sizes {} --threads {} --out {}",
         scenes.join(","),
@@ -128,4 +179,22 @@ pub fn run_cmd(cmd: &crate::cmd::BenchCmd) -> Result<String> {
     std::fs::write(cmd.out.join("time_limits.md"), &md)?;
     crate::csvfile::write(&cmd.out.join("time_limits.csv"), &rows)?;
     Ok(md)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Size;
+
+    #[test]
+    fn sizes_parse_as_n_or_w_by_h_and_bad_ones_are_named() {
+        assert_eq!("256".parse::<Size>(), Ok(Size { width: 256, height: 256 }));
+        assert_eq!("1280x720".parse::<Size>(), Ok(Size { width: 1280, height: 720 }));
+        assert_eq!("1280×720".parse::<Size>(), Ok(Size { width: 1280, height: 720 }));
+        assert_eq!(Size { width: 1280, height: 720 }.to_string(), "1280x720");
+        assert_eq!(Size { width: 256, height: 256 }.to_string(), "256");
+        for bad in ["0", "x720", "1280x", "12.5", "-3", "1280x0"] {
+            let e = bad.parse::<Size>().unwrap_err();
+            assert!(e.contains(&format!("'{bad}'")), "{bad}: {e}");
+        }
+    }
 }

@@ -368,7 +368,8 @@ impl PassRule {
 
     /// The warning for a `time_limit` below what the frame can do: its first pass (the
     /// cheapest there is, 1 spp) took `first_pass_seconds` and the denoise reserve still
-    /// follows, so the frame (that one pass) ends after about their sum, past the limit.
+    /// follows, so the frame (that one pass) is predicted to end after their sum, past the
+    /// limit (the reserve is an upper estimate: the denoise may end sooner).
     /// `None` when the limit holds that, or there is no limit.
     pub fn below_minimum(&self, first_pass_seconds: f64, pixels: u64) -> Option<String> {
         let limit = self.time_limit?;
@@ -377,8 +378,8 @@ impl PassRule {
         (minimum > limit).then(|| {
             let with = if self.denoise { format!(" + the denoise reserve {reserve:.2} s") } else { String::new() };
             format!(
-                "time_limit {limit} s is below this frame's minimum: its first pass ({} spp) took {first_pass_seconds:.2} s{with}, \
-                 so only that pass was rendered and the frame ends after about {minimum:.2} s",
+                "time_limit {limit} s is below this frame's predicted minimum of {minimum:.2} s: its first pass ({} spp) \
+                 took {first_pass_seconds:.2} s{with}, so only that pass was rendered",
                 self.pass_spp(0)
             )
         })

@@ -10,6 +10,23 @@ use hemifarm_render::passes::{BIAS_CHANNELS, PassAccumulator, PassRule, plan_pas
 use hemifarm_render::tile::channel_names;
 use hemifarm_render::{FrameOptions, Method, Rect, RenderSettings, render_frame, render_pass, render_tile, render_tile_pass};
 
+/// Scene `name`, its reference box-downsampled to about `size` wide (and the factor), and the
+/// floor no estimate can see: the relMSE of a converged path render (4 passes of 256 spp)
+/// against that reference less the render's own estimated variance.
+fn reference_and_floor(name: &str, size: u32) -> (hemifarm_render::Scene, Film, u32, f64) {
+    let scene = load(name);
+    let reference = Film::read_exr(&ref_dir().join(format!("{name}.exr"))).unwrap();
+    let factor = (reference.rect.w / size).max(1);
+    let reference = box_downsample(&reference, factor);
+    let (w, h) = (reference.rect.w, reference.rect.h);
+    let opts = FrameOptions { threads: 0, tile_size: 32, reverse_order: false };
+    let path =
+        RenderSettings { width: Some(w), height: Some(h), method: Method::Path, spp: Some(256), passes: Some(4), ..Default::default() };
+    let converged = render_frame(&scene, &path, &opts, &|_, _| {}).unwrap();
+    let floor = compare(&converged.film, &reference).unwrap().relmse - converged.estimated_relmse.unwrap();
+    (scene, reference, factor, floor)
+}
+
 /// Every scene with a reference: the estimated relMSE of the mean of 2, 4 and 16 default
 /// hemicache passes is within a factor 1.5 of its true relMSE against the reference (the
 /// normal suite runs a reduced case: [`the_estimate_is_honest_on_a_small_room`]).
@@ -35,16 +52,9 @@ fn honesty_failures(only: Option<&[&str]>, size: u32, total: usize, counts: &[us
             continue;
         }
         tested += 1;
-        let scene = load(name);
-        let reference = Film::read_exr(&ref_dir().join(format!("{name}.exr"))).unwrap();
-        let factor = (reference.rect.w / size).max(1);
-        let reference = box_downsample(&reference, factor);
+        let (scene, reference, factor, floor) = reference_and_floor(name, size);
         let (w, h) = (reference.rect.w, reference.rect.h);
         let opts = FrameOptions { threads: 0, tile_size: 32, reverse_order: false };
-        let path =
-            RenderSettings { width: Some(w), height: Some(h), method: Method::Path, spp: Some(256), passes: Some(4), ..Default::default() };
-        let converged = render_frame(&scene, &path, &opts, &|_, _| {}).unwrap();
-        let floor = compare(&converged.film, &reference).unwrap().relmse - converged.estimated_relmse.unwrap();
         // Progressive settings (so the passes carry bias probes), rendered pass by pass.
         let s =
             RenderSettings { width: Some(w), height: Some(h), method: Method::Hemicache, passes: Some(total as u32), ..Default::default() };
@@ -90,6 +100,37 @@ fn estimated_relmse_is_within_a_factor_1_5_of_the_true_relmse_at_2_4_and_16_pass
 fn the_estimate_is_honest_on_a_small_room() {
     let failures = honesty_failures(Some(&["room"]), 64, 8, &[2, 4]);
     assert!(failures.is_empty(), "estimates off by more than 1.5x:\n{}", failures.join("\n"));
+}
+
+/// A time-limited frame's passes ramp up in samples (1, 1, 2, 4, 8 of the hemicache's 8 spp)
+/// and weigh by them: the estimate of their weighted mean (variance and bias terms) is still
+/// within a factor 1.5 of its true relMSE, on the room at 64×64, averaged over 6 frames of 5
+/// ramped passes (own seeds; a limit of 10⁶ s lets all 5 through, so nothing here is timed).
+#[test]
+fn ramped_time_limited_passes_keep_the_estimate_honest_on_a_small_room() {
+    let (scene, reference, _, floor) = reference_and_floor("room", 64);
+    let (w, h) = (reference.rect.w, reference.rect.h);
+    let opts = FrameOptions { threads: 0, tile_size: 32, reverse_order: false };
+    let base = RenderSettings {
+        width: Some(w),
+        height: Some(h),
+        method: Method::Hemicache,
+        passes: Some(5),
+        time_limit: Some(1e6),
+        ..Default::default()
+    };
+    let groups = 6;
+    let (mut est, mut truth) = (0.0, 0.0);
+    for g in 0..groups {
+        let frame = render_frame(&scene, &RenderSettings { seed: 1000 + g, ..base.clone() }, &opts, &|_, _| {}).unwrap();
+        assert_eq!(frame.passes, 5);
+        assert_eq!(frame.stats.samples, (w * h) as u64 * (1 + 1 + 2 + 4 + 8), "the ramp's samples");
+        est += frame.estimated_relmse.unwrap() / groups as f64;
+        truth += (compare(&frame.film, &reference).unwrap().relmse - floor) / groups as f64;
+    }
+    let ratio = est / truth;
+    eprintln!("room, 5 ramped passes ({groups} frames): estimated {est:.6} true {truth:.6} ratio {ratio:.3} (floor {floor:.6})");
+    assert!((1.0 / 1.5..=1.5).contains(&ratio), "estimate {est:.6} vs true {truth:.6} (ratio {ratio:.3})");
 }
 
 /// `render_frame` with `passes: N` is the mean of passes 0..N; its variance channel is the

@@ -2,8 +2,8 @@
 //! (each frame's next pass decided when its last one is durable, by the renderer's own rule),
 //! and the result is bit-identical to `hemifarm render` with the same settings: adaptive on
 //! and off, through `hemifarm submit`, and across a coordinator restart between waves. A
-//! `time_limit` job ends with K passes and equals `hemifarm render --passes K`. Bad values are
-//! refused 422 naming the field.
+//! `time_limit` job ends with K passes (ramping up in samples) and equals `hemifarm render
+//! --passes K` with a limit that lets all K through. Bad values are refused 422 naming the field.
 
 use hemifarm_e2e::{Coordinator, TempDir, assert_identical, bin, local_render, scene};
 use serde_json::Value;
@@ -139,16 +139,19 @@ fn a_time_limit_job_ends_with_its_passes_and_equals_that_many_passes_locally() {
     let _g = serial();
     let dir = TempDir::new("waves-time");
     let (c, _w) = two_workers(dir.path());
-    let id = c.http.submit_ok(&scene("room.gltf"), &format!(r#"{{{SETTINGS},"spp":1,"time_limit":1.5}}"#));
+    // spp 4: the passes ramp 1, 1, 2, 4, 4, … spp and weigh by their samples, on the workers,
+    // in the waves' estimate and in the stitched mean alike.
+    let id = c.http.submit_ok(&scene("room.gltf"), &format!(r#"{{{SETTINGS},"spp":4,"time_limit":1.5}}"#));
     let job = c.http.wait_terminal(&id, Duration::from_secs(120));
     assert_eq!(job["state"], "done", "{job}");
     let k = job["passes_done"].as_u64().unwrap();
     assert!(k >= 2, "1.5 s should give this small frame several passes: {job}");
     eprintln!("time_limit 1.5 s: {k} passes in {:.2} s", job["elapsed"].as_f64().unwrap());
-    // A pass starts only when the passes' mean time says it ends within the limit (the rule's
-    // arithmetic is `passes::tests::a_time_limit_holds_back_the_next_pass_and_the_denoise_step`),
-    // so the job may end a little before 1.5 s; what matters here is farm = local below.
-    let args = ["--spp", "1", "--passes", &k.to_string()];
+    // A pass starts only when the cost per sample so far says it ends within the limit (the
+    // rule's arithmetic is `passes::tests::a_time_limit_holds_back_the_next_pass_and_the_denoise_step`),
+    // so the job may end a little before 1.5 s; what matters here is farm = local below: the
+    // same K ramped passes, which a limit of 10⁶ s lets through.
+    let args = ["--spp", "4", "--passes", &k.to_string(), "--time-limit", "1000000"];
     let (local, stats) = render_local(dir.path(), "time", &args);
     assert_eq!(job["estimated_relmse"], stats["estimated_relmse"], "{job}");
     let farm = dir.path().join("time_farm.exr");
