@@ -236,8 +236,9 @@ pub struct RenderSettings {
     /// Keep adding passes until the estimated relMSE of their mean is at most this.
     #[cfg_attr(feature = "cli", arg(long))]
     pub target_error: Option<f64>,
-    /// Stop adding passes after this many seconds (the pass under way is finished; on a farm,
-    /// counted from the job's first lease).
+    /// End the frame, denoise included, within this many seconds (on a farm, counted from the
+    /// job's first lease): its passes ramp up from 1 spp to `spp` (1, 1, 2, 4, …) and no pass
+    /// starts that is predicted to end after it (docs/DENOISE.md "Time limits that hold").
     #[cfg_attr(feature = "cli", arg(long))]
     pub time_limit: Option<f64>,
     /// With `target_error`: after the first passes, render further passes only on tiles whose
