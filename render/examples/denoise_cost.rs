@@ -40,7 +40,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             cached.time(|| denoise::denoise_film(&mut frame.film.clone(), threads))?;
         }
         let px = w as u64 * h as u64;
-        println!("| {w}×{h} | {px} | {} | {} | {:.3} |", cached.cells(reps), uncached.cells(reps), denoise::reserve_seconds(px));
+        println!(
+            "| {w}×{h} | {px} | {} | {} | {:.3} |",
+            cached.cells(reps),
+            uncached.cells(reps),
+            denoise::reserve_seconds(px, Default::default())
+        );
     }
     println!("load average at end: {}", load());
     Ok(())

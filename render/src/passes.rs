@@ -41,8 +41,8 @@ use crate::integrator::TileOutput;
 use crate::rect::Rect;
 use crate::sampling::mix64;
 use crate::scene::Scene;
-use crate::settings::RenderSettings;
 use crate::settings::limits::MAX_PASSES;
+use crate::settings::{DenoiseAux, RenderSettings};
 use crate::tile::render_tile;
 
 pub mod schedule;
@@ -317,8 +317,9 @@ pub struct PassRule {
     pub target_error: Option<f64>,
     pub adaptive: bool,
     pub time_limit: Option<f64>,
-    /// The frame is denoised after its last pass: `time_limit` holds that step's time back.
-    pub denoise: bool,
+    /// The frame is denoised after its last pass (with these features): `time_limit` holds
+    /// that step's time back.
+    pub denoise: Option<DenoiseAux>,
     /// Samples per pixel of a full pass (the settings' spp): a time-limited frame's passes
     /// ramp up to it ([`schedule::ramp_spp`]).
     pub spp: u32,
@@ -332,7 +333,7 @@ impl PassRule {
             target_error: settings.target_error,
             adaptive: settings.adaptive,
             time_limit: settings.time_limit,
-            denoise: settings.denoise,
+            denoise: settings.denoise.then_some(settings.denoise_aux),
             spp: settings.spp(),
         }
     }
@@ -350,7 +351,7 @@ impl PassRule {
 
     /// Seconds held back after the last pass for the denoise of a `pixels`-pixel frame.
     fn reserve(&self, pixels: u64) -> f64 {
-        if self.denoise { crate::denoise::reserve_seconds(pixels) } else { 0.0 }
+        self.denoise.map_or(0.0, |aux| crate::denoise::reserve_seconds(pixels, aux))
     }
 
     /// Whether pass `pass` (≥ 1) may start `elapsed` seconds after pass 0 started without the
@@ -376,7 +377,7 @@ impl PassRule {
         let reserve = self.reserve(pixels);
         let minimum = first_pass_seconds + reserve;
         (minimum > limit).then(|| {
-            let with = if self.denoise { format!(" + the denoise reserve {reserve:.2} s") } else { String::new() };
+            let with = if self.denoise.is_some() { format!(" + the denoise reserve {reserve:.2} s") } else { String::new() };
             format!(
                 "time_limit {limit} s is below this frame's predicted minimum of {minimum:.2} s: its first pass ({} spp) \
                  took {first_pass_seconds:.2} s{with}, so only that pass was rendered",

@@ -161,7 +161,7 @@ mod tests {
 
     #[test]
     fn one_frame_one_pass_is_the_plain_grid_and_ranges_cover_every_item_once() {
-        let fixed = |n| PassRule { max_passes: n, target_error: None, adaptive: true, time_limit: None, denoise: false, spp: 1 };
+        let fixed = |n| PassRule { max_passes: n, target_error: None, adaptive: true, time_limit: None, denoise: None, spp: 1 };
         let p = Plan::new(100, 70, 32, vec![None], &fixed(1));
         let rects: Vec<Rect> = p.items.iter().map(|i| i.rect).collect();
         assert_eq!(rects, hemifarm_render::plan_tiles(100, 70, 32));
@@ -187,7 +187,7 @@ mod tests {
 
     #[test]
     fn an_open_plan_starts_at_pass_zero_and_grows_by_waves_that_must_fit() {
-        let rule = PassRule { max_passes: 100, target_error: Some(0.01), adaptive: true, time_limit: None, denoise: false, spp: 1 };
+        let rule = PassRule { max_passes: 100, target_error: Some(0.01), adaptive: true, time_limit: None, denoise: None, spp: 1 };
         let mut p = Plan::new(64, 64, 16, vec![Some(1), Some(2)], &rule);
         assert_eq!((p.len(), p.passes(0), p.passes(1)), (32, 1, 1));
         assert!(p.progressive && p.open.iter().all(|&o| o));

@@ -48,12 +48,20 @@ pub enum DenoiseError {
 /// allowed above 0.3 s). A faster machine denoises sooner and its frame simply ends early.
 const DENOISE_FIXED_SECONDS: f64 = 0.1;
 const DENOISE_SECONDS_PER_PIXEL: f64 = 3.2e-5;
+/// The raw features' one filter, per pixel: the slowest raw denoise of docs/DENOISE.md "One
+/// filter or three" (0.49 s at 256×256, 4.98 s at 1280×720, load 5–7) rounded up, 7e-6 s
+/// (0.56 s and 6.55 s with the fixed cost).
+const RAW_DENOISE_SECONDS_PER_PIXEL: f64 = 7e-6;
 
-/// Seconds to hold back for denoising a `pixels`-pixel frame, so a `time_limit` counts the
-/// denoise step ([`crate::passes::PassRule::time_allows`]): a conservative estimate, not a
-/// measurement of this machine.
-pub fn reserve_seconds(pixels: u64) -> f64 {
-    DENOISE_FIXED_SECONDS + DENOISE_SECONDS_PER_PIXEL * pixels as f64
+/// Seconds to hold back for denoising a `pixels`-pixel frame with features `aux`, so a
+/// `time_limit` counts the denoise step ([`crate::passes::PassRule::time_allows`]): a
+/// conservative estimate, not a measurement of this machine.
+pub fn reserve_seconds(pixels: u64, aux: DenoiseAux) -> f64 {
+    let per_pixel = match aux {
+        DenoiseAux::Prefiltered => DENOISE_SECONDS_PER_PIXEL,
+        DenoiseAux::Raw => RAW_DENOISE_SECONDS_PER_PIXEL,
+    };
+    DENOISE_FIXED_SECONDS + per_pixel * pixels as f64
 }
 
 /// Loads OIDN now (once per process), so a caller can refuse a denoise before rendering.

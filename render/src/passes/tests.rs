@@ -73,7 +73,7 @@ fn bias_term_matches_the_textbook_formula_and_stops_an_unreachable_target() {
     assert_eq!(acc.estimated_relmse(), Some(0.0 + acc.estimated_bias().unwrap()), "no variance here: R, G, B are constant");
     let film = acc.film();
     assert!(BIAS_CHANNELS.iter().all(|b| film.channel(b).is_none()), "the mean film leaves the probes out");
-    let rule = PassRule { max_passes: 100, target_error: Some(expected * 0.5), adaptive: true, time_limit: None, denoise: false, spp: 1 };
+    let rule = PassRule { max_passes: 100, target_error: Some(expected * 0.5), adaptive: true, time_limit: None, denoise: None, spp: 1 };
     assert!(rule.bias_floor_reached(acc.estimated_bias(), 4));
     assert!(rule.next_pass(&acc, 2, 1, 16, 4, 0.0).is_none(), "a target below the bias is out of reach");
     assert!(!rule.bias_floor_reached(acc.estimated_bias(), 3), "not trusted before ADAPTIVE_MIN_PASSES");
@@ -96,8 +96,14 @@ fn a_time_limit_holds_back_the_next_pass_and_the_denoise_step() {
     assert!(plain.time_allows(5.0, 3, 1) && !plain.time_allows(5.01, 3, 1));
     assert!(plain.time_allows(6.66, 8, 1) && !plain.time_allows(6.67, 8, 1));
     let px = 256 * 256;
-    let reserve = crate::denoise::reserve_seconds(px);
+    let reserve = crate::denoise::reserve_seconds(px, DenoiseAux::Prefiltered);
     assert!((reserve - (0.1 + 3.2e-5 * px as f64)).abs() < 1e-12);
+    let raw = crate::denoise::reserve_seconds(px, DenoiseAux::Raw);
+    assert!((raw - (0.1 + 7e-6 * px as f64)).abs() < 1e-12);
+    let raw_rule =
+        PassRule::new(&RenderSettings { time_limit: Some(10.0), denoise: true, denoise_aux: DenoiseAux::Raw, ..Default::default() });
+    let at_raw = (10.0 - raw) / 2.0;
+    assert!(raw_rule.time_allows(at_raw, 1, px) && !raw_rule.time_allows(at_raw + 0.01, 1, px), "raw features hold back less");
     let denoised = PassRule::new(&RenderSettings { time_limit: Some(10.0), denoise: true, ..Default::default() });
     let at = (10.0 - reserve) / 2.0;
     assert!(denoised.time_allows(at, 1, px) && !denoised.time_allows(at + 0.01, 1, px));
