@@ -9,6 +9,9 @@
 //! - [`http`]: the axum router, the jobs API, ops routes (metrics, events, priority), the
 //!   dashboard's embedded assets, the OpenAPI document, the one `ApiError` mapping.
 //! - [`grpc`]: the worker-facing `Coordinator` service (sessions, scene download).
+//! - [`work_session`]: one worker's `Work` session, over gRPC or in-process: admission, the
+//!   hello, every message to the scheduler.
+//! - [`inproc`]: the embedded worker slots' calls over the in-process channel (no gRPC).
 //! - [`inflight`]: the farm-wide budget of worker message bytes in flight (backpressure).
 //! - [`upload`]: a tile result's pixels arriving in chunks, reserved, checked and reassembled.
 //! - [`scheduler`]: who renders which tile: dispatch by priority, leases, fencing, failure policy.
@@ -38,6 +41,7 @@ pub mod farm;
 pub mod grpc;
 pub mod http;
 pub mod inflight;
+pub mod inproc;
 pub mod job;
 pub mod lease;
 pub mod limits;
@@ -51,3 +55,4 @@ pub mod tls;
 pub mod upload;
 pub mod waves;
 pub mod webhooks;
+pub mod work_session;

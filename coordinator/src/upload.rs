@@ -1,4 +1,4 @@
-//! A tile result's pixels arriving on a `Work` stream: the result (its header: `pixel_bytes`
+//! A tile result's pixels arriving on a `Work` stream (gRPC or in-process, [`crate::work_session`]): the result (its header: `pixel_bytes`
 //! set, `pixels` empty) and then exactly that many bytes in `TileChunk`s of at most
 //! [`hemifarm_proto::TILE_CHUNK_BYTES`], so no message, and no receive buffer, outgrows a chunk
 //! (tonic keeps a stream's buffer at its largest message's size).
@@ -13,10 +13,11 @@
 
 use crate::inflight::{Budget, GRACE, Held, MIN_RATE, Permit};
 use crate::scheduler::PixelCheck;
-use hemifarm_proto::v1::{TileResult, WorkerMessage, worker_message};
+use crate::work_session::Inbound;
+use futures::StreamExt;
+use hemifarm_proto::v1::{TileResult, worker_message};
 use hemifarm_proto::{MAX_TILE_BYTES, TILE_CHUNK_BYTES};
 use std::time::Duration;
-use tonic::Streaming;
 
 /// What became of a tile's pixels.
 pub enum Received {
@@ -42,10 +43,11 @@ fn framing(bytes: u64) -> u64 {
     bytes.div_ceil(TILE_CHUNK_BYTES as u64) * 64 + 64 * 1024
 }
 
-/// Reads the pixels `header` announces from `inbound`, under a reservation of `budget`.
+/// Reads the pixels `header` announces from `inbound` (a gRPC stream or the in-process
+/// channel: the same checks), under a reservation of `budget`.
 pub async fn receive(
     mut header: TileResult,
-    inbound: &mut Streaming<WorkerMessage>,
+    inbound: &mut impl Inbound,
     held: &Held,
     budget: &Budget,
 ) -> Result<Received, UploadError> {
@@ -66,11 +68,11 @@ pub async fn receive(
     let mut got = 0u64;
     let broken = |left: u64, what: String| UploadError::Broken { attempt, left, what };
     while got < n {
-        let m = match tokio::time::timeout_at(deadline, inbound.message()).await {
+        let m = match tokio::time::timeout_at(deadline, inbound.next()).await {
             Err(_) => return Err(broken(n - got, format!("not complete within {GRACE:?} plus 1 s per MiB"))),
-            Ok(Err(status)) => return Err(broken(n - got, format!("the stream failed: {}", crate::logsafe::Short(status.message())))),
-            Ok(Ok(None)) => return Err(broken(n - got, "the stream ended".into())),
-            Ok(Ok(Some(m))) => m,
+            Ok(Some(Err(status))) => return Err(broken(n - got, format!("the stream failed: {}", crate::logsafe::Short(status.message())))),
+            Ok(None) => return Err(broken(n - got, "the stream ended".into())),
+            Ok(Some(Ok(m))) => m,
         };
         held.release_one();
         let Some(worker_message::Msg::Chunk(c)) = m.msg else {

@@ -4,6 +4,8 @@
 //! # Layout
 //! - [`service`]: dial the coordinator, hold the `Work` stream, scene cache by content hash,
 //!   render assigned tiles with [`hemifarm_render::render_tile`], resend unacknowledged results.
+//! - [`link`]: what the session runs over: gRPC, or [`inproc`], the in-process channel of the
+//!   embedded default (the same messages, never encoded).
 //! - [`shared_scenes`]: scenes the coordinator of the same process loaded, taken instead of
 //!   fetched and loaded again (the embedded default).
 //! - [`scene_fetch`]: a scene's bytes from the coordinator, streamed in chunks, sha256-checked.
@@ -18,6 +20,8 @@
 
 pub mod connect;
 pub mod health;
+pub mod inproc;
+pub mod link;
 pub mod logging;
 pub mod scene_fetch;
 pub mod service;

@@ -1,4 +1,4 @@
-//! Fetching a scene's bytes from the coordinator: `StreamScene`'s chunks, in order, into one
+//! Fetching a scene's bytes from the coordinator (over either [`Link`]): `StreamScene`'s chunks, in order, into one
 //! buffer sized from the first chunk, hashed as they arrive and checked against the sha256
 //! the scene is named by.
 //!
@@ -8,14 +8,9 @@
 //! the file's size (no doubling growth), where the old single `GetScene` message held the
 //! encoded message and its decoded copy at once.
 
-use hemifarm_proto::v1::GetSceneRequest;
-use hemifarm_proto::v1::coordinator_client::CoordinatorClient;
+use crate::link::Link;
+use futures::StreamExt;
 use sha2::{Digest, Sha256};
-use tonic::service::interceptor::InterceptedService;
-use tonic::transport::Channel;
-
-/// The worker's client (with its token interceptor).
-pub type Client = CoordinatorClient<InterceptedService<Channel, crate::connect::Auth>>;
 
 /// The largest scene a worker accepts: what `total_size` may claim before anything is
 /// allocated (a corrupt or hostile first chunk must not make it reserve unbounded memory).
@@ -23,14 +18,13 @@ pub const MAX_SCENE_BYTES: u64 = 64 << 30;
 
 /// Fetches scene `hash` and checks its sha256; the error is the message the coordinator
 /// records for the tile.
-pub async fn fetch(client: &mut Client, hash: &str) -> Result<Vec<u8>, String> {
+pub async fn fetch(link: &Link, hash: &str) -> Result<Vec<u8>, String> {
     let fail = |m: String| format!("cannot fetch scene {hash}: {m}");
-    let mut stream =
-        client.stream_scene(GetSceneRequest { hash: hash.into() }).await.map_err(|e| fail(e.message().to_string()))?.into_inner();
+    let mut stream = link.stream_scene(hash).await.map_err(|e| fail(e.message().to_string()))?;
     let mut bytes: Vec<u8> = Vec::new();
     let mut total: Option<u64> = None;
     let mut hasher = Sha256::new();
-    while let Some(chunk) = stream.message().await.map_err(|e| fail(e.message().to_string()))? {
+    while let Some(chunk) = stream.next().await.transpose().map_err(|e| fail(e.message().to_string()))? {
         let size = *total.get_or_insert(chunk.total_size);
         if chunk.total_size != size {
             return Err(fail(format!("the size changed from {size} to {} mid-transfer", chunk.total_size)));

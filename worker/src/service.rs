@@ -1,5 +1,7 @@
-//! The gRPC side of a worker: dial the coordinator, hold one `Work` stream, render what it
-//! assigns (docs/ARCHITECTURE.md, "Worker protocol").
+//! A worker's session: dial the coordinator, hold one `Work` stream, render what it assigns
+//! (docs/ARCHITECTURE.md, "Worker protocol"). The same session runs over gRPC ([`run`]: the
+//! `hemifarm-worker` binary) and over the in-process channel ([`run_in_process`]: `hemifarm
+//! serve`'s embedded slots), through a [`Dial`].
 //!
 //! The worker needs only the coordinator's address. It reconnects with capped, jittered
 //! exponential backoff, keeps scenes (and their BVHs) cached by (content hash, camera, frame) across
@@ -15,9 +17,10 @@
 //! module, so a tile means the same bytes on both ends.
 
 pub use crate::connect::{Auth, ServiceError, WorkerConfig};
+use crate::link::{Dial, Link};
 use crate::shared_scenes::SceneKey;
 use crate::tile_carry::{TileCarries, TileKey};
-use hemifarm_proto::v1::coordinator_client::CoordinatorClient;
+use futures::StreamExt;
 use hemifarm_proto::v1::{Assignment, Hello, TileError, TileProgress, TileResult, WorkerMessage, coordinator_message, worker_message};
 use hemifarm_render::integrator::hemicache::temporal;
 use hemifarm_render::passes::render_tile_pass;
@@ -29,9 +32,6 @@ use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::{OnceCell, mpsc};
-use tokio_stream::wrappers::ReceiverStream;
-use tonic::service::interceptor::InterceptedService;
-use tonic::transport::{Channel as GrpcChannel, Endpoint};
 
 /// Scenes kept per worker; the least recently loaded one goes first. (A frame posed is its own
 /// scene, so this also bounds the frames a coordinator may chunk onto one worker.)
@@ -43,8 +43,6 @@ pub const QUEUED_PER_SLOT: u32 = 1;
 /// Backoff between connection attempts: doubling from the first to the cap.
 const BACKOFF_FIRST: Duration = Duration::from_millis(100);
 const BACKOFF_CAP: Duration = Duration::from_secs(5);
-
-type Client = CoordinatorClient<InterceptedService<GrpcChannel, Auth>>;
 
 /// State that outlives a session: scenes, unacknowledged results, the current stream.
 struct Shared {
@@ -126,12 +124,23 @@ impl Shared {
     }
 }
 
-/// Connects, serves the session, reconnects with backoff — forever (until the task is
-/// dropped). Returns early only for configuration errors no retry can fix.
+/// Connects over gRPC, serves the session, reconnects with backoff — forever (until the task
+/// is dropped). Returns early only for configuration errors no retry can fix.
 pub async fn run(cfg: WorkerConfig) -> Result<(), ServiceError> {
     let endpoint = crate::connect::endpoint(&cfg)?;
-    let cfg_slots = cfg.slots.max(1);
     let auth = Auth::new(cfg.token.as_deref())?;
+    run_with(cfg, Dial::Grpc { endpoint, auth }).await
+}
+
+/// [`run`] over the in-process channel to the coordinator of this process (`cfg.coordinator`
+/// only names it in logs; `cfg.token` is the worker's credential, checked as a remote one's).
+pub async fn run_in_process(cfg: WorkerConfig, dialer: crate::inproc::Dialer) -> Result<(), ServiceError> {
+    let token = cfg.token.clone();
+    run_with(cfg, Dial::InProcess { dialer, token }).await
+}
+
+async fn run_with(cfg: WorkerConfig, dial: Dial) -> Result<(), ServiceError> {
+    let cfg_slots = cfg.slots.max(1);
     let shared = Arc::new(Shared {
         cfg,
         scenes: Mutex::new(SceneCache::default()),
@@ -145,7 +154,7 @@ pub async fn run(cfg: WorkerConfig) -> Result<(), ServiceError> {
     let mut backoff = BACKOFF_FIRST;
     loop {
         let started = Instant::now();
-        match session(&shared, &endpoint, auth.clone()).await {
+        match session(&shared, &dial).await {
             Ok(()) => tracing::warn!("the coordinator closed the session; reconnecting"),
             Err(e) => tracing::warn!("{e}; retrying in {backoff:?}"),
         }
@@ -178,11 +187,8 @@ fn jittered(d: Duration) -> Duration {
     d.mul_f64(0.5 + 0.5 * (r >> 11) as f64 / (1u64 << 53) as f64)
 }
 
-async fn session(shared: &Arc<Shared>, endpoint: &Endpoint, auth: Auth) -> Result<(), ServiceError> {
-    let channel = endpoint.connect().await?;
-    let mut client: Client = CoordinatorClient::with_interceptor(channel, auth)
-        .max_decoding_message_size(hemifarm_proto::MAX_MESSAGE_BYTES)
-        .max_encoding_message_size(hemifarm_proto::MAX_MESSAGE_BYTES);
+async fn session(shared: &Arc<Shared>, dial: &Dial) -> Result<(), ServiceError> {
+    let link = dial.connect().await?;
     let (tx, rx) = mpsc::channel::<WorkerMessage>(4096);
     let hello = Hello {
         worker_id: shared.cfg.worker_id.clone(),
@@ -195,7 +201,7 @@ async fn session(shared: &Arc<Shared>, endpoint: &Endpoint, auth: Auth) -> Resul
         tags: shared.cfg.tags.clone(),
     };
     let _ = tx.send(WorkerMessage { msg: Some(worker_message::Msg::Hello(hello)) }).await;
-    let mut inbound = client.work(ReceiverStream::new(rx)).await?.into_inner();
+    let mut inbound = link.work(rx).await?;
     tracing::info!(
         coordinator = %shared.cfg.coordinator,
         worker = %shared.cfg.worker_id,
@@ -223,7 +229,7 @@ async fn session(shared: &Arc<Shared>, endpoint: &Endpoint, auth: Auth) -> Resul
             try_send_result(&tx, r);
         }
     }
-    while let Some(msg) = inbound.message().await? {
+    while let Some(msg) = inbound.next().await.transpose()? {
         match msg.msg {
             Some(coordinator_message::Msg::Welcome(w)) => {
                 *shared.heartbeat.lock().unwrap() = Duration::from_millis(u64::from(w.heartbeat_ms.max(50)));
@@ -231,7 +237,7 @@ async fn session(shared: &Arc<Shared>, endpoint: &Endpoint, auth: Auth) -> Resul
             Some(coordinator_message::Msg::Assignment(a)) => {
                 // Every event of this tile (here and in the renderer) carries its ids.
                 let span = tracing::info_span!("tile", job = %a.job_id, tile = a.tile_index, attempt = a.attempt_id, worker = %shared.cfg.worker_id);
-                let task = handle_assignment(shared.clone(), client.clone(), a);
+                let task = handle_assignment(shared.clone(), link.clone(), a);
                 tokio::spawn(tracing::Instrument::instrument(task, span));
             }
             Some(coordinator_message::Msg::Cancel(c)) => {
@@ -250,9 +256,9 @@ async fn session(shared: &Arc<Shared>, endpoint: &Endpoint, auth: Auth) -> Resul
     Ok(())
 }
 
-async fn handle_assignment(shared: Arc<Shared>, mut client: Client, a: Assignment) {
+async fn handle_assignment(shared: Arc<Shared>, link: Link, a: Assignment) {
     let attempt = a.attempt_id;
-    let outcome = execute(&shared, &mut client, &a).await;
+    let outcome = execute(&shared, &link, &a).await;
     if shared.canceled.lock().unwrap().remove(&attempt) {
         // The coordinator frees the slot when it hears the canceled tile is over.
         shared.send(WorkerMessage { msg: Some(worker_message::Msg::Error(TileError { attempt_id: attempt, message: "canceled".into() })) });
@@ -271,7 +277,7 @@ async fn handle_assignment(shared: Arc<Shared>, mut client: Client, a: Assignmen
 }
 
 /// Renders one assignment; the error is the message the coordinator records.
-async fn execute(shared: &Arc<Shared>, client: &mut Client, a: &Assignment) -> Result<TileResult, String> {
+async fn execute(shared: &Arc<Shared>, link: &Link, a: &Assignment) -> Result<TileResult, String> {
     let started = Instant::now();
     let mut settings: RenderSettings = serde_json::from_str(&a.settings_json).map_err(|e| format!("settings: {e}"))?;
     if let Some(f) = a.frame {
@@ -295,7 +301,7 @@ async fn execute(shared: &Arc<Shared>, client: &mut Client, a: &Assignment) -> R
             });
         }
     });
-    let scene = match scene(shared, client, &a.scene_hash, settings.camera, FrameTime::from_settings(&settings)).await {
+    let scene = match scene(shared, link, &a.scene_hash, settings.camera, FrameTime::from_settings(&settings)).await {
         Ok(s) => s,
         Err(e) => {
             heartbeat.abort();
@@ -314,7 +320,7 @@ async fn execute(shared: &Arc<Shared>, client: &mut Client, a: &Assignment) -> R
     let to_load = if held.is_some() { 0..0 } else { earlier };
     let mut chunk = Vec::new();
     for g in to_load {
-        match self::scene(shared, client, &a.scene_hash, settings.camera, FrameTime { frame: Some(g), fps: settings.fps }).await {
+        match self::scene(shared, link, &a.scene_hash, settings.camera, FrameTime { frame: Some(g), fps: settings.fps }).await {
             Ok(s) => chunk.push(s),
             Err(e) => {
                 heartbeat.abort();
@@ -354,7 +360,7 @@ async fn execute(shared: &Arc<Shared>, client: &mut Client, a: &Assignment) -> R
 
 /// The scene for `hash` posed at `at` (once per worker and frame, shared by every slot): posed
 /// from another frame the worker holds, else loaded.
-async fn scene(shared: &Arc<Shared>, client: &mut Client, hash: &str, camera: Option<u32>, at: FrameTime) -> Result<Arc<Scene>, String> {
+async fn scene(shared: &Arc<Shared>, link: &Link, hash: &str, camera: Option<u32>, at: FrameTime) -> Result<Arc<Scene>, String> {
     let key = crate::shared_scenes::key(hash, camera, at);
     let cell = shared.scene_cell(&key);
     let scene = cell
@@ -371,7 +377,7 @@ async fn scene(shared: &Arc<Shared>, client: &mut Client, hash: &str, camera: Op
                     return posed.map_err(|e| format!("scene {hash}: {e}"));
                 }
             }
-            let bytes = crate::scene_fetch::fetch(client, hash).await?;
+            let bytes = crate::scene_fetch::fetch(link, hash).await?;
             let opts = LoadOptions { camera: camera.map(|c| c as usize), ..Default::default() };
             let scene = tokio::task::spawn_blocking(move || Scene::from_gltf_slice_frame(&bytes, None, &opts, at).map(Arc::new))
                 .await

@@ -2,9 +2,10 @@
 //! by default, in-process workers on every core (the embedded farm: nothing else to start).
 //!
 //! With `--tls-cert/--tls-key` both ports speak TLS only ([`crate::tls`]); `--tls-client-ca`
-//! also makes workers show a certificate that CA signed. The embedded worker then reaches the
-//! gRPC service through a second, plain listener bound to loopback (it holds neither the CA
-//! nor a client certificate); it has a random credential of its own (`crate::credentials`).
+//! also makes workers show a certificate that CA signed. The embedded worker reaches the
+//! coordinator through no port at all: over the in-process channel ([`crate::inproc`]: the
+//! same messages and session code as gRPC, never encoded), with a random credential of its own
+//! (`crate::credentials`) checked as a remote worker's token is.
 
 use crate::credentials::Credentials;
 use crate::farm::{Farm, Limits};
@@ -235,20 +236,12 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
         _ => None,
     };
     let scheme = if tls.is_some() { "https" } else { "http" };
-    // The embedded worker's way in: the public port itself, or a loopback one when that
-    // speaks TLS.
-    let mut local_grpc = grpc_addr;
+    // One result budget for every way in: the public port and the embedded worker's channel.
     let budget = crate::inflight::Budget::new(cmd.result_budget_mb << 20);
     match &tls {
-        None => spawn_grpc(farm.clone(), budget, tokio_stream::wrappers::TcpListenerStream::new(grpc)),
+        None => spawn_grpc(farm.clone(), budget.clone(), tokio_stream::wrappers::TcpListenerStream::new(grpc)),
         Some((_, grpc_tls)) => {
-            spawn_grpc(farm.clone(), budget.clone(), tls::incoming(grpc, TlsAcceptor::from(grpc_tls.clone()), Port::Grpc));
-            let ip: std::net::IpAddr =
-                if grpc_addr.is_ipv6() { std::net::Ipv6Addr::LOCALHOST.into() } else { std::net::Ipv4Addr::LOCALHOST.into() };
-            let local =
-                tokio::net::TcpListener::bind(SocketAddr::new(ip, 0)).await.context("cannot listen on loopback for the local worker")?;
-            local_grpc = local.local_addr()?;
-            spawn_grpc(farm.clone(), budget, tokio_stream::wrappers::TcpListenerStream::new(local));
+            spawn_grpc(farm.clone(), budget.clone(), tls::incoming(grpc, TlsAcceptor::from(grpc_tls.clone()), Port::Grpc))
         }
     }
     let http_limits = crate::http::limits::HttpLimits {
@@ -272,19 +265,19 @@ async fn serve(cmd: ServeCmd) -> Result<()> {
 
     let slots = cmd.local_workers.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get() as u32).unwrap_or(1));
     if slots > 0 {
-        // The embedded worker speaks the same protocol as a remote one, over loopback, so
-        // there is one tile path; only the scenes validated here are handed over in memory.
+        // The embedded worker speaks the same protocol as a remote one, with the same session
+        // code on both ends, so there is one tile path; its messages go over an in-process
+        // channel instead of loopback gRPC (docs/FARM_BENCHMARKS.md §6), and the scenes
+        // validated here are handed over in memory.
         farm.local_workers.store(true, std::sync::atomic::Ordering::Relaxed);
-        let mut ip = local_grpc.ip();
-        if ip.is_unspecified() {
-            ip = if ip.is_ipv4() { std::net::Ipv4Addr::LOCALHOST.into() } else { std::net::Ipv6Addr::LOCALHOST.into() };
-        }
-        let mut cfg = hemifarm_worker::service::WorkerConfig::new(format!("http://{}", SocketAddr::new(ip, local_grpc.port())));
+        let (dialer, calls) = hemifarm_worker::inproc::channel();
+        crate::inproc::serve(farm.clone(), budget, calls);
+        let mut cfg = hemifarm_worker::service::WorkerConfig::new(crate::inproc::PEER);
         cfg.slots = slots.min(1024);
         cfg.token = Some(local_secret);
         cfg.worker_id = format!("local-{}", cfg.hostname);
         tokio::spawn(async move {
-            if let Err(e) = hemifarm_worker::service::run(cfg).await {
+            if let Err(e) = hemifarm_worker::service::run_in_process(cfg, dialer).await {
                 tracing::error!("the local worker stopped: {e}");
             }
         });
