@@ -1,6 +1,7 @@
-//! Rule 1 end to end: a job rendered by a coordinator with two remote worker processes is
-//! bit-identical to `hemifarm render` with the same settings; and the quick start
-//! (`hemifarm serve` + `hemifarm submit --wait`) works as the README says.
+//! Rule 1 end to end: a job rendered by a coordinator with two remote worker processes, or by
+//! the embedded default's in-process worker slots, is bit-identical to `hemifarm render` with
+//! the same settings; and the quick start (`hemifarm serve` + `hemifarm submit --wait`) works as
+//! the README says.
 
 use hemifarm_e2e::{Coordinator, TempDir, assert_identical, bin, local_render, scene};
 use std::process::Command;
@@ -51,6 +52,35 @@ fn two_workers_hemicache_matches_local_render_bit_for_bit() {
         r#"{"width":64,"height":48,"method":"hemicache","tile_size":16}"#,
         &["--width", "64", "--height", "48", "--method", "hemicache", "--tile", "16"],
     );
+}
+
+#[test]
+fn embedded_slots_over_the_in_process_channel_match_local_render_bit_for_bit() {
+    let dir = TempDir::new("inproc");
+    let c = Coordinator::start(dir.path(), &["--local-workers", "2"]);
+    c.wait_workers(1);
+    let cases = [
+        (r#"{"width":64,"height":48,"method":"hemicache","tile_size":16}"#, &["--method", "hemicache"][..]),
+        (r#"{"width":64,"height":48,"spp":8,"tile_size":16}"#, &["--spp", "8"][..]),
+    ];
+    let mut tiles = 0;
+    for (i, (settings, args)) in cases.iter().enumerate() {
+        let id = c.http.submit_ok(&scene("room.gltf"), settings);
+        let job = c.http.wait_terminal(&id, Duration::from_secs(60));
+        assert_eq!(job["state"], "done", "{job}");
+        tiles += job["tiles"]["total"].as_u64().unwrap();
+        let farm = dir.path().join(format!("farm-{i}.exr"));
+        c.http.download(&id, &farm);
+        let local = dir.path().join(format!("local-{i}.exr"));
+        local_render(&scene("room.gltf"), &local, &[&["--width", "64", "--height", "48", "--tile", "16"][..], args].concat());
+        assert_identical(&farm, &local);
+    }
+    // One worker, the embedded one, reached through no socket, rendered every tile.
+    let workers = c.http.get("/v1/workers");
+    let w = &workers["workers"][0];
+    assert_eq!(workers["workers"].as_array().unwrap().len(), 1, "{workers}");
+    assert_eq!((w["peer"].as_str(), w["slots"].as_u64()), (Some("in-process"), Some(2)), "{workers}");
+    assert_eq!(w["tiles_done"].as_u64(), Some(tiles), "{workers}");
 }
 
 #[test]

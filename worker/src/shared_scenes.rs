@@ -1,7 +1,7 @@
 //! Scenes handed from the coordinator to the workers of the same process (the embedded
 //! default, `hemifarm serve`): the coordinator has already loaded the scene, and built its
 //! BVHs, to validate a submission; the in-process workers take that scene instead of fetching
-//! the bytes back over loopback gRPC and loading them again. A scene is offered under the key
+//! the bytes back from the coordinator and loading them again. A scene is offered under the key
 //! a worker looks it up by (content hash, camera, frame, fps) and taken by the first worker
 //! that needs it (it then lives in that worker's own cache); at most [`OFFERED_SCENES`] wait
 //! here, the oldest dropped first, so a farm whose jobs go to remote workers holds no more.
