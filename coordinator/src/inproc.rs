@@ -66,7 +66,8 @@ mod tests {
     /// A farm with an API token and the embedded worker's secret, a 16×16 job of tiny.gltf in
     /// 8×8 tiles, and the in-process channel answered.
     async fn farm(dir: &std::path::Path) -> (Arc<Farm>, String, hemifarm_worker::inproc::Dialer, String) {
-        let mut creds = Credentials::new(Some("api-token".into()), &[]);
+        // A worker token besides the API token: the API token then admits no worker.
+        let mut creds = Credentials::new(Some("api-token".into()), &["remote-token".into()]);
         let secret = creds.add_local();
         let farm = Farm::open_with(dir, Duration::from_secs(30), Limits::default(), creds).unwrap();
         let hash = farm.store.put_scene(TINY).unwrap();
@@ -84,21 +85,31 @@ mod tests {
         WorkerMessage { msg: Some(worker_message::Msg::Hello(h)) }
     }
 
-    /// The next message of the coordinator that `f` picks, within 10 s.
-    async fn next<T>(rx: &mut UnboundedReceiver<CoordinatorMessage>, f: impl Fn(coordinator_message::Msg) -> Option<T>) -> T {
-        let pick = async {
-            loop {
-                let m = rx.recv().await.expect("the session ended");
-                if let Some(v) = m.msg.and_then(&f) {
-                    return v;
-                }
-            }
-        };
-        tokio::time::timeout(Duration::from_secs(10), pick).await.expect("no such message within 10 s")
-    }
+    /// The coordinator's messages to one session, and those received but not yet taken (an
+    /// assignment may come before the acknowledgement of the tile before it).
+    struct Inbox(UnboundedReceiver<CoordinatorMessage>, Vec<coordinator_message::Msg>);
 
-    fn assignment(m: coordinator_message::Msg) -> Option<Assignment> {
-        if let coordinator_message::Msg::Assignment(a) = m { Some(a) } else { None }
+    impl Inbox {
+        /// The first message `f` picks, within 10 s; the others stay for later.
+        async fn take<T>(&mut self, f: impl Fn(&coordinator_message::Msg) -> Option<T>) -> T {
+            let pick = async {
+                loop {
+                    if let Some((i, v)) = self.1.iter().enumerate().find_map(|(i, m)| f(m).map(|v| (i, v))) {
+                        self.1.remove(i);
+                        return v;
+                    }
+                    let m = self.0.recv().await.expect("the session ended");
+                    self.1.extend(m.msg);
+                }
+            };
+            tokio::time::timeout(Duration::from_secs(10), pick).await.expect("no such message within 10 s")
+        }
+        async fn assignment(&mut self) -> Assignment {
+            self.take(|m| if let coordinator_message::Msg::Assignment(a) = m { Some(a.clone()) } else { None }).await
+        }
+        async fn ack(&mut self) -> hemifarm_proto::v1::Ack {
+            self.take(|m| if let coordinator_message::Msg::Ack(k) = m { Some(k.clone()) } else { None }).await
+        }
     }
 
     /// The assignment rendered for real, as the worker renders it.
@@ -146,24 +157,24 @@ mod tests {
         let (farm, secret, dialer, job) = farm(dir.path()).await;
         let (tx, rx) = mpsc::channel(64);
         tx.send(hello("local-test")).await.unwrap();
-        let mut inbound = dialer.work(Some(secret.clone()), rx).await.unwrap();
-        let first = next(&mut inbound, assignment).await;
+        let mut inbox = Inbox(dialer.work(Some(secret.clone()), rx).await.unwrap(), vec![]);
+        let first = inbox.assignment().await;
         // A NaN in the first pixel: the same PixelCheck as a remote tile's, the same failed attempt.
         let good = render(&first);
         let mut pixels = good.pixels.to_vec();
         pixels[..4].copy_from_slice(&f32::NAN.to_le_bytes());
         send_result(&tx, &hemifarm_proto::v1::TileResult { pixels: pixels.into(), ..good.clone() }).await;
-        let mut a = next(&mut inbound, assignment).await;
+        let mut a = inbox.assignment().await;
         let status = farm.sched.job_status(&job).unwrap();
         assert_eq!(status.attempts.retries, 1, "the NaN tile was not a failed attempt: {status:?}");
         // Every tile rendered for real is stored and acknowledged, the refused one included.
         let total = farm.sched.job_status(&job).unwrap().tiles.total;
         for i in 1..=total {
             send_result(&tx, &render(&a)).await;
-            let ack = next(&mut inbound, |m| if let coordinator_message::Msg::Ack(k) = m { Some(k) } else { None }).await;
+            let ack = inbox.ack().await;
             assert_eq!((ack.attempt_id, ack.accepted), (a.attempt_id, true), "{}", ack.reason);
             if i < total {
-                a = next(&mut inbound, assignment).await;
+                a = inbox.assignment().await;
             }
         }
         let status = farm.sched.job_status(&job).unwrap();
