@@ -72,8 +72,17 @@ mod tests {
         let farm = Farm::open_with(dir, Duration::from_secs(30), Limits::default(), creds).unwrap();
         let hash = farm.store.put_scene(TINY).unwrap();
         let settings = RenderSettings { width: Some(16), height: Some(16), spp: Some(1), ..RenderSettings::default() };
-        let new =
-            NewJob { scene_hash: hash.clone(), triangles: 1, warnings: vec![], settings, tile_size: 8, priority: 0, width: 16, height: 16, frames: None };
+        let new = NewJob {
+            scene_hash: hash.clone(),
+            triangles: 1,
+            warnings: vec![],
+            settings,
+            tile_size: 8,
+            priority: 0,
+            width: 16,
+            height: 16,
+            frames: None,
+        };
         let job = farm.create_job(new).await.unwrap();
         let (dialer, calls) = hemifarm_worker::inproc::channel();
         serve(farm.clone(), Budget::new(64 << 20), calls);

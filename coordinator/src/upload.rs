@@ -45,12 +45,7 @@ fn framing(bytes: u64) -> u64 {
 
 /// Reads the pixels `header` announces from `inbound` (a gRPC stream or the in-process
 /// channel: the same checks), under a reservation of `budget`.
-pub async fn receive(
-    mut header: TileResult,
-    inbound: &mut impl Inbound,
-    held: &Held,
-    budget: &Budget,
-) -> Result<Received, UploadError> {
+pub async fn receive(mut header: TileResult, inbound: &mut impl Inbound, held: &Held, budget: &Budget) -> Result<Received, UploadError> {
     let (attempt, n) = (header.attempt_id, header.pixel_bytes);
     if !header.pixels.is_empty() {
         return Err(UploadError::Inline(attempt));
@@ -70,7 +65,9 @@ pub async fn receive(
     while got < n {
         let m = match tokio::time::timeout_at(deadline, inbound.next()).await {
             Err(_) => return Err(broken(n - got, format!("not complete within {GRACE:?} plus 1 s per MiB"))),
-            Ok(Some(Err(status))) => return Err(broken(n - got, format!("the stream failed: {}", crate::logsafe::Short(status.message())))),
+            Ok(Some(Err(status))) => {
+                return Err(broken(n - got, format!("the stream failed: {}", crate::logsafe::Short(status.message()))));
+            }
             Ok(None) => return Err(broken(n - got, "the stream ended".into())),
             Ok(Some(Ok(m))) => m,
         };
