@@ -21,10 +21,11 @@ pub type Client = CoordinatorClient<InterceptedService<Channel, Auth>>;
 /// The coordinator's messages of one session.
 pub type Inbound = Pin<Box<dyn futures::Stream<Item = Result<CoordinatorMessage, Status>> + Send>>;
 
-/// How to reach the coordinator, once per session.
+/// How to reach the coordinator, once per session (the endpoint boxed: it is large, the
+/// in-process dialer a pointer).
 #[derive(Clone, Debug)]
 pub enum Dial {
-    Grpc { endpoint: Endpoint, auth: Auth },
+    Grpc { endpoint: Box<Endpoint>, auth: Auth },
     InProcess { dialer: Dialer, token: Option<String> },
 }
 

@@ -129,7 +129,7 @@ impl Shared {
 pub async fn run(cfg: WorkerConfig) -> Result<(), ServiceError> {
     let endpoint = crate::connect::endpoint(&cfg)?;
     let auth = Auth::new(cfg.token.as_deref())?;
-    run_with(cfg, Dial::Grpc { endpoint, auth }).await
+    run_with(cfg, Dial::Grpc { endpoint: Box::new(endpoint), auth }).await
 }
 
 /// [`run`] over the in-process channel to the coordinator of this process (`cfg.coordinator`
