@@ -94,7 +94,7 @@ pub struct BenchCmd {
     pub time_limits: Vec<f64>,
     /// Image sizes for --only-time-limits: N (N×N) or WxH (1280x720).
     #[arg(long, value_delimiter = ',', default_value = "256")]
-    pub time_limit_sizes: Vec<crate::time_limits::Size>,
+    pub time_limit_sizes: Vec<crate::size::Size>,
     /// Run only the consistency measurement (issue 20's goal 3): the mean of 16 hemicache
     /// passes, paper and control reuse, against a long path-traced mean at 48², on --scenes:
     /// OUT/consistency.md and OUT/consistency.csv.

@@ -55,6 +55,7 @@ pub mod report;
 pub mod run;
 pub mod runner;
 pub mod score;
+pub mod size;
 pub mod stages;
 pub mod time_limits;
 pub mod traversal;

@@ -13,11 +13,16 @@
 
 use crate::inflight::{Budget, GRACE, Held, MIN_RATE, Permit};
 use crate::scheduler::PixelCheck;
-use crate::work_session::Inbound;
-use futures::StreamExt;
-use hemifarm_proto::v1::{TileResult, worker_message};
+use futures::{Stream, StreamExt};
+use hemifarm_proto::v1::{TileResult, WorkerMessage, worker_message};
 use hemifarm_proto::{MAX_TILE_BYTES, TILE_CHUNK_BYTES};
 use std::time::Duration;
+use tonic::Status;
+
+/// Where a session's messages come from, as received, or why the stream failed: tonic's
+/// `Streaming` for a remote worker, a channel for the embedded one (`crate::inproc`).
+pub trait Inbound: Stream<Item = Result<WorkerMessage, Status>> + Unpin + Send + 'static {}
+impl<S: Stream<Item = Result<WorkerMessage, Status>> + Unpin + Send + 'static> Inbound for S {}
 
 /// What became of a tile's pixels.
 pub enum Received {

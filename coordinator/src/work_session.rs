@@ -11,9 +11,9 @@ use crate::inflight::{Budget, Held};
 use crate::logsafe::{Short, Throttle};
 use crate::metrics::Metrics;
 use crate::scheduler::WorkerInfo;
-use crate::upload::Received;
-use futures::{Stream, StreamExt};
-use hemifarm_proto::v1::{CoordinatorMessage, WorkerMessage, worker_message};
+use crate::upload::{Inbound, Received};
+use futures::StreamExt;
+use hemifarm_proto::v1::{CoordinatorMessage, worker_message};
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::mpsc::UnboundedReceiver;
@@ -27,10 +27,6 @@ const HELLO_WITHIN: Duration = Duration::from_secs(10);
 /// One line a second about refused sessions, and one about streams that ended badly.
 static SESSION_LOG: Throttle = Throttle::new(Duration::from_secs(1));
 static STREAM_LOG: Throttle = Throttle::new(Duration::from_secs(1));
-
-/// Where a session's messages come from: as received, or why the stream failed.
-pub trait Inbound: Stream<Item = Result<WorkerMessage, Status>> + Unpin + Send + 'static {}
-impl<S: Stream<Item = Result<WorkerMessage, Status>> + Unpin + Send + 'static> Inbound for S {}
 
 /// The worker presenting `given` (its bearer token) and, under mutual TLS, the DER of its
 /// client `leaf` certificate; a refusal is counted and told (one line a second).
