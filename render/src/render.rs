@@ -46,6 +46,13 @@ pub struct Frame {
     pub warning: Option<String>,
 }
 
+impl Frame {
+    /// A frame of one pass, rendered in `seconds`: no passes' estimate, no warning.
+    pub fn one_pass(film: Film, stats: RenderStats, seconds: f64) -> Frame {
+        Frame { film, stats, seconds, passes: 1, estimated_relmse: None, estimated_bias: None, warning: None }
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum RenderError {
     #[error("invalid settings: {0}")]
@@ -83,15 +90,7 @@ pub fn render_frame(
         let (film, stats) = render_pass_tiles(scene, settings, opts, 0, progress)?;
         // One pass has no bias term (and takes no probes): its film is what it always was.
         let film = film.without(&BIAS_CHANNELS);
-        return Ok(Frame {
-            film,
-            stats,
-            seconds: start.elapsed().as_secs_f64(),
-            passes: 1,
-            estimated_relmse: None,
-            estimated_bias: None,
-            warning: None,
-        });
+        return Ok(Frame::one_pass(film, stats, start.elapsed().as_secs_f64()));
     }
     let (width, height) = settings.resolve_size(scene);
     let mut acc = PassAccumulator::new(Rect { x: 0, y: 0, w: width, h: height }, &channel_names(settings.method));
@@ -213,15 +212,7 @@ fn frame_carried(
     let outputs = carry_frame(scene, settings, opts, carry, progress)?;
     let (film, stats) = stitch(scene, settings, &outputs);
     let film = film.without(&BIAS_CHANNELS);
-    Ok(Frame {
-        film,
-        stats,
-        seconds: start.elapsed().as_secs_f64(),
-        passes: 1,
-        estimated_relmse: None,
-        estimated_bias: None,
-        warning: None,
-    })
+    Ok(Frame::one_pass(film, stats, start.elapsed().as_secs_f64()))
 }
 
 /// Every tile of `scene`'s frame rendered after `carry`'s state, which becomes this frame's.
@@ -262,15 +253,7 @@ pub fn render_pass(
     settings.validate().map_err(RenderError::Settings)?;
     let start = Instant::now();
     let (film, stats) = render_pass_tiles(scene, settings, opts, pass, progress)?;
-    Ok(Frame {
-        film,
-        stats,
-        seconds: start.elapsed().as_secs_f64(),
-        passes: 1,
-        estimated_relmse: None,
-        estimated_bias: None,
-        warning: None,
-    })
+    Ok(Frame::one_pass(film, stats, start.elapsed().as_secs_f64()))
 }
 
 fn render_pass_tiles(

@@ -164,15 +164,7 @@ fn render_one(
             film.write_preview_png(p).with_context(|| format!("cannot write {}", p.display()))?;
         }
         let film = hemifarm_render::film::Film::new(hemifarm_render::Rect { x: 0, y: 0, w, h }, &[]);
-        hemifarm_render::Frame {
-            film,
-            stats: written.stats,
-            seconds: written.seconds,
-            passes: 1,
-            estimated_relmse: None,
-            estimated_bias: None,
-            warning: None,
-        }
+        hemifarm_render::Frame::one_pass(film, written.stats, written.seconds)
     } else {
         let mut frame = match carry.filter(|_| carries(settings)) {
             // The chunk's earlier frames, when the carry does not hold them, are posed from this one.
