@@ -163,14 +163,7 @@ mod tests {
         let mut fails = 0;
         for n in 0..3 {
             let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
-            let info = WorkerInfo {
-                worker_id: format!("fake-{n}"),
-                hostname: "t".into(),
-                version: "t".into(),
-                slots: 1,
-                peer: "t".into(),
-                tags: vec![],
-            };
+            let info = WorkerInfo::in_process(format!("fake-{n}"));
             let s = f.farm.sched.connect_as(info, cred.clone(), tx, &[]).unwrap();
             std::thread::sleep(Duration::from_millis(5));
             if let Some(a) = std::iter::from_fn(|| rx.try_recv().ok()).find_map(|m| match m.msg {

@@ -88,14 +88,7 @@ fn drain(rx: &mut UnboundedReceiver<CoordinatorMessage>, held: &mut Vec<Assignme
 
 fn connect(f: &Fixture, w: &mut FakeWorker, resend: bool) {
     let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
-    let info = WorkerInfo {
-        worker_id: w.name.clone(),
-        hostname: "prop".into(),
-        version: "prop".into(),
-        slots: 2,
-        peer: "prop".into(),
-        tags: vec![],
-    };
+    let info = WorkerInfo { slots: 2, ..WorkerInfo::in_process(w.name.clone()) };
     let unacked: Vec<u64> = if resend { w.held.iter().map(|a| a.attempt_id).collect() } else { Vec::new() };
     w.session = Some(f.farm.sched.connect(info, tx, &unacked));
     w.rx = Some(rx);

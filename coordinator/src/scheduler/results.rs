@@ -329,8 +329,7 @@ mod tests {
         let a2 = assignment(&mut rx2);
         assert_ne!(a2.attempt_id, a1.attempt_id);
         let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
-        let info =
-            WorkerInfo { worker_id: "w1".into(), hostname: "t".into(), version: "t".into(), slots: 1, peer: "t".into(), tags: vec![] };
+        let info = WorkerInfo::in_process("w1".into());
         let w1b = f.farm.sched.connect(info, tx, &[a1.attempt_id]);
         f.farm.sched.on_result(w1b, result_for(&a1));
         assert!(!ack(&mut rx).accepted);

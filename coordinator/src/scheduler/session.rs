@@ -244,8 +244,7 @@ mod tests {
         // says in its hello which result it is about to resend, and resends it.
         f.farm.sched.disconnect(w1);
         let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
-        let info =
-            WorkerInfo { worker_id: "w1".into(), hostname: "t".into(), version: "t".into(), slots: 1, peer: "t".into(), tags: vec![] };
+        let info = WorkerInfo::in_process("w1".into());
         let w1b = f.farm.sched.connect(info, tx, &[a1.attempt_id]);
         f.farm.sched.on_result(w1b, result_for(&a1));
         let k = ack(&mut rx);

@@ -39,36 +39,13 @@ impl Fixture {
 
     /// [`Fixture::job`] with `settings` (its size and spp set by the fixture).
     pub fn job_with(&self, priority: i64, size: u32, settings: RenderSettings) -> String {
-        let settings = RenderSettings { width: Some(size), height: Some(size), spp: Some(1), ..settings };
-        self.rt
-            .block_on(self.farm.create_job(NewJob {
-                scene_hash: self.hash.clone(),
-                triangles: 1,
-                warnings: vec![],
-                settings,
-                tile_size: 8,
-                priority,
-                width: size,
-                height: size,
-                frames: None,
-            }))
-            .unwrap()
+        let new = NewJob { priority, ..self.new_job(settings, size, size, None) };
+        self.rt.block_on(self.farm.create_job(new)).unwrap()
     }
 
     /// A job of `width`×`height` pixels in 8×8 tiles submitted by `owner` (an API token's name).
     pub fn owned_job(&self, owner: &str, width: u32, height: u32) -> String {
-        let settings = RenderSettings { width: Some(width), height: Some(height), spp: Some(1), ..RenderSettings::default() };
-        let new = NewJob {
-            scene_hash: self.hash.clone(),
-            triangles: 1,
-            warnings: vec![],
-            settings,
-            tile_size: 8,
-            priority: 0,
-            width,
-            height,
-            frames: None,
-        };
+        let new = self.new_job(RenderSettings::default(), width, height, None);
         self.rt.block_on(self.farm.create_submitted_job(new, Some(owner.into()), &crate::job::Constraints::default(), None)).unwrap()
     }
 
@@ -80,20 +57,14 @@ impl Fixture {
 
     /// [`Fixture::frames_job`] with `settings` (its size and spp set by the fixture).
     pub fn frames_job_with(&self, frames: &[u32], size: u32, settings: RenderSettings) -> String {
-        let settings = RenderSettings { width: Some(size), height: Some(size), spp: Some(1), ..settings };
-        self.rt
-            .block_on(self.farm.create_job(NewJob {
-                scene_hash: self.hash.clone(),
-                triangles: 1,
-                warnings: vec![],
-                settings,
-                tile_size: 8,
-                priority: 0,
-                width: size,
-                height: size,
-                frames: Some(frames.to_vec()),
-            }))
-            .unwrap()
+        let new = self.new_job(settings, size, size, Some(frames.to_vec()));
+        self.rt.block_on(self.farm.create_job(new)).unwrap()
+    }
+
+    /// A job of the fixture's scene at `width`×`height`, 1 spp, in 8×8 tiles.
+    fn new_job(&self, settings: RenderSettings, width: u32, height: u32, frames: Option<Vec<u32>>) -> NewJob {
+        let settings = RenderSettings { width: Some(width), height: Some(height), spp: Some(1), ..settings };
+        NewJob { scene_hash: self.hash.clone(), triangles: 1, warnings: vec![], settings, tile_size: 8, priority: 0, width, height, frames }
     }
 
     pub fn worker(&self, name: &str) -> (u64, UnboundedReceiver<CoordinatorMessage>) {
@@ -102,14 +73,7 @@ impl Fixture {
 
     pub fn worker_with_slots(&self, name: &str, slots: u32) -> (u64, UnboundedReceiver<CoordinatorMessage>) {
         let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
-        let info = WorkerInfo {
-            worker_id: name.into(),
-            hostname: "test".into(),
-            version: "test".into(),
-            slots,
-            peer: "test".into(),
-            tags: vec![],
-        };
+        let info = WorkerInfo { slots, ..WorkerInfo::in_process(name.into()) };
         (self.farm.sched.connect(info, tx, &[]), rx)
     }
 

@@ -224,14 +224,7 @@ mod tests {
         let mut sessions: Vec<_> = (0..3)
             .map(|n| {
                 let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
-                let info = WorkerInfo {
-                    worker_id: format!("n{n}"),
-                    hostname: "t".into(),
-                    version: "t".into(),
-                    slots: 4,
-                    peer: "t".into(),
-                    tags: Vec::new(),
-                };
+                let info = WorkerInfo { slots: 4, ..WorkerInfo::in_process(format!("n{n}")) };
                 (f.farm.sched.connect_as(info, cred.clone(), tx, &[]).unwrap(), rx)
             })
             .collect();

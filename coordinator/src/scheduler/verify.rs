@@ -296,14 +296,7 @@ mod tests {
         assert_eq!(f.farm.metrics.verify_mismatches.get(), 1);
         // It may not come back, under any worker id of its credential.
         let (tx, _rx) = tokio::sync::mpsc::unbounded_channel();
-        let info = WorkerInfo {
-            worker_id: "liar".into(),
-            hostname: "t".into(),
-            version: "t".into(),
-            slots: 1,
-            peer: "t".into(),
-            tags: Vec::new(),
-        };
+        let info = WorkerInfo::in_process("liar".into());
         let e = f.farm.sched.connect_as(info, Credential::in_process("liar"), tx, &[]).unwrap_err().to_string();
         assert!(e.contains("blocklisted"), "{e}");
     }
