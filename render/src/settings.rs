@@ -118,8 +118,8 @@ pub enum DenoiseAux {
     /// (OIDN's advice for noisy features): three network evaluations.
     #[default]
     Prefiltered,
-    /// The features as rendered, into the beauty filter alone: about a fifth of the cost, and
-    /// 1.2–2.4× the error at equal samples.
+    /// The features as rendered, into the beauty filter alone: a fifth to an eighth of the
+    /// cost, 0.8–2.4× the error at equal samples (docs/DENOISE.md's measurement).
     Raw,
 }
 

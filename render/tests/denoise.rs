@@ -113,7 +113,7 @@ fn denoising_a_noisy_path_render_drops_its_error() {
 }
 
 /// The raw features (one filter) still remove most of the noise, but less than prefiltered
-/// ones at equal samples (docs/DENOISE.md measured 1.2–2.4×): if raw came out as good, the
+/// ones at equal samples on the room at 4 spp (docs/DENOISE.md measured 1.6× there): if raw came out as good, the
 /// two modes would not be two pipelines.
 #[test]
 fn raw_features_denoise_less_well_than_prefiltered_ones_at_equal_samples() {

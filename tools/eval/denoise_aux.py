@@ -24,8 +24,7 @@ import evalcommon as ec
 
 
 def downsample8(img):
-    h, w = img.shape[0] // 8 * 8, img.shape[1] // 8 * 8
-    return img[:h, :w].reshape(h // 8, 8, w // 8, 8, 3).mean(axis=(1, 3))
+    return ec.box_downsample(img, (img.shape[0] // 8, img.shape[1] // 8))
 
 
 TARGETS = (0.01, 0.003, 0.001)
